@@ -21,7 +21,7 @@ class MdPatchError(RuntimeError):
 _CO_SIMULATION = {  # attributes forced on <CoSimulation>
     "needsExecutionTool": "true",  # the host's Python (see resources/requirements.txt)
     "canHandleVariableCommunicationStepSize": "true",
-    "canInterpolateInputs": "false",
+    "canInterpolateInputs": "false",  # per table below: true if an input declares derivative_max
     "maxOutputDerivativeOrder": "0",
     "canRunAsynchronuously": "false",
     "canBeInstantiatedOnlyOncePerProcess": "false",
@@ -87,6 +87,8 @@ def model_description(table, generated_xml: bytes) -> bytes:
     cs = ET.SubElement(root, "CoSimulation", dict(generated.find("CoSimulation").attrib))
     for key, value in _CO_SIMULATION.items():
         cs.set(key, value)
+    if table.can_interpolate_inputs:  # fmi2SetRealInputDerivatives (the slave accepts order 1 only)
+        cs.set("canInterpolateInputs", "true")
 
     reals = [v for v in table.variables if v.type == "Real"]
     units = list(dict.fromkeys(v.unit for v in reals))

@@ -483,6 +483,7 @@ class Bad:
     steps: int = 1
     min_good_steps: int = 0  # a divergence: refused only after this many accepted steps
     warmup: bool = True  # one good step before the bad one (False: the first step may be refused)
+    status: int = 3  # fmi2Error; 2 (fmi2Discard): the numerics failed, the instance is intact (issue #8.5)
 
 
 def _param(model, name, value, expect):
@@ -512,8 +513,10 @@ BAD = [
     _param(L_, "elements_per_link", 10 ** 6, "an integer in [1, 50]"),
     _param(L_, "internal_step", 0.0, "in [1e-07, 0.1] [s]"),
     _param(L_, "internal_step", -1e-3, "in [1e-07, 0.1] [s]"),
-    _param(L_, "iteration_tolerance", 0.0, "in [1e-15, 0.1] [1]"),
-    _param(L_, "iteration_tolerance", 1e-300, "in [1e-15, 0.1] [1]"),
+    _param(L_, "iteration_tolerance", 0.0, "in [1e-09, 0.1] [1]"),
+    _param(L_, "iteration_tolerance", 1e-300, "in [1e-09, 0.1] [1]"),
+    # below the iteration's rounding floor (it stalls near 1e-10 relative, issue #8.6): refused
+    _param(L_, "iteration_tolerance", 1e-15, "in [1e-09, 0.1] [1]"),
     _param(L_, "pade_tolerance", 0.0, "in [1e-30, 0.1] [1]"),
     _param(L_, "pade_tolerance", 1.0, "in [1e-30, 0.1] [1]"),
     _param(L_, "linear_loss_factor", 0.0, "in [1e-09, 0.999] [1]"),
@@ -545,16 +548,14 @@ BAD = [
     Bad("Elas-h=0", L_, "step", ("communicationStepSize must be > 0 and finite [s], got 0.0",), h=0.0),
     Bad("Elas-h=-1e-3", L_, "step", ("communicationStepSize must be > 0 and finite [s], got -0.001",), h=-1e-3),
     Bad("Elas-h=nan", L_, "step", ("communicationStepSize must be > 0 and finite [s], got nan",), h=math.nan),
-    # --- ElasticLinkage: an iteration that does not converge (1e-15 is in range, below the
-    # iteration's rounding floor), a state that overflows and a state that diverges
-    Bad("Elas-iteration_tolerance=1e-15", L_, "step", (
-        "not converged in 30 passes", "> tol 1e-15", "iteration_tolerance = 1e-15"),
-        start={"iteration_tolerance": 1e-15}, h=1e-3, steps=5, warmup=False),
+    # --- ElasticLinkage: a state that overflows and a state that diverges
     # 3000 rad/s from 200 rpm in one step: the inertia loads blow the integration up (overflow to a
-    # non-finite state, or a fixed point that runs away, depending on the crank acceleration)
+    # non-finite state, or a fixed point that runs away, depending on the crank acceleration);
+    # the numerics failed with valid inputs and the instance is intact: fmi2Discard
     Bad("Elas-crank_speed=3000", L_, "step", (
-        "the integrator failed in the internal step from t = 0.001 s", "crank_speed = 3000.0 [rad/s]"),
-        inputs={"crank_speed": 3000.0}, h=1e-3),
+        "the integrator failed in the internal step from t = 0.001 s", "crank_speed = 3000.0 [rad/s]",
+        "retry from there with a smaller communication step"),
+        inputs={"crank_speed": 3000.0}, h=1e-3, status=2),
     # 50 rad/s, linear damping: the coupler buckles under its inertia loads and the vibration
     # grows for ~0.1 s (before the output range check the FMU returned strains of 1e18, finite)
     Bad("Elas-buckling-diverges", L_, "step", (
@@ -572,7 +573,8 @@ BAD = [
     _param(C_, "damping_model", 4, "an integer in [0, 3]"),
     _param(C_, "damping_reading", -1, "an integer in [0, 1]"),
     _param(C_, "internal_step", 0.0, "in [1e-07, 0.1] [s]"),
-    _param(C_, "iteration_tolerance", -1e-9, "in [1e-15, 0.1] [1]"),
+    _param(C_, "iteration_tolerance", -1e-9, "in [1e-09, 0.1] [1]"),
+    _param(C_, "iteration_tolerance", 1e-14, "in [1e-09, 0.1] [1]"),
     _param(C_, "pade_tolerance", 1.0, "in [1e-30, 0.1] [1]"),
     _param(C_, "linear_loss_factor", 1.5, "in [1e-09, 0.999] [1]"),
     _param(C_, "initial_tip_force", math.nan, "in [-10000.0, 10000.0] [N]"),
@@ -588,13 +590,11 @@ BAD = [
         inputs={"tip_force": -math.inf}, h=5e-4),
     Bad("Damp-h=0", C_, "step", ("communicationStepSize must be > 0 and finite [s], got 0.0",), h=0.0),
     Bad("Damp-h=-1e-3", C_, "step", ("communicationStepSize must be > 0 and finite [s], got -0.001",), h=-1e-3),
-    # --- DampedCantilever: iterations that do not converge, a state out of range
-    Bad("Damp-iteration_tolerance=1e-14", C_, "step", (
-        "not converged in 30 passes", "> tol 1e-14", "iteration_tolerance = 1e-14"),
-        start={"iteration_tolerance": 1e-14}, h=5e-4, steps=5, warmup=False),
+    # --- DampedCantilever: an iteration that does not converge (fmi2Discard), a state out of range
     # 100 N: the parabolic law's loss factor at ~3 % strain is ~5, the fixed point runs away
     Bad("Damp-tip_force=100", C_, "step", (
-        "not converged in 30 passes", "tip_force = 100.0 [N]"), inputs={"tip_force": 100.0}, h=5e-4),
+        "not converged in 30 passes", "tip_force = 100.0 [N]", "retry from there with a smaller communication step"),
+        inputs={"tip_force": 100.0}, h=5e-4, status=2),
     Bad("Damp-tip_force=1e6-linear", C_, "step", (
         "the state diverged", "output root_strain must be in [-0.01, 0.01] [1], got", "tip_force = 1000000.0 [N]"),
         start={"damping_model": 0}, inputs={"tip_force": 1e6}, h=5e-4),
@@ -640,13 +640,13 @@ def test_bad_input_is_refused_with_a_message_and_reset_recovers(open_fmu, fmu_pa
             if status != 0:
                 break
             good += 1
-        assert status == 3, (good, inst.messages[-2:])  # refused: fmi2Error, never fmi2Fatal
+        assert status == case.status, (good, inst.messages[-2:])  # refused or discarded, never fmi2Fatal
         assert good >= case.min_good_steps
         after = inst.get(*names)
         assert after == before and all(math.isfinite(x) for x in after)  # rolled back, no NaN
         if case.min_good_steps:  # a divergence: the accepted states grew far beyond normal running
             assert max(abs(x) for x in before[:2]) > 30 * 4e-5
-    errors = inst.errors()
+    errors = [text for status, _, text in inst.messages if status >= 2]  # discarded or refused
     assert errors, inst.messages
     assert all(expected in errors[-1] for expected in case.expect), errors[-1]
     assert all(status < 4 for status, _, _ in inst.messages)

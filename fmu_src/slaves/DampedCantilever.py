@@ -3,7 +3,8 @@ import numpy as np
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import TableSlave, integrator_state, set_integrator_state
+from linkdamp_fmi.base import (TableSlave, _finite_array, _finite_number, check_integrator_state,
+                               integrator_state, set_integrator_state)
 from linkdamp_fmi.tables import DAMPED_CANTILEVER
 
 _PHYSICS = ("length", "width", "height", "youngs_modulus", "density", "elements", "damping_model",
@@ -43,6 +44,20 @@ class DampedCantilever(TableSlave):
         run = self.model
         return {"z": run.z, "t": run.t, "tip_force": float(run.model.tip_force),
                 "integrator": integrator_state(run.integrator)}
+
+    def check_model_state(self, run, state, time):
+        if not isinstance(state, dict):
+            raise ValueError("the physics' state must be a mapping")
+        missing = sorted({"z", "t", "tip_force", "integrator"} - set(state))
+        if missing:
+            raise ValueError(f"the physics' state lacks {missing}")
+        n = run.integrator.n_dof
+        z = _finite_array(state["z"], (2 * n,), f"z (the {2 * n} displacements and velocities)")
+        t = _finite_number(state["t"], "t")
+        if time is not None and t != time:
+            raise ValueError(f"the physics' time t = {t!r} s is not the FMU's time {time!r} s")
+        return {"z": z, "t": t, "tip_force": _finite_number(state["tip_force"], "tip_force"),
+                "integrator": check_integrator_state(run.integrator, state["integrator"])}
 
     def set_model_state(self, state):
         run = self.model

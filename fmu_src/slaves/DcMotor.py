@@ -4,7 +4,7 @@ from dataclasses import fields
 import numpy as np
 
 from linkdamp.motor import DcMotorModel, DcMotorParameters
-from linkdamp_fmi.base import TableSlave
+from linkdamp_fmi.base import TableSlave, _finite_array
 from linkdamp_fmi.tables import DC_MOTOR
 
 _PHYSICS = tuple(f.name for f in fields(DcMotorParameters))  # every one is a parameter of the table
@@ -27,6 +27,11 @@ class DcMotor(TableSlave):
 
     def model_state(self):
         return {"z": self.model.state}
+
+    def check_model_state(self, model, state, time):
+        if not (isinstance(state, dict) and set(state) == {"z"}):
+            raise ValueError("the physics' state must be {'z': [current, motor speed, angle]}")
+        return {"z": _finite_array(state["z"], np.shape(model.state), "z [current, motor speed, angle]")}
 
     def set_model_state(self, state):
         self.model.state = np.array(state["z"], dtype=float)

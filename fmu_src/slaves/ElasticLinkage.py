@@ -1,45 +1,99 @@
 """FMU slave ElasticLinkage: linkdamp.fourbar behind the interface table linkdamp_fmi.tables.ELASTIC_LINKAGE.
 
-The crank motion over a communication step [t_k, t_k + h_k] is extrapolated
-linearly from the input history (crank_speed ω_k at t_k and ω_(k−1) at
-t_(k−1) = t_k − h_(k−1)):
+Crank motion over a communication step [t_k, t_k + h_k]: constant crank
+acceleration α_k,
 
-    α_k = (ω_k − ω_(k−1)) / h_(k−1)       (0 on the first step after initialization)
     ω(t) = ω_k + α_k (t − t_k),   θ(t) = θ_k + ω_k (t − t_k) + α_k (t − t_k)² / 2,
 
 so the inertia loads of the crank's acceleration enter the step
 (FourBarModel.set_crank_motion) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
-A constant crank speed gives α_k = 0 exactly (the constant-speed results are
-those of a held speed, bit for bit). ω_(k−1) and h_(k−1) are part of the FMU
-state.
+ω_k is the crank_speed input at t_k. α_k is, in this order:
+
+1. the first derivative of crank_speed the master set for this step with
+   fmi2SetRealInputDerivatives (order 1; it applies to the next doStep only);
+2. otherwise the slope of the input's own history over the step's length,
+   α_k = (ω_k − ω̂(t_k − h_k)) / h_k, where ω̂ is the piecewise-linear
+   interpolation of the inputs (t_j, ω_j) of the steps taken and ω̂ = the
+   input at initialization before the start time (the linkage starts in the
+   quasi-static state of a constant speed). When t_k − h_k falls on a
+   communication point t_j (to 1e-9 h_k, as on any regular grid) the slope is
+   (ω_k − ω_j) / (t_k − t_j): on a regular grid the backward difference
+   (ω_k − ω_(k−1)) / h_(k−1).
+
+Why the step's own length: the extrapolated speed change over the step,
+α_k h_k = ω_k − ω̂(t_k − h_k), is never larger than the change of the input
+over the same length of its history. A slope taken over a shorter base (the
+previous step, which can be a 1e-6 s step to an event) would amplify a small
+input change by h_k / h_(k−1) — 0.1 rad/s after a 1 µs step became an
+acceleration of 1e5 rad/s² over the next 1 ms step, with fmi2OK. For a
+smooth input the slope is first-order accurate in h_k whatever the grid; a
+jump of the input is spread over the step that follows it (on a finer grid,
+over a finer step: the results converge as the grid is refined). A constant
+input gives α = 0 exactly.
+
+The history is part of the FMU state. It keeps the initialization sample, the
+last 8 samples, and at most 64 in all (older samples are thinned where they
+are densest), so a step longer than any before still finds its base.
 """
+import math
 from dataclasses import fields
 
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import TableSlave, integrator_state, set_integrator_state
+from linkdamp_fmi.base import (TableSlave, _finite_array, _finite_number, check_integrator_state,
+                               integrator_state, set_integrator_state)
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
+HISTORY_MAX = 64      # samples kept in all
+HISTORY_RECENT = 8    # newest samples never thinned
+SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
+
+
+def history_slope(history: list[list[float]], t: float, speed: float, h: float) -> float:
+    """α = (speed − ω̂(t − h)) / h [rad/s²] for the input speed [rad/s] at t [s] and a step h [s].
+
+    history : [[t_j, ω_j], ...] chronological, t_j <= t (the inputs of the steps taken, the first
+        one the input at initialization). ω̂: piecewise-linear interpolation of history and (t,
+        speed); before the first sample, the first sample's speed. A base sample within SNAP h of
+        t − h is used as it is: (speed − ω_j) / (t − t_j).
+    """
+    tau = t - h
+    for j in range(len(history) - 1, -1, -1):
+        tj, wj = history[j]
+        if tj <= tau + SNAP * h:
+            if abs(tj - tau) <= SNAP * h or j == len(history) - 1:
+                # on a sample, or tau between the newest sample and t: the secant to (t, speed)
+                return (speed - wj) / (t - tj)
+            t1, w1 = history[j + 1]
+            w = min(1.0, max(0.0, (tau - tj) / (t1 - tj)))
+            return (speed - (wj + w * (w1 - wj))) / h
+    return (speed - history[0][1]) / h  # before the start: the speed at initialization
+
+
+def record(history: list[list[float]], t: float, speed: float) -> None:
+    """Append the input (t, speed) of a step taken (replacing a sample at the same t), then thin."""
+    if history and history[-1][0] == t:
+        history[-1] = [t, speed]
+    else:
+        history.append([t, speed])
+    while len(history) > HISTORY_MAX:
+        # drop the interior, not recent, sample whose neighbours are closest (the oldest of equals)
+        candidates = range(1, len(history) - HISTORY_RECENT)
+        i = min(candidates, key=lambda i: (history[i + 1][0] - history[i - 1][0], i))
+        del history[i]
+
 
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
-    and the input history of the extrapolation: previous_speed ω_(k−1) [rad/s] and previous_step
-    h_(k−1) [s] of the last step taken (None before the first step)."""
+    and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring)."""
 
-    def __init__(self, model, integrator, t, theta, z):
+    def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
-        self.previous_speed: float | None = None
-        self.previous_step: float | None = None
-
-    def crank_acceleration(self, speed: float) -> float:
-        """α_k = (ω_k − ω_(k−1)) / h_(k−1) [rad/s²] for the input ω_k = speed [rad/s]; 0 without history."""
-        if self.previous_speed is None:
-            return 0.0
-        return (speed - self.previous_speed) / self.previous_step
+        self.history: list[list[float]] = [[float(t), float(speed)]]
 
 
 class ElasticLinkage(TableSlave):
@@ -48,17 +102,26 @@ class ElasticLinkage(TableSlave):
     def create_model(self, p):
         model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
         integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
+        # the input at initialization (checked by then); a state being restored replaces it all
+        speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
-        model.set_crank_motion(t0, theta0, self.crank_speed, 0.0)
-        return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0))
+        model.set_crank_motion(t0, theta0, speed, 0.0)
+        return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0), speed)
+
+    def crank_acceleration(self, t: float, h: float) -> float:
+        """α_k [rad/s²] of the step from t [s] by h [s] (module docstring)."""
+        given = self.input_derivative("crank_speed")
+        if given is not None:
+            return given
+        return history_slope(self.model.history, t, float(self.crank_speed), h)
 
     def advance(self, t, h):
-        run, speed = self.model, self.crank_speed
-        alpha = run.crank_acceleration(speed)
+        run, speed = self.model, float(self.crank_speed)
+        alpha = self.crank_acceleration(t, h)
         run.model.set_crank_motion(t, run.theta, speed, alpha)
         z = self.integrate(run.integrator, run.z, t, h)
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
-        run.previous_speed, run.previous_step = speed, h
+        record(run.history, t, speed)
 
     def update_outputs(self):
         run = self.model
@@ -71,14 +134,40 @@ class ElasticLinkage(TableSlave):
         # continue differently in the last bits (linkdamp_fmi.base.integrator_state)
         run = self.model
         return {"z": run.z, "t": run.t, "theta": run.theta, "motion": list(run.model._motion),
-                "previous_speed": run.previous_speed, "previous_step": run.previous_step,
-                "integrator": integrator_state(run.integrator)}
+                "history": [list(s) for s in run.history], "integrator": integrator_state(run.integrator)}
+
+    def check_model_state(self, run, state, time):
+        if not isinstance(state, dict):
+            raise ValueError("the physics' state must be a mapping")
+        missing = sorted({"z", "t", "theta", "motion", "history", "integrator"} - set(state))
+        if missing:
+            raise ValueError(f"the physics' state lacks {missing}")
+        n = run.model.n_dof
+        z = _finite_array(state["z"], (2 * n,), f"z (the {2 * n} elastic displacements and velocities)")
+        t = _finite_number(state["t"], "t")
+        if time is not None and t != time:
+            raise ValueError(f"the physics' time t = {t!r} s is not the FMU's time {time!r} s")
+        theta = _finite_number(state["theta"], "theta")
+        motion = state["motion"]
+        if not (isinstance(motion, list) and len(motion) == 4):
+            raise ValueError(f"motion must be [t0, theta0, omega0, alpha], got {motion!r}")
+        motion = [_finite_number(m, "motion") for m in motion]
+        history = state["history"]
+        if not (isinstance(history, list) and 1 <= len(history) <= HISTORY_MAX
+                and all(isinstance(s, list) and len(s) == 2 for s in history)):
+            raise ValueError(f"history must be 1 to {HISTORY_MAX} samples [t, crank_speed]")
+        history = [[_finite_number(a, "history time"), _finite_number(w, "history crank_speed")]
+                   for a, w in history]
+        times = [s[0] for s in history]
+        if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > t:
+            raise ValueError(f"history times must increase and not pass t = {t!r} s")
+        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history,
+                "integrator": check_integrator_state(run.integrator, state["integrator"])}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t, run.theta = float(state["t"]), float(state["theta"])
         run.model.set_crank_motion(*state["motion"])
-        previous = state.get("previous_speed"), state.get("previous_step")  # None: no input history
-        run.previous_speed, run.previous_step = (None, None) if None in previous else map(float, previous)
-        set_integrator_state(run.integrator, state.get("integrator"))
+        run.history = [[float(a), float(w)] for a, w in state["history"]]
+        set_integrator_state(run.integrator, state["integrator"])

@@ -39,14 +39,15 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Slave, Integer, Real
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from .variables import ModelTable, Variable
 
-__all__ = ["SlaveError", "TableSlave", "encode_state", "decode_state", "integrator_state",
-           "set_integrator_state"]
+__all__ = ["SlaveError", "StepDiscarded", "TableSlave", "encode_state", "decode_state",
+           "integrator_state", "set_integrator_state", "check_integrator_state"]
 
-STATE_FORMAT = 1
+STATE_FORMAT = 2  # 2: input_derivatives and the linkage's input history
+_MODES = ("instantiated", "initialization", "step", "terminated")
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
@@ -60,6 +61,12 @@ _PLACEHOLDER = {"Real": 0.0, "Integer": 0, "Boolean": False}
 
 class SlaveError(Exception):
     """A refused FMI call; the message names the variable, the expected range and the value."""
+
+
+class StepDiscarded(SlaveError):
+    """A step the numerics could not take (iteration not converged, non-finite state) although the
+    inputs are valid: the step is rolled back and reported as fmi2Discard, so that a master may
+    retry it with a smaller communication step (FMI 2.0, 4.2.2)."""
 
 
 def encode_state(obj: Any) -> Any:
@@ -101,6 +108,44 @@ def integrator_state(integrator) -> list | None:
     """
     cache = integrator._cache
     return None if cache is None else [float(cache[0]), *(np.array(a, dtype=float) for a in cache[1:])]
+
+
+def check_integrator_state(integrator, state) -> list | None:
+    """state (as integrator_state returned it, decoded) checked against integrator: None, or
+    [dt > 0, M, C, K (n, n), p (n,), Phi (2n, 2n), gamma (2n,)], all finite. Raises ValueError."""
+    if state is None:
+        return None
+    n = integrator.n_dof
+    shapes = [(n, n), (n, n), (n, n), (n,), (2 * n, 2 * n), (2 * n,)]
+    if not (isinstance(state, list) and len(state) == 1 + len(shapes)):
+        raise ValueError(f"integrator cache must be None or a list of {1 + len(shapes)} entries")
+    dt = _finite_number(state[0], "integrator cache step")
+    if not dt > 0:
+        raise ValueError(f"integrator cache step must be > 0 [s], got {dt!r}")
+    arrays = [_finite_array(a, shape, "integrator cache") for a, shape in zip(state[1:], shapes)]
+    return [dt, *arrays]
+
+
+def _finite_number(value, what: str) -> float:
+    """value as a float if it is a finite int or float (not a bool); ValueError naming `what` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _finite_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """value as a float ndarray of this shape with finite entries; ValueError naming `what` otherwise."""
+    if not isinstance(value, (np.ndarray, list)):
+        raise ValueError(f"{what} must be an array of shape {shape}, got {type(value).__name__}")
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be an array of numbers of shape {shape}") from None
+    if a.shape != shape:
+        raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be finite, got NaN or infinite entries")
+    return a
 
 
 def set_integrator_state(integrator, state: list | None) -> None:
@@ -145,6 +190,7 @@ class TableSlave(Fmi2Slave):
         self._model = None
         self._model_params: dict | None = None
         self._dirty = True
+        self._input_derivatives: dict[str, float] = {}  # for the next doStep only (FMI 2.0)
 
     # ---- hooks for the model slaves -------------------------------------
     def create_model(self, params: dict[str, Any]):
@@ -164,8 +210,20 @@ class TableSlave(Fmi2Slave):
         raise NotImplementedError
 
     def set_model_state(self, state: dict[str, Any]) -> None:
-        """Restore what model_state returned."""
+        """Restore what model_state (or check_model_state) returned; must not fail on such a state."""
         raise NotImplementedError
+
+    def check_model_state(self, model, state: Any, time: float | None) -> dict[str, Any]:
+        """`state` (decoded from an FMU state) checked against `model`, the physics object it is
+        to be applied to, and the FMU clock `time` [s] (None before initialization): the
+        normalized state (arrays converted) that set_model_state applies without failing.
+        Raises ValueError naming what is wrong. Must not change the slave or `model`."""
+        raise NotImplementedError
+
+    def input_derivative(self, name: str) -> float | None:
+        """The first derivative of input `name` set by fmi2SetRealInputDerivatives for the coming
+        doStep [unit/s], or None (the master set none)."""
+        return self._input_derivatives.get(name)
 
     @staticmethod
     def substeps(t: float, h: float, max_step: float) -> list[tuple[float, float]]:
@@ -177,15 +235,16 @@ class TableSlave(Fmi2Slave):
     def integrate(self, integrator, z, t: float, h: float):
         """z advanced over [t, t + h] in the internal steps of `substeps` (internal_step [s]).
 
-        Raises SlaveError naming the failed internal step, the integrator's
-        message, iteration_tolerance and internal_step.
+        Raises StepDiscarded (fmi2Discard: a smaller step may succeed) naming
+        the failed internal step, the integrator's message, iteration_tolerance
+        and internal_step.
         """
         for tj, dt in self.substeps(t, h, self.internal_step):
             step = integrator.step(z, tj, dt)
             if not step.converged:
-                raise SlaveError(f"the integrator failed in the internal step from t = {tj!r} s: {step.message} "
-                                 f"(iteration_tolerance = {self.iteration_tolerance!r}, "
-                                 f"internal_step = {self.internal_step!r} s)")
+                raise StepDiscarded(f"the integrator failed in the internal step from t = {tj!r} s: "
+                                    f"{step.message} (iteration_tolerance = {self.iteration_tolerance!r}, "
+                                    f"internal_step = {self.internal_step!r} s)")
             z = step.z
         return z
 
@@ -221,16 +280,71 @@ class TableSlave(Fmi2Slave):
 
     def _get(self, vrs, kind):
         variables = self._variables(vrs, kind)
-        if self._mode == "initialization" and self._dirty and any(v.causality == "output" for v in variables):
+        outputs = [v for v in variables if v.causality == "output"]
+        if outputs and self._mode == "instantiated":
+            raise SlaveError(f"output {outputs[0].name} is calculated from the parameters at "
+                             f"initialization: it can be read from fmi2EnterInitializationMode on "
+                             f"(mode {self._mode})")
+        if self._mode == "initialization" and self._dirty and outputs:
             self._prepare()  # initial unknowns are computed from the parameters set so far
         convert = _PYTHON_TYPE[kind]
         return [convert(getattr(self, v.name)) for v in variables]
 
     def _set(self, vrs, values, kind):
+        """All values or none: every one is checked (reference, causality, mode, type) before
+        any is written."""
         variables = self._variables(vrs, kind)
-        for vr, value in zip(vrs, values):
-            self.vars[vr].setter(value)
+        if len(values) != len(variables):
+            raise SlaveError(f"{len(variables)} valueReferences but {len(values)} values")
+        convert = _PYTHON_TYPE[kind]
+        checked = []
+        for v, value in zip(variables, values):
+            if v.causality == "output":
+                raise SlaveError(f"output {v.name} cannot be set (nothing of this call was set)")
+            if v.causality == "parameter" and self._mode not in ("instantiated", "initialization"):
+                raise SlaveError(f"parameter {v.name} is fixed: it can be set only before "
+                                 f"fmi2ExitInitializationMode (got {value!r}; nothing of this call was set)")
+            try:
+                checked.append((v, convert(value)))
+            except (TypeError, ValueError, OverflowError):
+                raise SlaveError(f"{v.causality} {v.name} must be {v.range_text()}, got {value!r} "
+                                 f"(nothing of this call was set)") from None
+        for v, value in checked:
+            setattr(self, v.name, value)
+            if v.causality == "parameter":
+                self._dirty = True
         return variables
+
+    def set_real_input_derivatives(self, vrs, orders, values):
+        """fmi2SetRealInputDerivatives: the first derivative of an input that declares
+        derivative_max, for the next doStep only (cleared when a doStep is taken; a refused or
+        discarded doStep leaves it set, as the step never happened). All or nothing."""
+        if self._mode not in ("initialization", "step"):
+            raise SlaveError(f"fmi2SetRealInputDerivatives in {self._mode} mode: allowed in "
+                             f"initialization mode and between steps")
+        if not (len(vrs) == len(orders) == len(values)):
+            raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders, {len(values)} values")
+        accepted = [v.name for v in self.table.inputs if v.derivative_max is not None]
+        checked = {}
+        for vr, order, value in zip(vrs, orders, values):
+            v = self._by_vr.get(vr)
+            if v is None or v.causality != "input" or v.derivative_max is None:
+                name = f"{v.causality} {v.name}" if v is not None else "no variable"
+                raise SlaveError(f"valueReference {vr} ({name}) takes no input derivative: "
+                                 f"{self.table.model_name} accepts the first derivative of "
+                                 f"{', '.join(accepted) or 'no input'} only")
+            if isinstance(order, bool) or order != 1:
+                raise SlaveError(f"input {v.name}: derivative order must be 1 (first derivative only), "
+                                 f"got {order!r}")
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or abs(value) > v.derivative_max):
+                raise SlaveError(v.derivative_refusal(value))
+            checked[v.name] = float(value)
+        self._input_derivatives.update(checked)
+
+    def get_directional_derivative(self, unknown_vrs, known_vrs, seed):
+        raise SlaveError(f"{self.table.model_name} provides no directional derivatives "
+                         f"(providesDirectionalDerivative=false)")
 
     def get_real(self, vrs):
         return self._get(vrs, "Real")
@@ -347,9 +461,17 @@ class TableSlave(Fmi2Slave):
             what = str(e) if isinstance(e, SlaveError) else (
                 f"step from t = {current_time!r} s by {step_size!r} s failed: {type(e).__name__}: {e}")
             inputs = f" (inputs held over the step: {self._inputs_text()})" if self.table.inputs else ""
+            if isinstance(e, StepDiscarded):
+                # the instance is intact: fmi2Discard, and the master may retry with a smaller step
+                self.log(f"fmi2DoStep discarded: {what}{inputs}. The FMU is unchanged at t = "
+                         f"{current_time!r} s (fmi2LastSuccessfulTime); retry from there with a smaller "
+                         f"communication step (the internal steps are min(h, internal_step) long) or a "
+                         f"larger iteration_tolerance", status=Fmi2Status.discard)
+                return False
             raise SlaveError(what + inputs) from e
         self._time = current_time + step_size
         self._steps += 1
+        self._input_derivatives.clear()  # they applied to this step only
         return True
 
     # ---- FMU state --------------------------------------------------------
@@ -363,24 +485,108 @@ class TableSlave(Fmi2Slave):
             "steps": self._steps,
             "dirty": self._dirty,
             "values": {v.name: getattr(self, v.name) for v in self.table.variables},
+            "input_derivatives": dict(self._input_derivatives),
             "model_state": encode_state(self.model_state()) if self._model is not None else None,
         }
 
     def _set_fmu_state(self, state: dict[str, Any]):
-        if not (isinstance(state, dict) and state.get("model") == self.table.model_name
-                and state.get("format") == STATE_FORMAT):
-            raise SlaveError(f"not an FMU state of {self.table.model_name} (format {STATE_FORMAT})")
+        """Apply an FMU state whole or not at all: everything is checked first (format, mode,
+        clock, every value against its type and, once initialized, its range, the physics'
+        state against the model it is applied to); a refused state leaves the instance as it was."""
+        name = self.table.model_name
+        try:
+            checked = self._checked_fmu_state(state)
+        except (SlaveError, ValueError, TypeError, KeyError) as e:
+            raise SlaveError(f"fmi2SetFMUstate refused, the instance is unchanged: not a valid FMU state "
+                             f"of {name} (format {STATE_FORMAT}): {e}") from None
+        values, model, params, model_state = checked
+        # commit: nothing below can fail for a checked state
         for v in self.table.variables:
-            setattr(self, v.name, _PYTHON_TYPE[v.type](state["values"][v.name]))
-        if state["model_state"] is not None:
-            params = self._parameters()
-            if self._model is None or params != self._model_params:
-                self._model, self._model_params = self.create_model(params), params
-            self.set_model_state(decode_state(state["model_state"]))
-        else:
-            self._model, self._model_params = None, None
+            setattr(self, v.name, values[v.name])
+        self._model, self._model_params = model, params
+        if model is not None:
+            self.set_model_state(model_state)
         self._mode = state["mode"]
-        self._start_time = state["start_time"]
-        self._time = state["time"]
+        self._start_time = float(state["start_time"])
+        self._time = None if state["time"] is None else float(state["time"])
         self._steps = state["steps"]
         self._dirty = state["dirty"]
+        self._input_derivatives = dict(state["input_derivatives"])
+
+    def _checked_fmu_state(self, state):
+        """(values, model, params, model_state) of a state, checked; raises naming the first problem."""
+        if not (isinstance(state, dict) and state.get("model") == self.table.model_name
+                and state.get("format") == STATE_FORMAT):
+            raise SlaveError("wrong model or format")
+        missing = sorted({"mode", "start_time", "time", "steps", "dirty", "values", "input_derivatives",
+                          "model_state"} - set(state))
+        if missing:
+            raise SlaveError(f"missing entries {missing}")
+        mode = state["mode"]
+        if mode not in _MODES:
+            raise SlaveError(f"mode must be one of {list(_MODES)}, got {mode!r}")
+        _finite_number(state["start_time"], "start_time")
+        time = state["time"]
+        if time is not None:
+            _finite_number(time, "time")
+        if mode == "step" and time is None:
+            raise SlaveError("time must be a finite number in step mode, got None")
+        steps = state["steps"]
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise SlaveError(f"steps must be an integer >= 0, got {steps!r}")
+        if not isinstance(state["dirty"], bool):
+            raise SlaveError(f"dirty must be a Boolean, got {state['dirty']!r}")
+        raw = state["values"]
+        if not isinstance(raw, dict) or set(raw) != {v.name for v in self.table.variables}:
+            raise SlaveError("values must hold exactly the variables of the model")
+        initialized = state["model_state"] is not None
+        values = {}
+        for v in self.table.variables:
+            value = raw[v.name]
+            if v.type == "Boolean":
+                ok = isinstance(value, bool)
+            elif v.type == "Integer":
+                ok = isinstance(value, int) and not isinstance(value, bool)
+            else:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            # inputs and parameters may hold any value of their type until they are checked (at
+            # doStep, at fmi2ExitInitializationMode); once initialized, parameters and outputs were
+            if ok and initialized and not state["dirty"] and v.causality != "input":
+                ok = v.in_range(value)
+            if not ok:
+                raise SlaveError(f"value of {v.causality} {v.name} must be {v.range_text()}, got {value!r}")
+            values[v.name] = _PYTHON_TYPE[v.type](value)
+        derivatives = state["input_derivatives"]
+        if not isinstance(derivatives, dict):
+            raise SlaveError("input_derivatives must be a mapping")
+        for key, value in derivatives.items():
+            v = next((v for v in self.table.inputs if v.name == key), None)
+            if v is None or v.derivative_max is None:
+                raise SlaveError(f"input_derivatives: {key!r} takes no input derivative")
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or abs(value) > v.derivative_max):
+                raise SlaveError(v.derivative_refusal(value))
+        if mode in ("step", "terminated") and not initialized and time is not None:
+            raise SlaveError(f"the physics' state is missing in {mode} mode")
+        if initialized and state["dirty"]:
+            if mode not in ("instantiated", "initialization"):
+                raise SlaveError(f"parameters changed after initialization (dirty) in {mode} mode")
+            # parameters were set after the physics was built: it is rebuilt from them when needed
+            # (an output read, fmi2ExitInitializationMode), as it would have been without the state
+            initialized = False
+        if not initialized:
+            return values, None, None, None
+        params = {v.name: values[v.name] for v in self.table.parameters}
+        for v in self.table.parameters:
+            if not v.in_range(params[v.name]):
+                raise SlaveError(f"value of {v.refusal(params[v.name])}")
+        if self._model is not None and params == self._model_params:
+            model = self._model
+        else:
+            try:
+                model = self.create_model(params)
+            except ValueError as e:
+                raise SlaveError(f"parameters refused: {e}") from None
+        model_state = self.check_model_state(model, decode_state(state["model_state"]),
+                                             None if time is None else float(time))
+        return values, model, params, model_state

@@ -13,9 +13,16 @@ from linkdamp.pade import DEFAULT_PADE_DELTA
 
 from .variables import ModelTable, boolean, integer, real
 
-__all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN_LIMIT"]
+__all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN_LIMIT",
+           "CRANK_ACCELERATION_LIMIT"]
 
 _M = DcMotorParameters()
+#: Plausible ranges of the DC motor's inputs and outputs: a DC drive of at most 1 kV, 10 kN.m
+#: at the crank, 100 kA and 1e5 rad/s (about 1e6 rpm). Every parameter set in range with an
+#: input in range either stays within the output ranges or the step is refused; 1e9 V in, or
+#: 1e9 A out, is no motor.
+MOTOR_VOLTAGE_LIMIT, MOTOR_TORQUE_LIMIT = 1e3, 1e4
+MOTOR_CURRENT_LIMIT, MOTOR_SPEED_LIMIT = 1e5, 1e5
 
 DC_MOTOR = ModelTable(
     model_name="DcMotor",
@@ -23,15 +30,18 @@ DC_MOTOR = ModelTable(
                  "shaft: armature R-L circuit, torque constant, rotor and flywheel inertia, viscous "
                  "friction; exact exponential step for inputs held over each communication step."),
     variables=(
-        real("voltage", "input", 24.0, "V", "Armature terminal voltage (24 V nominal)"),
+        real("voltage", "input", 24.0, "V", "Armature terminal voltage (24 V nominal; a DC drive of "
+             "at most 1 kV)", min=-MOTOR_VOLTAGE_LIMIT, max=MOTOR_VOLTAGE_LIMIT),
         real("load_torque", "input", 0.0, "N.m",
-             "Load torque at the crank shaft (what the driven linkage demands)"),
-        real("speed", "output", None, "rad/s", "Crank speed (motor speed / gear_ratio)",
-             initial_depends=("initial_speed",)),
+             "Load torque at the crank shaft (what the driven linkage demands)",
+             min=-MOTOR_TORQUE_LIMIT, max=MOTOR_TORQUE_LIMIT),
+        real("speed", "output", None, "rad/s", "Crank speed (motor speed / gear_ratio); a step that "
+             "leaves the range is refused", initial_depends=("initial_speed",),
+             min=-MOTOR_SPEED_LIMIT, max=MOTOR_SPEED_LIMIT),
         real("angle", "output", None, "rad", "Crank angle, integrated, not wrapped",
              initial_depends=("initial_angle",)),
-        real("current", "output", None, "A", "Armature current",
-             initial_depends=("initial_current",)),
+        real("current", "output", None, "A", "Armature current; a step that leaves the range is refused",
+             initial_depends=("initial_current",), min=-MOTOR_CURRENT_LIMIT, max=MOTOR_CURRENT_LIMIT),
         real("motor_torque", "output", None, "N.m",
              "Electromagnetic torque torque_constant*current on the rotor (motor side of the gear)",
              initial_depends=("torque_constant", "initial_current")),
@@ -111,6 +121,10 @@ DC_MOTOR = ModelTable(
 #: instead of returning numbers that mean nothing (linkdamp_fmi.base, _check_outputs).
 STRAIN_LIMIT = VALIDATED_MAX_AMPLITUDE
 
+#: Largest first derivative of crank_speed a master may pass [rad/s2]: 100 times the run-up
+#: acceleration of the default motor without flywheel (about 1e4 rad/s2).
+CRANK_ACCELERATION_LIMIT = 1e6
+
 
 def _strain(name, description):
     return real(name, "output", None, "1", description, quantity="Strain",
@@ -129,14 +143,25 @@ def _damping_rows(defaults):
     )
 
 
+#: The nonlinear iteration of Sec. 4 stops when ||z_k - z_(k-1)||inf <= tol max(||z_k||, ||z0||);
+#: rounding keeps that relative change from falling below a stall level, measured over the default
+#: experiments of both FMUs, every damping law and reading: up to 1.3e-10 (the linkage at
+#: 1e-13 and the cantilever at 1e-10 are refused within 0.12 s). Below it no step converges.
+#: The declared minimum, 1e-9, is above it; the default keeps a margin of about 80 for hard
+#: steps (a 0 -> 200 rpm jump of the crank: the iteration then contracts slowly, to 8e-9).
+ITERATION_TOLERANCE_MIN, ITERATION_TOLERANCE_DEFAULT = 1e-9, 1e-8
+
+
 def _integrator_rows(internal_step):
     return (
         real("internal_step", "parameter", internal_step, "s",
              "Largest integrator step inside a communication step (a longer doStep takes several "
              "equal internal steps)", min=1e-7, max=0.1),
-        real("iteration_tolerance", "parameter", 1e-9, "1",
-             "Relative precision of the nonlinear iteration per step (Sec. 4, eps1)",
-             min=1e-15, max=0.1, quantity="RelativeTolerance"),
+        real("iteration_tolerance", "parameter", ITERATION_TOLERANCE_DEFAULT, "1",
+             "Relative precision of the nonlinear iteration per step (Sec. 4, eps1). The iteration "
+             "stalls at a rounding level of about 1.3e-10 relative (measured): the minimum 1e-9 is "
+             "above it, the default 1e-8 has a margin of about 80",
+             min=ITERATION_TOLERANCE_MIN, max=0.1, quantity="RelativeTolerance"),
         real("pade_tolerance", "parameter", DEFAULT_PADE_DELTA, "1",
              "Precision delta of the Pade approximation of the matrix exponential (Sec. 5)",
              min=1e-30, max=0.1, quantity="RelativeTolerance"),
@@ -170,10 +195,11 @@ ELASTIC_LINKAGE = ModelTable(
     variables=(
         real("crank_speed", "input", DEFAULT_CRANK_SPEED, "rad/s",
              "Crank speed (counterclockwise positive) at the start t_k of each communication step, "
-             "extrapolated linearly over the step: omega(t) = omega_k + alpha_k (t - t_k) with "
-             "alpha_k = (omega_k - omega_(k-1)) / h_(k-1) from the previous step's input "
-             "(alpha = 0 on the first step after initialization and at constant speed); the crank "
-             "angle is its exact integral and alpha_k enters the inertia loads"),
+             "linear over the step: omega(t) = omega_k + alpha_k (t - t_k), alpha_k the first "
+             "derivative set by fmi2SetRealInputDerivatives for the step, else the slope of the "
+             "input's history over the step's own length, (omega_k - omega(t_k - h_k)) / h_k "
+             "(0 at constant speed); the crank angle is its exact integral and alpha_k enters the "
+             "inertia loads", derivative_max=CRANK_ACCELERATION_LIMIT),
         _strain("coupler_mid_strain", "Surface strain (local +y) of the coupler at mid-length: axial + bending"),
         _strain("rocker_mid_strain", "Surface strain (local +y) of the rocker at mid-length: axial + bending"),
         _strain("coupler_mid_strain_axial", "Axial part u' of coupler_mid_strain"),
@@ -223,7 +249,9 @@ ELASTIC_LINKAGE = ModelTable(
     default_experiment=(0.0, 1.5, 1e-3),
     equations=_INTEGRATOR_EQUATIONS + (
         "crank over each communication step [t_k, t_k + h_k], omega_k = crank_speed at t_k:",
-        "  alpha_k = (omega_k - omega_(k-1)) / h_(k-1)   (alpha_0 = 0: first step after initialization)",
+        "  alpha_k = der(crank_speed) if the master set it for this step (fmi2SetRealInputDerivatives),",
+        "  else alpha_k = (omega_k - w(t_k - h_k)) / h_k,   w: the inputs (t_j, omega_j) of the steps taken, "
+        "interpolated linearly; before the start time the input at initialization",
         "  omega(s) = omega_k + alpha_k (s - t_k),   theta(s) = theta_k + omega_k (s - t_k) + alpha_k (s - t_k)^2 / 2",
         "  P(s) = inertia loads of the rigid-body motion (theta, omega, alpha_k)(s)",
         "K includes K_G(N) of the kinetostatic axial forces N(t) when axial_force_stiffening",
@@ -232,10 +260,15 @@ ELASTIC_LINKAGE = ModelTable(
         "Kineto-elasto-dynamics: small elastic displacements superposed on the rigid-body motion; "
         "the coupling terms of elastic and rigid motion are dropped (classic KED).",
         "Rigid, massless crank; pins without clearance or friction; horizontal platform (no gravity).",
-        "The crank speed input is extrapolated linearly over a communication step from its last two "
-        "values (constant crank acceleration alpha_k = (omega_k - omega_(k-1)) / h_(k-1) within the "
-        "step, 0 on the first step); the crank angle is its exact integral. A constant input gives "
-        "alpha = 0 exactly. The previous input and step are part of the FMU state.",
+        "The crank speed is linear over a communication step (constant crank acceleration alpha_k): "
+        "the first derivative the master passes for the step (canInterpolateInputs; it applies to the "
+        "next doStep only, |alpha| <= 1e6 rad/s2), else the slope of the input's own history over "
+        "the step's length, so that the speed change extrapolated over a step never exceeds the "
+        "input's change over the same length of its history (a short step before an input change "
+        "does not amplify it). On a regular grid this is the backward difference (omega_k - "
+        "omega_(k-1)) / h. A jump of the input is spread over the step after it. A constant input "
+        "gives alpha = 0 exactly. The crank angle is the exact integral. The input history is part "
+        "of the FMU state.",
         "Start: the quasi-static deflection under the inertia loads of the initial crank speed, "
         "with the first dynamic correction.",
         "Outputs are computed at the end of each step from the state: no direct feedthrough.",

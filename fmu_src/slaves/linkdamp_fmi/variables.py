@@ -73,6 +73,9 @@ class Variable:
     depends : tuple[str, ...]  Outputs: inputs with direct feedthrough (empty: none)
     initial_depends : tuple[str, ...] | None  Outputs: the knowns (parameters, inputs)
         their initial value depends on; None: all of them
+    derivative_max : float | None  Real inputs: the slave accepts the input's first time
+        derivative (fmi2SetRealInputDerivatives, order 1) with |value| <= derivative_max
+        [unit/s]; None: no derivatives (canInterpolateInputs follows from it)
     """
 
     name: str
@@ -86,6 +89,7 @@ class Variable:
     quantity: str | None = None
     depends: tuple[str, ...] = ()
     initial_depends: tuple[str, ...] | None = None
+    derivative_max: float | None = None
 
     def __post_init__(self):
         if self.causality not in CAUSALITIES:
@@ -108,6 +112,9 @@ class Variable:
                 raise ValueError(f"{self.name}: start {self.start!r} outside {self.range_text()}")
         if self.causality != "output" and (self.depends or self.initial_depends is not None):
             raise ValueError(f"{self.name}: dependencies are declared on outputs only")
+        if self.derivative_max is not None and not (
+                self.causality == "input" and self.type == "Real" and self.derivative_max > 0):
+            raise ValueError(f"{self.name}: derivative_max > 0 is declared on Real inputs only")
 
     @property
     def variability(self) -> str:
@@ -156,6 +163,18 @@ class Variable:
         if self.max is not None:
             return f"{kind}<= {self.max!r}{unit}"
         return f"{kind or 'finite'}{unit}".strip()
+
+    def derivative_unit(self) -> str:
+        """Unit of the first time derivative, e.g. "rad/s2" for "rad/s", "V/s" for "V" (text only)."""
+        if self.unit in (None, "1"):
+            return "1/s"
+        return f"{self.unit[:-2]}/s2" if self.unit.endswith("/s") else f"{self.unit}/s"
+
+    def derivative_refusal(self, value) -> str:
+        """Message for a refused first derivative: names the input, the range and the value."""
+        bound = self.derivative_max
+        return (f"first derivative of input {self.name} must be in [{-bound!r}, {bound!r}] "
+                f"[{self.derivative_unit()}], got {value!r}")
 
     def refusal(self, value) -> str:
         """Message for a refused value: names the variable, the expected range and the value."""
@@ -222,6 +241,11 @@ class ModelTable:
 
     def of(self, causality: str) -> tuple[Variable, ...]:
         return tuple(v for v in self.variables if v.causality == causality)
+
+    @property
+    def can_interpolate_inputs(self) -> bool:
+        """True if some input accepts its first derivative (capability flag canInterpolateInputs)."""
+        return any(v.derivative_max is not None for v in self.inputs)
 
     @property
     def parameters(self) -> tuple[Variable, ...]:
