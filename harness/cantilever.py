@@ -58,14 +58,13 @@ def release_run(load, stop_time, damping_model=1, damping_reading=0,
     load : float  P [N] (initial_tip_force; tip_force = 0 throughout)
     stop_time [s], output_interval [s] (communication step); start_values: further parameters.
     """
-    from . import fmu_run
+    from .master import simulate
 
     sv = {"initial_tip_force": float(load), "tip_force": 0.0, "damping_model": int(damping_model),
           "damping_reading": int(damping_reading)}
     sv.update(start_values or {})
-    return fmu_run.simulate("DampedCantilever", stop_time=stop_time, output_interval=output_interval,
-                            start_values=sv, outputs=["root_strain", "tip_displacement"],
-                            fmu_dir=fmu_dir)
+    return simulate("DampedCantilever", stop_time=stop_time, output_interval=output_interval,
+                    start_values=sv, outputs=["root_strain", "tip_displacement"], fmu_dir=fmu_dir)
 
 
 # ------------------------------------------------------------------ analysis

@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .master import CosimError, CosimMaster, FmuArchive
+from .fmi import Archive, FmiError
+from .master import CosimMaster
 
 __all__ = ["run_cosim", "cosimulate", "constant_speed_run", "steady_state", "strains_by_angle",
            "coupling_study", "flywheel_stability", "observed_order", "fmu_paths", "motor_parameters",
@@ -67,21 +68,9 @@ def fmu_paths(fmu_dir=None) -> dict[str, Path]:
     return paths
 
 
-def _start_values(fmu: Path) -> dict:
-    md = FmuArchive.load(fmu).model_description
-    out = {}
-    for v in md.modelVariables:
-        if v.start is not None:
-            try:
-                out[v.name] = float(v.start) if v.type == "Real" else v.start
-            except (TypeError, ValueError):
-                out[v.name] = v.start
-    return out
-
-
 def motor_parameters(fmu_dir=None) -> dict:
     """The DcMotor FMU's parameter and input start values (its modelDescription) by name."""
-    return _start_values(fmu_paths(fmu_dir)["motor"])
+    return Archive.load(fmu_paths(fmu_dir)["motor"]).start_values()
 
 
 def motor_physics(fmu_dir=None):
@@ -461,7 +450,7 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
                     r = cosimulate(fmu_dir, h, stop_time, alg, voltage=voltage,
                                    parameters={"motor.flywheel_inertia": float(fly)},
                                    progress=_Progress(f"stability J_f={fly:g} {alg} h={h:g} s", progress))
-                except CosimError as e:
+                except FmiError as e:
                     text = e.messages[-1] if e.messages else str(e)
                     row.update({"stable": False, "failed_at": e.time, "component": e.component,
                                 "message": text[text.find("SlaveError"):] if "SlaveError" in text else text})

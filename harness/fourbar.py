@@ -31,18 +31,18 @@ MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 
 def linkage_run(rocker_height, damping_model, stop_time, rpm=200.0, output_interval=DEFAULT_OUTPUT_INTERVAL,
                 start_values=None, fmu_dir=None):
-    """Constant-speed run of the ElasticLinkage FMU: the fmpy result (time first, all outputs).
+    """Constant-speed run of the ElasticLinkage FMU: structured array (time first, all outputs).
 
     rocker_height [m], damping_model (0..3), stop_time [s], rpm [1/min] (input crank_speed),
     output_interval [s] (communication step), start_values: further parameters.
     """
-    from . import fmu_run
+    from .master import simulate
 
     sv = {"rocker_height": float(rocker_height), "damping_model": int(damping_model),
-          "crank_speed": fmu_run.crank_speed_rpm(rpm)}
+          "crank_speed": float(rpm) * 2.0 * np.pi / 60.0}
     sv.update(start_values or {})
-    return fmu_run.simulate("ElasticLinkage", stop_time=stop_time, output_interval=output_interval,
-                            start_values=sv, fmu_dir=fmu_dir)
+    return simulate("ElasticLinkage", stop_time=stop_time, output_interval=output_interval,
+                    start_values=sv, fmu_dir=fmu_dir)
 
 
 def revolution(result, which=-1, n_grid=721):

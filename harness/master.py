@@ -1,4 +1,4 @@
-"""A fixed-step co-simulation master on ``fmpy.fmi2.FMU2Slave``.
+"""A fixed-step co-simulation master on the harness's FMU driver (:mod:`harness.fmi`).
 
 The master couples FMI 2.0 co-simulation FMUs through a list of connections
 (``"motor.speed" -> "linkage.crank_speed"``) and steps them on a fixed
@@ -21,13 +21,13 @@ component leaves initialization mode.
 
 Errors: every FMI call is checked. The first status other than fmi2OK
 (fmi2Warning too, unless ``allow_warnings``) stops the run with a
-:class:`CosimError` naming the component (instance), the FMI function, the
+:class:`harness.fmi.FmiError` naming the component (instance), the FMI function, the
 status and the log messages the FMU emitted during that call (debug logging
 is on by default, through a logger callback per instance). The instances are
 always terminated and freed (``with`` block / :meth:`CosimMaster.close`),
 except after fmi2Fatal: the FMI 2.0 standard then allows no further call on
 any instance (a pythonfmu-based FMU may crash the host on the next call,
-FMI_NOTES), so the instances are left as they are and their libraries stay
+``docs/fmi.md``), so the instances are left as they are and their libraries stay
 loaded.
 
 Results are structured numpy arrays, ``time`` first, the other fields named
@@ -35,62 +35,17 @@ Results are structured numpy arrays, ``time`` first, the other fields named
 """
 from __future__ import annotations
 
-import atexit
-import collections
 import math
-import os
-import shutil
-from ctypes import byref
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["CosimError", "Connection", "FmuArchive", "CosimMaster", "run", "ALGORITHMS",
-           "STATUS_NAMES", "parse_connections"]
+from .fmi import Archive, FmiError, Instance, fmu_path
+
+__all__ = ["FmiError", "Connection", "CosimMaster", "run", "simulate", "ALGORITHMS", "parse_connections"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
-_OK, _WARNING, _DISCARD, _ERROR, _FATAL = 0, 1, 2, 3, 4
-_MAX_LOG = 500  # log messages kept per instance
-_LEAKED: list = []  # callbacks of instances left alive after fmi2Fatal
-
-
-def _status_name(status: int) -> str:
-    return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"illegal status {status}"
-
-
-class CosimError(RuntimeError):
-    """A co-simulation stopped at an FMI call that did not return fmi2OK.
-
-    component : str  Instance (component) name
-    call : str  FMI function, e.g. "fmi2ExitInitializationMode"
-    status : int or None  FMI status returned (None: refused by the master before any call)
-    messages : list of str  The FMU's log messages during that call ("[category] text")
-    time : float or None  Communication point of the failed call [s]
-    fmu : str  File name of the component's FMU
-    """
-
-    def __init__(self, component: str, call: str, status: int | None, messages: Sequence[str] = (),
-                 time: float | None = None, detail: str = "", fmu: str = ""):
-        self.component = component
-        self.fmu = fmu
-        self.call = call
-        self.status = status
-        self.messages = list(messages)
-        self.time = time
-        where = f" at t = {time!r} s" if time is not None else ""
-        what = _status_name(status) if status is not None else "refused by the master"
-        fmu_text = f" ({fmu})" if fmu else ""
-        text = f"component {component!r}{fmu_text}: {call}{where} returned {what}"
-        if detail:
-            text += f": {detail}"
-        if self.messages:
-            text += "\nFMU log:\n  " + "\n  ".join(self.messages)
-        else:
-            text += " (the FMU logged nothing)"
-        super().__init__(text)
 
 
 @dataclass(frozen=True)
@@ -136,263 +91,12 @@ def parse_connections(connections) -> tuple[Connection, ...]:
     return tuple(out)
 
 
-# --------------------------------------------------------------------------- archives
-
-_EXTRACTED: dict[tuple, "FmuArchive"] = {}
-
-
-def _cleanup_extracted():
-    for archive in list(_EXTRACTED.values()):
-        shutil.rmtree(archive.unzipdir, ignore_errors=True)
-    _EXTRACTED.clear()
-
-
-atexit.register(_cleanup_extracted)
-
-
-@dataclass
-class FmuArchive:
-    """An FMU extracted once: its path, unzip folder and modelDescription."""
-
-    path: Path
-    unzipdir: str
-    model_description: object
-    variables: dict = field(default_factory=dict)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "FmuArchive":
-        """The extracted FMU at path; extracted once per process (cached by path, size and mtime)."""
-        from fmpy import extract, read_model_description
-
-        path = Path(path).resolve()
-        if not path.is_file():
-            raise FileNotFoundError(f"FMU not found: {path}")
-        st = path.stat()
-        key = (str(path), st.st_size, st.st_mtime_ns)
-        archive = _EXTRACTED.get(key)
-        if archive is None:
-            md = read_model_description(str(path), validate=False)
-            if md.coSimulation is None:
-                raise ValueError(f"{path.name} is not a co-simulation FMU")
-            if not md.fmiVersion.startswith("2."):
-                raise ValueError(f"{path.name}: FMI {md.fmiVersion}, this master runs FMI 2.0 only")
-            unzipdir = extract(str(path))
-            archive = cls(path, str(unzipdir), md, {v.name: v for v in md.modelVariables})
-            _EXTRACTED[key] = archive
-        return archive
-
-
-# --------------------------------------------------------------------------- instances
-
-class _Instance:
-    """One FMU2Slave with its logger, checked calls and cached value references."""
-
-    def __init__(self, name: str, archive: FmuArchive, debug_logging: bool):
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy import calloc, free
-
-        self.name = name
-        self.archive = archive
-        self.log: collections.deque[str] = collections.deque(maxlen=_MAX_LOG)
-        self._n_logged = 0
-        self.state = "new"  # new, instantiated, initialization, step, terminated, error, fatal, freed
-
-        def logger(env, instance_name, status, category, message):
-            text = message.decode("utf-8", errors="replace") if message else ""
-            cat = category.decode("utf-8", errors="replace") if category else ""
-            self.log.append(f"[{_status_name(status)}][{cat}] {text.replace('%%', '%')}")
-            self._n_logged += 1
-
-        # The message is a printf format. fmpy.logging.addLoggerProxy would format variadic
-        # arguments, but it keeps ONE logger per process (a static in its C library): with two
-        # instances every message would reach the last one registered, and a freed logger
-        # would be left behind for other fmpy users. So no proxy: our FMUs pass the text as
-        # the format with '%' doubled and no arguments (build/export/pyfmi2_bridge.c); an FMU
-        # that passes arguments shows its format string unexpanded.
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._callbacks = callbacks  # keep the ctypes objects alive as long as the instance
-        self._logger = logger
-        md = archive.model_description
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self._library_loaded = True
-        self.debug_logging = debug_logging
-
-    # -- checked calls -------------------------------------------------------
-    def _error(self, call: str, status: int | None, messages: Sequence[str] = (),
-               time: float | None = None, detail: str = "") -> CosimError:
-        return CosimError(self.name, call, status, messages, time, detail, fmu=self.archive.path.name)
-
-    def messages_since(self, mark: int) -> list[str]:
-        n = self._n_logged - mark
-        if n <= 0:
-            return []
-        return list(self.log)[-min(n, len(self.log)):]
-
-    def call(self, fname: str, *args, time: float | None = None, allow_warnings: bool = False,
-             detail: str = "") -> int:
-        """Call fmu.<fname>(component, *args); raise CosimError unless fmi2OK (or a tolerated warning)."""
-        from fmpy.fmi1 import FMICallException
-
-        mark = self._n_logged
-        try:
-            status = getattr(self.fmu, fname)(self.fmu.component, *args)
-        except FMICallException as exc:
-            status = exc.status
-        if status is None:
-            status = _OK
-        if status == _OK or (status == _WARNING and allow_warnings):
-            return status
-        if status >= _FATAL:
-            self.state = "fatal"
-        elif status in (_ERROR,):
-            self.state = "error"
-        raise self._error(fname, status, self.messages_since(mark), time, detail)
-
-    def instantiate(self):
-        from fmpy.fmi2 import fmi2CoSimulation, fmi2False, fmi2True
-        import pathlib
-
-        md = self.archive.model_description
-        resources = pathlib.Path(self.archive.unzipdir, "resources").as_uri()
-        self.fmu.callbacks = self._callbacks
-        mark = self._n_logged
-        component = self.fmu.fmi2Instantiate(self.name.encode("utf-8"), fmi2CoSimulation,
-                                             md.guid.encode("utf-8"), resources.encode("utf-8"),
-                                             byref(self._callbacks), fmi2False,
-                                             fmi2True if self.debug_logging else fmi2False)
-        if not component:
-            self.state = "failed"
-            raise self._error("fmi2Instantiate", None, self.messages_since(mark),
-                             detail="returned NULL (no instance)")
-        self.fmu.component = component
-        self.state = "instantiated"
-        if self.debug_logging:
-            from fmpy.fmi2 import fmi2String
-            categories = (fmi2String * 0)()
-            self.call("fmi2SetDebugLogging", fmi2True, 0, categories)
-
-    # -- variables -------------------------------------------------------------
-    def variable(self, name: str):
-        v = self.archive.variables.get(name)
-        if v is None:
-            raise self._error("set/get", None,
-                             detail=f"{self.archive.path.name} has no variable {name!r}")
-        return v
-
-    def set_values(self, values: Mapping[str, object], time: float | None = None):
-        """Set variables by name, grouped by type (one FMI call per variable, so an error names it)."""
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
-
-        for name, value in values.items():
-            v = self.variable(name)
-            vr = (fmi2ValueReference * 1)(v.valueReference)
-            detail = f"setting {name} = {value!r}"
-            if v.type == "Real":
-                if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                    raise self._error("fmi2SetReal", None, detail=f"{detail}: not a number")
-                self.call("fmi2SetReal", vr, 1, (fmi2Real * 1)(float(value)), time=time, detail=detail)
-            elif v.type in ("Integer", "Enumeration"):
-                if isinstance(value, bool) or int(value) != value:
-                    raise self._error("fmi2SetInteger", None, detail=f"{detail}: not an integer")
-                self.call("fmi2SetInteger", vr, 1, (fmi2Integer * 1)(int(value)), time=time, detail=detail)
-            elif v.type == "Boolean":
-                self.call("fmi2SetBoolean", vr, 1, (fmi2Boolean * 1)(1 if value else 0), time=time,
-                          detail=detail)
-            elif v.type == "String":
-                from fmpy.fmi2 import fmi2String
-                self.call("fmi2SetString", vr, 1, (fmi2String * 1)(str(value).encode("utf-8")), time=time,
-                          detail=detail)
-            else:
-                raise self._error("set", None, detail=f"{detail}: unsupported type {v.type}")
-
-    def get_value(self, name: str, time: float | None = None):
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
-
-        v = self.variable(name)
-        vr = (fmi2ValueReference * 1)(v.valueReference)
-        if v.type == "Real":
-            out = (fmi2Real * 1)()
-            self.call("fmi2GetReal", vr, 1, out, time=time, detail=f"reading {name}")
-            return float(out[0])
-        if v.type in ("Integer", "Enumeration"):
-            out = (fmi2Integer * 1)()
-            self.call("fmi2GetInteger", vr, 1, out, time=time, detail=f"reading {name}")
-            return int(out[0])
-        if v.type == "Boolean":
-            out = (fmi2Boolean * 1)()
-            self.call("fmi2GetBoolean", vr, 1, out, time=time, detail=f"reading {name}")
-            return bool(out[0])
-        raise self._error("get", None, detail=f"reading {name}: unsupported type {v.type}")
-
-    def real_reader(self, names: Sequence[str]):
-        """A function returning the Real variables `names` as a list, one fmi2GetReal call."""
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        for n in names:
-            if self.variable(n).type != "Real":
-                raise self._error("fmi2GetReal", None, detail=f"{n} is not a Real variable")
-        vr = (fmi2ValueReference * len(names))(*(self.variable(n).valueReference for n in names))
-        out = (fmi2Real * len(names))()
-        detail = "reading " + ", ".join(names)
-
-        def read(time=None):
-            self.call("fmi2GetReal", vr, len(names), out, time=time, detail=detail)
-            return list(out)
-        return read
-
-    def real_writer(self, names: Sequence[str]):
-        """A function setting the Real variables `names` from a sequence, one fmi2SetReal call."""
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        for n in names:
-            if self.variable(n).type != "Real":
-                raise self._error("fmi2SetReal", None, detail=f"{n} is not a Real variable")
-        vr = (fmi2ValueReference * len(names))(*(self.variable(n).valueReference for n in names))
-        buf = (fmi2Real * len(names))()
-        detail = "setting " + ", ".join(names)
-
-        def write(values, time=None):
-            buf[:] = [float(x) for x in values]
-            self.call("fmi2SetReal", vr, len(names), buf, time=time, detail=detail)
-        return write
-
-    # -- teardown ---------------------------------------------------------------
-    def close(self, any_fatal: bool):
-        """Terminate (if running normally) and free; nothing at all after an fmi2Fatal anywhere."""
-        if self.state in ("new", "failed", "freed"):
-            if self.state != "freed" and self._library_loaded and not any_fatal:
-                self.fmu.freeLibrary()
-                self._library_loaded = False
-            return
-        if any_fatal:
-            # FMI 2.0: no call on any instance after fmi2Fatal. The instance keeps pointers to
-            # our callbacks: keep those alive for the rest of the process.
-            _LEAKED.append(self._callbacks)
-            return
-        if self.state in ("initialization", "step"):
-            try:
-                self.fmu.fmi2Terminate(self.fmu.component)
-            except Exception:
-                pass
-        try:
-            self.fmu.fmi2FreeInstance(self.fmu.component)
-        finally:
-            self.state = "freed"
-            self.fmu.freeLibrary()
-            self._library_loaded = False
-
-
 # --------------------------------------------------------------------------- master
 
 class CosimMaster:
     """Fixed-step co-simulation of FMI 2.0 FMUs (a context manager).
 
-    components : mapping name → FMU path (or FmuArchive)  Instance names and their FMUs
+    components : mapping name → FMU path (or harness.fmi.Archive)  Instance names and their FMUs
     connections : iterable  Connection, (source, target) or "a.x -> b.y"
     step_size : float  Communication step h [s], > 0
     start_time : float  t0 [s]
@@ -453,7 +157,7 @@ class CosimMaster:
         self.algorithm = algorithm
         self.allow_warnings = allow_warnings
         self.debug_logging = debug_logging
-        self.archives = {name: (a if isinstance(a, FmuArchive) else FmuArchive.load(a))
+        self.archives = {name: Archive.load(a)
                          for name, a in components.items()}
         self.order = tuple(order) if order else tuple(self.archives)
         if sorted(self.order) != sorted(self.archives):
@@ -480,7 +184,7 @@ class CosimMaster:
             comp, _ = _split(q)
             if comp not in self.archives:
                 raise ValueError(f"parameter {q!r}: no component {comp!r}; components: {sorted(self.archives)}")
-        self.instances: dict[str, _Instance] = {}
+        self.instances: dict[str, Instance] = {}
         self._k = 0
         self._initialized = False
         self._links = None
@@ -521,15 +225,14 @@ class CosimMaster:
     def instantiate(self):
         """Load and instantiate every component; set parameters and start values."""
         for name in self.order:
-            inst = _Instance(name, self.archives[name], self.debug_logging)
-            self.instances[name] = inst
-            inst.instantiate()
+            self.instances[name] = Instance(self.archives[name], name, logging_on=self.debug_logging,
+                                            allow_warnings=self.allow_warnings)
         by_component: dict[str, dict] = {}
         for q, value in self.parameters.items():
             comp, var = _split(q)
             by_component.setdefault(comp, {})[var] = value
         for name in self.order:
-            self.instances[name].set_values(by_component.get(name, {}))
+            self.instances[name].set(by_component.get(name, {}))
 
     def time_at(self, k: int) -> float:
         """Communication point t_k = t0 + k h [s] (from the counter, never accumulated)."""
@@ -565,14 +268,9 @@ class CosimMaster:
             raise RuntimeError("initialize() was called already")
         t0 = self.start_time
         for name in self.order:
-            inst = self.instances[name]
-            inst.call("fmi2SetupExperiment", 0, 0.0, t0, 1 if self.stop_time is not None else 0,
-                      float(self.stop_time) if self.stop_time is not None else 0.0,
-                      time=t0, allow_warnings=self.allow_warnings)
+            self.instances[name].setup(t0, self.stop_time)
         for name in self.order:
-            inst = self.instances[name]
-            inst.call("fmi2EnterInitializationMode", time=t0, allow_warnings=self.allow_warnings)
-            inst.state = "initialization"
+            self.instances[name].enter_initialization(t0)
         self._links = self._connection_plan()
         done: set[str] = set()
         pending = []
@@ -586,9 +284,7 @@ class CosimMaster:
         for reader, writer in pending:
             writer(reader(t0), t0)
         for name in self.order:
-            inst = self.instances[name]
-            inst.call("fmi2ExitInitializationMode", time=t0, allow_warnings=self.allow_warnings)
-            inst.state = "step"
+            self.instances[name].exit_initialization(t0)
         self._initialized = True
         self._k = 0
 
@@ -601,7 +297,7 @@ class CosimMaster:
                 raise ValueError(f"no component {comp!r}")
             by_component.setdefault(comp, {})[var] = value
         for comp, vals in by_component.items():
-            self.instances[comp].set_values(vals, time=self.time)
+            self.instances[comp].set(vals, time=self.time)
 
     def get(self, qualified: str):
         """Value of "component.variable" now (Real, Integer or Boolean)."""
@@ -609,6 +305,21 @@ class CosimMaster:
         if comp not in self.instances:
             raise ValueError(f"no component {comp!r}")
         return self.instances[comp].get_value(var, time=self.time)
+
+    def get_state(self) -> dict:
+        """The state of every instance (fmi2GetFMUstate) and the step counter, for `set_state`."""
+        return {"k": self._k, "fmu": {name: inst.get_state() for name, inst in self.instances.items()}}
+
+    def set_state(self, state: dict):
+        """Return every instance and the step counter to a state from `get_state` (rollback)."""
+        for name, s in state["fmu"].items():
+            self.instances[name].set_state(s)
+        self._k = state["k"]
+
+    def free_state(self, state: dict):
+        """Free the FMU states of a `get_state` result."""
+        for name, s in state["fmu"].items():
+            self.instances[name].free_state(s)
 
     def do_step(self):
         """One communication step t_k → t_k+1 in the chosen ordering."""
@@ -621,7 +332,7 @@ class CosimMaster:
         h = self.step_size if self._ticks is None else t_next - t
         if self.algorithm == "jacobi":
             for name in self.order:
-                self.instances[name].call("fmi2DoStep", t, h, 1, time=t, allow_warnings=self.allow_warnings)
+                self.instances[name].step(t, h)
             for name in self.order:
                 for _, reader, writer in self._links[name]:
                     writer(reader(t_next), t_next)
@@ -629,7 +340,7 @@ class CosimMaster:
             for name in self.order:
                 for _, reader, writer in self._links[name]:
                     writer(reader(t), t)
-                self.instances[name].call("fmi2DoStep", t, h, 1, time=t, allow_warnings=self.allow_warnings)
+                self.instances[name].step(t, h)
             # No exchange after the last component: each component reads its inputs just
             # before its own step (so an input of a component early in the order holds the
             # value at t until its next step).
@@ -695,3 +406,24 @@ def run(components: Mapping[str, object], connections: Iterable, step_size: floa
     with CosimMaster(components, connections, step_size, **kwargs) as master:
         master.initialize()
         return master.run(stop_time, record=record, progress=progress)
+
+
+def simulate(fmu, stop_time: float, output_interval: float, start_values: Mapping[str, object] | None = None,
+             outputs: Sequence[str] | None = None, fmu_dir=None, progress: Callable[[int, int], None] | None = None,
+             ) -> np.ndarray:
+    """One FMU alone on the master: a structured array, ``time`` first, fields named as in its
+    modelDescription, one row per communication point 0, h, …, stop_time.
+
+    fmu : FMU name in fmu_dir (default build/fmus) or a path
+    output_interval : float  The communication step h [s]
+    start_values : parameters and input start values by name (inputs are held)
+    outputs : names recorded (default: every output)
+    """
+    archive = Archive.load(fmu_path(fmu, fmu_dir))
+    if outputs is None:
+        outputs = [v.name for v in archive.model_description.modelVariables if v.causality == "output"]
+    result = run({"fmu": archive}, (), output_interval, stop_time,
+                 parameters={f"fmu.{k}": v for k, v in (start_values or {}).items()},
+                 record=[f"fmu.{n}" for n in outputs], progress=progress)
+    result.dtype.names = ("time", *outputs)
+    return result

@@ -37,9 +37,9 @@ DEFAULT_INTERNAL_STEP = 1e-4
 
 def _linkage_internal_step(fmu_dir=None):
     """(internal_step [s], source) of the built ElasticLinkage FMU, or the fallback."""
-    from . import fmu_run
+    from .fmi import Archive, fmu_path
     try:
-        v = fmu_run.variable_start("ElasticLinkage", "internal_step", fmu_dir)
+        v = Archive.load(fmu_path("ElasticLinkage", fmu_dir)).start_values()["internal_step"]
         if v:
             return float(v), "ElasticLinkage.fmu modelDescription"
     except (FileNotFoundError, KeyError):

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmu_run import display_path
+from .fmi import display_path
 from .report import Section, write_report
 
 __all__ = ["PARTS", "OPTIONAL_PARTS", "QUICK", "find_optional", "call_optional", "run_reproduce"]

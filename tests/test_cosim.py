@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from harness.master import CosimError, CosimMaster, run
+from harness.master import CosimMaster, FmiError, run
 from harness.results import read_csv
 
 RPM = 30.0 / math.pi
@@ -291,12 +291,12 @@ def test_bad_parameter_stops_with_the_fmu_and_the_variable(fmu_dir):
     """rocker_height = −0.002: refused with fmi2Error by the first call that needs the
     parameters — in initialization mode, the master reads linkage.crank_torque to set the
     motor's connected input, so fmi2GetReal (fmi2ExitInitializationMode for an unconnected
-    FMU). The CosimError names the component, its FMU, the call, the status and carries the
+    FMU). The FmiError names the component, its FMU, the call, the status and carries the
     FMU's log message naming the variable and the value. The instances are freed: a run
     afterwards works."""
     from harness.cosim import cosimulate
 
-    with pytest.raises(CosimError) as info:
+    with pytest.raises(FmiError) as info:
         cosimulate(fmu_dir, 5e-4, 0.01, parameters={"linkage.rocker_height": -0.002})
     e = info.value
     assert e.component == "linkage" and e.fmu == "ElasticLinkage.fmu"
@@ -317,7 +317,7 @@ def test_bad_input_during_stepping_names_the_time(fmu_dir):
         m.initialize()
         m.run(2.5e-3)
         m.set({"motor.voltage": float("nan")})
-        with pytest.raises(CosimError) as info:
+        with pytest.raises(FmiError) as info:
             m.do_step()
         assert m.step_count == 5
         assert m.get("linkage.crank_angle") == pytest.approx(m.get("motor.angle"), abs=1e-2)
@@ -328,7 +328,7 @@ def test_bad_input_during_stepping_names_the_time(fmu_dir):
 
 
 def test_unknown_variable_is_refused_before_any_call(fmu_dir):
-    with pytest.raises(CosimError) as info:
+    with pytest.raises(FmiError) as info:
         run({"motor": fmu_dir / "DcMotor.fmu"}, [], 1e-3, 0.01, parameters={"motor.rocker_height": 0.002})
     assert info.value.status is None and "DcMotor.fmu" in str(info.value)
     assert "rocker_height" in str(info.value)

@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from harness import fmu_run  # noqa: E402
+from harness.fmi import Archive, FmuMissingError  # noqa: E402
+from harness.master import simulate  # noqa: E402
 from harness.results import read_csv, structured, write_csv  # noqa: E402
 
 
@@ -39,8 +40,46 @@ def test_csv_time_first_and_round_trip(tmp_path):
 
 
 def test_missing_fmu_says_how_to_build(tmp_path):
-    with pytest.raises(fmu_run.FmuMissingError, match=r"build the FMUs first: python build/build\.py"):
-        fmu_run.simulate("DampedCantilever", 0.1, 1e-3, fmu_dir=tmp_path)
+    with pytest.raises(FmuMissingError, match=r"build the FMUs first: python build/build\.py"):
+        simulate("DampedCantilever", 0.1, 1e-3, fmu_dir=tmp_path)
+
+
+# ------------------------------------------------------------------- FMU driver
+
+def test_each_instance_gets_its_own_log_messages(fmu_dir):
+    """Two instances open at once: the error message of one reaches that instance only (fmpy's
+    addLoggerProxy keeps one logger per process; harness.fmi passes callbacks per instance)."""
+    from harness.fmi import Instance
+
+    with Instance(fmu_dir / "DcMotor.fmu", "good", logging_on=True, strict=False) as good, \
+            Instance(fmu_dir / "DcMotor.fmu", "bad", logging_on=True, strict=False) as bad:
+        assert good.initialize() == 0
+        assert bad.initialize(resistance=-1.0) == 3
+        assert any("resistance" in text for text in bad.errors())
+        assert good.errors() == [] and not any("resistance" in m[2] for m in good.messages)
+
+
+def test_state_rollback_repeats_a_step_bit_for_bit(fmu_dir):
+    """get_state before a step, set_state after it: the repeated step gives the same outputs;
+    a serialized state continues identically in a fresh instance."""
+    from harness.fmi import Instance
+
+    with Instance(fmu_dir / "DcMotor.fmu", "a") as a, Instance(fmu_dir / "DcMotor.fmu", "b") as b:
+        a.initialize(voltage=12.0)
+        a.step(0.0, 1e-3)
+        saved = a.get_state()
+        a.step(1e-3, 1e-3)
+        first = a.get("speed", "current")
+        a.set_state(saved)
+        a.step(1e-3, 1e-3)
+        assert a.get("speed", "current") == first and first[0] > 0.0
+        b.initialize()
+        copy = b.deserialize_state(a.serialize_state(saved))
+        b.set_state(copy)
+        b.step(1e-3, 1e-3)
+        assert b.get("speed", "current") == first
+        a.free_state(saved)
+        b.free_state(copy)
 
 
 # ------------------------------------------------------------------- Table 1
@@ -150,7 +189,7 @@ def test_fourbar_short_periodic_and_consistent_with_physics(fmu_dir, tmp_path):
         assert nl["periodicity"][link] < 0.01
         assert 1e-6 < nl["p2p"][link] < 1e-3
     # the physics core, same speed and communication grid, no FMI
-    step = fmu_run.variable_start("ElasticLinkage", "internal_step", fmu_dir)
+    step = Archive.load(fmu_dir / "ElasticLinkage.fmu").start_values()["internal_step"]
     dt = min(1e-3, step) if step else 1e-3
     model = FourBarModel(FourBarParameters(rocker_height=0.002, damping_model=1))
     phys = model.simulate(0.6, dt)

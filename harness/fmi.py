@@ -1,0 +1,426 @@
+"""The one FMU driver of the harness and the tests: an FMI 2.0 co-simulation instance on fmpy.
+
+- :func:`fmu_path` finds a built FMU (``build/fmus/<Name>.fmu``) and says how to build it if missing.
+- :class:`Archive` is an FMU extracted once per process (one cache, keyed by path, size and
+  modification time) with its modelDescription and variables by name.
+- :class:`Instance` is one instance (fmpy's ``FMU2Slave``) with its own logger: fmpy's
+  ``addLoggerProxy`` keeps one logger per process, so with two instances open the messages of
+  one would reach the other's; each instance here passes its own callbacks to
+  ``fmi2Instantiate``. Every call is checked: with ``strict=True`` (the default) a status other
+  than fmi2OK raises :class:`FmiError` naming the instance, its FMU, the FMI function, the status,
+  the time and the messages the FMU logged during that call; with ``strict=False`` the calls
+  return the status (tests of the error handling). Values are set and read by modelDescription
+  name; the FMU state can be saved, restored, serialized and freed (rollback of iterative
+  coupling schemes). After fmi2Fatal nothing more is called on the instance (the FMI 2.0
+  standard allows no further call; see ``docs/fmi.md``).
+
+The FMUs pass their log text as the printf format with '%' doubled and no arguments
+(``build/export/pyfmi2_bridge.c``): the logger undoubles it; an FMU that passes arguments shows
+its format string unexpanded.
+"""
+from __future__ import annotations
+
+import atexit
+import collections
+import ctypes
+import pathlib
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Mapping, Sequence
+
+__all__ = ["PROJECT_ROOT", "DEFAULT_FMU_DIR", "FmuMissingError", "FmiError", "Archive", "Instance",
+           "fmu_path", "display_path", "STATUS_NAMES", "OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
+
+#: The repository root (two levels above this file).
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+#: Where ``build/build.py`` writes the FMUs.
+DEFAULT_FMU_DIR = PROJECT_ROOT / "build" / "fmus"
+BUILD_HINT = "build the FMUs first: python build/build.py"
+
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+_MAX_LOG = 1000  # log messages kept per instance
+_LEAKED: list = []  # callbacks of instances left alive after fmi2Fatal (the FMU may still call them)
+
+
+def status_name(status: int) -> str:
+    return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"illegal status {status}"
+
+
+class FmuMissingError(FileNotFoundError):
+    """The FMU file does not exist (the build has not run)."""
+
+
+class FmiError(RuntimeError):
+    """An FMI call did not return fmi2OK (or was refused before the call).
+
+    component : str  Instance name
+    call : str  FMI function, e.g. "fmi2ExitInitializationMode"
+    status : int or None  FMI status returned (None: refused before any call)
+    messages : list of str  The FMU's log messages during that call ("[status][category] text")
+    time : float or None  Communication point of the failed call [s]
+    fmu : str  File name of the instance's FMU
+    """
+
+    def __init__(self, component: str, call: str, status: int | None, messages: Sequence[str] = (),
+                 time: float | None = None, detail: str = "", fmu: str = ""):
+        self.component, self.call, self.status, self.fmu = component, call, status, fmu
+        self.messages, self.time = list(messages), time
+        where = f" at t = {time!r} s" if time is not None else ""
+        what = status_name(status) if status is not None else "refused before the call"
+        text = f"component {component!r}{f' ({fmu})' if fmu else ''}: {call}{where} returned {what}"
+        if detail:
+            text += f": {detail}"
+        text += ("\nFMU log:\n  " + "\n  ".join(self.messages)) if self.messages else " (the FMU logged nothing)"
+        super().__init__(text)
+
+
+def display_path(path) -> str:
+    """A path for messages: relative to the working directory or the project root, else its name."""
+    p = Path(path).resolve()
+    for base in (Path.cwd().resolve(), PROJECT_ROOT):
+        try:
+            return p.relative_to(base).as_posix()
+        except ValueError:
+            pass
+    return p.name
+
+
+def fmu_path(name, fmu_dir=None) -> Path:
+    """Path of ``<name>.fmu`` in fmu_dir (default build/fmus), or ``name`` itself if it is a .fmu file.
+
+    Raises FmuMissingError, with the build command, when the file is missing.
+    """
+    p = Path(name)
+    if p.suffix == ".fmu" and p.is_file():
+        return p
+    folder = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
+    path = folder / (p.name if p.suffix == ".fmu" else f"{name}.fmu")
+    if not path.is_file():
+        raise FmuMissingError(f"{display_path(path)} not found: {BUILD_HINT}")
+    return path
+
+
+# --------------------------------------------------------------------------- archives
+
+_ARCHIVES: dict[tuple, "Archive"] = {}
+
+
+@atexit.register
+def _remove_extracted():
+    for archive in _ARCHIVES.values():
+        shutil.rmtree(archive.tmp, ignore_errors=True)
+    _ARCHIVES.clear()
+
+
+class Archive:
+    """An FMU extracted once per process: path, unzip folder, modelDescription, variables by name."""
+
+    def __init__(self, path: Path, tmp: str, unzipdir: str, model_description):
+        self.path, self.tmp, self.unzipdir, self.model_description = path, tmp, unzipdir, model_description
+        self.variables = {v.name: v for v in model_description.modelVariables}
+
+    @classmethod
+    def load(cls, fmu) -> "Archive":
+        """The extracted FMU of a path, an FMU name in build/fmus, or an Archive (returned as is)."""
+        from fmpy import extract, read_model_description
+
+        if isinstance(fmu, Archive):
+            return fmu
+        path = fmu_path(fmu).resolve()
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns)
+        archive = _ARCHIVES.get(key)
+        if archive is None:
+            md = read_model_description(str(path), validate=False)
+            if md.coSimulation is None:
+                raise ValueError(f"{path.name} is not a co-simulation FMU")
+            if not md.fmiVersion.startswith("2."):
+                raise ValueError(f"{path.name}: FMI {md.fmiVersion}; this driver runs FMI 2.0 only")
+            tmp = tempfile.mkdtemp(prefix="linkdamp_fmu_")
+            archive = _ARCHIVES[key] = cls(path, tmp, str(extract(str(path), unzipdir=tmp)), md)
+        return archive
+
+    def start_values(self) -> dict:
+        """{name: start value} of every variable with one (float, int or bool as declared)."""
+        out = {}
+        for v in self.model_description.modelVariables:
+            if v.start is not None:
+                out[v.name] = _typed(v.type, v.start)
+        return out
+
+
+def _typed(type_: str, text):
+    if type_ == "Real":
+        return float(text)
+    if type_ in ("Integer", "Enumeration"):
+        return int(text)
+    if type_ == "Boolean":
+        return str(text).lower() in ("true", "1")
+    return text
+
+
+# --------------------------------------------------------------------------- instances
+
+class Instance:
+    """One co-simulation instance of an FMU, instantiated on construction (a context manager).
+
+    fmu : path, FMU name in build/fmus, or Archive
+    name : str  Instance name (also the component name in error messages)
+    logging_on : bool  fmi2Instantiate(loggingOn) and fmi2SetDebugLogging for all categories
+    strict : bool  Raise FmiError for a status other than fmi2OK (True), or return it (False)
+    allow_warnings : bool  With strict, let fmi2Warning pass
+
+    ``messages`` holds (status, category, text) of the last messages logged; ``fmu`` is the
+    underlying ``fmpy.fmi2.FMU2Slave``.
+    """
+
+    def __init__(self, fmu, name: str = "instance", *, logging_on: bool = False, strict: bool = True,
+                 allow_warnings: bool = False):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation)
+
+        self.archive = Archive.load(fmu)
+        self.name, self.strict, self.allow_warnings = name, strict, allow_warnings
+        self.variables = self.archive.variables
+        self.messages: collections.deque[tuple[int, str, str]] = collections.deque(maxlen=_MAX_LOG)
+        self._n_logged = 0
+        self.state = "new"  # new, instantiated, initialization, step, terminated, error, fatal, freed
+
+        def logger(env, instance_name, status, category, message):
+            text = message.decode("utf-8", errors="replace").replace("%%", "%") if message else ""
+            self.messages.append((status, category.decode("utf-8", errors="replace") if category else "", text))
+            self._n_logged += 1
+
+        self._callbacks = fmi2CallbackFunctions()  # kept alive as long as the instance
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        md = self.archive.model_description
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.archive.unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.callbacks = self._callbacks
+        resources = pathlib.Path(self.archive.unzipdir, "resources").as_uri()
+        component = self.fmu.fmi2Instantiate(name.encode(), fmi2CoSimulation, md.guid.encode(),
+                                             resources.encode(), ctypes.byref(self._callbacks), 0,
+                                             1 if logging_on else 0)
+        if not component:
+            self.state = "failed"
+            messages = self.log_since(0)
+            self.fmu.freeLibrary()
+            raise self.error("fmi2Instantiate", None, messages, detail="returned NULL (no instance)")
+        self.fmu.component = component
+        self.state = "instantiated"
+        if logging_on:
+            self.call("fmi2SetDebugLogging", 1, 0, None)
+
+    def __enter__(self) -> "Instance":
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # -- checked calls ---------------------------------------------------------
+    def error(self, call: str, status: int | None, messages: Sequence[str] = (), time: float | None = None,
+              detail: str = "") -> FmiError:
+        return FmiError(self.name, call, status, messages, time, detail, fmu=self.archive.path.name)
+
+    def log_since(self, mark: int) -> list[str]:
+        """The messages logged since the count `mark`, as "[status][category] text"."""
+        n = min(self._n_logged - mark, len(self.messages))
+        return [f"[{status_name(s)}][{c}] {t}" for s, c, t in list(self.messages)[len(self.messages) - n:]] \
+            if n > 0 else []
+
+    def errors(self) -> list[str]:
+        """Texts of the messages logged with status fmi2Error or worse."""
+        return [text for status, _, text in self.messages if status >= ERROR]
+
+    def call(self, function, *args, time: float | None = None, detail: str = "") -> int:
+        """Call an FMI function: a name ("fmi2DoStep", given the instance's component first) or a
+        callable (e.g. ``inst.fmu.reset``). Returns the status; raises FmiError if strict and the
+        status is not fmi2OK (nor a tolerated warning)."""
+        from fmpy.fmi1 import FMICallException
+
+        if self.state == "fatal":
+            raise self.error(getattr(function, "__name__", str(function)), None, time=time,
+                             detail="the instance returned fmi2Fatal earlier: no further call is allowed")
+        mark = self._n_logged
+        try:
+            if isinstance(function, str):
+                status = getattr(self.fmu, function)(self.fmu.component, *args)
+            else:
+                status = function(*args)
+            status = status if isinstance(status, int) else OK
+        except FMICallException as exc:
+            status = int(exc.status)
+        if status >= FATAL:
+            self.state = "fatal"
+        if status == OK or (status == WARNING and self.allow_warnings) or not self.strict:
+            return status
+        name = function if isinstance(function, str) else getattr(function, "__name__", str(function))
+        raise self.error(name, status, self.log_since(mark), time, detail)
+
+    # -- lifecycle ---------------------------------------------------------------
+    def setup(self, start_time: float = 0.0, stop_time: float | None = None) -> int:
+        """fmi2SetupExperiment (no tolerance; stop time if given)."""
+        return self.call("fmi2SetupExperiment", 0, 0.0, float(start_time), stop_time is not None,
+                         0.0 if stop_time is None else float(stop_time), time=start_time)
+
+    def enter_initialization(self, time: float | None = None) -> int:
+        status = self.call("fmi2EnterInitializationMode", time=time)
+        self.state = "initialization" if status <= WARNING else self.state
+        return status
+
+    def exit_initialization(self, time: float | None = None) -> int:
+        status = self.call("fmi2ExitInitializationMode", time=time)
+        self.state = "step" if status <= WARNING else self.state
+        return status
+
+    def initialize(self, start_time: float = 0.0, stop_time: float | None = None, **values) -> int:
+        """Setup, enter initialization mode, set values by name, exit; the worst status."""
+        status = self.setup(start_time, stop_time)
+        status = max(status, self.enter_initialization(start_time))
+        status = max(status, self.set(values, time=start_time))
+        return max(status, self.exit_initialization(start_time))
+
+    def step(self, t: float, h: float) -> int:
+        """fmi2DoStep from t over h [s] (noSetFMUStatePriorToCurrentPoint = true)."""
+        return self.call("fmi2DoStep", float(t), float(h), 1, time=t)
+
+    def reset(self) -> int:
+        status = self.call("fmi2Reset")
+        self.state = "instantiated" if status <= WARNING else self.state
+        return status
+
+    def close(self, any_fatal: bool = False):
+        """Terminate (if running) and free the instance and its library. Nothing after an fmi2Fatal
+        of this instance or, with any_fatal, of another one of the same simulation."""
+        if self.state == "freed":
+            return
+        if self.state == "fatal" or any_fatal:
+            _LEAKED.append(self._callbacks)  # the FMU keeps pointers to them
+            return
+        if self.state != "failed":
+            if self.state in ("initialization", "step"):
+                try:
+                    self.fmu.fmi2Terminate(self.fmu.component)
+                except Exception:
+                    pass
+            try:
+                self.fmu.fmi2FreeInstance(self.fmu.component)
+            finally:
+                self.fmu.freeLibrary()
+        self.state = "freed"
+
+    # -- values by name ----------------------------------------------------------
+    def variable(self, name: str):
+        v = self.variables.get(name)
+        if v is None:
+            raise self.error("set/get", None, detail=f"{self.archive.path.name} has no variable {name!r}")
+        return v
+
+    def set(self, values: Mapping[str, object] | None = None, *, time: float | None = None, **kw) -> int:
+        """Set variables by name (one FMI call each, so that an error names it); the worst status."""
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
+
+        status = OK
+        for name, value in {**(values or {}), **kw}.items():
+            v = self.variable(name)
+            vr = (fmi2ValueReference * 1)(v.valueReference)
+            detail = f"setting {name} = {value!r}"
+            if v.type == "Real":
+                if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+                    raise self.error("fmi2SetReal", None, detail=f"{detail}: not a number")
+                args = ("fmi2SetReal", vr, 1, (fmi2Real * 1)(float(value)))
+            elif v.type in ("Integer", "Enumeration"):
+                if isinstance(value, bool) or int(value) != value:
+                    raise self.error("fmi2SetInteger", None, detail=f"{detail}: not an integer")
+                args = ("fmi2SetInteger", vr, 1, (fmi2Integer * 1)(int(value)))
+            elif v.type == "Boolean":
+                args = ("fmi2SetBoolean", vr, 1, (fmi2Boolean * 1)(1 if value else 0))
+            elif v.type == "String":
+                args = ("fmi2SetString", vr, 1, (fmi2String * 1)(str(value).encode("utf-8")))
+            else:
+                raise self.error("set", None, detail=f"{detail}: unsupported type {v.type}")
+            status = max(status, self.call(*args, time=time, detail=detail))
+        return status
+
+    def get_value(self, name: str, time: float | None = None):
+        """Value of one variable (float, int or bool as declared)."""
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        v = self.variable(name)
+        ctype, function, convert = {"Real": (fmi2Real, "fmi2GetReal", float),
+                                    "Integer": (fmi2Integer, "fmi2GetInteger", int),
+                                    "Enumeration": (fmi2Integer, "fmi2GetInteger", int),
+                                    "Boolean": (fmi2Boolean, "fmi2GetBoolean", bool)}.get(v.type, (None,) * 3)
+        if ctype is None:
+            raise self.error("get", None, detail=f"reading {name}: unsupported type {v.type}")
+        out = (ctype * 1)()
+        status = self.call(function, (fmi2ValueReference * 1)(v.valueReference), 1, out, time=time,
+                           detail=f"reading {name}")
+        if status > WARNING:
+            raise self.error(function, status, time=time, detail=f"reading {name}")
+        return convert(out[0])
+
+    def get(self, *names, time: float | None = None):
+        """Values by name: one value for one name, else a list."""
+        values = [self.get_value(n, time) for n in names]
+        return values[0] if len(values) == 1 else values
+
+    def _reals(self, names: Sequence[str], call: str):
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        for n in names:
+            if self.variable(n).type != "Real":
+                raise self.error(call, None, detail=f"{n} is not a Real variable")
+        vr = (fmi2ValueReference * len(names))(*(self.variable(n).valueReference for n in names))
+        return vr, (fmi2Real * len(names))()
+
+    def real_reader(self, names: Sequence[str]):
+        """A function(time=None) returning the Real variables `names` as a list (one fmi2GetReal)."""
+        vr, out = self._reals(names, "fmi2GetReal")
+        detail = "reading " + ", ".join(names)
+
+        def read(time=None):
+            self.call("fmi2GetReal", vr, len(names), out, time=time, detail=detail)
+            return list(out)
+        return read
+
+    def real_writer(self, names: Sequence[str]):
+        """A function(values, time=None) setting the Real variables `names` (one fmi2SetReal)."""
+        vr, buf = self._reals(names, "fmi2SetReal")
+        detail = "setting " + ", ".join(names)
+
+        def write(values, time=None):
+            buf[:] = [float(x) for x in values]
+            return self.call("fmi2SetReal", vr, len(names), buf, time=time, detail=detail)
+        return write
+
+    # -- FMU state -----------------------------------------------------------------
+    def get_state(self):
+        """fmi2GetFMUstate: an opaque handle of the current state (free it with free_state)."""
+        from fmpy.fmi2 import fmi2FMUstate
+
+        state = fmi2FMUstate()
+        self.call("fmi2GetFMUstate", ctypes.byref(state))
+        return state
+
+    def set_state(self, state) -> int:
+        """fmi2SetFMUstate: return to a state saved by get_state (rollback)."""
+        return self.call("fmi2SetFMUstate", state)
+
+    def free_state(self, state) -> int:
+        return self.call("fmi2FreeFMUstate", ctypes.byref(state))
+
+    def serialize_state(self, state) -> bytes:
+        """The state as bytes (fmi2SerializeFMUstate), to restore in another instance of the same FMU."""
+        return bytes(self.fmu.serializeFMUstate(state))
+
+    def deserialize_state(self, data: bytes):
+        """A state handle from serialize_state's bytes (free it with free_state)."""
+        return self.fmu.deSerializeFMUstate(bytes(data))
+
