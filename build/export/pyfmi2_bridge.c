@@ -988,23 +988,126 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     return leave(b, gil, status);
 }
 
+/* The slave's bound method `name`, or NULL with an fmi2Error logged that names
+   the missing method (GIL held; no Python exception left pending). */
+static PyObject *optional_method(Bridge *b, const char *where, const char *name, const char *capability)
+{
+    PyObject *m = PyObject_GetAttrString(b->slave, name);
+    if (m == NULL) {
+        PyObject *type = PyObject_Type(b->slave);
+        PyObject *tname = type != NULL ? PyObject_GetAttrString(type, "__name__") : NULL;
+        char *text = object_text(tname);
+        PyErr_Clear();
+        emitf(b, fmi2Error, "logStatusError", "%s: the slave class %s has no method %s (%s)", where, text,
+              name, capability);
+        free(text);
+        Py_XDECREF(tname);
+        Py_XDECREF(type);
+    }
+    return m;
+}
+
+static PyObject *real_list(const fmi2Real v[], size_t n)
+{
+    size_t i;
+    PyObject *list = PyList_New((Py_ssize_t)n);
+    for (i = 0; list != NULL && i < n; i++) {
+        PyObject *x = PyFloat_FromDouble(v[i]);
+        if (x == NULL) {
+            Py_CLEAR(list);
+            break;
+        }
+        PyList_SetItem(list, (Py_ssize_t)i, x);
+    }
+    return list;
+}
+
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
                                         size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    emit((Bridge *)c, fmi2Error, "logStatusError",
-         "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative=false)");
-    return fmi2Error;
+    /* slave.get_directional_derivative(unknown_vrs, known_vrs, seed) -> nUnknown floats */
+    static const char where[] = "fmi2GetDirectionalDerivative";
+    Bridge *b = (Bridge *)c;
+    PyGILState_STATE gil;
+    PyObject *func, *unknown = NULL, *known = NULL, *seed = NULL, *res = NULL, *list = NULL;
+    fmi2Status status = fmi2OK;
+    size_t i;
+    if (nUnknown == 0) return fmi2OK;
+    if (vUnknown_ref == NULL || dvUnknown == NULL || (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL))) {
+        emitf(b, fmi2Error, "logStatusError", "%s: null array (nUnknown=%zu, nKnown=%zu)", where, nUnknown, nKnown);
+        return fmi2Error;
+    }
+    if (!enter(b, where, &gil)) return fmi2Error;
+    func = optional_method(b, where, "get_directional_derivative", "providesDirectionalDerivative=false");
+    if (func == NULL) return leave(b, gil, fmi2Error);
+    unknown = vr_list(vUnknown_ref, nUnknown);
+    known = vr_list(vKnown_ref, nKnown);
+    seed = real_list(dvKnown, nKnown);
+    if (unknown != NULL && known != NULL && seed != NULL)
+        res = PyObject_CallFunctionObjArgs(func, unknown, known, seed, NULL);
+    if (res != NULL) list = PySequence_List(res);
+    if (list != NULL && PyList_Size(list) != (Py_ssize_t)nUnknown) {
+        PyErr_Format(PyExc_ValueError, "get_directional_derivative returned %zd values for %zu unknowns",
+                     PyList_Size(list), nUnknown);
+        Py_CLEAR(list);
+    }
+    for (i = 0; list != NULL && i < nUnknown; i++) {
+        double v = PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
+        if (PyErr_Occurred()) {
+            Py_CLEAR(list);
+            break;
+        }
+        dvUnknown[i] = v;
+    }
+    if (list == NULL) status = python_error(b, where);
+    Py_XDECREF(list);
+    Py_XDECREF(res);
+    Py_XDECREF(seed);
+    Py_XDECREF(known);
+    Py_XDECREF(unknown);
+    Py_DECREF(func);
+    return leave(b, gil, status);
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
-    (void)vr, (void)nvr, (void)order, (void)value;
-    emit((Bridge *)c, fmi2Error, "logStatusError",
-         "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs=false)");
-    return fmi2Error;
+    /* slave.set_real_input_derivatives(vrs, orders, values); result ignored */
+    static const char where[] = "fmi2SetRealInputDerivatives";
+    Bridge *b = (Bridge *)c;
+    PyGILState_STATE gil;
+    PyObject *func, *vrs = NULL, *orders = NULL, *vals = NULL, *res = NULL;
+    fmi2Status status = fmi2OK;
+    size_t i;
+    if (nvr == 0) return fmi2OK;
+    if (vr == NULL || order == NULL || value == NULL) {
+        emitf(b, fmi2Error, "logStatusError", "%s: null array for %zu values", where, nvr);
+        return fmi2Error;
+    }
+    if (!enter(b, where, &gil)) return fmi2Error;
+    func = optional_method(b, where, "set_real_input_derivatives", "canInterpolateInputs=false");
+    if (func == NULL) return leave(b, gil, fmi2Error);
+    vrs = vr_list(vr, nvr);
+    orders = PyList_New((Py_ssize_t)nvr);
+    for (i = 0; orders != NULL && i < nvr; i++) {
+        PyObject *o = PyLong_FromLong(order[i]);
+        if (o == NULL) {
+            Py_CLEAR(orders);
+            break;
+        }
+        PyList_SetItem(orders, (Py_ssize_t)i, o);
+    }
+    vals = real_list(value, nvr);
+    if (vrs != NULL && orders != NULL && vals != NULL)
+        res = PyObject_CallFunctionObjArgs(func, vrs, orders, vals, NULL);
+    if (res == NULL) status = python_error(b, where);
+    Py_XDECREF(res);
+    Py_XDECREF(vals);
+    Py_XDECREF(orders);
+    Py_XDECREF(vrs);
+    Py_DECREF(func);
+    return leave(b, gil, status);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
