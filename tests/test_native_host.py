@@ -3,6 +3,7 @@ to the slave (build/export/pyfmi2_bridge.c)."""
 from __future__ import annotations
 
 import ctypes
+import zipfile
 
 import pytest
 
@@ -27,14 +28,25 @@ DcMotor.get_directional_derivative = _echo_directional_derivative
 '''
 
 
+def renamed_slave(src, dst, model: str, module: str, appended: bytes):
+    """A copy of the FMU whose slave module is resources/<module>.py = resources/<model>.py + appended.
+
+    A new module name, so that the copy's code runs even where the host has already imported the
+    original slave module (which the bridge shares per process until issue 8.2's isolation).
+    """
+    with zipfile.ZipFile(src) as z:
+        code = z.read(f"resources/{model}.py")
+    return patched_fmu(src, dst, {f"resources/{module}.py": code + appended,
+                                  "resources/slavemodule.txt": module.encode()})
+
+
 def _without(cls_name: str, *methods: str) -> bytes:
     return ("\n\n" + "\n".join(f"if hasattr({cls_name}, {m!r}):\n    delattr({cls_name}, {m!r})"
                                for m in methods) + "\n").encode()
 
 
 def test_input_and_directional_derivatives_reach_the_slave(dc_motor_fmu, tmp_path, open_fmu):
-    fmu = patched_fmu(dc_motor_fmu, tmp_path / "DcMotor.fmu",
-                      {"resources/DcMotor.py": lambda src: src + RECORDING_METHODS})
+    fmu = renamed_slave(dc_motor_fmu, tmp_path / "DcMotor.fmu", "DcMotor", "DcMotorRecording", RECORDING_METHODS)
     inst = open_fmu(fmu)
     assert inst.initialize() == 0
     inst.fmu.setRealInputDerivatives([0, 1], [1, 2], [2.5, -0.5])
@@ -49,8 +61,8 @@ def test_input_and_directional_derivatives_reach_the_slave(dc_motor_fmu, tmp_pat
 
 def test_a_slave_without_the_methods_gives_fmi2error_naming_them(fmu_paths, tmp_path, open_fmu):
     name = "ElasticLinkage"
-    fmu = patched_fmu(fmu_paths[name], tmp_path / f"{name}.fmu", {f"resources/{name}.py": lambda src: src + _without(
-        name, "set_real_input_derivatives", "get_directional_derivative")})
+    fmu = renamed_slave(fmu_paths[name], tmp_path / f"{name}.fmu", name, "ElasticLinkageBare",
+                        _without(name, "set_real_input_derivatives", "get_directional_derivative"))
     inst = open_fmu(fmu)
     assert inst.initialize() == 0
     vr = (ctypes.c_uint * 1)(0)
