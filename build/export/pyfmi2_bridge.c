@@ -18,7 +18,8 @@
  *  3. A Python exception is reported as fmi2Error with the exception text in
  *     the log, and the instance stays usable (fmi2Reset, fmi2FreeInstance,
  *     getters). fmi2Fatal only when no instance can be created at all.
- *  4. do_step returning a false value gives fmi2Discard, as in pythonfmu.
+ *  4. do_step returning a false value gives fmi2Discard, as in pythonfmu; fmi2Terminated is
+ *     then the slave's terminate_requested (false: the master may retry a smaller step).
  *  5. Log text reaches the logger callback with '%' escaped (never as a raw
  *     format string). Messages with status >= fmi2Warning are always
  *     forwarded; fmi2OK messages only with debug logging on and their
@@ -1144,8 +1145,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         b->last_successful_time = currentCommunicationPoint + communicationStepSize;
         status = fmi2OK;
     } else {
+        /* fmi2Terminated (fmi2GetBooleanStatus) only if the slave asks to end the run
+           (slave.terminate_requested); a step it discarded and a smaller one may take leaves
+           it false, so that a master retries instead of stopping */
+        PyObject *flag = PyObject_GetAttrString(b->slave, "terminate_requested");
+        b->terminated = flag != NULL && PyObject_IsTrue(flag) == 1;
+        Py_XDECREF(flag);
+        if (PyErr_Occurred()) PyErr_Clear();
         b->last_successful_time = currentCommunicationPoint;
-        b->terminated = 1;
         status = fmi2Discard;
     }
     return leave(b, gil, status);

@@ -160,6 +160,9 @@ class TableSlave(Fmi2Slave):
     """pythonfmu slave whose variables, checks and state come from `table`."""
 
     table: ClassVar[ModelTable]
+    #: read by the FMU's binary after a discarded step (fmi2GetBooleanStatus(fmi2Terminated)): our
+    #: discarded steps leave the instance as it was, and a smaller step may succeed
+    terminate_requested: ClassVar[bool] = False
     author = "linkdamp contributors"
     license = "MIT"
 
