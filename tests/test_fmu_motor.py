@@ -296,9 +296,10 @@ def test_bad_parameter_refused_at_exit_initialization(open_fmu, dc_motor_fmu, na
 
 
 BAD_STEPS = [
-    ("voltage", math.nan, 1e-3, "input voltage must be finite [V], got nan"),
-    ("load_torque", math.inf, 1e-3, "input load_torque must be finite [N.m], got inf"),
-    ("voltage", -math.inf, 1e-3, "input voltage must be finite [V], got -inf"),
+    ("voltage", math.nan, 1e-3, "input voltage must be in [-1000.0, 1000.0] [V], got nan"),
+    ("load_torque", math.inf, 1e-3, "input load_torque must be in [-10000.0, 10000.0] [N.m], got inf"),
+    ("voltage", -math.inf, 1e-3, "input voltage must be in [-1000.0, 1000.0] [V], got -inf"),
+    ("voltage", 1e9, 1e-3, "input voltage must be in [-1000.0, 1000.0] [V], got 1000000000.0"),
     (None, None, 0.0, "communicationStepSize must be > 0 and finite [s], got 0.0"),
     (None, None, -1e-3, "communicationStepSize must be > 0 and finite [s], got -0.001"),
     (None, None, math.nan, "communicationStepSize must be > 0 and finite [s], got nan"),

@@ -13,16 +13,20 @@ so the inertia loads of the crank's acceleration enter the step
    fmi2SetRealInputDerivatives (order 1; it applies to the next doStep only);
 2. otherwise the slope of the input's own history over the step's length,
    α_k = (ω_k − ω̂(t_k − h_k)) / h_k, where ω̂ is the piecewise-linear
-   interpolation of the inputs (t_j, ω_j) of the steps taken and ω̂ = the
-   input at initialization before the start time (the linkage starts in the
-   quasi-static state of a constant speed). When t_k − h_k falls on a
+   interpolation of the inputs (t_j, ω_j) of the steps taken. A step longer
+   than the whole history takes the secant over the history when that is at
+   least h_k / 2 long, else ω̂ = the input at initialization before the start
+   time (the linkage starts in the quasi-static state of a constant speed),
+   so the first step after initialization has α = 0 for an unchanged input.
+   When t_k − h_k falls on a
    communication point t_j (to 1e-9 h_k, as on any regular grid) the slope is
    (ω_k − ω_j) / (t_k − t_j): on a regular grid the backward difference
    (ω_k − ω_(k−1)) / h_(k−1).
 
 Why the step's own length: the extrapolated speed change over the step,
 α_k h_k = ω_k − ω̂(t_k − h_k), is never larger than the change of the input
-over the same length of its history. A slope taken over a shorter base (the
+over the same length of its history (twice that for a step longer than the
+history since the start). A slope taken over a shorter base (the
 previous step, which can be a 1e-6 s step to an event) would amplify a small
 input change by h_k / h_(k−1) — 0.1 rad/s after a 1 µs step became an
 acceleration of 1e5 rad/s² over the next 1 ms step, with fmi2OK. For a
@@ -58,8 +62,9 @@ def history_slope(history: list[list[float]], t: float, speed: float, h: float) 
 
     history : [[t_j, ω_j], ...] chronological, t_j <= t (the inputs of the steps taken, the first
         one the input at initialization). ω̂: piecewise-linear interpolation of history and (t,
-        speed); before the first sample, the first sample's speed. A base sample within SNAP h of
-        t − h is used as it is: (speed − ω_j) / (t − t_j).
+        speed). A base sample within SNAP h of t − h is used as it is: (speed − ω_j) / (t − t_j).
+        If t − h is before the first sample (t_0, ω_0): the secant (speed − ω_0) / (t − t_0) when
+        the history is at least h / 2 long, else (speed − ω_0) / h (ω_0 before the start).
     """
     tau = t - h
     for j in range(len(history) - 1, -1, -1):
@@ -71,7 +76,10 @@ def history_slope(history: list[list[float]], t: float, speed: float, h: float) 
             t1, w1 = history[j + 1]
             w = min(1.0, max(0.0, (tau - tj) / (t1 - tj)))
             return (speed - (wj + w * (w1 - wj))) / h
-    return (speed - history[0][1]) / h  # before the start: the speed at initialization
+    t0, w0 = history[0]  # t - h is before the first sample (the input at initialization)
+    if t - t0 >= 0.5 * h:
+        return (speed - w0) / (t - t0)  # the secant over the whole history (at least h / 2 long)
+    return (speed - w0) / h  # a history too short for a slope: the speed was w0 before the start
 
 
 def record(history: list[list[float]], t: float, speed: float) -> None:
@@ -107,6 +115,10 @@ class ElasticLinkage(TableSlave):
         t0, theta0 = self._start_time, p["initial_crank_angle"]
         model.set_crank_motion(t0, theta0, speed, 0.0)
         return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0), speed)
+
+    def set_real_input_derivatives(self, vrs, orders, values):
+        """fmi2SetRealInputDerivatives: der(crank_speed), order 1, for the next doStep."""
+        self.accept_input_derivatives(vrs, orders, values)
 
     def crank_acceleration(self, t: float, h: float) -> float:
         """α_k [rad/s²] of the step from t [s] by h [s] (module docstring)."""

@@ -19,15 +19,19 @@ included). Everything else is here, once:
   step each Real output must be finite and within its declared min/max (the
   strains' validity range, tables.STRAIN_LIMIT); otherwise the step is
   refused (rolled back) with a message naming the output, its range, its
-  value and the inputs held over the step. A failure inside the physics (an
-  iteration that does not converge, a non-finite state) is refused the same
-  way. numpy's floating-point warnings are silenced inside the step: the
+  value and the inputs held over the step. A failure of the numerics (an
+  iteration that does not converge, a non-finite state: StepDiscarded) is
+  rolled back the same way and returned as fmi2Discard (do_step returns
+  False, the message logged says to retry with a smaller step). numpy's floating-point warnings are silenced inside the step: the
   failure is reported through the FMU's log, not the host's stderr;
-- the FMU state: all table variables, the FMI mode and clock, and the
-  physics' state, JSON-serializable (ndarrays as tagged lists) so that
+- the FMU state: all table variables, the FMI mode and clock, the input
+  derivatives set for the next step, and the physics' state, JSON-serializable (ndarrays as tagged lists) so that
   fmi2SerializeFMUstate works. The physics' state must include whatever can
   change a result bit, e.g. the exponential integrator's reuse cache
-  (`integrator_state` / `set_integrator_state`);
+  (`integrator_state` / `set_integrator_state`). A state is checked whole
+  (`check_model_state` for the physics) before any of it is applied;
+- input derivatives (fmi2SetRealInputDerivatives, order 1) of the inputs that
+  declare `derivative_max`, for the next doStep only;
 - time: t_k is always the communicationPoint argument; the FMU never sums
   step sizes.
 """
@@ -318,10 +322,12 @@ class TableSlave(Fmi2Slave):
                 self._dirty = True
         return variables
 
-    def set_real_input_derivatives(self, vrs, orders, values):
-        """fmi2SetRealInputDerivatives: the first derivative of an input that declares
-        derivative_max, for the next doStep only (cleared when a doStep is taken; a refused or
-        discarded doStep leaves it set, as the step never happened). All or nothing."""
+    def accept_input_derivatives(self, vrs, orders, values):
+        """fmi2SetRealInputDerivatives for a slave whose table declares derivative_max on some
+        input (its set_real_input_derivatives calls this; the FMU's binary refuses the call for a
+        slave without that method): the first derivative, for the next doStep only (cleared when
+        a doStep is taken; a refused or discarded doStep leaves it set, as the step never
+        happened). All or nothing."""
         if self._mode not in ("initialization", "step"):
             raise SlaveError(f"fmi2SetRealInputDerivatives in {self._mode} mode: allowed in "
                              f"initialization mode and between steps")
@@ -344,10 +350,6 @@ class TableSlave(Fmi2Slave):
                 raise SlaveError(v.derivative_refusal(value))
             checked[v.name] = float(value)
         self._input_derivatives.update(checked)
-
-    def get_directional_derivative(self, unknown_vrs, known_vrs, seed):
-        raise SlaveError(f"{self.table.model_name} provides no directional derivatives "
-                         f"(providesDirectionalDerivative=false)")
 
     def get_real(self, vrs):
         return self._get(vrs, "Real")

@@ -251,7 +251,8 @@ ELASTIC_LINKAGE = ModelTable(
         "crank over each communication step [t_k, t_k + h_k], omega_k = crank_speed at t_k:",
         "  alpha_k = der(crank_speed) if the master set it for this step (fmi2SetRealInputDerivatives),",
         "  else alpha_k = (omega_k - w(t_k - h_k)) / h_k,   w: the inputs (t_j, omega_j) of the steps taken, "
-        "interpolated linearly; before the start time the input at initialization",
+        "interpolated linearly; a step longer than the history: its secant if the history is at least "
+        "h_k / 2 long, else w = the input at initialization before the start time",
         "  omega(s) = omega_k + alpha_k (s - t_k),   theta(s) = theta_k + omega_k (s - t_k) + alpha_k (s - t_k)^2 / 2",
         "  P(s) = inertia loads of the rigid-body motion (theta, omega, alpha_k)(s)",
         "K includes K_G(N) of the kinetostatic axial forces N(t) when axial_force_stiffening",
