@@ -1,23 +1,7 @@
-"""harness: reproduce the paper's tables and figures with the built FMUs (fmpy), and write the report.
+"""harness: the paper's experiments run with the built FMUs, and the report.
 
-Entry points (each ``run_<name>(out_dir, ..., show_plot=False) -> dict`` of the key numbers):
-``run_table1``, ``run_pade``, ``run_cantilever``, ``run_fourbar``, ``run_reproduce``; the command
-line is ``python -m harness <subcommand> --help``. Imported lazily: ``import harness`` is cheap.
+Scenarios (``run_<name>(out_dir, *, quick=False, progress=True, ...) -> harness.report.Result``)
+are listed in :data:`harness.scenarios.SCENARIOS`; the command line is
+``python -m harness <subcommand> --help``. The FMU driver is :mod:`harness.fmi`, the
+co-simulation master :mod:`harness.master`.
 """
-
-_ENTRY_POINTS = {
-    "run_table1": "harness.table1",
-    "run_pade": "harness.pade_study",
-    "run_cantilever": "harness.cantilever",
-    "run_fourbar": "harness.fourbar",
-    "run_reproduce": "harness.reproduce",
-}
-
-__all__ = list(_ENTRY_POINTS)
-
-
-def __getattr__(name):
-    if name in _ENTRY_POINTS:
-        import importlib
-        return getattr(importlib.import_module(_ENTRY_POINTS[name]), name)
-    raise AttributeError(f"module 'harness' has no attribute {name!r}")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import Section, write_report
+from .report import Result, Section
 from .results import structured, write_csv
 
 __all__ = ["TABLE1_LOADS", "DEFAULT_OUTPUT_INTERVAL", "release_run", "first_mode_signal", "find_peaks",
@@ -228,23 +228,24 @@ def _analyse(res, load, skip_start_periods=3.0):
             "first_mode_share": a_release / static}
 
 
-def run_cantilever(out_dir="results", loads=(1.6,), stop_time=1.2, output_interval=DEFAULT_OUTPUT_INTERVAL,
-                   models=(0, 1, 2), identify=((1, 0), (1, 1), (3, 0), (3, 1)), start_values=None, fmu_dir=None,
-                   window=3.0, show_plot=False, write_report_files=True, verbose=False):
+def run_cantilever(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
+                   loads=None, stop_time=None, output_interval=DEFAULT_OUTPUT_INTERVAL, models=(0, 1, 2),
+                   identify=None, start_values=None, window=3.0):
     """Fig. 3 and the re-identified loss factor from the DampedCantilever FMU (fmpy).
 
-    loads : loads P [N] released (any of Table 1's 0.8…1.6; a Fig. 3 per load)
-    stop_time [s], output_interval [s] (communication step)
+    loads : loads P [N] released (any of Table 1's 0.8…1.6; a Fig. 3 per load; None: 1.6, quick 0.8)
+    stop_time [s] (None: 1.2, quick 0.3), output_interval [s] (communication step)
     models : damping_model numbers of Fig. 3 (reading 0), e.g. (0, 1, 2)
     identify : (damping_model, damping_reading) cases re-identified from a release at max(loads)
+        (None: 1:0 1:1 3:0 3:1; quick: 1:0)
     start_values : further FMU parameters (e.g. {"elements": 10, "internal_step": 2.5e-4})
     window : periods either side for the loss factor at Table 1's strains
 
-    Returns a dict: ``fig3`` {load: {case: {f1, first_mode_share, envelope_end, ...}}},
+    numbers: ``fig3`` {load: {case: {f1, first_mode_share, envelope_end, ...}}},
     ``ordering`` {load: {time, measured, predicted, agrees, envelopes, predicted_envelopes}},
     ``identification`` {case: {eta_at_table_strain, predicted_at_table_strain,
     max_rel_diff_vs_predicted, rms_vs_table1, rms_over_trial_std, covered}},
-    ``reproduces_table1`` (the case with the smallest RMS), ``timings`` {run: s}, ``files``, ``section``.
+    ``reproduces_table1`` (the case with the smallest RMS), ``timings`` {run: s}.
     """
     from linkdamp.damping import PAPER_PARABOLIC, effective_loss_factor, load_table1
 
@@ -253,6 +254,9 @@ def run_cantilever(out_dir="results", loads=(1.6,), stop_time=1.2, output_interv
     t_all = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    loads = ((0.8,) if quick else (1.6,)) if loads is None else loads
+    stop_time = (0.3 if quick else 1.2) if stop_time is None else stop_time
+    identify = (((1, 0),) if quick else ((1, 0), (1, 1), (3, 0), (3, 1))) if identify is None else identify
     loads = [float(p) for p in (loads if np.ndim(loads) else [loads])]
     bad = [p for p in loads if not any(math.isclose(p, q) for q in TABLE1_LOADS)]
     if bad:
@@ -269,7 +273,7 @@ def run_cantilever(out_dir="results", loads=(1.6,), stop_time=1.2, output_interv
             files.append(write_csv(out_dir / f"{name}.csv", res))
             runs[key] = _analyse(res, load)
             timings[name] = time.perf_counter() - t0
-            if verbose:
+            if progress:
                 print(f"[cantilever] P = {load:g} N, {case_label(model, reading)}: "
                       f"{stop_time:g} s simulated in {timings[name]:.1f} s", flush=True)
         return runs[key]
@@ -435,12 +439,4 @@ def run_cantilever(out_dir="results", loads=(1.6,), stop_time=1.2, output_interv
                      f"specimen's first-mode loss factor is the least-squares parabola of Table 1 "
                      f"(linkdamp.damping.identified_local_law).")
     out["timings"] = timings
-    out["files"] = files
-    out["section"] = sec
-    if write_report_files:
-        out["files"] += list(write_report(out_dir, [sec], title="Fig. 3: cantilever release test",
-                                          name="cantilever_report"))
-    out["elapsed_s"] = time.perf_counter() - t_all
-    if verbose:
-        print(f"[cantilever] done in {out['elapsed_s']:.1f} s", flush=True)
-    return out
+    return Result(sec, out, files, time.perf_counter() - t_all)

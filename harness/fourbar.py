@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import Section, write_report
+from .report import Result, Section
 from .results import structured, write_csv
 
 __all__ = ["HEIGHTS", "DEFAULT_OUTPUT_INTERVAL", "linkage_run", "revolution", "run_fourbar"]
@@ -79,25 +79,27 @@ def _p2p(rev, name):
     return float(v.max() - v.min())
 
 
-def run_fourbar(out_dir="results", heights=HEIGHTS, damping_models=(1, 0), rpm=200.0, revolutions=3,
-                output_interval=DEFAULT_OUTPUT_INTERVAL, start_values=None, fmu_dir=None,
-                show_plot=False, write_report_files=True, verbose=False):
+def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
+                heights=None, damping_models=(1, 0), rpm=200.0, revolutions=None,
+                output_interval=DEFAULT_OUTPUT_INTERVAL, start_values=None):
     """Fig. 5 for each rocker height: FMU runs to steady state, last revolution, tables and report section.
 
-    heights [m]; damping_models: the rocker's model numbers, nonlinear first (default 1 parabolic,
-    0 linear); rpm [1/min]; revolutions: simulated (>= 2; the last is analysed); output_interval [s];
+    heights [m] (None: 1.5, 2.0, 2.5 mm; quick: 2.0 mm); damping_models: the rocker's model numbers, nonlinear first (default 1 parabolic,
+    0 linear); rpm [1/min]; revolutions: simulated (>= 2; the last is analysed; None: 3, quick: 2); output_interval [s];
     start_values: further ElasticLinkage parameters (e.g. {"internal_step": 1e-3}).
 
-    Returns a dict: ``cases`` {(height, model): {p2p: {link: [1]}, amplitude, max_abs,
+    numbers: ``cases`` {(height, model): {p2p: {link: [1]}, amplitude, max_abs,
     periodicity (max |last − previous| / p2p per link), elapsed_s}}, ``differences``
     {height: {link: {abs, percent, max_pointwise_abs, max_pointwise_percent}}} (first model minus
-    second), ``explanation`` (numbers behind the report's reasoning), ``timings``, ``files``, ``section``.
+    second), ``explanation`` (numbers behind the report's reasoning), ``timings``.
     """
     from . import plots
 
     t_all = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    heights = (0.002,) if quick and heights is None else HEIGHTS if heights is None else heights
+    revolutions = (2 if quick else 3) if revolutions is None else revolutions
     heights = [float(h) for h in (heights if np.ndim(heights) else [heights])]
     if int(revolutions) < 2:
         raise ValueError(f"revolutions must be >= 2 (steady state and a periodicity check), got {revolutions!r}")
@@ -126,7 +128,7 @@ def run_fourbar(out_dir="results", heights=HEIGHTS, damping_models=(1, 0), rpm=2
             c["elapsed_s"] = timings[name] = time.perf_counter() - t0
             cases[(h, dm)] = c
             revs[(h, dm)] = last
-            if verbose:
+            if progress:
                 print(f"[fourbar] h = {h * 1e3:g} mm, {MODEL_NAMES[dm]}: {stop:.3f} s simulated in "
                       f"{timings[name]:.1f} s", flush=True)
         # steady-state revolution as CSV: crank angle first (it is the abscissa of Fig. 5)
@@ -186,14 +188,8 @@ def run_fourbar(out_dir="results", heights=HEIGHTS, damping_models=(1, 0), rpm=2
     sec.text(expl["text"])
     out = {"cases": cases, "differences": diffs, "explanation": {k: v for k, v in expl.items() if k != "text"},
            "rpm": rpm, "revolutions": int(revolutions), "output_interval": output_interval,
-           "timings": timings, "files": files, "section": sec}
-    if write_report_files:
-        out["files"] += list(write_report(out_dir, [sec], title="Fig. 5: elastic four-bar",
-                                          name="fourbar_report"))
-    out["elapsed_s"] = time.perf_counter() - t_all
-    if verbose:
-        print(f"[fourbar] done in {out['elapsed_s']:.1f} s", flush=True)
-    return out
+           "timings": timings}
+    return Result(sec, out, files, time.perf_counter() - t_all)
 
 
 def _explain(cases, diffs, heights, damping_models, rpm):

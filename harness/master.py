@@ -36,6 +36,7 @@ Results are structured numpy arrays, ``time`` first, the other fields named
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -43,7 +44,7 @@ import numpy as np
 
 from .fmi import Archive, FmiError, Instance, fmu_path
 
-__all__ = ["FmiError", "Connection", "CosimMaster", "run", "simulate", "ALGORITHMS", "parse_connections"]
+__all__ = ["FmiError", "Connection", "CosimMaster", "Progress", "run", "simulate", "ALGORITHMS", "parse_connections"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -427,3 +428,18 @@ def simulate(fmu, stop_time: float, output_interval: float, start_values: Mappin
                  record=[f"fmu.{n}" for n in outputs], progress=progress)
     result.dtype.names = ("time", *outputs)
     return result
+
+
+class Progress:
+    """A progress callback for `CosimMaster.run`: prints "label: NN %" to stderr every 10 %."""
+
+    def __init__(self, label: str, enabled: bool = True):
+        self.label, self.enabled, self.last = label, enabled, -1
+
+    def __call__(self, k: int, n: int):
+        if not self.enabled:
+            return
+        pct = (100 * k) // n
+        if pct // 10 != self.last // 10 or k == n:
+            self.last = pct
+            print(f"  {self.label}: {pct:3d} %", file=sys.stderr, flush=True)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import Section, write_report
+from .report import Result, Section
 from .results import structured, write_csv
 
 __all__ = ["TABLE3_PRINTED", "DEFAULT_INTERNAL_STEP", "step_matrices", "run_pade"]
@@ -83,17 +83,16 @@ def step_matrices(crank_angles_deg=(0.0, 90.0, 180.0, 270.0), dts=(1e-4,), rocke
     return out
 
 
-def run_pade(out_dir="results", crank_angles=(0.0, 90.0, 180.0, 270.0), dts=None, q_values=range(1, 9),
-             rocker_height=0.002, internal_step=None, fmu_dir=None, show_plot=False,
-             write_report_files=True, verbose=False):
+def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
+             crank_angles=None, dts=None, q_values=range(1, 9), rocker_height=0.002, internal_step=None):
     """Table 3 and the measured Padé error on the four-bar's step matrices; CSV, PNG and report section.
 
-    crank_angles [deg]; dts [s] (None: the FMU's internal_step and 1e-5, 1e-4, 1e-3 s);
+    crank_angles [deg] (None: 0, 90, 180, 270; quick: 0, 180); dts [s] (None: the FMU's internal_step and 1e-5, 1e-4, 1e-3 s);
     q_values: Padé degrees; internal_step [s] (None: read from the built ElasticLinkage FMU).
-    Returns a dict: ``q``, ``bound``, ``printed``, ``bound_matches_printed_magnitude``
+    numbers: ``q``, ``bound``, ``printed``, ``bound_matches_printed_magnitude``
     (10^floor(log10 bound) == printed, per q), ``max_error`` (per q, over all matrices),
     ``max_error_by_kind`` ({kind: per q}), ``q_of_delta_1e-16``, ``error_at_default_delta``,
-    ``internal_step``, ``n_matrices``, ``norms`` (‖A‖∞ range), ``files``, ``section``.
+    ``internal_step``, ``n_matrices``, ``norms`` (‖A‖∞ range).
     """
     import scipy.linalg
     from linkdamp.pade import expm_pade, pade_bound, pade_order
@@ -103,6 +102,8 @@ def run_pade(out_dir="results", crank_angles=(0.0, 90.0, 180.0, 270.0), dts=None
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if crank_angles is None:
+        crank_angles = (0.0, 180.0) if quick else (0.0, 90.0, 180.0, 270.0)
     if internal_step is None:
         internal_step, src = _linkage_internal_step(fmu_dir)
     else:
@@ -217,12 +218,6 @@ def run_pade(out_dir="results", crank_angles=(0.0, 90.0, 180.0, 270.0), dts=None
         f") down to a floor of {max_bal[-1]:.1e} at q = {qs[-1]}"
         + (f"; at q = {q_def} it is {max_bal[qs.index(q_def)]:.1e}" if q_def in qs else "") + ".")
     sec.figure(png, "Measured relative error of expm_pade against q, with the bound and Table 3")
-    out["files"] = [f_t3, f_all, png]
-    out["section"] = sec
-    if write_report_files:
-        out["files"] += list(write_report(out_dir, [sec], title="Table 3: Padé precision",
-                                          name="pade_report"))
-    out["elapsed_s"] = time.perf_counter() - t0
-    if verbose:
-        print(f"[pade] {len(mats)} matrices x {len(qs)} q in {out['elapsed_s']:.1f} s", flush=True)
-    return out
+    if progress:
+        print(f"[pade] {len(mats)} matrices x {len(qs)} q in {time.perf_counter() - t0:.1f} s", flush=True)
+    return Result(sec, out, [f_t3, f_all, png], time.perf_counter() - t0)

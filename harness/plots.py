@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 __all__ = ["new_figure", "save_figure", "table1_figure", "pade_figure", "cantilever_decay_figure",
-           "loss_factor_figure", "fourbar_figure"]
+           "loss_factor_figure", "fourbar_figure", "cosim_runup_figures", "coupling_error_figure",
+           "ssp_masters_figure"]
 
 DPI = 110
 
@@ -180,4 +183,123 @@ def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
     ax[1, 0].set_xlim(0, 360)
     ax[1, 0].set_xticks(np.arange(0, 361, 45))
     fig.suptitle(f"Fig. 5: steady-state strains at {rpm:g} rpm, rocker height {height * 1e3:g} mm")
+    return save_figure(fig, path, show)
+
+
+# ------------------------------------------------------------------ co-simulation
+
+def _axes(show, nrows, ncols=1, figsize=(9, 6), **kw):
+    """(fig, axes as a flat array)."""
+    fig, axes = new_figure(nrows, ncols, figsize=figsize, show=show, **kw)
+    return fig, axes.ravel()
+
+
+def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
+    """The run-up against time and its last revolution against crank angle; two PNG paths."""
+    from .motor_linkage import RPM
+    from .signals import last_revolutions
+
+    files = []
+    t = runup["time"]
+    fig, ax = _axes(show, 4, 1, figsize=(9, 10), sharex=True)
+    ax[0].plot(t, runup["motor.speed"] * RPM)
+    ax[0].axhline(steady["mean_speed_rpm"], color="k", lw=0.8, ls="--",
+                  label=f"mean of last revolution {steady['mean_speed_rpm']:.2f} rpm")
+    ax[0].set_ylabel("crank speed [rpm]")
+    ax[0].legend(loc="lower right")
+    ax[1].plot(t, runup["motor.current"])
+    ax[1].set_ylabel("armature current [A]")
+    ax[2].plot(t, runup["linkage.crank_torque"], label="crank torque (linkage)")
+    ax[2].set_ylabel("torque at the crank [N·m]")
+    ax[2].legend(loc="upper right")
+    ax[3].plot(t, runup["linkage.coupler_mid_strain"] * 1e6, label="coupler mid")
+    ax[3].plot(t, runup["linkage.rocker_mid_strain"] * 1e6, label="rocker mid")
+    ax[3].set_ylabel("surface strain [µε]")
+    ax[3].set_xlabel("time [s]")
+    ax[3].legend(loc="upper right")
+    fig.suptitle("DcMotor + ElasticLinkage: run-up from rest at constant voltage")
+    files.append(save_figure(fig, out_dir / "cosim_runup_time.png", show))
+
+    fig, ax = _axes(show, 3, 1, figsize=(9, 9), sharex=True)
+    sl = last_revolutions(runup["linkage.crank_angle"])
+    deg = np.degrees(np.mod(runup["linkage.crank_angle"][sl], 2 * math.pi))
+    order = np.argsort(deg)
+    ax[0].plot(deg[order], runup["motor.speed"][sl][order] * RPM, ".", ms=2)
+    ax[0].set_ylabel("crank speed [rpm]")
+    ax[0].set_title("last revolution of the run-up")
+    ax[1].plot(by_cs["angle_deg"], by_cs["crank_torque"], label="co-simulation")
+    ax[1].plot(by_c["angle_deg"], by_c["crank_torque"], "--", label="constant speed")
+    ax[1].set_ylabel("crank torque [N·m]")
+    ax[1].legend()
+    for n, c in (("coupler_mid_strain", "C0"), ("rocker_mid_strain", "C1")):
+        ax[2].plot(by_cs["angle_deg"], by_cs[n] * 1e6, color=c, label=f"{n.split('_')[0]}, co-simulation")
+        ax[2].plot(by_c["angle_deg"], by_c[n] * 1e6, "--", color=c, label=f"{n.split('_')[0]}, constant speed")
+    ax[2].set_ylabel("mid surface strain [µε]")
+    ax[2].set_xlabel("crank angle [deg]")
+    ax[2].legend(fontsize=8)
+    files.append(save_figure(fig, out_dir / "cosim_runup_angle.png", show))
+    return files
+
+
+def coupling_error_figure(out_dir, study, show=False):
+    """Coupling error against the communication step, per ordering and reference; [PNG path]."""
+    refs = list(study["references"])
+    fig, ax = _axes(show, 2, 2, figsize=(12, 9))
+    styles = {("gauss-seidel", "physical"): "o-", ("jacobi", "physical"): "s-",
+              ("gauss-seidel", "zero_order_hold"): "o:", ("jacobi", "zero_order_hold"): "s:"}
+    panels = (("speed_rms", "RMS crank speed error [rad/s]"),
+              ("torque_rms", "RMS crank torque error / RMS torque [1]"),
+              ("strain_rms", "RMS coupler mid strain error / RMS strain [1]"))
+    for alg in ("gauss-seidel", "jacobi"):
+        rows = [r for r in study["rows"] if r["algorithm"] == alg]
+        if not rows:
+            continue
+        h = np.array([r["step"] for r in rows])
+        o = study["orders"][alg]
+        for name in refs:
+            for a, (metric, _) in zip(ax, panels):
+                a.loglog(h, [r[f"{name}.{metric}"] for r in rows], styles[(alg, name)],
+                         label=f"{alg} vs {name} (order {o[f'{name}.{metric}']:.2f})")
+        ax[3].loglog(h, [max(r["drift_max"], 1e-18) for r in rows], styles[(alg, "physical")],
+                     label=f"{alg} (order {o['drift_max']:.2f})")
+    for name, chk in study["reference_check"].items():
+        for a, (metric, _) in zip(ax, panels):
+            a.axhline(chk[metric], color="gray", lw=0.8, ls="--")
+    for a, (_, label) in zip(ax, panels):
+        a.set_ylabel(label)
+    ax[3].set_ylabel("max |motor.angle − linkage.crank_angle| [rad]")
+    from matplotlib.ticker import NullFormatter
+
+    for a in ax:
+        a.set_xlabel("communication step [s]")
+        a.xaxis.set_minor_formatter(NullFormatter())
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7)
+    fig.suptitle(f"Coupling error against the monolithic reference, first {study['window']:g} s of the "
+                 "run-up (dashed grey: change of the reference under tolerance refinement)")
+    return [save_figure(fig, out_dir / "cosim_coupling_error.png", show)]
+
+
+def ssp_masters_figure(path, ours, lc, label="", show=False):
+    """Our master against libcosim on the .ssp: speed, strains and the relative difference; PNG path."""
+    fig, axes = _axes(show, 3, 1, figsize=(8, 8), sharex=True)
+    a = ours[1:]
+    n = min(a.shape[0], lc.shape[0])
+    a, b = a[:n], lc[:n]
+    rpm = 30.0 / math.pi
+    axes[0].plot(a["time"], a["motor.speed"] * rpm, label="our master (Jacobi)")
+    axes[0].plot(b["time"], b["motor.speed"] * rpm, "--", label="libcosim")
+    axes[0].set_ylabel("crank speed [rpm]")
+    axes[0].legend()
+    axes[1].plot(a["time"], a["linkage.coupler_mid_strain"] * 1e6, label="coupler")
+    axes[1].plot(a["time"], a["linkage.rocker_mid_strain"] * 1e6, label="rocker")
+    axes[1].set_ylabel("mid surface strain [µε]")
+    axes[1].legend()
+    for name in ("motor.speed", "linkage.crank_torque", "linkage.coupler_mid_strain"):
+        scale = float(np.max(np.abs(b[name]))) or 1.0
+        axes[2].semilogy(a["time"], np.abs(a[name] - b[name]) / scale + 1e-18, label=name)
+    axes[2].set_ylabel("|ours − libcosim| / max|·| [1] (+1e-18)")
+    axes[2].set_xlabel("time [s]")
+    axes[2].legend(fontsize=8)
+    fig.suptitle(f"LinkageDrive.ssp{' + ' + label if label else ''}: our master vs libcosim (Jacobi)")
     return save_figure(fig, path, show)

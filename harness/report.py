@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Section", "write_report"]
+__all__ = ["Section", "Result", "write_report"]
 
 
 @dataclass
@@ -43,6 +43,21 @@ class Section:
         """Add a figure from a PNG file (kept by name in Markdown, embedded in HTML)."""
         self.blocks.append(("figure", Path(png), str(caption)))
         return self
+
+
+@dataclass
+class Result:
+    """What every scenario returns: its report section, its figures as numbers, the files it wrote.
+
+    numbers : dict  The key figures (floats, arrays, nested dicts), documented by each scenario
+    files : list of Path  CSV and PNG files written into the scenario's out_dir
+    seconds : float  Wall time of the scenario [s]
+    """
+
+    section: Section
+    numbers: dict
+    files: list
+    seconds: float = float("nan")
 
 
 # ---------------------------------------------------------------- Markdown

@@ -1,18 +1,18 @@
 """Results as structured numpy arrays (``time`` first, modelDescription names) and CSV files.
 
-The convention follows fmpy: a simulation result is a structured array whose
+The convention is fmpy's: a simulation result is a structured array whose
 first field is ``time`` [s] and whose other fields carry the variable names of
-the FMU's modelDescription. Tables that are not time series (fits, peak-to-
-peak strains) are also structured arrays, written with the same functions.
+the FMU's modelDescription; CSV files are read and written with fmpy's
+functions. Tables that are not time series (fits, peak-to-peak strains) are
+structured arrays too, written the same way.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["structured", "write_csv", "read_csv", "table_rows", "format_value"]
+__all__ = ["structured", "write_csv", "read_csv"]
 
 
 def structured(columns, first="time"):
@@ -48,65 +48,34 @@ def structured(columns, first="time"):
     return out
 
 
-def format_value(value, digits=17):
-    """Text of one CSV cell: floats with ``digits`` significant digits (round-trip at 17)."""
-    if isinstance(value, (bool, np.bool_)):
-        return "1" if value else "0"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        if math.isnan(v):
-            return "nan"
-        return f"{v:.{digits}g}"
-    return str(value)
+def write_csv(path, result):
+    """Write a structured array in fmpy's CSV format (quoted names, ``time`` first if present).
 
-
-def write_csv(path, result, columns=None, digits=17):
-    """Write a structured array to CSV: header of field names (``time`` first if present), one row per sample.
-
-    path : str or Path  File to write (parent folders are created).
-    result : structured ndarray, shape (n,)  E.g. an fmpy result.
-    columns : sequence of str or None  Fields to write besides ``time`` (None: all).
-    Returns the Path written.
+    Numeric tables are written by ``fmpy.util.write_csv``; a table with text cells (case labels)
+    in the same format, its cells' commas written as ';' (the format does not quote cells).
+    Returns the Path written (parent folders are created).
     """
+    from fmpy.util import write_csv as fmpy_write_csv
+
     names = list(result.dtype.names or ())
     if not names:
         raise ValueError("result must be a structured array with named fields")
-    if columns is not None:
-        missing = [c for c in columns if c not in names]
-        if missing:
-            raise ValueError(f"columns not in the result: {missing}; available: {names}")
-        names = (["time"] if "time" in names and "time" not in columns else []) + list(columns)
     if "time" in names:
-        names.remove("time")
-        names.insert(0, "time")
-    for n in names:
-        if "," in n or '"' in n or "\n" in n:
-            raise ValueError(f"column name must not contain a comma, quote or newline, got {n!r}")
+        names = ["time"] + [n for n in names if n != "time"]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", encoding="utf-8", newline="\n") as f:
-        f.write(",".join(names) + "\n")
-        cols = [result[n] for n in names]
-        for i in range(result.shape[0]):
-            f.write(",".join(format_value(c[i], digits) for c in cols) + "\n")
+    if all(result.dtype[n].kind in "biuf" for n in names):
+        fmpy_write_csv(path, result[names])
+        return path
+    with path.open("w", encoding="utf-8") as f:
+        f.write(",".join(f'"{n}"' for n in names) + "\n")
+        for row in result[names].tolist():
+            f.write(",".join(str(v).replace(",", ";") for v in row) + "\n")
     return path
 
 
 def read_csv(path):
-    """Read a CSV written by `write_csv` (numbers only) back into a structured float array."""
-    path = Path(path)
-    with path.open(encoding="utf-8") as f:
-        header = f.readline().strip().split(",")
-        rows = [ln.strip().split(",") for ln in f if ln.strip()]
-    names = [h.strip().strip('"') for h in header]
-    data = np.array([[float(v) for v in r] for r in rows], dtype=float).reshape(-1, len(names))
-    return structured([(n, data[:, i]) for i, n in enumerate(names)])
+    """A CSV of numbers (written by `write_csv` or any FMI cross-check CSV) as a structured array."""
+    from fmpy.util import read_csv as fmpy_read_csv
 
-
-def table_rows(result, digits=4):
-    """(header, rows) of a structured array with floats formatted to ``digits`` significant digits (for reports)."""
-    names = list(result.dtype.names)
-    rows = [[format_value(result[n][i], digits) for n in names] for i in range(result.shape[0])]
-    return names, rows
+    return fmpy_read_csv(path)

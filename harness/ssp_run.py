@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ssp_model
+from . import plots, ssp_model
 from .master import CosimMaster
+from .report import Result, Section
+from .results import write_csv
 
 __all__ = ["run_ssp", "compare_results", "default_ssp_path", "resolve_parameter_set", "OBSERVE"]
 
@@ -172,9 +174,9 @@ def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi
     return "\n".join(lines)
 
 
-def run_ssp(out_dir, ssp_path=None, parameter_set=None, algorithm: str = "jacobi", step: float | None = None,
-            stop_time: float | None = None, show_plot: bool = False, fmu_dir=None,
-            libcosim: bool = True, short: bool = False) -> dict:
+def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
+            fmu_dir=None, ssp_path=None, parameter_set=None, algorithm: str = "jacobi",
+            step: float | None = None, stop_time: float | None = None, libcosim: bool = True) -> Result:
     """Run the .ssp with our master (and libcosim), write CSV and PNG to out_dir; return the numbers.
 
     out_dir : folder for results (created)
@@ -187,13 +189,13 @@ def run_ssp(out_dir, ssp_path=None, parameter_set=None, algorithm: str = "jacobi
     step : communication step [s]; default the SSD's com.linkdamp.master annotation
     stop_time : [s]; default the SSD's DefaultExperiment stopTime
     libcosim : also run libcosim and compare (default True)
-    short : the reduced form for quick runs: stop_time 0.1 s unless given
+    quick : the reduced form: stop_time 0.1 s unless given
 
-    Returns a dict: ssp, parameter_set, step, stop_time, algorithm, bindings (name → value
+    numbers: ssp, parameter_set, step, stop_time, algorithm, bindings (name → value
     bound), readback (name → value read from the running FMUs), bindings_ok, final values,
     comparison (see compare_results), comparison_libcosim_time_arithmetic (the same with our
     master on libcosim's integer-nanosecond time arithmetic), agree (bool), explanation (text),
-    files, seconds.
+    and the figure as a report section.
     """
     t_start = _time.perf_counter()
     out_dir = Path(out_dir)
@@ -217,7 +219,7 @@ def run_ssp(out_dir, ssp_path=None, parameter_set=None, algorithm: str = "jacobi
             raise ValueError("step: the SSD has no com.linkdamp.master annotation; pass step [s]")
         step = system.master.step_size
     if stop_time is None:
-        stop_time = 0.1 if short else system.stop_time
+        stop_time = 0.1 if quick else system.stop_time
     if stop_time is None:
         raise ValueError("stop_time: the SSD's DefaultExperiment has no stopTime; pass stop_time [s]")
     algorithm = algorithm.lower().replace("_", "-")
@@ -241,15 +243,13 @@ def run_ssp(out_dir, ssp_path=None, parameter_set=None, algorithm: str = "jacobi
         result["gauss_seidel_vs_jacobi"] = gs_diff
     result["final"] = {n: float(reported[n][-1]) for n in OBSERVE}
 
-    from .results import write_csv
-
     tag = f"_{label}" if label else ""
-    result["files"].append(str(write_csv(out_dir / f"ssp{tag}_{algorithm}.csv", reported)))
+    result["files"].append(write_csv(out_dir / f"ssp{tag}_{algorithm}.csv", reported))
 
     if libcosim:
         lc = ssp_model.libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE,
                                     parameter_set=params or None)
-        result["files"].append(str(write_csv(out_dir / f"ssp{tag}_libcosim.csv", lc)))
+        result["files"].append(write_csv(out_dir / f"ssp{tag}_libcosim.csv", lc))
         cmp = compare_results(jacobi, lc)
         # the same run with libcosim's time arithmetic (integer nanoseconds): isolates the cause
         ticks, _ = run_with_master(ssp_path, system, "jacobi", step, stop_time, readback=(),
@@ -259,32 +259,30 @@ def run_ssp(out_dir, ssp_path=None, parameter_set=None, algorithm: str = "jacobi
         result["comparison_libcosim_time_arithmetic"] = cmp_ticks
         result["agree"] = bool(cmp["max_rel_overall"] <= TOLERANCE and cmp["time_mismatch"] < 1e-12)
         result["explanation"] = _explanation(cmp, step, system.start_time, algorithm, gs_diff, cmp_ticks)
-        result["files"].append(str(_plot(out_dir / f"ssp{tag}_masters.png", jacobi, lc, show_plot, label)))
+        result["files"].append(plots.ssp_masters_figure(out_dir / f"ssp{tag}_masters.png", jacobi, lc, label,
+                                                        show_plot))
     result["seconds"] = _time.perf_counter() - t_start
-    return result
+    return Result(_section(result), result, result["files"], result["seconds"])
 
 
-def _plot(path, ours, lc, show_plot, label):
-    from .cosim import _figure, _save
+def _section(r: dict) -> Section:
+    """The report section: what ran, the bindings read back, the comparison with libcosim."""
+    sec = Section("SSP system LinkageDrive.ssp (our master and libcosim)")
+    sec.text(f"Parameter set: {r['parameter_set'] or 'the SSD bindings only'}; h = {r['step']:g} s, "
+             f"{r['stop_time']:g} s, our master's reported run in {r['algorithm']} ordering. Bindings "
+             + ("all read back from the running FMUs as bound." if r["bindings_ok"]
+                else f"NOT as bound: {r['bindings_wrong']}."))
+    sec.table(["variable", "value at the end"], [[n, f"{v:.6g}"] for n, v in r["final"].items()],
+              "Final values of every output connector")
+    if "comparison" in r:
+        for line in r["explanation"].split("\n"):
+            sec.text(line)
+        c, ct = r["comparison"], r["comparison_libcosim_time_arithmetic"]
+        sec.table(["variable", "max |ours − libcosim| / max |libcosim|", "with libcosim's time arithmetic"],
+                  [[n, f"{c['max_rel'][n]:.2e}", f"{ct['max_rel'][n]:.2e}"] for n in c["max_rel"]],
+                  f"Our master against libcosim, Jacobi, {c['rows']} rows")
+    for f in r["files"]:
+        if str(f).endswith(".png"):
+            sec.figure(f, "Our master against libcosim on the .ssp (Jacobi)")
+    return sec
 
-    fig, axes = _figure(show_plot, 3, 1, figsize=(8, 8), sharex=True)
-    a = ours[1:]
-    n = min(a.shape[0], lc.shape[0])
-    a, b = a[:n], lc[:n]
-    rpm = 30.0 / math.pi
-    axes[0].plot(a["time"], a["motor.speed"] * rpm, label="our master (Jacobi)")
-    axes[0].plot(b["time"], b["motor.speed"] * rpm, "--", label="libcosim")
-    axes[0].set_ylabel("crank speed [rpm]")
-    axes[0].legend()
-    axes[1].plot(a["time"], a["linkage.coupler_mid_strain"] * 1e6, label="coupler")
-    axes[1].plot(a["time"], a["linkage.rocker_mid_strain"] * 1e6, label="rocker")
-    axes[1].set_ylabel("mid surface strain [µε]")
-    axes[1].legend()
-    for name in ("motor.speed", "linkage.crank_torque", "linkage.coupler_mid_strain"):
-        scale = float(np.max(np.abs(b[name]))) or 1.0
-        axes[2].semilogy(a["time"], np.abs(a[name] - b[name]) / scale + 1e-18, label=name)
-    axes[2].set_ylabel("|ours − libcosim| / max|·| [1] (+1e-18)")
-    axes[2].set_xlabel("time [s]")
-    axes[2].legend(fontsize=8)
-    fig.suptitle(f"LinkageDrive.ssp{' + ' + label if label else ''}: our master vs libcosim (Jacobi)")
-    return _save(fig, path, show_plot)

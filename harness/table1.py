@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import Section, write_report
+from .report import Result, Section
 from .results import structured, write_csv
 
 __all__ = ["PRINTED", "run_table1"]
@@ -40,14 +40,14 @@ def _pct(measured, printed):
     return 100.0 * (measured - printed) / abs(printed)
 
 
-def run_table1(out_dir="results", show_plot=False, write_report_files=True, verbose=False):
+def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False):
     """Reproduce Table 1, Fig. 1 and Table 2; write CSVs, ``table1_fig1.png`` and a report section.
 
-    Returns a dict of the key numbers: ``parabolic`` (coefficients c2, c1, c0 and
+    quick changes nothing (the fits take milliseconds). numbers: ``parabolic`` (coefficients c2, c1, c0 and
     their printed values, per-row ``residuals`` [1], ``delta``, ``delta_printed``,
     ``delta_diff_percent``), ``exponential`` (a, b, ...likewise), ``strain``
     (computed root strains [1], printed, max relative difference), ``row_mean``
-    (means of the trials vs the printed averages), ``files`` and ``section``.
+    (means of the trials vs the printed averages).
     """
     from linkdamp import damping as dmp
 
@@ -175,12 +175,4 @@ def run_table1(out_dir="results", show_plot=False, write_report_files=True, verb
              "The difference is reported, not tuned away. As in the paper, the parabola fits better.")
     sec.figure(png, "Fig. 1 reproduced: Table 1 (error bars: trial standard deviation), both fits "
                     "and their residuals")
-    out["files"] = [f_data, f_coef, png]
-    out["section"] = sec
-    if write_report_files:
-        out["files"] += list(write_report(out_dir, [sec], title="Table 1, Fig. 1, Table 2",
-                                          name="table1_report"))
-    out["elapsed_s"] = time.perf_counter() - t0
-    if verbose:
-        print(f"[table1] done in {out['elapsed_s']:.1f} s", flush=True)
-    return out
+    return Result(sec, out, [f_data, f_coef, png], time.perf_counter() - t0)

@@ -57,6 +57,31 @@ def read_reference():
     return read
 
 
+@pytest.fixture(scope="session")
+def cli_example(fmu_dir, tmp_path_factory):
+    """cli_example(text) -> (out_dir, Result): a worked example printed by ``python -m harness
+    <subcommand> --help``, run once per session in this process, its --out inside a temporary
+    folder, on the FMUs of the fmu_dir fixture."""
+    import shlex
+
+    from harness.__main__ import run
+
+    cache = {}
+
+    def run_example(text):
+        if text not in cache:
+            argv = shlex.split(text)
+            assert argv[:3] == ["python", "-m", "harness"] and "--out" in argv, text
+            argv = argv[3:]
+            i = argv.index("--out") + 1
+            argv[i] = str(tmp_path_factory.mktemp(argv[0]) / argv[i])
+            if argv[0] != "table1" and "--fmu-dir" not in argv:
+                argv += ["--fmu-dir", str(fmu_dir)]
+            cache[text] = (Path(argv[i]), run(argv + ["--quiet"])[1])
+        return cache[text]
+    return run_example
+
+
 @pytest.fixture
 def open_fmu():
     """open_fmu(path, instance_name="test", logging_on=False) -> harness.fmi.Instance with

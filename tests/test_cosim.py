@@ -21,11 +21,9 @@ RPM = 30.0 / math.pi
 
 
 @pytest.fixture(scope="module")
-def cosim_short(fmu_dir, tmp_path_factory):
-    from harness.cosim import run_cosim
-
-    out = tmp_path_factory.mktemp("cosim")
-    return run_cosim(out, fmu_dir=fmu_dir, short=True, progress=False, show_plot=False)
+def cosim_short(cli_example):
+    """The worked example of ``python -m harness cosim --help`` (the quick form)."""
+    return cli_example("python -m harness cosim --out results --quick")[1].numbers
 
 
 def _motor_start_values(fmu_dir, names=("resistance", "torque_constant", "viscous_friction", "gear_ratio",
@@ -55,7 +53,7 @@ def test_runup_reaches_the_motor_speed_corrected_by_the_mean_load(cosim_short, f
     revolution (0.6 to 0.9 s) that is ≲ 1e-4 relative: the band asserted is 5e-4.
     """
     R, k, b, n, V = _motor_start_values(fmu_dir)
-    runup = read_csv(next(f for f in cosim_short["files"] if f.endswith("cosim_runup.csv")))
+    runup = read_csv(next(f for f in cosim_short["files"] if str(f).endswith("cosim_runup.csv")))
     th, t = runup["motor.angle"], runup["time"]
     start = np.searchsorted(th, th[-1] - 2 * math.pi, side="right") - 1
     window = slice(start, None)
@@ -86,7 +84,7 @@ def test_speed_ripple_is_the_crank_torque_filtered_by_the_motor(cosim_short, fmu
     R, k, b, n, L, J, Jf = _motor_start_values(fmu_dir, ("resistance", "torque_constant", "viscous_friction",
                                                           "gear_ratio", "inductance", "rotor_inertia",
                                                           "flywheel_inertia"))
-    runup = read_csv(next(f for f in cosim_short["files"] if f.endswith("cosim_runup.csv")))
+    runup = read_csv(next(f for f in cosim_short["files"] if str(f).endswith("cosim_runup.csv")))
     sl = _last_revolution(runup)
     t, w, T = runup["time"][sl], runup["motor.speed"][sl], runup["linkage.crank_torque"][sl]
     period, m = t[-1] - t[0], len(t) - 1
@@ -179,7 +177,7 @@ def test_reference_integrates_the_fmus_motor(fmu_dir, cosim_short):
     inertia at the crank is well above the linkage's largest rigid inertia."""
     from dataclasses import asdict
 
-    from harness.cosim import motor_physics
+    from harness.motor_linkage import motor_physics
     from linkdamp.motor import DcMotorParameters, crank_side_inertia
 
     physics = motor_physics(fmu_dir)
@@ -294,7 +292,7 @@ def test_bad_parameter_stops_with_the_fmu_and_the_variable(fmu_dir):
     FMU). The FmiError names the component, its FMU, the call, the status and carries the
     FMU's log message naming the variable and the value. The instances are freed: a run
     afterwards works."""
-    from harness.cosim import cosimulate
+    from harness.motor_linkage import cosimulate
 
     with pytest.raises(FmiError) as info:
         cosimulate(fmu_dir, 5e-4, 0.01, parameters={"linkage.rocker_height": -0.002})
@@ -343,7 +341,7 @@ def test_unknown_variable_is_refused_before_any_call(fmu_dir):
 def ssp_default(fmu_dir, tmp_path_factory):
     from harness.ssp_run import run_ssp
 
-    return run_ssp(tmp_path_factory.mktemp("ssp"), fmu_dir=fmu_dir, stop_time=0.05)
+    return run_ssp(tmp_path_factory.mktemp("ssp"), fmu_dir=fmu_dir, stop_time=0.05).numbers
 
 
 def test_ssp_our_master_and_libcosim_agree_in_jacobi(ssp_default):
@@ -369,7 +367,7 @@ def test_ssv_set_changes_rocker_height_in_the_running_fmu(fmu_dir, ssp_default, 
     back after initialization), the result changes, and libcosim with the same set agrees."""
     from harness.ssp_run import run_ssp
 
-    r = run_ssp(tmp_path, ssp_path=ssp_default["ssp"], parameter_set="rocker_h2p5", stop_time=0.05)
+    r = run_ssp(tmp_path, ssp_path=ssp_default["ssp"], parameter_set="rocker_h2p5", stop_time=0.05).numbers
     assert r["parameter_set"] == "rocker_h2p5"
     assert ssp_default["readback"]["linkage.rocker_height"] == 0.002
     assert r["readback"]["linkage.rocker_height"] == 0.0025

@@ -1,8 +1,7 @@
-"""The harness (issue #4): every scenario in its short form, checked on its numbers.
+"""The harness: every worked example of the CLI help runs, and each scenario is checked on its numbers.
 
-FMU scenarios use the session fixture ``fmu_dir`` (tests/conftest.py: the FMUs
-built by build/build.py into a temporary folder) and are skipped, saying so,
-while an FMU they need is not part of the build yet.
+The examples run in this process through the session fixture ``cli_example``
+(tests/conftest.py), on the FMUs that the ``fmu_dir`` fixture builds.
 """
 from __future__ import annotations
 
@@ -13,18 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.fmi import Archive, FmuMissingError
+from harness.master import simulate
+from harness.results import read_csv, structured, write_csv
+
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from harness.fmi import Archive, FmuMissingError  # noqa: E402
-from harness.master import simulate  # noqa: E402
-from harness.results import read_csv, structured, write_csv  # noqa: E402
 
 
-def _need(fmu_dir, name):
-    if not (Path(fmu_dir) / f"{name}.fmu").is_file():
-        pytest.skip(f"{name}.fmu is not built by build/build.py yet")
+def help_examples():
+    """Every example line that ``python -m harness <subcommand> --help`` prints."""
+    from harness.__main__ import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return [line.strip() for p in sub.choices.values() for line in (p.epilog or "").splitlines()
+            if line.strip().startswith("python -m harness")]
 
 
 # ------------------------------------------------------------------ results
@@ -33,10 +34,10 @@ def test_csv_time_first_and_round_trip(tmp_path):
     res = structured({"root_strain": np.array([1e-4, -2.5e-5]), "time": np.array([0.0, 1e-3])})
     assert res.dtype.names == ("time", "root_strain")
     path = write_csv(tmp_path / "r.csv", res)
-    assert path.read_text().splitlines()[0] == "time,root_strain"
+    assert path.read_text().splitlines()[0] == '"time","root_strain"'  # fmpy's CSV format
     back = read_csv(path)
     assert back.dtype.names == ("time", "root_strain")
-    np.testing.assert_array_equal(back["root_strain"], res["root_strain"])  # 17 digits round-trip
+    np.testing.assert_array_equal(back["root_strain"], res["root_strain"])  # round-trip exact
 
 
 def test_missing_fmu_says_how_to_build(tmp_path):
@@ -84,10 +85,9 @@ def test_state_rollback_repeats_a_step_bit_for_bit(fmu_dir):
 
 # ------------------------------------------------------------------- Table 1
 
-def test_table1_fits_equal_printed_coefficients(tmp_path):
-    from harness.table1 import run_table1
-
-    r = run_table1(tmp_path)
+def test_table1_fits_equal_printed_coefficients(cli_example):
+    tmp_path, result = cli_example("python -m harness table1 --out results")
+    r = result.numbers
     p, e = r["parabolic"], r["exponential"]
     assert (round(p["c2"], 1), round(p["c1"], 2), round(p["c0"], 5)) == (5104.4, -1.68, 0.00266)
     assert (round(e["a"], 6), round(e["b"], 2)) == (0.002318, 421.14)
@@ -98,7 +98,7 @@ def test_table1_fits_equal_printed_coefficients(tmp_path):
     np.testing.assert_allclose(p["residuals"].sum(), 0.0, atol=1e-12)  # OLS with an intercept
     assert r["strain"]["max_rel_diff"] < 5e-4                        # strain column to 4 digits
     assert r["row_mean"]["worst_row_load"] == 1.4                    # 0.2611 printed, 0.26172 mean
-    header = (tmp_path / "table1_fits.csv").read_text().splitlines()[0].split(",")
+    header = read_csv(tmp_path / "table1_fits.csv").dtype.names
     assert header[0] == "load" and "parabolic_residual" in header
     md = (tmp_path / "table1_report.md").read_text()
     assert "5104.4" in md and "0.00007810" in md and "table1_fig1.png" in md
@@ -106,11 +106,12 @@ def test_table1_fits_equal_printed_coefficients(tmp_path):
 
 # --------------------------------------------------------------------- Padé
 
-def test_pade_error_on_fourbar_matrices(tmp_path):
-    from harness.pade_study import run_pade
+def test_pade_error_on_fourbar_matrices(cli_example):
     from linkdamp.pade import pade_order
 
-    r = run_pade(tmp_path, crank_angles=(0.0, 180.0), dts=(1e-5, 1e-4), internal_step=1e-4)
+    tmp_path, result = cli_example("python -m harness pade --out results --crank-angles 0 180 --dts 1e-5 1e-4 "
+                                   "--internal-step 1e-4")
+    r = result.numbers
     q = list(r["q"])
     assert q == list(range(1, 9)) and np.all(r["bound_matches_printed_magnitude"])
     assert r["q_of_delta_1e-16"] == pade_order(1e-16) == 7
@@ -132,13 +133,10 @@ def test_pade_error_on_fourbar_matrices(tmp_path):
 # --------------------------------------------------------------- cantilever
 
 @pytest.fixture(scope="module")
-def cantilever_short(fmu_dir, tmp_path_factory):
-    _need(fmu_dir, "DampedCantilever")
-    from harness.cantilever import run_cantilever
-
-    out = tmp_path_factory.mktemp("cantilever")
-    return out, run_cantilever(out, loads=(0.8,), stop_time=0.3, models=(0, 1, 2), identify=((1, 0),),
-                               fmu_dir=fmu_dir)
+def cantilever_short(cli_example):
+    """The quick form: P = 0.8 N released for 0.3 s, models 0 1 2, parabolic re-identified."""
+    out, result = cli_example("python -m harness cantilever --out results --quick")
+    return out, result.numbers
 
 
 def test_cantilever_envelope_ordering(cantilever_short):
@@ -178,12 +176,12 @@ def test_cantilever_reidentified_loss_factor(cantilever_short):
 
 # ----------------------------------------------------------------- four-bar
 
-def test_fourbar_short_periodic_and_consistent_with_physics(fmu_dir, tmp_path):
-    _need(fmu_dir, "ElasticLinkage")
-    from harness.fourbar import revolution, run_fourbar
+def test_fourbar_short_periodic_and_consistent_with_physics(fmu_dir, cli_example):
+    from harness.fourbar import revolution
     from linkdamp.fourbar import FourBarModel, FourBarParameters, OUTPUT_NAMES
 
-    r = run_fourbar(tmp_path, heights=(0.002,), damping_models=(1, 0), revolutions=2, fmu_dir=fmu_dir)
+    tmp_path, result = cli_example("python -m harness fourbar --out results --quick")  # h = 2 mm, 2 revolutions
+    r = result.numbers
     nl, lin = r["cases"][(0.002, 1)], r["cases"][(0.002, 0)]
     for link in ("coupler", "rocker"):
         assert nl["periodicity"][link] < 0.01
@@ -207,22 +205,39 @@ def test_fourbar_short_periodic_and_consistent_with_physics(fmu_dir, tmp_path):
 
 # --------------------------------------------------------------- report, CLI
 
-def test_reproduce_writes_report_with_tables(tmp_path, monkeypatch):
-    from harness import reproduce
-
-    # an optional part whose module does not exist is skipped, with the reason in the report
-    monkeypatch.setitem(reproduce.OPTIONAL_PARTS, "cosim", (("harness.no_such_module",), "run_cosim"))
-    r = reproduce.run_reproduce(tmp_path, quick=True, parts=("table1", "pade", "cosim"), verbose=False)
-    assert not r["failed"]
-    assert "harness.no_such_module does not exist" in r["skipped"]["cosim"]
+def test_reproduce_writes_report_with_tables(cli_example):
+    tmp_path, r = cli_example("python -m harness reproduce --quick --out quick --parts table1 pade")
+    assert not r.numbers["failed"] and set(r.numbers["timings"]) == {"table1", "pade"}
     md = (tmp_path / "report.md").read_text()
     html = (tmp_path / "report.html").read_text()
     assert "| Eq. (2) c2 | 5104.44 | 5104.4 |" in md
     assert "| 4 | 1.23e-09 | 1e-09 |" in md
     assert "Run summary" in md and md.count("![") >= 2
     assert html.count("data:image/png;base64,") >= 2 and "<td>5104.4</td>" in html
-    assert "skipped: run_cosim() is not available" in md
     assert str(ROOT) not in md and str(ROOT) not in html
+
+
+def test_a_failing_scenario_is_reported_and_fails_the_command(tmp_path, monkeypatch, capsys):
+    """reproduce writes the report with the failure named in it, and exits with status 1."""
+    import harness.table1
+    from harness.__main__ import main
+
+    def broken(out_dir, **kw):
+        raise RuntimeError("broken on purpose")
+
+    monkeypatch.setattr(harness.table1, "run_table1", broken)
+    assert main(["reproduce", "--out", str(tmp_path), "--quiet", "--parts", "table1"]) == 1
+    assert "table1: RuntimeError: broken on purpose" in capsys.readouterr().err
+    assert "failed: RuntimeError: broken on purpose" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("example", help_examples())
+def test_every_example_of_the_cli_help_runs(example, cli_example):
+    """Each worked example runs and writes its report; the scenario checks above read the numbers."""
+    out, result = cli_example(example)
+    assert result.files and all(Path(f).is_file() for f in result.files)
+    assert any(Path(f).suffix == ".md" for f in result.files)
+    assert not result.numbers.get("failed")
 
 
 @pytest.mark.parametrize("sub", ["reproduce", "table1", "pade", "cantilever", "fourbar", "cosim", "ssp"])
@@ -230,14 +245,4 @@ def test_cli_help(sub):
     run = subprocess.run([sys.executable, "-m", "harness", sub, "--help"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    assert "example:" in run.stdout and f"python -m harness {sub}" in run.stdout
-
-
-def test_cli_missing_optional_part_says_so(monkeypatch, capsys):
-    from harness import reproduce
-    from harness.__main__ import main
-
-    monkeypatch.setitem(reproduce.OPTIONAL_PARTS, "cosim", (("harness.no_such_module",), "run_cosim"))
-    assert main(["cosim", "--out", "unused"]) == 2
-    err = capsys.readouterr().err
-    assert "python -m harness cosim is not available" in err and "harness.no_such_module does not exist" in err
+    assert "example" in run.stdout and f"python -m harness {sub}" in run.stdout

@@ -1,0 +1,123 @@
+"""The motor–linkage system as FMUs: DcMotor.fmu drives ElasticLinkage.fmu through a master.
+
+    motor.speed          → linkage.crank_speed   [rad/s]
+    linkage.crank_torque → motor.load_torque     [N.m]
+
+:func:`cosimulate` runs the coupled pair from rest on a master (default
+:class:`harness.master.CosimMaster`; any class with its constructor, ``initialize`` and
+``run`` can be passed, e.g. an iterative coupling scheme); :func:`constant_speed_run` runs
+the linkage alone with its crank speed held. The motor's parameters are read from the
+DcMotor FMU, so that the references built from them integrate the motor the FMU simulates.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .fmi import Archive, fmu_path
+from .master import CosimMaster
+
+__all__ = ["CONNECTIONS", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "motor_parameters", "motor_physics",
+           "expected_mean_speed", "inertia_margin", "cosimulate", "constant_speed_run"]
+
+RPM = 30.0 / math.pi  # rpm per rad/s
+CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque -> motor.load_torque")
+
+
+LINKAGE_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
+                   "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
+                   "coupler_mid_deflection", "rocker_mid_deflection", "crank_angle", "rocker_angle",
+                   "crank_torque")
+
+
+RECORD = (("motor.speed", "motor.angle", "motor.current", "motor.motor_torque", "motor.load_torque")
+          + tuple(f"linkage.{n}" for n in LINKAGE_OUTPUTS))
+
+
+def fmu_paths(fmu_dir=None) -> dict[str, Path]:
+    """{"motor": DcMotor.fmu, "linkage": ElasticLinkage.fmu} in fmu_dir (default build/fmus)."""
+    return {"motor": fmu_path("DcMotor", fmu_dir), "linkage": fmu_path("ElasticLinkage", fmu_dir)}
+
+
+def motor_parameters(fmu_dir=None) -> dict:
+    """The DcMotor FMU's parameter and input start values (its modelDescription) by name."""
+    return Archive.load(fmu_paths(fmu_dir)["motor"]).start_values()
+
+
+def motor_physics(fmu_dir=None):
+    """linkdamp.motor.DcMotorParameters from the DcMotor FMU's parameter start values.
+
+    The monolithic reference is built from these, so that it integrates the motor the FMU
+    simulates (its defaults come from the same dataclass through linkdamp_fmi.tables).
+    """
+    from dataclasses import fields
+
+    from linkdamp.motor import DcMotorParameters
+
+    values = motor_parameters(fmu_dir)
+    return DcMotorParameters(**{f.name: float(values[f.name]) for f in fields(DcMotorParameters)})
+
+
+def expected_mean_speed(motor: dict, voltage: float, mean_load_torque: float) -> float:
+    """Mean crank speed [rad/s] of the periodic steady state from the motor equations.
+
+    Averaging L di/dt = V − R i − k ω_m and J dω_m/dt = k i − b ω_m − T/n over a
+    period (the derivatives average to zero) gives the DC steady state with the
+    mean load: ω̄ = (V k − R T̄ / n) / ((k² + R b) n), exactly (the motor is linear).
+    """
+    R, k, b, n = (motor["resistance"], motor["torque_constant"], motor["viscous_friction"],
+                  motor["gear_ratio"])
+    return (voltage * k - R * mean_load_torque / n) / ((k * k + R * b) * n)
+
+
+def inertia_margin(motor: dict) -> dict:
+    """The linkage's rigid-body inertia at the crank against the drive's (rotor and flywheel).
+
+    I(θ) = ∂T/∂α of the rigid linkage (linkdamp's rigid inverse dynamics, default Table 4
+    linkage, 0.1° grid); drive: J n² + J_f of the motor parameters (dict of the FMU's start
+    values). ElasticLinkage estimates α from its input history, so I(θ) α reaches the motor one
+    step late; the explicit coupling needs J n² + J_f well above I(θ) (see
+    :func:`flywheel_stability` and linkdamp/motor.py for the measured bound).
+    """
+    from linkdamp.fourbar import FourBarModel
+
+    th = np.radians(np.arange(0.0, 360.0, 0.1))
+    inertia = FourBarModel().rigid_inverse_dynamics_torque(th, np.zeros_like(th), np.ones_like(th))
+    n = motor["gear_ratio"]
+    drive = motor["rotor_inertia"] * n * n + motor["flywheel_inertia"]
+    return {"rigid_inertia_min_kgm2": float(inertia.min()), "rigid_inertia_max_kgm2": float(inertia.max()),
+            "drive_inertia_at_crank_kgm2": float(drive),
+            "drive_over_max_rigid_inertia": float(drive / inertia.max())}
+
+
+def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorithm: str = "gauss-seidel",
+               voltage: float | None = None, parameters: dict | None = None, record=RECORD,
+               progress=None, master=CosimMaster) -> np.ndarray:
+    """The motor–linkage co-simulation from rest; record as a structured array (``time`` first).
+
+    voltage [V]: the motor's constant supply (default: its nominal start value).
+    parameters: extra "component.variable" values (e.g. {"linkage.rocker_height": 0.0025}).
+    master: the master class (constructor of CosimMaster; initialize(), run(stop_time, record, progress)).
+    """
+    paths = fmu_paths(fmu_dir)
+    values = dict(parameters or {})
+    if voltage is not None:
+        values["motor.voltage"] = float(voltage)
+    with master(paths, CONNECTIONS, step, algorithm=algorithm, order=("motor", "linkage"),
+                parameters=values, stop_time=stop_time) as m:
+        m.initialize()
+        return m.run(stop_time, record=record, progress=progress)
+
+
+def constant_speed_run(fmu_dir=None, speed: float = 200.0 / RPM, stop_time: float = 0.9,
+                       step: float = 5e-4, parameters: dict | None = None, progress=None) -> np.ndarray:
+    """ElasticLinkage alone at a constant crank speed [rad/s] (its input held), from its quasi-static start."""
+    paths = fmu_paths(fmu_dir)
+    values = {"linkage.crank_speed": float(speed), **(parameters or {})}
+    record = tuple(f"linkage.{n}" for n in LINKAGE_OUTPUTS)
+    with CosimMaster({"linkage": paths["linkage"]}, (), step, parameters=values,
+                     stop_time=stop_time) as master:
+        master.initialize()
+        return master.run(stop_time, record=record, progress=progress)

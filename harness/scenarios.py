@@ -1,0 +1,182 @@
+"""The scenarios of the harness, one entry each: adding a scenario is adding an entry to SCENARIOS.
+
+Every scenario is a function ``run_x(out_dir, *, quick=False, progress=True, show_plot=False,
+...) -> harness.report.Result`` (those that run FMUs also take ``fmu_dir``). An entry names
+the function, says what it reproduces, declares its command-line options (plain argparse;
+``dest`` is the function's keyword, and an option not given leaves the function's default)
+and gives the worked examples that ``python -m harness <name> --help`` prints (the tests run
+every one of them).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+__all__ = ["Scenario", "SCENARIOS", "by_name"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    target: str  # "module:function"
+    help: str
+    description: str
+    options: Callable[[argparse.ArgumentParser], None] = lambda p: None
+    examples: tuple[str, ...] = ()
+    fmus: bool = True  # takes fmu_dir
+    outputs: str = ""  # what the examples write (shown under the examples)
+
+    def function(self):
+        module, _, name = self.target.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+
+def _option(p, flag, dest, help, **kw):
+    """An option whose absence leaves the function's default (default=SUPPRESS)."""
+    p.add_argument(flag, dest=dest, default=argparse.SUPPRESS, help=help.replace("%", "%%"), **kw)
+
+
+def _name_value(text):
+    """NAME=VALUE -> (name, number or text)."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    for convert in (int, float):
+        try:
+            return name.strip(), convert(value)
+        except ValueError:
+            pass
+    return name.strip(), value.strip()
+
+
+def _case(text):
+    """MODEL:READING -> (int, int)."""
+    try:
+        m, r = text.split(":")
+        return int(m), int(r)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected DAMPING_MODEL:DAMPING_READING such as 1:0, got {text!r}")
+
+
+def _set_option(p, example):
+    p.add_argument("--set", dest="start_values", action="append", type=_name_value, metavar="NAME=VALUE",
+                   default=argparse.SUPPRESS, help=f"further FMU parameter, e.g. --set {example} (repeatable)")
+
+
+def _pade(p):
+    _option(p, "--crank-angles", "crank_angles", "crank angles [deg] (default 0 90 180 270; quick 0 180)",
+            nargs="+", type=float)
+    _option(p, "--dts", "dts", "steps dt [s] (default: the FMU's internal_step and 1e-5 1e-4 1e-3)",
+            nargs="+", type=float)
+    _option(p, "--q", "q_values", "Padé degrees (default 1 … 8)", nargs="+", type=int)
+    _option(p, "--rocker-height", "rocker_height", "rocker height [m] (default 0.002)", type=float)
+    _option(p, "--internal-step", "internal_step", "the FMU's internal_step [s] (default: read from "
+            "ElasticLinkage.fmu)", type=float)
+
+
+def _cantilever(p):
+    _option(p, "--loads", "loads", "tip loads P [N] among Table 1's 0.8 1.0 1.2 1.4 1.6 (default 1.6; quick 0.8)",
+            nargs="+", type=float)
+    _option(p, "--stop-time", "stop_time", "simulated time [s] (default 1.2; quick 0.3)", type=float)
+    _option(p, "--output-interval", "output_interval", "communication step [s] (default 2.5e-4)", type=float)
+    _option(p, "--models", "models", "damping_model numbers of Fig. 3 (0 linear, 1 parabolic, 2 exponential, "
+            "3 identified; default 0 1 2)", nargs="+", type=int)
+    _option(p, "--identify", "identify", "DAMPING_MODEL:DAMPING_READING cases whose loss factor is "
+            "re-identified (default 1:0 1:1 3:0 3:1; quick 1:0; no value: skip)", nargs="*", type=_case,
+            metavar="MODEL:READING")
+    _option(p, "--window", "window", "± periods of the local decay fit at Table 1's strains (default 3)",
+            type=float)
+    _set_option(p, "elements=10")
+
+
+def _fourbar(p):
+    _option(p, "--heights", "heights", "rocker heights [m] (default 0.0015 0.002 0.0025; quick 0.002)",
+            nargs="+", type=float)
+    _option(p, "--damping-models", "damping_models", "rocker damping models, nonlinear first (default 1 0)",
+            nargs="+", type=int)
+    _option(p, "--rpm", "rpm", "crank speed [1/min] (default 200)", type=float)
+    _option(p, "--revolutions", "revolutions", "revolutions simulated, the last is analysed (default 3; "
+            "quick 2)", type=int)
+    _option(p, "--output-interval", "output_interval", "communication step [s] (default 1e-3)", type=float)
+    _set_option(p, "internal_step=1e-3")
+
+
+def _cosim(p):
+    _option(p, "--voltage", "voltage", "motor supply [V] (default: the DcMotor FMU's start value)", type=float)
+    _option(p, "--stop-time", "stop_time", "run-up length [s] (default 2.0; quick 0.9)", type=float)
+    _option(p, "--step", "step", "communication step of the run-up [s] (default 5e-4)", type=float)
+    _option(p, "--algorithm", "algorithm", "ordering of the run-up (default gauss-seidel)",
+            choices=("gauss-seidel", "jacobi"))
+    _option(p, "--steps", "steps", "communication steps of the coupling study [s] (default 1e-4 2e-4 5e-4 "
+            "1e-3 2e-3)", nargs="+", type=float)
+    _option(p, "--error-window", "error_window", "length of the coupling study [s] (default 0.1; quick 0.04)",
+            type=float)
+    _option(p, "--references", "references", "monolithic references (default physical)", nargs="+",
+            choices=("physical", "zero_order_hold"))
+    _option(p, "--stability-flywheels", "stability_flywheels", "flywheel inertias [kg.m2] of the stability "
+            "study (default 0 and the FMU's; quick none; no value: skip)", nargs="*", type=float)
+
+
+def _ssp(p):
+    _option(p, "--ssp", "ssp_path", "the .ssp (default build/LinkageDrive.ssp, packed if missing)")
+    _option(p, "--parameter-set", "parameter_set", "an SSV set of the .ssp (rocker_h1p5, rocker_h2p0, "
+            "rocker_h2p5, damping_linear, damping_parabolic, damping_exponential, damping_identified) or "
+            "an .ssv file")
+    _option(p, "--algorithm", "algorithm", "ordering of our master's reported run (default jacobi)",
+            choices=("jacobi", "gauss-seidel"))
+    _option(p, "--step", "step", "communication step [s] (default: the SSD's annotation)", type=float)
+    _option(p, "--stop-time", "stop_time", "[s] (default: the SSD's DefaultExperiment; quick 0.1)", type=float)
+    _option(p, "--no-libcosim", "libcosim", "do not run libcosim for the comparison", action="store_false")
+
+
+SCENARIOS = [
+    Scenario("table1", "harness.table1:run_table1", "Table 1, Fig. 1, Table 2: fits, residuals, δs",
+             "Table 1 data, both fits with residuals, the δs and Eq. (2)/(3) against the printed numbers; "
+             "Fig. 1.", examples=("python -m harness table1 --out results",), fmus=False,
+             outputs="results/table1_fits.csv, table1_coefficients.csv, table1_fig1.png, table1_report.md"),
+    Scenario("pade", "harness.pade_study:run_pade",
+             "Table 3: Padé bound and measured error on the four-bar's matrices",
+             "Table 3 (q, bound, printed δ) and the error of expm_pade on the four-bar's step matrices "
+             "against scipy.linalg.expm.", _pade,
+             ("python -m harness pade --out results --crank-angles 0 90 --dts 1e-4 1e-3",),
+             outputs="results/pade_table3.csv (q, bound, printed δ, measured error), pade_errors.csv, "
+                     "pade_table3.png"),
+    Scenario("cantilever", "harness.cantilever:run_cantilever",
+             "Fig. 3: release test, envelopes, re-identified loss factor",
+             "DampedCantilever FMU released from P: root strain and decay envelopes of the damping models "
+             "(Fig. 3), and the loss factor re-identified from the decay against Table 1 and Eq. (2).",
+             _cantilever,
+             ("python -m harness cantilever --out results --quick",
+              "python -m harness cantilever --out results --loads 1.2 --stop-time 0.3 --models 0 1 "
+              "--identify 3:0 --set elements=8"),
+             outputs="results/cantilever_P<load>_<model>.csv (time, root_strain, tip_displacement), "
+                     "cantilever_fig3_P<load>.png, cantilever_loss_factor.png, cantilever_loss_factor_table1.csv"),
+    Scenario("fourbar", "harness.fourbar:run_fourbar", "Fig. 5: steady-state strains of coupler and rocker",
+             "ElasticLinkage FMU at constant crank speed: last full revolution of the coupler and rocker mid "
+             "strains, nonlinear against linear damping.", _fourbar,
+             ("python -m harness fourbar --out results --quick",
+              "python -m harness fourbar --out results --heights 0.0025 --revolutions 2 --damping-models 2 0 "
+              "--set internal_step=2e-4"),
+             outputs="results/fourbar_h<h>mm_<model>.csv (time and every output), fourbar_fig5_h<h>mm.png, "
+                     "fourbar_peak_to_peak.csv"),
+    Scenario("cosim", "harness.cosim:run_cosim", "motor–linkage co-simulation: run-up, coupling error, stability",
+             "DcMotor.fmu drives ElasticLinkage.fmu on our master: run-up from rest, coupling error against "
+             "the monolithic reference per ordering and step, stability against the crank-shaft flywheel.",
+             _cosim, ("python -m harness cosim --out results --quick",),
+             outputs="results/cosim_runup.csv, cosim_coupling_error.csv, cosim_runup_time.png, "
+                     "cosim_coupling_error.png, …"),
+    Scenario("ssp", "harness.ssp_run:run_ssp", "the LinkageDrive SSP with our master and libcosim",
+             "The LinkageDrive .ssp with an SSV parameter set, run by our master (every binding applied) and "
+             "by libcosim, compared in Jacobi ordering.", _ssp,
+             ("python -m harness ssp --out results --quick --parameter-set rocker_h2p0 --algorithm gauss-seidel",),
+             outputs="results/ssp_<set>_<algorithm>.csv, ssp_<set>_libcosim.csv, ssp_<set>_masters.png"),
+]
+
+
+def by_name(name: str) -> Scenario:
+    for s in SCENARIOS:
+        if s.name == name:
+            return s
+    raise KeyError(f"no scenario {name!r}; scenarios: {[s.name for s in SCENARIOS]}")
