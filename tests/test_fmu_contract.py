@@ -106,7 +106,8 @@ def signal(t: float) -> float:
 
 def irregular_points(seed: int) -> list[float]:
     """A communication grid over 0.04 s: steps of 0.1 ... 1 ms between 0.1 ms ticks in random order,
-    a 1 us step to some ticks (30 %) and always to the jumps of the input, and one right after them."""
+    a 1 us step to some ticks (30 %) and always to the jumps of the input; after the first jump
+    the next step is a long one (the case of issue #8.1), after the second a 1 us step again."""
     rng = np.random.default_rng(seed)
     tick, points = 0, [0.0]
     while tick < 400:
@@ -119,8 +120,8 @@ def irregular_points(seed: int) -> list[float]:
         if tick in JUMP_TICKS or rng.random() < 0.3:
             points.append(end - 1e-6)  # a 1 us step to the point (an event the master located)
         points.append(end)
-        if tick in JUMP_TICKS:
-            points.append(end + 1e-6)  # and one right after the jump
+        if tick == JUMP_TICKS[1]:
+            points.append(end + 1e-6)  # and one right after the second jump (the first: a long one)
     return points
 
 
@@ -132,10 +133,11 @@ def test_irregular_grids_agree_with_a_fine_regular_grid(open_fmu, linkage_fmu):
     most 1 ms: 0.5 (0.3 + 0.2) rad/s x 1 ms), and the strains and the torque stay in the error
     band of the regular grid of the irregular grids' largest step, 1 ms: their largest error
     relative to the peak-to-peak is at most twice the regular grid's (measured: 13-28 % for the
-    regular 1 ms grid, 12-15 % and 29-38 % for the irregular ones: a jump after a 1 us step is
-    seen by that step and again by the next one, whose base reaches back past it). The old
-    estimate (the previous step's slope) turned a 0.3 rad/s jump after a 1 us step into
-    3e5 rad/s^2 over the next step."""
+    regular 1 ms grid, 12-28 % and 24-31 % for the irregular ones; the second jump, followed by
+    a 1 us step, is seen by that step and again by the next one, whose base reaches back past
+    it). The old estimate (the previous step's slope) turned the 0.3 rad/s jump after a 1 us step
+    into 3e5 rad/s^2 over the following 1 ms step: the iteration failed there (fmi2Error at the
+    default tolerance) or, with a smaller jump, returned a wrong answer with fmi2OK (issue #8.1)."""
     def rows_at_ticks(points, name):
         inst = open_fmu(linkage_fmu, instance_name=name)
         assert inst.initialize(internal_step=1e-4) == OK
