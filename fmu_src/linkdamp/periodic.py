@@ -169,7 +169,8 @@ def _shoot(phis, gammas):
 
 
 def periodic_orbit(system, period: float, n_steps: int, *, t0: float = 0.0, tol: float = 1e-8,
-                   max_iter: int = 30, pade_delta: float = DEFAULT_PADE_DELTA) -> PeriodicOrbit:
+                   max_iter: int = 30, pade_delta: float = DEFAULT_PADE_DELTA,
+                   unstable_stop: float | None = 1.05) -> PeriodicOrbit:
     """Periodic solution of a T-periodic system by shooting, with its Floquet multipliers.
 
     period T [s] of the system's matrices in t; n_steps integrator steps per
@@ -178,6 +179,10 @@ def periodic_orbit(system, period: float, n_steps: int, *, t0: float = 0.0, tol:
     (any state dependence) is frozen along the previous orbit and the solve
     repeated until the orbit changes by <= tol relative (inf norm), at most
     max_iter times (not converged: ``converged`` False, the last orbit kept).
+    unstable_stop: stop that iteration as soon as the largest |mu| of an
+    iterate exceeds it (the orbit is unstable, the linkage never reaches it, and
+    the damping's state dependence cannot move |mu| that far: it changes the
+    loss factor by tens of percent, i.e. ln|mu| by ~1e-2); None: iterate anyway.
     """
     tol = float(tol)
     if not (math.isfinite(tol) and tol > 0.0):
@@ -190,6 +195,9 @@ def periodic_orbit(system, period: float, n_steps: int, *, t0: float = 0.0, tol:
         if not system.state_dependent:
             converged, change = True, 0.0
             break
+        if unstable_stop is not None and float(np.max(np.abs(np.linalg.eigvals(mono)))) > unstable_stop:
+            orbit = states
+            break
         if orbit is not None:
             scale = float(np.max(np.abs(states)))
             change = float(np.max(np.abs(states - orbit))) / scale if scale > 0.0 else 0.0
@@ -198,8 +206,7 @@ def periodic_orbit(system, period: float, n_steps: int, *, t0: float = 0.0, tol:
                 converged = True
                 break
         orbit = states
-    else:
-        states = orbit
+    states = orbit if orbit is not None else states
     scale = float(np.max(np.abs(states)))
     closure = float(np.max(np.abs(states[-1] - states[0]))) / scale if scale > 0.0 else 0.0
     mu, vec = scipy.linalg.eig(mono)
@@ -323,6 +330,11 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     omega = rpm * 2.0 * math.pi / 60.0
     period = 2.0 * math.pi / omega
     model.set_crank_motion(0.0, float(theta0), omega, 0.0)
+    # The model caches its per-crank-angle matrices (configuration, load, omega) for the last few
+    # angles only; the shooting iteration revisits the same steps_per_rev midpoints every pass.
+    # (FourBarModel has no public setting for it: a request to the core's owner.)
+    if getattr(model, "_cache_size", None) is not None:
+        model._cache_size = max(int(model._cache_size), 2 * steps_per_rev + 8)
     orb = periodic_orbit(model, period, steps_per_rev, tol=tol, max_iter=max_iter)
     mu = complex(orb.multipliers[0])
     share, index = _link_energy_shares(model, float(theta0), orb.vectors[:, 0])

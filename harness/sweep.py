@@ -1,0 +1,440 @@
+"""Speed and design sweep of the elastic four-bar on Dask: periodic steady state, stability, where damping matters.
+
+``python -m harness sweep`` (or ``python -m harness.sweep``). For every
+point (crank speed, rocker height, damping model, reading of Eq. (9),
+geometric stiffness on/off) the steady periodic response and its Floquet
+multipliers come from :func:`linkdamp.periodic.fourbar_steady_state`
+(shooting on the integrator's step maps: no waiting for the lightly damped
+transient). An unstable point (largest |mu| >= 1) is a finding: the row says
+so, with the multiplier, its kind and the mode, and carries no strains.
+
+Grid (``DEFAULT_GRID``; ``QUICK_GRID`` for tests): crank speeds on a coarse
+grid over 50..1000 rpm, refined automatically in rounds: between neighbours
+whose stability differs (bisection to ``boundary_resolution`` rpm) and around
+every local maximum of a peak-to-peak strain (halving the spacing down to
+``peak_resolution`` rpm). Points are grouped in families (rocker height,
+stiffening); a speed added to a family is computed for all of its models, so
+that every nonlinear row has its linear partner. Families: the Table 4
+heights with every model x reading x stiffening, and a continuous range of
+heights (linear and parabolic-amplitude, stiffening on) for the maps.
+
+Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
+(an interrupted sweep resumes: points already there are not recomputed and
+the refinement, a function of the table, makes the same choices);
+``sweep.csv`` the sorted table with the linear-nonlinear differences;
+figures and ``sweep_report.md``.
+
+Engines: ``core`` (default: the physics core, shooting) or ``fmu`` (the
+ElasticLinkage FMU through fmpy, each worker extracting it once, marching
+``fmu_revolutions`` revolutions from the FMU's quasi-static start: the strains
+of the last revolution, and |mu| estimated from the decay of the
+revolution-to-revolution change; the FMU's refusal is reported as instability).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+__all__ = ["DEFAULT_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
+           "refine", "run_sweep", "load_rows", "differences", "main"]
+
+MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
+READING_NAMES = {0: "amplitude", 1: "instantaneous"}
+
+#: Key columns of a row: one row per point and model.
+KEY = ("rpm", "rocker_height", "stiffening", "damping_model", "damping_reading")
+RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index", "mode_share_coupler",
+                  "floquet_fraction", "p2p_coupler", "p2p_rocker", "torque_min", "torque_max",
+                  "max_compression_coupler", "max_compression_rocker", "euler_coupler", "euler_rocker",
+                  "max_strain_amplitude_rocker", "table1", "max_strain_coupler", "max_strain_rocker",
+                  "elastic_limit_coupler", "elastic_limit_rocker", "iterations", "converged")
+COLUMNS = KEY + ("engine", "steps_per_rev", "round") + RESULT_COLUMNS + ("seconds",)
+
+DEFAULT_GRID = dict(
+    rpm_min=50.0, rpm_max=1000.0, rpm_step=25.0,
+    heights=(0.0015, 0.002, 0.0025),
+    models=((0, 0), (1, 0), (2, 0), (3, 0), (1, 1), (2, 1), (3, 1)),
+    stiffening=(True, False),
+    continuous_heights=tuple(np.round(np.linspace(0.0015, 0.0025, 11), 6)),
+    continuous_models=((0, 0), (1, 0)),
+    steps_per_rev=360, refine_rounds=6, boundary_resolution=1.0, peak_resolution=0.5,
+)
+QUICK_GRID = dict(
+    rpm_min=100.0, rpm_max=500.0, rpm_step=100.0,
+    heights=(0.002,), models=((0, 0), (1, 0)), stiffening=(True,),
+    continuous_heights=(), continuous_models=(),
+    steps_per_rev=120, refine_rounds=1, boundary_resolution=50.0, peak_resolution=50.0,
+)
+
+
+def _key(row) -> tuple:
+    return (round(float(row["rpm"]), 6), round(float(row["rocker_height"]), 7), _bool(row["stiffening"]),
+            int(row["damping_model"]), int(row["damping_reading"]))
+
+
+def _bool(v) -> bool:
+    if isinstance(v, str):
+        return v.strip().lower() in ("true", "1")
+    return bool(v)
+
+
+# ------------------------------------------------------------------ points
+def compute_point(point: dict, engine: str = "core", fmu_dir=None, fmu_revolutions: int = 12) -> dict:
+    """One row: point = {rpm, rocker_height, stiffening, damping_model, damping_reading, steps_per_rev, ...}."""
+    t0 = time.perf_counter()
+    if engine == "core":
+        row = _core_point(point)
+    elif engine == "fmu":
+        row = _fmu_point(point, fmu_dir, fmu_revolutions)
+    else:
+        raise ValueError(f"engine must be 'core' or 'fmu', got {engine!r}")
+    row.update({k: point[k] for k in KEY})
+    row["engine"] = engine
+    row["steps_per_rev"] = int(point["steps_per_rev"])
+    row["round"] = int(point.get("round", 0))
+    row["seconds"] = time.perf_counter() - t0
+    return {c: row.get(c, math.nan) for c in COLUMNS}
+
+
+def _params(point):
+    from linkdamp.fourbar import FourBarParameters
+    extra = dict(point.get("extra") or {})
+    return FourBarParameters(rocker_height=float(point["rocker_height"]), damping_model=int(point["damping_model"]),
+                             damping_reading=int(point["damping_reading"]),
+                             axial_force_stiffening=bool(point["stiffening"]), **extra)
+
+
+def _core_point(point):
+    from linkdamp.fourbar import FourBarModel
+    from linkdamp.periodic import fourbar_steady_state
+    model = FourBarModel(_params(point))
+    return fourbar_steady_state(model, float(point["rpm"]), int(point["steps_per_rev"])).row()
+
+
+_FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
+
+
+def _fmu_point(point, fmu_dir, revolutions):
+    """Time marching through the ElasticLinkage FMU (fmpy; harness.fmu_run extracts once per process)."""
+    from linkdamp.periodic import ELASTIC_LIMIT_STRESS, FourBarSteadyState, euler_load
+
+    from . import fmu_run
+    p = _params(point)
+    rpm = float(point["rpm"])
+    period = 60.0 / rpm
+    n = int(point["steps_per_rev"])
+    sv = {"rocker_height": p.rocker_height, "damping_model": p.damping_model,
+          "damping_reading": p.damping_reading, "axial_force_stiffening": bool(p.axial_force_stiffening),
+          "crank_speed": fmu_run.crank_speed_rpm(rpm), "internal_step": period / n}
+    sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
+    base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
+                              mode_index=0, mode_share_coupler=math.nan, floquet_fraction=math.nan,
+                              euler_coupler=euler_load(p.coupler_youngs_modulus, p.link_width,
+                                                       p.coupler_height, p.coupler_length),
+                              euler_rocker=euler_load(p.rocker_youngs_modulus, p.link_width,
+                                                      p.rocker_height, p.rocker_length),
+                              elastic_limit_coupler=ELASTIC_LIMIT_STRESS["coupler"] / p.coupler_youngs_modulus,
+                              elastic_limit_rocker=ELASTIC_LIMIT_STRESS["rocker"] / p.rocker_youngs_modulus)
+    try:
+        res = fmu_run.simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
+                               start_values=sv, fmu_dir=fmu_dir)
+    except RuntimeError as exc:
+        base.kind = f"FMU refused: {str(exc)[:200]}"
+        return base.row()
+    revs = []
+    for k in range(revolutions):
+        i0, i1 = k * n, (k + 1) * n
+        revs.append(np.column_stack([res[name][i0:i1] for name in ("coupler_mid_strain", "rocker_mid_strain")]))
+    d = [float(np.max(np.abs(revs[k] - revs[k - 1]))) for k in range(1, revolutions)]
+    # Geometric mean of the decay over an even number of revolutions (a complex multiplier pair
+    # near a quarter turn makes consecutive ratios alternate); the first change is skipped.
+    m = 2 * ((len(d) - 2) // 2)
+    mu = (d[-1] / d[-1 - m]) ** (1.0 / m) if m >= 2 and d[-1 - m] > 0 else math.nan
+    last = revs[-1]
+    base.max_multiplier = mu
+    base.stable = bool(np.isfinite(mu) and mu < 1.0 and np.all(np.isfinite(last)))
+    if base.stable:
+        base.p2p_coupler = float(np.ptp(last[:, 0]))
+        base.p2p_rocker = float(np.ptp(last[:, 1]))
+        tq = np.asarray(res["crank_torque"][(revolutions - 1) * n:revolutions * n])
+        base.torque_min, base.torque_max = float(tq.min()), float(tq.max())
+        base.max_strain_coupler = float(np.max(np.abs(last[:, 0])))
+        base.max_strain_rocker = float(np.max(np.abs(last[:, 1])))
+    base.converged = True
+    return base.row()
+
+
+# ------------------------------------------------------------------ grid
+def family_points(grid: dict) -> list[tuple[float, bool, tuple]]:
+    """Families (rocker height [m], stiffening, models ((model, reading), ...)) of a grid."""
+    fams = {}
+    for h in grid["heights"]:
+        for s in grid["stiffening"]:
+            fams[(round(float(h), 7), bool(s))] = list(grid["models"])
+    for h in grid.get("continuous_heights", ()):
+        key = (round(float(h), 7), True)
+        ms = fams.setdefault(key, [])
+        for m in grid.get("continuous_models", ()):
+            if tuple(m) not in [tuple(x) for x in ms]:
+                ms.append(tuple(m))
+    return [(h, s, tuple(tuple(m) for m in ms)) for (h, s), ms in sorted(fams.items())]
+
+
+def _coarse_rpms(grid):
+    n = int(round((grid["rpm_max"] - grid["rpm_min"]) / grid["rpm_step"]))
+    return [round(grid["rpm_min"] + k * grid["rpm_step"], 6) for k in range(n + 1)]
+
+
+def refine(rows_by_key: dict, family, grid, before_round: int) -> list[float]:
+    """New crank speeds for a family from its rows of rounds < before_round: stability boundaries, strain peaks.
+
+    Only earlier rounds count, so that a resumed sweep (holding part of a later
+    round) makes the same choices as an uninterrupted one.
+    """
+    h, s, models = family
+    rows_by_key = {k: v for k, v in rows_by_key.items() if int(v.get("round", 0)) < before_round}
+    rpms = sorted({k[0] for k in rows_by_key if k[1] == h and k[2] == s})
+    new = set()
+    for m, r in models:
+        rows = [rows_by_key.get((x, h, s, m, r)) for x in rpms]
+        if any(row is None for row in rows):
+            continue
+        stable = [_bool(row["stable"]) for row in rows]
+        for i in range(len(rpms) - 1):
+            if stable[i] != stable[i + 1] and rpms[i + 1] - rpms[i] > grid["boundary_resolution"]:
+                new.add(round(0.5 * (rpms[i] + rpms[i + 1]), 6))
+        for col in ("p2p_coupler", "p2p_rocker"):
+            y = [float(row[col]) if stable[i] else math.nan for i, row in enumerate(rows)]
+            for i in range(1, len(rpms) - 1):
+                if not all(math.isfinite(v) for v in y[i - 1:i + 2]):
+                    continue
+                if y[i] > y[i - 1] and y[i] > y[i + 1]:
+                    for j in (i - 1, i + 1):
+                        if abs(rpms[j] - rpms[i]) > grid["peak_resolution"]:
+                            new.add(round(0.5 * (rpms[i] + rpms[j]), 6))
+    return sorted(new - set(rpms))
+
+
+def _points_of(family, rpms, grid, rnd):
+    h, s, models = family
+    return [dict(rpm=x, rocker_height=h, stiffening=s, damping_model=m, damping_reading=r,
+                 steps_per_rev=int(grid["steps_per_rev"]), extra=grid.get("extra"), round=rnd)
+            for x in rpms for (m, r) in models]
+
+
+# ------------------------------------------------------------------ table
+def load_rows(path) -> dict:
+    """Rows of a sweep_rows.csv by key (empty if the file does not exist)."""
+    path = Path(path)
+    out = {}
+    if not path.exists():
+        return out
+    with path.open(newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("rpm"):
+                out[_key(row)] = row
+    return out
+
+
+def _fmt(v):
+    if isinstance(v, (bool, np.bool_)):
+        return "True" if v else "False"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return str(v)
+
+
+class _Writer:
+    def __init__(self, path):
+        self.path = Path(path)
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self.f = self.path.open("a", newline="")
+        self.w = csv.writer(self.f)
+        if new:
+            self.w.writerow(COLUMNS)
+            self.f.flush()
+
+    def write(self, row):
+        self.w.writerow([_fmt(row[c]) for c in COLUMNS])
+        self.f.flush()
+        os.fsync(self.f.fileno())
+        return {c: _fmt(row[c]) for c in COLUMNS}
+
+    def close(self):
+        self.f.close()
+
+
+def _progress(total, desc):
+    try:
+        from tqdm import tqdm
+        return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
+    except ImportError:  # pragma: no cover
+        class _P:
+            n = 0
+
+            def update(self, k=1):
+                self.n += k
+                print(f"\r{desc}: {self.n}/{total}", end="", file=sys.stderr)
+
+            def close(self):
+                print(file=sys.stderr)
+        return _P()
+
+
+def _client(scheduler, workers):
+    from dask.distributed import Client, LocalCluster
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None, workers=None,
+              fmu_dir=None, fmu_revolutions=12, max_points=None, figures=True, progress=True,
+              client=None) -> dict:
+    """Run (or resume) a sweep into the folder out; returns {"table": path, "rows": n, "computed": n, ...}.
+
+    grid: dict overriding DEFAULT_GRID (QUICK_GRID with quick); scheduler: address of an existing
+    Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
+    max_points: stop after computing that many new points (to test resuming);
+    client: a dask.distributed Client to use instead (left open).
+    """
+    from dask.distributed import as_completed
+
+    g = dict(QUICK_GRID if quick else DEFAULT_GRID)
+    g.update(grid or {})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows_path = out / "sweep_rows.csv"
+    rows = load_rows(rows_path)
+    fams = family_points(g)
+    workers = workers or os.cpu_count() or 1
+    own = client is None
+    if own:
+        client, cluster = _client(scheduler, workers)
+    else:
+        cluster = None
+    writer = _Writer(rows_path)
+    computed, stopped = 0, False
+    t_start = time.perf_counter()
+    try:
+        rpms_by_family = {f: _coarse_rpms(g) for f in fams}
+        for rnd in range(int(g["refine_rounds"]) + 1):
+            if rnd:
+                rpms_by_family = {f: refine(rows, f, g, rnd) for f in fams}
+            todo = [p for f in fams for p in _points_of(f, rpms_by_family[f], g, rnd) if _key(p) not in rows]
+            if not todo:
+                if rnd and not any(rpms_by_family.values()):
+                    break
+                continue
+            if max_points is not None:
+                todo = todo[:max(0, int(max_points) - computed)]
+                if not todo:
+                    stopped = True
+                    break
+            bar = _progress(len(todo), f"sweep round {rnd}") if progress else None
+            futs = client.map(compute_point, todo, engine=engine, fmu_dir=fmu_dir,
+                              fmu_revolutions=fmu_revolutions, pure=False)
+            for fut in as_completed(futs):
+                row = writer.write(fut.result())
+                rows[_key(row)] = row
+                computed += 1
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.close()
+            if max_points is not None and computed >= max_points:
+                stopped = True
+                break
+    finally:
+        writer.close()
+        if own:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    elapsed = time.perf_counter() - t_start
+    table = out / "sweep.csv"
+    diffs = differences(rows)
+    _write_table(table, rows, diffs)
+    res = {"table": table, "rows": len(rows), "computed": computed, "interrupted": stopped,
+           "seconds": elapsed, "workers": None if scheduler else workers}
+    if figures and not stopped:
+        from .sweep_figures import write_figures_and_report
+        res.update(write_figures_and_report(out, rows, diffs, g, res))
+    return res
+
+
+def differences(rows: dict) -> dict:
+    """Linear-nonlinear relative differences (p2p_nl / p2p_lin - 1) by key of every stable nonlinear row."""
+    out = {}
+    for k, row in rows.items():
+        rpm, h, s, m, r = k
+        if m == 0 or not _bool(row["stable"]):
+            continue
+        lin = rows.get((rpm, h, s, 0, 0))
+        if lin is None or not _bool(lin["stable"]):
+            continue
+        out[k] = {f"diff_{c}": float(row[f"p2p_{c}"]) / float(lin[f"p2p_{c}"]) - 1.0
+                  for c in ("coupler", "rocker")}
+    return out
+
+
+def _write_table(path, rows, diffs):
+    cols = COLUMNS + ("diff_coupler", "diff_rocker")
+    with Path(path).open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for k in sorted(rows):
+            d = diffs.get(k, {})
+            w.writerow([rows[k][c] for c in COLUMNS] + [_fmt(d.get("diff_coupler", math.nan)),
+                                                          _fmt(d.get("diff_rocker", math.nan))])
+
+
+def build_parser(parser=None):
+    p = parser or argparse.ArgumentParser(prog="python -m harness sweep", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="sweep", help="output folder (resumed if it holds sweep_rows.csv)")
+    p.add_argument("--quick", action="store_true", help="the small test grid (QUICK_GRID)")
+    p.add_argument("--engine", choices=("core", "fmu"), default="core")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: CPU count)")
+    p.add_argument("--fmu-dir", default=None, help="folder of the built FMUs (engine fmu)")
+    p.add_argument("--set", dest="grid", action="append", default=[], metavar="NAME=VALUE",
+                   help="grid entry, e.g. --set rpm_step=10 --set heights=(0.002,) (repeatable)")
+    p.add_argument("--no-figures", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    import ast
+    args = build_parser().parse_args(argv)
+    grid = {}
+    for item in args.grid:
+        name, _, value = item.partition("=")
+        try:
+            grid[name.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            raise SystemExit(f"error: --set {item!r}: VALUE must be a Python literal") from None
+        if name.strip() not in DEFAULT_GRID and name.strip() != "extra":
+            raise SystemExit(f"error: --set {name!r}: not a grid entry ({sorted(DEFAULT_GRID)})")
+    res = run_sweep(args.out, grid, args.quick, args.engine, args.scheduler, args.workers, args.fmu_dir,
+                    figures=not args.no_figures)
+    print(f"{res['rows']} rows ({res['computed']} computed now) in {res['seconds']:.1f} s -> {res['table']}")
+    for k in ("report", "figures"):
+        if k in res:
+            print(f"{k}: {res[k]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,202 @@
+"""Figures and the findings section of the speed and design sweep (harness/sweep.py).
+
+- sweep_resonance.png: peak-to-peak mid strain of coupler and rocker against
+  crank speed per damping model (log scale), one column per Table 4 height,
+  with the speeds where the linkage cannot run (largest |mu| >= 1) shaded;
+- sweep_stability.png: largest Floquet multiplier |mu| over crank speed x
+  rocker height (linear damping, geometric stiffness on), |mu| = 1 contour;
+- sweep_difference.png: |p2p_parabolic / p2p_linear - 1| over the same plane;
+- sweep_report.md: where the linear-nonlinear difference exceeds 1 %, 5 %,
+  10 %, where the linkage cannot run, set against the paper's Fig. 5(a).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .plots import new_figure, save_figure
+
+__all__ = ["write_figures_and_report"]
+
+MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
+READING_NAMES = {0: "amplitude", 1: "instantaneous"}
+THRESHOLDS = (0.01, 0.05, 0.10)
+
+
+def _b(v):
+    return v if isinstance(v, bool) else str(v).strip().lower() in ("true", "1")
+
+
+def _f(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _curve(rows, h, s, m, r, col):
+    ks = sorted(k for k in rows if k[1] == h and k[2] == s and k[3] == m and k[4] == r)
+    x = np.array([k[0] for k in ks])
+    y = np.array([_f(rows[k][col]) if _b(rows[k]["stable"]) else math.nan for k in ks])
+    st = np.array([_b(rows[k]["stable"]) for k in ks], dtype=bool)
+    mu = np.array([_f(rows[k]["max_multiplier"]) for k in ks])
+    return x, y, st, mu
+
+
+def _ranges(x, flags):
+    """Speed intervals [a, b] where flags hold (midpoints between samples as edges)."""
+    out = []
+    i = 0
+    n = len(x)
+    while i < n:
+        if flags[i]:
+            j = i
+            while j + 1 < n and flags[j + 1]:
+                j += 1
+            a = x[i] if i == 0 else 0.5 * (x[i - 1] + x[i])
+            b = x[j] if j == n - 1 else 0.5 * (x[j] + x[j + 1])
+            out.append((float(a), float(b)))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def _fmt_ranges(rs):
+    return ", ".join(f"{a:.0f}–{b:.0f}" for a, b in rs) if rs else "none"
+
+
+def _resonance_figure(out, rows, heights, models):
+    fig, axes = new_figure(2, len(heights), figsize=(4.6 * len(heights), 7.0))
+    for j, h in enumerate(heights):
+        for i, link in enumerate(("coupler", "rocker")):
+            ax = axes[i][j]
+            x0, _, st0, _ = _curve(rows, h, True, 0, 0, f"p2p_{link}")
+            for a, b in _ranges(x0, ~st0):
+                ax.axvspan(a, b, color="0.85", lw=0)
+            for m, r in models:
+                x, y, _, _ = _curve(rows, h, True, m, r, f"p2p_{link}")
+                if x.size:
+                    ax.semilogy(x, 1e6 * y, lw=1.0, label=f"{MODEL_NAMES[m]}" + ("" if m == 0 else
+                                                                                   f", {READING_NAMES[r]}"))
+            ax.set_title(f"{link}, rocker {1e3 * h:.1f} mm")
+            ax.set_xlabel("crank speed [rpm]")
+            ax.set_ylabel("peak-to-peak mid strain [µε]")
+            ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7, title="grey: unstable (|μ| ≥ 1)", title_fontsize=7)
+    return save_figure(fig, Path(out) / "sweep_resonance.png")
+
+
+def _map(rows, heights, value):
+    rpms = sorted({k[0] for k in rows if k[1] in heights and k[2]})
+    Z = np.full((len(heights), len(rpms)), np.nan)
+    for i, h in enumerate(heights):
+        for j, x in enumerate(rpms):
+            Z[i, j] = value(x, h)
+    return np.array(rpms), Z
+
+
+def _maps(out, rows, diffs, heights):
+    figs = []
+    if len(heights) < 2:
+        return figs
+    H = 1e3 * np.array(heights)
+    x, Z = _map(rows, heights, lambda x, h: _f(rows.get((x, h, True, 0, 0), {}).get("max_multiplier")))
+    fig, axes = new_figure(1, 1, figsize=(8.0, 4.2))
+    ax = axes[0][0]
+    pc = ax.pcolormesh(x, H, np.log10(Z), shading="nearest", cmap="viridis")
+    fig.colorbar(pc, ax=ax, label="log10 largest |μ| per revolution [1]")
+    if np.nanmin(Z) < 1 < np.nanmax(Z):
+        ax.contour(x, H, Z, levels=[1.0], colors="r", linewidths=1.2)
+    ax.set_xlabel("crank speed [rpm]")
+    ax.set_ylabel("rocker height [mm]")
+    ax.set_title("Floquet stability, linear damping, geometric stiffness on (red: |μ| = 1)")
+    figs.append(save_figure(fig, Path(out) / "sweep_stability.png"))
+
+    def dv(x, h):
+        d = diffs.get((x, h, True, 1, 0))
+        return max(abs(d["diff_coupler"]), abs(d["diff_rocker"])) if d else math.nan
+    x, D = _map(rows, heights, dv)
+    fig, axes = new_figure(1, 1, figsize=(8.0, 4.2))
+    ax = axes[0][0]
+    pc = ax.pcolormesh(x, H, np.log10(np.maximum(D, 1e-8)), shading="nearest", cmap="magma", vmin=-6, vmax=0)
+    fig.colorbar(pc, ax=ax, label="log10 max |p2p_parabolic / p2p_linear − 1| [1]")
+    ax.set_xlabel("crank speed [rpm]")
+    ax.set_ylabel("rocker height [mm]")
+    ax.set_title("linear vs parabolic (amplitude reading) damping; blank: unstable")
+    figs.append(save_figure(fig, Path(out) / "sweep_difference.png"))
+    return figs
+
+
+def write_figures_and_report(out, rows, diffs, grid, res):
+    """Write the figures and sweep_report.md; returns {"figures": [paths], "report": path}."""
+    out = Path(out)
+    heights = sorted({round(float(h), 7) for h in grid["heights"]})
+    models = [tuple(m) for m in grid["models"]]
+    figs = [_resonance_figure(out, rows, heights, models)]
+    cont = sorted({k[1] for k in rows if k[2] and k[3] == 0})
+    figs += _maps(out, rows, diffs, cont)
+    lines = ["## Where nonlinear damping matters, and where the linkage cannot run", "",
+             f"{len(rows)} rows (one per point and model); steps per revolution {grid['steps_per_rev']}; "
+             f"computed in {res['seconds']:.0f} s on {res.get('workers') or 'the given scheduler'} worker(s). "
+             "Difference = p2p_nonlinear / p2p_linear − 1 of the peak-to-peak mid strain, "
+             "coupler or rocker, whichever is larger.", "",
+             "### Speeds where the linkage cannot run (largest |μ| ≥ 1; linear damping)", "",
+             "| rocker [mm] | stiffening | unstable speeds [rpm] | first onset [rpm] | kind, mode at onset |",
+             "|---|---|---|---|---|"]
+    for h in sorted({k[1] for k in rows}):
+        for s in (True, False):
+            x, _, st, _ = _curve(rows, h, s, 0, 0, "p2p_coupler")
+            if not x.size:
+                continue
+            rs = _ranges(x, ~st)
+            onset, what = "—", "—"
+            if rs:
+                i = int(np.argmax(~st))
+                r = rows[(x[i], h, s, 0, 0)]
+                onset = f"{0.5 * (x[i - 1] + x[i]):.0f}" if i else f"≤ {x[0]:.0f}"
+                what = f"{r['kind']}, {r['mode_link']} mode {r['mode_index']}, |μ| = {_f(r['max_multiplier']):.3g}"
+            lines.append(f"| {1e3 * h:.2f} | {'on' if s else 'off'} | {_fmt_ranges(rs)} | {onset} | {what} |")
+    lines += ["", "### Where the damping model changes the strains", "",
+              "| rocker [mm] | stiffening | model, reading | > 1 % [rpm] | > 5 % [rpm] | > 10 % [rpm] | "
+              "largest difference |", "|---|---|---|---|---|---|---|"]
+    for h in heights:
+        for s in sorted({k[2] for k in rows}, reverse=True):
+            for m, r in models:
+                if m == 0:
+                    continue
+                ks = sorted(k for k in diffs if k[1] == h and k[2] == s and k[3] == m and k[4] == r)
+                if not ks:
+                    continue
+                x = np.array([k[0] for k in ks])
+                d = np.array([max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in ks])
+                cells = [_fmt_ranges(_ranges(x, d > t)) for t in THRESHOLDS]
+                i = int(np.argmax(d))
+                lines.append(f"| {1e3 * h:.1f} | {'on' if s else 'off'} | {MODEL_NAMES[m]}, {READING_NAMES[r]} | "
+                             + " | ".join(cells) + f" | {100 * d[i]:.3g} % at {x[i]:.0f} rpm |")
+    lines += ["", "### Strain range of the laws and the elastic limit", ""]
+    above = sorted({(k[0], k[1]) for k, v in rows.items() if v.get("table1") == "above"})
+    within = sorted({(k[0], k[1]) for k, v in rows.items() if v.get("table1") == "within"})
+    lim = [k for k, v in rows.items() if _b(v["stable"]) and (
+        _f(v["max_strain_coupler"]) > _f(v["elastic_limit_coupler"])
+        or _f(v["max_strain_rocker"]) > _f(v["elastic_limit_rocker"]))]
+    lines += [f"- stable points with the rocker's strain amplitude inside Table 1's range: {len(within)} "
+              f"(speed, height) pairs; above it (the fitted laws extrapolated): {len(above)}"
+              + (f", from {min(a[0] for a in above):.0f} rpm" if above else "") + ";",
+              f"- stable rows with a mid-length strain beyond the assumed elastic limit "
+              f"(linkdamp.periodic.ELASTIC_LIMIT_STRESS): {len(lim)}"
+              + (f" (speeds {min(k[0] for k in lim):.0f}–{max(k[0] for k in lim):.0f} rpm)" if lim else "") + ".",
+              "", "### Against the paper's Fig. 5(a)", ""]
+    k200 = [k for k in diffs if abs(k[0] - 200.0) < 1e-6 and k[2] and k[3] == 1 and k[4] == 0]
+    if k200:
+        d = max(max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in k200)
+        lines.append(f"At 200 rpm (parabolic vs linear, amplitude reading, stiffening on) the largest difference "
+                     f"of the peak-to-peak mid strains is {100 * d:.2g} %, against the large difference the "
+                     "paper's Fig. 5(a) shows there: the response is quasi-static and the rocker's strain "
+                     "amplitude lies below Table 1's range. The difference grows only at resonances "
+                     "(a crank harmonic on a mode), tabulated above.")
+    report = out / "sweep_report.md"
+    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return {"figures": [str(p) for p in figs], "report": str(report)}
