@@ -125,17 +125,18 @@ _FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
 
 
 def _fmu_point(point, fmu_dir, revolutions):
-    """Time marching through the ElasticLinkage FMU (fmpy; harness.fmu_run extracts once per process)."""
+    """Time marching through the ElasticLinkage FMU (harness.master on fmpy; harness.fmi.Archive extracts
+    the FMU once per worker process)."""
     from linkdamp.periodic import ELASTIC_LIMIT_STRESS, FourBarSteadyState, euler_load
 
-    from . import fmu_run
+    from .master import simulate
     p = _params(point)
     rpm = float(point["rpm"])
     period = 60.0 / rpm
     n = int(point["steps_per_rev"])
     sv = {"rocker_height": p.rocker_height, "damping_model": p.damping_model,
           "damping_reading": p.damping_reading, "axial_force_stiffening": bool(p.axial_force_stiffening),
-          "crank_speed": fmu_run.crank_speed_rpm(rpm), "internal_step": period / n}
+          "crank_speed": rpm * 2.0 * math.pi / 60.0, "internal_step": period / n}
     sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
     base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
                               mode_index=0, mode_share_coupler=math.nan, floquet_fraction=math.nan,
@@ -146,7 +147,7 @@ def _fmu_point(point, fmu_dir, revolutions):
                               elastic_limit_coupler=ELASTIC_LIMIT_STRESS["coupler"] / p.coupler_youngs_modulus,
                               elastic_limit_rocker=ELASTIC_LIMIT_STRESS["rocker"] / p.rocker_youngs_modulus)
     try:
-        res = fmu_run.simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
+        res = simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
                                start_values=sv, fmu_dir=fmu_dir)
     except RuntimeError as exc:
         base.kind = f"FMU refused: {str(exc)[:200]}"
