@@ -81,7 +81,10 @@ def _resonance_figure(out, rows, heights, models):
                 if x.size:
                     ax.semilogy(x, 1e6 * y, lw=1.0, label=f"{MODEL_NAMES[m]}" + ("" if m == 0 else
                                                                                    f", {READING_NAMES[r]}"))
-            ax.set_title(f"{link}, rocker {1e3 * h:.1f} mm")
+            xk, yk, _, _ = _curve(rows, h, False, 0, 0, f"p2p_{link}")
+            if xk.size:
+                ax.semilogy(xk, 1e6 * yk, "k--", lw=0.8, label="linear, classic KED (no K_G)")
+            ax.set_title(f"{link}, rocker {1e3 * h:.1f} mm (K_G on; dashed: off)")
             ax.set_xlabel("crank speed [rpm]")
             ax.set_ylabel("peak-to-peak mid strain [µε]")
             ax.grid(True, which="both", alpha=0.3)
@@ -162,7 +165,7 @@ def write_figures_and_report(out, rows, diffs, grid, res):
     lines += ["", "### Where the damping model changes the strains", "",
               "| rocker [mm] | stiffening | model, reading | > 1 % [rpm] | > 5 % [rpm] | > 10 % [rpm] | "
               "largest difference |", "|---|---|---|---|---|---|---|"]
-    for h in heights:
+    for h in sorted({k[1] for k in rows}):
         for s in sorted({k[2] for k in rows}, reverse=True):
             for m, r in models:
                 if m == 0:

@@ -1,0 +1,94 @@
+"""Scaling of the sweep: wall time on 1 and 2 LocalCluster workers, cost per point, the default grid on N workers.
+
+``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]``: runs the same
+grid (rocker 2.0 mm, linear and parabolic damping, stiffening on, no refinement)
+into fresh temporary folders once per worker count and prints the wall times,
+the speed-up against one worker measured in the same run, the mean cost of a
+point by class (linear / nonlinear, stable / unstable) from the table's
+``seconds`` column, and what the coarse default grid (harness.sweep.DEFAULT_GRID)
+would cost on N workers from those costs (refinement adds to it: the factor
+measured on a real sweep is printed by ``--table``).
+
+The figures are only as good as the machine is quiet: on a shared machine say so.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from . import sweep  # noqa: E402
+
+
+def _classes(rows):
+    cost = {}
+    for r in rows:
+        cls = ("linear" if r["damping_model"] in ("0", 0) else "nonlinear",
+               "stable" if str(r["stable"]) == "True" else "unstable")
+        cost.setdefault(cls, []).append(float(r["seconds"]))
+    return {k: (len(v), sum(v) / len(v)) for k, v in cost.items()}
+
+
+def _read(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m harness.sweep_scaling", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--grid-step", type=float, default=50.0, help="crank-speed step of the test grid [rpm]")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--steps-per-rev", type=int, default=360)
+    ap.add_argument("--table", default=None, help="a finished sweep_rows.csv: its cost per point and refinement")
+    args = ap.parse_args(argv)
+    grid = dict(rpm_min=100.0, rpm_max=600.0, rpm_step=args.grid_step, heights=(0.002,),
+                models=((0, 0), (1, 0)), stiffening=(True,), continuous_heights=(), continuous_models=(),
+                steps_per_rev=args.steps_per_rev, refine_rounds=0, boundary_resolution=1.0, peak_resolution=1.0)
+    walls = {}
+    rows = None
+    for w in args.workers:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = sweep.run_sweep(Path(tmp) / "s", grid, workers=w, figures=False, progress=False)
+            walls[w] = time.perf_counter() - t0
+            rows = _read(Path(tmp) / "s" / "sweep_rows.csv")
+        print(f"{w} worker(s): {res['rows']} points in {walls[w]:.1f} s wall "
+              f"({walls[w] / res['rows']:.2f} s per point), cluster start-up included")
+    base = walls[args.workers[0]]
+    for w in args.workers[1:]:
+        print(f"speed-up {args.workers[0]} -> {w} workers: {base / walls[w]:.2f}")
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    cost = _classes(_read(args.table) if args.table else rows)
+    for k, (n, c) in sorted(cost.items()):
+        print(f"cost per point, {k[0]} {k[1]}: {c:.2f} s (n = {n}, one worker's CPU time per point)")
+    g = sweep.DEFAULT_GRID
+    fams = sweep.family_points(g)
+    n_rpm = len(sweep._coarse_rpms(g))
+    n_lin = sum(1 for f in fams for m in f[2] if m[0] == 0) * n_rpm
+    n_nl = sum(1 for f in fams for m in f[2] if m[0] != 0) * n_rpm
+    mean = lambda cls: sum(n * c for (k, (n, c)) in cost.items() if k[0] == cls) / max(
+        1, sum(n for (k, (n, c)) in cost.items() if k[0] == cls))
+    total = n_lin * mean("linear") + n_nl * mean("nonlinear")
+    scale = args.steps_per_rev and g["steps_per_rev"] / args.steps_per_rev
+    total *= scale
+    print(f"default grid, coarse pass: {n_lin} linear + {n_nl} nonlinear points, ~{total / 3600:.2f} CPU-hours "
+          f"(cost scaled by {scale:.2f} for {g['steps_per_rev']} steps per revolution)")
+    for n in (1, 2, 8, 32, 128):
+        print(f"  on {n:4d} workers: ~{total / n / 60:.1f} min (+ refinement rounds)")
+    if args.table:
+        t = _read(args.table)
+        r0 = sum(1 for r in t if r.get("round") in ("0", 0))
+        print(f"refinement in {args.table}: {len(t)} rows, {r0} of them coarse: factor {len(t) / max(1, r0):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
