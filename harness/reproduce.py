@@ -29,7 +29,8 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
     ``report`` (md, html).
     """
     names = [s.name for s in SCENARIOS]
-    parts = list(names if parts is None else parts)
+    # The speed and design sweep (hours at full size) runs only when named: python -m harness sweep.
+    parts = list([n for n in names if n != "sweep"] if parts is None else parts)
     unknown = [p for p in parts if p not in names]
     if unknown:
         raise ValueError(f"parts must be among {names}, got {unknown}")

@@ -131,6 +131,13 @@ def _ssp(p):
     _option(p, "--no-libcosim", "libcosim", "do not run libcosim for the comparison", action="store_false")
 
 
+def _sweep(p):
+    _option(p, "--engine", "engine", "core (shooting, default) or fmu (ElasticLinkage through fmpy)",
+            choices=("core", "fmu"))
+    _option(p, "--scheduler", "scheduler", "address of an existing Dask scheduler (default: a LocalCluster)")
+    _option(p, "--workers", "workers", "LocalCluster worker processes (default: the CPU count)", type=int)
+
+
 SCENARIOS = [
     Scenario("table1", "harness.table1:run_table1", "Table 1, Fig. 1, Table 2: fits, residuals, δs",
              "Table 1 data, both fits with residuals, the δs and Eq. (2)/(3) against the printed numbers; "
@@ -172,6 +179,13 @@ SCENARIOS = [
              "by libcosim, compared in Jacobi ordering.", _ssp,
              ("python -m harness ssp --out results --quick --parameter-set rocker_h2p0 --algorithm gauss-seidel",),
              outputs="results/ssp_<set>_<algorithm>.csv, ssp_<set>_libcosim.csv, ssp_<set>_masters.png"),
+    Scenario("sweep", "harness.sweep:run_sweep_scenario",
+             "speed and design sweep on Dask: periodic steady state, Floquet stability, damping models",
+             "Crank speed x rocker height x damping model x reading x geometric stiffness: steady state by "
+             "shooting, stability by Floquet multipliers, refined at stability boundaries and strain peaks; "
+             "resumes an interrupted run (harness/sweep.py).", _sweep,
+             ("python -m harness sweep --out results --quick --workers 2",),
+             outputs="results/sweep_rows.csv, sweep.csv, sweep_resonance.png, sweep_findings.md"),
 ]
 
 

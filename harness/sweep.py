@@ -22,7 +22,7 @@ Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
 (an interrupted sweep resumes: points already there are not recomputed and
 the refinement, a function of the table, makes the same choices);
 ``sweep.csv`` the sorted table with the linear-nonlinear differences;
-figures and ``sweep_report.md``.
+figures and ``sweep_findings.md``.
 
 Engines: ``core`` (default: the physics core, shooting) or ``fmu`` (the
 ElasticLinkage FMU through fmpy, each worker extracting it once, marching
@@ -46,7 +46,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 __all__ = ["DEFAULT_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
-           "refine", "run_sweep", "load_rows", "differences", "main"]
+           "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences", "main"]
 
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 READING_NAMES = {0: "amplitude", 1: "instantaneous"}
@@ -400,6 +400,31 @@ def _write_table(path, rows, diffs):
             d = diffs.get(k, {})
             w.writerow([rows[k][c] for c in COLUMNS] + [_fmt(d.get("diff_coupler", math.nan)),
                                                           _fmt(d.get("diff_rocker", math.nan))])
+
+
+def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, fmu_dir=None, engine="core",
+                       scheduler=None, workers=None, grid=None):
+    """The harness scenario (harness.scenarios): run_sweep, then its report section and figures as a Result."""
+    from .report import Result, Section
+    t0 = time.perf_counter()
+    res = run_sweep(out_dir, grid, quick, engine, scheduler, workers, fmu_dir, progress=progress)
+    sec = Section("Speed and design sweep: steady state, stability, where damping matters")
+    sec.text(f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run, "
+             f"{res['seconds']:.0f} s); findings in sweep_findings.md.")
+    report = Path(res.get("report", ""))
+    if report.is_file():
+        for para in report.read_text(encoding="utf-8").split("\n\n"):
+            lines = para.strip().splitlines()
+            if lines and lines[0].startswith("|") and len(lines) > 2:
+                cells = lambda ln: [c.strip() for c in ln.strip().strip("|").split(" | ")]
+                sec.table(cells(lines[0]), [cells(ln) for ln in lines[2:]])
+            elif lines and not lines[0].startswith("#"):
+                sec.text(para)
+    for png in res.get("figures", []):
+        sec.figure(png, Path(png).stem.replace("_", " "))
+    files = [Path(res["table"]), Path(out_dir) / "sweep_rows.csv"] + [Path(f) for f in res.get("figures", [])]
+    numbers = {k: v for k, v in res.items() if k in ("rows", "computed", "seconds", "interrupted")}
+    return Result(sec, numbers, files, time.perf_counter() - t0)
 
 
 def build_parser(parser=None):

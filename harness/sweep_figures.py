@@ -6,7 +6,7 @@
 - sweep_stability.png: largest Floquet multiplier |mu| over crank speed x
   rocker height (linear damping, geometric stiffness on), |mu| = 1 contour;
 - sweep_difference.png: |p2p_parabolic / p2p_linear - 1| over the same plane;
-- sweep_report.md: where the linear-nonlinear difference exceeds 1 %, 5 %,
+- sweep_findings.md: where the linear-nonlinear difference exceeds 1 %, 5 %,
   10 %, where the linkage cannot run, set against the paper's Fig. 5(a).
 """
 from __future__ import annotations
@@ -134,7 +134,7 @@ def _maps(out, rows, diffs, heights):
 
 
 def write_figures_and_report(out, rows, diffs, grid, res):
-    """Write the figures and sweep_report.md; returns {"figures": [paths], "report": path}."""
+    """Write the figures and sweep_findings.md; returns {"figures": [paths], "report": path}."""
     out = Path(out)
     heights = sorted({round(float(h), 7) for h in grid["heights"]})
     models = [tuple(m) for m in grid["models"]]
@@ -200,6 +200,6 @@ def write_figures_and_report(out, rows, diffs, grid, res):
                      "paper's Fig. 5(a) shows there: the response is quasi-static and the rocker's strain "
                      "amplitude lies below Table 1's range. The difference grows only at resonances "
                      "(a crank harmonic on a mode), tabulated above.")
-    report = out / "sweep_report.md"
+    report = out / "sweep_findings.md"
     report.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return {"figures": [str(p) for p in figs], "report": str(report)}
