@@ -93,11 +93,16 @@ def _resonance_figure(out, rows, heights, models):
 
 
 def _map(rows, heights, value):
+    """Values over (height, speed) on the union of the families' speeds; a speed that a height's
+    family did not compute (refinement differs per family) takes that family's nearest speed."""
     rpms = sorted({k[0] for k in rows if k[1] in heights and k[2]})
     Z = np.full((len(heights), len(rpms)), np.nan)
     for i, h in enumerate(heights):
+        own = np.array(sorted({k[0] for k in rows if k[1] == h and k[2] and k[3] == 0}))
+        if not own.size:
+            continue
         for j, x in enumerate(rpms):
-            Z[i, j] = value(x, h)
+            Z[i, j] = value(float(own[np.argmin(np.abs(own - x))]), h)
     return np.array(rpms), Z
 
 
@@ -115,7 +120,7 @@ def _maps(out, rows, diffs, heights):
         ax.contour(x, H, Z, levels=[1.0], colors="r", linewidths=1.2)
     ax.set_xlabel("crank speed [rpm]")
     ax.set_ylabel("rocker height [mm]")
-    ax.set_title("Floquet stability, linear damping, geometric stiffness on (red: |μ| = 1)")
+    ax.set_title("Floquet stability, linear damping, geometric stiffness on (red: |μ| = 1)", fontsize=9)
     figs.append(save_figure(fig, Path(out) / "sweep_stability.png"))
 
     def dv(x, h):

@@ -66,9 +66,22 @@ def main(argv=None) -> int:
     for w in args.workers[1:]:
         print(f"speed-up {args.workers[0]} -> {w} workers: {base / walls[w]:.2f}")
     print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    cost = _classes(_read(args.table) if args.table else rows)
+    # CPU time against wall time of single points in this process: how loaded the machine is.
+    for m, rpm in ((0, 300.0), (1, 300.0), (0, 500.0), (1, 500.0)):
+        pt = dict(rpm=rpm, rocker_height=0.002, stiffening=True, damping_model=m, damping_reading=0,
+                  steps_per_rev=args.steps_per_rev)
+        c0, w0 = time.process_time(), time.perf_counter()
+        row = sweep.compute_point(pt)
+        c1, w1 = time.process_time(), time.perf_counter()
+        print(f"one point in this process, {sweep.MODEL_NAMES[m]} {rpm:.0f} rpm "
+              f"({'stable' if row['stable'] else 'unstable'}): {c1 - c0:.2f} s CPU, {w1 - w0:.2f} s wall")
+    table = _read(args.table) if args.table else rows
+    cost = _classes(table)
+    table_steps = int(table[0]["steps_per_rev"]) if table else args.steps_per_rev
+    print(f"costs below: wall seconds inside a worker ({'--table' if args.table else 'this run'}, "
+          f"{table_steps} steps per revolution)")
     for k, (n, c) in sorted(cost.items()):
-        print(f"cost per point, {k[0]} {k[1]}: {c:.2f} s (n = {n}, one worker's CPU time per point)")
+        print(f"cost per point, {k[0]} {k[1]}: {c:.2f} s (n = {n}; wall time inside a worker)")
     g = sweep.DEFAULT_GRID
     fams = sweep.family_points(g)
     n_rpm = len(sweep._coarse_rpms(g))
@@ -77,7 +90,7 @@ def main(argv=None) -> int:
     mean = lambda cls: sum(n * c for (k, (n, c)) in cost.items() if k[0] == cls) / max(
         1, sum(n for (k, (n, c)) in cost.items() if k[0] == cls))
     total = n_lin * mean("linear") + n_nl * mean("nonlinear")
-    scale = args.steps_per_rev and g["steps_per_rev"] / args.steps_per_rev
+    scale = g["steps_per_rev"] / table_steps
     total *= scale
     print(f"default grid, coarse pass: {n_lin} linear + {n_nl} nonlinear points, ~{total / 3600:.2f} CPU-hours "
           f"(cost scaled by {scale:.2f} for {g['steps_per_rev']} steps per revolution)")
