@@ -10,7 +10,7 @@ FMU is run by fmpy and its ``root_strain`` analysed:
    Butterworth low-pass at 2 f1 (even padding: every mode starts as a cosine);
    a linear filter maps e^(s t) to c(s) e^(s t), so the decay rate of the first
    mode is kept.
-2. Peaks: every extremum of the first-mode signal, its amplitude from the three
+2. Peaks: every extremum of the first-mode signal (scipy.signal.find_peaks), its amplitude from the three
    samples around it by the exact formula for a sinusoid of the measured
    frequency (A² = y0² + ((y₋ − y₊)/(2 sin ωh))²).
 3. Decay envelope: |peak| against peak time (Fig. 3).
@@ -107,33 +107,25 @@ def first_mode_signal(t, y, f1=None, cutoff_ratio=2.0, order=4):
 def find_peaks(t, y, f1):
     """Extrema of an oscillating signal: (peak_time [s], peak_value [1]), shape (m,) each.
 
-    One extremum per half period (between zero crossings); time and value refined
-    from the three samples around the sampled extremum, exact for a sinusoid of f1 [Hz].
+    The sampled maxima and minima (scipy.signal.find_peaks, at least a quarter period apart),
+    each refined from the three samples around it by the formula exact for a sinusoid of
+    f1 [Hz]; a release at t[0] (zero velocity) is the first extremum.
     """
+    from scipy.signal import find_peaks as sampled_peaks
+
     h = t[1] - t[0]
     phi = 2.0 * math.pi * f1 * h
-    s = np.signbit(y)
-    cross = np.nonzero(s[1:] != s[:-1])[0] + 1
-    bounds = np.concatenate(([0], cross, [y.size]))
-    pt, pv = [], []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        if b - a < 1:
-            continue
-        i = a + int(np.argmax(np.abs(y[a:b])))
-        if i == 0:
-            i0 = 0  # the release: y[0] is the extremum itself (zero velocity)
-            pt.append(t[0])
-            pv.append(y[0])
-            continue
-        if i >= y.size - 1:
-            continue
-        ym, y0, yp = y[i - 1], y[i], y[i + 1]
-        s_part = (ym - yp) / (2.0 * math.sin(phi))
-        amp = math.copysign(math.hypot(y0, s_part), y0)
-        theta = math.atan2(s_part, y0) if y0 > 0 else math.atan2(-s_part, -y0)
-        pt.append(t[i] - theta / (2.0 * math.pi * f1))
-        pv.append(amp)
-    return np.array(pt), np.array(pv)
+    gap = max(1, int(0.25 / (f1 * h)))
+    i = np.sort(np.concatenate([sampled_peaks(y, height=0.0, distance=gap)[0],
+                                sampled_peaks(-y, height=0.0, distance=gap)[0]]))
+    ym, y0, yp = y[i - 1], y[i], y[i + 1]
+    sine = (ym - yp) / (2.0 * math.sin(phi))
+    value = np.copysign(np.hypot(y0, sine), y0)
+    theta = np.where(y0 > 0, np.arctan2(sine, y0), np.arctan2(-sine, -y0))
+    time_ = t[i] - theta / (2.0 * math.pi * f1)
+    if abs(y[0]) >= abs(y[1]):
+        time_, value = np.concatenate(([t[0]], time_)), np.concatenate(([y[0]], value))
+    return time_, value
 
 
 def decay_envelope(t, y, f1=None, skip_periods=2.0):

@@ -167,7 +167,7 @@ SCENARIOS = [
              _cosim, ("python -m harness cosim --out results --quick",),
              outputs="results/cosim_runup.csv, cosim_coupling_error.csv, cosim_runup_time.png, "
                      "cosim_coupling_error.png, …"),
-    Scenario("ssp", "harness.ssp_run:run_ssp", "the LinkageDrive SSP with our master and libcosim",
+    Scenario("ssp", "harness.ssp.run:run_ssp", "the LinkageDrive SSP with our master and libcosim",
              "The LinkageDrive .ssp with an SSV parameter set, run by our master (every binding applied) and "
              "by libcosim, compared in Jacobi ordering.", _ssp,
              ("python -m harness ssp --out results --quick --parameter-set rocker_h2p0 --algorithm gauss-seidel",),

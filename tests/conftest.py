@@ -13,14 +13,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-for _path in (ROOT / "fmu_src" / "slaves", ROOT / "build"):  # the tables and the build helpers
-    if str(_path) not in sys.path:
-        sys.path.insert(0, str(_path))
+#: One FMU per slave script (fmu_src/slaves/<Model>.py).
+MODELS = tuple(sorted(p.stem for p in (ROOT / "fmu_src" / "slaves").glob("*.py")))
 
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """Folder with every FMU of linkdamp_fmi.tables.TABLES, built by build/build.py."""
+    """Folder with every FMU (one per slave script), built by build/build.py."""
     out = tmp_path_factory.mktemp("fmus")
     ssp = out.parent / "LinkageDrive.ssp"  # build.py also packs the SSP: keep it out of the source tree
     run = subprocess.run([sys.executable, str(ROOT / "build" / "build.py"), "--out", str(out), "--ssp", str(ssp)],
@@ -33,9 +32,7 @@ def fmu_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def fmu_paths(fmu_dir) -> dict[str, Path]:
     """{model name: FMU path} for every built FMU."""
-    from linkdamp_fmi.tables import TABLES
-
-    paths = {name: fmu_dir / f"{name}.fmu" for name in TABLES}
+    paths = {name: fmu_dir / f"{name}.fmu" for name in MODELS}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     assert not missing, f"not built: {missing}"
     return paths
@@ -49,11 +46,13 @@ def dc_motor_fmu(fmu_paths) -> Path:
 @pytest.fixture(scope="session")
 def read_reference():
     """read_reference(fmu) -> structured array of documentation/<Model>_ref.csv inside the FMU."""
-    from reference import read_csv
+    import tempfile
+
+    from fmpy.util import read_csv
 
     def read(fmu: Path):
-        with zipfile.ZipFile(fmu) as z:
-            return read_csv(z.read(f"documentation/{fmu.stem}_ref.csv").decode())
+        with zipfile.ZipFile(fmu) as z, tempfile.TemporaryDirectory() as tmp:
+            return read_csv(z.extract(f"documentation/{fmu.stem}_ref.csv", tmp))
     return read
 
 

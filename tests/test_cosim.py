@@ -1,5 +1,5 @@
 """Motor–linkage co-simulation with our master (harness.master), the monolithic reference
-(harness.monolithic), the scenario (harness.cosim) and the SSP run (harness.ssp_run).
+(harness.monolithic), the scenario (harness.cosim) and the SSP run (harness.ssp.run).
 
 Uses the session fixture ``fmu_dir`` (tests/conftest.py builds the FMUs). The scenario runs
 once in its short form (about 20 s on a 2-core machine): run-up 0.9 s at h = 5e-4 s, coupling
@@ -339,7 +339,7 @@ def test_unknown_variable_is_refused_before_any_call(fmu_dir):
 
 @pytest.fixture(scope="module")
 def ssp_default(fmu_dir, tmp_path_factory):
-    from harness.ssp_run import run_ssp
+    from harness.ssp.run import run_ssp
 
     return run_ssp(tmp_path_factory.mktemp("ssp"), fmu_dir=fmu_dir, stop_time=0.05).numbers
 
@@ -365,7 +365,7 @@ def test_ssp_our_master_and_libcosim_agree_in_jacobi(ssp_default):
 def test_ssv_set_changes_rocker_height_in_the_running_fmu(fmu_dir, ssp_default, tmp_path):
     """rocker_h2p5 laid over the SSD: the running linkage reports rocker_height = 2.5 mm (read
     back after initialization), the result changes, and libcosim with the same set agrees."""
-    from harness.ssp_run import run_ssp
+    from harness.ssp.run import run_ssp
 
     r = run_ssp(tmp_path, ssp_path=ssp_default["ssp"], parameter_set="rocker_h2p5", stop_time=0.05).numbers
     assert r["parameter_set"] == "rocker_h2p5"

@@ -680,8 +680,9 @@ def test_hundred_instantiate_free_cycles_of_the_linkage_do_not_grow_memory(linka
 ISOLATED = r"""
 import importlib.util, json, sys
 from pathlib import Path
-source = Path(sys.argv[1]).resolve()  # fmu_src: what the editable install puts on sys.path
+source = Path(sys.argv[1]).resolve()  # fmu_src, and the editable install's finder below
 sys.path[:] = [p for p in sys.path if p and not Path(p).resolve().is_relative_to(source)]
+sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, "__module__", "").startswith("__editable__")]
 assert importlib.util.find_spec("linkdamp") is None, "the source tree is still importable"
 assert importlib.util.find_spec("linkdamp_fmi") is None
 from fmpy import simulate_fmu

@@ -351,6 +351,7 @@ import importlib.util, json, sys
 from pathlib import Path
 source = Path(sys.argv[2]).resolve()  # fmu_src: what the editable install puts on sys.path
 sys.path[:] = [p for p in sys.path if p and not Path(p).resolve().is_relative_to(source)]
+sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, "__module__", "").startswith("__editable__")]
 assert importlib.util.find_spec("linkdamp") is None, "the source tree is still importable"
 assert importlib.util.find_spec("linkdamp_fmi") is None
 from fmpy import simulate_fmu

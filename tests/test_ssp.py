@@ -2,7 +2,6 @@
 the packer, and (with the built FMUs) the interfaces and a libcosim run."""
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import shutil
@@ -13,7 +12,11 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from harness import ssp_model as m
+import xmlschema
+
+from harness import ssp as m
+from harness.ssp import pack
+from linkdamp import fourbar, motor
 
 ROOT = Path(__file__).resolve().parents[1]
 SSP_DIR = ROOT / "ssp"
@@ -21,19 +24,8 @@ SSD = SSP_DIR / "SystemStructure.ssd"
 SSVS = sorted((SSP_DIR / "parameters").glob("*.ssv"))
 FMU_NAMES = ("DcMotor.fmu", "ElasticLinkage.fmu")
 
-
-def _load_pack_ssp():
-    spec = importlib.util.spec_from_file_location("pack_ssp", ROOT / "build" / "pack_ssp.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-pack = _load_pack_ssp()
-
-# Interface of issue #3 (kind, unit). TODO: read it from the slaves' declarative
-# tables in fmu_src/slaves/ once they exist; the FMU tests below already check
-# the SSD against the built modelDescriptions.
+# The interface the SSD declares (kind, unit), written out independently of the slaves'
+# tables; the FMU tests below also check the SSD against the built modelDescriptions.
 INTERFACE = {
     "motor": {
         "voltage": ("input", "V"), "load_torque": ("input", "N.m"),
@@ -78,7 +70,6 @@ def test_ssd_validates_against_the_ssp10_schema():
 
 def test_ssd_validates_against_the_xsd11_schema_with_inline_sets():
     """The XML Schema 1.1 variant validates the inline ssv:ParameterSets in place."""
-    xmlschema = pytest.importorskip("xmlschema")
     schema = xmlschema.XMLSchema11(os.path.join(m.schema_dir(), "SystemStructureDescription11.xsd"))
     schema.validate(str(SSD))
     bad = SSD.read_text().replace('<ssv:Integer value="1"/>', '<ssv:Integer value="1.5"/>', 1)
@@ -192,7 +183,6 @@ def test_bound_names_exist_in_the_interface():
 
 def test_ssd_linkage_bindings_are_the_physics_defaults():
     """The SSD states Table 4 as the model's defaults: they must agree."""
-    fourbar = pytest.importorskip("linkdamp.fourbar")
     defaults = fourbar.FourBarParameters()
     for name, p in m.read_system(SSD).components["linkage"].parameters.items():
         assert getattr(defaults, name) == p.value, name
@@ -201,7 +191,6 @@ def test_ssd_linkage_bindings_are_the_physics_defaults():
 def test_bound_voltage_drives_the_crank_near_200_rpm():
     """The SSD's supply voltage is the motor's nominal one: at no load it turns
     the crank at 200 rpm (linkdamp.motor's design target)."""
-    motor = pytest.importorskip("linkdamp.motor")
     voltage = m.read_system(SSD).components["motor"].parameters["voltage"].value
     crank_speed = motor.no_load_crank_speed(motor.DcMotorParameters(), voltage)
     assert math.isclose(crank_speed, 200 * 2 * math.pi / 60, rel_tol=1e-3)
@@ -353,15 +342,9 @@ def test_pack_ssp_refuses_invalid_sources(tmp_path):
 # ------------------------------------------------- with the built FMUs ------
 
 @pytest.fixture(scope="session")
-def fmu_folder(request):
-    """Folder holding DcMotor.fmu and ElasticLinkage.fmu, from the session
-    fixture ``fmu_dir`` of tests/conftest.py (which builds them into a
-    temporary folder). Skips while that fixture does not exist."""
-    try:
-        folder = request.getfixturevalue("fmu_dir")
-    except pytest.FixtureLookupError:
-        pytest.skip("needs the built FMUs: tests/conftest.py provides no session fixture 'fmu_dir' yet")
-    folder = Path(folder)
+def fmu_folder(fmu_dir):
+    """Folder holding DcMotor.fmu and ElasticLinkage.fmu (the session fixture fmu_dir builds them)."""
+    folder = Path(fmu_dir)
     missing = [n for n in FMU_NAMES if not (folder / n).is_file()]
     if missing:
         pytest.fail(f"fixture fmu_dir ({folder}) lacks {missing}")

@@ -1,12 +1,12 @@
 """Run the LinkageDrive .ssp with our master and with libcosim, and compare them.
 
 ``run_ssp`` packs ``LinkageDrive.ssp`` if needed, reads the system
-(:mod:`harness.ssp_model`), lays the chosen SSV parameter set over the SSD's
+(:mod:`harness.ssp.read`), lays the chosen SSV parameter set over the SSD's
 component bindings, and runs it with our master (:mod:`harness.master`),
 applying every binding (``fmpy.ssp.simulate_ssp`` applies neither the
 bindings nor a DefaultExperiment step). The communication step is the SSD's
 ``com.linkdamp.master`` annotation unless given. The same .ssp then runs in
-libcosim (``ssp_model.libcosim_run``, a fixed-step Jacobi master), and the two
+libcosim (``libcosim_run``, a fixed-step Jacobi master), and the two
 are compared in Jacobi ordering on the common time grid: libcosim has no row
 at t0 (it initialises and takes the first step in one call), so our row k
 (t0 + k·h) is compared with libcosim's row k − 1.
@@ -22,14 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plots, ssp_model
-from .master import CosimMaster
-from .report import Result, Section
-from .results import write_csv
+from .. import plots
+from ..master import CosimMaster
+from ..report import Result, Section
+from ..results import write_csv
+from .libcosim import libcosim_run
+from .pack import pack_ssp
+from .read import apply_parameter_set, read_ssv, read_system
 
 __all__ = ["run_ssp", "compare_results", "default_ssp_path", "resolve_parameter_set", "OBSERVE"]
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOLERANCE = 1e-9  # agreement asked of the two masters in Jacobi ordering (relative)
 
 #: What both masters record: every output connector of the SSD.
@@ -44,19 +47,6 @@ def default_ssp_path() -> Path:
     return ROOT / "build" / "LinkageDrive.ssp"
 
 
-def _pack(fmu_dir, out_path) -> Path:
-    import importlib.util
-    import sys
-
-    name = "linkdamp_pack_ssp"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "build" / "pack_ssp.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name].pack_ssp(fmu_dir, out_path)
-
-
 def resolve_parameter_set(ssp_path, parameter_set):
     """(label, parameters) from None, a set name ("rocker_h2p5", looked up as
     resources/<name>.ssv in the .ssp), a path to an .ssv, or a dict from read_ssv."""
@@ -66,14 +56,14 @@ def resolve_parameter_set(ssp_path, parameter_set):
         return "custom", dict(parameter_set)
     text = os.fspath(parameter_set)
     if os.path.isfile(text):
-        return Path(text).stem, ssp_model.read_ssv(text)
+        return Path(text).stem, read_ssv(text)
     member = text if text.startswith("resources/") else f"resources/{Path(text).stem}.ssv"
     with zipfile.ZipFile(ssp_path) as zf:
         names = zf.namelist()
     if member not in names:
         sets = sorted(Path(n).stem for n in names if n.startswith("resources/") and n.endswith(".ssv"))
         raise ValueError(f"parameter_set must be an .ssv file or one of {sets}, got {parameter_set!r}")
-    return Path(member).stem, ssp_model.read_ssv(ssp_path, member)
+    return Path(member).stem, read_ssv(ssp_path, member)
 
 
 def _extract_fmus(ssp_path, system, folder) -> dict[str, Path]:
@@ -162,7 +152,7 @@ def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi
                 f"With libcosim's time arithmetic the difference is {cmp_ticks['max_rel_overall']:.2e}: "
                 "not only the time arguments differ (initialization or bindings; see max_rel per variable).")
     lines.append("SSD bindings: ours sets each one before initialization (read back after it); libcosim "
-                 "applies the inline bindings itself and ssp_model.libcosim_run checks after the first step "
+                 "applies the inline bindings itself and libcosim_run checks after the first step "
                  "that each arrived. The SSV set is laid over them in both (ours: apply_parameter_set; "
                  "libcosim: as initial values).")
     if gs_vs_jacobi is not None:
@@ -170,7 +160,7 @@ def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi
                      f"{gs_vs_jacobi:.2e} relative in motor.speed: that is the coupling error of the "
                      "ordering (first order in h), not a tool difference; libcosim offers Jacobi only.")
     lines.append("fmpy.ssp.simulate_ssp is not compared: it ignores the SSD's ParameterBindings and "
-                 "DefaultExperiment and starts every connected input at 0.0 (FMI_NOTES).")
+                 "DefaultExperiment and starts every connected input at 0.0 (docs/fmi.md).")
     return "\n".join(lines)
 
 
@@ -183,7 +173,7 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     ssp_path : the .ssp; default: packed into out_dir from fmu_dir if fmu_dir is given, else
         build/LinkageDrive.ssp, packed into out_dir from build/fmus if it does not exist
     parameter_set : None, a set name of the .ssp ("rocker_h2p5", "damping_linear", …), an .ssv
-        path, or a dict from ssp_model.read_ssv
+        path, or a dict from read_ssv
     algorithm : "jacobi" or "gauss-seidel" for our master's reported run (the comparison with
         libcosim is always made in Jacobi)
     step : communication step [s]; default the SSD's com.linkdamp.master annotation
@@ -202,18 +192,18 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     out_dir.mkdir(parents=True, exist_ok=True)
     if ssp_path is None:
         if fmu_dir is not None:  # the FMUs asked for, not a build/LinkageDrive.ssp of other FMUs
-            ssp_path = _pack(fmu_dir, out_dir / "LinkageDrive.ssp")
+            ssp_path = pack_ssp(fmu_dir, out_dir / "LinkageDrive.ssp")
         elif default_ssp_path().is_file():
             ssp_path = default_ssp_path()
         else:
-            ssp_path = _pack(ROOT / "build" / "fmus", out_dir / "LinkageDrive.ssp")
+            ssp_path = pack_ssp(ROOT / "build" / "fmus", out_dir / "LinkageDrive.ssp")
     ssp_path = Path(ssp_path)
     if not ssp_path.is_file():
         raise FileNotFoundError(f"ssp_path: no such file {ssp_path}")
     label, params = resolve_parameter_set(ssp_path, parameter_set)
-    system = ssp_model.read_system(ssp_path)
+    system = read_system(ssp_path)
     if params:
-        system = ssp_model.apply_parameter_set(system, params)
+        system = apply_parameter_set(system, params)
     if step is None:
         if system.master is None:
             raise ValueError("step: the SSD has no com.linkdamp.master annotation; pass step [s]")
@@ -247,7 +237,7 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     result["files"].append(write_csv(out_dir / f"ssp{tag}_{algorithm}.csv", reported))
 
     if libcosim:
-        lc = ssp_model.libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE,
+        lc = libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE,
                                     parameter_set=params or None)
         result["files"].append(write_csv(out_dir / f"ssp{tag}_libcosim.csv", lc))
         cmp = compare_results(jacobi, lc)

@@ -1,0 +1,354 @@
+"""Read the LinkageDrive SSP: system structure, parameter sets, master settings.
+
+Pure parsing (lxml) of SSP 1.0 files: ``read_system`` for a
+``SystemStructure.ssd`` or a packed ``.ssp``, ``read_ssv`` for a parameter
+set, ``apply_parameter_set`` to lay a set over the SSD's own bindings.
+
+Conventions (ssp/README.md):
+
+- Bindings inside the SSD sit on the components; their names are FMU
+  variable names (``rocker_height``).
+- Parameter sets (``.ssv``) name variables hierarchically relative to the
+  system, ``component.variable`` (``linkage.rocker_height``): the names a
+  ParameterBinding on the system uses in SSP 1.0, and the names
+  ``fmpy.ssp.simulate_ssp(parameter_set=...)`` expects. A set bound on the
+  system takes precedence over the component bindings.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import zipfile
+from dataclasses import dataclass, field
+
+from lxml import etree
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "ldm": "urn:linkdamp:ssp:master",
+}
+SSD_NAME = "SystemStructure.ssd"
+MASTER_ANNOTATION = "com.linkdamp.master"
+OSP_ANNOTATION = "com.opensimulationplatform"
+ALGORITHMS = ("Jacobi", "GaussSeidel")
+BASE_UNIT_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+class SspFormatError(ValueError):
+    """An SSD or SSV that parses as XML but breaks an SSP (or our) rule."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter value: ``value`` is float, int, bool or str per ``type``."""
+
+    name: str
+    type: str
+    value: float | int | bool | str
+    unit: str | None = None
+
+
+@dataclass(frozen=True)
+class Connector:
+    name: str
+    kind: str  # input, output, parameter, calculatedParameter, inout
+    type: str | None  # Real, Integer, Boolean, String or None (from the FMU)
+    unit: str | None = None
+
+
+@dataclass(frozen=True)
+class Connection:
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+
+    @property
+    def start(self) -> str:
+        return f"{self.start_element}.{self.start_connector}"
+
+    @property
+    def end(self) -> str:
+        return f"{self.end_element}.{self.end_connector}"
+
+
+@dataclass(frozen=True)
+class Component:
+    """A component: ``source`` relative to the SSD (``resources/X.fmu``);
+    ``parameters`` maps FMU variable name → Parameter, bindings applied in
+    document order (a later binding overrides an earlier one)."""
+
+    name: str
+    source: str
+    connectors: tuple[Connector, ...] = ()
+    parameters: dict[str, Parameter] = field(default_factory=dict)
+
+    def connector(self, name: str) -> Connector:
+        for c in self.connectors:
+            if c.name == name:
+                return c
+        raise KeyError(f"component {self.name!r} has no connector {name!r}")
+
+
+@dataclass(frozen=True)
+class MasterSettings:
+    """From the ``com.linkdamp.master`` annotation.
+
+    step_size : float  Communication step [s]
+    algorithm : str    "Jacobi" or "GaussSeidel"
+    order : tuple of str  Component names in stepping order (Gauss–Seidel)
+    """
+
+    step_size: float
+    algorithm: str
+    order: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class SystemModel:
+    """What a master needs from the SSD.
+
+    units : dict  unit name → {base unit: exponent} (plus "factor", "offset")
+    osp_step_size : float or None  Step of the OSP annotation [s] (libcosim)
+    """
+
+    name: str
+    system_name: str
+    components: dict[str, Component]
+    connections: tuple[Connection, ...]
+    units: dict[str, dict[str, float]]
+    start_time: float
+    stop_time: float | None
+    master: MasterSettings | None
+    osp_step_size: float | None = None
+
+    def parameter_values(self) -> dict[str, float | int | bool | str]:
+        """All bound values by hierarchical name ``component.variable``."""
+        return {
+            f"{c.name}.{p.name}": p.value
+            for c in self.components.values()
+            for p in c.parameters.values()
+        }
+
+
+# ---------------------------------------------------------------- parsing ----
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _parse_value(type_: str, text: str | None, where: str):
+    if text is None:
+        raise SspFormatError(f"{where}: {type_} without a value attribute")
+    try:
+        if type_ == "Real":
+            return float(text)
+        if type_ == "Integer":
+            return int(text)
+        if type_ == "Boolean":
+            if text.strip() in ("true", "1"):
+                return True
+            if text.strip() in ("false", "0"):
+                return False
+            raise ValueError(text)
+        return text
+    except ValueError:
+        raise SspFormatError(f"{where}: {type_} value must be an xs:{type_.lower()}, got {text!r}") from None
+
+
+def _parameter_set(element: etree._Element) -> dict[str, Parameter]:
+    """Parameters of one ssv:ParameterSet element, in document order."""
+    result: dict[str, Parameter] = {}
+    set_name = element.get("name")
+    for p in element.findall("ssv:Parameters/ssv:Parameter", NS):
+        name = p.get("name")
+        typed = [c for c in p if isinstance(c.tag, str) and etree.QName(c).localname in VALUE_TYPES]
+        if not typed:
+            raise SspFormatError(
+                f"parameter set {set_name!r}: parameter {name!r} needs one of {VALUE_TYPES}")
+        t = etree.QName(typed[0]).localname
+        value = _parse_value(t, typed[0].get("value"), f"parameter set {set_name!r}, {name!r}")
+        result[name] = Parameter(name, t, value, typed[0].get("unit"))
+    return result
+
+
+def _units(parent: etree._Element | None, path: str) -> dict[str, dict[str, float]]:
+    units = {}
+    if parent is None:
+        return units
+    for u in parent.findall(path, NS):
+        base = u.find("ssc:BaseUnit", NS)
+        exps = {k: int(base.get(k, 0)) for k in BASE_UNIT_EXPONENTS}
+        exps["factor"] = float(base.get("factor", 1.0))
+        exps["offset"] = float(base.get("offset", 0.0))
+        units[u.get("name")] = exps
+    return units
+
+
+def _load_root(path: str | os.PathLike, member: str | None = None) -> etree._Element:
+    path = os.fspath(path)
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as zf:
+            return etree.fromstring(zf.read(member or SSD_NAME))
+    return etree.parse(path).getroot()
+
+
+def _master_settings(annotations: list[etree._Element]) -> tuple[MasterSettings | None, float | None]:
+    master = osp = None
+    for a in annotations:
+        if a.get("type") == MASTER_ANNOTATION:
+            m = a.find("ldm:Master", NS)
+            if m is None:
+                raise SspFormatError(f"annotation {MASTER_ANNOTATION}: needs an ldm:Master element")
+            algorithm = m.get("algorithm")
+            if algorithm not in ALGORITHMS:
+                raise SspFormatError(
+                    f"annotation {MASTER_ANNOTATION}: algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+            step = _parse_value("Real", m.get("stepSize"), f"annotation {MASTER_ANNOTATION}, stepSize")
+            if not step > 0 or not math.isfinite(step):
+                raise SspFormatError(f"annotation {MASTER_ANNOTATION}: stepSize must be > 0 [s], got {step}")
+            master = MasterSettings(step, algorithm, tuple((m.get("order") or "").split()))
+        elif a.get("type") == OSP_ANNOTATION:
+            f = a.find("osp:Algorithm/osp:FixedStepAlgorithm", NS)
+            if f is not None:
+                osp = _parse_value("Real", f.get("baseStepSize"), f"annotation {OSP_ANNOTATION}, baseStepSize")
+    return master, osp
+
+
+def read_system(path: str | os.PathLike) -> SystemModel:
+    """Components, connections, bindings, default experiment and master
+    settings of a ``SystemStructure.ssd`` or of the SSD at the root of a ``.ssp``.
+
+    Parses only; validate with ``source_problems`` / ``validate_ssp``.
+    Component-level bindings with a ``source`` are read from the .ssp (or
+    next to the .ssd); their names are FMU variable names.
+    """
+    root = _load_root(path)
+    if root.tag != _q("ssd", "SystemStructureDescription"):
+        raise SspFormatError(f"{os.fspath(path)}: root must be ssd:SystemStructureDescription, got {root.tag}")
+    system = root.find("ssd:System", NS)
+    if system is None:
+        raise SspFormatError(f"{os.fspath(path)}: no ssd:System")
+    if system.find("ssd:Elements/ssd:System", NS) is not None:
+        raise SspFormatError("nested systems are not supported by our masters")
+
+    components = {}
+    for c in system.findall("ssd:Elements/ssd:Component", NS):
+        connectors = []
+        for k in c.findall("ssd:Connectors/ssd:Connector", NS):
+            typed = [e for e in k if isinstance(e.tag, str) and e.tag.startswith(f"{{{NS['ssc']}}}")
+                     and etree.QName(e).localname in VALUE_TYPES + ("Enumeration", "Binary")]
+            t = etree.QName(typed[0]).localname if typed else None
+            connectors.append(Connector(k.get("name"), k.get("kind"), t,
+                                        typed[0].get("unit") if typed else None))
+        parameters: dict[str, Parameter] = {}
+        for b in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            prefix = b.get("prefix") or ""
+            if b.get("source") is not None:
+                sets = [_load_ssv_root(path, b.get("source"))]
+            else:
+                sets = b.findall("ssd:ParameterValues/ssv:ParameterSet", NS)
+            for s in sets:
+                for name, p in _parameter_set(s).items():
+                    if prefix and not name.startswith(prefix):
+                        continue  # SSP: names outside the prefix do not apply
+                    local = name[len(prefix):]
+                    parameters[local] = dataclasses.replace(p, name=local)
+        components[c.get("name")] = Component(c.get("name"), c.get("source"), tuple(connectors), parameters)
+
+    connections = []
+    for k in system.findall("ssd:Connections/ssd:Connection", NS):
+        if k.get("startElement") is None or k.get("endElement") is None:
+            raise SspFormatError(
+                f"connection {k.get('startConnector')} → {k.get('endConnector')}: "
+                "connections to system connectors are not supported (libcosim rejects them)")
+        connections.append(Connection(k.get("startElement"), k.get("startConnector"),
+                                      k.get("endElement"), k.get("endConnector")))
+
+    experiment = root.find("ssd:DefaultExperiment", NS)
+    annotations = []
+    start, stop = 0.0, None
+    if experiment is not None:
+        start = float(experiment.get("startTime", 0.0))
+        stop = float(experiment.get("stopTime")) if experiment.get("stopTime") is not None else None
+        annotations += experiment.findall("ssd:Annotations/ssc:Annotation", NS)
+    annotations += root.findall("ssd:Annotations/ssc:Annotation", NS)
+    master, osp = _master_settings(annotations)
+
+    return SystemModel(
+        name=root.get("name"),
+        system_name=system.get("name"),
+        components=components,
+        connections=tuple(connections),
+        units=_units(root, "ssd:Units/ssc:Unit"),
+        start_time=start,
+        stop_time=stop,
+        master=master,
+        osp_step_size=osp,
+    )
+
+
+def _load_ssv_root(ssd_path, source: str) -> etree._Element:
+    ssd_path = os.fspath(ssd_path)
+    if zipfile.is_zipfile(ssd_path):
+        return _load_root(ssd_path, source)
+    return etree.parse(os.path.join(os.path.dirname(ssd_path), source)).getroot()
+
+
+def read_ssv(path: str | os.PathLike, member: str | None = None) -> dict[str, Parameter]:
+    """Parameters of an ``.ssv`` file, by name, in document order.
+
+    path : an .ssv file, or a .ssp with ``member`` the SSV inside it
+    (``resources/rocker_h2p5.ssv``). Returns name → Parameter; the SSV's
+    units are not returned (see ``read_ssv_units``).
+    """
+    root = _load_root(path, member)
+    if root.tag != _q("ssv", "ParameterSet"):
+        raise SspFormatError(f"{os.fspath(path)}: root must be ssv:ParameterSet, got {root.tag}")
+    return _parameter_set(root)
+
+
+def read_ssv_units(path: str | os.PathLike, member: str | None = None) -> dict[str, dict[str, float]]:
+    """Unit definitions of an ``.ssv`` (name → base-unit exponents)."""
+    return _units(_load_root(path, member), "ssv:Units/ssc:Unit")
+
+
+def split_name(qualified: str) -> tuple[str, str]:
+    """"linkage.rocker_height" → ("linkage", "rocker_height") (first dot)."""
+    component, dot, variable = qualified.partition(".")
+    if not dot or not component or not variable:
+        raise SspFormatError(
+            f"parameter name must be 'component.variable' (e.g. 'linkage.rocker_height'), got {qualified!r}")
+    return component, variable
+
+
+def apply_parameter_set(system: SystemModel, parameter_set: dict[str, Parameter]) -> SystemModel:
+    """A copy of ``system`` with ``parameter_set`` (hierarchical names, as
+    from ``read_ssv``) laid over the components' bindings — the precedence of
+    a set bound on the system over bindings on its components (SSP 1.0).
+
+    Raises SspFormatError for a name that is not ``component.variable`` or
+    whose component is not in the system. Whether the variable exists in
+    the FMU is for the master to check against the modelDescription.
+    """
+    updates: dict[str, dict[str, Parameter]] = {}
+    for qualified, p in parameter_set.items():
+        component, variable = split_name(qualified)
+        if component not in system.components:
+            raise SspFormatError(
+                f"parameter {qualified!r}: component must be one of {sorted(system.components)}, got {component!r}")
+        updates.setdefault(component, {})[variable] = dataclasses.replace(p, name=variable)
+    components = {
+        name: dataclasses.replace(c, parameters={**c.parameters, **updates.get(name, {})})
+        for name, c in system.components.items()
+    }
+    return dataclasses.replace(system, components=components)
+
+
+# ------------------------------------------------------------- validation ----
+# Each check returns a list of problems (empty: valid), like

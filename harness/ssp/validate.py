@@ -1,0 +1,280 @@
+"""Validation of the SSP sources and of a packed .ssp; each check returns a list of problems.
+
+The SSP 1.0 schemas are those fmpy ships (``fmpy/ssp/schema``); beyond them our rules
+(units defined where used, ``component.variable`` names in the SSVs, the master annotation,
+the namespace prefixes libcosim reads literally) and the interface against the FMUs'
+modelDescriptions (connector kinds, types and units, bound names and their ranges).
+"""
+from __future__ import annotations
+
+import io
+import math
+import os
+import zipfile
+from pathlib import Path
+
+from lxml import etree
+
+from .read import (BASE_UNIT_EXPONENTS, MASTER_ANNOTATION, NS, SSD_NAME, SspFormatError, SystemModel,
+                   _load_root, _parameter_set, _q, _units, apply_parameter_set, read_ssv, read_system, split_name)
+
+
+def schema_dir() -> str:
+    """Folder of the SSP 1.0 XSDs that fmpy ships (fmpy/ssp/schema)."""
+    import fmpy.ssp
+
+    return os.path.join(os.path.dirname(fmpy.ssp.__file__), "schema")
+
+
+_SCHEMAS: dict[str, etree.XMLSchema] = {}
+_SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd", "ssv": "SystemStructureParameterValues.xsd"}
+
+
+def schema_problems(root: etree._Element, kind: str, where: str = "") -> list[str]:
+    """Problems of an SSD (``kind="ssd"``) or SSV (``"ssv"``) element against
+    the normative SSP 1.0 XML Schema 1.0 files. For an SSD, the inline
+    ssv:ParameterSets (which that schema skips: ``processContents="lax"``)
+    are validated against the SSV schema as well."""
+    if kind not in _SCHEMA_FILES:
+        raise ValueError(f"kind must be one of {sorted(_SCHEMA_FILES)}, got {kind!r}")
+    if kind not in _SCHEMAS:
+        _SCHEMAS[kind] = etree.XMLSchema(file=os.path.join(schema_dir(), _SCHEMA_FILES[kind]))
+    schema = _SCHEMAS[kind]
+    problems = []
+    if not schema.validate(etree.ElementTree(root)):
+        problems += [f"{where}line {e.line}: {e.message}" for e in schema.error_log]
+    if kind == "ssd":
+        for ps in root.iter(_q("ssv", "ParameterSet")):
+            copy = etree.fromstring(etree.tostring(ps))
+            problems += schema_problems(copy, "ssv", f"{where}inline parameter set {ps.get('name')!r} "
+                                                     f"(SSD line {ps.sourceline}): ")
+    return problems
+
+
+def prefix_problems(root: etree._Element, where: str = "") -> list[str]:
+    """libcosim matches prefixed tag names literally: the SSP namespaces must
+    use the prefixes ssd, ssc, ssv (and osp for its annotation)."""
+    expected = {uri: prefix for prefix, uri in NS.items()}
+    problems = []
+    for e in root.iter():
+        if not isinstance(e.tag, str):
+            continue
+        uri = etree.QName(e).namespace
+        if uri in expected and e.prefix != expected[uri]:
+            problems.append(f"{where}line {e.sourceline}: {etree.QName(e).localname} must use the prefix "
+                            f"{expected[uri]!r} (libcosim reads prefixes literally), got {e.prefix!r}")
+    return problems
+
+
+def _unit_problems(used: list[tuple[str, str | None]], defined, where: str) -> list[str]:
+    return [f"{where}{what}: unit {unit!r} is not defined in the file's Units"
+            for what, unit in used if unit is not None and unit not in defined]
+
+
+def source_problems(ssd_path, ssv_paths=()) -> list[str]:
+    """Schema, prefix, unit and naming problems of the SSD and SSV sources.
+
+    Checks, beyond the schemas: every unit referenced is defined in the same
+    file; parameter set names are unique; the SSV parameters are named
+    ``component.variable`` with a component of the system; the master
+    annotation exists, its order lists the components and the OSP step (if
+    any) equals its step.
+    """
+    problems = []
+    ssd_root = _load_root(ssd_path)
+    problems += schema_problems(ssd_root, "ssd", "SSD ")
+    problems += prefix_problems(ssd_root, "SSD ")
+    if problems:
+        return problems
+    try:
+        system = read_system(ssd_path)
+    except SspFormatError as exc:
+        return [f"SSD: {exc}"]
+    used = [(f"{c.name}.{k.name}", k.unit) for c in system.components.values() for k in c.connectors]
+    used += [(f"{c.name}.{p.name}", p.unit) for c in system.components.values() for p in c.parameters.values()]
+    problems += _unit_problems(used, system.units, "SSD ")
+    if system.master is None:
+        problems.append(f"SSD: no {MASTER_ANNOTATION} annotation (communication step and algorithm)")
+    else:
+        if system.master.algorithm == "GaussSeidel" and sorted(system.master.order) != sorted(system.components):
+            problems.append(f"SSD: annotation {MASTER_ANNOTATION}: order must list each component once "
+                            f"{sorted(system.components)}, got {list(system.master.order)}")
+        if system.osp_step_size is not None and not math.isclose(system.osp_step_size, system.master.step_size):
+            problems.append(f"SSD: OSP baseStepSize {system.osp_step_size} s differs from the "
+                            f"{MASTER_ANNOTATION} stepSize {system.master.step_size} s")
+    set_names = [ps.get("name") for ps in ssd_root.iter(_q("ssv", "ParameterSet"))]
+    for path in ssv_paths:
+        where = f"{os.path.basename(os.fspath(path))}: "
+        root = _load_root(path)
+        found = schema_problems(root, "ssv", where) + prefix_problems(root, where)
+        problems += found
+        if found:
+            continue
+        set_names.append(root.get("name"))
+        units = _units(root, "ssv:Units/ssc:Unit")
+        params = _parameter_set(root)
+        problems += _unit_problems([(n, p.unit) for n, p in params.items()], units, where)
+        try:
+            apply_parameter_set(system, params)
+        except SspFormatError as exc:
+            problems.append(f"{where}{exc}")
+    duplicates = sorted({n for n in set_names if set_names.count(n) > 1})
+    if duplicates:
+        problems.append(f"parameter set names must be unique, repeated: {duplicates}")
+    return problems
+
+
+def _fmu_unit(model_description, variable):
+    unit = variable.unit
+    if unit is None and variable.declaredType is not None:
+        unit = variable.declaredType.unit
+    base = None
+    for u in model_description.unitDefinitions:
+        if u.name == unit and u.baseUnit is not None:
+            b = u.baseUnit
+            base = {k: int(getattr(b, k)) for k in BASE_UNIT_EXPONENTS}
+            base["factor"], base["offset"] = float(b.factor), float(b.offset)
+    return unit, base
+
+
+def _same_unit(ssp_name, ssp_units, fmu_name, fmu_base) -> bool:
+    if ssp_name == fmu_name:
+        return True
+    return fmu_base is not None and ssp_units.get(ssp_name) == fmu_base
+
+
+def interface_problems(system: SystemModel, model_descriptions: dict, parameter_sets=None) -> list[str]:
+    """Problems of the SSD (and parameter sets) against the FMUs' interfaces.
+
+    model_descriptions : component name → fmpy ModelDescription
+    parameter_sets : dict label → parameter set from ``read_ssv`` (hierarchical names)
+
+    Connectors: exist, kind equals causality, same type, same unit (or the
+    same SI base-unit exponents). Connections: output → input. Bindings:
+    exist, causality parameter or input, not constant, same type and unit.
+    """
+    problems = []
+    for c in system.components.values():
+        md = model_descriptions.get(c.name)
+        if md is None:
+            problems.append(f"component {c.name!r}: no modelDescription for {c.source}")
+            continue
+        variables = {v.name: v for v in md.modelVariables}
+        for k in c.connectors:
+            v = variables.get(k.name)
+            where = f"connector {c.name}.{k.name}"
+            if v is None:
+                problems.append(f"{where}: no such variable in {c.source}")
+                continue
+            if k.kind in ("input", "output", "parameter", "calculatedParameter") and v.causality != k.kind:
+                problems.append(f"{where}: kind {k.kind!r} but the FMU's causality is {v.causality!r}")
+            if k.type is not None and k.type != v.type:
+                problems.append(f"{where}: type {k.type} but the FMU's is {v.type}")
+            if k.unit is not None:
+                unit, base = _fmu_unit(md, v)
+                if not _same_unit(k.unit, system.units, unit, base):
+                    problems.append(f"{where}: unit {k.unit!r} but the FMU's is {unit!r}")
+    for k in system.connections:
+        for element, connector, kind in ((k.start_element, k.start_connector, "output"),
+                                         (k.end_element, k.end_connector, "input")):
+            c = system.components.get(element)
+            if c is None:
+                problems.append(f"connection {k.start} → {k.end}: no component {element!r}")
+                continue
+            try:
+                if c.connector(connector).kind != kind:
+                    problems.append(f"connection {k.start} → {k.end}: {element}.{connector} must be an {kind}")
+            except KeyError as exc:
+                problems.append(f"connection {k.start} → {k.end}: {exc.args[0]}")
+    bindings = [(f"{c.name}.{p.name}", p, "SSD") for c in system.components.values()
+                for p in c.parameters.values()]
+    for label, ps in (parameter_sets or {}).items():
+        bindings += [(n, p, label) for n, p in ps.items()]
+    for qualified, p, origin in bindings:
+        component, variable = split_name(qualified)
+        md = model_descriptions.get(component)
+        if md is None:
+            continue
+        v = {v.name: v for v in md.modelVariables}.get(variable)
+        where = f"{origin} binding {qualified}"
+        if v is None:
+            problems.append(f"{where}: no such variable in {system.components[component].source}")
+            continue
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            problems.append(f"{where}: must bind a parameter or input that is not constant, "
+                            f"got causality {v.causality!r}, variability {v.variability!r}")
+        if p.type != v.type:
+            problems.append(f"{where}: type {p.type} but the FMU's is {v.type}")
+        if p.unit is not None:
+            unit, base = _fmu_unit(md, v)
+            if not _same_unit(p.unit, system.units, unit, base):
+                problems.append(f"{where}: unit {p.unit!r} but the FMU's is {unit!r}")
+    return problems
+
+
+def system_problems(ssd, ssvs, fmu_of) -> list[str]:
+    """Problems of an SSD and its SSVs: the sources first, then their interface against the FMUs.
+
+    fmu_of(component) -> the Path of its FMU, or a str saying why there is none.
+    """
+    from fmpy import read_model_description
+
+    problems = source_problems(ssd, ssvs)
+    if problems:
+        return problems
+    system = read_system(ssd)
+    mds = {}
+    for c in system.components.values():
+        fmu = fmu_of(c)
+        if isinstance(fmu, str):
+            problems.append(f"component {c.name!r}: {fmu}")
+        else:
+            mds[c.name] = read_model_description(str(fmu), validate=False)
+    sets = {f"resources/{os.path.basename(p)}": read_ssv(p) for p in ssvs}
+    return problems + interface_problems(system, mds, sets)
+
+
+def validate_ssp(ssp_path) -> list[str]:
+    """All problems of a packed .ssp: the SSD and every resources/*.ssv
+    against the schemas and our rules, and against the FMUs inside it."""
+    import tempfile
+
+    ssp_path = os.fspath(ssp_path)
+    if not zipfile.is_zipfile(ssp_path):
+        return [f"{ssp_path}: not a zip archive"]
+    with zipfile.ZipFile(ssp_path) as zf, tempfile.TemporaryDirectory() as tmp:
+        names = zf.namelist()
+        if SSD_NAME not in names:
+            return [f"{SSD_NAME} must be at the root of the .ssp, found {names}"]
+        zf.extractall(tmp)
+        ssvs = sorted(os.path.join(tmp, n) for n in names if n.startswith("resources/") and n.endswith(".ssv"))
+        return system_problems(os.path.join(tmp, SSD_NAME), ssvs,
+                               lambda c: Path(tmp, c.source) if c.source in names
+                               else f"{c.source} is not in the .ssp")
+
+
+def range_problems(ssp_path, system: SystemModel) -> list[str]:
+    """Bound values outside the min/max the FMUs declare, one message each.
+
+    libcosim aborts the whole process (C++ abort, not an error status) when an
+    FMU refuses a parameter in fmi2ExitInitializationMode, so libcosim_run
+    checks the declared ranges first and refuses such a run itself.
+    """
+    from fmpy import read_model_description
+
+    problems = []
+    with zipfile.ZipFile(ssp_path) as zf:
+        for c in system.components.values():
+            with zf.open(c.source) as fmu:
+                md = read_model_description(io.BytesIO(fmu.read()), validate=False)
+            declared = {v.name: v for v in md.modelVariables}
+            for p in c.parameters.values():
+                v = declared.get(p.name)
+                if v is None or p.type not in ("Real", "Integer"):
+                    continue
+                lo = float(v.min) if v.min is not None else -math.inf
+                hi = float(v.max) if v.max is not None else math.inf
+                if not lo <= float(p.value) <= hi:
+                    problems.append(f"{c.name}.{p.name} must be in [{v.min}, {v.max}] [{v.unit or v.declaredType and v.declaredType.unit or '1'}],"
+                                    f" got {p.value!r}")
+    return problems
