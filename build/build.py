@@ -12,10 +12,15 @@ DampedCantilever, DcMotor):
 2. The reference result: the default experiment run by the slave's Python
    code (build/reference.py) -> documentation/<Model>_ref.csv.
 3. Repack: modelDescription.xml rewritten from the table (build/mdpatch.py),
-   documentation/index.html (build/fmudoc.py), and binaries/linux64/<Model>.so
-   replaced by our bridge compiled from build/export/pyfmi2_bridge.c
-   (build/native.py): pythonfmu's binary reads freed memory at process exit
-   (build/export/README.md).
+   documentation/index.html (build/fmudoc.py), and pythonfmu's binaries
+   replaced by ours (build/native.py, build/export/README.md):
+   binaries/linux64/<Model>.so = the loader (build/export/fmi2_loader.c, plain
+   C, loads into any FMI host), binaries/linux64/linkdamp_pybridge.so = the
+   Python bridge (build/export/pyfmi2_bridge.c), resources/linkdamp_python.txt
+   = the Python of this build, which the loader starts in a host without
+   Python (override: LINKDAMP_FMU_PYTHON). pythonfmu's binary reads freed
+   memory at process exit and needs a Python host; its win64 DLL is removed
+   (no win64 binary is shipped).
 4. Validation: fmpy.validation.validate_fmu must report nothing and
    fmu-manipulation-toolbox's `fmutool -check` no error; otherwise the build
    fails (exit status 1) and says why.
@@ -53,15 +58,23 @@ import native  # noqa: E402
 import pack_ssp  # noqa: E402
 import reference  # noqa: E402
 
-BRIDGE_NOTE = ("binaries/linux64 holds the linkdamp bridge, compiled at build time from "
-               "build/export/pyfmi2_bridge.c against this Python's headers, in place of pythonfmu "
-               "0.7.0's binary, whose exit-time destructor reads freed memory and can abort a "
-               "finished process (exit code 134). It has no exit-time code, reports Python "
-               "exceptions as fmi2Error with their message, and always forwards warning and error "
-               "messages to the logger. binaries/win64 is pythonfmu's, unchanged.")
+BRIDGE_NOTE = ("binaries/linux64 holds the linkdamp binaries, compiled at build time in place of "
+               "pythonfmu 0.7.0's (whose exit-time destructor reads freed memory and can abort a finished "
+               "process, and which loads only into a process that already runs Python): "
+               f"<model>.so, a plain C loader that loads into any FMI 2.0 host, and {native.BRIDGE_NAME}, "
+               "the bridge to the Python slave. They have no exit-time code, report Python exceptions "
+               "as fmi2Error with their message, and always forward warning and error messages to the "
+               "logger. There is no win64 binary: the FMU runs on Linux x86-64 only.")
 ORIGINAL_NOTE = ("binaries/linux64 holds pythonfmu 0.7.0's original binary (built with "
                  "--keep-pythonfmu-binary): it can abort the process at exit with exit code 134 "
                  "(use-after-free in finalizePythonInterpreter) and reports errors as fmi2Fatal.")
+
+
+def mdpatch_guid(md) -> str:
+    """The guid attribute of a modelDescription.xml (bytes or str)."""
+    import xml.etree.ElementTree as ET
+
+    return ET.fromstring(md).attrib["guid"]
 
 
 class BuildError(RuntimeError):
@@ -79,14 +92,15 @@ def pythonfmu_build(script: Path, dest: Path) -> Path:
     return fmu
 
 
-def repack(generated: Path, out: Path, table, binary: Path | None, ref_csv: str) -> None:
-    """Step 3: new modelDescription, documentation and (unless None) our binary."""
+def repack(generated: Path, out: Path, table, binary: "native.Binaries | None", ref_csv: str,
+           record: str | None = None) -> None:
+    """Step 3: new modelDescription, documentation and (unless None) our binaries and Python record."""
     model = table.model_name
     with zipfile.ZipFile(generated) as zin:
         md = mdpatch.model_description(table, zin.read("modelDescription.xml"))
         replaced = {"modelDescription.xml", f"documentation/index.html", f"documentation/{model}_ref.csv"}
         if binary is not None:
-            replaced.add(f"binaries/linux64/{model}.so")
+            replaced |= {f"binaries/linux64/{model}.so", f"binaries/win64/{model}.dll"}
             if f"binaries/linux64/{model}.so" not in zin.namelist():
                 raise BuildError(f"{generated.name} has no binaries/linux64/{model}.so to replace")
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -97,7 +111,10 @@ def repack(generated: Path, out: Path, table, binary: Path | None, ref_csv: str)
                 if info.filename not in replaced:
                     zout.writestr(info, zin.read(info))
             if binary is not None:
-                zout.write(binary, f"binaries/linux64/{model}.so")
+                zout.write(binary.loader, f"binaries/linux64/{model}.so")
+                zout.write(binary.bridge, f"binaries/linux64/{native.BRIDGE_NAME}")
+                zout.writestr(f"resources/{native.RECORD_NAME}", record or native.python_record())
+                zout.writestr(f"resources/{native.GUID_NAME}", mdpatch_guid(md) + "\n")
             note = BRIDGE_NOTE if binary is not None else ORIGINAL_NOTE
             zout.writestr("documentation/index.html", fmudoc.index_html(table, note))
             zout.writestr(f"documentation/{model}_ref.csv", ref_csv)
@@ -117,7 +134,7 @@ def validate(fmu: Path) -> list[str]:
     return problems
 
 
-def build_model(table, out_dir: Path, work: Path, binary: Path | None) -> Path:
+def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | None", record: str | None = None) -> Path:
     model = table.model_name
     script = SLAVES / f"{model}.py"
     if not script.is_file():
@@ -128,7 +145,7 @@ def build_model(table, out_dir: Path, work: Path, binary: Path | None) -> Path:
     slave_class = getattr(importlib.import_module(model), model)
     ref_csv = reference.to_csv(reference.simulate_slave(slave_class, table))
     out = out_dir / f"{model}.fmu"
-    repack(generated, out, table, binary, ref_csv)
+    repack(generated, out, table, binary, ref_csv, record)
     problems = validate(out)
     if problems:
         raise BuildError(f"{out.name} is not valid:\n  " + "\n  ".join(problems))
@@ -148,14 +165,15 @@ def build(out_dir: Path = DEFAULT_OUT, only: list[str] | None = None,
     built = []
     with tempfile.TemporaryDirectory(prefix="linkdamp_build_") as tmp:
         work = Path(tmp)
-        binary = None
+        binary = record = None
         if not keep_pythonfmu_binary:
             try:
                 binary = native.build_bridge(work / "bridge")
+                record = native.python_record()
             except native.BridgeBuildError as e:
                 raise BuildError(f"cannot build the FMU binary: {e}") from e
         for name in names:
-            built.append(build_model(TABLES[name], out_dir, work, binary))
+            built.append(build_model(TABLES[name], out_dir, work, binary, record))
             print(f"built and validated {built[-1]}")
     return built
 

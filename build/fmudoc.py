@@ -63,8 +63,19 @@ def index_html(table, binary_note: str) -> str:
         "of this experiment with the default parameters and inputs (cross-check format: "
         "<code>time</code> first), computed at build time by the slave's Python code.</p>",
         "<h2>Running it</h2>",
-        "<p>Co-simulation, FMI 2.0. The FMU runs in the host's Python interpreter (pythonfmu); the host "
-        "needs the packages of <code>resources/requirements.txt</code>. "
+        "<p>Co-simulation, FMI 2.0, Linux x86-64 (no win64 binary). The model is Python code "
+        "(pythonfmu slave, in <code>resources/</code>); it needs Python &ge; 3.10 with the packages of "
+        "<code>resources/requirements.txt</code> (numpy, scipy). In a host that runs Python itself "
+        "(fmpy, libcosimpy) the FMU uses that interpreter. In any other FMI host (a C/C++/Java tool, the "
+        "FMI Compliance Checker) the FMU's binary loads a libpython and starts an interpreter once per "
+        "process: the Python named by the environment variable <code>LINKDAMP_FMU_PYTHON</code> (a "
+        "python executable or a virtual environment folder) if it is set, else the Python the FMU was "
+        "built with, recorded in <code>resources/linkdamp_python.txt</code> (libpython, version, "
+        "site-packages; on another machine, set the variable). That Python must have a shared libpython "
+        "(built with --enable-shared, as pyenv, Debian and most distributions do). Each FMU runs its own "
+        "bundled Python code, whatever else the process has loaded. Every failure (no libpython, "
+        "wrong version, numpy or scipy missing, wrong GUID) is a log message and NULL from "
+        "fmi2Instantiate. "
         "Variable communication steps are accepted; a step longer than an internal step limit is "
         "split into equal internal steps. FMU state get/set and serialization are complete.</p>",
         f"<p>{e(binary_note)}</p>",

@@ -1,8 +1,10 @@
 """The FMUs let a finished process exit cleanly (pythonfmu's binary did not: build/export/README.md).
 
 A user's script — simulate every FMU a few times with fmpy, then do numpy
-work — must exit 0, every time. The script runs in a subprocess only so that
-its exit status can be measured; nothing here hides an exit status.
+work — must exit 0, every time; so must a C host without Python
+(tests/fmi_host.c, empty environment) that co-simulates two FMUs, with the
+interpreter the FMU binary started itself. The scripts run in a subprocess only
+so that their exit status can be measured; nothing here hides an exit status.
 
 Opt-in comparison with pythonfmu's original binary (no assertion on it, the
 abort is random): LINKDAMP_MEASURE_ORIGINAL=100 pytest -s tests/test_clean_exit.py
@@ -20,6 +22,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+
+from fmu_tools import c_host, extracted, fmu_line, read_md, run_host, vr_of  # noqa: F401 (fixtures)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,6 +96,37 @@ def _invalid_accesses(valgrind_log: str) -> list[str]:
     return ["\n".join(r) for r in records]
 
 
+def _reports_of_the_fmu_binary(valgrind_log: str) -> tuple[list[str], list[str]]:
+    """(invalid accesses with an FMU binary in their stack, other reports that are the FMU binary's).
+
+    A report other than an invalid access (e.g. an uninitialised value) counts as the binary's if its
+    error site (the `at` frame) is in the binary, or if that site is seen only in reports whose stack
+    passes through the binary: the interpreter's own reports (CPython without valgrind support makes
+    some) appear with the same site from Python's own stacks as well.
+    """
+    records, current = [], None
+    for line in valgrind_log.splitlines():
+        body = re.sub(r"^==\d+== ?", "", line)
+        if re.match(r"(Invalid (read|write|free)|Use of uninitialised|Conditional jump|Syscall param|"
+                     r"Mismatched free|Source and destination overlap)", body):
+            current = [body]
+            records.append(current)
+        elif current is not None:
+            if body.strip() == "":
+                current = None
+            else:
+                current.append(body)
+    def ours(r):
+        return any("/binaries/linux64/" in line for line in r)
+    def site(r):
+        return re.sub(r"0x[0-9A-F]+", "", r[1]).strip() if len(r) > 1 else r[0]
+    invalid = ["\n".join(r) for r in records if r[0].startswith("Invalid") and ours(r)]
+    elsewhere = {site(r) for r in records if not ours(r)}
+    other = ["\n".join(r) for r in records if not r[0].startswith("Invalid") and ours(r)
+             and ("/binaries/linux64/" in r[1] or site(r) not in elsewhere)]
+    return invalid, other
+
+
 def test_every_fmu_ships_the_same_binary(fmu_paths):
     binaries = {}
     for name, path in fmu_paths.items():
@@ -115,9 +150,9 @@ def test_valgrind_sees_no_invalid_access_in_the_fmu_binary(harness, fmu_paths, t
     records = _invalid_accesses(text)
     in_fmu = [r for r in records if "/binaries/linux64/" in r or "finalizePythonInterpreter" in r]
     assert in_fmu == [], "invalid accesses in the FMU binary:\n\n" + "\n\n".join(in_fmu)
-    # nor any other valgrind report (uninitialised values, leaks in a stack) in the binary
-    mentions = [line for line in text.splitlines() if "/binaries/linux64/" in line]
-    assert mentions == [], "valgrind reports frames in the FMU binary:\n" + "\n".join(mentions[:20])
+    # nor any other valgrind report of the binary (uninitialised values, ...)
+    invalid, other = _reports_of_the_fmu_binary(text)
+    assert invalid == [] and other == [], "valgrind reports of the FMU binary:\n\n" + "\n\n".join(other)
     others = sorted({r.splitlines()[1].strip() if len(r.splitlines()) > 1 else r for r in records})
     print(f"\nvalgrind: {len(records)} invalid accesses, none in the FMU binary; elsewhere at: {others}")
 
@@ -138,3 +173,41 @@ def test_measure_pythonfmu_original_binary(harness, fmu_paths, tmp_path):
     print(f"\nexit codes over {runs} runs each: {dict(counts['original'])} with pythonfmu's binary, "
           f"{dict(counts['fixed'])} with ours")
     assert counts["fixed"] == Counter({0: runs})
+
+
+# ------------------------------------------------------------------ a C host without Python
+def _cosim_config(extracted, steps: int) -> list[str]:
+    motor, linkage = extracted["DcMotor"], extracted["ElasticLinkage"]
+    mm, ml = read_md(motor), read_md(linkage)
+    return [fmu_line(motor), fmu_line(linkage), f"connect 0 {vr_of(mm, 'speed')} 1 {vr_of(ml, 'crank_speed')}",
+            f"connect 1 {vr_of(ml, 'crank_torque')} 0 {vr_of(mm, 'load_torque')}", f"output 0 {vr_of(mm, 'speed')}",
+            f"steps {steps} 0.001", "state 1", "threads"]
+
+
+def test_a_c_host_exits_zero_twenty_of_twenty_times(c_host, extracted, tmp_path):
+    lines = _cosim_config(extracted, steps=5)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:  # independent processes
+        runs = list(pool.map(lambda k: run_host(c_host, tmp_path / f"run{k}", lines),
+                             [(tmp_path / f"run{k}").mkdir() or k for k in range(20)]))
+    codes = [run.returncode for run in runs]
+    bad = [run for run in runs if run.returncode != 0]
+    assert codes == [0] * 20, f"exit codes {Counter(codes)}; first failure:\n{bad[0].stdout}{bad[0].stderr[-2000:]}"
+    assert all(run.stdout.rstrip().endswith("done") for run in runs)
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+def test_valgrind_sees_nothing_of_the_fmu_binary_in_a_c_host(c_host, extracted, tmp_path):
+    """The loader's path: libpython loaded and the interpreter started by the FMU binary, two FMUs,
+    a thread per FMU, FMU states, then exit without finalizing the interpreter."""
+    log = tmp_path / "valgrind.log"
+    cfg = tmp_path / "cosim.cfg"
+    cfg.write_text("\n".join(_cosim_config(extracted, steps=2)) + "\n")
+    run = subprocess.run(["valgrind", "--error-exitcode=0", f"--log-file={log}", str(c_host), str(cfg)],
+                         capture_output=True, text=True, env={}, timeout=900)
+    assert run.returncode == 0, run.stdout + run.stderr[-2000:]
+    assert run.stdout.rstrip().endswith("done")
+    text = log.read_text()
+    assert "ERROR SUMMARY" in text
+    invalid, other = _reports_of_the_fmu_binary(text)
+    assert invalid == [], "invalid accesses in the FMU binary:\n\n" + "\n\n".join(invalid)
+    assert other == [], "valgrind reports of the FMU binary:\n\n" + "\n\n".join(other)

@@ -688,7 +688,12 @@ from fmpy import simulate_fmu
 out = {}
 for fmu, output, stop, h in json.loads(sys.argv[2]):
     out[output] = simulate_fmu(fmu, stop_time=stop, output_interval=h, output=[output])[output].tolist()
-import linkdamp, linkdamp_fmi
+assert "linkdamp" not in sys.modules and "linkdamp_fmi" not in sys.modules  # each FMU's code stays its own
+codes = list(sys.modules["_linkdamp_fmu_import_1"]._loaded.values())  # build/export/fmu_import.py
+assert len(codes) == 2
+for code in codes:  # the last one's paths are reported; the loop checks that each has its own
+    linkdamp, linkdamp_fmi = code.modules["linkdamp"], code.modules["linkdamp_fmi"]
+assert codes[0].modules["linkdamp"] is not codes[1].modules["linkdamp"]
 out.update(linkdamp=linkdamp.__file__, linkdamp_fmi=linkdamp_fmi.__file__, cwd=str(Path.cwd()))
 print(json.dumps(out))
 """

@@ -355,7 +355,9 @@ assert importlib.util.find_spec("linkdamp") is None, "the source tree is still i
 assert importlib.util.find_spec("linkdamp_fmi") is None
 from fmpy import simulate_fmu
 result = simulate_fmu(sys.argv[1], output_interval=1e-3)
-import linkdamp, linkdamp_fmi
+assert "linkdamp" not in sys.modules and "linkdamp_fmi" not in sys.modules  # the FMU's code stays its own
+(code,) = sys.modules["_linkdamp_fmu_import_1"]._loaded.values()  # build/export/fmu_import.py
+linkdamp, linkdamp_fmi = code.modules["linkdamp"], code.modules["linkdamp_fmi"]
 print(json.dumps({"linkdamp": linkdamp.__file__, "linkdamp_fmi": linkdamp_fmi.__file__,
                   "speed": float(result["speed"][-1]), "cwd": str(Path.cwd())}))
 """

@@ -44,17 +44,25 @@
 
 #include "fmi2Functions.h"
 
+/* build/native.py compiles this file with -include linkdamp_generated.h (the
+   embedded fmu_import.py) and, here, gives every FMI function the prefix
+   linkdamp_py_: the loader (fmi2_loader.c) exports the plain names. */
+#define LINKDAMP_BRIDGE_RENAME
+#include "linkdamp_generated.h"
+#undef LINKDAMP_BRIDGE_RENAME
+
 #define BRIDGE_STATE_MAGIC 0x4C4B4446u /* "LKDF" */
 
 typedef struct {
     fmi2CallbackFunctions cb; /* a copy: the importer's struct may not outlive the call */
     char *instance_name;
     char *resource_dir;
+    char *guid;
     int visible;
     int logging_on;
     char **categories; /* enabled debug categories; none listed = all */
     size_t n_categories;
-    PyObject *slave_class;
+    PyObject *slave_class; /* the FMU's code: a _Code of fmu_import.py */
     PyObject *slave;
     PyObject *log_queue;
     PyObject *strings; /* keeps the last fmi2GetString results alive */
@@ -139,14 +147,23 @@ static void emit(const Bridge *b, fmi2Status status, const char *category, const
     free(escaped);
 }
 
+/* printf into a buffer of the needed size: messages (tracebacks) are never cut. */
 static void emitf(const Bridge *b, fmi2Status status, const char *category, const char *fmt, ...)
 {
-    char text[1024];
-    va_list ap;
+    va_list ap, aq;
+    int n;
+    char *text;
     va_start(ap, fmt);
-    vsnprintf(text, sizeof text, fmt, ap);
+    va_copy(aq, ap);
+    n = vsnprintf(NULL, 0, fmt, aq);
+    va_end(aq);
+    text = n >= 0 ? (char *)malloc((size_t)n + 1) : NULL;
+    if (text != NULL) {
+        vsnprintf(text, (size_t)n + 1, fmt, ap);
+        emit(b, status, category, text);
+        free(text);
+    }
     va_end(ap);
-    emit(b, status, category, text);
 }
 
 static const char *status_category(fmi2Status s)
@@ -312,94 +329,61 @@ static char *read_first_line(const char *dir, const char *file)
 /* Loading the slave class and creating the instance (GIL held)            */
 /* ------------------------------------------------------------------------ */
 
-static int prepend_sys_path(const char *dir)
+/* The shared module made from build/export/fmu_import.py (new reference). */
+#define IMPORT_MODULE "_linkdamp_fmu_import_1"
+static PyObject *fmu_import(void)
 {
-    PyObject *path = PySys_GetObject("path"); /* borrowed */
-    PyObject *entry;
-    int present;
-    if (path == NULL || !PyList_Check(path)) {
-        PyErr_SetString(PyExc_RuntimeError, "sys.path is not a list");
-        return 0;
+    PyObject *modules = PyImport_GetModuleDict(); /* borrowed */
+    PyObject *m, *dict, *builtins, *exec, *res, *other;
+    m = PyDict_GetItemString(modules, IMPORT_MODULE); /* borrowed */
+    if (m != NULL) {
+        Py_INCREF(m);
+        return m;
     }
-    entry = PyUnicode_DecodeFSDefault(dir);
-    if (entry == NULL) return 0;
-    present = PySequence_Contains(path, entry);
-    if (present == 0 && PyList_Insert(path, 0, entry) != 0) present = -1;
-    Py_DECREF(entry);
-    return present >= 0;
-}
-
-/* The non-abstract Fmi2Slave subclass of the module with the deepest MRO. */
-static PyObject *find_slave_class(PyObject *module, const char *module_name)
-{
-    PyObject *base_mod, *base, *dict, *key, *value;
-    PyObject *best = NULL;
-    Py_ssize_t pos = 0, best_depth = -1;
-    int tie = 0;
-
-    base_mod = PyImport_ImportModule("pythonfmu.fmi2slave");
-    if (base_mod == NULL) return NULL;
-    base = PyObject_GetAttrString(base_mod, "Fmi2Slave");
-    Py_DECREF(base_mod);
-    if (base == NULL) return NULL;
-
-    dict = PyModule_GetDict(module); /* borrowed */
-    while (PyDict_Next(dict, &pos, &key, &value)) {
-        PyObject *abstract, *mro;
-        Py_ssize_t n_abstract = 0, depth;
-        if (!PyType_Check(value) || value == base) continue;
-        if (PyObject_IsSubclass(value, base) != 1) {
-            PyErr_Clear();
-            continue;
-        }
-        abstract = PyObject_GetAttrString(value, "__abstractmethods__");
-        if (abstract != NULL) {
-            n_abstract = PyObject_Size(abstract);
-            Py_DECREF(abstract);
-        }
-        PyErr_Clear();
-        if (n_abstract > 0) continue;
-        mro = PyObject_GetAttrString(value, "__mro__");
-        depth = mro != NULL ? PyObject_Size(mro) : 0;
-        Py_XDECREF(mro);
-        PyErr_Clear();
-        if (depth > best_depth) {
-            best = value;
-            best_depth = depth;
-            tie = 0;
-        } else if (depth == best_depth) {
-            tie = 1;
-        }
-    }
-    Py_DECREF(base);
-    if (best == NULL) {
-        PyErr_Format(PyExc_TypeError, "module '%s' defines no concrete Fmi2Slave subclass", module_name);
+    m = PyModule_New(IMPORT_MODULE);
+    if (m == NULL) return NULL;
+    dict = PyModule_GetDict(m);      /* borrowed */
+    builtins = PyEval_GetBuiltins(); /* borrowed */
+    exec = builtins != NULL ? PyDict_GetItemString(builtins, "exec") : NULL;
+    if (exec == NULL || PyDict_SetItemString(dict, "__builtins__", builtins) != 0) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_RuntimeError, "no builtins.exec");
+        Py_DECREF(m);
         return NULL;
     }
-    if (tie) {
-        PyErr_Format(PyExc_TypeError, "module '%s' defines several Fmi2Slave subclasses of equal depth",
-                     module_name);
+    res = PyObject_CallFunction(exec, "sO", FMU_IMPORT_SOURCE, dict);
+    if (res == NULL) {
+        Py_DECREF(m);
         return NULL;
     }
-    Py_INCREF(best);
-    return best;
+    Py_DECREF(res);
+    other = PyDict_GetItemString(modules, IMPORT_MODULE); /* made meanwhile by another FMU's bridge? */
+    if (other != NULL) {
+        Py_DECREF(m);
+        Py_INCREF(other);
+        return other;
+    }
+    if (PyDict_SetItemString(modules, IMPORT_MODULE, m) != 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }
 
+/* b->slave_class = fmu_import.load(resources, module, guid): the FMU's own code. */
 static int load_slave_class(Bridge *b)
 {
     char *module_name;
-    PyObject *module;
-    if (!prepend_sys_path(b->resource_dir)) return 0;
+    PyObject *importer;
     module_name = read_first_line(b->resource_dir, "slavemodule.txt");
     if (module_name == NULL || module_name[0] == '\0') {
         PyErr_Format(PyExc_FileNotFoundError, "no module name in %s/slavemodule.txt", b->resource_dir);
         free(module_name);
         return 0;
     }
-    module = PyImport_ImportModule(module_name);
-    if (module != NULL) {
-        b->slave_class = find_slave_class(module, module_name);
-        Py_DECREF(module);
+    importer = fmu_import();
+    if (importer != NULL) {
+        b->slave_class = PyObject_CallMethod(importer, "load", "(sss)", b->resource_dir, module_name, b->guid);
+        Py_DECREF(importer);
     }
     free(module_name);
     return b->slave_class != NULL;
@@ -412,7 +396,9 @@ static int create_slave(Bridge *b)
     args = PyTuple_New(0);
     kwargs = Py_BuildValue("{s:s,s:s,s:O}", "instance_name", b->instance_name, "resources",
                            b->resource_dir, "visible", b->visible ? Py_True : Py_False);
-    slave = (args != NULL && kwargs != NULL) ? PyObject_Call(b->slave_class, args, kwargs) : NULL;
+    slave = (args != NULL && kwargs != NULL)
+                ? PyObject_CallMethod(b->slave_class, "create", "(sO)", b->resource_dir, kwargs)
+                : NULL;
     Py_XDECREF(args);
     Py_XDECREF(kwargs);
     if (slave == NULL) return 0;
@@ -446,6 +432,7 @@ static void free_bridge(Bridge *b)
     free(b->categories);
     free(b->instance_name);
     free(b->resource_dir);
+    free(b->guid);
     free(b);
 }
 
@@ -675,17 +662,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     Bridge *b;
     PyGILState_STATE gil;
     int ok;
-    (void)fmuGUID;
     if (functions == NULL) return NULL;
     b = (Bridge *)calloc(1, sizeof *b);
     if (b == NULL) return NULL;
     b->cb = *functions;
     b->instance_name = copy_string(instanceName);
     b->resource_dir = uri_to_path(fmuResourceLocation);
+    b->guid = copy_string(fmuGUID);
     b->visible = visible != fmi2False;
     b->logging_on = loggingOn != fmi2False;
     b->last_successful_time = NAN;
-    if (b->instance_name == NULL) {
+    if (b->instance_name == NULL || b->guid == NULL) {
         free_bridge(b);
         return NULL;
     }

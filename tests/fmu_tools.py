@@ -1,0 +1,87 @@
+"""Test helpers: patched copies of a built FMU; the C host tests/fmi_host.c (fixtures c_host, extracted)."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import pytest
+
+
+def patched_fmu(src: Path, dst: Path, edits: Mapping[str, Callable[[bytes], bytes] | bytes | None]) -> Path:
+    """Write dst: src with the archive members of `edits` changed.
+
+    A callable receives the member's bytes (b"" for a new member) and returns the new ones; bytes
+    replace the member; None removes it.
+    """
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        names = zin.namelist()
+        for info in zin.infolist():
+            edit = edits.get(info.filename, ...)
+            if edit is ...:
+                zout.writestr(info, zin.read(info))
+            elif edit is not None:
+                zout.writestr(info, edit(zin.read(info)) if callable(edit) else edit)
+        for name, edit in edits.items():
+            if name not in names and edit is not None:
+                zout.writestr(name, edit(b"") if callable(edit) else edit)
+    return dst
+
+
+HOST_SOURCE = Path(__file__).resolve().parent / "fmi_host.c"
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory) -> Path:
+    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc is None:
+        pytest.skip("no C compiler")
+    exe = tmp_path_factory.mktemp("host") / "fmi_host"
+    subprocess.run([cc, "-std=c11", "-O2", "-pthread", str(HOST_SOURCE), "-o", str(exe), "-ldl"], check=True)
+    return exe
+
+
+@pytest.fixture(scope="session")
+def extracted(fmu_paths, tmp_path_factory) -> dict[str, Path]:
+    """{model: folder} with each FMU extracted whole."""
+    root = tmp_path_factory.mktemp("extracted")
+    out = {}
+    for name, path in fmu_paths.items():
+        with zipfile.ZipFile(path) as z:
+            z.extractall(root / name)
+        out[name] = root / name
+    return out
+
+
+def read_md(folder: Path):
+    from fmpy import read_model_description
+
+    return read_model_description(str(folder / "modelDescription.xml"))
+
+
+def vr_of(md, name: str) -> int:
+    return next(v.valueReference for v in md.modelVariables if v.name == name)
+
+
+def real_outputs(md) -> list[int]:
+    return [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+
+def run_host(c_host, tmp_path, lines, env=None, timeout=120):
+    cfg = tmp_path / f"host{len(list(tmp_path.glob('host*.cfg')))}.cfg"
+    cfg.write_text("\n".join(lines) + "\n")
+    return subprocess.run([str(c_host), str(cfg)], capture_output=True, text=True, env=env or {}, timeout=timeout)
+
+
+def host_rows(run) -> np.ndarray:
+    return np.array([[float(x) for x in line.split()[3:]] for line in run.stdout.splitlines()
+                     if line.startswith("step ")])
+
+
+def fmu_line(folder: Path, guid: str | None = None) -> str:
+    md = read_md(folder)
+    return f"fmu {folder} {md.coSimulation.modelIdentifier} {guid or md.guid}"
