@@ -234,3 +234,15 @@ def test_a_slave_raising_at_construction_is_reported_whole(c_host, extracted, tm
                       "DcMotor.__init__ = _raise\n")
     log = _failed(run_host(c_host, tmp_path, [fmu_line(folder), "steps 1 0.001"]))
     assert "RuntimeError: " + long_text in log, log[-500:]
+
+
+def test_each_fmu_documents_how_it_finds_python_and_ships_no_win64_binary(fmu_paths):
+    for name, path in fmu_paths.items():
+        with zipfile.ZipFile(path) as z:
+            page = z.read("documentation/index.html").decode()
+            names = z.namelist()
+            record = z.read(f"resources/{native.RECORD_NAME}").decode()
+        assert native.ENV_VAR in page and native.RECORD_NAME in page, name
+        assert not [n for n in names if n.startswith("binaries/win64/")], name
+        assert {f"binaries/linux64/{name}.so", f"binaries/linux64/{native.BRIDGE_NAME}"} <= set(names)
+        assert f"version={sys.version_info[0]}.{sys.version_info[1]}" in record.splitlines()

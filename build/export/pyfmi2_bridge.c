@@ -1,12 +1,16 @@
 /*
- * pyfmi2_bridge.c: FMI 2.0 co-simulation entry points that forward every call
- * to a pythonfmu `Fmi2Slave` subclass running in the host's Python interpreter.
+ * pyfmi2_bridge.c: FMI 2.0 co-simulation functions that forward every call
+ * to a pythonfmu `Fmi2Slave` subclass running in the process's Python
+ * interpreter.
  *
- * Our replacement for the binaries/linux64/<id>.so that pythonfmu 0.7.0 puts
- * into every FMU (see build/export/README.md for why it exists). The Python
- * side is unchanged: the FMU's resources/ hold the slave script, the bundled
- * `pythonfmu` package and `slavemodule.txt`, exactly as `pythonfmu build`
- * writes them.
+ * Shipped as binaries/linux64/linkdamp_pybridge.so, its functions prefixed
+ * linkdamp_py_; binaries/linux64/<id>.so is the loader (fmi2_loader.c), which
+ * exports the FMI names, makes sure an interpreter runs and forwards here.
+ * Replaces the binary pythonfmu 0.7.0 puts into every FMU (see
+ * build/export/README.md). The Python side is pythonfmu's: resources/ hold
+ * the slave script, the bundled `pythonfmu` package and `slavemodule.txt`, as
+ * `pythonfmu build` writes them; they are imported through fmu_import.py
+ * (embedded), so that each FMU runs its own bundled code.
  *
  * Design rules, each one fixing a defect of the original binary:
  *  1. No static C++ objects, no `__attribute__((destructor))`, no atexit
@@ -14,7 +18,7 @@
  *     nothing can touch memory that exit handlers have already freed.
  *  2. The interpreter is never finalized by this library. Inside a Python host
  *     (fmpy, libcosimpy) it belongs to the host. In a host without Python
- *     (libpython preloaded) it is started once and left to the OS at exit.
+ *     the loader starts it once and leaves it to the OS at exit.
  *  3. A Python exception is reported as fmi2Error with the exception text in
  *     the log, and the instance stays usable (fmi2Reset, fmi2FreeInstance,
  *     getters). fmi2Fatal only when no instance can be created at all.
