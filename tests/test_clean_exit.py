@@ -179,7 +179,8 @@ def test_measure_pythonfmu_original_binary(harness, fmu_paths, tmp_path):
 def _cosim_config(extracted, steps: int) -> list[str]:
     motor, linkage = extracted["DcMotor"], extracted["ElasticLinkage"]
     mm, ml = read_md(motor), read_md(linkage)
-    return [fmu_line(motor), fmu_line(linkage), f"connect 0 {vr_of(mm, 'speed')} 1 {vr_of(ml, 'crank_speed')}",
+    return [fmu_line(motor), fmu_line(linkage), f"set 1 {vr_of(ml, 'crank_speed')} 0.0",  # both at rest
+            f"connect 0 {vr_of(mm, 'speed')} 1 {vr_of(ml, 'crank_speed')}",
             f"connect 1 {vr_of(ml, 'crank_torque')} 0 {vr_of(mm, 'load_torque')}", f"output 0 {vr_of(mm, 'speed')}",
             f"steps {steps} 0.001", "state 1", "threads"]
 

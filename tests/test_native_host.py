@@ -94,7 +94,7 @@ def test_a_slave_without_the_methods_gives_fmi2error_naming_them(fmu_paths, tmp_
 STEPS, STATE_AT = 100, 50
 
 
-def fmpy_jacobi(folders, connections, outputs, h, steps=STEPS) -> np.ndarray:
+def fmpy_jacobi(folders, connections, outputs, h, steps=STEPS, sets=()) -> np.ndarray:
     """The same schedule as fmi_host.c, through fmpy in this process."""
     from fmpy.fmi2 import FMU2Slave
 
@@ -107,6 +107,8 @@ def fmpy_jacobi(folders, connections, outputs, h, steps=STEPS) -> np.ndarray:
         f.setupExperiment(None, 0.0)
         f.enterInitializationMode()
         fmus.append(f)
+    for i, vr, value in sets:
+        fmus[i].setReal([vr], [value])
     for f in fmus:
         f.exitInitializationMode()
     rows = []
@@ -154,7 +156,8 @@ def test_motor_and_linkage_cosimulate_in_one_c_process(threads, c_host, extracte
     outputs = [(0, vr_of(mm, "speed")), (0, vr_of(mm, "current")), (1, vr_of(ml, "crank_torque")),
                (1, vr_of(ml, "rocker_mid_strain"))]
     h = 1e-3
-    run = run_host(c_host, tmp_path, [fmu_line(motor), fmu_line(linkage),
+    sets = [(1, vr_of(ml, "crank_speed"), 0.0)]  # the linkage starts with the motor, at rest
+    run = run_host(c_host, tmp_path, [fmu_line(motor), fmu_line(linkage), *[f"set {i} {vr} {v!r}" for i, vr, v in sets],
                                       *[f"connect {i} {a} {j} {b}" for i, a, j, b in connections],
                                       *[f"output {i} {vr}" for i, vr in outputs], f"steps {STEPS} {h!r}",
                                       f"state {STATE_AT}", *(["threads"] if threads else [])])
@@ -162,7 +165,7 @@ def test_motor_and_linkage_cosimulate_in_one_c_process(threads, c_host, extracte
     assert "rerun identical" in run.stdout
     got = host_rows(run)
     assert got[-1, 0] > 1.0 and np.ptp(got[:, 2]) > 0  # the motor turned the linkage, which loaded it
-    assert_rows_close(got, fmpy_jacobi([motor, linkage], connections, outputs, h))
+    assert_rows_close(got, fmpy_jacobi([motor, linkage], connections, outputs, h, sets=sets))
 
 
 # ------------------------------------------------------------------ failure paths: message, NULL, host survives
