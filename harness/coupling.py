@@ -1,0 +1,664 @@
+"""Iterative (implicit) coupling of co-simulation macro steps with state rollback.
+
+An explicit master (:mod:`harness.master`: Gauss–Seidel, Jacobi) takes each
+communication step once, with inputs extrapolated from the past. Here every
+macro step [t_k, t_k + h] is retaken from the participants' states saved at
+t_k (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) until the interface values at
+t_k + h are consistent: the step's coupled equations are solved, not
+extrapolated.
+
+Interface and fixed-point map
+-----------------------------
+A connection carries a source output y to a target input u. Over a step the
+input is built from the source's accepted value y_k at t_k and its value
+y_(k+1) at t_k + h:
+
+- a target that can interpolate its inputs (FMI 2.0 ``canInterpolateInputs``;
+  :meth:`Participant.can_interpolate`) gets u = y_k and the first derivative
+  du/dt = (y_(k+1) − y_k) / h (``fmi2SetRealInputDerivatives``): the input is
+  the linear interpolant over the step;
+- any other target gets one value held over the step (zero-order hold):
+  ``hold="mean"`` (default) (y_k + y_(k+1)) / 2, whose integral over the step
+  is the trapezoidal rule's (second order), or ``hold="end"`` y_(k+1) (first
+  order, the implicit-Euler reading).
+
+The unknowns x are the values y_(k+1) of the *coupling* sources: with
+``ordering="gauss-seidel"`` (serial, default) those whose target comes before
+(or is) their source in ``order`` — the participants step one after the other
+within an iteration and the later ones use the fresh outputs of the earlier
+ones; with ``ordering="jacobi"`` (parallel) every connected source. One
+evaluation of the map G: restore every participant to t_k, set its inputs,
+step it, read the sources; G(x) = their values at t_k + h. The step is solved
+when the residual r(x) = G(x) − x is small (below). For the motor–linkage pair
+in serial order the unknown is the crank torque alone (scalar interface).
+
+Methods (``method``)
+--------------------
+``"fixed-point"``  x ← x + ω r with constant relaxation ω (``relaxation``,
+    default 1 for this method: plain fixed point; 0.5 for the first update of the others). Converges linearly at rate ρ(I + ω (J − I))
+    (J = dG/dx), diverges when that exceeds 1.
+``"aitken"``  dynamic Aitken relaxation (Irons–Tuck; Küttler & Wall 2008):
+    ω_(i+1) = −ω_i r_i·(r_(i+1) − r_i) / |r_(i+1) − r_i|², first ω_0 =
+    ``relaxation``. For a scalar affine G it is the secant method: exact after
+    the second update (3 evaluations).
+``"iqn-ils"`` (default)  interface quasi-Newton with an inverse Jacobian from
+    least squares (Degroote, Bathe & Vierendeels 2009; the scheme preCICE uses
+    for strongly coupled problems): from the differences ΔR of successive
+    residuals and ΔX̃ of successive G values, x_(i+1) = G(x_i) + ΔX̃ c with c
+    the least-squares solution of ΔR c ≈ −r_i; the first update of a step
+    without columns is a relaxation by ``relaxation``. Columns of the last
+    ``reuse`` converged steps are kept (IQN-ILS(q)), at most ``max_columns``
+    (oldest dropped; least squares with rcond ``1e-12``). For an affine G of
+    dimension n without reuse it is exact after n + 1 evaluations
+    (evaluation n + 2 confirms it).
+``"newton"``  Newton on r with the Jacobian dG/dx from forward differences over
+    rollbacks (n extra evaluations, step δ_j = ``fd_step`` · s_j), computed on
+    the first step and kept while a Newton update reduces the residual by at
+    least ``jacobian_rate`` (else recomputed at the current iterate). A
+    directional derivative of the FMU (``fmi2GetDirectionalDerivative``) gives
+    ∂y/∂u at a frozen state, not the step sensitivity ∂y_(k+1)/∂u_(k+1) that
+    this Jacobian needs, so it is not used.
+
+Predictor (``predictor``): x_0 = the last accepted value (``"constant"``) or the
+linear extrapolation 2 y_k − y_(k−1) (``"linear"``, default).
+
+Convergence, limits and failure
+-------------------------------
+Converged when every unknown satisfies |r_j| ≤ ``tolerance`` · s_j with the
+scale s_j = max(|G_j(x)|, nominal_j) (``nominal``: per source, default 1 in the
+variable's unit; for FMUs the modelDescription's ``nominal`` if given).
+Defaults: tolerance 1e-8, ``max_iterations`` 30 evaluations per step. The
+participants are then in the state of the last evaluation, whose inputs are
+the converged ones. When the limit is reached, a residual is not finite or a
+participant refuses a step, ``on_failure`` decides:
+
+``"refuse"`` (default)  every participant is restored to t_k and
+    :class:`CouplingError` is raised, naming the time, the method, the
+    iterations and the residual history: the step is not taken.
+``"accept"``  the last evaluation is kept, the step is counted in
+    ``unconverged_steps`` with its residual, and a :class:`CouplingWarning` is
+    issued (never silent). A refused participant step is always refused.
+
+Participants
+------------
+:class:`Participant` is the small interface the scheme needs (states,
+inputs with derivatives, step, outputs). :class:`LinearParticipant` is an
+exact linear time-invariant model (for tests and studies),
+:class:`FmuParticipant` an FMI 2.0 instance of :mod:`harness.master`, and
+:class:`IterativeMaster` runs a :class:`harness.master.CosimMaster`'s
+instances with iterated steps.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence
+
+import numpy as np
+
+__all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant", "LinearParticipant",
+           "CoupledStep", "FmuParticipant", "IterativeMaster", "METHODS", "StepReport"]
+
+METHODS = ("fixed-point", "aitken", "iqn-ils", "newton")
+ORDERINGS = ("gauss-seidel", "jacobi")
+HOLDS = ("mean", "end")
+PREDICTORS = ("constant", "linear")
+FAILURE_MODES = ("refuse", "accept")
+
+
+class CouplingError(RuntimeError):
+    """A macro step that did not converge (or whose evaluation failed) and was not taken.
+
+    time : float  Start of the refused step t_k [s]; step : float  its length h [s]
+    method : str; iterations : int  evaluations made
+    residuals : list of float  scaled residual max_j |r_j| / s_j after each evaluation
+    """
+
+    def __init__(self, message: str, time: float, step: float, method: str, iterations: int,
+                 residuals: Sequence[float]):
+        self.time, self.step, self.method = time, step, method
+        self.iterations, self.residuals = iterations, list(residuals)
+        super().__init__(message)
+
+
+class CouplingWarning(UserWarning):
+    """A macro step accepted without convergence (on_failure="accept")."""
+
+
+@dataclass(frozen=True)
+class CouplingOptions:
+    """Options of the iterated step (module docstring: what each does). Defaults are documented there.
+
+    method : one of METHODS;  ordering : "gauss-seidel" | "jacobi"
+    tolerance : float  scaled residual bound, > 0;  max_iterations : int  evaluations per step, >= 2
+    on_failure : "refuse" | "accept";  relaxation : float  in (0, 2]
+    reuse : int  IQN-ILS: past steps whose columns are kept, >= 0;  max_columns : int >= 1
+    predictor : "constant" | "linear";  hold : "mean" | "end"
+    fd_step : float  Newton's relative difference step, > 0;  jacobian_rate : float in (0, 1)
+    nominal : mapping "component.output" → scale [its unit] (default 1)
+    """
+
+    method: str = "iqn-ils"
+    ordering: str = "gauss-seidel"
+    tolerance: float = 1e-8
+    max_iterations: int = 30
+    on_failure: str = "refuse"
+    relaxation: float | None = None
+    reuse: int = 8
+    max_columns: int = 20
+    predictor: str = "linear"
+    hold: str = "mean"
+    fd_step: float = 1e-6
+    jacobian_rate: float = 0.1
+    nominal: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name, allowed in (("method", METHODS), ("ordering", ORDERINGS), ("on_failure", FAILURE_MODES),
+                              ("predictor", PREDICTORS), ("hold", HOLDS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        checks = (("tolerance", self.tolerance > 0, "> 0"),
+                  ("max_iterations", isinstance(self.max_iterations, int) and self.max_iterations >= 2, ">= 2 (an int)"),
+                  ("relaxation", self.relaxation is None or 0 < self.relaxation <= 2, "in (0, 2] or None"),
+                  ("reuse", isinstance(self.reuse, int) and self.reuse >= 0, ">= 0 (an int)"),
+                  ("max_columns", isinstance(self.max_columns, int) and self.max_columns >= 1, ">= 1 (an int)"),
+                  ("fd_step", self.fd_step > 0, "> 0"),
+                  ("jacobian_rate", 0 < self.jacobian_rate < 1, "in (0, 1)"))
+        for name, ok, text in checks:
+            value = getattr(self, name)
+            if not ok or (isinstance(value, float) and not math.isfinite(value)):
+                raise ValueError(f"{name} must be {text}, got {value!r}")
+        if self.relaxation is None:
+            object.__setattr__(self, "relaxation", 1.0 if self.method == "fixed-point" else 0.5)
+        for k, v in self.nominal.items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"nominal[{k!r}] must be > 0, got {v!r}")
+
+
+class Participant(Protocol):
+    """What the iterated step needs from a coupled model (an FMU or a Python model).
+
+    name : str  component name used in connections ("name.variable")
+    """
+
+    name: str
+
+    def can_interpolate(self, input_name: str) -> bool:
+        """True if the input accepts a first time derivative over the step."""
+
+    def get_state(self):
+        """A token of the complete current state (fmi2GetFMUstate)."""
+
+    def set_state(self, state) -> None:
+        """Return to a state token (fmi2SetFMUstate)."""
+
+    def free_state(self, state) -> None:
+        """Release a state token (fmi2FreeFMUstate)."""
+
+    def set_inputs(self, values: Mapping[str, float], derivatives: Mapping[str, float]) -> None:
+        """Set inputs at the step start; derivatives [unit/s] only for inputs that interpolate."""
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from t [s] by h [s]; raise on refusal."""
+
+    def get_outputs(self, names: Sequence[str]) -> list[float]:
+        """Current values of the outputs `names`."""
+
+
+# --------------------------------------------------------------------------- linear participant
+
+class LinearParticipant:
+    """An exact linear time-invariant model z' = A z + B u, y = C z + D u.
+
+    A : shape (n, n);  B : shape (n, m);  C : shape (p, n);  D : shape (p, m) or None (zero)
+    inputs : m names;  outputs : p names;  z0 : shape (n,) (default zeros)
+    interpolate : input names that accept a first derivative: u(t) = u_k + u̇ (t − t_k) over the
+        step; the others are held. The step is exact for such inputs (expm of the augmented
+        matrix [[A, B, 0], [0, 0, I], [0, 0, 0]], Van Loan 1978).
+    """
+
+    def __init__(self, name: str, A, B, C, D=None, inputs: Sequence[str] = (), outputs: Sequence[str] = (),
+                 z0=None, interpolate: Sequence[str] = ()):
+        self.name = name
+        self.A, self.B, self.C = (np.atleast_2d(np.asarray(a, float)) for a in (A, B, C))
+        n, m = self.B.shape
+        self.D = np.zeros((self.C.shape[0], m)) if D is None else np.atleast_2d(np.asarray(D, float))
+        if self.A.shape != (n, n) or self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
+            raise ValueError(f"{name}: inconsistent shapes A {self.A.shape}, B {self.B.shape}, "
+                             f"C {self.C.shape}, D {self.D.shape}")
+        self.inputs, self.outputs = tuple(inputs), tuple(outputs)
+        if len(self.inputs) != m or len(self.outputs) != self.C.shape[0]:
+            raise ValueError(f"{name}: {m} inputs and {self.C.shape[0]} outputs, got names "
+                             f"{self.inputs} and {self.outputs}")
+        self.z = np.zeros(n) if z0 is None else np.array(z0, float)
+        self.u = np.zeros(m)
+        self.du = np.zeros(m)
+        self._interp = set(interpolate)
+        self._cache: dict[float, tuple] = {}
+        self.n_steps = 0
+
+    def can_interpolate(self, input_name: str) -> bool:
+        return input_name in self._interp
+
+    def get_state(self):
+        return (self.z.copy(), self.u.copy(), self.du.copy())
+
+    def set_state(self, state):
+        self.z, self.u, self.du = (a.copy() for a in state)
+
+    def free_state(self, state):
+        pass
+
+    def set_inputs(self, values, derivatives):
+        for k, v in values.items():
+            self.u[self.inputs.index(k)] = v
+        for k, v in derivatives.items():
+            if k not in self._interp:
+                raise ValueError(f"{self.name}.{k} does not interpolate")
+            self.du[self.inputs.index(k)] = v
+
+    def step_matrices(self, h: float):
+        """(Φ, Γ0, Γ1): z(t + h) = Φ z + Γ0 u + Γ1 u̇ for u(t + s) = u + u̇ s."""
+        if h not in self._cache:
+            from scipy.linalg import expm
+
+            n, m = self.B.shape
+            M = np.zeros((n + 2 * m, n + 2 * m))
+            M[:n, :n], M[:n, n:n + m], M[n:n + m, n + m:] = self.A, self.B, np.eye(m)
+            E = expm(M * h)
+            self._cache[h] = (E[:n, :n], E[:n, n:n + m], E[:n, n + m:])
+        return self._cache[h]
+
+    def do_step(self, t, h):
+        phi, g0, g1 = self.step_matrices(h)
+        self.z = phi @ self.z + g0 @ self.u + g1 @ self.du
+        self.u = self.u + self.du * h  # the input at the end of the step (for the outputs' feedthrough)
+        self.n_steps += 1
+
+    def get_outputs(self, names):
+        y = self.C @ self.z + self.D @ self.u
+        return [float(y[self.outputs.index(n)]) for n in names]
+
+
+# --------------------------------------------------------------------------- the iterated step
+
+@dataclass
+class StepReport:
+    """One accepted macro step: time t_k [s], evaluations, scaled residual history, converged, wall time [s]."""
+
+    time: float
+    iterations: int
+    residuals: list
+    converged: bool
+    seconds: float
+
+
+def _split(q: str) -> tuple[str, str]:
+    c, dot, v = q.partition(".")
+    if not dot or not c or not v:
+        raise ValueError(f"variable names must be 'component.variable', got {q!r}")
+    return c, v
+
+
+class CoupledStep:
+    """The iterated macro step over participants and connections.
+
+    participants : mapping name → Participant (stepping order = ``order`` or this mapping's)
+    connections : iterable of (source "a.y", target "b.u") pairs or "a.y -> b.u" strings
+    options : CouplingOptions
+    Call :meth:`initialize` once (the participants initialized, their outputs at t0 valid), then
+    :meth:`step` per macro step. ``reports`` holds a StepReport per accepted step,
+    ``unconverged_steps`` the accepted-but-unconverged ones (on_failure="accept").
+    """
+
+    def __init__(self, participants: Mapping[str, Participant], connections, options: CouplingOptions | None = None,
+                 order: Sequence[str] | None = None):
+        self.participants = dict(participants)
+        self.order = tuple(order) if order else tuple(self.participants)
+        if sorted(self.order) != sorted(self.participants):
+            raise ValueError(f"order must list each participant once, got {self.order}")
+        self.options = options if options is not None else CouplingOptions()
+        conns = []
+        for c in connections:
+            if isinstance(c, str):
+                s, arrow, t = c.partition("->")
+                if not arrow:
+                    raise ValueError(f"a connection string must read 'a.x -> b.y', got {c!r}")
+                c = (s.strip(), t.strip())
+            s, t = (str(c[0]), str(c[1])) if not hasattr(c, "source") else (c.source, c.target)
+            for q in (s, t):
+                if _split(q)[0] not in self.participants:
+                    raise ValueError(f"connection {s} -> {t}: no participant {_split(q)[0]!r}")
+            conns.append((s, t))
+        self.connections = tuple(conns)
+        self.sources = tuple(dict.fromkeys(s for s, _ in conns))
+        rank = {n: i for i, n in enumerate(self.order)}
+        if self.options.ordering == "jacobi":
+            unknown = set(self.sources)
+        else:
+            unknown = {s for s, t in conns if rank[_split(t)[0]] <= rank[_split(s)[0]]}
+        self.unknowns = tuple(s for s in self.sources if s in unknown)
+        if not self.unknowns:
+            raise ValueError("no coupling unknowns: the connections form no loop (use the explicit master)")
+        self.nominal = np.array([float(self.options.nominal.get(s, 1.0)) for s in self.unknowns])
+        self._outputs_of = {n: [_split(s)[1] for s in self.sources if _split(s)[0] == n] for n in self.order}
+        self._inputs_of = {n: [(s, _split(t)[1]) for s, t in conns if _split(t)[0] == n] for n in self.order}
+        self.y_k: dict[str, float] | None = None
+        self.y_prev: dict[str, float] | None = None
+        self.reports: list[StepReport] = []
+        self.unconverged_steps: list[StepReport] = []
+        self._V: list[list[np.ndarray]] = []  # IQN-ILS columns, one list per step (newest last)
+        self._W: list[list[np.ndarray]] = []
+        self._jacobian: np.ndarray | None = None
+        self.n_evaluations = 0
+
+    # -- helpers -------------------------------------------------------------
+    def _read_sources(self) -> dict[str, float]:
+        out = {}
+        for n in self.order:
+            names = self._outputs_of[n]
+            if names:
+                for v, val in zip(names, self.participants[n].get_outputs(names)):
+                    out[f"{n}.{v}"] = float(val)
+        return out
+
+    def initialize(self):
+        """Read the sources at t0 (the participants are initialized)."""
+        self.y_k = self._read_sources()
+        self.y_prev = None
+
+    def _evaluate(self, x: np.ndarray, t: float, h: float, states, restore: bool) -> np.ndarray:
+        """G(x): every participant from t_k (restored unless first), stepped with inputs from x.
+
+        An input reads its source's end-of-step value from x, except (Gauss–Seidel) when the source
+        has already stepped in this evaluation: then its fresh output.
+        """
+        guess = dict(zip(self.unknowns, x))
+        fresh: dict[str, float] = {}
+        serial = self.options.ordering == "gauss-seidel"
+        for n in self.order:
+            p = self.participants[n]
+            if restore:
+                p.set_state(states[n])
+            values, derivs = {}, {}
+            for src, inp in self._inputs_of[n]:
+                y0 = self.y_k[src]
+                y1 = fresh[src] if (serial and src in fresh) or src not in guess else guess[src]
+                if p.can_interpolate(inp):
+                    values[inp], derivs[inp] = y0, (y1 - y0) / h
+                else:
+                    values[inp] = 0.5 * (y0 + y1) if self.options.hold == "mean" else y1
+            p.set_inputs(values, derivs)
+            p.do_step(t, h)
+            names = self._outputs_of[n]
+            if names:
+                for v, val in zip(names, p.get_outputs(names)):
+                    fresh[f"{n}.{v}"] = float(val)
+        self.n_evaluations += 1
+        return np.array([fresh[q] for q in self.unknowns])
+
+    def _scaled(self, r: np.ndarray, g: np.ndarray) -> float:
+        s = np.maximum(np.abs(g), self.nominal)
+        return float(np.max(np.abs(r) / s))
+
+    # -- the step ----------------------------------------------------------------
+    def step(self, t: float, h: float) -> StepReport:
+        """Take the macro step [t, t + h] iteratively; raise CouplingError if it is refused."""
+        if self.y_k is None:
+            raise RuntimeError("call initialize() first")
+        o = self.options
+        t_start = _time.perf_counter()
+        states = {n: self.participants[n].get_state() for n in self.order}
+        xk = np.array([self.y_k[q] for q in self.unknowns])
+        if o.predictor == "linear" and self.y_prev is not None:
+            x = 2.0 * xk - np.array([self.y_prev[q] for q in self.unknowns])
+        else:
+            x = xk.copy()
+        residuals: list[float] = []
+        V_new: list[np.ndarray] = []
+        W_new: list[np.ndarray] = []
+        r_old = g_old = None
+        omega = o.relaxation
+        converged = False
+        failure = None
+        g = r = None
+        i = 0
+        try:
+            while i < o.max_iterations:
+                g = self._evaluate(x, t, h, states, restore=i > 0)
+                i += 1
+                r = g - x
+                e = self._scaled(r, g)
+                residuals.append(e)
+                if not math.isfinite(e):
+                    failure = "the residual is not finite"
+                    break
+                if e <= o.tolerance:
+                    converged = True
+                    break
+                if i >= o.max_iterations:
+                    break
+                # -- update ---------------------------------------------------
+                if o.method == "fixed-point":
+                    x_next = x + o.relaxation * r
+                elif o.method == "aitken":
+                    if r_old is not None:
+                        dr = r - r_old
+                        denom = float(dr @ dr)
+                        omega = -omega * float(r_old @ dr) / denom if denom > 0 else omega
+                    x_next = x + omega * r
+                elif o.method == "iqn-ils":
+                    if r_old is not None:
+                        V_new.append(r - r_old)
+                        W_new.append(g - g_old)
+                    cols_v = [c for cols in self._V for c in cols] + V_new
+                    cols_w = [c for cols in self._W for c in cols] + W_new
+                    cols_v, cols_w = cols_v[-o.max_columns:], cols_w[-o.max_columns:]
+                    if cols_v:
+                        V = np.column_stack(cols_v)
+                        W = np.column_stack(cols_w)
+                        c = np.linalg.lstsq(V, -r, rcond=1e-12)[0]
+                        x_next = g + W @ c
+                    else:
+                        x_next = x + o.relaxation * r
+                else:  # newton
+                    if self._jacobian is None or (r_old is not None and
+                                                  np.linalg.norm(r) > o.jacobian_rate * np.linalg.norm(r_old)):
+                        self._jacobian = self._fd_jacobian(x, g, t, h, states)
+                        i += x.size
+                    x_next = x - np.linalg.solve(self._jacobian - np.eye(x.size), r)
+                r_old, g_old, x = r, g, x_next
+        except CouplingError:
+            raise
+        except Exception as exc:  # a participant refused a step: the macro step is refused
+            self._restore(states)
+            self._free(states)
+            raise CouplingError(f"macro step from t = {t!r} s by {h!r} s refused: a participant failed in "
+                                f"evaluation {i + 1} ({type(exc).__name__}: {exc})", t, h, o.method, i,
+                                residuals) from exc
+        seconds = _time.perf_counter() - t_start
+        report = StepReport(t, i, residuals, converged, seconds)
+        if not converged:
+            why = failure or f"not converged in {i} evaluations (max_iterations = {o.max_iterations})"
+            text = (f"macro step from t = {t!r} s by {h!r} s, method {o.method}: {why}; scaled residual "
+                    f"{residuals[-1] if residuals else math.nan:.3e} > tolerance {o.tolerance:g} "
+                    f"(history {', '.join(f'{e:.2e}' for e in residuals)})")
+            if o.on_failure == "refuse" or failure is not None:
+                self._restore(states)
+                self._free(states)
+                raise CouplingError(text + "; the step was refused: every participant is back at t = "
+                                    f"{t!r} s", t, h, o.method, i, residuals)
+            warnings.warn(text + "; accepted (on_failure='accept')", CouplingWarning, stacklevel=2)
+            self.unconverged_steps.append(report)
+        self._free(states)
+        if o.method == "iqn-ils" and o.reuse > 0:
+            if V_new:
+                self._V.append(V_new)
+                self._W.append(W_new)
+            del self._V[:-o.reuse], self._W[:-o.reuse]
+        self.y_prev = self.y_k
+        self.y_k = self._read_sources()
+        self.reports.append(report)
+        return report
+
+    def _fd_jacobian(self, x, g, t, h, states) -> np.ndarray:
+        n = x.size
+        J = np.empty((n, n))
+        for j in range(n):
+            d = self.options.fd_step * max(abs(x[j]), self.nominal[j])
+            xp = x.copy()
+            xp[j] += d
+            J[:, j] = (self._evaluate(xp, t, h, states, restore=True) - g) / d
+        return J
+
+    def _restore(self, states):
+        for n in self.order:
+            try:
+                self.participants[n].set_state(states[n])
+            except Exception:
+                pass
+
+    def _free(self, states):
+        for n in self.order:
+            try:
+                self.participants[n].free_state(states[n])
+            except Exception:
+                pass
+
+    def summary(self) -> dict:
+        """Evaluations per accepted step (mean, max), steps, unconverged steps, total wall time [s]."""
+        its = np.array([r.iterations for r in self.reports]) if self.reports else np.zeros(1)
+        return {"steps": len(self.reports), "iterations_mean": float(its.mean()), "iterations_max": int(its.max()),
+                "evaluations": self.n_evaluations, "unconverged_steps": len(self.unconverged_steps),
+                "seconds": float(sum(r.seconds for r in self.reports))}
+
+
+# --------------------------------------------------------------------------- FMUs
+
+class FmuParticipant:
+    """A participant on an FMI 2.0 co-simulation instance of :mod:`harness.master` (its ``_Instance``).
+
+    States through fmi2GetFMUstate / fmi2SetFMUstate / fmi2FreeFMUstate (the modelDescription
+    must declare canGetAndSetFMUstate); input derivatives through fmi2SetRealInputDerivatives
+    (order 1) when it declares canInterpolateInputs. Every call is checked: a status other than
+    fmi2OK raises harness.master.CosimError with the FMU's log.
+    """
+
+    def __init__(self, instance, interpolate: bool | None = None):
+        self.instance = instance
+        self.name = instance.name
+        cs = instance.archive.model_description.coSimulation
+        if not cs.canGetAndSetFMUstate:
+            raise ValueError(f"{instance.archive.path.name} cannot get and set its FMU state "
+                             "(canGetAndSetFMUstate): an iterated step needs rollback")
+        self._interpolates = bool(cs.canInterpolateInputs) if interpolate is None else bool(interpolate)
+        self._writers: dict[tuple, object] = {}
+        self._readers: dict[tuple, object] = {}
+        self._derivatives: dict[tuple, tuple] = {}
+        self.time = None
+
+    def can_interpolate(self, input_name: str) -> bool:
+        return self._interpolates
+
+    def get_state(self):
+        from ctypes import byref
+
+        from fmpy.fmi2 import fmi2FMUstate
+
+        state = fmi2FMUstate()
+        self.instance.call("fmi2GetFMUstate", byref(state), time=self.time)
+        return state
+
+    def set_state(self, state):
+        self.instance.call("fmi2SetFMUstate", state, time=self.time)
+
+    def free_state(self, state):
+        from ctypes import byref
+
+        self.instance.call("fmi2FreeFMUstate", byref(state), time=self.time)
+
+    def set_inputs(self, values, derivatives):
+        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+        if values:
+            key = tuple(values)
+            if key not in self._writers:
+                self._writers[key] = self.instance.real_writer(list(key))
+            self._writers[key](list(values.values()), self.time)
+        if derivatives:
+            key = tuple(derivatives)
+            if key not in self._derivatives:
+                vrs = [self.instance.variable(n).valueReference for n in key]
+                self._derivatives[key] = ((fmi2ValueReference * len(key))(*vrs), (fmi2Integer * len(key))(*[1] * len(key)),
+                                          (fmi2Real * len(key))())
+            vr, order, buf = self._derivatives[key]
+            buf[:] = [float(v) for v in derivatives.values()]
+            self.instance.call("fmi2SetRealInputDerivatives", vr, len(key), order, buf, time=self.time,
+                               detail="setting the first derivatives of " + ", ".join(key))
+
+    def do_step(self, t, h):
+        self.instance.call("fmi2DoStep", t, h, 1, time=t)
+
+    def get_outputs(self, names):
+        key = tuple(names)
+        if key not in self._readers:
+            self._readers[key] = self.instance.real_reader(list(key))
+        return self._readers[key](self.time)
+
+
+class IterativeMaster:
+    """Iterated macro steps on the instances of a :class:`harness.master.CosimMaster`.
+
+    master : an instantiated CosimMaster (its connections, step and time grid); :meth:`initialize`
+        runs its initialization. options : CouplingOptions.
+    :meth:`run` has CosimMaster.run's contract (record → structured array, ``time`` first);
+    ``coupling.reports`` holds the iterations of every step. A refused step raises CouplingError
+    and leaves every instance at the start of that step (``master.time``).
+    """
+
+    def __init__(self, master, options: CouplingOptions | None = None, interpolate: Mapping[str, bool] | None = None):
+        self.master = master
+        self.options = options if options is not None else CouplingOptions()
+        self._interpolate = dict(interpolate or {})
+        self.coupling: CoupledStep | None = None
+
+    def initialize(self):
+        m = self.master
+        m.initialize()
+        parts = {n: FmuParticipant(m.instances[n], self._interpolate.get(n)) for n in m.order}
+        self.coupling = CoupledStep(parts, [(c.source, c.target) for c in m.connections], self.options, m.order)
+        self.coupling.initialize()
+
+    def do_step(self):
+        m = self.master
+        t, t_next = m.time, m.time_at(m.step_count + 1)
+        h = t_next - t
+        for p in self.coupling.participants.values():
+            p.time = t
+        self.coupling.step(t, h)
+        m._k += 1
+
+    def run(self, stop_time: float, record: Sequence[str] = (), progress=None) -> np.ndarray:
+        if self.coupling is None:
+            self.initialize()
+        m = self.master
+        n_float = (stop_time - m.time) / m.step_size
+        n = int(round(n_float))
+        if n < 0 or not math.isclose(n, n_float, rel_tol=1e-9, abs_tol=1e-6):
+            raise ValueError(f"stop_time - current time must be a whole number of steps of {m.step_size!r} s, "
+                             f"got {stop_time - m.time!r} s")
+        record = list(record)
+        readers = [(q, m.instances[_split(q)[0]].real_reader([_split(q)[1]])) for q in record]
+        out = np.empty(n + 1, dtype=[("time", float)] + [(c, float) for c in record])
+        k0 = m.step_count
+        for i in range(n + 1):
+            if i:
+                self.do_step()
+                if progress is not None:
+                    progress(i, n)
+            out["time"][i] = m.time_at(k0 + i)
+            for q, read in readers:
+                out[q][i] = read(m.time)[0]
+        return out

@@ -1,0 +1,325 @@
+"""Iterative coupling (harness.coupling) against exact linear models.
+
+The DC motor of linkdamp.motor (linear, its step exact for a held load torque)
+is coupled to an exact linear load: a crank shaft driving a load inertia I_L
+through a torsional spring k_s and damper c_s (a stand-in for the linkage whose
+first mode rides on the crank). For linear participants one iterated macro step
+is an affine fixed-point problem x = a x + b in the interface torque x; a and b
+follow from the participants' step matrices (computed here with scipy's expm,
+independently of the code under test), so the step's monolithic solution
+x* = b / (1 − a) and the number of evaluations each method needs are known in
+advance:
+
+- IQN-ILS (no reuse) and Aitken are exact after their second update: 3
+  evaluations; Newton after its first, plus the one evaluation of its
+  finite-difference Jacobian: 3;
+- plain fixed point contracts the error by exactly a per evaluation;
+- for an n-dimensional interface (Jacobi ordering: speed and torque, n = 2)
+  IQN-ILS is exact after n + 1 evaluations, confirmed by evaluation n + 2.
+
+Over many steps the co-simulation converges to the monolithic solution of the
+coupled ODE (expm of the joined system) at second order (trapezoidal torque,
+linearly interpolated speed).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from harness.coupling import (CoupledStep, CouplingError, CouplingOptions, CouplingWarning, LinearParticipant,
+                              METHODS)
+from linkdamp.motor import DcMotorParameters, input_matrix, state_matrix
+
+MOTOR = DcMotorParameters(flywheel_inertia=0.0)  # the motor as specified: no flywheel
+N = MOTOR.gear_ratio
+VOLTAGE = 24.0
+CONNECTIONS = ("motor.speed -> load.w", "load.torque -> motor.load_torque")
+
+
+def load_matrices(inertia=6e-3, frequency=150.0, zeta=0.02):
+    """Torsional load z = [θ_c, φ, φ'], input ω (crank speed), output T = k_s (θ_c − φ) + c_s (ω − φ')."""
+    ks = inertia * (2 * math.pi * frequency) ** 2
+    cs = 2 * zeta * math.sqrt(ks * inertia)
+    A = np.array([[0, 0, 0], [0, 0, 1], [ks / inertia, -ks / inertia, -cs / inertia]])
+    B = np.array([[1.0], [0.0], [cs / inertia]])
+    C = np.array([[ks, -ks, -cs]])
+    D = np.array([[cs]])
+    return A, B, C, D, ks, cs
+
+
+def make_pair(motor_z0=None, load_z0=None, **load):
+    A, B, C, D, _, _ = load_matrices(**load)
+    motor = LinearParticipant("motor", state_matrix(MOTOR), input_matrix(MOTOR), [[0, 1 / N, 0]],
+                              inputs=("voltage", "load_torque"), outputs=("speed",), z0=motor_z0)
+    link = LinearParticipant("load", A, B, C, D, inputs=("w",), outputs=("torque",), z0=load_z0,
+                             interpolate=("w",))
+    motor.set_inputs({"voltage": VOLTAGE}, {})
+    return motor, link
+
+
+def affine_step(h, zm, zl, t_k, hold="mean", **load):
+    """(a, b) of T_(k+1) = a x + b for one serial step from (zm, zl) with load torque T_k at t_k.
+
+    Motor: z_m' = A_m z_m + B_m [V, T̂], T̂ = (T_k + x)/2 (mean) or x (end), exact for held inputs.
+    Load: ω over the step linear from ω_k to ω_(k+1): exact through the augmented exponential.
+    """
+    Am, Bm = state_matrix(MOTOR), input_matrix(MOTOR)
+    E = expm(np.block([[Am, Bm], [np.zeros((2, 5))]]) * h)
+    phi_m, gam_m = E[:3, :3], E[:3, 3:]
+    A, B, C, D, _, _ = load_matrices(**load)
+    M = np.zeros((5, 5))
+    M[:3, :3], M[:3, 3:4], M[3, 4] = A, B, 1.0
+    El = expm(M * h)
+    phi_l, g0, g1 = El[:3, :3], El[:3, 3], El[:3, 4]
+    w_k = zm[1] / N
+    c = 0.5 if hold == "mean" else 1.0
+    # ω_(k+1) = w0 + dw x
+    w0 = (phi_m @ zm + gam_m @ [VOLTAGE, (1 - c) * t_k])[1] / N
+    dw = gam_m[1, 1] * c / N
+
+    def torque(w1):
+        zl1 = phi_l @ zl + g0 * w_k + g1 * (w1 - w_k) / h
+        return float((C @ zl1)[0] + D[0, 0] * w1)
+
+    b = torque(w0)
+    a = torque(w0 + dw) - b
+    return a, b
+
+
+def start_state():
+    """A generic state in the run-up: both participants from a short exact monolithic run."""
+    _, _, _, _, ks, cs = load_matrices()
+    J, il = MOTOR.rotor_inertia, 6e-3
+    A = np.zeros((6, 6))
+    A[:3, :3] = state_matrix(MOTOR)
+    A[0, 5] = 1 / MOTOR.inductance
+    # T = ks (θ − φ) + cs (ω_m / n − φ') on the motor; the load driven by θ, ω
+    A[1, 2] += -ks / (N * J)
+    A[1, 3] += ks / (N * J)
+    A[1, 1] += -cs / (N * N * J)
+    A[1, 4] += cs / (N * J)
+    A[3, 4] = 1
+    A[4, 2], A[4, 3], A[4, 1], A[4, 4] = ks / il, -ks / il, cs / (il * N), -cs / il
+    return A
+
+
+def monolithic(stop, h):
+    """Exact solution of the joined linear ODE on the grid k h: columns crank speed, torque."""
+    A = start_state()
+    _, _, _, _, ks, cs = load_matrices()
+    E = expm(A * h)
+    z = np.zeros(6)
+    z[5] = VOLTAGE
+    out = []
+    for _ in range(int(round(stop / h)) + 1):
+        out.append((z[1] / N, ks * (z[2] - z[3]) + cs * (z[1] / N - z[4])))
+        z = E @ z
+    return np.array(out), z
+
+
+def run_pair(h, stop, options):
+    motor, link = make_pair()
+    step = CoupledStep({"motor": motor, "load": link}, CONNECTIONS, options)
+    step.initialize()
+    out = [(motor.get_outputs(["speed"])[0], link.get_outputs(["torque"])[0])]
+    for k in range(int(round(stop / h))):
+        step.step(k * h, h)
+        out.append((motor.get_outputs(["speed"])[0], link.get_outputs(["torque"])[0]))
+    return np.array(out), step
+
+
+def state_at(t):
+    """(motor z [i, ω_m, θ], load z [θ_c, φ, φ'], torque) of the exact monolithic solution at t."""
+    A = start_state()
+    z0 = np.zeros(6)
+    z0[5] = VOLTAGE
+    z = expm(A * t) @ z0
+    _, _, _, _, ks, cs = load_matrices()
+    return z[:3], np.array([z[2], z[3], z[4]]), ks * (z[2] - z[3]) + cs * (z[1] / N - z[4])
+
+
+def predicted_fixed_point_evaluations(a, b, x0, tol, relaxation=1.0):
+    """Evaluations plain (relaxed) fixed point needs on x = a x + b from x0 with the scaled test."""
+    x = x0
+    for i in range(1, 1000):
+        g = a * x + b
+        r = g - x
+        if abs(r) / max(abs(g), 1.0) <= tol:
+            return i
+        x = x + relaxation * r
+    raise AssertionError("does not converge")
+
+
+H = 1e-3
+T_START = 0.004  # a state inside the run-up, crank accelerating
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_one_step_converges_to_the_monolithic_step_in_the_predicted_evaluations(method):
+    zm, zl, t_k = state_at(T_START)
+    a, b = affine_step(H, zm, zl, t_k)
+    x_star = b / (1 - a)
+    assert 0.2 < abs(a) < 1  # a real loop: fixed point converges, but slowly
+    motor, link = make_pair(motor_z0=zm, load_z0=zl)
+    link.u[:] = zm[1] / N  # the load's input at t_k (its feedthrough gives the torque at t_k)
+    tol = 1e-10
+    step = CoupledStep({"motor": motor, "load": link}, CONNECTIONS,
+                       CouplingOptions(method=method, tolerance=tol, reuse=0, max_iterations=200, fd_step=1e-4))
+    step.initialize()
+    assert step.y_k["load.torque"] == pytest.approx(t_k, rel=1e-12)
+    report = step.step(T_START, H)
+    assert report.converged
+    # Newton: 2 evaluations and the n = 1 extra one of its finite-difference Jacobian
+    expected = {"iqn-ils": 3, "aitken": 3, "newton": 3,
+                "fixed-point": predicted_fixed_point_evaluations(a, b, t_k, tol)}[method]
+    assert report.iterations == expected
+    assert step.y_k["load.torque"] == pytest.approx(x_star, rel=5 * tol, abs=5 * tol)
+    # the motor's end state is the exact motor step with the converged torque held at its mean
+    Am, Bm = state_matrix(MOTOR), input_matrix(MOTOR)
+    E = expm(np.block([[Am, Bm], [np.zeros((2, 5))]]) * H)
+    zm1 = E[:3, :3] @ zm + E[:3, 3:] @ [VOLTAGE, 0.5 * (t_k + x_star)]
+    np.testing.assert_allclose(motor.z, zm1, rtol=1e-9, atol=1e-12)
+
+
+def test_vector_interface_iqn_ils_is_exact_after_n_plus_one_evaluations():
+    """Jacobi ordering iterates both speed and torque (n = 2): 4 evaluations, the same fixed point."""
+    zm, zl, t_k = state_at(T_START)
+    a, b = affine_step(H, zm, zl, t_k)
+    results = {}
+    for ordering in ("gauss-seidel", "jacobi"):
+        motor, link = make_pair(motor_z0=zm, load_z0=zl)
+        link.u[:] = zm[1] / N
+        step = CoupledStep({"motor": motor, "load": link}, CONNECTIONS,
+                           CouplingOptions(ordering=ordering, tolerance=1e-10, reuse=0))
+        step.initialize()
+        report = step.step(T_START, H)
+        results[ordering] = (report.iterations, step.y_k["load.torque"], step.unknowns)
+    assert results["gauss-seidel"][2] == ("load.torque",)
+    assert results["jacobi"][2] == ("motor.speed", "load.torque")
+    assert results["gauss-seidel"][0] == 3
+    assert results["jacobi"][0] == 4
+    for ordering in results:
+        assert results[ordering][1] == pytest.approx(b / (1 - a), rel=1e-9)
+
+
+def test_a_step_that_cannot_converge_is_refused_and_not_taken():
+    """Hold 'end' with a stiffer load: loop gain |a| > 1, plain fixed point diverges."""
+    load = {"frequency": 300.0}
+    zm, zl, t_k = state_at(T_START)
+    a, _ = affine_step(H, zm, zl, t_k, hold="end", **load)
+    assert abs(a) > 1
+    motor, link = make_pair(motor_z0=zm, load_z0=zl, **load)
+    link.u[:] = zm[1] / N
+    step = CoupledStep({"motor": motor, "load": link}, CONNECTIONS,
+                       CouplingOptions(method="fixed-point", hold="end", max_iterations=8))
+    step.initialize()
+    before = (motor.z.copy(), link.z.copy(), dict(step.y_k))
+    with pytest.raises(CouplingError) as info:
+        step.step(T_START, H)
+    err = info.value
+    assert err.iterations == 8 and err.time == T_START and len(err.residuals) == 8
+    assert min(err.residuals) > 1.0  # no progress (scaled by the growing iterate), and said so
+    assert "refused" in str(err) and "max_iterations = 8" in str(err)
+    np.testing.assert_array_equal(motor.z, before[0])  # not taken: back at t_k, bit for bit
+    np.testing.assert_array_equal(link.z, before[1])
+    assert step.y_k == before[2] and not step.reports
+    # the same step with IQN-ILS converges: the loop is strong, not ill-posed
+    assert step.options.method == "fixed-point"
+    ok = CoupledStep({"motor": motor, "load": link}, CONNECTIONS, CouplingOptions(hold="end"))
+    ok.initialize()
+    assert ok.step(T_START, H).converged
+    # on_failure="accept": the step is taken, counted and warned about (never silent)
+    motor2, link2 = make_pair(motor_z0=zm, load_z0=zl, **load)
+    link2.u[:] = zm[1] / N
+    lax = CoupledStep({"motor": motor2, "load": link2}, CONNECTIONS,
+                      CouplingOptions(method="fixed-point", hold="end", max_iterations=8, on_failure="accept"))
+    lax.initialize()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = lax.step(T_START, H)
+    assert not report.converged and len(lax.unconverged_steps) == 1
+    assert any(issubclass(w.category, CouplingWarning) for w in caught)
+
+
+def test_a_participant_failure_refuses_the_step():
+    motor, link = make_pair()
+    calls = {"n": 0}
+    original = link.do_step
+
+    def failing(t, h):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("state diverged")
+        original(t, h)
+
+    link.do_step = failing
+    step = CoupledStep({"motor": motor, "load": link}, CONNECTIONS)
+    step.initialize()
+    with pytest.raises(CouplingError, match="state diverged"):
+        step.step(0.0, H)
+    np.testing.assert_array_equal(motor.z, np.zeros(3))
+
+
+def test_cosimulation_converges_to_the_monolithic_solution_at_second_order():
+    stop = 0.02
+    steps = (5e-4, 2.5e-4, 1.25e-4)
+    errors = []
+    for h in steps:
+        out, step = run_pair(h, stop, CouplingOptions(tolerance=1e-10))
+        ref, _ = monolithic(stop, h)
+        scale = np.abs(ref).max(axis=0)
+        errors.append(np.max(np.abs(out - ref) / scale, axis=0))
+        assert step.summary()["iterations_max"] <= 6
+    errors = np.array(errors)
+    order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert np.all(order > 1.8), (errors, order)
+    assert np.all(errors[-1] < 6e-3), errors
+
+
+@pytest.mark.parametrize("bad", [{"method": "secant"}, {"tolerance": 0.0}, {"max_iterations": 1},
+                                 {"relaxation": 3.0}, {"hold": "start"}, {"on_failure": "ignore"},
+                                 {"nominal": {"load.torque": -1.0}}])
+def test_options_are_checked(bad):
+    key = next(iter(bad))
+    with pytest.raises(ValueError, match=key):
+        CouplingOptions(**bad)
+
+
+def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
+    """DcMotor (J_f = 0) + ElasticLinkage FMUs at h = 1 ms, 20 ms of the run-up from rest.
+
+    Explicit Gauss–Seidel refuses a step within the window (the state diverges); the iterated
+    coupling (IQN-ILS, rollback through fmi2GetFMUstate/fmi2SetFMUstate) takes every step,
+    converged. Each accepted step solves the coupled step equations: replaying the motor alone
+    (linkdamp.motor, exact for held inputs) with the held torque (T_k + T_(k+1))/2 taken from the
+    recorded linkage torque reproduces the recorded motor speed.
+    """
+    from harness.cosim import CONNECTIONS, cosimulate, fmu_paths
+    from harness.coupling import IterativeMaster
+    from harness.master import CosimError, CosimMaster
+    from linkdamp.motor import DcMotorModel
+
+    stop, h = 0.02, 1e-3
+    params = {"motor.flywheel_inertia": 0.0}
+    with pytest.raises(CosimError):
+        cosimulate(fmu_dir, h, stop, "gauss-seidel", parameters=params)
+    record = ("motor.speed", "motor.voltage", "linkage.crank_torque")
+    with CosimMaster(fmu_paths(fmu_dir), CONNECTIONS, h, order=("motor", "linkage"), parameters=params,
+                     stop_time=stop) as master:
+        it = IterativeMaster(master, CouplingOptions(tolerance=1e-10))
+        r = it.run(stop, record=record)
+        summary = it.coupling.summary()
+    assert summary["steps"] == 20 and summary["unconverged_steps"] == 0
+    assert summary["iterations_max"] <= 10
+    motor = DcMotorModel(MOTOR)
+    speeds = [motor.speed]
+    T = r["linkage.crank_torque"]
+    for k in range(20):
+        motor.step(r["motor.voltage"][k], 0.5 * (T[k] + T[k + 1]), h)
+        speeds.append(motor.speed)
+    np.testing.assert_allclose(speeds, r["motor.speed"], rtol=1e-8, atol=1e-9)
+    assert np.max(np.abs(T)) < 30.0  # bounded: the stall torque at the crank is 45 N.m
