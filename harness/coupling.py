@@ -538,12 +538,12 @@ class CoupledStep:
 # --------------------------------------------------------------------------- FMUs
 
 class FmuParticipant:
-    """A participant on an FMI 2.0 co-simulation instance of :mod:`harness.master` (its ``_Instance``).
+    """A participant on an FMI 2.0 co-simulation instance (:class:`harness.fmi.Instance`).
 
     States through fmi2GetFMUstate / fmi2SetFMUstate / fmi2FreeFMUstate (the modelDescription
     must declare canGetAndSetFMUstate); input derivatives through fmi2SetRealInputDerivatives
     (order 1) when it declares canInterpolateInputs. Every call is checked: a status other than
-    fmi2OK raises harness.master.CosimError with the FMU's log.
+    fmi2OK raises harness.fmi.FmiError with the FMU's log.
     """
 
     def __init__(self, instance, interpolate: bool | None = None):
@@ -563,21 +563,13 @@ class FmuParticipant:
         return self._interpolates
 
     def get_state(self):
-        from ctypes import byref
-
-        from fmpy.fmi2 import fmi2FMUstate
-
-        state = fmi2FMUstate()
-        self.instance.call("fmi2GetFMUstate", byref(state), time=self.time)
-        return state
+        return self.instance.get_state()
 
     def set_state(self, state):
-        self.instance.call("fmi2SetFMUstate", state, time=self.time)
+        self.instance.set_state(state)
 
     def free_state(self, state):
-        from ctypes import byref
-
-        self.instance.call("fmi2FreeFMUstate", byref(state), time=self.time)
+        self.instance.free_state(state)
 
     def set_inputs(self, values, derivatives):
         from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
@@ -599,7 +591,7 @@ class FmuParticipant:
                                detail="setting the first derivatives of " + ", ".join(key))
 
     def do_step(self, t, h):
-        self.instance.call("fmi2DoStep", t, h, 1, time=t)
+        self.instance.step(t, h)
 
     def get_outputs(self, names):
         key = tuple(names)

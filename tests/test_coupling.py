@@ -300,12 +300,13 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     """
     from harness.cosim import CONNECTIONS, cosimulate, fmu_paths
     from harness.coupling import IterativeMaster
-    from harness.master import CosimError, CosimMaster
+    from harness.fmi import FmiError
+    from harness.master import CosimMaster
     from linkdamp.motor import DcMotorModel
 
     stop, h = 0.02, 1e-3
     params = {"motor.flywheel_inertia": 0.0}
-    with pytest.raises(CosimError):
+    with pytest.raises(FmiError):
         cosimulate(fmu_dir, h, stop, "gauss-seidel", parameters=params)
     record = ("motor.speed", "motor.voltage", "linkage.crank_torque")
     with CosimMaster(fmu_paths(fmu_dir), CONNECTIONS, h, order=("motor", "linkage"), parameters=params,
