@@ -54,7 +54,7 @@ def iterative_cosimulate(fmu_dir=None, step: float = 1e-3, stop_time: float = 1.
     Returns (record array, coupling summary dict, evaluations per step array).
     Raises CouplingError for a refused step (see CouplingOptions.on_failure), FmiError for an FMU error.
     """
-    from .cosim import CONNECTIONS, RECORD, fmu_paths
+    from .motor_linkage import CONNECTIONS, RECORD, fmu_paths
 
     values = dict(parameters or {})
     if voltage is not None:
@@ -128,7 +128,7 @@ def implicit_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: flo
         the explicit schemes also run with J_f = 0 (expected to fail: recorded, not raised)
     explicit_window : length of the explicit runs [s] (default runup_window)
     """
-    from .cosim import motor_parameters, motor_physics
+    from .motor_linkage import motor_parameters, motor_physics
     from .monolithic import simulate_monolithic
 
     say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
@@ -194,7 +194,7 @@ def implicit_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: flo
             rows.append(row)
             runs[(method, 0.0, h)] = (run, its)
     if explicit_algorithms:
-        from .cosim import cosimulate
+        from .motor_linkage import cosimulate
 
         for alg in explicit_algorithms:
             for J in (fly, 0.0):

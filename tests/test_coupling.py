@@ -298,7 +298,7 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     (linkdamp.motor, exact for held inputs) with the held torque (T_k + T_(k+1))/2 taken from the
     recorded linkage torque reproduces the recorded motor speed.
     """
-    from harness.cosim import CONNECTIONS, cosimulate, fmu_paths
+    from harness.motor_linkage import CONNECTIONS, cosimulate, fmu_paths
     from harness.coupling import IterativeMaster
     from harness.fmi import FmiError
     from harness.master import CosimMaster
