@@ -23,7 +23,8 @@ import numpy as np
 
 from . import plots
 from .cosim_studies import ALGORITHMS, DEFAULT_STEPS, coupling_study, flywheel_stability
-from .master import CosimMaster, Progress
+from .coupling import CouplingMaster
+from .master import Progress
 from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
 from .report import Result, Section
 from .results import structured, write_csv
@@ -35,18 +36,27 @@ __all__ = ["run_cosim"]
 def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
               fmu_dir=None, voltage: float | None = None, stop_time: float | None = None, step: float = 5e-4,
               algorithm: str = "gauss-seidel", steps=DEFAULT_STEPS, error_window: float | None = None,
-              references=("physical",), stability_flywheels=None, master=CosimMaster) -> Result:
+              references=("physical",), stability_flywheels=None, master=CouplingMaster,
+              iterative_study: bool = False, iterative_steps=(1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3),
+              iterative_stop_time: float = 0.6) -> Result:
     """Run-up, coupling study and flywheel stability; CSV and PNG files into out_dir.
 
     voltage [V]: default the DcMotor's nominal (start value of its input ``voltage``).
     stop_time [s]: run-up length (default 2.0; quick 0.9 = about 2.5 revolutions).
-    step [s], algorithm: communication step and ordering of the run-up.
+    step [s], algorithm: communication step and scheme of the run-up: "gauss-seidel", "jacobi"
+        (explicit) or, with the default master harness.coupling.CouplingMaster, an iterative
+        method "iqn-ils", "aitken", "newton", "fixed-point" (macro steps retaken from the saved FMU
+        states until crank speed and torque agree).
     steps: communication steps of the coupling study (default 0.1, 0.2, 0.5, 1, 2 ms, also quick).
     error_window [s]: length of the coupling study from rest (default 0.1; quick 0.04).
     references: monolithic references of the coupling study (see coupling_study).
     stability_flywheels: flywheel inertias [kg.m2] for the stability study over `steps`
         (default (0.0, the FMU's default); quick: none).
     master: the co-simulation master class (see harness.motor_linkage.cosimulate).
+    iterative_study: also run harness.coupling_study.implicit_study: the motor without flywheel,
+        coupled iteratively (IQN-ILS) at iterative_steps [s] from rest to iterative_stop_time [s],
+        and the explicit schemes with and without the flywheel, against the monolithic reference
+        (the issue-11 study: python -m harness cosim --iterative-study; about 25 min on 2 cores).
 
     numbers: voltage, stop_time, step, algorithm, steady (steady_state and inertia_margin),
     strains_vs_constant_speed, drift_runup_end_rad, coupling (window, steps, references, rows,
@@ -140,7 +150,20 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                 + (f", failed at t = {row['failed_at']:.4f} s" if "failed_at" in row else
                    f", torque oscillation {row['oscillation_Nm']:.2e} N.m"))
 
+    implicit = None
+    if iterative_study:
+        from .coupling_study import implicit_study
+
+        say(f"cosim: iterative coupling without flywheel, steps {', '.join(f'{s:g}' for s in iterative_steps)} s, "
+            f"to {iterative_stop_time:g} s, against the monolithic reference")
+        full = implicit_study(out_dir, fmu_dir, iterative_steps, iterative_stop_time, voltage=v,
+                              show_plot=show_plot, progress=progress)
+        files += [Path(f) for f in full.get("files", [])]
+        implicit = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_window",
+                                         "explicit_flywheel", "rows", "orders", "reference_seconds")}
+
     result = {
+        "iterative_study": implicit,
         "voltage": v,
         "stop_time": stop_time,
         "step": step,
@@ -231,6 +254,25 @@ def _section(r: dict, files) -> Section:
                + [f"{row[f'{n}.strain_rms']:.3e}" for n in refs] + [f"{row['drift_end']:.3e}"]
                for row in c["rows"]],
               f"Coupling error against the monolithic reference over the first {c['window']:g} s")
+    it = r.get("iterative_study")
+    if it:
+        rows = [row for row in it["rows"] if row.get("stable") and "runup.torque_rms" in row]
+        sec.table(["scheme", "J_f [kg.m²]", "step [s]", "evaluations mean / max", "wall [s]",
+                   "run-up: speed RMS / max [rad/s]", "run-up: torque RMS [1]", "run-up: coupler strain RMS [1]",
+                   "steady: torque RMS [1]", "steady: coupler / rocker strain RMS [1]", "crank work error [1]"],
+                  [[row["scheme"], f"{row['flywheel_inertia']:g}", f"{row['step']:g}",
+                    f"{row['iterations_mean']:.2f} / {row['iterations_max']}", f"{row['seconds']:.1f}",
+                    f"{row['runup.speed_rms']:.2e} / {row['runup.speed_max']:.2e}", f"{row['runup.torque_rms']:.2e}",
+                    f"{row['runup.coupler_strain_rms']:.2e}",
+                    f"{row['steady.torque_rms']:.2e}" if "steady.torque_rms" in row else "",
+                    (f"{row['steady.coupler_strain_rms']:.2e} / {row['steady.rocker_strain_rms']:.2e}"
+                     if "steady.torque_rms" in row else ""), f"{row['work_rel_error']:+.2e}"] for row in rows]
+                  + [[row["scheme"], f"{row['flywheel_inertia']:g}", f"{row['step']:g}",
+                      f"refused / failed at t = {row.get('failed_at')} s", "", "", "", "", "", "", ""]
+                     for row in it["rows"] if not row.get("stable")],
+                  f"Iterative coupling without flywheel against the monolithic reference (run-up window "
+                  f"[0, {it['runup_window']:g}] s, steady window [{it['steady_from']:g}, {it['stop_time']:g}] s), "
+                  f"explicit schemes over [0, {it['explicit_window']:g}] s")
     if r["stability"]:
         sec.table(["flywheel [kg.m²]", "ordering", "step [s]", "stable", "detail"],
                   [[f"{row['flywheel_inertia']:g}", row["algorithm"], f"{row['step']:g}", str(row["stable"]),

@@ -86,7 +86,9 @@ inputs with derivatives, step, outputs). :class:`LinearParticipant` is an
 exact linear time-invariant model (for tests and studies),
 :class:`FmuParticipant` an FMI 2.0 instance of :mod:`harness.master`, and
 :class:`IterativeMaster` runs a :class:`harness.master.CosimMaster`'s
-instances with iterated steps.
+instances with iterated steps; :class:`CouplingMaster` is a drop-in master class
+(the ``master=`` of harness.motor_linkage.cosimulate and harness.cosim.run_cosim)
+that runs explicit or iterative schemes by ``algorithm``.
 """
 from __future__ import annotations
 
@@ -99,7 +101,7 @@ from typing import Mapping, Protocol, Sequence
 import numpy as np
 
 __all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant", "LinearParticipant",
-           "CoupledStep", "FmuParticipant", "IterativeMaster", "METHODS", "StepReport"]
+           "CoupledStep", "FmuParticipant", "IterativeMaster", "CouplingMaster", "METHODS", "StepReport"]
 
 METHODS = ("fixed-point", "aitken", "iqn-ils", "newton")
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -654,3 +656,51 @@ class IterativeMaster:
             for q, read in readers:
                 out[q][i] = read(m.time)[0]
         return out
+
+
+class CouplingMaster:
+    """A drop-in for :class:`harness.master.CosimMaster` whose ``algorithm`` may also be iterative.
+
+    algorithm : "gauss-seidel" or "jacobi" (explicit: CosimMaster itself), or one of METHODS
+        ("iqn-ils", "aitken", "newton", "fixed-point"): every macro step iterated with rollback
+        (:class:`IterativeMaster`, Gauss–Seidel order of ``order``), options ``coupling`` (a
+        CouplingOptions; its method is replaced by ``algorithm``).
+    Other arguments are CosimMaster's. Use as CosimMaster (``with``, initialize(), run(), get(),
+    set()); ``coupling_summary()`` gives the iterations after a run (empty for explicit runs).
+    """
+
+    def __init__(self, components, connections, step_size, *, algorithm: str = "iqn-ils",
+                 coupling: CouplingOptions | None = None, **kwargs):
+        from dataclasses import replace
+
+        from .master import CosimMaster
+
+        self.iterative = algorithm in METHODS
+        self.master = CosimMaster(components, connections, step_size,
+                                  algorithm="gauss-seidel" if self.iterative else algorithm, **kwargs)
+        self.algorithm = algorithm
+        self._runner = (IterativeMaster(self.master, replace(coupling or CouplingOptions(), method=algorithm))
+                        if self.iterative else None)
+
+    def __enter__(self):
+        self.master.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.master.__exit__(*exc)
+
+    def __getattr__(self, name):  # instances, time, step_count, get, set, close, ...
+        return getattr(self.master, name)
+
+    def initialize(self):
+        (self._runner or self.master).initialize()
+
+    def do_step(self):
+        (self._runner or self.master).do_step()
+
+    def run(self, stop_time: float, record: Sequence[str] = (), progress=None) -> np.ndarray:
+        return (self._runner or self.master).run(stop_time, record=record, progress=progress)
+
+    def coupling_summary(self) -> dict:
+        """CoupledStep.summary() of the iterated steps so far ({} for an explicit run)."""
+        return self._runner.coupling.summary() if self._runner and self._runner.coupling else {}

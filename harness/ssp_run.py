@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import plots, ssp_model
-from .master import CosimMaster
+from .coupling import METHODS as ITERATIVE_METHODS, CouplingMaster
 from .report import Result, Section
 from .results import write_csv
 
@@ -98,7 +98,7 @@ def run_with_master(ssp_path, system, algorithm: str, step: float, stop_time: fl
         parameters = system.parameter_values()
         connections = [(c.start, c.end) for c in system.connections]
         order = system.master.order if system.master and system.master.order else None
-        with CosimMaster(fmus, connections, step, start_time=system.start_time, algorithm=algorithm,
+        with CouplingMaster(fmus, connections, step, start_time=system.start_time, algorithm=algorithm,
                          order=order, parameters=parameters, stop_time=stop_time,
                          time_resolution=time_resolution) as master:
             master.initialize()
@@ -184,8 +184,9 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
         build/LinkageDrive.ssp, packed into out_dir from build/fmus if it does not exist
     parameter_set : None, a set name of the .ssp ("rocker_h2p5", "damping_linear", …), an .ssv
         path, or a dict from ssp_model.read_ssv
-    algorithm : "jacobi" or "gauss-seidel" for our master's reported run (the comparison with
-        libcosim is always made in Jacobi)
+    algorithm : "jacobi", "gauss-seidel" or an iterative method ("iqn-ils", "aitken", "newton",
+        "fixed-point": harness.coupling) for our master's reported run (the comparison with
+        libcosim is always made in Jacobi: libcosim cannot iterate)
     step : communication step [s]; default the SSD's com.linkdamp.master annotation
     stop_time : [s]; default the SSD's DefaultExperiment stopTime
     libcosim : also run libcosim and compare (default True)
@@ -225,6 +226,8 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     algorithm = algorithm.lower().replace("_", "-")
     if algorithm in ("gaussseidel", "gs"):
         algorithm = "gauss-seidel"
+    if algorithm not in ("jacobi", "gauss-seidel") + ITERATIVE_METHODS:
+        raise ValueError(f"algorithm must be jacobi, gauss-seidel or one of {ITERATIVE_METHODS}, got {algorithm!r}")
 
     bindings = system.parameter_values()
     jacobi, readback = run_with_master(ssp_path, system, "jacobi", step, stop_time)
@@ -236,11 +239,11 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
               "files": []}
     reported = jacobi
     gs_diff = None
-    if algorithm == "gauss-seidel":
-        reported, _ = run_with_master(ssp_path, system, "gauss-seidel", step, stop_time, readback=())
+    if algorithm != "jacobi":
+        reported, _ = run_with_master(ssp_path, system, algorithm, step, stop_time, readback=())
         scale = float(np.max(np.abs(jacobi["motor.speed"])))
         gs_diff = float(np.max(np.abs(reported["motor.speed"] - jacobi["motor.speed"]))) / scale
-        result["gauss_seidel_vs_jacobi"] = gs_diff
+        result["gauss_seidel_vs_jacobi" if algorithm == "gauss-seidel" else "iterative_vs_jacobi"] = gs_diff
     result["final"] = {n: float(reported[n][-1]) for n in OBSERVE}
 
     tag = f"_{label}" if label else ""
@@ -259,6 +262,14 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
         result["comparison_libcosim_time_arithmetic"] = cmp_ticks
         result["agree"] = bool(cmp["max_rel_overall"] <= TOLERANCE and cmp["time_mismatch"] < 1e-12)
         result["explanation"] = _explanation(cmp, step, system.start_time, algorithm, gs_diff, cmp_ticks)
+        if algorithm in ITERATIVE_METHODS:
+            result["explanation"] += (
+                f"\nOur master's reported run couples iteratively ({algorithm}, harness.coupling: every macro "
+                "step retaken from the FMU states saved at its start until the connected values agree); its "
+                f"crank speed differs from the Jacobi run by {gs_diff:.2e} of its range. libcosim cannot iterate "
+                "(its fixed-step master takes each step once and never restores an FMU state), so the "
+                "comparison with libcosim is made in Jacobi ordering, the configuration it can run: with the "
+                "motor's flywheel (motor.flywheel_inertia), without which explicit coupling diverges.")
         result["files"].append(plots.ssp_masters_figure(out_dir / f"ssp{tag}_masters.png", jacobi, lc, label,
                                                         show_plot))
     result["seconds"] = _time.perf_counter() - t_start

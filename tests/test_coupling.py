@@ -316,6 +316,18 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
         summary = it.coupling.summary()
     assert summary["steps"] == 20 and summary["unconverged_steps"] == 0
     assert summary["iterations_max"] <= 10
+    # the drop-in master class gives the same run through the scenario's cosimulate, bit for bit,
+    # and runs the explicit orderings as CosimMaster does
+    from harness.coupling import CouplingMaster
+
+    same = cosimulate(fmu_dir, h, stop, "iqn-ils", parameters=params, record=record,
+                      master=lambda *a, **k: CouplingMaster(*a, coupling=CouplingOptions(tolerance=1e-10), **k))
+    for name in record:
+        np.testing.assert_array_equal(same[name], r[name], err_msg=name)
+    explicit = {m.__name__: cosimulate(fmu_dir, h, 0.003, "jacobi", parameters=params, record=record, master=m)
+                for m in (CosimMaster, CouplingMaster)}
+    for name in record:
+        np.testing.assert_array_equal(explicit["CouplingMaster"][name], explicit["CosimMaster"][name])
     motor = DcMotorModel(MOTOR)
     speeds = [motor.speed]
     T = r["linkage.crank_torque"]
