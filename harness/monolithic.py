@@ -50,6 +50,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from linkdamp.fourbar import OUTPUT_NAMES, FourBarModel, FourBarParameters
+from linkdamp.kinematics import CrankMotion
 from linkdamp.motor import DcMotorParameters, motor_side_inertia
 
 __all__ = ["MotorLinkageSystem", "simulate_monolithic", "refinement_check", "RECORD_NAMES"]
@@ -98,8 +99,7 @@ class MotorLinkageSystem:
 
     def torque(self, t: float, theta: float, omega: float, alpha: float, z: np.ndarray) -> float:
         """Crank torque [N.m] for crank state (theta [rad], omega [rad/s], alpha [rad/s²]) and z = [U; U']."""
-        self.linkage.set_crank_motion(t, theta, omega, alpha)
-        return self.linkage.outputs(t, z)["crank_torque"]
+        return self.linkage.outputs(t, z, CrankMotion(t, theta, omega, alpha))["crank_torque"]
 
     def crank_acceleration(self, t: float, y: np.ndarray) -> tuple[float, float]:
         """(α [rad/s²], T [N.m]) solving the algebraic loop T = T0 + T1 α exactly at state y."""
@@ -121,8 +121,7 @@ class MotorLinkageSystem:
         alpha, _ = self.crank_acceleration(t, y)
         i, wm, th = y[0], y[1], y[2]
         w = wm / n
-        self.linkage.set_crank_motion(t, th, w, alpha if self.acceleration_loads else 0.0)
-        dz = self.linkage.rhs(t, y[3:])
+        dz = self.linkage.rhs(t, y[3:], CrankMotion(t, th, w, alpha if self.acceleration_loads else 0.0))
         out = np.empty_like(y)
         out[0] = (self.voltage - p.resistance * i - p.torque_constant * wm) / p.inductance
         out[1] = alpha * n
@@ -135,11 +134,11 @@ class MotorLinkageSystem:
         p = self.motor
         alpha, torque = self.crank_acceleration(t, y)
         th, w = y[2], y[1] / p.gear_ratio
-        self.linkage.set_crank_motion(t, th, w, alpha if self.acceleration_loads else 0.0)
+        motion = CrankMotion(t, th, w, alpha if self.acceleration_loads else 0.0)
         out = {"motor.speed": w, "motor.angle": th, "motor.current": y[0],
                "motor.motor_torque": p.torque_constant * y[0], "motor.load_torque": torque,
                "crank_acceleration": alpha}
-        for k, v in self.linkage.outputs(t, y[3:]).items():
+        for k, v in self.linkage.outputs(t, y[3:], motion).items():
             out[f"linkage.{k}"] = v
         return out
 

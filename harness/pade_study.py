@@ -56,24 +56,20 @@ def step_matrices(crank_angles_deg=(0.0, 90.0, 180.0, 270.0), dts=(1e-4,), rocke
     dts [s], rocker_height [m], crank_speed [rad/s].
     """
     from linkdamp.fourbar import FourBarModel, FourBarParameters
+    from linkdamp.integrator import first_order
+    from linkdamp.kinematics import CrankMotion
 
     kw = {"rocker_height": rocker_height, "damping_model": damping_model}
     if elements_per_link is not None:
         kw["elements_per_link"] = elements_per_link
     model = FourBarModel(FourBarParameters(**kw))
-    model.set_crank_motion(0.0, 0.0, crank_speed, 0.0)
+    motion = CrankMotion(0.0, 0.0, crank_speed, 0.0)
     n = model.n_dof
     out = []
     for deg in crank_angles_deg:
         t = math.radians(deg) / crank_speed
-        z = model.quasi_static_state(t)
-        M, C, K, p = model.matrices(t, z[:n], z[n:])
-        sol = np.linalg.solve(M, np.column_stack((K, C, p)))
-        F = np.zeros((2 * n, 2 * n))
-        F[:n, n:] = np.eye(n)
-        F[n:, :n] = -sol[:, :n]
-        F[n:, n:] = -sol[:, n:2 * n]
-        g = np.concatenate((np.zeros(n), sol[:, 2 * n]))
+        z = model.quasi_static_state(t, motion)
+        F, g = first_order(*model.matrices(t, z[:n], z[n:], motion))
         for dt in dts:
             out.append({"kind": "F dt", "crank_angle_deg": float(deg), "dt": float(dt), "A": F * dt})
             aug = np.zeros((2 * n + 1, 2 * n + 1))

@@ -99,20 +99,18 @@ def test_linear_damping_is_stiffness_proportional_and_rhs_consistent():
     assert np.all(np.abs(C - ref) <= 1e-13 * (np.abs(ref) + np.outer(d, d)))
     ud = z[30:]
     assert math.isclose(model.damping_power(z), eta / model.omega * ud @ K @ ud, rel_tol=1e-12)
-    model.tip_force = lambda t: 2.0 * t
-    g = np.concatenate((np.zeros(30), np.linalg.solve(M, model.load(0.5))))
-    assert model.load(0.5)[-2] == 1.0
-    assert np.allclose(model.rhs(0.5, z), model.jacobian(0.5, z) @ z + g, rtol=1e-10, atol=1e-8)
+    force = lambda t: 2.0 * t
+    g = np.concatenate((np.zeros(30), np.linalg.solve(M, model.load(0.5, force))))
+    assert model.load(0.5, force)[-2] == 1.0
+    assert np.allclose(model.rhs(0.5, z, force), model.jacobian(0.5, z, force) @ z + g, rtol=1e-10, atol=1e-8)
 
 
-def test_simulate_times_from_counter_and_restores_load():
+def test_simulate_times_from_counter():
     model = CantileverModel(CantileverParameters(damping_model=0))
-    model.tip_force = 0.25
     out = model.simulate(0.003, 1e-4, initial_tip_force=1.0)
     assert np.array_equal(out["time"], 1e-4 * np.arange(31))
     assert out["passes"][0] == 0 and np.all(out["passes"][1:] == 1)
     assert math.isclose(out["root_strain"][0], model.root_strain(model.static_state(1.0)))
-    assert model.tip_force == 0.25
     with pytest.raises(ValueError, match="multiple of dt"):
         model.simulate(0.00315, 1e-4, 1.0)
 

@@ -7,7 +7,9 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import eigh
 
 from linkdamp.element import GAUSS_XI, fiber_strain_magnitude, frame_damping, frame_geometric_stiffness
-from linkdamp.fourbar import OUTPUT_NAMES, ElasticLink, FourBarModel, FourBarParameters
+from linkdamp.fourbar import OUTPUT_NAMES, Divergence, ElasticLink, FourBarModel, FourBarParameters
+from linkdamp.fourbar.loads import OMEGA_GRID
+from linkdamp.kinematics import CrankMotion
 
 W200 = 200.0 * 2.0 * math.pi / 60.0   # 200 rpm [rad/s]
 REV = 2.0 * math.pi / W200            # one revolution, 0.3 s
@@ -33,8 +35,8 @@ def base_run():
 # ------------------------------------------------------------------ interface
 
 def test_outputs_have_exactly_the_contract_keys(model):
-    model.set_crank_motion(0.0, 0.3, W200, 0.0)
-    out = model.outputs(0.0, model.quasi_static_state(0.0))
+    motion = CrankMotion(0.0, 0.3, W200, 0.0)
+    out = model.outputs(0.0, model.quasi_static_state(0.0, motion), motion)
     assert tuple(out) == OUTPUT_NAMES
     assert set(out) == {
         "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
@@ -47,11 +49,14 @@ def test_outputs_have_exactly_the_contract_keys(model):
         out["coupler_mid_strain_axial"] + out["coupler_mid_strain_bending"], rel=1e-14)
 
 
-def test_crank_motion_polynomial(model):
-    model.set_crank_motion(1.0, 0.5, 20.0, 4.0)
-    th, w, al = model.crank_state(1.25)
+def test_crank_motion_polynomial():
+    th, w, al = CrankMotion(1.0, 0.5, 20.0, 4.0).state(1.25)
     assert th == pytest.approx(0.5 + 20.0 * 0.25 + 0.5 * 4.0 * 0.0625, rel=1e-15)
     assert w == pytest.approx(21.0, rel=1e-15) and al == 4.0
+    with pytest.raises(ValueError, match="crank motion omega0 must be a finite number, got nan"):
+        CrankMotion(0.0, 0.0, math.nan, 0.0)
+    with pytest.raises(ValueError, match="must be a linkdamp.kinematics.CrankMotion"):
+        FourBarModel().matrices(0.0, np.zeros(24), np.zeros(24), None)
 
 
 @pytest.mark.parametrize("field, value, message", [
@@ -91,25 +96,34 @@ def test_linear_damping_kinetostatic_model_is_ltv_and_omega_parameter():
     assert not m.state_dependent
     run = m.simulate(10 * DT, DT)
     assert run["passes"][1:].tolist() == [1] * 10
-    m.set_crank_motion(0.0, 1.0, W200, 0.0)
+    motion = CrankMotion(0.0, 1.0, W200, 0.0)
     n = m.n_dof
     omega0 = m._omega(m._config(1.0))
-    assert omega0 == pytest.approx(2 * math.pi * m.natural_frequencies(1.0, 1)[0], rel=1e-12)
     assert omega0 / (2 * math.pi) == pytest.approx(30.87, abs=0.01)
-    c0 = m.matrices(0.0, np.zeros(n), np.zeros(n))[1]
+    c0 = m.matrices(0.0, np.zeros(n), np.zeros(n), motion)[1]
     fixed = FourBarModel(FourBarParameters(damping_model=0, omega=2 * omega0))
-    fixed.set_crank_motion(0.0, 1.0, W200, 0.0)
-    assert np.allclose(fixed.matrices(0.0, np.zeros(n), np.zeros(n))[1], 0.5 * c0, rtol=1e-12, atol=0)
+    assert np.allclose(fixed.matrices(0.0, np.zeros(n), np.zeros(n), motion)[1], 0.5 * c0, rtol=1e-12, atol=0)
+
+
+def test_omega_is_the_first_natural_frequency_interpolated_over_the_crank_angle():
+    """omega of Eq. (9): the eigenvalue at the grid angles, linear interpolation between them."""
+    m = FourBarModel()
+    for theta in 2 * math.pi * np.array([0, 7, 50]) / OMEGA_GRID:
+        exact = 2 * math.pi * m.natural_frequencies(theta, 1)[0]
+        assert m._omega(m._config(theta)) == pytest.approx(exact, rel=1e-12)
+    for theta in (1.0, 2.345, 6.0, 7.5):
+        exact = 2 * math.pi * m.natural_frequencies(theta, 1)[0]
+        assert m._omega(m._config(theta)) == pytest.approx(exact, rel=1e-6)
 
 
 # ------------------------------------------------------------------- assembly
 
 @pytest.mark.parametrize("theta", [0.0, 1.3, 4.0])
 def test_matrices_symmetric_positive_definite(model, theta):
-    model.set_crank_motion(0.0, theta, W200, 0.0)
-    z = model.quasi_static_state(0.0)
+    motion = CrankMotion(0.0, theta, W200, 0.0)
+    z = model.quasi_static_state(0.0, motion)
     n = model.n_dof
-    M, C, K, p = model.matrices(0.0, z[:n], z[n:])
+    M, C, K, p = model.matrices(0.0, z[:n], z[n:], motion)
     assert M.shape == C.shape == K.shape == (24, 24) and p.shape == (24,)
     for X in (M, C, K):
         assert np.allclose(X, X.T, rtol=0, atol=1e-12 * np.abs(X).max())
@@ -120,11 +134,11 @@ def test_matrices_symmetric_positive_definite(model, theta):
 def test_precomputed_damping_equals_element_assembly():
     """C of the rocker from the per-Gauss-point tensors == frame_damping of each element, assembled."""
     m = FourBarModel(FourBarParameters(coupler_loss_factor=0.0))
-    m.set_crank_motion(0.0, 2.0, W200, 0.0)
+    motion = CrankMotion(0.0, 2.0, W200, 0.0)
     rng = np.random.default_rng(1)
     n = m.n_dof
     u, ud = 1e-4 * rng.standard_normal(n), 1e-2 * rng.standard_normal(n)
-    _, C, _, _ = m.matrices(0.0, u, ud)
+    _, C, _, _ = m.matrices(0.0, u, ud, motion)
     cfg = m._config(2.0)
     lk = m.rocker
     ul, vl = (cfg.Br @ u)[lk.elem_dofs], (cfg.Br @ ud)[lk.elem_dofs]
@@ -202,14 +216,14 @@ def test_rigid_torque_satisfies_power_balance(model):
 
 def test_quasi_static_start(model):
     """K u = P at the quasi-static state; its crank torque is the rigid one to the elastic correction."""
-    model.set_crank_motion(0.0, 0.0, W200, 0.0)
+    motion = CrankMotion(0.0, 0.0, W200, 0.0)
     n = model.n_dof
-    z = model.quasi_static_state(0.0, corrections=0)
-    M, C, K, p = model.matrices(0.0, z[:n], z[n:])
+    z = model.quasi_static_state(0.0, motion, corrections=0)
+    M, C, K, p = model.matrices(0.0, z[:n], z[n:], motion)
     assert np.abs(K @ z[:n] - p).max() < 1e-9 * np.abs(p).max()
     th = np.linspace(0, 2 * np.pi, 7)
     for t in th / W200:
-        torque = model.outputs(t, model.quasi_static_state(t))["crank_torque"]
+        torque = model.outputs(t, model.quasi_static_state(t, motion), motion)["crank_torque"]
         assert torque == pytest.approx(model.rigid_inverse_dynamics_torque(W200 * t, W200, 0.0), abs=0.02)
 
 
@@ -228,7 +242,9 @@ def test_stiff_links_approach_quasi_static_and_rigid_torque():
     rigid = m.rigid_inverse_dynamics_torque(run["crank_angle"], W200, 0.0)
     assert np.abs(run["crank_torque"] - rigid).max() < 0.015 * np.ptp(rigid)
     for key in ("coupler_mid_strain", "rocker_mid_strain"):
-        qs = np.array([m.outputs(t, m.quasi_static_state(t, corrections=0))[key] for t in run["time"][idx]])
+        motion = CrankMotion(0.0, 0.0, W200, 0.0)
+        qs = np.array([m.outputs(t, m.quasi_static_state(t, motion, corrections=0), motion)[key]
+                       for t in run["time"][idx]])
         assert np.abs(run[key][idx] - qs).max() < 0.01 * np.abs(qs).max()
         assert np.abs(qs).max() > 1e-9           # E x 1e4: strains ~ 1e4 x smaller, not zero
 
@@ -262,10 +278,27 @@ def test_agrees_with_radau(axial_force, reading):
     assert m.state_dependent
     t_end = 0.1
     run = m.simulate(t_end, DT, return_states=True)
+    motion = CrankMotion(0.0, 0.0, W200, 0.0)
     sol = solve_ivp(m.rhs, (0.0, t_end), run["z"][0], method="Radau", rtol=1e-10, atol=1e-11,
-                    t_eval=run["time"], jac=m.jacobian)
+                    t_eval=run["time"], jac=m.jacobian, args=(motion,))
     assert sol.success
-    ref = [m.outputs(t, z) for t, z in zip(sol.t, sol.y.T)]
+    ref = [m.outputs(t, z, motion) for t, z in zip(sol.t, sol.y.T)]
     for key in ("coupler_mid_strain", "rocker_mid_strain", "crank_torque"):
         r = np.array([o[key] for o in ref])
         assert np.abs(run[key] - r).max() < 0.005 * np.abs(r).max(), key
+
+
+def test_divergence_raises_and_names_the_buckling_coupler():
+    """450 rpm: the coupler's compressive inertia force exceeds pi^2 E I / L^2 (about 127 N), the
+    strains grow without bound: simulate raises, naming that force against the Euler load."""
+    m = FourBarModel(FourBarParameters(damping_model=0))
+    euler = m.euler_loads()[0]
+    assert euler == pytest.approx(math.pi**2 * 2.06e11 * (0.025 * 0.0015**3 / 12) / 0.336**2, rel=1e-12)
+    w = 450.0 * math.pi / 30.0
+    force = m.compressive_axial_forces(w)[0]
+    assert force > euler > m.compressive_axial_forces(W200)[0]
+    # the kinetostatic force scales with the square of the speed
+    assert force == pytest.approx(m.compressive_axial_forces(W200)[0] * (450 / 200) ** 2, rel=1e-9)
+    with pytest.raises(Divergence, match=r"coupler's largest compressive axial force 1\d\d.\d N against its "
+                                         r"Euler load pi\^2 E I / L\^2 = 126.6 N \(above it: the link buckles\)"):
+        m.simulate(0.5, 1e-3, w)

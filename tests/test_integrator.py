@@ -19,7 +19,7 @@ class LinearSystem:
         self.p = np.atleast_1d(np.asarray(p, float))
         self.n_dof = len(self.p)
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         return self.M, self.C, self.K, self.p
 
 
@@ -30,7 +30,7 @@ class NonlinearOscillator:
     n_dof = 1
     m, c0, k, x0 = 1.0, 0.8, 400.0, 0.05
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         c = self.c0 * (1.0 + (u[0] / self.x0) ** 2)
         return np.eye(1) * self.m, np.eye(1) * c, np.eye(1) * self.k, np.zeros(1)
 
@@ -42,7 +42,7 @@ class NonlinearOscillator:
 class NanSystem(NonlinearOscillator):
     """Produces a NaN damping coefficient as soon as the displacement exceeds x0."""
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         M, C, K, p = super().matrices(t, u, udot)
         return M, C * (np.nan if abs(u[0]) > self.x0 else 1.0), K, p
 
@@ -106,9 +106,11 @@ def test_lti_takes_one_pass_and_reuses_the_exponential():
     integ = ExponentialIntegrator(LinearSystem(1.0, 0.1, 10.0, 0.0))
     res = integ.step(np.array([1.0, 0.0]), 0.0, 0.1)
     assert isinstance(res, StepResult) and res.converged and res.passes == 1 and res.change == 0.0
-    cached = integ._cache[5]
-    integ.step(res.z, 0.1, 0.1)
-    assert integ._cache[5] is cached
+    assert integ.exponentials == 1
+    again = integ.step(res.z, 0.1, 0.1)
+    assert integ.exponentials == 1
+    fresh = ExponentialIntegrator(LinearSystem(1.0, 0.1, 10.0, 0.0)).step(res.z, 0.1, 0.1)
+    assert np.array_equal(again.z, fresh.z)          # a reused exponential == a recomputed one
 
 
 def test_iteration_is_second_order_for_state_dependent_damping():
@@ -213,7 +215,6 @@ def test_agrees_with_solve_ivp_radau(reading):
     """
     model = CantileverModel(CantileverParameters(damping_model=1, damping_reading=reading, elements=4))
     out = model.simulate(0.02, 1e-4, initial_tip_force=1.6)
-    model.tip_force = 0.0
     z0 = model.static_state(1.6)
     sol = solve_ivp(model.rhs, (0, out["time"][-1]), z0, method="Radau", rtol=1e-10, atol=1e-14,
                     t_eval=out["time"], jac=model.jacobian)

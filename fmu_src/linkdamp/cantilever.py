@@ -10,7 +10,8 @@ assembled from Eq. (10)'s c1 + c2 with the loss factor g (Eq. (8)) of the
 selected damping model evaluated at each Gauss point at the extreme-fibre
 strain of the selected reading (:func:`linkdamp.element.fiber_strain_magnitude`).
 The same equations are offered to the exponential integrator (``matrices``)
-and, as a first-order ODE, to any other solver (``rhs``).
+and, as a first-order ODE, to any other solver (``rhs``, ``jacobian``). The
+input held over a step is the tip force (``inputs`` of ``matrices``).
 """
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ import scipy.linalg
 from .damping import DAMPING_MODELS, DAMPING_READINGS, DEFAULT_LINEAR_LOSS, make_law
 from .element import (GAUSS_XI, fiber_strain_magnitude, frame_damping, frame_mass,
                       frame_stiffness, strain_parts)
-from .integrator import ExponentialIntegrator
+from .assembly import chain_dofs, scatter
+from .integrator import ExponentialIntegrator, FirstOrderForm
 from .pade import DEFAULT_PADE_DELTA
 
 __all__ = ["CantileverParameters", "CantileverModel"]
@@ -97,12 +99,13 @@ class CantileverParameters:
         return self.width * self.height**3 / 12.0
 
 
-class CantileverModel:
+class CantileverModel(FirstOrderForm):
     """Clamped-free beam of Sec. 6.1; implements the SecondOrderSystem protocol.
 
     Attributes: n_dof (3 elements), state_dependent (False only for the
     constant loss factor), M, K (n_dof, n_dof), omega [rad/s], law (g of
-    Eq. (8)), tip_force [N] (float or callable of t [s]; settable).
+    Eq. (8)). The input of ``matrices``, ``rhs`` and ``jacobian`` is the tip
+    force [N]: a number or a callable of t [s] (None: 0).
     """
 
     def __init__(self, params: CantileverParameters | None = None):
@@ -110,13 +113,11 @@ class CantileverModel:
         self.n_el = p.elements
         self.n_dof = 3 * p.elements
         self.element_length = p.length / p.elements
-        # DOF indices of each element in the full vector (clamped node 0 first).
-        self._dofs = 3 * np.arange(self.n_el)[:, None] + np.arange(6)
-        self.M = self._assemble(np.broadcast_to(frame_mass(p.density, p.area, self.element_length),
-                                                (self.n_el, 6, 6)))
-        self.K = self._assemble(np.broadcast_to(
-            frame_stiffness(p.youngs_modulus, p.area, p.inertia, self.element_length), (self.n_el, 6, 6)))
-        self._m_chol = scipy.linalg.cho_factor(self.M)
+        # DOFs of each element; the clamped node 0 gets negative (dropped) numbers.
+        self._dofs = chain_dofs(self.n_el, first=-3)
+        self.M = scatter(frame_mass(p.density, p.area, self.element_length), self._dofs, self.n_dof)
+        self.K = scatter(frame_stiffness(p.youngs_modulus, p.area, p.inertia, self.element_length),
+                         self._dofs, self.n_dof)
         self._k_chol = scipy.linalg.cho_factor(self.K)
         self.omega = p.omega if p.omega is not None else 2.0 * math.pi * self.natural_frequencies(1)[0]
         self.reading = DAMPING_READINGS[p.damping_reading]
@@ -126,27 +127,10 @@ class CantileverModel:
                                       self.omega, np.eye(GAUSS_XI.size))   # (n_gauss, 6, 6)
         self._c_const = (self._damping(np.zeros(self.n_dof), np.zeros(self.n_dof))
                          if not self.state_dependent else None)
-        self.tip_force: float | Callable[[float], float] = 0.0
-
-    # ------------------------------------------------------------ assembly
-    def _assemble(self, blocks: np.ndarray) -> np.ndarray:
-        """Scatter element matrices, shape (n_el, 6, 6), into (n_dof, n_dof) (clamped DOFs removed).
-
-        Element e joins nodes e and e + 1: its four 3x3 node blocks are added
-        in four vectorized updates (no node repeats within one update).
-        """
-        n = self.n_el
-        full = np.zeros((n + 1, 3, n + 1, 3))
-        e = np.arange(n)
-        full[e, :, e, :] += blocks[:, :3, :3]
-        full[e + 1, :, e + 1, :] += blocks[:, 3:, 3:]
-        full[e, :, e + 1, :] += blocks[:, :3, 3:]
-        full[e + 1, :, e, :] += blocks[:, 3:, :3]
-        return full.reshape(3 * n + 3, 3 * n + 3)[3:, 3:].copy()
 
     def element_displacements(self, u: np.ndarray) -> np.ndarray:
         """Local DOFs of every element, shape (n_el, 6), from u of shape (n_dof,) [m, rad]."""
-        return np.concatenate((np.zeros(3), u))[self._dofs]
+        return np.concatenate((np.zeros(3), u))[self._dofs + 3]
 
     def gauss_strain(self, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
         """Strain amplitude at which g is evaluated (reading of Eq. (9)), shape (n_el, n_gauss) [1]."""
@@ -161,44 +145,23 @@ class CantileverModel:
         c_g = frame_damping(..., unit g at Gauss point g), precomputed.
         """
         g = np.broadcast_to(self.law(self.gauss_strain(u, udot)), (self.n_el, GAUSS_XI.size))
-        return self._assemble(np.tensordot(g, self._c_basis, axes=(1, 0)))
+        return scatter(np.tensordot(g, self._c_basis, axes=(1, 0)), self._dofs, self.n_dof)
 
     def damping_matrix(self, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
         """C(u, udot) of Eq. (11), shape (n_dof, n_dof)."""
         return self._c_const if self._c_const is not None else self._damping(u, udot)
 
-    def load(self, t: float) -> np.ndarray:
-        """External load vector p(t), shape (n_dof,) [N, N m]: tip_force on the tip v DOF."""
-        f = self.tip_force(t) if callable(self.tip_force) else self.tip_force
+    def load(self, t: float, tip_force=None) -> np.ndarray:
+        """External load vector p(t), shape (n_dof,) [N, N m]: tip_force [N] (number, callable of t, None: 0)."""
+        f = tip_force(t) if callable(tip_force) else (0.0 if tip_force is None else tip_force)
         p = np.zeros(self.n_dof)
         p[self.n_dof - 2] = f
         return p
 
     # ------------------------------------------------- SecondOrderSystem
-    def matrices(self, t: float, u: np.ndarray, udot: np.ndarray):
-        """(M, C, K, p) at time t [s] and state (u, udot); shapes (n_dof, n_dof) x3, (n_dof,)."""
-        return self.M, self.damping_matrix(u, udot), self.K, self.load(t)
-
-    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
-        """Eq. (12) with C at the current state: dz/dt = [udot; M^-1 (p - C udot - K u)], shape (2 n_dof,)."""
-        n = self.n_dof
-        u, ud = z[:n], z[n:]
-        f = self.load(t) - self.damping_matrix(u, ud) @ ud - self.K @ u
-        return np.concatenate((ud, scipy.linalg.cho_solve(self._m_chol, f)))
-
-    def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
-        """F of Eq. (12) with C frozen at z, shape (2 n_dof, 2 n_dof) [1/s].
-
-        The exact Jacobian of ``rhs`` for constant damping; for a
-        state-dependent C it omits dC/dz (an approximation for Newton
-        iterations of implicit solvers, which does not change their solution).
-        """
-        n = self.n_dof
-        sol = scipy.linalg.cho_solve(self._m_chol, np.hstack((self.K, self.damping_matrix(z[:n], z[n:]))))
-        F = np.zeros((2 * n, 2 * n))
-        F[:n, n:] = np.eye(n)
-        F[n:] = -sol
-        return F
+    def matrices(self, t: float, u: np.ndarray, udot: np.ndarray, inputs=None):
+        """(M, C, K, p) at time t [s], state (u, udot) and tip force ``inputs`` [N] (see :meth:`load`)."""
+        return self.M, self.damping_matrix(u, udot), self.K, self.load(t, inputs)
 
     # ------------------------------------------------------------ outputs
     def natural_frequencies(self, k: int = 3) -> np.ndarray:
@@ -261,7 +224,6 @@ class CantileverModel:
         ``time`` [s], ``root_strain`` [1], ``tip_displacement`` [m], ``passes``
         (0 at t = 0), ``converged`` (bool), and ``z`` (n + 1, 2 n_dof) if
         return_states. Raises RuntimeError if the state becomes non-finite.
-        The model's ``tip_force`` is restored afterwards.
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be > 0 [s], got {dt!r}")
@@ -272,10 +234,6 @@ class CantileverModel:
             raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
         integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
         z = self.static_state(initial_tip_force)
-        saved, self.tip_force = self.tip_force, tip_force
-        try:
-            return integ.march(z, dt, n_steps, lambda t, z: {"root_strain": self.root_strain(z),
-                                                             "tip_displacement": z[self.n_dof - 2]},
-                               return_states=return_states)
-        finally:
-            self.tip_force = saved
+        return integ.march(z, dt, n_steps, lambda t, z: {"root_strain": self.root_strain(z),
+                                                         "tip_displacement": z[self.n_dof - 2]},
+                           return_states=return_states, inputs=tip_force)

@@ -2,31 +2,35 @@
 
 With Z = [U; U'] Eq. (11) reads Z' = F Z + G P (Eq. (12)),
 
-    F = [[0, I], [-M^-1 K, -M^-1 C]],    G P = [0; M^-1 P],
+    F = [[0, I], [-M^-1 K, -M^-1 C]],    G P = [0; M^-1 P]   (:func:`first_order`),
 
-and with F, G, P frozen over [t0, t0 + dt] the step is exact (Eq. (14)):
-Z(t0 + dt) = e^(F dt) Z(t0) + int_0^dt e^(F t) dt G P, both terms from one
-exponential of the augmented matrix (Van Loan, :func:`linkdamp.pade.expm_with_forcing`).
+and with F, G, P frozen over [t0, t0 + dt] the step is exact (Eq. (14)).
+It is taken in increment form, Z(t0 + dt) = Z0 + Gamma (F Z0 + G P) with
+Gamma = int_0^dt e^(F t) dt (equal to e^(F dt) Z0 + Gamma G P since
+e^(F dt) = I + Gamma F): its rounding scales with dZ/dt, so a static
+equilibrium stays put. Gamma comes from the Padé exponential of Van Loan's
+augmented matrix (:func:`linkdamp.pade.expm_and_integral`) and serves any
+load, so steps that see the same (dt, M, C, K) share one exponential; a
+reused exponential gives bit for bit the result of a recomputed one, and the
+integrator has no state that changes results.
 
-The iteration of Sec. 4 steps (1)-(3) and Eq. (15)/(16), as read in
-PHYSICS_NOTES and fixed by the package contract (fmu_src/README.md): pass 1
-freezes F, G, P at (t0 + dt/2, z0); pass k >= 2 at (t0 + dt/2, (z0 + z_{k-1})/2)
-(a midpoint estimate, second order in dt for the state dependence); every pass
-re-takes the step from z0. The precision index eps1 of step (3) is the
-*relative infinity norm*
+The iteration of Sec. 4 steps (1)-(3), Eq. (15)/(16) (fmu_src/README.md):
+pass 1 freezes the matrices at (t0 + dt/2, Z0), pass k >= 2 at
+(t0 + dt/2, (Z0 + Z_(k-1))/2), every pass re-takes the step from Z0, until
 
-    ||z_k - z_{k-1}||_inf <= tol * max(||z_k||_inf, ||z0||_inf).
+    ||Z_k - Z_(k-1)||_inf <= tol * max(||Z_k||_inf, ||Z0||_inf).
 
-Note that this norm mixes displacements [m, rad] and velocities [m/s, rad/s]:
-for a vibration at omega the velocities are omega times larger, so they set
-the scale. A system with ``state_dependent = False`` takes exactly one pass.
+``iteration="exponential"`` (the paper's algorithm, the accuracy
+reference) computes a new exponential in each pass. ``iteration="forcing"``
+keeps the exponential of pass 1 and moves the change of C and K since pass 1
+into the load, P - dC U' - dK U at the pass's estimate: the same fixed point
+to O(dt^2 dC), at one exponential per step. A system with
+``state_dependent = False`` takes one pass.
 
-Numerics beyond the paper (same Eq. (14), better rounding): F is balanced by
-an exact power-of-two diagonal similarity before the Padé exponential (without
-it the cantilever's ||F dt||_inf is 10^7 times its spectral radius: 35 instead
-of 11 squarings and 3e-5 relative error, enough to stall the iteration), and
-the step is taken in increment form z0 + Gamma (F z0 + G P), whose rounding
-scales with dz/dt (a static equilibrium stays put).
+F is balanced by an exact power-of-two diagonal similarity before the
+exponential: it mixes [m], [rad] and their rates, and its infinity norm can
+exceed its spectral radius by orders of magnitude, which would cost extra
+squarings of Sec. 5 step (5) and their rounding.
 """
 from __future__ import annotations
 
@@ -37,9 +41,10 @@ from typing import Protocol
 import numpy as np
 import scipy.linalg
 
-from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
+from .pade import DEFAULT_PADE_DELTA, _phi_gamma, pade_order
 
-__all__ = ["SecondOrderSystem", "StepResult", "ExponentialIntegrator"]
+__all__ = ["SecondOrderSystem", "StepResult", "ExponentialIntegrator", "FirstOrderForm", "first_order",
+           "ITERATIONS"]
 
 
 class SecondOrderSystem(Protocol):
@@ -48,8 +53,52 @@ class SecondOrderSystem(Protocol):
     n_dof: int
     state_dependent: bool
 
-    def matrices(self, t: float, u: np.ndarray, udot: np.ndarray):
-        """(M, C, K, p): shapes (n_dof, n_dof) x3 and (n_dof,), at time t [s] and state (u, udot)."""
+    def matrices(self, t: float, u: np.ndarray, udot: np.ndarray, inputs=None):
+        """(M, C, K, p): shapes (n_dof, n_dof) x3 and (n_dof,), at time t [s], state (u, udot)
+        and the inputs held over the step (model-specific; None: the model's default)."""
+
+
+ITERATIONS = ("exponential", "forcing")
+
+
+def first_order(M, C, K, p):
+    """Eq. (12): (F, G P) of Z' = F Z + G P from (M, C, K, p); shapes (2n, 2n), (2n,).
+
+    Raises FloatingPointError if M^-1 [K, C, p] is not finite (singular or ill-conditioned M).
+    """
+    n = M.shape[0]
+    sol = np.linalg.solve(M, np.column_stack((K, C, p)))
+    if not np.all(np.isfinite(sol)):
+        raise FloatingPointError("non-finite M^-1 [K, C, p] (ill-conditioned M?)")
+    F = np.zeros((2 * n, 2 * n))
+    F[:n, n:] = np.eye(n)
+    F[n:] = -sol[:, :2 * n]
+    return F, np.concatenate((np.zeros(n), sol[:, 2 * n]))
+
+
+class FirstOrderForm:
+    """Eq. (12) of a SecondOrderSystem as an ODE Z' = f(t, Z) for other solvers (scipy solve_ivp).
+
+    Mixed into the models: ``rhs`` and ``jacobian`` from ``matrices``.
+    """
+
+    def rhs(self, t: float, z: np.ndarray, inputs=None) -> np.ndarray:
+        """dZ/dt = [U'; M^-1 (p - C U' - K U)] with the matrices at (t, Z), shape (2 n_dof,)."""
+        n = self.n_dof
+        z = np.asarray(z, dtype=float)
+        M, C, K, p = self.matrices(t, z[:n], z[n:], inputs)
+        return np.concatenate((z[n:], np.linalg.solve(M, p - C @ z[n:] - K @ z[:n])))
+
+    def jacobian(self, t: float, z: np.ndarray, inputs=None) -> np.ndarray:
+        """F of Eq. (12) with the matrices frozen at (t, Z), shape (2 n_dof, 2 n_dof) [1/s].
+
+        Omits the derivatives of C and K with respect to Z (an approximate
+        Jacobian for the Newton iterations of implicit solvers; it does not
+        change their solution).
+        """
+        n = self.n_dof
+        z = np.asarray(z, dtype=float)
+        return first_order(*self.matrices(t, z[:n], z[n:], inputs))[0]
 
 
 @dataclass(frozen=True)
@@ -57,7 +106,7 @@ class StepResult:
     """Outcome of one step.
 
     z : ndarray, shape (2 n_dof,)  End state [u; udot] (last pass; may be non-finite on failure).
-    passes : int  Passes taken (exponentials computed or reused).
+    passes : int  Passes taken.
     converged : bool  True when the relative change met tol (always for an LTI system).
     change : float  Last relative change ||z_k - z_{k-1}||_inf / max(||z_k||_inf, ||z0||_inf) [1]
         (0.0 for an LTI system; nan when it could not be measured).
@@ -77,21 +126,34 @@ def _positive_int(value, name: str) -> int:
     return int(value)
 
 
+class _Exponential:
+    """(dt, M, C, K) and their (F, Gamma): one exponential of Eq. (14)."""
+
+    __slots__ = ("dt", "M", "C", "K", "F", "gamma")
+
+    def matches(self, dt, M, C, K) -> bool:
+        return (self.dt == dt and np.array_equal(self.C, C) and np.array_equal(self.K, K)
+                and np.array_equal(self.M, M))
+
+
 class ExponentialIntegrator:
     """Sec. 4/5: exponential (Eq. (14)) step with the fixed-point iteration of Eq. (15)/(16).
 
-    system : SecondOrderSystem  Provides n_dof, state_dependent and matrices(t, u, udot).
+    system : SecondOrderSystem  Provides n_dof, state_dependent and matrices(t, u, udot, inputs).
     tol : float  Relative precision index eps1 of Sec. 4 step (3), > 0 [1].
     max_passes : int  Maximum passes per step, >= 1.
     pade_delta : float  Padé precision delta of Sec. 5, in (0, 1).
+    iteration : "exponential" (the paper's: an exponential per pass) or
+        "forcing" (one exponential per step, later passes correct the load).
 
-    When two consecutive passes (or steps) see identical (dt, M, C, K, p), the
-    exponential is reused: an LTI system with constant load costs one
-    exponential for the whole run.
+    The integrator keeps the last exponential and its balancing: pure
+    functions of (dt, M, C, K), reused when they recur (an LTI system costs one
+    exponential per run). A reused exponential gives exactly the result of a
+    recomputed one, so nothing of it belongs to a saved state.
     """
 
     def __init__(self, system, tol: float = 1e-9, max_passes: int = 30,
-                 pade_delta: float = DEFAULT_PADE_DELTA):
+                 pade_delta: float = DEFAULT_PADE_DELTA, iteration: str = "exponential"):
         try:
             tol = float(tol)
         except (TypeError, ValueError):
@@ -101,78 +163,61 @@ class ExponentialIntegrator:
         delta = float(pade_delta)
         if not (0.0 < delta < 1.0):
             raise ValueError(f"pade_delta must be in (0, 1), got {pade_delta!r}")
+        if iteration not in ITERATIONS:
+            raise ValueError(f"iteration must be one of {ITERATIONS}, got {iteration!r}")
         self.system = system
         self.n_dof = _positive_int(system.n_dof, "system.n_dof")
         self.tol = tol
         self.max_passes = _positive_int(max_passes, "max_passes")
         self.pade_delta = delta
-        self._cache = None     # (dt, M, C, K, p, Phi, gamma)
-        self._mk_cache = None  # (M, K, undamped F, balancing scale)
+        self.iteration = iteration
+        self._q = pade_order(delta)
+        self._last: _Exponential | None = None
+        self._scale_key = None    # (M, K) of the balancing scale below
+        self._scale = None
+        self.exponentials = 0     # exponentials computed (a counter for benchmarks)
 
-    def _structure(self, M, K):
-        """Undamped F and its balancing scale, reused while M and K are unchanged."""
-        c = self._mk_cache
-        if c is not None and np.array_equal(c[0], M) and np.array_equal(c[1], K):
-            return c[2:]
-        # numpy's solve: scipy's small LAPACK solves are slow with threaded OpenBLAS here.
-        minv_k = np.linalg.solve(M, K)
-        n = self.n_dof
-        F = np.zeros((2 * n, 2 * n))
-        F[:n, n:] = np.eye(n)
-        F[n:, :n] = -minv_k
-        if not np.all(np.isfinite(F)):
-            raise FloatingPointError("non-finite M^-1 K (ill-conditioned M?)")
-        # Balance F = D B D^-1 (D diagonal, powers of 2: exact) before the
-        # exponential: F mixes [m], [rad] and their rates, and ||F dt||_inf can
-        # exceed its spectral radius by 10^7 (cantilever, 10 elements), which
-        # costs ~25 extra squarings of Sec. 5 step (5) and ~1e-5 relative error
-        # in Phi (Sec. 5 does not balance). The scale comes from the undamped
-        # F (the damping is a small part of it) and any diagonal D is exact.
-        _, (s, _) = scipy.linalg.matrix_balance(F, permute=False, separate=True)
-        self._mk_cache = (M.copy(), K.copy(), F, s)
-        return F, s
+    def _balancing(self, M, K, F):
+        """Power-of-two balancing scale of F, from its undamped part (a pure function of M, K)."""
+        key = self._scale_key
+        if key is None or not (np.array_equal(key[0], M) and np.array_equal(key[1], K)):
+            undamped = F.copy()
+            n = self.n_dof
+            undamped[n:, n:] = 0.0
+            _, (s, _) = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)
+            self._scale_key, self._scale = (M.copy(), K.copy()), s
+        return self._scale
 
-    def _advance(self, M, C, K, p, dt: float, z0: np.ndarray) -> np.ndarray:
-        """Eq. (14) with F, G p frozen: z0 advanced by dt [s], shape (2 n_dof,).
+    def exponential(self, M, C, K, dt: float) -> _Exponential:
+        """F of Eq. (12) and Gamma = int_0^dt e^(F t) dt for (M, C, K), reused if they recur."""
+        last = self._last
+        if last is not None and last.matches(dt, M, C, K):
+            return last
+        F, _ = first_order(M, C, K, np.zeros(M.shape[0]))
+        s = self._balancing(M, K, F)
+        # Gamma = D Gamma_B D^-1 with B = D^-1 F D (D = diag(s), powers of 2: exact).
+        _, gam_b, _ = _phi_gamma((F * s[None, :] / s[:, None]) * dt, dt, self._q)
+        ex = _Exponential()
+        ex.dt, ex.M, ex.C, ex.K = dt, M.copy(), C.copy(), K.copy()
+        ex.F, ex.gamma = F, s[:, None] * gam_b / s[None, :]
+        self._last = ex
+        self.exponentials += 1
+        return ex
 
-        Computed in increment form, z1 = z0 + Gamma (F z0 + G p) with
-        Gamma = int_0^dt e^(F t) dt (identical to e^(F dt) z0 + Gamma G p, as
-        e^(F dt) = I + Gamma F): its rounding error scales with the residual
-        F z0 + G p = dz/dt instead of z0, so a static equilibrium stays put to
-        round-off and the pass-to-pass changes of a near-static state are not
-        swamped by the rounding of e^(F dt) z0. The same exponential also gives
-        (Phi, Gamma G p), kept for the next call: identical (dt, M, C, K, p)
-        reuse it (LTI system with constant load: one exponential per run).
-        """
-        c = self._cache
-        if (c is not None and c[0] == dt and np.array_equal(c[2], C) and np.array_equal(c[4], p)
-                and np.array_equal(c[1], M) and np.array_equal(c[3], K)):
-            return c[5] @ z0 + c[6]
-        n = self.n_dof
-        F, s = self._structure(M, K)
-        sol = np.linalg.solve(M, np.column_stack((C, p)))  # M^-1 [C, p]
-        F = F.copy()
-        F[n:, n:] = -sol[:, :n]
-        g = np.concatenate((np.zeros(n), sol[:, n]))
-        if not (np.all(np.isfinite(F)) and np.all(np.isfinite(g))):
-            raise FloatingPointError("non-finite F or G p (ill-conditioned M?)")
-        r = F @ z0 + g
-        # e^(F dt) = D e^(B dt) D^-1 and Gamma x = D Gamma_B (D^-1 x), B = D^-1 F D.
-        B = F * s[None, :] / s[:, None]
-        phi_b, gam_b = expm_with_forcing(B, np.column_stack((r, g)) / s[:, None], dt, self.pade_delta)
-        gam = s[:, None] * gam_b
-        self._cache = (dt, M.copy(), C.copy(), K.copy(), p.copy(),
-                       s[:, None] * phi_b / s[None, :], gam[:, 1])
-        return z0 + gam[:, 0]
+    @staticmethod
+    def _advance(ex: _Exponential, z0: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Eq. (14) in increment form: z0 + Gamma (F z0 + g)."""
+        return z0 + ex.gamma @ (ex.F @ z0 + g)
 
-    def march(self, z0, dt: float, n_steps: int, outputs, progress=None, return_states: bool = False) -> dict:
+    def march(self, z0, dt: float, n_steps: int, outputs, progress=None, return_states: bool = False,
+              inputs=None) -> dict:
         """n_steps steps of dt [s] from z0 at t = 0, recording outputs(t, z) -> dict of floats.
 
-        Times t_k = k dt from the step counter. Returns arrays of shape
-        (n_steps + 1,): "time" [s], each key of outputs, "passes" (0 at t = 0),
-        "converged" (bool); and "z" (n_steps + 1, 2 n_dof) if return_states.
-        progress(k, n_steps) is called after each step. Raises RuntimeError
-        if the state becomes non-finite.
+        Times t_k = k dt from the step counter; ``inputs`` are passed to every
+        step. Returns arrays of shape (n_steps + 1,): "time" [s], each key of
+        outputs, "passes" (0 at t = 0), "converged" (bool); and "z"
+        (n_steps + 1, 2 n_dof) if return_states. progress(k, n_steps) is
+        called after each step. Raises RuntimeError if a step fails.
         """
         z = np.asarray(z0, dtype=float)
         first = outputs(0.0, z)
@@ -183,7 +228,7 @@ class ExponentialIntegrator:
         states = np.empty((n_steps + 1, z.size)) if return_states else None
         for k in range(n_steps + 1):
             if k:
-                step = self.step(z, (k - 1) * dt, dt)
+                step = self.step(z, (k - 1) * dt, dt, inputs)
                 if not np.all(np.isfinite(step.z)):
                     raise RuntimeError(f"step to t = {k * dt!r} s failed: {step.message}")
                 z = step.z
@@ -199,9 +244,10 @@ class ExponentialIntegrator:
             res["z"] = states
         return res
 
-    def step(self, z0, t0: float, dt: float) -> StepResult:
+    def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
         """Advance z0 = [u; udot] (shape (2 n_dof,)) from t0 [s] to t0 + dt [s].
 
+        ``inputs`` (held over the step) are passed to ``system.matrices``.
         Raises ValueError for bad arguments (dt <= 0, non-finite t0 or z0,
         wrong shape); numerical failure (non-finite matrices or result,
         singular M, no convergence within max_passes) returns
@@ -220,17 +266,26 @@ class ExponentialIntegrator:
         dt = float(dt)
         t_mid = t0 + 0.5 * dt
         lti = not self.system.state_dependent
+        forcing = self.iteration == "forcing"
         norm0 = float(np.max(np.abs(z0)))
         z_est, z_prev, change = z0, None, math.nan
         z = z0.copy()
+        ex = None
         for k in range(1, self.max_passes + 1):
             M, C, K, p = (np.asarray(a, dtype=float) for a in
-                          self.system.matrices(t_mid, z_est[:n], z_est[n:]))
+                          self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs))
             if not all(np.all(np.isfinite(a)) for a in (M, C, K, p)):
                 return StepResult(z, k, False, change,
                                   f"non-finite M, C, K or p from the system at t = {t_mid!r} s (pass {k})")
             try:
-                z = self._advance(M, C, K, p, dt, z0)
+                if forcing and ex is not None and np.array_equal(ex.M, M):
+                    # the exponential of pass 1; the change of C and K moves into the load
+                    f = p - (C - ex.C) @ z_est[n:] - (K - ex.K) @ z_est[:n]
+                else:
+                    ex = self.exponential(M, C, K, dt)
+                    f = p
+                g = np.concatenate((np.zeros(n), np.linalg.solve(M, f)))
+                z = self._advance(ex, z0, g)
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
                 return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
                                   f"(pass {k}): {exc}")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FourBarGeometry"]
+__all__ = ["FourBarGeometry", "CrankMotion"]
 
 
 def _length(value, name: str) -> float:
@@ -33,6 +33,35 @@ def _length(value, name: str) -> float:
     if not (math.isfinite(v) and v > 0.0):
         raise ValueError(f"{name} must be > 0 [m], got {value!r}")
     return v
+
+
+@dataclass(frozen=True)
+class CrankMotion:
+    """Prescribed crank motion theta(t) = theta0 + omega0 s + alpha s^2 / 2, s = t - t0.
+
+    t0 [s], theta0 [rad], omega0 [rad/s], alpha [rad/s^2]: finite numbers.
+    A model step takes the motion as an input held over the step (the FMU
+    extrapolates it from the crank-speed input; a constant-speed run uses one
+    motion throughout).
+    """
+
+    t0: float = 0.0
+    theta0: float = 0.0
+    omega0: float = 0.0
+    alpha: float = 0.0
+
+    def __post_init__(self):
+        for name in ("t0", "theta0", "omega0", "alpha"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(v):
+                raise ValueError(f"crank motion {name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
+        s = t - self.t0
+        return self.theta0 + self.omega0 * s + 0.5 * self.alpha * s * s, self.omega0 + self.alpha * s, self.alpha
 
 
 @dataclass(frozen=True)

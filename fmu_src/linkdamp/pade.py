@@ -52,7 +52,8 @@ from fractions import Fraction
 import numpy as np
 import scipy.linalg
 
-__all__ = ["DEFAULT_PADE_DELTA", "pade_bound", "pade_order", "expm_pade", "expm_with_forcing"]
+__all__ = ["DEFAULT_PADE_DELTA", "pade_bound", "pade_order", "expm_pade", "expm_with_forcing",
+           "expm_and_integral"]
 
 #: Default precision ``delta`` of Sec. 5, step 2 (gives ``q = 7``).
 DEFAULT_PADE_DELTA = 1e-16
@@ -172,6 +173,37 @@ def _scaling_exponent(norm: float) -> int:
     return max(0, e)
 
 
+def _even_odd(As: np.ndarray, q: int):
+    """Step 3 with fewer products: (E, P) with N = E + As P and D = E - As P.
+
+    ``E = sum_(k even) c_k As^k`` and ``P = sum_(k odd) c_k As^(k-1)`` are
+    polynomials in ``As^2``: the same approximant as the term-by-term sums of
+    Sec. 5, step 3, from ``floor(q/2)`` products for the powers of ``As^2``
+    instead of ``q - 1`` (scipy's ``expm`` evaluates its Padé approximants
+    this way).
+    """
+    n = As.shape[0]
+    c = (1.0,) + _pade_coefficients(q)
+    eye = np.eye(n, dtype=As.dtype)
+    E = eye.copy()
+    P = c[1] * eye if q >= 1 else np.zeros_like(eye)
+    power = eye
+    A2 = As @ As if q >= 2 else None
+    for i in range(1, q // 2 + 1):
+        power = A2 if i == 1 else power @ A2
+        E += c[2 * i] * power
+        if 2 * i + 1 <= q:
+            P += c[2 * i + 1] * power
+    return E, P
+
+
+def _pade_sums(As: np.ndarray, q: int):
+    """Sec. 5, step 3: numerator N and denominator D of the (q, q) approximant at As."""
+    E, P = _even_odd(As, q)
+    odd = As @ P
+    return E + odd, E - odd
+
+
 def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray, int]:
     """Sec. 5, steps (1)-(5) on a validated square array; returns ``(e^A, j)``.
 
@@ -188,17 +220,7 @@ def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray
         raise ValueError(f"A has an infinite norm ||A||_inf (entries too large), got {norm}")
     j = _scaling_exponent(norm)
     As = _times_pow2(A, -j) if j else A  # exact division by 2^j
-    eye = np.eye(n, dtype=A.dtype)
-    N = eye.copy()
-    D = eye.copy()
-    X = eye
-    for k, c in enumerate(_pade_coefficients(q), start=1):
-        X = As if k == 1 else As @ X  # A I = A exactly: skip the first product
-        N += c * X
-        if k % 2:
-            D -= c * X
-        else:
-            D += c * X
+    N, D = _pade_sums(As, q)
     # Step 4: Gaussian elimination with partial pivoting (LAPACK gesv).
     F = np.linalg.solve(D, N) if n else N
     for _ in range(j):
@@ -339,3 +361,67 @@ def expm_with_forcing(
     Phi = E[:n, :n].copy()
     gamma = _times_pow2(E[:n, n:], -exponent) if exponent else E[:n, n:].copy()
     return Phi, gamma.reshape(g_arr.shape)
+
+
+def _phi_gamma(A: np.ndarray, h: float, q: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Sec. 5 on Van Loan's ``X = [[A, h I], [0, 0]]`` using its block structure.
+
+    ``e^X = [[e^A, Gamma], [0, I]]`` with ``Gamma = h int_0^1 e^(A s) ds``.
+    The powers ``X^k = [[A^k, h A^(k-1)], [0, 0]]`` make the numerator and
+    denominator of the approximant ``[[N(A), h Ns], [0, I]]`` and
+    ``[[D(A), h Ds], [0, I]]`` with ``Ns - Ds = 2 P`` (``P`` the odd part of
+    :func:`_even_odd`), so ``r(X)`` has top-right block ``D(A)^-1 2 h P``: no
+    products beyond those of ``e^A``. A squaring of ``e^X`` is
+    ``(Phi, Gamma) <- (Phi^2, Gamma + Phi Gamma)``. Steps 1 and 2 use
+    ``||X||_inf = ||A||_inf + h``. Returns ``(Phi, Gamma, j)``.
+    """
+    n = A.shape[0]
+    norm = (float(np.abs(A).sum(axis=1).max()) if n else 0.0) + abs(h)
+    if not math.isfinite(norm):
+        raise ValueError(f"A has an infinite norm ||A||_inf (entries too large), got {norm}")
+    j = _scaling_exponent(norm)
+    As = _times_pow2(A, -j) if j else A
+    hs = math.ldexp(h, -j)
+    E, P = _even_odd(As, q)
+    odd = As @ P
+    sol = np.linalg.solve(E - odd, np.hstack((E + odd, (2.0 * hs) * P))) if n else np.zeros((0, 0))
+    phi, gam = sol[:, :n], sol[:, n:]
+    for _ in range(j):
+        gam = gam + phi @ gam
+        phi = phi @ phi
+    return phi, gam, j
+
+
+def expm_and_integral(F, dt: float, delta: float = DEFAULT_PADE_DELTA):
+    """Eq. (14) for any forcing: ``Phi = e^(F dt)`` and ``Gamma = int_0^dt e^(F t) dt``.
+
+    With both, ``Z(t0 + dt) = Z(t0) + Gamma (F Z(t0) + G P)`` for any load
+    ``G P`` held over the step, so one exponential serves every load (the
+    passes of the nonlinear iteration, steps with the same matrices). This is
+    the paper's Padé algorithm applied to Van Loan's augmented matrix
+    ``[[F, I], [0, 0]] dt`` (:func:`_phi_gamma`), at about the cost of ``e^(F dt)``
+    alone.
+
+    Parameters
+    ----------
+    F : array_like, shape (n, n)
+        State matrix of Eq. (12) [1/s].
+    dt : float
+        Step, ``dt >= 0`` [s].
+    delta : float
+        Padé precision in (0, 1), as in :func:`expm_pade`.
+
+    Returns
+    -------
+    Phi : ndarray, shape (n, n)  [-]
+    Gamma : ndarray, shape (n, n)  [s]
+    """
+    F = _check_square(F, "F")
+    try:
+        h = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt must be a finite number >= 0 [s], got {dt!r}") from None
+    if not (math.isfinite(h) and h >= 0.0):
+        raise ValueError(f"dt must be a finite number >= 0 [s], got {dt!r}")
+    phi, gam, _ = _phi_gamma(F * h, h, pade_order(delta))
+    return phi, gam

@@ -3,7 +3,7 @@ import numpy as np
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import TableSlave, integrator_state, set_integrator_state
+from linkdamp_fmi.base import TableSlave
 from linkdamp_fmi.tables import DAMPED_CANTILEVER
 
 _PHYSICS = ("length", "width", "height", "youngs_modulus", "density", "elements", "damping_model",
@@ -27,8 +27,7 @@ class DampedCantilever(TableSlave):
 
     def advance(self, t, h):
         run = self.model
-        run.model.tip_force = float(self.tip_force)
-        z = self.integrate(run.integrator, run.z, t, h)
+        z = self.integrate(run.integrator, run.z, t, h, float(self.tip_force))
         run.z, run.t = z, t + h
 
     def update_outputs(self):
@@ -37,16 +36,11 @@ class DampedCantilever(TableSlave):
         self.tip_displacement = run.model.tip_displacement(run.z)
 
     def model_state(self):
-        # the integrator's reuse cache too: with damping_model 0 and a constant tip force every
-        # step reuses the last exponential, and a state restored without it would continue
-        # differently in the last bits (linkdamp_fmi.base.integrator_state)
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
         run = self.model
-        return {"z": run.z, "t": run.t, "tip_force": float(run.model.tip_force),
-                "integrator": integrator_state(run.integrator)}
+        return {"z": run.z, "t": run.t}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t = float(state["t"])
-        run.model.tip_force = float(state["tip_force"])
-        set_integrator_state(run.integrator, state["integrator"])

@@ -8,7 +8,7 @@ t_(k−1) = t_k − h_(k−1)):
     ω(t) = ω_k + α_k (t − t_k),   θ(t) = θ_k + ω_k (t − t_k) + α_k (t − t_k)² / 2,
 
 so the inertia loads of the crank's acceleration enter the step
-(FourBarModel.set_crank_motion) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
+(a linkdamp.kinematics.CrankMotion, the model's input) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
 A constant crank speed gives α_k = 0 exactly (the constant-speed results are
 those of a held speed, bit for bit). ω_(k−1) and h_(k−1) are part of the FMU
 state.
@@ -19,7 +19,8 @@ import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import TableSlave, integrator_state, set_integrator_state
+from linkdamp.kinematics import CrankMotion
+from linkdamp_fmi.base import TableSlave
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
@@ -27,11 +28,12 @@ _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
-    and the input history of the extrapolation: previous_speed ω_(k−1) [rad/s] and previous_step
+    the crank motion of the last step (CrankMotion), and the input history of the extrapolation: previous_speed ω_(k−1) [rad/s] and previous_step
     h_(k−1) [s] of the last step taken (None before the first step)."""
 
     def __init__(self, model, integrator, t, theta, z):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
+        self.motion = CrankMotion(t, theta, 0.0, 0.0)
         self.previous_speed: float | None = None
         self.previous_step: float | None = None
 
@@ -49,36 +51,35 @@ class ElasticLinkage(TableSlave):
         model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
         integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
         t0, theta0 = self._start_time, p["initial_crank_angle"]
-        model.set_crank_motion(t0, theta0, self.crank_speed, 0.0)
-        return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0))
+        motion = CrankMotion(t0, theta0, self.crank_speed, 0.0)
+        run = _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, motion))
+        run.motion = motion
+        return run
 
     def advance(self, t, h):
         run, speed = self.model, self.crank_speed
         alpha = run.crank_acceleration(speed)
-        run.model.set_crank_motion(t, run.theta, speed, alpha)
-        z = self.integrate(run.integrator, run.z, t, h)
+        run.motion = CrankMotion(t, run.theta, speed, alpha)
+        z = self.integrate(run.integrator, run.z, t, h, run.motion)
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
         run.previous_speed, run.previous_step = speed, h
 
     def update_outputs(self):
         run = self.model
-        for name, value in run.model.outputs(run.t, run.z).items():
+        for name, value in run.model.outputs(run.t, run.z, run.motion).items():
             setattr(self, name, value)
 
     def model_state(self):
-        # the integrator's reuse cache too: with constant matrices (a resting crank, linear
-        # damping) every step reuses the last exponential, and a state restored without it would
-        # continue differently in the last bits (linkdamp_fmi.base.integrator_state)
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
         run = self.model
-        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": list(run.model._motion),
-                "previous_speed": run.previous_speed, "previous_step": run.previous_step,
-                "integrator": integrator_state(run.integrator)}
+        m = run.motion
+        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
+                "previous_speed": run.previous_speed, "previous_step": run.previous_step}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t, run.theta = float(state["t"]), float(state["theta"])
-        run.model.set_crank_motion(*state["motion"])
+        run.motion = CrankMotion(*state["motion"])
         previous = state.get("previous_speed"), state.get("previous_step")  # None: no input history
         run.previous_speed, run.previous_step = (None, None) if None in previous else map(float, previous)
-        set_integrator_state(run.integrator, state.get("integrator"))

@@ -26,8 +26,8 @@ included). Everything else is here, once:
 - the FMU state: all table variables, the FMI mode and clock, and the
   physics' state, JSON-serializable (ndarrays as tagged lists) so that
   fmi2SerializeFMUstate works. The physics' state must include whatever can
-  change a result bit, e.g. the exponential integrator's reuse cache
-  (`integrator_state` / `set_integrator_state`);
+  change a result bit (the exponential integrator has none: a reused
+  exponential gives exactly the result of a recomputed one);
 - time: t_k is always the communicationPoint argument; the FMU never sums
   step sizes.
 """
@@ -43,8 +43,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
 
 from .variables import ModelTable, Variable
 
-__all__ = ["SlaveError", "TableSlave", "encode_state", "decode_state", "integrator_state",
-           "set_integrator_state"]
+__all__ = ["SlaveError", "TableSlave", "encode_state", "decode_state"]
 
 STATE_FORMAT = 1
 
@@ -86,29 +85,6 @@ def decode_state(obj: Any) -> Any:
     if isinstance(obj, list):
         return [decode_state(v) for v in obj]
     return obj
-
-
-def integrator_state(integrator) -> list | None:
-    """The reuse cache of a linkdamp.integrator.ExponentialIntegrator, for an FMU state.
-
-    The integrator keeps the exponential of the last step, (dt, M, C, K, p,
-    Phi, Gamma G p), and a step that sees the same (dt, M, C, K, p) returns
-    Phi z0 + Gamma G p instead of recomputing z0 + Gamma (F z0 + G p): equal
-    to rounding, not bit for bit. Whether the cache hits depends on the step
-    before (an LTI system with a constant load hits every step), so a state
-    restored without it continues differently in the last bits. Its
-    (M, K)-only cache is a pure function of M and K and is not needed.
-    """
-    cache = integrator._cache
-    return None if cache is None else [float(cache[0]), *(np.array(a, dtype=float) for a in cache[1:])]
-
-
-def set_integrator_state(integrator, state: list | None) -> None:
-    """Restore what integrator_state returned (arrays copied)."""
-    if state is None:
-        integrator._cache = None
-    else:
-        integrator._cache = (float(state[0]), *(np.array(a, dtype=float) for a in state[1:]))
 
 
 class TableSlave(Fmi2Slave):
@@ -174,14 +150,15 @@ class TableSlave(Fmi2Slave):
         dt = h / n
         return [(t + j * dt, dt) for j in range(n)]
 
-    def integrate(self, integrator, z, t: float, h: float):
-        """z advanced over [t, t + h] in the internal steps of `substeps` (internal_step [s]).
+    def integrate(self, integrator, z, t: float, h: float, inputs=None):
+        """z advanced over [t, t + h] in the internal steps of `substeps` (internal_step [s]),
+        with the model's inputs held over the step.
 
         Raises SlaveError naming the failed internal step, the integrator's
         message, iteration_tolerance and internal_step.
         """
         for tj, dt in self.substeps(t, h, self.internal_step):
-            step = integrator.step(z, tj, dt)
+            step = integrator.step(z, tj, dt, inputs)
             if not step.converged:
                 raise SlaveError(f"the integrator failed in the internal step from t = {tj!r} s: {step.message} "
                                  f"(iteration_tolerance = {self.iteration_tolerance!r}, "

@@ -1,0 +1,101 @@
+"""Damping (Eq. (9)/(10)) and axial forces (geometric stiffness) of the four-bar.
+
+Damping: the rocker with the loss-factor law g of ``damping_model`` evaluated
+at each element's Gauss points at the strain of ``damping_reading``; the
+coupler with the constant ``coupler_loss_factor``. C is linear in g / omega,
+so it is a weighted sum of per-Gauss-point unit matrices mapped once per
+configuration.
+
+Geometric stiffness K_G = sum_e N_e k_G1(e) (``axial_force_stiffening``): the
+element axial forces N_e come from the quasi-static solution K_e U = P(t)
+("kinetostatic", the default: the coupler and rocker pinned at A, B and D
+form a statically determinate three-hinged arch, so these are the rigid
+joint forces plus the axial inertia along each link, and K depends on time
+only), or from the current state, N_e = E A (u2 - u1) / L_e ("elastic",
+which adds the vibratory part and makes K state dependent).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..element import GAUSS_XI, fiber_strain_magnitude
+
+__all__ = ["Forces"]
+
+
+class Forces:
+    """Mixin of FourBarModel: C(U, U'), K_e + K_G and the element axial forces."""
+
+    def _linear_damping(self, cfg) -> np.ndarray:
+        """State-independent part of C: coupler (and a constant-loss rocker), shape (n_dof, n_dof)."""
+        if cfg.C_lin is None:
+            w = self._omega(cfg)
+            c = (self.params.coupler_loss_factor / w) * (cfg.Bc.T @ self.coupler.c_unit_sum @ cfg.Bc)
+            if self._rocker_linear:
+                c = c + (self.law.eta / w) * (cfg.Br.T @ self.rocker.c_unit_sum @ cfg.Br)
+            cfg.C_lin = c
+        return cfg.C_lin
+
+    @staticmethod
+    def _to_global(B: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        """B^T X B for a stack X of link matrices, shape (k, n, n) -> (k, n_dof * n_dof)."""
+        return np.matmul(np.matmul(B.T, blocks), B).reshape(blocks.shape[0], -1)
+
+    def _geometric_unit(self, cfg) -> np.ndarray:
+        """K_G per unit axial force of each element (coupler, then rocker), shape (2 N, n_dof^2)."""
+        if cfg.G_unit is None:
+            cfg.G_unit = np.concatenate((self._to_global(cfg.Bc, self.coupler.g_unit),
+                                         self._to_global(cfg.Br, self.rocker.g_unit)))
+        return cfg.G_unit
+
+    def _axial_forces_of(self, cfg, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Element axial forces (coupler, rocker) [N], shapes (N,), of the elastic state u."""
+        return self.coupler.axial_forces(cfg.Bc @ u), self.rocker.axial_forces(cfg.Br @ u)
+
+    def _geometric_stiffness(self, cfg, axial) -> np.ndarray:
+        """K_G = sum_e N_e k_G1(e) for axial forces (coupler, rocker) [N], shape (n_dof, n_dof)."""
+        n = self.n_dof
+        return (np.concatenate(axial) @ self._geometric_unit(cfg)).reshape(n, n)
+
+    def _kinetostatic_axial(self, ld):
+        """Axial forces of the quasi-static solution K_e U = P (= rigid kinetostatics), cached per load."""
+        if ld.axial is None:
+            ld.axial = self._axial_forces_of(ld.cfg, np.linalg.solve(ld.cfg.Ke, ld.p))
+        return ld.axial
+
+    def _axial(self, ld, u: np.ndarray):
+        """Axial forces entering K_G for the state u, or None without stiffening."""
+        if not self._stiffening:
+            return None
+        return self._axial_forces_of(ld.cfg, u) if self._elastic_axial else self._kinetostatic_axial(ld)
+
+    def _stiffness(self, ld, u: np.ndarray) -> np.ndarray:
+        """K = K_e + K_G, shape (n_dof, n_dof) (K_e alone without stiffening)."""
+        if not self._stiffening:
+            return ld.cfg.Ke
+        if self._elastic_axial:
+            return ld.cfg.Ke + self._geometric_stiffness(ld.cfg, self._axial_forces_of(ld.cfg, u))
+        if ld.K is None:
+            ld.K = ld.cfg.Ke + self._geometric_stiffness(ld.cfg, self._kinetostatic_axial(ld))
+        return ld.K
+
+    def _rocker_gauss_loss(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
+        """g of the rocker at its Gauss points, shape (N, n_gauss) [1]."""
+        lk = self.rocker
+        ul = (cfg.Br @ u)[lk.elem_dofs]
+        vl = (cfg.Br @ udot)[lk.elem_dofs]
+        amp = fiber_strain_magnitude(ul, vl, lk.le, lk.height, self._omega(cfg), GAUSS_XI, self.reading)
+        return np.asarray(self.law(amp), dtype=float)
+
+    def _damping(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
+        """C(u, udot) of Eq. (11), shape (n_dof, n_dof)."""
+        c = self._linear_damping(cfg)
+        if self._rocker_linear:
+            return c
+        if cfg.C_unit_r is None:
+            lk = self.rocker
+            cfg.C_unit_r = self._to_global(cfg.Br, lk.c_unit.reshape(-1, lk.n, lk.n))
+        g = self._rocker_gauss_loss(cfg, u, udot)
+        n = self.n_dof
+        return c + (g.ravel() @ cfg.C_unit_r).reshape(n, n) / self._omega(cfg)
+
