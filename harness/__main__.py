@@ -7,6 +7,7 @@
     fourbar     harness.fourbar.run_fourbar        Fig. 5
     cosim       harness.cosim.run_cosim            motor–linkage co-simulation (if present)
     ssp         harness.ssp_run.run_ssp            the LinkageDrive SSP (if present)
+    bench       harness.bench.main                 speed of the models and FMUs (its own options)
 """
 from __future__ import annotations
 
@@ -244,6 +245,11 @@ def build_parser():
 
 def main(argv=None):
     """Parse argv and run the subcommand; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # harness.bench parses its own options
+        from .bench import main as bench_main
+        bench_main(argv[1:])
+        return 0
     args = vars(build_parser().parse_args(argv))
     cmd = args.pop("command")
     if cmd == "reproduce":

@@ -271,6 +271,16 @@ def test_refinement_elements_and_step(base_run):
         assert np.abs(steady(fine_dt, key)).max() == pytest.approx(ref, rel=0.01), key
 
 
+def test_fast_path_agrees_with_the_papers_algorithm(base_run):
+    """The FMU's fast path (iteration="forcing", dt 1 ms) against the paper's algorithm at dt 0.5 ms:
+    mid strains within 0.5 % of their peak over the first revolution."""
+    fast = FourBarModel().simulate(REV, 2 * DT, iteration="forcing")
+    assert fast["converged"].all()
+    for key in ("coupler_mid_strain", "rocker_mid_strain"):
+        ref = base_run[key][:2 * fast["time"].size - 1:2]
+        assert np.abs(fast[key] - ref).max() < 0.005 * np.abs(ref).max(), key
+
+
 @pytest.mark.parametrize("axial_force, reading", [("kinetostatic", 0), ("elastic", 1)])
 def test_agrees_with_radau(axial_force, reading):
     """The exponential integrator vs scipy Radau (rtol 1e-10) on the same ODE, within 0.5 % of peak."""

@@ -126,6 +126,34 @@ def test_iteration_is_second_order_for_state_dependent_damping():
     assert np.all((orders > 1.9) & (orders < 2.1)), orders
 
 
+def test_forcing_iteration_agrees_with_the_papers_and_is_second_order():
+    """iteration="forcing" (one exponential per step, the change of C as load) converges to the same
+    solution as the paper's iteration: O(dt^2) against DOP853, one exponential per step."""
+    sys_ = NonlinearOscillator()
+    z0, t_end = np.array([0.1, 0.0]), 0.3
+    ref = solve_ivp(sys_.rhs, (0, t_end), z0, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
+    errs = []
+    for n in (100, 200, 400):
+        integ = ExponentialIntegrator(sys_, tol=1e-12, iteration="forcing")
+        z = run(integ, z0, t_end / n, n)
+        assert integ.exponentials == n
+        paper = run(ExponentialIntegrator(sys_, tol=1e-12), z0, t_end / n, n)
+        assert np.abs(z - paper).max() <= 1e-3 * np.abs(z0).max()
+        errs.append(np.max(np.abs(z[-1] - ref) / np.abs(z0).max()))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 1.9) & (orders < 2.1)), orders
+
+
+def test_forcing_iteration_on_the_cantilever_matches_the_papers():
+    """Parabolic damping, release from 1.6 N: the fast iteration within 1e-4 of the peak root strain."""
+    model = CantileverModel(CantileverParameters(damping_model=1))
+    paper = model.simulate(0.01, 1e-4, initial_tip_force=1.6)
+    fast = model.simulate(0.01, 1e-4, initial_tip_force=1.6, iteration="forcing")
+    assert fast["converged"].all()
+    peak = np.abs(paper["root_strain"]).max()
+    assert np.abs(fast["root_strain"] - paper["root_strain"]).max() <= 1e-4 * peak
+
+
 # ------------------------------------------------------ failures and arguments
 def test_non_convergence_is_reported():
     model = CantileverModel(CantileverParameters(damping_model=1))

@@ -519,3 +519,34 @@ def _error_table() -> None:
 
 if __name__ == "__main__":
     _error_table()
+
+
+# --------------------------------------------------------------------------- #
+# Eq. (14) for any load: Phi and Gamma = int_0^dt e^(F t) dt from one exponential
+# --------------------------------------------------------------------------- #
+@pytest.mark.parametrize("n, scale, dt", [(1, 3.0, 0.5), (6, 0.3, 0.37), (20, 5.0, 0.37), (48, 50.0, 1e-2)])
+def test_expm_and_integral_against_scipy_augmented(n, scale, dt):
+    """Phi, Gamma against scipy.linalg.expm of Van Loan's [[F, I], [0, 0]] dt (twice the size)."""
+    from linkdamp.pade import expm_and_integral
+
+    F = np.random.default_rng(n).standard_normal((n, n)) * scale / math.sqrt(n)
+    phi, gam = expm_and_integral(F, dt)
+    X = np.zeros((2 * n, 2 * n))
+    X[:n, :n], X[:n, n:] = F * dt, np.eye(n) * dt
+    E = scipy.linalg.expm(X)
+    assert rel_err(phi, E[:n, :n]) <= TOL and rel_err(gam, E[:n, n:]) <= TOL
+
+
+def test_step_integral_applies_the_same_gamma():
+    """StepIntegral (Gamma x through the squarings' powers) == the formed Gamma; scalar closed form."""
+    from linkdamp.pade import StepIntegral, _phi_gamma
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((12, 12)) * 4.0
+    x = rng.standard_normal((12, 2))
+    _, gam, j = _phi_gamma(A, 0.2, 7)
+    assert j >= 3
+    assert rel_err(StepIntegral(A, 0.2, 7) @ x, gam @ x) <= 1e-13
+    lam, dt = -3.0, 0.7                                  # int_0^dt e^(lam t) dt = (e^(lam dt) - 1) / lam
+    g = StepIntegral(np.array([[lam * dt]]), dt, 7) @ np.ones(1)
+    assert g[0] == pytest.approx(math.expm1(lam * dt) / lam, rel=1e-15)

@@ -215,11 +215,11 @@ class CantileverModel(FirstOrderForm):
     def simulate(self, t_end: float, dt: float, initial_tip_force: float,
                  tip_force: float | Callable[[float], float] = 0.0, tol: float = 1e-9,
                  max_passes: int = 30, pade_delta: float = DEFAULT_PADE_DELTA,
-                 return_states: bool = False) -> dict:
+                 return_states: bool = False, iteration: str = "exponential") -> dict:
         """Release test: start static under ``initial_tip_force`` [N], then apply ``tip_force``.
 
         Steps of dt [s] up to t_end [s] (a multiple of dt) with
-        :class:`ExponentialIntegrator` (tol, max_passes, pade_delta); times
+        :class:`ExponentialIntegrator` (tol, max_passes, pade_delta, iteration); times
         t_k = k dt from the step counter. Returns arrays of shape (n + 1,):
         ``time`` [s], ``root_strain`` [1], ``tip_displacement`` [m], ``passes``
         (0 at t = 0), ``converged`` (bool), and ``z`` (n + 1, 2 n_dof) if
@@ -232,7 +232,8 @@ class CantileverModel(FirstOrderForm):
         n_steps = round(t_end / dt)
         if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
             raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
-        integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
+        integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
+                                      iteration=iteration)
         z = self.static_state(initial_tip_force)
         return integ.march(z, dt, n_steps, lambda t, z: {"root_strain": self.root_strain(z),
                                                          "tip_displacement": z[self.n_dof - 2]},

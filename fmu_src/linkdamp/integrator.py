@@ -41,7 +41,7 @@ from typing import Protocol
 import numpy as np
 import scipy.linalg
 
-from .pade import DEFAULT_PADE_DELTA, _phi_gamma, pade_order
+from .pade import DEFAULT_PADE_DELTA, StepIntegral, pade_order
 
 __all__ = ["SecondOrderSystem", "StepResult", "ExponentialIntegrator", "FirstOrderForm", "first_order",
            "ITERATIONS"]
@@ -74,6 +74,18 @@ def first_order(M, C, K, p):
     F[:n, n:] = np.eye(n)
     F[n:] = -sol[:, :2 * n]
     return F, np.concatenate((np.zeros(n), sol[:, 2 * n]))
+
+
+def _state_matrix(m_inv, C, K) -> np.ndarray:
+    """F of Eq. (12) from M^-1, C, K (raises FloatingPointError if not finite)."""
+    n = m_inv.shape[0]
+    F = np.zeros((2 * n, 2 * n))
+    F[:n, n:] = np.eye(n)
+    F[n:, :n] = -(m_inv @ K)
+    F[n:, n:] = -(m_inv @ C)
+    if not np.all(np.isfinite(F)):
+        raise FloatingPointError("non-finite M^-1 K or M^-1 C (ill-conditioned M?)")
+    return F
 
 
 class FirstOrderForm:
@@ -129,7 +141,7 @@ def _positive_int(value, name: str) -> int:
 class _Exponential:
     """(dt, M, C, K) and their (F, Gamma): one exponential of Eq. (14)."""
 
-    __slots__ = ("dt", "M", "C", "K", "F", "gamma")
+    __slots__ = ("dt", "M", "C", "K", "F", "gamma", "scale", "m_inv")
 
     def matches(self, dt, M, C, K) -> bool:
         return (self.dt == dt and np.array_equal(self.C, C) and np.array_equal(self.K, K)
@@ -189,25 +201,26 @@ class ExponentialIntegrator:
         return self._scale
 
     def exponential(self, M, C, K, dt: float) -> _Exponential:
-        """F of Eq. (12) and Gamma = int_0^dt e^(F t) dt for (M, C, K), reused if they recur."""
+        """F of Eq. (12) and x -> Gamma x, Gamma = int_0^dt e^(F t) dt, for (M, C, K); reused if they recur."""
         last = self._last
         if last is not None and last.matches(dt, M, C, K):
             return last
-        F, _ = first_order(M, C, K, np.zeros(M.shape[0]))
+        m_inv = np.linalg.inv(M)
+        F = _state_matrix(m_inv, C, K)
         s = self._balancing(M, K, F)
         # Gamma = D Gamma_B D^-1 with B = D^-1 F D (D = diag(s), powers of 2: exact).
-        _, gam_b, _ = _phi_gamma((F * s[None, :] / s[:, None]) * dt, dt, self._q)
         ex = _Exponential()
         ex.dt, ex.M, ex.C, ex.K = dt, M.copy(), C.copy(), K.copy()
-        ex.F, ex.gamma = F, s[:, None] * gam_b / s[None, :]
+        ex.m_inv = m_inv
+        ex.F, ex.gamma, ex.scale = F, StepIntegral((F * s[None, :] / s[:, None]) * dt, dt, self._q), s
         self._last = ex
         self.exponentials += 1
         return ex
 
     @staticmethod
     def _advance(ex: _Exponential, z0: np.ndarray, g: np.ndarray) -> np.ndarray:
-        """Eq. (14) in increment form: z0 + Gamma (F z0 + g)."""
-        return z0 + ex.gamma @ (ex.F @ z0 + g)
+        """Eq. (14) in increment form: z0 + Gamma (F z0 + g), Gamma = D Gamma_B D^-1."""
+        return z0 + ex.scale * (ex.gamma @ ((ex.F @ z0 + g) / ex.scale))
 
     def march(self, z0, dt: float, n_steps: int, outputs, progress=None, return_states: bool = False,
               inputs=None) -> dict:
@@ -284,7 +297,7 @@ class ExponentialIntegrator:
                 else:
                     ex = self.exponential(M, C, K, dt)
                     f = p
-                g = np.concatenate((np.zeros(n), np.linalg.solve(M, f)))
+                g = np.concatenate((np.zeros(n), ex.m_inv @ f))
                 z = self._advance(ex, z0, g)
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
                 return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "

@@ -363,17 +363,17 @@ def expm_with_forcing(
     return Phi, gamma.reshape(g_arr.shape)
 
 
-def _phi_gamma(A: np.ndarray, h: float, q: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Sec. 5 on Van Loan's ``X = [[A, h I], [0, 0]]`` using its block structure.
+def _scaled_phi_gamma(A: np.ndarray, h: float, q: int):
+    """Steps 1-4 of Sec. 5 on Van Loan's ``X = [[A, h I], [0, 0]]`` using its block structure.
 
     ``e^X = [[e^A, Gamma], [0, I]]`` with ``Gamma = h int_0^1 e^(A s) ds``.
     The powers ``X^k = [[A^k, h A^(k-1)], [0, 0]]`` make the numerator and
     denominator of the approximant ``[[N(A), h Ns], [0, I]]`` and
     ``[[D(A), h Ds], [0, I]]`` with ``Ns - Ds = 2 P`` (``P`` the odd part of
     :func:`_even_odd`), so ``r(X)`` has top-right block ``D(A)^-1 2 h P``: no
-    products beyond those of ``e^A``. A squaring of ``e^X`` is
-    ``(Phi, Gamma) <- (Phi^2, Gamma + Phi Gamma)``. Steps 1 and 2 use
-    ``||X||_inf = ||A||_inf + h``. Returns ``(Phi, Gamma, j)``.
+    products beyond those of ``e^A``. Steps 1 and 2 use
+    ``||X||_inf = ||A||_inf + h``. Returns ``(Phi, Gamma, j)`` of the scaled
+    matrix ``X / 2^j`` (before the squarings).
     """
     n = A.shape[0]
     norm = (float(np.abs(A).sum(axis=1).max()) if n else 0.0) + abs(h)
@@ -385,11 +385,44 @@ def _phi_gamma(A: np.ndarray, h: float, q: int) -> tuple[np.ndarray, np.ndarray,
     E, P = _even_odd(As, q)
     odd = As @ P
     sol = np.linalg.solve(E - odd, np.hstack((E + odd, (2.0 * hs) * P))) if n else np.zeros((0, 0))
-    phi, gam = sol[:, :n], sol[:, n:]
+    return sol[:, :n], sol[:, n:], j
+
+
+def _phi_gamma(A: np.ndarray, h: float, q: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(e^A, h int_0^1 e^(A s) ds, j)``: :func:`_scaled_phi_gamma` and step 5 on the block
+    matrix, a squaring being ``(Phi, Gamma) <- (Phi^2, Gamma + Phi Gamma)``."""
+    phi, gam, j = _scaled_phi_gamma(A, h, q)
     for _ in range(j):
         gam = gam + phi @ gam
         phi = phi @ phi
     return phi, gam, j
+
+
+class StepIntegral:
+    """``x -> Gamma x`` with ``Gamma = int_0^dt e^(F t) dt``, without forming ``Gamma``.
+
+    From the squarings of step 5, ``Gamma_(2h) = (I + Phi_h) Gamma_h``, so
+    ``Gamma x = (I + Phi_(2^(j-1) h)) ... (I + Phi_h) Gamma_h x``: the powers
+    ``Phi_h, Phi_2h, ...`` are the squarings of ``e^A`` alone, and applying
+    ``Gamma`` costs ``j + 1`` matrix-vector products instead of ``j`` extra
+    matrix products to form it. ``F dt`` is given as ``A``, the step as ``h``.
+    """
+
+    __slots__ = ("gamma0", "powers")
+
+    def __init__(self, A: np.ndarray, h: float, q: int):
+        phi, self.gamma0, j = _scaled_phi_gamma(A, h, q)
+        self.powers = [phi]
+        for _ in range(j - 1):
+            self.powers.append(self.powers[-1] @ self.powers[-1])
+        if j == 0:
+            self.powers = []
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        y = self.gamma0 @ x
+        for phi in self.powers:
+            y = y + phi @ y
+        return y
 
 
 def expm_and_integral(F, dt: float, delta: float = DEFAULT_PADE_DELTA):

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..element import GAUSS_XI, fiber_strain_magnitude
+from ..element import GAUSS_XI, axial_strain, curvature
 
 __all__ = ["Forces"]
 
@@ -79,12 +79,37 @@ class Forces:
             ld.K = ld.cfg.Ke + self._geometric_stiffness(ld.cfg, self._kinetostatic_axial(ld))
         return ld.K
 
+    def _rocker_strain_map(self, cfg) -> np.ndarray:
+        """S with [eps_n (N,); kappa (N n_gauss,)] = S u of the rocker (Eq. (5)), shape (N (1 + n_gauss), n_dof).
+
+        The strain parts are linear in the element DOFs: one product per state
+        instead of the element-wise evaluation of fiber_strain_magnitude.
+        """
+        if cfg.S_r is None:
+            lk = self.rocker
+            ng = GAUSS_XI.size
+            s = np.zeros((lk.n_el * (1 + ng), lk.n))
+            eye = np.eye(6)
+            for e, d in enumerate(lk.elem_dofs):
+                s[e, d] = axial_strain(eye, lk.le)
+                s[lk.n_el + e * ng:lk.n_el + (e + 1) * ng, d] = curvature(eye, lk.le, GAUSS_XI).T
+            cfg.S_r = s @ cfg.Br
+        return cfg.S_r
+
     def _rocker_gauss_loss(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
-        """g of the rocker at its Gauss points, shape (N, n_gauss) [1]."""
+        """g of the rocker at its Gauss points, shape (N, n_gauss) [1], at the strain of the reading
+        of Eq. (9) (as :func:`linkdamp.element.fiber_strain_magnitude`)."""
         lk = self.rocker
-        ul = (cfg.Br @ u)[lk.elem_dofs]
-        vl = (cfg.Br @ udot)[lk.elem_dofs]
-        amp = fiber_strain_magnitude(ul, vl, lk.le, lk.height, self._omega(cfg), GAUSS_XI, self.reading)
+        S = self._rocker_strain_map(cfg)
+        N = lk.n_el
+        x = S @ u
+        eps_n, kappa = x[:N, None], x[N:].reshape(N, -1)
+        half_h = 0.5 * lk.height
+        if self.reading == "instantaneous":
+            amp = np.abs(eps_n) + half_h * np.abs(kappa)
+        else:
+            r = (S @ udot) / self._omega(cfg)
+            amp = np.hypot(eps_n, r[:N, None]) + half_h * np.hypot(kappa, r[N:].reshape(N, -1))
         return np.asarray(self.law(amp), dtype=float)
 
     def _damping(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:

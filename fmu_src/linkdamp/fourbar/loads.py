@@ -26,7 +26,7 @@ OMEGA_GRID = 72
 class _Config:
     """Quantities of one configuration (crank angle): kinematics, transforms, M, K_e; the rest lazily."""
 
-    __slots__ = ("theta", "phi3", "phi4", "A", "B", "Bc", "Br", "M", "Ke", "omega", "C_lin",
+    __slots__ = ("theta", "phi3", "phi4", "A", "B", "Bc", "Br", "M", "Ke", "omega", "C_lin", "S_r",
                  "G_unit", "C_unit_r")
 
 
@@ -64,7 +64,7 @@ class Configurations:
         cfg.M = cfg.Bc.T @ self.coupler.m @ cfg.Bc + cfg.Br.T @ self.rocker.m @ cfg.Br
         cfg.M[self.iB, self.iB] += self.params.lumped_mass
         cfg.Ke = cfg.Bc.T @ self.coupler.k @ cfg.Bc + cfg.Br.T @ self.rocker.k @ cfg.Br
-        cfg.omega = cfg.C_lin = cfg.G_unit = cfg.C_unit_r = None
+        cfg.omega = cfg.C_lin = cfg.G_unit = cfg.C_unit_r = cfg.S_r = None
         return cfg
 
     def _load(self, theta: float, w: float, al: float) -> _Load:

@@ -1,0 +1,361 @@
+"""Benchmark of the models and FMUs: one table of medians over repeats, ratios from the same run.
+
+    python -m harness bench [--out DIR] [--repeat 3] [--quick]
+
+Sections (each row: wall time median [min..max] over the repeats, real-time
+factor = simulated / wall time, and the error against a refined solution):
+
+1. the linkage scenario (rocker 2.0 mm, quintic crank-speed ramp 0 -> 200 rpm
+   over 0.6 s, then 10 revolutions: 3.6 s): the model stepped directly (the
+   paper's iteration and the fast one), the ElasticLinkage FMU through an
+   FMU2Slave loop at 1 ms, and scipy's Radau on the same equations; error =
+   peak |mid strain| of coupler / rocker after the ramp against the model at
+   dt = 0.25 ms with the paper's iteration;
+2. the cantilever release test (1.6 N, parabolic damping, 1 s): the model and
+   the DampedCantilever FMU; error = largest deviation of the decay envelope
+   (peaks of |root strain|, parabolic peak interpolation) relative to the
+   envelope of the model at dt = 2.5e-5 s;
+3. the Padé exponential (linkdamp.pade, delta = 1e-16) against
+   scipy.linalg.expm on the models' own step matrices F dt (balanced, as the
+   integrator uses them);
+4. cost per simulated second against elements per link (2 ... 32), table and
+   a log-log plot (bench_elements.png).
+
+Not a test: figures depend on the machine; the ratios are what carries over.
+BLAS runs single-threaded (set before numpy is imported, as in the CLI).
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+import scipy.linalg  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+from scipy.signal import find_peaks  # noqa: E402
+
+from linkdamp.cantilever import CantileverModel, CantileverParameters  # noqa: E402
+from linkdamp.fourbar import FourBarModel, FourBarParameters  # noqa: E402
+from linkdamp.integrator import ExponentialIntegrator, first_order  # noqa: E402
+from linkdamp.kinematics import CrankMotion  # noqa: E402
+from linkdamp.pade import expm_pade  # noqa: E402
+
+RPM = 2.0 * math.pi / 60.0
+RAMP_TIME = 0.6                     # [s]
+TOP_SPEED = 200.0 * RPM             # [rad/s]
+SCENARIO_END = RAMP_TIME + 10 * 2.0 * math.pi / TOP_SPEED   # 3.6 s
+RELEASE_FORCE, RELEASE_END = 1.6, 1.0
+
+
+# ------------------------------------------------------------------ scenario
+def ramp_speed(t: float) -> float:
+    """Quintic ramp 0 -> 200 rpm over RAMP_TIME, then constant [rad/s]."""
+    s = min(max(t / RAMP_TIME, 0.0), 1.0)
+    return TOP_SPEED * s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def ramp_state(t: float) -> tuple[float, float, float]:
+    """(theta, omega, alpha) of the ramp at t [s], exact."""
+    if t >= RAMP_TIME:
+        return TOP_SPEED * (0.5 * RAMP_TIME + (t - RAMP_TIME)), TOP_SPEED, 0.0
+    s = t / RAMP_TIME
+    theta = TOP_SPEED * RAMP_TIME * s**4 * (2.5 - 3.0 * s + s * s)
+    alpha = TOP_SPEED / RAMP_TIME * 30.0 * s * s * (1.0 - s) ** 2
+    return theta, ramp_speed(t), alpha
+
+
+def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
+    after = np.asarray(time_) >= RAMP_TIME
+    return np.array([np.abs(np.asarray(coupler)[after]).max(), np.abs(np.asarray(rocker)[after]).max()])
+
+
+def linkage_model_run(dt: float, iteration: str, elements: int = 4) -> np.ndarray:
+    """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated)."""
+    model = FourBarModel(FourBarParameters(elements_per_link=elements))
+    integ = ExponentialIntegrator(model, iteration=iteration)
+    n = int(round(SCENARIO_END / dt))
+    theta, prev = 0.0, None
+    motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
+    z = model.quasi_static_state(0.0, motion)
+    t_out, c_out, r_out = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        t = k * dt
+        w = ramp_speed(t)
+        alpha = 0.0 if prev is None else (w - prev) / dt
+        motion = CrankMotion(t, theta, w, alpha)
+        step = integ.step(z, t, dt, motion)
+        if not step.converged:
+            raise RuntimeError(step.message)
+        z = step.z
+        out = model.outputs(t + dt, z, motion)
+        t_out[k], c_out[k], r_out[k] = t + dt, out["coupler_mid_strain"], out["rocker_mid_strain"]
+        theta += w * dt + 0.5 * alpha * dt * dt
+        prev = w
+    return peaks_after_ramp(t_out, c_out, r_out)
+
+
+def linkage_radau(rtol: float) -> np.ndarray:
+    """scipy Radau on the same equations, the crank motion exact."""
+    model = FourBarModel()
+
+    def motion(t):
+        return CrankMotion(t, *ramp_state(t))
+
+    z0 = model.quasi_static_state(0.0, motion(0.0))
+    times = np.arange(1, int(round(SCENARIO_END / 1e-3)) + 1) * 1e-3
+    sol = solve_ivp(lambda t, z: model.rhs(t, z, motion(t)), (0.0, SCENARIO_END), z0, method="Radau",
+                    rtol=rtol, atol=rtol * 1e-6, t_eval=times, jac=lambda t, z: model.jacobian(t, z, motion(t)))
+    if not sol.success:
+        raise RuntimeError(sol.message)
+    outs = [model.outputs(t, z, motion(t)) for t, z in zip(sol.t, sol.y.T)]
+    return peaks_after_ramp(sol.t, [o["coupler_mid_strain"] for o in outs], [o["rocker_mid_strain"] for o in outs])
+
+
+def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
+    """ElasticLinkage through the harness's FMU2Slave driver, crank_speed set every step."""
+    from .fmi import Instance
+
+    n = int(round(SCENARIO_END / step))
+    t_out, c_out, r_out = np.empty(n), np.empty(n), np.empty(n)
+    with Instance(fmu, "bench") as inst:
+        inst.initialize(0.0, SCENARIO_END, crank_speed=0.0, **params)
+        write = inst.real_writer(["crank_speed"])
+        read = inst.real_reader(["coupler_mid_strain", "rocker_mid_strain"])
+        for k in range(n):
+            t = k * step
+            write([ramp_speed(t)])
+            inst.step(t, step)
+            c_out[k], r_out[k] = read()
+            t_out[k] = t + step
+    return peaks_after_ramp(t_out, c_out, r_out)
+
+
+# ---------------------------------------------------------------- cantilever
+def envelope(time_, strain) -> tuple[np.ndarray, np.ndarray]:
+    """Peaks of |strain| with 3-point parabolic interpolation: (times, values)."""
+    a = np.abs(np.asarray(strain))
+    idx, _ = find_peaks(a)
+    idx = idx[(idx > 0) & (idx < a.size - 1)]
+    y0, y1, y2 = a[idx - 1], a[idx], a[idx + 1]
+    den = y0 - 2.0 * y1 + y2
+    off = np.where(den != 0.0, 0.5 * (y0 - y2) / np.where(den != 0.0, den, 1.0), 0.0)
+    h = time_[1] - time_[0]
+    return time_[idx] + off * h, y1 - 0.25 * (y0 - y2) * off
+
+
+def envelope_error(run, ref) -> float:
+    """Largest |envelope / reference envelope - 1| over the reference's peaks in the run's span."""
+    tr, vr = ref
+    t, v = run
+    inside = (tr >= t[0]) & (tr <= t[-1])
+    return float(np.max(np.abs(np.interp(tr[inside], t, v) / vr[inside] - 1.0)))
+
+
+def cantilever_model_run(dt: float, iteration: str, sample: float = 5e-4):
+    model = CantileverModel(CantileverParameters(damping_model=1))
+    out = model.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration)
+    every = max(1, int(round(sample / dt)))
+    return envelope(out["time"][::every], out["root_strain"][::every])
+
+
+def cantilever_fmu(fmu, step: float = 5e-4, **params):
+    from .fmi import Instance
+
+    n = int(round(RELEASE_END / step))
+    t_out, e_out = np.empty(n + 1), np.empty(n + 1)
+    with Instance(fmu, "bench") as inst:
+        inst.initialize(0.0, RELEASE_END, initial_tip_force=RELEASE_FORCE, tip_force=0.0, damping_model=1,
+                        **params)
+        read = inst.real_reader(["root_strain"])
+        t_out[0], e_out[0] = 0.0, read()[0]
+        for k in range(n):
+            inst.step(k * step, step)
+            t_out[k + 1], e_out[k + 1] = (k + 1) * step, read()[0]
+    return envelope(t_out, e_out)
+
+
+# ------------------------------------------------------------------- timing
+def timed(fn, repeat: int):
+    """(result of the last call, median, min, max wall time [s]) over `repeat` calls."""
+    walls, result = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn()
+        walls.append(time.perf_counter() - t0)
+    return result, statistics.median(walls), min(walls), max(walls)
+
+
+def _row(label, settings, sim_time, timing, error_text):
+    _, med, lo, hi = timing
+    return (f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {sim_time / med:.3g}x | "
+            f"{error_text} |")
+
+
+def header() -> list[str]:
+    import fmpy
+
+    try:
+        import exudyn
+        exu = exudyn.__version__
+    except ImportError:
+        exu = "not installed"
+    cpu = platform.processor() or platform.machine()
+    return [f"machine: {platform.platform()}, {cpu}, {os.cpu_count()} logical CPUs; "
+            f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+            f"fmpy {fmpy.__version__}, exudyn {exu}; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"]
+
+
+def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
+    from .fmi import fmu_path
+
+    lines = ["", f"### 1. Linkage scenario ({SCENARIO_END:.1f} s simulated; error: peak |mid strain| "
+             "after the ramp, coupler / rocker, against the model at dt = 0.25 ms, paper iteration)", "",
+             "| run | settings | wall | real time | peak strain error |", "|---|---|---|---|---|"]
+    ref = linkage_model_run(5e-4 if quick else 2.5e-4, "exponential")
+
+    def err(peaks):
+        e = np.abs(peaks / ref - 1.0) * 100.0
+        return f"{e[0]:.2f} % / {e[1]:.2f} %"
+
+    runs = [("model", "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential")),
+            ("model", "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing")),
+            ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
+            ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2))]
+    fmu = fmu_path("ElasticLinkage", fmu_dir)
+    runs += [("ElasticLinkage.fmu, FMU2Slave loop", "defaults, 1 ms", lambda: linkage_fmu(fmu)),
+             ("ElasticLinkage.fmu, FMU2Slave loop", "2 el./link, 1 ms",
+              lambda: linkage_fmu(fmu, elements_per_link=2))]
+    for label, settings, fn in runs:
+        timing = timed(fn, repeat)
+        lines.append(_row(label, settings, SCENARIO_END, timing, err(timing[0])))
+    if not quick:
+        for rtol in (1e-4, 1e-5, 1e-6):
+            timing = timed(lambda: linkage_radau(rtol), 1)
+            lines.append(_row("scipy solve_ivp Radau", f"rtol {rtol:g}, analytic Jacobian of Eq. (12)",
+                              SCENARIO_END, timing, err(timing[0])))
+            if np.all(np.abs(timing[0] / ref - 1.0) <= 0.01):
+                break
+    lines.append("| Exudyn | — | not modelled in this benchmark | | |")
+    return lines
+
+
+def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
+    from .fmi import fmu_path
+
+    lines = ["", f"### 2. Cantilever release ({RELEASE_FORCE} N, parabolic damping, {RELEASE_END} s; error: "
+             "decay envelope against the model at dt = 2.5e-5 s)", "",
+             "| run | settings | wall | real time | envelope error |", "|---|---|---|---|---|"]
+    ref = cantilever_model_run(1e-4 if quick else 2.5e-5, "exponential")
+    fmu = fmu_path("DampedCantilever", fmu_dir)
+    runs = [("model", "dt 1e-4 s, paper iteration", lambda: cantilever_model_run(1e-4, "exponential")),
+            ("model", "dt 1e-4 s, fast iteration", lambda: cantilever_model_run(1e-4, "forcing")),
+            ("model", "dt 5e-4 s, fast iteration", lambda: cantilever_model_run(5e-4, "forcing")),
+            ("DampedCantilever.fmu, FMU2Slave loop", "defaults, 0.5 ms", lambda: cantilever_fmu(fmu)),
+            ("DampedCantilever.fmu, FMU2Slave loop", "internal_step 0.5 ms, 0.5 ms",
+             lambda: cantilever_fmu(fmu, internal_step=5e-4))]
+    for label, settings, fn in runs:
+        timing = timed(fn, repeat)
+        lines.append(_row(label, settings, RELEASE_END, timing, f"{100.0 * envelope_error(timing[0], ref):.2f} %"))
+    return lines
+
+
+def step_matrices():
+    """(name, F dt balanced) of the models: four-bar (4 el./link, 1 ms) and cantilever (10 el., 1e-4 s)."""
+    out = []
+    m = FourBarModel()
+    motion = CrankMotion(0.0, 1.0, TOP_SPEED, 0.0)
+    z = m.quasi_static_state(0.0, motion)
+    F, _ = first_order(*m.matrices(0.0, z[:m.n_dof], z[m.n_dof:], motion))
+    out.append(("four-bar F dt, 48x48, dt 1 ms", F * 1e-3))
+    c = CantileverModel(CantileverParameters(damping_model=1))
+    z = c.static_state(RELEASE_FORCE)
+    F, _ = first_order(*c.matrices(0.0, z[:c.n_dof], z[c.n_dof:]))
+    out.append(("cantilever F dt, 60x60, dt 1e-4 s", F * 1e-4))
+    return [(name, scipy.linalg.matrix_balance(A, permute=False)[0]) for name, A in out]
+
+
+def section_pade(repeat: int) -> list[str]:
+    lines = ["", "### 3. Padé (delta = 1e-16) against scipy.linalg.expm on the models' step matrices", "",
+             "| matrix | ours | scipy | ours / scipy | rel. difference |", "|---|---|---|---|---|"]
+    for name, A in step_matrices():
+        n = max(20, 200 // repeat)
+        ours = [timed(lambda: expm_pade(A), n)[1] for _ in range(repeat)]
+        ref = [timed(lambda: scipy.linalg.expm(A), n)[1] for _ in range(repeat)]
+        a, b = statistics.median(ours), statistics.median(ref)
+        diff = np.linalg.norm(expm_pade(A) - scipy.linalg.expm(A)) / np.linalg.norm(scipy.linalg.expm(A))
+        lines.append(f"| {name} | {a * 1e6:.0f} µs | {b * 1e6:.0f} µs | {a / b:.2f} | {diff:.1e} |")
+    return lines
+
+
+def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
+    counts = (2, 4, 8) if quick else (2, 4, 8, 16, 32)
+    sim = 0.03
+    lines = ["", f"### 4. Cost per simulated second against elements per link (model, 200 rpm, dt 1 ms, "
+             f"{sim} s runs)", "", "| elements per link | paper iteration | fast iteration |", "|---|---|---|"]
+    res = {"exponential": [], "forcing": []}
+    for n in counts:
+        row = []
+        for it in res:
+            m = FourBarModel(FourBarParameters(elements_per_link=n))
+            _, med, lo, hi = timed(lambda: m.simulate(sim, 1e-3, iteration=it), repeat)
+            res[it].append(med / sim)
+            row.append(f"{med / sim:.3g} s [{lo / sim:.3g}..{hi / sim:.3g}]")
+        lines.append(f"| {n} | {row[0]} | {row[1]} |")
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for it, label in (("exponential", "paper iteration"), ("forcing", "fast iteration")):
+            ax.loglog(counts, res[it], "o-", label=label)
+        ax.set_xlabel("elements per link")
+        ax.set_ylabel("wall time per simulated second [s]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out_dir / "bench_elements.png", dpi=120)
+        plt.close(fig)
+        lines.append(f"\n(plot: {out_dir.name}/bench_elements.png)")
+    except ImportError:
+        pass
+    return lines
+
+
+def run_bench(out_dir="bench", *, repeat: int = 3, quick: bool = False, fmu_dir=None, progress: bool = True):
+    """All four sections; prints the table and writes DIR/bench.md. Returns the lines."""
+    out_dir = Path(out_dir)
+    lines = ["## Benchmark", ""] + header()
+    for part in (lambda: section_linkage(repeat, quick, fmu_dir), lambda: section_cantilever(repeat, quick, fmu_dir),
+                 lambda: section_pade(repeat), lambda: section_elements(repeat, quick, out_dir)):
+        new = part()
+        if progress:
+            print("\n".join(new), flush=True)
+        lines += new
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "bench.md").write_text("\n".join(lines) + "\n")
+    return lines
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m harness bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="bench", help="folder for bench.md and bench_elements.png")
+    ap.add_argument("--repeat", type=int, default=3, help="repeats per row (median and spread)")
+    ap.add_argument("--quick", action="store_true", help="coarser references, fewer rows (a smoke run)")
+    args = ap.parse_args(argv)
+    print(header()[0])
+    run_bench(args.out, repeat=args.repeat, quick=args.quick)
+
+
+if __name__ == "__main__":
+    main()
