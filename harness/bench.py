@@ -1,6 +1,6 @@
 """Benchmark of the models and FMUs: one table of medians over repeats, ratios from the same run.
 
-    python -m harness bench [--out DIR] [--repeat 3] [--quick]
+    python -m harness bench [--out DIR] [--repeat 3] [--quick]      (default DIR: results/bench)
 
 Sections (each row: wall time median [min..max] over the repeats, real-time
 factor = simulated / wall time, and the error against a refined solution):
@@ -232,7 +232,7 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
             ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
             ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2))]
     fmu = fmu_path("ElasticLinkage", fmu_dir)
-    runs += [("ElasticLinkage.fmu, FMU2Slave loop", "defaults, 1 ms", lambda: linkage_fmu(fmu)),
+    runs += [("ElasticLinkage.fmu, FMU2Slave loop", "defaults (paper iteration), 1 ms", lambda: linkage_fmu(fmu)),
              ("ElasticLinkage.fmu, FMU2Slave loop", "2 el./link, 1 ms",
               lambda: linkage_fmu(fmu, elements_per_link=2))]
     for label, settings, fn in runs:
@@ -332,7 +332,7 @@ def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
     return lines
 
 
-def run_bench(out_dir="bench", *, repeat: int = 3, quick: bool = False, fmu_dir=None, progress: bool = True):
+def run_bench(out_dir="results/bench", *, repeat: int = 3, quick: bool = False, fmu_dir=None, progress: bool = True):
     """All four sections; prints the table and writes DIR/bench.md. Returns the lines."""
     out_dir = Path(out_dir)
     lines = ["## Benchmark", ""] + header()
@@ -349,7 +349,7 @@ def run_bench(out_dir="bench", *, repeat: int = 3, quick: bool = False, fmu_dir=
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m harness bench", description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="bench", help="folder for bench.md and bench_elements.png")
+    ap.add_argument("--out", default="results/bench", help="folder for bench.md and bench_elements.png")
     ap.add_argument("--repeat", type=int, default=3, help="repeats per row (median and spread)")
     ap.add_argument("--quick", action="store_true", help="coarser references, fewer rows (a smoke run)")
     args = ap.parse_args(argv)

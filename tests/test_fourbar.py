@@ -272,7 +272,7 @@ def test_refinement_elements_and_step(base_run):
 
 
 def test_fast_path_agrees_with_the_papers_algorithm(base_run):
-    """The FMU's fast path (iteration="forcing", dt 1 ms) against the paper's algorithm at dt 0.5 ms:
+    """The fast path (iteration="forcing", dt 1 ms) against the paper's algorithm at dt 0.5 ms:
     mid strains within 0.5 % of their peak over the first revolution."""
     fast = FourBarModel().simulate(REV, 2 * DT, iteration="forcing")
     assert fast["converged"].all()

@@ -22,9 +22,7 @@ class DampedCantilever(TableSlave):
 
     def create_model(self, p):
         model = CantileverModel(CantileverParameters(**{name: p[name] for name in _PHYSICS}))
-        # the fast iteration (one exponential per step), tested against the paper's in tests/test_integrator.py
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
-                                           iteration="forcing")
+        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
         return _Run(model, integrator, self._start_time, model.static_state(p["initial_tip_force"]))
 
     def advance(self, t, h):

@@ -49,9 +49,7 @@ class ElasticLinkage(TableSlave):
 
     def create_model(self, p):
         model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
-        # the fast iteration (one exponential per step), tested against the paper's in tests/test_fourbar.py
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
-                                           iteration="forcing")
+        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
         t0, theta0 = self._start_time, p["initial_crank_angle"]
         motion = CrankMotion(t0, theta0, self.crank_speed, 0.0)
         run = _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, motion))
