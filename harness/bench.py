@@ -218,10 +218,11 @@ def header() -> list[str]:
 def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     from .fmi import fmu_path
 
+    ref_dt = 5e-4 if quick else 2.5e-4
     lines = ["", f"### 1. Linkage scenario ({SCENARIO_END:.1f} s simulated; error: peak |mid strain| "
-             "after the ramp, coupler / rocker, against the model at dt = 0.25 ms, paper iteration)", "",
-             "| run | settings | wall | real time | peak strain error |", "|---|---|---|---|---|"]
-    ref = linkage_model_run(5e-4 if quick else 2.5e-4, "exponential")
+             f"after the ramp, coupler / rocker, against the model at dt = {ref_dt * 1e3:g} ms, paper iteration)",
+             "", "| run | settings | wall | real time | peak strain error |", "|---|---|---|---|---|"]
+    ref = linkage_model_run(ref_dt, "exponential")
 
     def err(peaks):
         e = np.abs(peaks / ref - 1.0) * 100.0
@@ -252,10 +253,11 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
 def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     from .fmi import fmu_path
 
+    ref_dt = 1e-4 if quick else 2.5e-5
     lines = ["", f"### 2. Cantilever release ({RELEASE_FORCE} N, parabolic damping, {RELEASE_END} s; error: "
-             "decay envelope against the model at dt = 2.5e-5 s)", "",
+             f"decay envelope against the model at dt = {ref_dt:g} s, paper iteration)", "",
              "| run | settings | wall | real time | envelope error |", "|---|---|---|---|---|"]
-    ref = cantilever_model_run(1e-4 if quick else 2.5e-5, "exponential")
+    ref = cantilever_model_run(ref_dt, "exponential")
     fmu = fmu_path("DampedCantilever", fmu_dir)
     runs = [("model", "dt 1e-4 s, paper iteration", lambda: cantilever_model_run(1e-4, "exponential")),
             ("model", "dt 1e-4 s, fast iteration", lambda: cantilever_model_run(1e-4, "forcing")),
