@@ -547,9 +547,10 @@ BAD = [
     Bad("Elas-h=nan", L_, "step", ("communicationStepSize must be > 0 and finite [s], got nan",), h=math.nan),
     # --- ElasticLinkage: an iteration that does not converge (1e-15 is in range, below the
     # iteration's rounding floor), a state that overflows and a state that diverges
+    # 10 ms internal steps: at 1 ms the iteration now reaches 1e-15 (its round-off floor is lower)
     Bad("Elas-iteration_tolerance=1e-15", L_, "step", (
         "not converged in 30 passes", "> tol 1e-15", "iteration_tolerance = 1e-15"),
-        start={"iteration_tolerance": 1e-15}, h=1e-3, steps=5, warmup=False),
+        start={"iteration_tolerance": 1e-15, "internal_step": 1e-2}, h=1e-2, steps=5, warmup=False),
     # 3000 rad/s from 200 rpm in one step: the inertia loads blow the integration up (overflow to a
     # non-finite state, or a fixed point that runs away, depending on the crank acceleration)
     Bad("Elas-crank_speed=3000", L_, "step", (
