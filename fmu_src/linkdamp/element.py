@@ -13,7 +13,7 @@ Local degrees of freedom, in this order: ``u = (u1, v1, theta1, u2, v2, theta2)`
   ``kappa = v'' = N2'' u`` (README sign convention: positive curvature
   compresses the +y fibre; the paper's ``y N2'' u`` takes y downwards).
 - Eq. (10): ``m_e``, ``k_e = k1 + k2`` and ``c_e = c1 + c2`` with (reading of
-  the printed typos, PHYSICS_NOTES) ``c1 = int E A g / omega N1'^T N1' dx`` and
+  the printed typos: README, readings of the paper) ``c1 = int E A g / omega N1'^T N1' dx`` and
   ``c2 = int E I g / omega N2''^T N2'' dx``, g evaluated at the extreme-fibre
   strain (:func:`fiber_strain_magnitude`).
 
@@ -127,7 +127,7 @@ def frame_damping(youngs_modulus, area, inertia, length, omega: float, g_gauss) 
     """Eq. (10): c_e = c1 + c2 by Gauss quadrature, shape (6, 6) or (n_el, 6, 6) [N s/m, N s, N m s].
 
     c1 = int E A g / omega N1'^T N1' dx, c2 = int E I g / omega N2''^T N2'' dx
-    (PHYSICS_NOTES reading of the printed typos), with g the loss factor at the
+    (the README's reading of the printed typos), with g the loss factor at the
     Gauss stations GAUSS_XI.
 
     youngs_modulus E [Pa], area A [m^2], inertia I [m^4], length L [m]:

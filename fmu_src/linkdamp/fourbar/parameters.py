@@ -32,7 +32,7 @@ class FourBarParameters:
     link_width (both strips), coupler_height, rocker_height (thickness in the
     plane of motion). lumped_mass at the coupler-rocker joint [kg].
     coupler_youngs_modulus [Pa], coupler_density [kg/m^3] (steel; the paper
-    gives none: PHYSICS_NOTES values), rocker_youngs_modulus [Pa],
+    gives none: typical steel values), rocker_youngs_modulus [Pa],
     rocker_density [kg/m^3] (Al-33Zn-6Si, Sec. 6.1).
     elements_per_link: frame elements per elastic link, 1..50 (even: exact
     strain recovery at mid-length).
