@@ -315,7 +315,7 @@ FORGED = [  # (id, path in the JSON state, new value, expected text in the messa
     ("theta-text", ("model_state", "theta"), "x", "theta must be a finite number"),
     ("history-order", ("model_state", "history"), lambda h: h[::-1], "history times must increase"),
     ("history-empty", ("model_state", "history"), [], "history must be 1 to 64 samples"),
-    ("integrator-shape", ("model_state", "integrator"), [1e-3, [1.0]] + [[0.0]] * 5, "integrator cache"),
+    ("motion-short", ("model_state", "motion"), [0.0, 1.0], "motion must be [t0, theta0, omega0, alpha]"),
     ("derivative-range", ("input_derivatives",), {"crank_speed": 1e9}, "first derivative of input crank_speed"),
     ("model-missing", ("model_state",), "DELETE", "missing entries ['model_state']"),
     ("format-old", ("format",), 1, "wrong model or format"),
