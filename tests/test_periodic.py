@@ -17,6 +17,7 @@ from scipy.integrate import solve_ivp
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
+from linkdamp.kinematics import CrankMotion
 from linkdamp.periodic import (classify_multiplier, euler_load, fourbar_steady_state,
                                periodic_orbit)
 
@@ -102,11 +103,17 @@ def test_mathieu_first_tongue():
 
 
 # ------------------------------------------------------------------ four-bar
+def _motion(rpm):
+    return CrankMotion(0.0, 0.0, rpm * math.pi / 30, 0.0)
+
+
 def _march(model, z0, rpm, n_rev, steps_per_rev):
     omega = rpm * math.pi / 30
     dt = 2 * math.pi / omega / steps_per_rev
     integ = ExponentialIntegrator(model, tol=1e-11, max_passes=40)
-    res = integ.march(z0, dt, n_rev * steps_per_rev, model.outputs, return_states=True)
+    motion = _motion(rpm)
+    res = integ.march(z0, dt, n_rev * steps_per_rev, lambda t, z: model.outputs(t, z, motion),
+                      return_states=True, inputs=motion)
     return res
 
 
@@ -118,7 +125,7 @@ def test_shooting_against_long_time_marching():
     n = 180
     ss = fourbar_steady_state(model, 400.0, n, keep_orbit=True)
     assert ss.stable and ss.max_multiplier < 0.75
-    res = _march(model, model.quasi_static_state(0.0), 400.0, 12, n)
+    res = _march(model, model.quasi_static_state(0.0, _motion(400.0)), 400.0, 12, n)
     for key, p2p in (("coupler_mid_strain", ss.p2p_coupler), ("rocker_mid_strain", ss.p2p_rocker)):
         last = res[key][-n - 1:-1]
         assert np.max(np.abs(last - ss.outputs[key])) <= 0.005 * np.max(np.abs(ss.outputs[key]))
@@ -152,7 +159,7 @@ def test_growth_rate_at_an_unstable_speed_is_ln_mu_per_revolution():
     mu = ss.orbit.multipliers
     assert abs(mu[1]) < 0.5 * abs(mu[0])            # one dominant unstable multiplier
     z_star = ss.orbit.states[0]
-    res = _march(model, model.quasi_static_state(0.0), 450.0, 5, n)
+    res = _march(model, model.quasi_static_state(0.0, _motion(450.0)), 450.0, 5, n)
     dev = [np.linalg.norm(res["z"][k * n] - z_star) for k in range(6)]
     rate = math.log(dev[5] / dev[3]) / 2
     assert rate == pytest.approx(math.log(abs(mu[0])), rel=0.02)

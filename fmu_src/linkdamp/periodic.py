@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .kinematics import CrankMotion
 from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
 
 __all__ = ["PeriodicOrbit", "step_maps", "periodic_orbit", "euler_load", "classify_multiplier",
@@ -309,6 +310,17 @@ def _link_energy_shares(model, theta: float, vec: np.ndarray):
     return share, int(np.argmax(w)) + 1
 
 
+class _Driven:
+    """A FourBarModel with its crank motion bound: the (t, u, udot) interface of the functions above."""
+
+    def __init__(self, model, motion: CrankMotion):
+        self.model, self.motion = model, motion
+        self.n_dof, self.state_dependent = model.n_dof, model.state_dependent
+
+    def matrices(self, t, u, udot):
+        return self.model.matrices(t, u, udot, self.motion)
+
+
 def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0: float = 0.0,
                          tol: float = 1e-8, max_iter: int = 30, elastic_limit_stress=None,
                          keep_orbit: bool = False) -> FourBarSteadyState:
@@ -329,13 +341,13 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     limits = dict(ELASTIC_LIMIT_STRESS if elastic_limit_stress is None else elastic_limit_stress)
     omega = rpm * 2.0 * math.pi / 60.0
     period = 2.0 * math.pi / omega
-    model.set_crank_motion(0.0, float(theta0), omega, 0.0)
+    motion = CrankMotion(0.0, float(theta0), omega, 0.0)
     # The model caches its per-crank-angle matrices (configuration, load, omega) for the last few
     # angles only; the shooting iteration revisits the same steps_per_rev midpoints every pass.
     # (FourBarModel has no public setting for it: a request to the core's owner.)
     if getattr(model, "_cache_size", None) is not None:
         model._cache_size = max(int(model._cache_size), 2 * steps_per_rev + 8)
-    orb = periodic_orbit(model, period, steps_per_rev, tol=tol, max_iter=max_iter)
+    orb = periodic_orbit(_Driven(model, motion), period, steps_per_rev, tol=tol, max_iter=max_iter)
     mu = complex(orb.multipliers[0])
     share, index = _link_energy_shares(model, float(theta0), orb.vectors[:, 0])
     p = model.params
@@ -354,13 +366,13 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     if not orb.stable:
         return res
     n = model.n_dof
-    outs = [model.outputs(t, z) for t, z in zip(orb.times[:-1], orb.states[:-1])]
+    outs = [model.outputs(t, z, motion) for t, z in zip(orb.times[:-1], orb.states[:-1])]
     out = {k: np.array([o[k] for o in outs]) for k in outs[0]}
     comp = {"coupler": 0.0, "rocker": 0.0}
     amp_r = 0.0
     lk = model.rocker
     for t, z in zip(orb.times[:-1], orb.states[:-1]):
-        th = model.crank_state(t)[0]
+        th = motion.state(t)[0]
         kin = model.geometry.state(th, 0.0, 0.0)
         Bc = model.coupler.transform(float(kin["phi3"]))
         Br = lk.transform(float(kin["phi4"]))
