@@ -17,9 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import native
 from fmu_tools import (read_md, real_outputs, vr_of, c_host, extracted, fmu_line, host_rows,  # noqa: F401 (fixtures)
                        patched_fmu, run_host)
+
+import importlib.util  # noqa: E402
+
+_spec = importlib.util.spec_from_file_location("native", Path(__file__).resolve().parents[1] / "build" / "native.py")
+native = importlib.util.module_from_spec(_spec)  # build/native.py (build/ is not a package)
+_spec.loader.exec_module(native)
 
 # appended to a copy of resources/DcMotor.py: the slave methods the bridge forwards to, recording
 # what they receive (the real slaves' methods are tested with the models, tests/test_fmu_*.py)
