@@ -19,7 +19,7 @@ class LinearSystem:
         self.p = np.atleast_1d(np.asarray(p, float))
         self.n_dof = len(self.p)
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         return self.M, self.C, self.K, self.p
 
 
@@ -30,7 +30,7 @@ class NonlinearOscillator:
     n_dof = 1
     m, c0, k, x0 = 1.0, 0.8, 400.0, 0.05
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         c = self.c0 * (1.0 + (u[0] / self.x0) ** 2)
         return np.eye(1) * self.m, np.eye(1) * c, np.eye(1) * self.k, np.zeros(1)
 
@@ -42,7 +42,7 @@ class NonlinearOscillator:
 class NanSystem(NonlinearOscillator):
     """Produces a NaN damping coefficient as soon as the displacement exceeds x0."""
 
-    def matrices(self, t, u, udot):
+    def matrices(self, t, u, udot, inputs=None):
         M, C, K, p = super().matrices(t, u, udot)
         return M, C * (np.nan if abs(u[0]) > self.x0 else 1.0), K, p
 
@@ -106,9 +106,11 @@ def test_lti_takes_one_pass_and_reuses_the_exponential():
     integ = ExponentialIntegrator(LinearSystem(1.0, 0.1, 10.0, 0.0))
     res = integ.step(np.array([1.0, 0.0]), 0.0, 0.1)
     assert isinstance(res, StepResult) and res.converged and res.passes == 1 and res.change == 0.0
-    cached = integ._cache[5]
-    integ.step(res.z, 0.1, 0.1)
-    assert integ._cache[5] is cached
+    assert integ.exponentials == 1
+    again = integ.step(res.z, 0.1, 0.1)
+    assert integ.exponentials == 1
+    fresh = ExponentialIntegrator(LinearSystem(1.0, 0.1, 10.0, 0.0)).step(res.z, 0.1, 0.1)
+    assert np.array_equal(again.z, fresh.z)          # a reused exponential == a recomputed one
 
 
 def test_iteration_is_second_order_for_state_dependent_damping():
@@ -122,6 +124,35 @@ def test_iteration_is_second_order_for_state_dependent_damping():
         errs.append(np.max(np.abs(z - ref) / np.abs(z0).max()))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all((orders > 1.9) & (orders < 2.1)), orders
+
+
+def test_forcing_iteration_agrees_with_the_papers_and_is_second_order():
+    """iteration="forcing" (one exponential per step, the change of C as load) converges to the same
+    solution as the paper's iteration: O(dt^2) against DOP853, one exponential per step."""
+    sys_ = NonlinearOscillator()
+    z0, t_end = np.array([0.1, 0.0]), 0.3
+    ref = solve_ivp(sys_.rhs, (0, t_end), z0, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
+    errs = []
+    for n in (100, 200, 400):
+        integ = ExponentialIntegrator(sys_, tol=1e-12, iteration="forcing")
+        z = run(integ, z0, t_end / n, n)
+        assert integ.exponentials == n
+        paper = run(ExponentialIntegrator(sys_, tol=1e-12), z0, t_end / n, n)
+        assert np.abs(z - paper).max() <= 1e-3 * np.abs(z0).max()
+        errs.append(np.max(np.abs(z[-1] - ref) / np.abs(z0).max()))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 1.9) & (orders < 2.1)), orders
+
+
+def test_forcing_iteration_on_the_cantilever_matches_the_papers():
+    """Parabolic damping, release from 1.6 N: the fast iteration within 0.1 % of the peak root strain
+    (measured 3.8e-4: the O(dt^2 dC) difference of the two fixed points on the excited high modes)."""
+    model = CantileverModel(CantileverParameters(damping_model=1))
+    paper = model.simulate(0.01, 1e-4, initial_tip_force=1.6)
+    fast = model.simulate(0.01, 1e-4, initial_tip_force=1.6, iteration="forcing")
+    assert fast["converged"].all()
+    peak = np.abs(paper["root_strain"]).max()
+    assert np.abs(fast["root_strain"] - paper["root_strain"]).max() <= 1e-3 * peak
 
 
 # ------------------------------------------------------ failures and arguments
@@ -213,7 +244,6 @@ def test_agrees_with_solve_ivp_radau(reading):
     """
     model = CantileverModel(CantileverParameters(damping_model=1, damping_reading=reading, elements=4))
     out = model.simulate(0.02, 1e-4, initial_tip_force=1.6)
-    model.tip_force = 0.0
     z0 = model.static_state(1.6)
     sol = solve_ivp(model.rhs, (0, out["time"][-1]), z0, method="Radau", rtol=1e-10, atol=1e-14,
                     t_eval=out["time"], jac=model.jacobian)

@@ -27,8 +27,8 @@ included). Everything else is here, once:
 - the FMU state: all table variables, the FMI mode and clock, the input
   derivatives set for the next step, and the physics' state, JSON-serializable (ndarrays as tagged lists) so that
   fmi2SerializeFMUstate works. The physics' state must include whatever can
-  change a result bit, e.g. the exponential integrator's reuse cache
-  (`integrator_state` / `set_integrator_state`). A state is checked whole
+  change a result bit (the exponential integrator has none: a reused
+  exponential gives exactly the result of a recomputed one). A state is checked whole
   (`check_model_state` for the physics) before any of it is applied;
 - input derivatives (fmi2SetRealInputDerivatives, order 1) of the inputs that
   declare `derivative_max`, for the next doStep only;
@@ -47,8 +47,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 
 from .variables import ModelTable, Variable
 
-__all__ = ["SlaveError", "StepDiscarded", "TableSlave", "encode_state", "decode_state",
-           "integrator_state", "set_integrator_state", "check_integrator_state"]
+__all__ = ["SlaveError", "StepDiscarded", "TableSlave", "encode_state", "decode_state"]
 
 STATE_FORMAT = 2  # 2: input_derivatives and the linkage's input history
 _MODES = ("instantiated", "initialization", "step", "terminated")
@@ -99,37 +98,6 @@ def decode_state(obj: Any) -> Any:
     return obj
 
 
-def integrator_state(integrator) -> list | None:
-    """The reuse cache of a linkdamp.integrator.ExponentialIntegrator, for an FMU state.
-
-    The integrator keeps the exponential of the last step, (dt, M, C, K, p,
-    Phi, Gamma G p), and a step that sees the same (dt, M, C, K, p) returns
-    Phi z0 + Gamma G p instead of recomputing z0 + Gamma (F z0 + G p): equal
-    to rounding, not bit for bit. Whether the cache hits depends on the step
-    before (an LTI system with a constant load hits every step), so a state
-    restored without it continues differently in the last bits. Its
-    (M, K)-only cache is a pure function of M and K and is not needed.
-    """
-    cache = integrator._cache
-    return None if cache is None else [float(cache[0]), *(np.array(a, dtype=float) for a in cache[1:])]
-
-
-def check_integrator_state(integrator, state) -> list | None:
-    """state (as integrator_state returned it, decoded) checked against integrator: None, or
-    [dt > 0, M, C, K (n, n), p (n,), Phi (2n, 2n), gamma (2n,)], all finite. Raises ValueError."""
-    if state is None:
-        return None
-    n = integrator.n_dof
-    shapes = [(n, n), (n, n), (n, n), (n,), (2 * n, 2 * n), (2 * n,)]
-    if not (isinstance(state, list) and len(state) == 1 + len(shapes)):
-        raise ValueError(f"integrator cache must be None or a list of {1 + len(shapes)} entries")
-    dt = _finite_number(state[0], "integrator cache step")
-    if not dt > 0:
-        raise ValueError(f"integrator cache step must be > 0 [s], got {dt!r}")
-    arrays = [_finite_array(a, shape, "integrator cache") for a, shape in zip(state[1:], shapes)]
-    return [dt, *arrays]
-
-
 def _finite_number(value, what: str) -> float:
     """value as a float if it is a finite int or float (not a bool); ValueError naming `what` otherwise."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -150,14 +118,6 @@ def _finite_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be finite, got NaN or infinite entries")
     return a
-
-
-def set_integrator_state(integrator, state: list | None) -> None:
-    """Restore what integrator_state returned (arrays copied)."""
-    if state is None:
-        integrator._cache = None
-    else:
-        integrator._cache = (float(state[0]), *(np.array(a, dtype=float) for a in state[1:]))
 
 
 class TableSlave(Fmi2Slave):
@@ -239,7 +199,7 @@ class TableSlave(Fmi2Slave):
         dt = h / n
         return [(t + j * dt, dt) for j in range(n)]
 
-    def integrate(self, integrator, z, t: float, h: float):
+    def integrate(self, integrator, z, t: float, h: float, inputs=None):
         """z advanced over [t, t + h] in the internal steps of `substeps` (internal_step [s]).
 
         Raises StepDiscarded (fmi2Discard: a smaller step may succeed) naming
@@ -247,7 +207,7 @@ class TableSlave(Fmi2Slave):
         and internal_step.
         """
         for tj, dt in self.substeps(t, h, self.internal_step):
-            step = integrator.step(z, tj, dt)
+            step = integrator.step(z, tj, dt, inputs)
             if not step.converged:
                 raise StepDiscarded(f"the integrator failed in the internal step from t = {tj!r} s: "
                                     f"{step.message} (iteration_tolerance = {self.iteration_tolerance!r}, "
