@@ -1,5 +1,6 @@
 """Command line: ``python -m harness <scenario> [options]`` runs one scenario of
-harness.scenarios.SCENARIOS and writes its report; ``reproduce`` runs them all.
+harness.scenarios.SCENARIOS and writes its report; ``reproduce`` runs them all;
+``bench`` runs the speed benchmark (harness.bench, its own options).
 """
 from __future__ import annotations
 
@@ -79,6 +80,11 @@ def run(argv=None):
 
 def main(argv=None):
     """Run the subcommand of argv; the exit status (1 if a scenario of reproduce failed)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # harness.bench parses its own options
+        from .bench import main as bench_main
+        bench_main(argv[1:])
+        return 0
     command, result = run(argv)
     failed = result.numbers.get("failed") if command == "reproduce" else None
     if failed:

@@ -6,7 +6,7 @@ acceleration α_k,
     ω(t) = ω_k + α_k (t − t_k),   θ(t) = θ_k + ω_k (t − t_k) + α_k (t − t_k)² / 2,
 
 so the inertia loads of the crank's acceleration enter the step
-(FourBarModel.set_crank_motion) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
+(a linkdamp.kinematics.CrankMotion, the model's input) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
 ω_k is the crank_speed input at t_k. α_k is, in this order:
 
 1. the first derivative of crank_speed the master set for this step with
@@ -46,8 +46,8 @@ import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import (TableSlave, _finite_array, _finite_number, check_integrator_state,
-                               integrator_state, set_integrator_state)
+from linkdamp.kinematics import CrankMotion
+from linkdamp_fmi.base import TableSlave, _finite_array, _finite_number
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
@@ -101,6 +101,7 @@ class _Run:
 
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
+        self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
 
 
@@ -113,8 +114,8 @@ class ElasticLinkage(TableSlave):
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
-        model.set_crank_motion(t0, theta0, speed, 0.0)
-        return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0), speed)
+        return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, CrankMotion(t0, theta0, speed, 0.0)),
+                    speed)
 
     def set_real_input_derivatives(self, vrs, orders, values):
         """fmi2SetRealInputDerivatives: der(crank_speed), order 1, for the next doStep."""
@@ -130,28 +131,27 @@ class ElasticLinkage(TableSlave):
     def advance(self, t, h):
         run, speed = self.model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
-        run.model.set_crank_motion(t, run.theta, speed, alpha)
-        z = self.integrate(run.integrator, run.z, t, h)
+        run.motion = CrankMotion(t, run.theta, speed, alpha)
+        z = self.integrate(run.integrator, run.z, t, h, run.motion)
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
         record(run.history, t, speed)
 
     def update_outputs(self):
         run = self.model
-        for name, value in run.model.outputs(run.t, run.z).items():
+        for name, value in run.model.outputs(run.t, run.z, run.motion).items():
             setattr(self, name, value)
 
     def model_state(self):
-        # the integrator's reuse cache too: with constant matrices (a resting crank, linear
-        # damping) every step reuses the last exponential, and a state restored without it would
-        # continue differently in the last bits (linkdamp_fmi.base.integrator_state)
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
         run = self.model
-        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": list(run.model._motion),
-                "history": [list(s) for s in run.history], "integrator": integrator_state(run.integrator)}
+        m = run.motion
+        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
+                "history": [list(s) for s in run.history]}
 
     def check_model_state(self, run, state, time):
         if not isinstance(state, dict):
             raise ValueError("the physics' state must be a mapping")
-        missing = sorted({"z", "t", "theta", "motion", "history", "integrator"} - set(state))
+        missing = sorted({"z", "t", "theta", "motion", "history"} - set(state))
         if missing:
             raise ValueError(f"the physics' state lacks {missing}")
         n = run.model.n_dof
@@ -173,13 +173,11 @@ class ElasticLinkage(TableSlave):
         times = [s[0] for s in history]
         if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > t:
             raise ValueError(f"history times must increase and not pass t = {t!r} s")
-        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history,
-                "integrator": check_integrator_state(run.integrator, state["integrator"])}
+        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t, run.theta = float(state["t"]), float(state["theta"])
-        run.model.set_crank_motion(*state["motion"])
+        run.motion = CrankMotion(*state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
-        set_integrator_state(run.integrator, state["integrator"])
