@@ -2,7 +2,7 @@
 
 :func:`iterative_cosimulate` runs DcMotor.fmu + ElasticLinkage.fmu with the
 iterated macro step of :mod:`harness.coupling` (rollback through the FMU
-states). :func:`implicit_study` is the study of issue 11:
+states). :func:`implicit_study` is the iterative-coupling study:
 
 - run-ups from rest to 200 rpm with ``flywheel_inertia = 0`` for each
   communication step, iterative coupling (default IQN-ILS): stable or not,
@@ -121,7 +121,7 @@ def implicit_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: flo
     """The study of the module docstring; returns {"rows", "orders", "references", "runs", ...}.
 
     steps : communication steps [s] (each a multiple of the smallest, dividing the windows)
-    stop_time : run-up and steady running [s] (issue 11: 3.2 = run-up and 3 s steady; default 0.6)
+    stop_time : run-up and steady running [s] (3.2 = run-up and 3 s steady; default 0.6)
     steady_from : start of the steady window [s] (default max(0.3, stop_time − 3))
     methods : iterative methods (harness.coupling.METHODS), each with J_f = 0
     explicit_flywheel : J_f of the explicit runs [kg.m2] (default: the DcMotor FMU's default);

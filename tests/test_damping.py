@@ -154,7 +154,7 @@ def test_effective_loss_factor_quadrature_against_adaptive():
 
 
 def test_eq2_applied_pointwise_dilutes_or_flattens_table1():
-    # PHYSICS_NOTES' mode-shape estimates: amplitude 0.00253 -> 0.00260, instantaneous flat 0.00257-0.00259
+    # first-mode-shape estimates (Eq. (2) applied pointwise): amplitude 0.00253 -> 0.00260, instantaneous flat 0.00257-0.00259
     amp = d.effective_loss_factor(d.PAPER_PARABOLIC, TABLE.strain, "amplitude")
     ins = d.effective_loss_factor(d.PAPER_PARABOLIC, TABLE.strain, "instantaneous")
     assert amp[0] == pytest.approx(0.00253, abs=2e-5)

@@ -1,4 +1,4 @@
-"""The FMU contract under hostile use (issue #8 points 1, 3-7; issue #11 point 2, slave side).
+"""The FMU contract under hostile use (acceleration from the input, states, status codes, ranges; input derivatives).
 
 FMU level, through fmpy's FMU2Slave (harness.fmi.Instance, strict=False: every
 call returns its FMI status). Each case failed before the fix:
@@ -80,7 +80,7 @@ def run(inst, points, speed, names=LINKAGE_OUT):
 
 # ---------------------------------------------------------------- 8.1 crank acceleration
 def test_a_short_step_before_an_input_change_does_not_amplify_it(open_fmu, linkage_fmu):
-    """The sequence of issue #8.1: 20 steps of 1 ms, one of 1 us, then crank_speed + 0.1 rad/s for
+    """The short-step sequence: 20 steps of 1 ms, one of 1 us, then crank_speed + 0.1 rad/s for
     1 ms. The slope over the step's own length, (0.1 rad/s) / (1 ms), gives the crank angle
     W t + 0.1 h + 0.05 h exactly; the old estimate, (0.1 rad/s) / (1 us), added 0.05 rad and a rocker
     strain 20 times its normal peak, with fmi2OK."""
@@ -107,7 +107,7 @@ def signal(t: float) -> float:
 def irregular_points(seed: int) -> list[float]:
     """A communication grid over 0.04 s: steps of 0.1 ... 1 ms between 0.1 ms ticks in random order,
     a 1 us step to some ticks (30 %) and always to the jumps of the input; after the first jump
-    the next step is a long one (the case of issue #8.1), after the second a 1 us step again."""
+    the next step is a long one (the short-step case), after the second a 1 us step again."""
     rng = np.random.default_rng(seed)
     tick, points = 0, [0.0]
     while tick < 400:
@@ -137,7 +137,7 @@ def test_irregular_grids_agree_with_a_fine_regular_grid(open_fmu, linkage_fmu):
     a 1 us step, is seen by that step and again by the next one, whose base reaches back past
     it). The old estimate (the previous step's slope) turned the 0.3 rad/s jump after a 1 us step
     into 3e5 rad/s^2 over the following 1 ms step: the iteration failed there (fmi2Error at the
-    default tolerance) or, with a smaller jump, returned a wrong answer with fmi2OK (issue #8.1)."""
+    default tolerance) or, with a smaller jump, returned a wrong answer with fmi2OK."""
     def rows_at_ticks(points, name):
         inst = open_fmu(linkage_fmu, instance_name=name)
         assert inst.initialize(internal_step=1e-4) == OK

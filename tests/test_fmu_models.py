@@ -1,6 +1,6 @@
-"""ElasticLinkage.fmu and DampedCantilever.fmu as artefacts (issue #3), and the cross-FMU cases.
+"""ElasticLinkage.fmu and DampedCantilever.fmu as artefacts, and the cross-FMU cases.
 
-Validity and the interface of issue #3, the shipped reference results, three
+Validity and the declared interface, the shipped reference results, three
 masters (fmpy.simulate_fmu, fmpy.fmi2.FMU2Slave, libcosim), several FMUs in one
 process, communication steps and time, FMU state, bad input, lifetime and
 isolation from the source tree. Simulated times are kept short (0.01-0.2 s).
@@ -106,7 +106,7 @@ PROFILE = {"ElasticLinkage": crank_speed_profile, "DampedCantilever": tip_force_
 
 
 # ---------------------------------------------------------------- 1. artefact
-# The interface of issue #3, written out here (not read from tables.py): name -> (causality, type).
+# The specified interface, written out here (not read from tables.py): name -> (causality, type).
 ISSUE_3 = {
     "ElasticLinkage": {
         "crank_speed": ("input", "Real"),
@@ -133,7 +133,7 @@ ISSUE_3 = {
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_tip_force")},
     },
 }
-UNITS_OF_ISSUE_3 = {  # the units issue #3 names
+SPECIFIED_UNITS = {  # the units the interface specifies
     "crank_speed": "rad/s", "coupler_mid_strain": "1", "rocker_mid_strain_bending": "1",
     "coupler_mid_deflection": "m", "rocker_mid_deflection": "m", "crank_angle": "rad",
     "rocker_angle": "rad", "crank_torque": "N.m", "internal_step": "s", "initial_crank_angle": "rad",
@@ -164,7 +164,7 @@ def test_model_description_has_the_interface_of_issue_3(fmu_paths, model):
         assert v.description, name
         if v.type == "Real":  # FMI 2.0 gives only Real variables a unit
             assert v.unit and v.unit in units and v.declaredType is not None, name
-            assert v.unit == UNITS_OF_ISSUE_3.get(name, v.unit), name
+            assert v.unit == SPECIFIED_UNITS.get(name, v.unit), name
         if v.causality == "parameter" and v.type in ("Real", "Integer"):
             assert v.min is not None and v.max is not None, name
             assert float(v.min) <= float(v.start) <= float(v.max), name
@@ -261,7 +261,7 @@ def test_three_masters_agree(linkage_fmu, open_fmu):
             cosim_rows.append(observer.last_real_values(index, [refs[name] for name in names]))
         clock = execution.status().current_time
     finally:
-        del execution  # FMI_NOTES: delete the execution explicitly
+        del execution  # libcosim: delete the execution explicitly, or the interpreter may crash at exit
     cosim_rows = np.array(cosim_rows)
     assert clock == n * h_ns
 
@@ -483,7 +483,7 @@ class Bad:
     steps: int = 1
     min_good_steps: int = 0  # a divergence: refused only after this many accepted steps
     warmup: bool = True  # one good step before the bad one (False: the first step may be refused)
-    status: int = 3  # fmi2Error; 2 (fmi2Discard): the numerics failed, the instance is intact (issue #8.5)
+    status: int = 3  # fmi2Error; 2 (fmi2Discard): the numerics failed, the instance is intact
 
 
 def _param(model, name, value, expect):
@@ -515,7 +515,7 @@ BAD = [
     _param(L_, "internal_step", -1e-3, "in [1e-07, 0.1] [s]"),
     _param(L_, "iteration_tolerance", 0.0, "in [1e-09, 0.1] [1]"),
     _param(L_, "iteration_tolerance", 1e-300, "in [1e-09, 0.1] [1]"),
-    # below the iteration's rounding floor (it stalls near 1e-10 relative, issue #8.6): refused
+    # below the iteration's rounding floor (it stalls near 1e-10 relative): refused
     _param(L_, "iteration_tolerance", 1e-15, "in [1e-09, 0.1] [1]"),
     _param(L_, "pade_tolerance", 0.0, "in [1e-30, 0.1] [1]"),
     _param(L_, "pade_tolerance", 1.0, "in [1e-30, 0.1] [1]"),

@@ -169,7 +169,7 @@ def test_pinned_link_bending_frequency_under_axial_force(ratio):
     M = S.T @ link.m @ S
     f = math.sqrt(eigh(K, M, eigvals_only=True, subset_by_index=[0, 0])[0]) / (2 * math.pi)
     f0 = math.pi / (2 * L**2) * math.sqrt(E * I / (rho * A))
-    assert f0 == pytest.approx(30.87, abs=0.01)   # PHYSICS_NOTES: coupler rings at ~31 Hz
+    assert f0 == pytest.approx(30.87, abs=0.01)   # docs/physics.md: the coupler rings at ~31 Hz
     assert f == pytest.approx(f0 * math.sqrt(1.0 + ratio), rel=5e-3)
 
 

@@ -1,4 +1,4 @@
-"""Each FMU runs its own bundled Python code, whatever else the process has loaded (issue 8, point 2).
+"""Each FMU runs its own bundled Python code, whatever else the process has loaded.
 
 Three builds of ElasticLinkage in one fmpy process (this test process, which has imported the
 source tree's `linkdamp` itself): the original O; A, whose slave module adds

@@ -49,7 +49,7 @@ def renamed_slave(src, dst, model: str, module: str, appended: bytes):
     """A copy of the FMU whose slave module is resources/<module>.py = resources/<model>.py + appended.
 
     A new module name, so that the copy's code runs even where the host has already imported the
-    original slave module (which the bridge shares per process until issue 8.2's isolation).
+    original slave module (which the bridge shares per process until each FMU got its own modules).
     """
     with zipfile.ZipFile(src) as z:
         code = z.read(f"resources/{model}.py")

@@ -1,4 +1,4 @@
-"""Periodic steady state by shooting and Floquet stability (linkdamp.periodic, issue 12).
+"""Periodic steady state by shooting and Floquet stability (linkdamp.periodic).
 
 References independent of the code under test: an LTP system built around a
 chosen periodic solution; the Mathieu equation's first instability tongue

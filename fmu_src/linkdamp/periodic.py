@@ -1,4 +1,4 @@
-"""Periodic steady state and its stability by shooting on the exponential integrator (issue 12).
+"""Periodic steady state and its stability by shooting on the exponential integrator.
 
 At constant crank speed Omega the linkage's equations M u'' + C u' + K u = p
 are periodic in time with the crank period T = 2 pi / Omega. The integrator

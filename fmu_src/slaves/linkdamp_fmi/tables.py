@@ -1,4 +1,4 @@
-"""The declarative interface table of each FMU (names exact, issue #3).
+"""The declarative interface table of each FMU (names exact, as specified).
 
 Parameter defaults are read from the physics parameter dataclasses, so that
 the FMU, the physics and the docs cannot disagree.
