@@ -80,12 +80,12 @@ def test_twenty_of_twenty_runs_exit_zero(harness, fmu_paths):
     assert all("harness finished" in run.stdout for run in runs)
 
 
-def _invalid_accesses(valgrind_log: str) -> list[str]:
-    """The 'Invalid read/write/free' records of a valgrind log, one string each."""
+def _valgrind_records(valgrind_log: str, start: str) -> list[list[str]]:
+    """The records of a valgrind log whose first line matches the regex `start`, each a list of lines."""
     records, current = [], None
     for line in valgrind_log.splitlines():
         body = re.sub(r"^==\d+== ?", "", line)
-        if re.match(r"Invalid (read|write|free)", body):
+        if re.match(start, body):
             current = [body]
             records.append(current)
         elif current is not None:
@@ -93,7 +93,12 @@ def _invalid_accesses(valgrind_log: str) -> list[str]:
                 current = None
             else:
                 current.append(body)
-    return ["\n".join(r) for r in records]
+    return records
+
+
+def _invalid_accesses(valgrind_log: str) -> list[str]:
+    """The 'Invalid read/write/free' records of a valgrind log, one string each."""
+    return ["\n".join(r) for r in _valgrind_records(valgrind_log, r"Invalid (read|write|free)")]
 
 
 def _reports_of_the_fmu_binary(valgrind_log: str) -> tuple[list[str], list[str]]:
@@ -104,18 +109,8 @@ def _reports_of_the_fmu_binary(valgrind_log: str) -> tuple[list[str], list[str]]
     passes through the binary: the interpreter's own reports (CPython without valgrind support makes
     some) appear with the same site from Python's own stacks as well.
     """
-    records, current = [], None
-    for line in valgrind_log.splitlines():
-        body = re.sub(r"^==\d+== ?", "", line)
-        if re.match(r"(Invalid (read|write|free)|Use of uninitialised|Conditional jump|Syscall param|"
-                     r"Mismatched free|Source and destination overlap)", body):
-            current = [body]
-            records.append(current)
-        elif current is not None:
-            if body.strip() == "":
-                current = None
-            else:
-                current.append(body)
+    records = _valgrind_records(valgrind_log, r"(Invalid (read|write|free)|Use of uninitialised|Conditional jump|"
+                                              r"Syscall param|Mismatched free|Source and destination overlap)")
     def ours(r):
         return any("/binaries/linux64/" in line for line in r)
     def site(r):
