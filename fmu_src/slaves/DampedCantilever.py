@@ -3,7 +3,7 @@ import numpy as np
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp_fmi.base import TableSlave, _finite_array, _finite_number
+from linkdamp_fmi.base import TableSlave, _check_run_state
 from linkdamp_fmi.tables import DAMPED_CANTILEVER
 
 _PHYSICS = ("length", "width", "height", "youngs_modulus", "density", "elements", "damping_model",
@@ -42,16 +42,7 @@ class DampedCantilever(TableSlave):
         return {"z": run.z, "t": run.t}
 
     def check_model_state(self, run, state, time):
-        if not isinstance(state, dict):
-            raise ValueError("the physics' state must be a mapping")
-        missing = sorted({"z", "t"} - set(state))
-        if missing:
-            raise ValueError(f"the physics' state lacks {missing}")
-        n = run.integrator.n_dof
-        z = _finite_array(state["z"], (2 * n,), f"z (the {2 * n} displacements and velocities)")
-        t = _finite_number(state["t"], "t")
-        if time is not None and t != time:
-            raise ValueError(f"the physics' time t = {t!r} s is not the FMU's time {time!r} s")
+        z, t = _check_run_state(state, {"z", "t"}, run.integrator.n_dof, "displacements and velocities", time)
         return {"z": z, "t": t}
 
     def set_model_state(self, state):

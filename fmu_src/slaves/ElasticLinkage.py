@@ -47,7 +47,7 @@ import numpy as np
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
-from linkdamp_fmi.base import TableSlave, _finite_array, _finite_number
+from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
@@ -149,16 +149,8 @@ class ElasticLinkage(TableSlave):
                 "history": [list(s) for s in run.history]}
 
     def check_model_state(self, run, state, time):
-        if not isinstance(state, dict):
-            raise ValueError("the physics' state must be a mapping")
-        missing = sorted({"z", "t", "theta", "motion", "history"} - set(state))
-        if missing:
-            raise ValueError(f"the physics' state lacks {missing}")
-        n = run.model.n_dof
-        z = _finite_array(state["z"], (2 * n,), f"z (the {2 * n} elastic displacements and velocities)")
-        t = _finite_number(state["t"], "t")
-        if time is not None and t != time:
-            raise ValueError(f"the physics' time t = {t!r} s is not the FMU's time {time!r} s")
+        z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history"}, run.model.n_dof,
+                                "elastic displacements and velocities", time)
         theta = _finite_number(state["theta"], "theta")
         motion = state["motion"]
         if not (isinstance(motion, list) and len(motion) == 4):

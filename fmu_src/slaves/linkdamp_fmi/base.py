@@ -120,6 +120,22 @@ def _finite_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     return a
 
 
+def _check_run_state(state, keys: set[str], n_dof: int, z_what: str, time: float | None) -> tuple[np.ndarray, float]:
+    """The part every slave's physics state shares: `state` is a mapping holding `keys`, its z is
+    finite of shape (2 n_dof,) (`z_what` names its entries) and its t [s] a finite number equal to
+    the FMU clock `time` (None: not checked). Returns (z, t); ValueError naming what is wrong."""
+    if not isinstance(state, dict):
+        raise ValueError("the physics' state must be a mapping")
+    missing = sorted(keys - set(state))
+    if missing:
+        raise ValueError(f"the physics' state lacks {missing}")
+    z = _finite_array(state["z"], (2 * n_dof,), f"z (the {2 * n_dof} {z_what})")
+    t = _finite_number(state["t"], "t")
+    if time is not None and t != time:
+        raise ValueError(f"the physics' time t = {t!r} s is not the FMU's time {time!r} s")
+    return z, t
+
+
 class TableSlave(Fmi2Slave):
     """pythonfmu slave whose variables, checks and state come from `table`."""
 
