@@ -355,13 +355,14 @@ def test_a_good_state_from_another_parameter_set_is_applied_whole(open_fmu, link
 # ---------------------------------------------------------------- 8.5 Discard
 def test_a_step_that_does_not_converge_is_discarded_and_the_instance_carries_on(open_fmu, linkage_fmu):
     """A 0 -> 200 rpm jump of the crank with the identified damping law (damping_model 3): the
-    iteration stalls in the ringing after it (relative change 1.6e-8 > the tolerance 1e-8). The
+    paper's iteration (iteration_scheme 0) stalls in the ringing after it (relative change 1.6e-8 >
+    the tolerance 1e-8; the default scheme converges there). The
     step is fmi2Discard (was fmi2Error, after which a master may only reset or free), with
     fmi2Terminated false and the last successful time the step's start, a message saying to retry
     with a smaller step, and the instance unchanged: the master carries on without a reset (here
     it rolls back to before the jump with fmi2SetFMUstate and runs up gently instead)."""
     inst = open_fmu(linkage_fmu)
-    assert inst.initialize(crank_speed=0.0, damping_model=3) == OK
+    assert inst.initialize(crank_speed=0.0, damping_model=3, iteration_scheme=0) == OK
     h, discarded, target = 1e-3, 0, W
     saved = {}
     k = 0

@@ -122,6 +122,7 @@ ISSUE_3 = {
             "rocker_length", "link_width", "coupler_height", "rocker_height", "lumped_mass",
             "coupler_youngs_modulus", "coupler_density", "rocker_youngs_modulus", "rocker_density",
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_crank_angle")},
+        "iteration_scheme": ("parameter", "Integer"),
     },
     "DampedCantilever": {
         "tip_force": ("input", "Real"),
@@ -131,6 +132,7 @@ ISSUE_3 = {
         **{name: ("parameter", "Real") for name in (
             "linear_loss_factor", "length", "width", "height", "youngs_modulus", "density",
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_tip_force")},
+        "iteration_scheme": ("parameter", "Integer"),
     },
 }
 SPECIFIED_UNITS = {  # the units the interface specifies
@@ -591,10 +593,11 @@ BAD = [
     Bad("Damp-h=0", C_, "step", ("communicationStepSize must be > 0 and finite [s], got 0.0",), h=0.0),
     Bad("Damp-h=-1e-3", C_, "step", ("communicationStepSize must be > 0 and finite [s], got -0.001",), h=-1e-3),
     # --- DampedCantilever: an iteration that does not converge (fmi2Discard), a state out of range
-    # 100 N: the parabolic law's loss factor at ~3 % strain is ~5, the fixed point runs away
+    # 100 N: the parabolic law's loss factor at ~3 % strain is ~5, the fixed point of the paper's
+    # iteration (iteration_scheme 0) runs away
     Bad("Damp-tip_force=100", C_, "step", (
         "not converged in 30 passes", "tip_force = 100.0 [N]", "retry from there with a smaller communication step"),
-        inputs={"tip_force": 100.0}, h=5e-4, status=2),
+        start={"iteration_scheme": 0}, inputs={"tip_force": 100.0}, h=5e-4, status=2),
     Bad("Damp-tip_force=1e6-linear", C_, "step", (
         "the state diverged", "output root_strain must be in [-0.01, 0.01] [1], got", "tip_force = 1000000.0 [N]"),
         start={"damping_model": 0}, inputs={"tip_force": 1e6}, h=5e-4),

@@ -281,6 +281,25 @@ def test_fast_path_agrees_with_the_papers_algorithm(base_run):
         assert np.abs(fast[key] - ref).max() < 0.005 * np.abs(ref).max(), key
 
 
+def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(base_run):
+    """ElasticLinkage's defaults (its table: elements_per_link, internal_step, iteration_tolerance, and
+    the fast iteration) against the same model at a quarter of that step with the paper's iteration:
+    peak |mid strain| of the second revolution at 200 rpm within 1 %."""
+    from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
+
+    d = ELASTIC_LINKAGE.defaults()
+    dt = d["internal_step"]
+    assert d["elements_per_link"] == FourBarParameters().elements_per_link   # base_run's model
+    assert dt == pytest.approx(4 * DT)                                       # base_run: dt / 4
+    assert ITERATION_SCHEMES[d["iteration_scheme"]] == "forcing"
+    run = FourBarModel(FourBarParameters(elements_per_link=d["elements_per_link"])).simulate(
+        2 * REV, dt, tol=d["iteration_tolerance"], iteration=ITERATION_SCHEMES[d["iteration_scheme"]])
+    assert run["converged"].all()
+    for key in ("coupler_mid_strain", "rocker_mid_strain"):
+        ref = np.abs(steady(base_run, key)).max()
+        assert np.abs(steady(run, key)).max() == pytest.approx(ref, rel=0.01), key
+
+
 @pytest.mark.parametrize("axial_force, reading", [("kinetostatic", 0), ("elastic", 1)])
 def test_agrees_with_radau(axial_force, reading):
     """The exponential integrator vs scipy Radau (rtol 1e-10) on the same ODE, within 0.5 % of peak."""

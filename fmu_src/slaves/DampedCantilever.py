@@ -4,7 +4,7 @@ import numpy as np
 from linkdamp.cantilever import CantileverModel, CantileverParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp_fmi.base import TableSlave, _check_run_state
-from linkdamp_fmi.tables import DAMPED_CANTILEVER
+from linkdamp_fmi.tables import DAMPED_CANTILEVER, ITERATION_SCHEMES
 
 _PHYSICS = ("length", "width", "height", "youngs_modulus", "density", "elements", "damping_model",
             "damping_reading", "linear_loss_factor")
@@ -22,7 +22,8 @@ class DampedCantilever(TableSlave):
 
     def create_model(self, p):
         model = CantileverModel(CantileverParameters(**{name: p[name] for name in _PHYSICS}))
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
+        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
+                                           iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
         return _Run(model, integrator, self._start_time, model.static_state(p["initial_tip_force"]))
 
     def advance(self, t, h):

@@ -48,7 +48,7 @@ from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
 from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
-from linkdamp_fmi.tables import ELASTIC_LINKAGE
+from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -110,7 +110,8 @@ class ElasticLinkage(TableSlave):
 
     def create_model(self, p):
         model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
+        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
+                                           iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]

@@ -14,7 +14,15 @@ from linkdamp.pade import DEFAULT_PADE_DELTA
 from .variables import ModelTable, boolean, integer, real
 
 __all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN_LIMIT",
-           "CRANK_ACCELERATION_LIMIT"]
+           "CRANK_ACCELERATION_LIMIT", "ITERATION_SCHEMES"]
+
+#: Values of the parameter iteration_scheme of ElasticLinkage and DampedCantilever: the
+#: ``iteration`` of linkdamp.integrator.ExponentialIntegrator. 0 "exponential", the paper's: an
+#: exponential per pass (the accuracy reference); 1 "forcing" (the default): one exponential per
+#: step, the change of C and K in later passes moved into the load (tested against the paper's in
+#: tests/test_fourbar.py, tests/test_cantilever.py, tests/test_integrator.py).
+ITERATION_SCHEMES = ("exponential", "forcing")
+ITERATION_SCHEME_DEFAULT = 1
 
 _M = DcMotorParameters()
 #: Plausible ranges of the DC motor's inputs and outputs: a DC drive of at most 1 kV, 10 kN.m
@@ -162,6 +170,10 @@ def _integrator_rows(internal_step):
              "stalls at a rounding level of about 1.3e-10 relative (measured): the minimum 1e-9 is "
              "above it, the default 1e-8 has a margin of about 80",
              min=ITERATION_TOLERANCE_MIN, max=0.1, quantity="RelativeTolerance"),
+        integer("iteration_scheme", "parameter", ITERATION_SCHEME_DEFAULT,
+                "Iteration of Sec. 4 per step: 0 the paper's (a new matrix exponential in each pass, the "
+                "accuracy reference), 1 one exponential per step, the change of C and K in later passes "
+                "moved into the load (the same fixed point to O(dt^2 dC))", min=0, max=1),
         real("pade_tolerance", "parameter", DEFAULT_PADE_DELTA, "1",
              "Precision delta of the Pade approximation of the matrix exponential (Sec. 5)",
              min=1e-30, max=0.1, quantity="RelativeTolerance"),
@@ -172,8 +184,10 @@ _INTEGRATOR_EQUATIONS = (
     "M(t) u'' + C(u, u') u' + K(t) u = p(t)                       (Eq. (10)/(11))",
     "z = [u; u'],  z' = F z + G p,  F = [[0, I], [-M^-1 K, -M^-1 C]]  (Eq. (12))",
     "z(t+dt) = e^(F dt) z(t) + int_0^dt e^(F s) ds G p,  F, G, p frozen at the step midpoint (Eq. (14))",
-    "passes k >= 2 re-freeze at (t + dt/2, (z0 + z_(k-1))/2) until ||z_k - z_(k-1)||inf <= "
-    "iteration_tolerance * max(||z_k||inf, ||z0||inf)  (Eq. (15)/(16))",
+    "passes k >= 2 re-freeze C, K, p at (t + dt/2, (z0 + z_(k-1))/2) until ||z_k - z_(k-1)||inf <= "
+    "iteration_tolerance * max(||z_k||inf, ||z0||inf)  (Eq. (15)/(16)); iteration_scheme 0: a new "
+    "exponential in each pass; 1: the exponential of pass 1 is kept and the change of C and K since "
+    "pass 1 enters the load, p - dC u' - dK u at the pass's estimate",
     "g(eps) of damping_model at each Gauss point; C from Eq. (9)/(10) with omega the first natural "
     "circular frequency",
 )
@@ -240,7 +254,7 @@ ELASTIC_LINKAGE = ModelTable(
         integer("elements_per_link", "parameter", _F.elements_per_link,
                 "Frame elements per elastic link (even: exact strain recovery at mid-length)",
                 min=1, max=MAX_ELEMENTS_PER_LINK),
-        *_integrator_rows(1e-3),
+        *_integrator_rows(2e-3),
         real("initial_crank_angle", "parameter", 0.0, "rad", "Crank angle at the start time",
              min=-1e3, max=1e3),
         boolean("axial_force_stiffening", "parameter", _F.axial_force_stiffening,
@@ -306,7 +320,7 @@ DAMPED_CANTILEVER = ModelTable(
         real("density", "parameter", _C.density, "kg/m3", "Density", min=1.0, max=1e5),
         integer("elements", "parameter", _C.elements, "Frame elements along the beam",
                 min=1, max=MAX_ELEMENTS),
-        *_integrator_rows(1e-4),
+        *_integrator_rows(1e-3),
         real("initial_tip_force", "parameter", 1.6, "N",
              "Tip force of the static equilibrium the beam starts from (release test: "
              "initial_tip_force = P, tip_force = 0)", min=-1e4, max=1e4),
