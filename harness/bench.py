@@ -8,9 +8,12 @@ factor = simulated / wall time, and the error against a refined solution):
 1. the linkage scenario (rocker 2.0 mm, quintic crank-speed ramp 0 -> 200 rpm
    over 0.6 s, then 10 revolutions: 3.6 s): the model stepped directly (the
    paper's iteration and the fast one), the ElasticLinkage FMU through an
-   FMU2Slave loop at 1 ms, and scipy's Radau on the same equations; error =
-   peak |mid strain| of coupler / rocker after the ramp against the model at
-   dt = 0.25 ms with the paper's iteration;
+   FMU2Slave loop and through fmpy.simulate_fmu at 1 ms, scipy's Radau on the
+   same equations, and Exudyn (optional, ``[bench]``: harness.bench_exudyn)
+   modelling the same linkage with its own beam elements at the cheapest of
+   EXUDYN_CANDIDATES within 1 % of its own refined solution; error = peak |mid
+   strain| of coupler / rocker after the ramp against the same model refined
+   (ours: dt = 0.25 ms with the paper's iteration);
 2. the cantilever release test (1.6 N, parabolic damping, 1 s): the model and
    the DampedCantilever FMU; error = largest deviation of the decay envelope
    (peaks of |root strain|, parabolic peak interpolation) relative to the
@@ -140,6 +143,20 @@ def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
     return peaks_after_ramp(t_out, c_out, r_out)
 
 
+def linkage_simulate_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
+    """ElasticLinkage through fmpy.simulate_fmu with the ramp as an input table (fmpy interpolates it
+    and records the outputs at every communication point)."""
+    import fmpy
+
+    times = np.arange(int(round(SCENARIO_END / step)) + 1) * step
+    table = np.array(list(zip(times, [ramp_speed(t) for t in times])),
+                     dtype=[("time", float), ("crank_speed", float)])
+    res = fmpy.simulate_fmu(str(fmu), stop_time=SCENARIO_END, output_interval=step, step_size=step,
+                            input=table, start_values={"crank_speed": 0.0, **params},
+                            output=["coupler_mid_strain", "rocker_mid_strain"])
+    return peaks_after_ramp(res["time"], res["coupler_mid_strain"], res["rocker_mid_strain"])
+
+
 # ---------------------------------------------------------------- cantilever
 def envelope(time_, strain) -> tuple[np.ndarray, np.ndarray]:
     """Peaks of |strain| with 3-point parabolic interpolation: (times, values)."""
@@ -215,29 +232,45 @@ def header() -> list[str]:
             f"fmpy {fmpy.__version__}, exudyn {exu}; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"]
 
 
+#: Exudyn settings (elements per link, dt [s]) tried, cheapest first; the row is the first within 1 %
+#: of Exudyn's own refined solution (EXUDYN_REFINED).
+EXUDYN_CANDIDATES = ((6, 5e-3), (8, 5e-3), (8, 4e-3), (10, 4e-3), (10, 2e-3), (12, 2e-3), (16, 1e-3))
+EXUDYN_REFINED = (20, 2.5e-4)
+
+
 def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
+    from . import bench_exudyn
     from .fmi import fmu_path
 
     ref_dt = 5e-4 if quick else 2.5e-4
     lines = ["", f"### 1. Linkage scenario ({SCENARIO_END:.1f} s simulated; error: peak |mid strain| "
-             f"after the ramp, coupler / rocker, against the model at dt = {ref_dt * 1e3:g} ms, paper iteration)",
+             f"after the ramp, coupler / rocker, against the same model refined: ours at dt = "
+             f"{ref_dt * 1e3:g} ms with the paper's iteration, Exudyn at {EXUDYN_REFINED[0]} el./link, "
+             f"dt {EXUDYN_REFINED[1] * 1e3:g} ms)",
              "", "| run | settings | wall | real time | peak strain error |", "|---|---|---|---|---|"]
     ref = linkage_model_run(ref_dt, "exponential")
+    notes = [f"Peak |mid strain| after the ramp, ours refined: coupler {ref[0]:.5g}, rocker {ref[1]:.5g}."]
 
-    def err(peaks):
-        e = np.abs(peaks / ref - 1.0) * 100.0
+    def err(peaks, against=ref):
+        e = np.abs(peaks / against - 1.0) * 100.0
         return f"{e[0]:.2f} % / {e[1]:.2f} %"
 
+    fmu = fmu_path("ElasticLinkage", fmu_dir)
     runs = [("model", "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential")),
             ("model", "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing")),
             ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
-            ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2))]
-    fmu = fmu_path("ElasticLinkage", fmu_dir)
-    runs += [("ElasticLinkage.fmu, FMU2Slave loop", "defaults (paper iteration), 1 ms", lambda: linkage_fmu(fmu)),
-             ("ElasticLinkage.fmu, FMU2Slave loop", "2 el./link, 1 ms",
-              lambda: linkage_fmu(fmu, elements_per_link=2))]
+            ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", "defaults (4 el./link, fast iteration), 1 ms",
+             lambda: linkage_fmu(fmu)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", "iteration_scheme 0 (paper), 1 ms",
+             lambda: linkage_fmu(fmu, iteration_scheme=0)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", "2 el./link, 1 ms", lambda: linkage_fmu(fmu, elements_per_link=2)),
+            ("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table",
+             lambda: linkage_simulate_fmu(fmu))]
+    walls = {}
     for label, settings, fn in runs:
         timing = timed(fn, repeat)
+        walls[(label, settings)] = timing[1]
         lines.append(_row(label, settings, SCENARIO_END, timing, err(timing[0])))
     if not quick:
         for rtol in (1e-4, 1e-5, 1e-6):
@@ -246,8 +279,29 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
                               SCENARIO_END, timing, err(timing[0])))
             if np.all(np.abs(timing[0] / ref - 1.0) <= 0.01):
                 break
-    lines.append("| Exudyn | — | not modelled in this benchmark | | |")
-    return lines
+    if not bench_exudyn.available():
+        lines.append("| Exudyn | — | not installed (pip install -e '.[bench]') | | |")
+        return lines + [""] + notes
+    exu_ref = bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, EXUDYN_REFINED[1], EXUDYN_REFINED[0],
+                                          after=RAMP_TIME)
+    notes.append(f"Exudyn refined ({EXUDYN_REFINED[0]} el./link, dt {EXUDYN_REFINED[1] * 1e3:g} ms): "
+                 f"coupler {exu_ref[0]:.5g}, rocker {exu_ref[1]:.5g}, {err(exu_ref)} from ours refined "
+                 f"(an independent flexible-multibody solution: ANCF cables, viscous damping).")
+    candidates = EXUDYN_CANDIDATES[-2:] if quick else EXUDYN_CANDIDATES
+    for el, dt in candidates:
+        peaks = bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME)
+        if np.all(np.abs(peaks / exu_ref - 1.0) <= 0.01):
+            break
+    else:
+        el, dt = candidates[-1]
+    settings = f"ANCF {el} el./link, dt {dt * 1e3:g} ms, generalized-alpha, sparse"
+    timing = timed(lambda: bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME), repeat)
+    lines.append(_row(f"Exudyn {bench_exudyn.version()}", settings, SCENARIO_END, timing, err(timing[0], exu_ref)))
+    fmpy_wall = walls[("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table")]
+    notes.append(f"Exudyn's row: the cheapest of {', '.join(f'{e} el./{d * 1e3:g} ms' for e, d in candidates)} "
+                 f"within 1 % of its refined solution. ElasticLinkage.fmu through fmpy.simulate_fmu "
+                 f"against Exudyn: {fmpy_wall / timing[1]:.3g} x Exudyn's wall time.")
+    return lines + [""] + notes
 
 
 def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
@@ -262,9 +316,11 @@ def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     runs = [("model", "dt 1e-4 s, paper iteration", lambda: cantilever_model_run(1e-4, "exponential")),
             ("model", "dt 1e-4 s, fast iteration", lambda: cantilever_model_run(1e-4, "forcing")),
             ("model", "dt 5e-4 s, fast iteration", lambda: cantilever_model_run(5e-4, "forcing")),
-            ("DampedCantilever.fmu, FMU2Slave loop", "defaults, 0.5 ms", lambda: cantilever_fmu(fmu)),
-            ("DampedCantilever.fmu, FMU2Slave loop", "internal_step 0.5 ms, 0.5 ms",
-             lambda: cantilever_fmu(fmu, internal_step=5e-4))]
+            ("model", "dt 1e-3 s, fast iteration", lambda: cantilever_model_run(1e-3, "forcing")),
+            ("DampedCantilever.fmu, FMU2Slave loop", "defaults (internal_step 1 ms, fast iteration), 0.5 ms",
+             lambda: cantilever_fmu(fmu)),
+            ("DampedCantilever.fmu, FMU2Slave loop", "internal_step 1e-4 s, iteration_scheme 0 (paper), 0.5 ms",
+             lambda: cantilever_fmu(fmu, internal_step=1e-4, iteration_scheme=0))]
     for label, settings, fn in runs:
         timing = timed(fn, repeat)
         lines.append(_row(label, settings, RELEASE_END, timing, f"{100.0 * envelope_error(timing[0], ref):.2f} %"))

@@ -1,0 +1,153 @@
+"""The benchmark's linkage scenario in Exudyn (optional dependency, extra ``[bench]``): a peer solver.
+
+The same crank-rocker (Table 4 geometry and sections, steel coupler, Al-33Zn-6Si
+rocker 2.0 mm, 1.05 kg at the coupler-rocker joint, no gravity) as a flexible
+multibody system of Exudyn's own elements: each elastic link a chain of
+``ANCFCable2D`` elements (absolute nodal coordinates, large rotations, no
+co-rotating frame), the rigid crank a ``RigidBody2D`` whose rotation is
+prescribed by a coordinate constraint (the benchmark's quintic ramp, exact), pins
+as ``JointRevolute2D``, the lumped mass a ``MassPoint2D`` pinned to both link
+ends, solved by Exudyn's implicit generalized-alpha integrator with its sparse
+solver. The links start straight and at rest (the ramp starts at zero speed
+and acceleration).
+
+What differs from our model, and why the benchmark compares each solver only
+with its own refined solution: Exudyn has no strain-dependent damping law, so
+each link gets Exudyn's viscous bending and axial damping, chosen as the
+stiffness-proportional equivalent of a constant loss factor at the first
+natural frequency (Eq. (9) with a constant g: c = g E I / omega1, g E A /
+omega1), the coupler's 0.001 and, for the rocker, the mean loss factor of
+Table 1 (DEFAULT_LINEAR_LOSS); the ANCF cable is a nonlinear (large-deformation)
+beam where ours is the linear KED model. The peaks agree with ours to a few per cent
+(printed by the benchmark).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from linkdamp.damping import DEFAULT_LINEAR_LOSS
+from linkdamp.fourbar import FourBarModel, FourBarParameters
+
+__all__ = ["available", "version", "linkage_exudyn"]
+
+VERBOSE = 0
+MODIFIED_NEWTON = False
+
+
+def available() -> bool:
+    try:
+        import exudyn  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def version() -> str:
+    import exudyn
+
+    return exudyn.__version__
+
+
+def linkage_exudyn(scenario_state, end_time: float, dt: float, elements: int = 10,
+                   after: float = 0.0, sparse: bool = True) -> np.ndarray:
+    """Peak |mid-length surface strain| (coupler, rocker) after ``after`` [s] of an Exudyn run.
+
+    scenario_state(t) -> (theta [rad], omega, alpha) of the crank; end_time [s], dt [s] (constant
+    step of the generalized-alpha integrator), elements per link (even: a node at mid-length).
+    Strain at mid-length: axial strain - (h/2) curvature (the local +y surface), from Exudyn's
+    StrainLocal and CurvatureLocal at the mid node.
+    """
+    import exudyn as exu
+    from exudyn.itemInterface import (Cable2D, MarkerBodyPosition, MarkerNodeCoordinate, MarkerNodePosition,
+                                      NodePoint2D, NodePoint2DSlope1, NodePointGround, NodeRigidBody2D,
+                                      ObjectConnectorCoordinate, ObjectGround, ObjectJointRevolute2D,
+                                      ObjectMassPoint2D, ObjectRigidBody2D, SensorBody)
+
+    if elements % 2:
+        raise ValueError(f"elements must be even (a node at mid-length), got {elements!r}")
+    p = FourBarParameters(elements_per_link=4)
+    model = FourBarModel(p)
+    kin = model.geometry.state(0.0, 0.0, 0.0)
+    A0, B0, D0 = np.array(kin["A"], float), np.array(kin["B"], float), np.array([p.frame_length, 0.0])
+    w1 = 2.0 * math.pi * float(model.natural_frequencies(0.0, 1)[0])
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    ground = mbs.AddObject(ObjectGround(referencePosition=[0, 0, 0]))
+    gnode = mbs.AddNode(NodePointGround(referenceCoordinates=[0, 0, 0]))
+    mg_coord = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=gnode, coordinate=0))
+
+    # rigid crank: rotation prescribed, pivot fixed
+    crank_node = mbs.AddNode(NodeRigidBody2D(referenceCoordinates=[0, 0, 0]))
+    crank = mbs.AddObject(ObjectRigidBody2D(nodeNumber=crank_node, mass=1e-3, inertia=1e-6))
+    theta = lambda mbs_, t, item, offset: float(scenario_state(t)[0])  # noqa: E731
+    for c in range(3):
+        mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=crank_node, coordinate=c))
+        mbs.AddObject(ObjectConnectorCoordinate(markerNumbers=[mg_coord, mc],
+                                                **({"offsetUserFunction": theta} if c == 2 else {})))
+    m_pin = mbs.AddMarker(MarkerBodyPosition(bodyNumber=crank, localPosition=[p.crank_length, 0, 0]))
+
+    def link(start, end, E, rho, h, g):
+        """Cable elements from start to end: (first node, last node, mid element, its length)."""
+        L = float(np.linalg.norm(end - start))
+        e = (end - start) / L
+        area, inertia = p.link_width * h, p.link_width * h**3 / 12.0
+        le = L / elements
+        nodes = [mbs.AddNode(NodePoint2DSlope1(referenceCoordinates=[*(start + e * le * i), *e]))
+                 for i in range(elements + 1)]
+        objs = [mbs.AddObject(Cable2D(physicsLength=le, physicsMassPerLength=rho * area,
+                                      physicsBendingStiffness=E * inertia, physicsAxialStiffness=E * area,
+                                      physicsBendingDamping=g * E * inertia / w1,
+                                      physicsAxialDamping=g * E * area / w1,
+                                      nodeNumbers=[nodes[i], nodes[i + 1]]))
+                for i in range(elements)]
+        return nodes[0], nodes[-1], objs[elements // 2], h
+
+    c0, c1, c_mid, hc = link(A0, B0, p.coupler_youngs_modulus, p.coupler_density, p.coupler_height,
+                             p.coupler_loss_factor)
+    r0, r1, r_mid, hr = link(D0, B0, p.rocker_youngs_modulus, p.rocker_density, p.rocker_height,
+                             DEFAULT_LINEAR_LOSS)
+    mass_node = mbs.AddNode(NodePoint2D(referenceCoordinates=list(B0)))
+    mbs.AddObject(ObjectMassPoint2D(nodeNumber=mass_node, physicsMass=p.lumped_mass))
+    m_b = mbs.AddMarker(MarkerNodePosition(nodeNumber=mass_node))
+    m_d = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[*D0, 0]))
+    for m0, node in ((m_pin, c0), (m_b, c1), (m_b, r1), (m_d, r0)):
+        mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[m0, mbs.AddMarker(MarkerNodePosition(nodeNumber=node))]))
+
+    sensors = {}
+    for name, obj in (("coupler", c_mid), ("rocker", r_mid)):
+        sensors[name] = [mbs.AddSensor(SensorBody(bodyNumber=obj, localPosition=[0, 0, 0], storeInternal=True,
+                                                  writeToFile=False, outputVariableType=ovt))
+                         for ovt in (exu.OutputVariableType.StrainLocal, exu.OutputVariableType.CurvatureLocal)]
+    mbs.Assemble()
+
+    s = exu.SimulationSettings()
+    s.timeIntegration.endTime = end_time
+    s.timeIntegration.numberOfSteps = int(round(end_time / dt))
+    s.timeIntegration.verboseMode = VERBOSE
+    s.timeIntegration.newton.useModifiedNewton = MODIFIED_NEWTON
+    # the default goals (1e-8 relative, 1e-10 absolute [N]) are below what the Newton iteration
+    # reaches here in double precision (it halves the step to 1e-6 s and stops); 1e-6 N is
+    # 1e-6 of the joint forces, and each run is judged against its own refined solution
+    s.timeIntegration.newton.relativeTolerance = 1e-6
+    s.timeIntegration.newton.absoluteTolerance = 1e-6
+    s.timeIntegration.adaptiveStep = False
+    s.timeIntegration.generalizedAlpha.spectralRadius = 0.8
+    s.solutionSettings.writeSolutionToFile = False
+    s.solutionSettings.sensorsWritePeriod = dt
+    s.displayStatistics = False
+    s.displayComputationTime = False
+    s.linearSolverType = exu.LinearSolverType.EigenSparse if sparse else exu.LinearSolverType.EXUdense
+    if not mbs.SolveDynamic(s, solverType=exu.DynamicSolverType.GeneralizedAlpha):
+        raise RuntimeError("Exudyn's solver did not converge")
+
+    peaks = []
+    for name, h in (("coupler", hc), ("rocker", hr)):
+        ax = np.asarray(mbs.GetSensorStoredData(sensors[name][0]))
+        ku = np.asarray(mbs.GetSensorStoredData(sensors[name][1]))
+        t = ax[:, 0]
+        eps = ax[:, 1] - 0.5 * h * ku[:, 1]
+        peaks.append(np.abs(eps[t >= after]).max())
+    return np.array(peaks)
