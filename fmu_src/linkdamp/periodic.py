@@ -344,9 +344,8 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     motion = CrankMotion(0.0, float(theta0), omega, 0.0)
     # The model caches its per-crank-angle matrices (configuration, load, omega) for the last few
     # angles only; the shooting iteration revisits the same steps_per_rev midpoints every pass.
-    # (FourBarModel has no public setting for it: a request to the core's owner.)
-    if getattr(model, "_cache_size", None) is not None:
-        model._cache_size = max(int(model._cache_size), 2 * steps_per_rev + 8)
+    if getattr(model, "cache_size", None) is not None:
+        model.cache_size = max(int(model.cache_size), 2 * steps_per_rev + 8)
     orb = periodic_orbit(_Driven(model, motion), period, steps_per_rev, tol=tol, max_iter=max_iter)
     mu = complex(orb.multipliers[0])
     share, index = _link_energy_shares(model, float(theta0), orb.vectors[:, 0])

@@ -46,7 +46,7 @@ class Configurations:
             cache.move_to_end(key)
             return hit
         value = cache[key] = build(key)
-        if len(cache) > self._cache_size:
+        if len(cache) > self.cache_size:
             cache.popitem(last=False)
         return value
 

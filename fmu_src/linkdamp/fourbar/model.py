@@ -61,7 +61,8 @@ class FourBarModel(Configurations, Forces, Outputs, FirstOrderForm):
 
     Attributes: n_dof (6 N), state_dependent, geometry (FourBarGeometry),
     law (rocker's g of Eq. (8)), coupler, rocker (ElasticLink), iB (model DOFs
-    of B's translations).
+    of B's translations), cache_size (how many crank angles' matrices are kept:
+    raise it for a caller that revisits more angles, e.g. one revolution of shooting).
     """
 
     def __init__(self, params: FourBarParameters | None = None, *, axial_force: str = "kinetostatic"):
@@ -87,7 +88,7 @@ class FourBarModel(Configurations, Forces, Outputs, FirstOrderForm):
         self._configs: OrderedDict = OrderedDict()
         self._loads: OrderedDict = OrderedDict()
         self._omega_nodes: dict = {}
-        self._cache_size = 8
+        self.cache_size = 8
 
     # ------------------------------------------------------- SecondOrderSystem
     def matrices(self, t: float, u: np.ndarray, udot: np.ndarray, motion):
