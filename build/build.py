@@ -31,7 +31,7 @@ DampedCantilever, DcMotor):
 from __future__ import annotations
 
 import argparse
-import importlib
+import importlib.util
 import subprocess
 import sys
 import tempfile
@@ -48,15 +48,13 @@ REQUIREMENTS = SLAVES / "requirements.txt"
 DEFAULT_OUT = HERE / "fmus"
 DEFAULT_SSP = HERE / "LinkageDrive.ssp"
 
-for path in (SRC, SLAVES, HERE):  # build-time imports: physics, glue and slaves, build helpers
-    if str(path) not in sys.path:
-        sys.path.insert(0, str(path))
-
-import fmudoc  # noqa: E402
-import mdpatch  # noqa: E402
-import native  # noqa: E402
-import pack_ssp  # noqa: E402
-import reference  # noqa: E402
+# linkdamp, linkdamp_fmi and harness are installed packages; the build helpers beside this script
+# (fmudoc, mdpatch, native, reference) are found because Python puts a script's folder first on its path.
+import fmudoc
+import mdpatch
+import native
+import reference
+from harness.ssp.pack import SspPackError, pack_ssp
 
 BRIDGE_NOTE = ("binaries/linux64 holds the linkdamp binaries, compiled at build time in place of "
                "pythonfmu 0.7.0's (whose exit-time destructor reads freed memory and can abort a finished "
@@ -134,6 +132,14 @@ def validate(fmu: Path) -> list[str]:
     return problems
 
 
+def _load_slave(script: Path):
+    """The slave script as a module (it is bundled into the FMU, not installed)."""
+    spec = importlib.util.spec_from_file_location(script.stem, script)
+    module = sys.modules[script.stem] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | None", record: str | None = None) -> Path:
     model = table.model_name
     script = SLAVES / f"{model}.py"
@@ -142,7 +148,7 @@ def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | Non
     dest = work / model
     dest.mkdir()
     generated = pythonfmu_build(script, dest)
-    slave_class = getattr(importlib.import_module(model), model)
+    slave_class = getattr(_load_slave(script), model)
     ref_csv = reference.to_csv(reference.simulate_slave(slave_class, table))
     out = out_dir / f"{model}.fmu"
     repack(generated, out, table, binary, ref_csv, record)
@@ -192,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         build(args.out, args.only, args.keep_pythonfmu_binary)
         if not args.no_ssp and not args.only:
-            print(f"packed and validated {pack_ssp.pack_ssp(args.out, args.ssp)}")
-    except (BuildError, pack_ssp.SspPackError) as e:
+            print(f"packed and validated {pack_ssp(args.out, args.ssp)}")
+    except (BuildError, SspPackError) as e:
         print(f"build/build.py: error: {e}", file=sys.stderr)
         return 1
     return 0
