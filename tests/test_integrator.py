@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp, trapezoid
+from scipy.signal import find_peaks
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters
 from linkdamp.integrator import ExponentialIntegrator, StepResult
@@ -192,8 +193,8 @@ def test_bad_arguments_raise():
 
 # ---------------------------------------------------------------- the specimen
 def interpolated_peaks(t, y):
-    """Positive local maxima of a sampled signal, refined by a parabola through 3 samples."""
-    i = np.flatnonzero((y[1:-1] > y[:-2]) & (y[1:-1] >= y[2:]) & (y[1:-1] > 0)) + 1
+    """Positive local maxima of a sampled signal (scipy.signal.find_peaks), refined by a parabola through 3 samples."""
+    i, _ = find_peaks(y, height=0.0)
     a, b, c = y[i - 1], y[i], y[i + 1]
     den = a - 2 * b + c
     return t[i] + 0.5 * (a - c) / den * (t[1] - t[0]), b - 0.125 * (a - c) ** 2 / den
