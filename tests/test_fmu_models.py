@@ -67,7 +67,7 @@ def drive(inst, steps, names, inputs=None) -> np.ndarray:
         if inputs is not None:
             inst.set(**inputs(k, t))
         status = inst.step(t, h)
-        assert status == 0, (k, t, inst.messages[-3:])
+        assert status == 0, (k, t, list(inst.messages)[-3:])
         rows.append(inst.get(*names))
     return np.array(rows, dtype=float)
 
@@ -640,7 +640,7 @@ def test_bad_input_is_refused_with_a_message_and_reset_recovers(open_fmu, fmu_pa
             if status != 0:
                 break
             good += 1
-        assert status == case.status, (good, inst.messages[-2:])  # refused or discarded, never fmi2Fatal
+        assert status == case.status, (good, list(inst.messages)[-2:])  # refused or discarded, never fmi2Fatal
         assert good >= case.min_good_steps
         after = inst.get(*names)
         assert after == before and all(math.isfinite(x) for x in after)  # rolled back, no NaN
