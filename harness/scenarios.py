@@ -131,11 +131,43 @@ def _ssp(p):
     _option(p, "--no-libcosim", "libcosim", "do not run libcosim for the comparison", action="store_false")
 
 
+def _on_off(text):
+    if text not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"expected on or off, got {text!r}")
+    return text == "on"
+
+
 def _sweep(p):
+    _option(p, "--grid", "grid", "base grid: default (the README's run) or full (every model and reading with "
+            "and without geometric stiffness, 360 steps per revolution); the options below replace its entries",
+            choices=("default", "full"))
+    _option(p, "--rpm-min", "rpm_min", "lowest crank speed [1/min] (default 50)", type=float)
+    _option(p, "--rpm-max", "rpm_max", "highest crank speed [1/min] (default 1000)", type=float)
+    _option(p, "--rpm-step", "rpm_step", "coarse crank-speed step [1/min] (default 25)", type=float)
+    _option(p, "--heights", "heights", "rocker heights [m] with every model (default 0.0015 0.002 0.0025)",
+            nargs="+", type=float)
+    _option(p, "--models", "models", "DAMPING_MODEL:DAMPING_READING pairs (default 0:0 1:0 2:0 3:0 1:1)",
+            nargs="+", type=_case, metavar="MODEL:READING")
+    _option(p, "--stiffening", "stiffening", "geometric stiffness of the axial forces (default on off)",
+            nargs="+", type=_on_off, metavar="on|off")
+    _option(p, "--classic-models", "classic_models", "models with stiffening off (default 0:0 1:0)",
+            nargs="+", type=_case, metavar="MODEL:READING")
+    _option(p, "--continuous-heights", "continuous_heights", "further rocker heights [m] for the maps, "
+            "stiffening on (default 0.0015 … 0.0025 every 0.1 mm; no value: none)", nargs="*", type=float)
+    _option(p, "--continuous-models", "continuous_models", "models of those heights (default 0:0 1:0)",
+            nargs="*", type=_case, metavar="MODEL:READING")
+    _option(p, "--steps-per-rev", "steps_per_rev", "integrator steps per crank revolution (default 180)", type=int)
+    _option(p, "--refine-rounds", "refine_rounds", "refinement rounds (default 5; 0: the coarse grid only)",
+            type=int)
+    _option(p, "--boundary-resolution", "boundary_resolution", "stability boundaries bisected down to [1/min] "
+            "(default 2)", type=float)
+    _option(p, "--peak-resolution", "peak_resolution", "strain peaks refined down to [1/min] (default 5)",
+            type=float)
     _option(p, "--engine", "engine", "core (shooting, default) or fmu (ElasticLinkage through fmpy)",
             choices=("core", "fmu"))
     _option(p, "--scheduler", "scheduler", "address of an existing Dask scheduler (default: a LocalCluster)")
     _option(p, "--workers", "workers", "LocalCluster worker processes (default: the CPU count)", type=int)
+    _set_option(p, "elements_per_link=2")
 
 
 SCENARIOS = [
@@ -184,7 +216,10 @@ SCENARIOS = [
              "Crank speed x rocker height x damping model x reading x geometric stiffness: steady state by "
              "shooting, stability by Floquet multipliers, refined at stability boundaries and strain peaks; "
              "resumes an interrupted run (harness/sweep.py).", _sweep,
-             ("python -m harness sweep --out results --quick --workers 2",),
+             ("python -m harness sweep --out results --quick --workers 2",
+              "python -m harness sweep --out results --rpm-min 300 --rpm-max 500 --rpm-step 100 --heights 0.002 "
+              "--models 0:0 1:0 --stiffening on --continuous-heights --steps-per-rev 60 --refine-rounds 1 "
+              "--boundary-resolution 50 --workers 1"),
              outputs="results/sweep_rows.csv, sweep.csv, sweep_resonance.png, sweep_findings.md"),
 ]
 

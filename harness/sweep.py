@@ -1,6 +1,6 @@
 """Speed and design sweep of the elastic four-bar on Dask: periodic steady state, stability, where damping matters.
 
-``python -m harness sweep`` (or ``python -m harness.sweep``). For every
+``python -m harness sweep`` (options: ``--help``). For every
 point (crank speed, rocker height, damping model, reading of Eq. (9),
 geometric stiffness on/off) the steady periodic response and its Floquet
 multipliers come from :func:`linkdamp.periodic.fourbar_steady_state`
@@ -8,7 +8,7 @@ multipliers come from :func:`linkdamp.periodic.fourbar_steady_state`
 transient). An unstable point (largest |mu| >= 1) is a finding: the row says
 so, with the multiplier, its kind and the mode, and carries no strains.
 
-Grid (``DEFAULT_GRID``; ``QUICK_GRID`` for tests): crank speeds on a coarse
+Grid (``GRIDS``: ``DEFAULT_GRID``, the whole ``FULL_GRID``, ``QUICK_GRID``): crank speeds on a coarse
 grid over 50..1000 rpm, refined automatically in rounds: between neighbours
 whose stability differs (bisection to ``boundary_resolution`` rpm) and around
 every local maximum of a peak-to-peak strain (halving the spacing down to
@@ -32,7 +32,6 @@ revolution-to-revolution change; the FMU's refusal is reported as instability).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
@@ -45,7 +44,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-__all__ = ["DEFAULT_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
+__all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
            "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences", "main"]
 
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
@@ -60,21 +59,34 @@ RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index",
                   "elastic_limit_coupler", "elastic_limit_rocker", "iterations", "converged")
 COLUMNS = KEY + ("engine", "steps_per_rev", "round") + RESULT_COLUMNS + ("seconds",)
 
+#: The default grid (``python -m harness sweep``): what the README's findings and its stated run time
+#: come from. The Table 4 heights with linear damping, the three fitted laws (amplitude reading) and
+#: the parabolic law's instantaneous reading under the geometric stiffness; the classic KED (stiffening
+#: off) with linear and parabolic damping; a continuous range of heights (linear, parabolic) for the
+#: maps; 180 steps per revolution; boundaries bisected to 2 rpm, strain peaks to 5 rpm.
 DEFAULT_GRID = dict(
     rpm_min=50.0, rpm_max=1000.0, rpm_step=25.0,
     heights=(0.0015, 0.002, 0.0025),
-    models=((0, 0), (1, 0), (2, 0), (3, 0), (1, 1), (2, 1), (3, 1)),
+    models=((0, 0), (1, 0), (2, 0), (3, 0), (1, 1)),
     stiffening=(True, False),
+    classic_models=((0, 0), (1, 0)),
     continuous_heights=tuple(np.round(np.linspace(0.0015, 0.0025, 11), 6)),
     continuous_models=((0, 0), (1, 0)),
-    steps_per_rev=360, refine_rounds=6, boundary_resolution=1.0, peak_resolution=0.5,
+    steps_per_rev=180, refine_rounds=5, boundary_resolution=2.0, peak_resolution=5.0,
 )
+#: The whole grid of the design question (``--grid full``): every model and reading with and without
+#: the geometric stiffness, 360 steps per revolution, boundaries to 1 rpm and peaks to 0.5 rpm.
+FULL_GRID = dict(DEFAULT_GRID, models=((0, 0), (1, 0), (2, 0), (3, 0), (1, 1), (2, 1), (3, 1)),
+                 classic_models=None, steps_per_rev=360, refine_rounds=6, boundary_resolution=1.0,
+                 peak_resolution=0.5)
+#: A few points for the tests and ``--quick``.
 QUICK_GRID = dict(
     rpm_min=100.0, rpm_max=500.0, rpm_step=100.0,
-    heights=(0.002,), models=((0, 0), (1, 0)), stiffening=(True,),
+    heights=(0.002,), models=((0, 0), (1, 0)), stiffening=(True,), classic_models=None,
     continuous_heights=(), continuous_models=(),
     steps_per_rev=120, refine_rounds=1, boundary_resolution=50.0, peak_resolution=50.0,
 )
+GRIDS = {"default": DEFAULT_GRID, "full": FULL_GRID, "quick": QUICK_GRID}
 
 
 def _key(row) -> tuple:
@@ -179,9 +191,10 @@ def _fmu_point(point, fmu_dir, revolutions):
 def family_points(grid: dict) -> list[tuple[float, bool, tuple]]:
     """Families (rocker height [m], stiffening, models ((model, reading), ...)) of a grid."""
     fams = {}
+    classic = grid.get("classic_models") or grid["models"]
     for h in grid["heights"]:
         for s in grid["stiffening"]:
-            fams[(round(float(h), 7), bool(s))] = list(grid["models"])
+            fams[(round(float(h), 7), bool(s))] = list(grid["models"] if s else classic)
     for h in grid.get("continuous_heights", ()):
         key = (round(float(h), 7), True)
         ms = fams.setdefault(key, [])
@@ -301,20 +314,31 @@ def _client(scheduler, workers):
     return Client(cluster), cluster
 
 
+def grid_of(base="default", overrides=None) -> dict:
+    """A grid: GRIDS[base] with the entries of overrides replaced (a KeyError names an unknown entry)."""
+    if base not in GRIDS:
+        raise KeyError(f"no grid {base!r}; grids: {sorted(GRIDS)}")
+    g = dict(GRIDS[base])
+    unknown = sorted(set(overrides or {}) - set(g) - {"extra"})
+    if unknown:
+        raise KeyError(f"not grid entries: {unknown}; entries: {sorted(g)}")
+    g.update(overrides or {})
+    return g
+
+
 def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None, workers=None,
               fmu_dir=None, fmu_revolutions=12, max_points=None, figures=True, progress=True,
-              client=None) -> dict:
+              client=None, base="default") -> dict:
     """Run (or resume) a sweep into the folder out; returns {"table": path, "rows": n, "computed": n, ...}.
 
-    grid: dict overriding DEFAULT_GRID (QUICK_GRID with quick); scheduler: address of an existing
+    grid: dict overriding GRIDS[base] (base "quick" with quick); scheduler: address of an existing
     Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
     max_points: stop after computing that many new points (to test resuming);
     client: a dask.distributed Client to use instead (left open).
     """
     from dask.distributed import as_completed
 
-    g = dict(QUICK_GRID if quick else DEFAULT_GRID)
-    g.update(grid or {})
+    g = grid_of("quick" if quick else base, grid)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows_path = out / "sweep_rows.csv"
@@ -403,11 +427,16 @@ def _write_table(path, rows, diffs):
 
 
 def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, fmu_dir=None, engine="core",
-                       scheduler=None, workers=None, grid=None):
-    """The harness scenario (harness.scenarios): run_sweep, then its report section and figures as a Result."""
+                       scheduler=None, workers=None, grid="default", start_values=None, **grid_entries):
+    """The harness scenario (harness.scenarios): run_sweep, then its report section and figures as a Result.
+
+    grid: the base grid's name (GRIDS); grid_entries: entries of it replaced (rpm_step=10, heights=(0.002,),
+    ...); start_values: FourBarParameters fields (and the FMU's parameters of those names) set at every point.
+    """
     from .report import Result, Section
     t0 = time.perf_counter()
-    res = run_sweep(out_dir, grid, quick, engine, scheduler, workers, fmu_dir, progress=progress)
+    entries = dict(grid_entries, **({"extra": dict(start_values)} if start_values else {}))
+    res = run_sweep(out_dir, entries, quick, engine, scheduler, workers, fmu_dir, progress=progress, base=grid)
     sec = Section("Speed and design sweep: steady state, stability, where damping matters")
     sec.text(f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run, "
              f"{res['seconds']:.0f} s); findings in sweep_findings.md.")
@@ -425,42 +454,3 @@ def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, 
     files = [Path(res["table"]), Path(out_dir) / "sweep_rows.csv"] + [Path(f) for f in res.get("figures", [])]
     numbers = {k: v for k, v in res.items() if k in ("rows", "computed", "seconds", "interrupted")}
     return Result(sec, numbers, files, time.perf_counter() - t0)
-
-
-def build_parser(parser=None):
-    p = parser or argparse.ArgumentParser(prog="python -m harness sweep", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="sweep", help="output folder (resumed if it holds sweep_rows.csv)")
-    p.add_argument("--quick", action="store_true", help="the small test grid (QUICK_GRID)")
-    p.add_argument("--engine", choices=("core", "fmu"), default="core")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: CPU count)")
-    p.add_argument("--fmu-dir", default=None, help="folder of the built FMUs (engine fmu)")
-    p.add_argument("--set", dest="grid", action="append", default=[], metavar="NAME=VALUE",
-                   help="grid entry, e.g. --set rpm_step=10 --set heights=(0.002,) (repeatable)")
-    p.add_argument("--no-figures", action="store_true")
-    return p
-
-
-def main(argv=None) -> int:
-    import ast
-    args = build_parser().parse_args(argv)
-    grid = {}
-    for item in args.grid:
-        name, _, value = item.partition("=")
-        try:
-            grid[name.strip()] = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            raise SystemExit(f"error: --set {item!r}: VALUE must be a Python literal") from None
-        if name.strip() not in DEFAULT_GRID and name.strip() != "extra":
-            raise SystemExit(f"error: --set {name!r}: not a grid entry ({sorted(DEFAULT_GRID)})")
-    res = run_sweep(args.out, grid, args.quick, args.engine, args.scheduler, args.workers, args.fmu_dir,
-                    figures=not args.no_figures)
-    print(f"{res['rows']} rows ({res['computed']} computed now) in {res['seconds']:.1f} s -> {res['table']}")
-    for k in ("report", "figures"):
-        if k in res:
-            print(f"{k}: {res[k]}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
