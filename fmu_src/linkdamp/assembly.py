@@ -31,9 +31,8 @@ def scatter(blocks: np.ndarray, dofs: np.ndarray, n: int) -> np.ndarray:
     """Sum of the element matrices blocks (n_el, 6, 6) at their DOFs dofs (n_el, 6): shape (n, n)."""
     blocks = np.broadcast_to(np.asarray(blocks, dtype=float), (len(dofs), 6, 6))
     flat, keep = _pairs(dofs, n)
-    out = np.zeros(n * n)
-    np.add.at(out, flat[keep], blocks[keep])
-    return out.reshape(n, n)
+    # a weighted bincount sums in the order of the entries, as np.add.at does, at a fraction of its cost
+    return np.bincount(flat[keep], weights=blocks[keep], minlength=n * n).reshape(n, n)
 
 
 def embed(blocks: np.ndarray, dofs: np.ndarray, n: int) -> np.ndarray:

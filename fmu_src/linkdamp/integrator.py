@@ -60,6 +60,15 @@ class SecondOrderSystem(Protocol):
 
 ITERATIONS = ("exponential", "forcing")
 
+_GEBAL = scipy.linalg.get_lapack_funcs("gebal", (np.zeros((1, 1)),))
+
+
+def _finite(*arrays) -> bool:
+    """True if every entry of the arrays is finite: a finite sum proves it (NaN and inf propagate
+    through it); a non-finite sum is checked entry by entry (it may be an overflow of the sum)."""
+    return all(math.isfinite(float(np.add.reduce(a, axis=None))) or bool(np.isfinite(a).all())
+               for a in arrays)
+
 
 def first_order(M, C, K, p):
     """Eq. (12): (F, G P) of Z' = F Z + G P from (M, C, K, p); shapes (2n, 2n), (2n,).
@@ -83,7 +92,7 @@ def _state_matrix(m_inv, C, K) -> np.ndarray:
     F[:n, n:] = np.eye(n)
     F[n:, :n] = -(m_inv @ K)
     F[n:, n:] = -(m_inv @ C)
-    if not np.all(np.isfinite(F)):
+    if not _finite(F):
         raise FloatingPointError("non-finite M^-1 K or M^-1 C (ill-conditioned M?)")
     return F
 
@@ -196,7 +205,10 @@ class ExponentialIntegrator:
             undamped = F.copy()
             n = self.n_dof
             undamped[n:, n:] = 0.0
-            _, (s, _) = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)
+            # LAPACK's gebal as scipy.linalg.matrix_balance(permute=False) calls it, without the wrapper
+            _, lo, hi, s, info = _GEBAL(undamped, scale=1, permute=0, overwrite_a=1)
+            if info < 0 or lo != 0 or hi != undamped.shape[0] - 1:
+                raise FloatingPointError(f"balancing of F failed (xGEBAL info {info})")
             self._scale_key, self._scale = (M.copy(), K.copy()), s
         return self._scale
 
@@ -287,7 +299,7 @@ class ExponentialIntegrator:
         for k in range(1, self.max_passes + 1):
             M, C, K, p = (np.asarray(a, dtype=float) for a in
                           self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs))
-            if not all(np.all(np.isfinite(a)) for a in (M, C, K, p)):
+            if not _finite(M, C, K, p):
                 return StepResult(z, k, False, change,
                                   f"non-finite M, C, K or p from the system at t = {t_mid!r} s (pass {k})")
             try:
@@ -302,7 +314,7 @@ class ExponentialIntegrator:
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
                 return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
                                   f"(pass {k}): {exc}")
-            if not np.all(np.isfinite(z)):
+            if not _finite(z):
                 return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
             if lti:
                 return StepResult(z, 1, True, 0.0, "LTI system: one pass")

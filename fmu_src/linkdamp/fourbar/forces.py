@@ -3,8 +3,9 @@
 Damping: the rocker with the loss-factor law g of ``damping_model`` evaluated
 at each element's Gauss points at the strain of ``damping_reading``; the
 coupler with the constant ``coupler_loss_factor``. C is linear in g / omega,
-so it is a weighted sum of per-Gauss-point unit matrices mapped once per
-configuration.
+so it is a weighted sum of per-Gauss-point unit matrices: summed in the
+link's frame, where they are constant, and mapped to the model DOFs once
+(B^T c B), as is K_G.
 
 Geometric stiffness K_G = sum_e N_e k_G1(e) (``axial_force_stiffening``): the
 element axial forces N_e come from the quasi-static solution K_e U = P(t)
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..element import GAUSS_XI, axial_strain, curvature
 
 __all__ = ["Forces"]
 
@@ -37,25 +37,24 @@ class Forces:
         return cfg.C_lin
 
     @staticmethod
-    def _to_global(B: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """B^T X B for a stack X of link matrices, shape (k, n, n) -> (k, n_dof * n_dof)."""
-        return np.matmul(np.matmul(B.T, blocks), B).reshape(blocks.shape[0], -1)
-
-    def _geometric_unit(self, cfg) -> np.ndarray:
-        """K_G per unit axial force of each element (coupler, then rocker), shape (2 N, n_dof^2)."""
-        if cfg.G_unit is None:
-            cfg.G_unit = np.concatenate((self._to_global(cfg.Bc, self.coupler.g_unit),
-                                         self._to_global(cfg.Br, self.rocker.g_unit)))
-        return cfg.G_unit
+    def _link_to_model(B: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """B^T x B: a link matrix x (n, n) in the model DOFs, shape (n_dof, n_dof)."""
+        return B.T @ x @ B
 
     def _axial_forces_of(self, cfg, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Element axial forces (coupler, rocker) [N], shapes (N,), of the elastic state u."""
         return self.coupler.axial_forces(cfg.Bc @ u), self.rocker.axial_forces(cfg.Br @ u)
 
     def _geometric_stiffness(self, cfg, axial) -> np.ndarray:
-        """K_G = sum_e N_e k_G1(e) for axial forces (coupler, rocker) [N], shape (n_dof, n_dof)."""
-        n = self.n_dof
-        return (np.concatenate(axial) @ self._geometric_unit(cfg)).reshape(n, n)
+        """K_G = sum_e N_e k_G1(e) for axial forces (coupler, rocker) [N], shape (n_dof, n_dof).
+
+        Summed in each link's frame (the unit matrices are constant there), then mapped once.
+        """
+        out = None
+        for lk, B, n_e in ((self.coupler, cfg.Bc, axial[0]), (self.rocker, cfg.Br, axial[1])):
+            k = self._link_to_model(B, (n_e @ lk.g_unit_flat).reshape(lk.n, lk.n))
+            out = k if out is None else out + k
+        return out
 
     def _kinetostatic_axial(self, ld):
         """Axial forces of the quasi-static solution K_e U = P (= rigid kinetostatics), cached per load."""
@@ -86,14 +85,7 @@ class Forces:
         instead of the element-wise evaluation of fiber_strain_magnitude.
         """
         if cfg.S_r is None:
-            lk = self.rocker
-            ng = GAUSS_XI.size
-            s = np.zeros((lk.n_el * (1 + ng), lk.n))
-            eye = np.eye(6)
-            for e, d in enumerate(lk.elem_dofs):
-                s[e, d] = axial_strain(eye, lk.le)
-                s[lk.n_el + e * ng:lk.n_el + (e + 1) * ng, d] = curvature(eye, lk.le, GAUSS_XI).T
-            cfg.S_r = s @ cfg.Br
+            cfg.S_r = self.rocker.strain_map @ cfg.Br
         return cfg.S_r
 
     def _rocker_gauss_loss(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
@@ -117,10 +109,9 @@ class Forces:
         c = self._linear_damping(cfg)
         if self._rocker_linear:
             return c
-        if cfg.C_unit_r is None:
-            lk = self.rocker
-            cfg.C_unit_r = self._to_global(cfg.Br, lk.c_unit.reshape(-1, lk.n, lk.n))
+        lk = self.rocker
         g = self._rocker_gauss_loss(cfg, u, udot)
-        n = self.n_dof
-        return c + (g.ravel() @ cfg.C_unit_r).reshape(n, n) / self._omega(cfg)
+        # sum_(e, j) g_ej c_unit_ej in the rocker's frame (constant unit matrices), then mapped once
+        c_link = (g.ravel() @ lk.c_unit_flat).reshape(lk.n, lk.n)
+        return c + self._link_to_model(cfg.Br, c_link) * (1.0 / self._omega(cfg))
 

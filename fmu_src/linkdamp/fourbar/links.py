@@ -22,8 +22,8 @@ import math
 import numpy as np
 
 from ..assembly import chain_dofs, embed, scatter
-from ..element import (GAUSS_XI, frame_damping, frame_geometric_stiffness, frame_mass,
-                       frame_stiffness, strain_parts)
+from ..element import (GAUSS_XI, axial_strain, curvature, frame_damping, frame_geometric_stiffness,
+                       frame_mass, frame_stiffness, strain_parts)
 
 __all__ = ["ElasticLink", "dof_maps"]
 
@@ -63,7 +63,9 @@ class ElasticLink:
     (K_G = sum_e N_e g_unit[e]); c_unit (N, n_gauss, n, n) damping per unit
     loss factor at each Gauss point with omega = 1 (C = sum g[e, j] c_unit[e, j] / omega,
     exact since c1, c2 of Eq. (10) are linear in g / omega); me, ke, ge: the
-    element matrices; elem_dofs (N, 6).
+    element matrices; elem_dofs (N, 6); g_unit_flat (N, n^2), c_unit_flat (N n_gauss, n^2)
+    the same flattened; strain_map (N (1 + n_gauss), n): [eps_n (N,); kappa at the Gauss points
+    (N n_gauss,)] = strain_map @ link vector (Eq. (5)).
     """
 
     def __init__(self, length, n_el, youngs_modulus, density, width, height, gmap, n_dof,
@@ -89,6 +91,14 @@ class ElasticLink:
         self.g_unit = embed(np.broadcast_to(self.ge, (n_el, 6, 6)), self.elem_dofs, n)
         self.c_unit = embed(np.broadcast_to(self.ce_unit, (n_el, ng, 6, 6)), self.elem_dofs, n)
         self.c_unit_sum = self.c_unit.sum(axis=(0, 1))         # a constant loss factor: g c_unit_sum / omega
+        self.g_unit_flat = self.g_unit.reshape(n_el, n * n)
+        self.c_unit_flat = self.c_unit.reshape(n_el * ng, n * n)
+        # [eps_n (N,); kappa (N n_gauss,)] = strain_map @ link vector (Eq. (5), linear in the DOFs)
+        self.strain_map = np.zeros((n_el * (1 + ng), n))
+        eye = np.eye(6)
+        for e, d in enumerate(self.elem_dofs):
+            self.strain_map[e, d] = axial_strain(eye, self.le)
+            self.strain_map[n_el + e * ng:n_el + (e + 1) * ng, d] = curvature(eye, self.le, GAUSS_XI).T
         self.ea_le = self.E * self.area / self.le
         gmap = np.asarray(gmap, dtype=int)
         if gmap.shape != (n,):

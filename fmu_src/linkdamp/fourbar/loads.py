@@ -26,8 +26,7 @@ OMEGA_GRID = 72
 class _Config:
     """Quantities of one configuration (crank angle): kinematics, transforms, M, K_e; the rest lazily."""
 
-    __slots__ = ("theta", "phi3", "phi4", "A", "B", "Bc", "Br", "M", "Ke", "omega", "C_lin", "S_r",
-                 "G_unit", "C_unit_r")
+    __slots__ = ("theta", "phi3", "phi4", "A", "B", "Bc", "Br", "M", "Ke", "omega", "C_lin", "S_r")
 
 
 class _Load:
@@ -50,12 +49,14 @@ class Configurations:
             cache.popitem(last=False)
         return value
 
-    def _config(self, theta: float) -> _Config:
-        """Configuration at crank angle theta [rad] (cached: the integrator's passes share it)."""
-        return self._cached(self._configs, float(theta), self._build_config)
+    def _config(self, theta: float, kin: dict | None = None) -> _Config:
+        """Configuration at crank angle theta [rad] (cached: the integrator's passes share it);
+        kin: the kinematic state at theta, if at hand (its positions are used)."""
+        return self._cached(self._configs, float(theta), lambda key: self._build_config(key, kin))
 
-    def _build_config(self, theta: float) -> _Config:
-        kin = self.geometry.state(theta, 0.0, 0.0)
+    def _build_config(self, theta: float, kin: dict | None = None) -> _Config:
+        if kin is None:
+            kin = self.geometry.state(theta, 0.0, 0.0)
         cfg = _Config()
         cfg.theta, cfg.phi3, cfg.phi4 = theta, kin["phi3"], kin["phi4"]
         cfg.A, cfg.B = kin["A"], kin["B"]
@@ -64,7 +65,7 @@ class Configurations:
         cfg.M = cfg.Bc.T @ self.coupler.m @ cfg.Bc + cfg.Br.T @ self.rocker.m @ cfg.Br
         cfg.M[self.iB, self.iB] += self.params.lumped_mass
         cfg.Ke = cfg.Bc.T @ self.coupler.k @ cfg.Bc + cfg.Br.T @ self.rocker.k @ cfg.Br
-        cfg.omega = cfg.C_lin = cfg.G_unit = cfg.C_unit_r = cfg.S_r = None
+        cfg.omega = cfg.C_lin = cfg.S_r = None
         return cfg
 
     def _load(self, theta: float, w: float, al: float) -> _Load:
@@ -74,8 +75,8 @@ class Configurations:
     def _build_load(self, key) -> _Load:
         theta, w, al = key
         ld = _Load()
-        ld.cfg = cfg = self._config(theta)
         ld.kin = kin = self.geometry.state(theta, w, al)
+        ld.cfg = cfg = self._config(theta, kin)
         ld.ar_c = self.coupler.rigid_accelerations(kin["aA"], cfg.phi3, float(kin["w3"]), float(kin["a3"]))
         ld.ar_r = self.rocker.rigid_accelerations(np.zeros(2), cfg.phi4, float(kin["w4"]), float(kin["a4"]))
         # P = -M_full U''_rigid (link vectors mapped by B^T) and -m a_B of the lumped mass.
