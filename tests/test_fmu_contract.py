@@ -465,3 +465,36 @@ def test_a_set_real_that_fails_partway_sets_nothing(open_fmu, dc_motor_fmu, link
     status = link.call(link.fmu.setReal, [vr(link, "crank_speed"), vr(link, "rocker_height")], [5.0, 0.003])
     assert status == ERROR and "parameter rocker_height is fixed" in last_message(link, 3)
     assert link.get("crank_speed") == ELASTIC_LINKAGE["crank_speed"].start
+
+
+# ---------------------------------------------------------------- warnings: where the model's assumptions stop holding
+def _warnings(inst):
+    return [text for status, _, text in inst.messages if status == 1]
+
+
+def test_strain_beyond_table1_warns_once_and_an_ordinary_run_not(open_fmu, linkage_fmu):
+    """A jump of the crank speed (200 rpm -> 40 rad/s within one 1 ms step) rings the rocker: its strain
+    amplitude leaves the range Table 1 covers. Exactly one fmi2Warning names it, the range and the value
+    (logged with status fmi2Warning; the steps return fmi2OK); 200 rpm at constant speed, none."""
+    from linkdamp.damping import load_table1
+
+    lo, hi = float(load_table1().strain.min()), float(load_table1().strain.max())
+    ordinary = open_fmu(linkage_fmu, "ordinary")
+    ordinary.initialize(0.0, crank_speed=W)
+    assert [ordinary.step(0.001 * k, 0.001) for k in range(30)] == [OK] * 30
+    assert _warnings(ordinary) == []
+
+    inst = open_fmu(linkage_fmu, "jump")
+    inst.initialize(0.0, crank_speed=W)
+    statuses = []
+    for k in range(30):
+        if k == 1:
+            inst.set(crank_speed=40.0)
+        statuses.append(inst.step(0.001 * k, 0.001))
+    warnings = _warnings(inst)
+    assert len(warnings) == 1, warnings
+    assert statuses == [OK] * 30
+    text = warnings[0]
+    assert "rocker's strain amplitude" in text and f"[{lo:.4g}, {hi:.4g}] [1]" in text
+    value = float(text.split("strain amplitude ")[1].split(" ")[0])
+    assert value > hi

@@ -536,8 +536,8 @@ BAD = [
         ("input crank_speed must be finite [rad/s], got nan at initialization",), start={"crank_speed": math.nan}),
     # 100 rad/s: the quasi-static start is already beyond buckling (strain ~1.7)
     Bad("Elas-crank_speed=100-at-init", L_, "init", (
-        "left the range where the model holds", "must be in [-0.01, 0.01] [1], got", "at initialization"),
-        start={"crank_speed": 100.0}),
+        "left the range where the model holds", "must be in [-0.01, 0.01] [1], got", "at initialization",
+        "Euler load"), start={"crank_speed": 100.0}),
     # --- ElasticLinkage inputs and steps
     Bad("Elas-crank_speed=nan", L_, "step", ("input crank_speed must be finite [rad/s], got nan at t = 0.001 s",),
         inputs={"crank_speed": math.nan}, h=1e-3),
@@ -560,7 +560,8 @@ BAD = [
     # grows for ~0.1 s (before the output range check the FMU returned strains of 1e18, finite)
     Bad("Elas-buckling-diverges", L_, "step", (
         "the state diverged", "output coupler_mid_strain must be in [-0.01, 0.01] [1], got",
-        "crank_speed = 50.0 [rad/s]"),
+        "the coupler's largest compressive axial force", "Euler load pi^2 E I / L^2 = 126.6 N (above it: "
+        "the link buckles)", "crank_speed = 50.0 [rad/s]"),
         start={"damping_model": 0}, inputs={"crank_speed": 50.0}, h=1e-3, steps=300, min_good_steps=50),
     # --- DampedCantilever parameters
     _param(C_, "length", 0.0, M_RANGE),

@@ -52,7 +52,8 @@ from .kinematics import CrankMotion
 from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
 
 __all__ = ["PeriodicOrbit", "step_maps", "periodic_orbit", "euler_load", "classify_multiplier",
-           "FourBarSteadyState", "fourbar_steady_state", "ELASTIC_LIMIT_STRESS", "TABLE1_STRAIN_RANGE"]
+           "FourBarSteadyState", "fourbar_steady_state", "ELASTIC_LIMIT_STRESS", "TABLE1_STRAIN_RANGE",
+           "rocker_strain_amplitude"]
 
 #: Elastic limit (stress) assumed for each link [Pa]. The paper gives none.
 #: Coupler: 235 MPa, the lowest common structural steel grade (S235), i.e. the
@@ -321,6 +322,19 @@ class _Driven:
         return self.model.matrices(t, u, udot, self.motion)
 
 
+def rocker_strain_amplitude(model, theta: float, z: np.ndarray) -> float:
+    """Largest strain amplitude [1] over the rocker's Gauss points at crank angle theta [rad] and state z:
+    the amplitude reading of Eq. (9) (what Table 1's root strain amplitudes are compared with)."""
+    from .element import GAUSS_XI, fiber_strain_magnitude
+
+    n, lk, p = model.n_dof, model.rocker, model.params
+    Br = lk.transform(float(model.geometry.state(theta, 0.0, 0.0)["phi4"]))
+    w1 = 2.0 * math.pi * float(model.natural_frequencies(theta)[0]) if p.omega is None else float(p.omega)
+    a = fiber_strain_magnitude((Br @ z[:n])[lk.elem_dofs], (Br @ z[n:])[lk.elem_dofs], lk.le, lk.height, w1,
+                               GAUSS_XI, "amplitude")
+    return float(np.max(a))
+
+
 def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0: float = 0.0,
                          tol: float = 1e-8, max_iter: int = 30, elastic_limit_stress=None,
                          keep_orbit: bool = False) -> FourBarSteadyState:
@@ -332,8 +346,6 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     linkage reaches. elastic_limit_stress: {"coupler": Pa, "rocker": Pa}
     (default ELASTIC_LIMIT_STRESS).
     """
-    from .element import GAUSS_XI, fiber_strain_magnitude
-
     rpm = float(rpm)
     if not (math.isfinite(rpm) and rpm > 0.0):
         raise ValueError(f"rpm must be > 0 [1/min], got {rpm!r}")
@@ -376,13 +388,8 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
         Bc = model.coupler.transform(float(kin["phi3"]))
         Br = lk.transform(float(kin["phi4"]))
         comp["coupler"] = max(comp["coupler"], -float(np.min(model.coupler.axial_forces(Bc @ z[:n]))))
-        ur = Br @ z[:n]
-        comp["rocker"] = max(comp["rocker"], -float(np.min(lk.axial_forces(ur))))
-        w1 = (2.0 * math.pi * float(model.natural_frequencies(th)[0]) if p.omega is None
-              else float(p.omega))
-        a = fiber_strain_magnitude(ur[lk.elem_dofs], (Br @ z[n:])[lk.elem_dofs], lk.le, lk.height, w1,
-                                   GAUSS_XI, "amplitude")
-        amp_r = max(amp_r, float(np.max(a)))
+        comp["rocker"] = max(comp["rocker"], -float(np.min(lk.axial_forces(Br @ z[:n]))))
+        amp_r = max(amp_r, rocker_strain_amplitude(model, th, z))
     lo, hi = TABLE1_STRAIN_RANGE
     res.p2p_coupler = float(np.ptp(out["coupler_mid_strain"]))
     res.p2p_rocker = float(np.ptp(out["rocker_mid_strain"]))

@@ -35,6 +35,13 @@ jump of the input is spread over the step that follows it (on a finer grid,
 over a finer step: the results converge as the grid is refined). A constant
 input gives α = 0 exactly.
 
+Warnings (fmi2Warning, once per instance and cause): the rocker's strain
+amplitude above the range of Table 1, over which its loss-factor laws were
+fitted (below it every law is close to the small-strain loss factor), and a
+link's mid-length strain beyond the elastic limit assumed for its material
+(linkdamp.periodic.ELASTIC_LIMIT_STRESS). A diverging state is refused with
+the links' compressive forces against their Euler loads, the usual cause.
+
 The history is part of the FMU state. It keeps the initialization sample, the
 last 8 samples, and at most 64 in all (older samples are thinned where they
 are densest), so a step longer than any before still finds its base.
@@ -47,6 +54,7 @@ import numpy as np
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
+from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, rocker_strain_amplitude
 from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
@@ -140,6 +148,28 @@ class ElasticLinkage(TableSlave):
         run = self.model
         for name, value in run.model.outputs(run.t, run.z, run.motion).items():
             setattr(self, name, value)
+
+    def divergence_cause(self):
+        return self.model.model.divergence_cause(float(self.crank_speed))
+
+    def step_warnings(self):
+        run = self.model
+        p = run.model.params
+        lo, hi = TABLE1_STRAIN_RANGE
+        out = []
+        amp = rocker_strain_amplitude(run.model, run.motion.state(run.t)[0], run.z)
+        if amp > hi:
+            out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
+                                  f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
+                                  f"the damping (damping_model = {p.damping_model}) is extrapolated"))
+        for link, strain, modulus in (("coupler", self.coupler_mid_strain, p.coupler_youngs_modulus),
+                                      ("rocker", self.rocker_mid_strain, p.rocker_youngs_modulus)):
+            limit = ELASTIC_LIMIT_STRESS[link] / modulus
+            if abs(strain) > limit:
+                out.append((f"elastic_{link}", f"{link}_mid_strain = {strain:.4g} [1] is beyond the {link}'s "
+                            f"elastic limit {limit:.4g} [1] (assumed {ELASTIC_LIMIT_STRESS[link] / 1e6:g} MPa "
+                            f"/ E = {modulus:.4g} Pa): the linear-elastic model no longer holds"))
+        return out
 
     def model_state(self):
         # the integrator holds no state that changes results (a reused exponential equals a recomputed one)

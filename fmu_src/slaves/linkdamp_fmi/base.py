@@ -32,6 +32,12 @@ included). Everything else is here, once:
   (`check_model_state` for the physics) before any of it is applied;
 - input derivatives (fmi2SetRealInputDerivatives, order 1) of the inputs that
   declare `derivative_max`, for the next doStep only;
+- warnings: after a step, each cause that `step_warnings` names (a state where
+  the model's assumptions stop holding, e.g. a strain beyond the range its
+  laws were fitted on) is logged once per instance (until fmi2Reset) with
+  status fmi2Warning. The step itself returns fmi2OK: its result is still the
+  model's, and a master that stops at any status but fmi2OK (harness.master by
+  default) should not stop because the model is used outside its data;
 - time: t_k is always the communicationPoint argument; the FMU never sums
   step sizes.
 """
@@ -174,6 +180,7 @@ class TableSlave(Fmi2Slave):
         self._model_params: dict | None = None
         self._dirty = True
         self._input_derivatives: dict[str, float] = {}  # for the next doStep only (FMI 2.0)
+        self._warned: set[str] = set()  # causes of step_warnings already logged (a log matter, not state)
 
     # ---- hooks for the model slaves -------------------------------------
     def create_model(self, params: dict[str, Any]):
@@ -202,6 +209,15 @@ class TableSlave(Fmi2Slave):
         normalized state (arrays converted) that set_model_state applies without failing.
         Raises ValueError naming what is wrong. Must not change the slave or `model`."""
         raise NotImplementedError
+
+    def divergence_cause(self) -> str:
+        """Why the state can have diverged with the current inputs (appended to the refusal), or ""."""
+        return ""
+
+    def step_warnings(self) -> list[tuple[str, str]]:
+        """[(cause, message)] of the state after a step where the model's assumptions stop holding;
+        each cause is logged once per instance (module docstring)."""
+        return []
 
     def input_derivative(self, name: str) -> float | None:
         """The first derivative of input `name` set by fmi2SetRealInputDerivatives for the coming
@@ -405,8 +421,9 @@ class TableSlave(Fmi2Slave):
         for v in self.table.outputs:
             value = getattr(self, v.name)
             if v.type == "Real" and not v.in_range(value):
+                cause = self.divergence_cause() if self._model is not None else ""
                 raise SlaveError(f"the state diverged or left the range where the model holds: "
-                                 f"{v.refusal(value)} at {when}")
+                                 f"{v.refusal(value)} at {when}" + (f"; {cause}" if cause else ""))
 
     def _inputs_text(self) -> str:
         return ", ".join(f"{v.name} = {getattr(self, v.name)!r}" + (f" [{v.unit}]" if v.unit else "")
@@ -453,6 +470,10 @@ class TableSlave(Fmi2Slave):
         self._time = current_time + step_size
         self._steps += 1
         self._input_derivatives.clear()  # they applied to this step only
+        for cause, text in self.step_warnings():
+            if cause not in self._warned:
+                self._warned.add(cause)
+                self.log(f"{text} at t = {self._time!r} s (warned once)", status=Fmi2Status.warning)
         return True
 
     # ---- FMU state --------------------------------------------------------
