@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import os
 
-# The FMUs step small matrices (tens of DOFs): a multi-threaded BLAS only adds contention (measured:
-# 2x slower on 2 cores). Set before numpy is imported; an explicit setting by the user wins.
+# The FMUs step small matrices (tens of DOFs): a multi-threaded BLAS only adds contention.
+# Set before numpy is imported; an explicit setting by the user wins.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
@@ -44,7 +44,7 @@ def build_parser():
     p = sub.add_parser("reproduce", help="every scenario into one folder, with report.md and report.html",
                        description="Run every scenario into one folder and write report.md and report.html. "
                                    "The main job, after python build/build.py: "
-                                   "python -m harness reproduce --out results (about 6 minutes).",
+                                   "python -m harness reproduce --out results (its run time: README).",
                        epilog=_epilog(REPRODUCE_EXAMPLES, "quick/report.md, quick/report.html and every "
                                                           "scenario's files"), formatter_class=fmt)
     _common(p, fmus=True)

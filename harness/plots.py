@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-__all__ = ["new_figure", "save_figure", "table1_figure", "pade_figure", "cantilever_decay_figure",
+__all__ = ["new_figure", "label_axes", "save_figure", "table1_figure", "pade_figure", "cantilever_decay_figure",
            "loss_factor_figure", "fourbar_figure", "cosim_runup_figures", "coupling_error_figure",
            "ssp_masters_figure"]
 
@@ -32,6 +32,17 @@ def new_figure(nrows=1, ncols=1, figsize=(7.0, 4.5), show=False, **subplot_kw):
         FigureCanvasAgg(fig)
         axes = fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)
     return fig, axes
+
+
+def label_axes(ax, xlabel=None, ylabel=None, title=None, legend=None, grid="major"):
+    """Axis labels (with units), title, grid ("major", "both" or None) and a legend of that font size."""
+    for setter, value in ((ax.set_xlabel, xlabel), (ax.set_ylabel, ylabel), (ax.set_title, title)):
+        if value is not None:
+            setter(value)
+    if grid:
+        ax.grid(True, which=grid, alpha=0.3)
+    if legend is not None:
+        ax.legend(fontsize=legend)
 
 
 def save_figure(fig, path, show=False):
@@ -63,18 +74,12 @@ def table1_figure(path, strain, average, trial_std, curves, residuals, show=Fals
                label="Table 1: printed average (bars: trial std, ddof=1)")
     for (label, (e, v)), style in zip(curves.items(), ("-", "--", ":", "-.")):
         a.plot(e * 1e3, v * 100, style, label=label)
-    a.set_ylabel("loss factor v [%]")
-    a.set_title("Fig. 1: loss factor of Al-33Zn-6Si against root strain amplitude")
-    a.grid(True, alpha=0.3)
-    a.legend(fontsize=8)
+    label_axes(a, None, "loss factor v [%]", "Fig. 1: loss factor of Al-33Zn-6Si against root strain amplitude", 8)
     width = 0.004
     for k, (label, res) in enumerate(residuals.items()):
         r.bar(strain * 1e3 + (k - 0.5) * width, res * 100, width=width, label=label)
     r.axhline(0.0, color="k", lw=0.8)
-    r.set_xlabel("root strain amplitude ε [10⁻³]")
-    r.set_ylabel("residual [%]")
-    r.grid(True, alpha=0.3)
-    r.legend(fontsize=8)
+    label_axes(r, "root strain amplitude ε [10⁻³]", "residual [%]", legend=8)
     return save_figure(fig, path, show)
 
 
@@ -94,11 +99,8 @@ def pade_figure(path, q, bound, printed, measured, show=False):
     for (label, err), m in zip(measured.items(), ("v", "^", "d", "x", "+", "*")):
         a.semilogy(q, np.maximum(err, floor), m + "--", label=label)
     a.axhline(np.finfo(float).eps, color="grey", lw=0.8, ls=":", label="machine epsilon")
-    a.set_xlabel("Padé degree q [-]")
-    a.set_ylabel("relative error ‖e_Padé − e_scipy‖₁ / ‖e_scipy‖₁ [-]")
-    a.set_title("Table 3: Padé precision on the four-bar's step matrices")
-    a.grid(True, which="both", alpha=0.3)
-    a.legend(fontsize=7)
+    label_axes(a, "Padé degree q [-]", "relative error ‖e_Padé − e_scipy‖₁ / ‖e_scipy‖₁ [-]",
+               "Table 3: Padé precision on the four-bar's step matrices", 7, "both")
     return save_figure(fig, path, show)
 
 
@@ -114,24 +116,15 @@ def cantilever_decay_figure(path, runs, load, show=False):
     a, b, c = ax[0, 0], ax[1, 0], ax[2, 0]
     ref_label, first = next(iter(runs.items()))
     a.plot(first["time"], first["strain"] * 1e3, lw=0.4, color="0.4")
-    a.set_xlabel("time t [s]")
-    a.set_ylabel("root strain ε [10⁻³]")
-    a.set_title(f"Fig. 3: release from P = {load:g} N — root strain ({ref_label})")
-    a.grid(True, alpha=0.3)
+    label_axes(a, "time t [s]", "root strain ε [10⁻³]",
+               f"Fig. 3: release from P = {load:g} N — root strain ({ref_label})")
     for label, r in runs.items():
         b.plot(r["peak_time"], r["envelope"] * 1e3, "-", lw=1.2, label=label)
         ratio = r["envelope"] / np.exp(np.interp(r["peak_time"], first["peak_time"], np.log(first["envelope"])))
         c.plot(r["peak_time"], (ratio - 1.0) * 100, "-", lw=1.2, label=label)
-    b.set_xlabel("time t [s]")
-    b.set_ylabel("decay envelope |ε| at peaks [10⁻³]")
-    b.set_title("Envelopes of the decay (first-mode peaks of the root strain)")
-    b.grid(True, alpha=0.3)
-    b.legend(fontsize=8)
-    c.set_xlabel("time t [s]")
-    c.set_ylabel(f"envelope / {ref_label} − 1 [%]")
-    c.set_title(f"Envelopes relative to {ref_label}")
-    c.grid(True, alpha=0.3)
-    c.legend(fontsize=8)
+    label_axes(b, "time t [s]", "decay envelope |ε| at peaks [10⁻³]",
+               "Envelopes of the decay (first-mode peaks of the root strain)", 8)
+    label_axes(c, "time t [s]", f"envelope / {ref_label} − 1 [%]", f"Envelopes relative to {ref_label}", 8)
     return save_figure(fig, path, show)
 
 
@@ -153,11 +146,8 @@ def loss_factor_figure(path, table_strain, table_average, table_std, eq2, simula
         a.plot(e * 1e3, v * 100, ".", ms=3, color=c, label=f"simulated: {label}")
     for (label, (e, v)), c in zip(predicted.items(), colors):
         a.plot(e * 1e3, v * 100, "--", lw=1.0, color=c, label=f"predicted: {label}")
-    a.set_xlabel("root strain amplitude ε [10⁻³]")
-    a.set_ylabel("loss factor η = δ_log/π [%]")
-    a.set_title("Loss factor re-identified from the simulated release test")
-    a.grid(True, alpha=0.3)
-    a.legend(fontsize=7)
+    label_axes(a, "root strain amplitude ε [10⁻³]", "loss factor η = δ_log/π [%]",
+               "Loss factor re-identified from the simulated release test", 7)
     return save_figure(fig, path, show)
 
 
@@ -175,10 +165,7 @@ def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
     for a, (link, curves) in zip(ax[:, 0], series.items()):
         for (label, y), ls in zip(curves.items(), ("-", "--", ":", "-.")):
             a.plot(crank_deg[label], y * 1e6, ls, lw=1.4, label=label)
-        a.set_ylabel("mid-length surface strain [10⁻⁶]")
-        a.set_title(titles.get(link, link))
-        a.grid(True, alpha=0.3)
-        a.legend(fontsize=8)
+        label_axes(a, None, "mid-length surface strain [10⁻⁶]", titles.get(link, link), 8)
     ax[1, 0].set_xlabel("crank angle θ [deg]")
     ax[1, 0].set_xlim(0, 360)
     ax[1, 0].set_xticks(np.arange(0, 361, 45))
@@ -205,18 +192,14 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
     ax[0].plot(t, runup["motor.speed"] * RPM)
     ax[0].axhline(steady["mean_speed_rpm"], color="k", lw=0.8, ls="--",
                   label=f"mean of last revolution {steady['mean_speed_rpm']:.2f} rpm")
-    ax[0].set_ylabel("crank speed [rpm]")
-    ax[0].legend(loc="lower right")
     ax[1].plot(t, runup["motor.current"])
-    ax[1].set_ylabel("armature current [A]")
     ax[2].plot(t, runup["linkage.crank_torque"], label="crank torque (linkage)")
-    ax[2].set_ylabel("torque at the crank [N·m]")
-    ax[2].legend(loc="upper right")
     ax[3].plot(t, runup["linkage.coupler_mid_strain"] * 1e6, label="coupler mid")
     ax[3].plot(t, runup["linkage.rocker_mid_strain"] * 1e6, label="rocker mid")
-    ax[3].set_ylabel("surface strain [µε]")
+    for a, y in zip(ax, ("crank speed [rpm]", "armature current [A]", "torque at the crank [N·m]",
+                         "surface strain [µε]")):
+        label_axes(a, None, y, grid=None, legend=None if a is ax[1] else 10)
     ax[3].set_xlabel("time [s]")
-    ax[3].legend(loc="upper right")
     fig.suptitle("DcMotor + ElasticLinkage: run-up from rest at constant voltage")
     files.append(save_figure(fig, out_dir / "cosim_runup_time.png", show))
 
@@ -225,18 +208,14 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
     deg = np.degrees(np.mod(runup["linkage.crank_angle"][sl], 2 * math.pi))
     order = np.argsort(deg)
     ax[0].plot(deg[order], runup["motor.speed"][sl][order] * RPM, ".", ms=2)
-    ax[0].set_ylabel("crank speed [rpm]")
-    ax[0].set_title("last revolution of the run-up")
+    label_axes(ax[0], None, "crank speed [rpm]", "last revolution of the run-up", grid=None)
     ax[1].plot(by_cs["angle_deg"], by_cs["crank_torque"], label="co-simulation")
     ax[1].plot(by_c["angle_deg"], by_c["crank_torque"], "--", label="constant speed")
-    ax[1].set_ylabel("crank torque [N·m]")
-    ax[1].legend()
+    label_axes(ax[1], None, "crank torque [N·m]", legend=10, grid=None)
     for n, c in (("coupler_mid_strain", "C0"), ("rocker_mid_strain", "C1")):
         ax[2].plot(by_cs["angle_deg"], by_cs[n] * 1e6, color=c, label=f"{n.split('_')[0]}, co-simulation")
         ax[2].plot(by_c["angle_deg"], by_c[n] * 1e6, "--", color=c, label=f"{n.split('_')[0]}, constant speed")
-    ax[2].set_ylabel("mid surface strain [µε]")
-    ax[2].set_xlabel("crank angle [deg]")
-    ax[2].legend(fontsize=8)
+    label_axes(ax[2], "crank angle [deg]", "mid surface strain [µε]", legend=8, grid=None)
     files.append(save_figure(fig, out_dir / "cosim_runup_angle.png", show))
     return files
 
@@ -271,10 +250,8 @@ def coupling_error_figure(out_dir, study, show=False):
     from matplotlib.ticker import NullFormatter
 
     for a in ax:
-        a.set_xlabel("communication step [s]")
+        label_axes(a, "communication step [s]", legend=7, grid="both")
         a.xaxis.set_minor_formatter(NullFormatter())
-        a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=7)
     fig.suptitle(f"Coupling error against the monolithic reference, first {study['window']:g} s of the "
                  "run-up (dashed grey: change of the reference under tolerance refinement)")
     return [save_figure(fig, out_dir / "cosim_coupling_error.png", show)]
@@ -289,17 +266,14 @@ def ssp_masters_figure(path, ours, lc, label="", show=False):
     rpm = 30.0 / math.pi
     axes[0].plot(a["time"], a["motor.speed"] * rpm, label="our master (Jacobi)")
     axes[0].plot(b["time"], b["motor.speed"] * rpm, "--", label="libcosim")
-    axes[0].set_ylabel("crank speed [rpm]")
-    axes[0].legend()
     axes[1].plot(a["time"], a["linkage.coupler_mid_strain"] * 1e6, label="coupler")
     axes[1].plot(a["time"], a["linkage.rocker_mid_strain"] * 1e6, label="rocker")
-    axes[1].set_ylabel("mid surface strain [µε]")
-    axes[1].legend()
     for name in ("motor.speed", "linkage.crank_torque", "linkage.coupler_mid_strain"):
         scale = float(np.max(np.abs(b[name]))) or 1.0
         axes[2].semilogy(a["time"], np.abs(a[name] - b[name]) / scale + 1e-18, label=name)
-    axes[2].set_ylabel("|ours − libcosim| / max|·| [1] (+1e-18)")
+    for ax, y in zip(axes, ("crank speed [rpm]", "mid surface strain [µε]",
+                            "|ours − libcosim| / max|·| [1] (+1e-18)")):
+        label_axes(ax, None, y, legend=10 if ax is not axes[2] else 8, grid=None)
     axes[2].set_xlabel("time [s]")
-    axes[2].legend(fontsize=8)
     fig.suptitle(f"LinkageDrive.ssp{' + ' + label if label else ''}: our master vs libcosim (Jacobi)")
     return save_figure(fig, path, show)
