@@ -78,7 +78,7 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
             "c2": c2, "c1": c1, "c0": c0,
             "printed": {k: float(s) for k, s in pr["parabolic"].items()},
             "agrees_to_printed_digits": {k: _agrees(val, pr["parabolic"][k])
-                                         for k, val in (("c2", c2), ("c1", c1), ("c0", c0))},
+                                         for k, val in zip(("c2", "c1", "c0"), (c2, c1, c0))},
             "residuals": res_p, "delta": delta_p, "delta_printed": d_pp,
             "delta_diff_percent": _pct(delta_p, d_pp),
             "delta_of_printed_equation": dmp.fit_delta(dmp.PAPER_PARABOLIC, eps, v),
@@ -112,9 +112,8 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
     coef = structured({
         "coefficient": np.array(["c2", "c1", "c0", "a", "b", "delta_parabolic", "delta_exponential"]),
         "fitted": np.array([c2, c1, c0, a, b, delta_p, delta_e]),
-        "printed": np.array([float(pr["parabolic"]["c2"]), float(pr["parabolic"]["c1"]),
-                             float(pr["parabolic"]["c0"]), float(pr["exponential"]["a"]),
-                             float(pr["exponential"]["b"]), d_pp, d_pe]),
+        "printed": np.array([float(x) for law in ("parabolic", "exponential") for x in pr[law].values()]
+                            + [d_pp, d_pe]),
     }, first="coefficient")
     f_coef = write_csv(out_dir / "table1_coefficients.csv", coef)
 
@@ -144,19 +143,11 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
              f"(largest relative difference). The printed average of the {wl:g} N row "
              f"({v[iw] * 100:.4f} %) is not the mean of its five trials ({mean[iw] * 100:.5f} %); "
              "the printed column is what is fitted.")
-    pc = pr["parabolic"]
-    ec = pr["exponential"]
+    coefficients = [(f"Eq. ({2 if law == 'parabolic' else 3}) {k}", law, k) for law in ("parabolic", "exponential")
+                    for k in pr[law]]
     sec.table(["quantity", "fitted", "printed", "difference [%]", "equal to printed digits"],
-              [["Eq. (2) c2", f"{c2:.6g}", pc["c2"], f"{_pct(c2, float(pc['c2'])):+.4f}",
-                str(out["parabolic"]["agrees_to_printed_digits"]["c2"])],
-               ["Eq. (2) c1", f"{c1:.6g}", pc["c1"], f"{_pct(c1, float(pc['c1'])):+.4f}",
-                str(out["parabolic"]["agrees_to_printed_digits"]["c1"])],
-               ["Eq. (2) c0", f"{c0:.6g}", pc["c0"], f"{_pct(c0, float(pc['c0'])):+.4f}",
-                str(out["parabolic"]["agrees_to_printed_digits"]["c0"])],
-               ["Eq. (3) a", f"{a:.6g}", ec["a"], f"{_pct(a, float(ec['a'])):+.4f}",
-                str(out["exponential"]["agrees_to_printed_digits"]["a"])],
-               ["Eq. (3) b", f"{b:.6g}", ec["b"], f"{_pct(b, float(ec['b'])):+.4f}",
-                str(out["exponential"]["agrees_to_printed_digits"]["b"])],
+              [[label, f"{out[law][k]:.6g}", pr[law][k], f"{_pct(out[law][k], float(pr[law][k])):+.4f}",
+                str(out[law]["agrees_to_printed_digits"][k])] for label, law, k in coefficients] + [
                ["Table 2 δ parabolic", f"{delta_p:.4g}", pr["delta_parabolic"],
                 f"{_pct(delta_p, d_pp):+.2f}", str(round(delta_p, 8) == d_pp)],
                ["Table 2 δ exponential", f"{delta_e:.4g}", pr["delta_exponential"],
