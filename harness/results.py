@@ -33,16 +33,8 @@ def structured(columns, first="time"):
         raise ValueError(f"columns must be 1-D arrays of one length, got shapes "
                          f"{dict(zip(names, [a.shape for a in arrays]))}")
     order = sorted(range(len(names)), key=lambda i: names[i] != first)
-    dtype = []
-    for i in order:
-        a = arrays[i]
-        if a.dtype.kind in "biuf":
-            dt = a.dtype
-        else:
-            a = arrays[i] = a.astype(str)
-            dt = a.dtype
-        dtype.append((names[i], dt))
-    out = np.empty(arrays[0].shape[0], dtype=dtype)
+    arrays = [a if a.dtype.kind in "biuf" else a.astype(str) for a in arrays]
+    out = np.empty(arrays[0].shape[0], dtype=[(names[i], arrays[i].dtype) for i in order])
     for i in order:
         out[names[i]] = arrays[i]
     return out
