@@ -1,12 +1,12 @@
-"""Scaling of the sweep: wall time on 1 and 2 LocalCluster workers, cost per point, the default grid on N workers.
+"""Scaling of the sweep: wall time on 1 and 2 LocalCluster workers, cost per point, a grid on N workers.
 
 ``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]``: runs the same
 grid (rocker 2.0 mm, linear and parabolic damping, stiffening on, no refinement)
 into fresh temporary folders once per worker count and prints the wall times,
 the speed-up against one worker measured in the same run, the mean cost of a
 point by class (linear / nonlinear, stable / unstable) from the table's
-``seconds`` column, and what the coarse default grid (harness.sweep.DEFAULT_GRID)
-would cost on N workers from those costs (refinement adds to it: the factor
+``seconds`` column, and what the coarse pass of a grid (``--grid``, default the full
+harness.sweep.FULL_GRID) would cost on N workers from those costs (refinement adds to it: the factor
 measured on a real sweep is printed by ``--table``).
 
 The figures are only as good as the machine is quiet: on a shared machine say so.
@@ -47,6 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-step", type=float, default=50.0, help="crank-speed step of the test grid [rpm]")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps-per-rev", type=int, default=360)
+    ap.add_argument("--grid", choices=sorted(sweep.GRIDS), default="full",
+                    help="the grid whose cost is estimated (default full: the default grid's is measured)")
     ap.add_argument("--table", default=None, help="a finished sweep_rows.csv: its cost per point and refinement")
     args = ap.parse_args(argv)
     grid = dict(rpm_min=100.0, rpm_max=600.0, rpm_step=args.grid_step, heights=(0.002,),
@@ -82,7 +84,7 @@ def main(argv=None) -> int:
           f"{table_steps} steps per revolution)")
     for k, (n, c) in sorted(cost.items()):
         print(f"cost per point, {k[0]} {k[1]}: {c:.2f} s (n = {n}; wall time inside a worker)")
-    g = sweep.DEFAULT_GRID
+    g = sweep.GRIDS[args.grid]
     fams = sweep.family_points(g)
     n_rpm = len(sweep._coarse_rpms(g))
     n_lin = sum(1 for f in fams for m in f[2] if m[0] == 0) * n_rpm
@@ -92,7 +94,7 @@ def main(argv=None) -> int:
     total = n_lin * mean("linear") + n_nl * mean("nonlinear")
     scale = g["steps_per_rev"] / table_steps
     total *= scale
-    print(f"default grid, coarse pass: {n_lin} linear + {n_nl} nonlinear points, ~{total / 3600:.2f} CPU-hours "
+    print(f"{args.grid} grid, coarse pass: {n_lin} linear + {n_nl} nonlinear points, ~{total / 3600:.2f} CPU-hours "
           f"(cost scaled by {scale:.2f} for {g['steps_per_rev']} steps per revolution)")
     for n in (1, 2, 8, 32, 128):
         print(f"  on {n:4d} workers: ~{total / n / 60:.1f} min (+ refinement rounds)")
