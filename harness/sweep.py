@@ -289,20 +289,8 @@ class _Writer:
 
 
 def _progress(total, desc):
-    try:
-        from tqdm import tqdm
-        return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
-    except ImportError:  # pragma: no cover
-        class _P:
-            n = 0
-
-            def update(self, k=1):
-                self.n += k
-                print(f"\r{desc}: {self.n}/{total}", end="", file=sys.stderr)
-
-            def close(self):
-                print(file=sys.stderr)
-        return _P()
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
 
 
 def _client(scheduler, workers):

@@ -16,17 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import new_figure, save_figure
+from .plots import label_axes, new_figure, save_figure
+from .sweep import MODEL_NAMES, READING_NAMES
+from .sweep import _bool as _b
 
 __all__ = ["write_figures_and_report"]
 
-MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
-READING_NAMES = {0: "amplitude", 1: "instantaneous"}
 THRESHOLDS = (0.01, 0.05, 0.10)
-
-
-def _b(v):
-    return v if isinstance(v, bool) else str(v).strip().lower() in ("true", "1")
 
 
 def _f(v):
@@ -84,10 +80,8 @@ def _resonance_figure(out, rows, heights, models):
             xk, yk, _, _ = _curve(rows, h, False, 0, 0, f"p2p_{link}")
             if xk.size:
                 ax.semilogy(xk, 1e6 * yk, "k--", lw=0.8, label="linear, classic KED (no K_G)")
-            ax.set_title(f"{link}, rocker {1e3 * h:.1f} mm (K_G on; dashed: off)")
-            ax.set_xlabel("crank speed [rpm]")
-            ax.set_ylabel("peak-to-peak mid strain [µε]")
-            ax.grid(True, which="both", alpha=0.3)
+            label_axes(ax, "crank speed [rpm]", "peak-to-peak mid strain [µε]",
+                       f"{link}, rocker {1e3 * h:.1f} mm (K_G on; dashed: off)", grid="both")
     axes[0][0].legend(fontsize=7, title="grey: unstable (|μ| ≥ 1)", title_fontsize=7)
     return save_figure(fig, Path(out) / "sweep_resonance.png")
 
@@ -118,8 +112,7 @@ def _maps(out, rows, diffs, heights):
     fig.colorbar(pc, ax=ax, label="log10 largest |μ| per revolution [1]")
     if np.nanmin(Z) < 1 < np.nanmax(Z):
         ax.contour(x, H, Z, levels=[1.0], colors="r", linewidths=1.2)
-    ax.set_xlabel("crank speed [rpm]")
-    ax.set_ylabel("rocker height [mm]")
+    label_axes(ax, "crank speed [rpm]", "rocker height [mm]", grid=None)
     ax.set_title("Floquet stability, linear damping, geometric stiffness on (red: |μ| = 1)", fontsize=9)
     figs.append(save_figure(fig, Path(out) / "sweep_stability.png"))
 
@@ -131,9 +124,8 @@ def _maps(out, rows, diffs, heights):
     ax = axes[0][0]
     pc = ax.pcolormesh(x, H, np.log10(np.maximum(D, 1e-8)), shading="nearest", cmap="magma", vmin=-6, vmax=0)
     fig.colorbar(pc, ax=ax, label="log10 max |p2p_parabolic / p2p_linear − 1| [1]")
-    ax.set_xlabel("crank speed [rpm]")
-    ax.set_ylabel("rocker height [mm]")
-    ax.set_title("linear vs parabolic (amplitude reading) damping; blank: unstable")
+    label_axes(ax, "crank speed [rpm]", "rocker height [mm]",
+               "linear vs parabolic (amplitude reading) damping; blank: unstable", grid=None)
     figs.append(save_figure(fig, Path(out) / "sweep_difference.png"))
     return figs
 
@@ -148,7 +140,8 @@ def write_figures_and_report(out, rows, diffs, grid, res):
     figs += _maps(out, rows, diffs, cont)
     lines = ["## Where nonlinear damping matters, and where the linkage cannot run", "",
              f"{len(rows)} rows (one per point and model); steps per revolution {grid['steps_per_rev']}; "
-             f"computed in {res['seconds']:.0f} s on {res.get('workers') or 'the given scheduler'} worker(s). "
+             f"this run computed {res['computed']} of them in {res['seconds']:.0f} s on "
+             f"{res.get('workers') or 'the given scheduler'} worker(s) (the others were in sweep_rows.csv). "
              "Difference = p2p_nonlinear / p2p_linear − 1 of the peak-to-peak mid strain, "
              "coupler or rocker, whichever is larger.", "",
              "### Speeds where the linkage cannot run (largest |μ| ≥ 1; linear damping)", "",
