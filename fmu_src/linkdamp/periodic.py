@@ -322,16 +322,20 @@ class _Driven:
         return self.model.matrices(t, u, udot, self.motion)
 
 
-def rocker_strain_amplitude(model, theta: float, z: np.ndarray) -> float:
-    """Largest strain amplitude [1] over the rocker's Gauss points at crank angle theta [rad] and state z:
-    the amplitude reading of Eq. (9) (what Table 1's root strain amplitudes are compared with)."""
+def rocker_strain_amplitude(model, theta: float, z: np.ndarray, reading: str = "amplitude") -> float:
+    """Largest strain [1] over the rocker's Gauss points at crank angle theta [rad] and state z, in a
+    reading of Eq. (9): "amplitude" (what Table 1's root strain amplitudes are compared with over a
+    periodic orbit) or "instantaneous" (the extreme-fibre strain now; its largest value over a run
+    is the amplitude reached, and it needs no natural frequency)."""
     from .element import GAUSS_XI, fiber_strain_magnitude
 
     n, lk, p = model.n_dof, model.rocker, model.params
     Br = lk.transform(float(model.geometry.state(theta, 0.0, 0.0)["phi4"]))
-    w1 = 2.0 * math.pi * float(model.natural_frequencies(theta)[0]) if p.omega is None else float(p.omega)
+    w1 = 1.0
+    if reading == "amplitude":
+        w1 = 2.0 * math.pi * float(model.natural_frequencies(theta)[0]) if p.omega is None else float(p.omega)
     a = fiber_strain_magnitude((Br @ z[:n])[lk.elem_dofs], (Br @ z[n:])[lk.elem_dofs], lk.le, lk.height, w1,
-                               GAUSS_XI, "amplitude")
+                               GAUSS_XI, reading)
     return float(np.max(a))
 
 

@@ -36,7 +36,8 @@ over a finer step: the results converge as the grid is refined). A constant
 input gives α = 0 exactly.
 
 Warnings (fmi2Warning, once per instance and cause): the rocker's strain
-amplitude above the range of Table 1, over which its loss-factor laws were
+amplitude (its largest extreme-fibre strain at a Gauss point, reached at a
+communication point) above the range of Table 1, over which its loss-factor laws were
 fitted (below it every law is close to the small-strain loss factor), and a
 link's mid-length strain beyond the elastic limit assumed for its material
 (linkdamp.periodic.ELASTIC_LIMIT_STRESS). A diverging state is refused with
@@ -157,7 +158,8 @@ class ElasticLinkage(TableSlave):
         p = run.model.params
         lo, hi = TABLE1_STRAIN_RANGE
         out = []
-        amp = rocker_strain_amplitude(run.model, run.motion.state(run.t)[0], run.z)
+        amp = 0.0 if "table1" in self._warned else rocker_strain_amplitude(  # once warned, not again
+            run.model, run.motion.state(run.t)[0], run.z, "instantaneous")
         if amp > hi:
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
