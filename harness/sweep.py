@@ -15,8 +15,9 @@ every local maximum of a peak-to-peak strain (halving the spacing down to
 ``peak_resolution`` rpm). Points are grouped in families (rocker height,
 stiffening); a speed added to a family is computed for all of its models, so
 that every nonlinear row has its linear partner. Families: the Table 4
-heights with every model x reading x stiffening, and a continuous range of
-heights (linear and parabolic-amplitude, stiffening on) for the maps.
+heights with ``models`` (stiffening on) and ``classic_models`` (stiffening
+off; None: ``models``), and a continuous range of heights
+(``continuous_models``, stiffening on) for the maps.
 
 Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
 (an interrupted sweep resumes: points already there are not recomputed and
