@@ -4,17 +4,10 @@ harness.scenarios.SCENARIOS and writes its report; ``reproduce`` runs them all;
 """
 from __future__ import annotations
 
-import os
+import argparse
+import sys
 
-# The FMUs step small matrices (tens of DOFs): a multi-threaded BLAS only adds contention.
-# Set before numpy is imported; an explicit setting by the user wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import sys  # noqa: E402
-
-from .scenarios import SCENARIOS, by_name  # noqa: E402
+from .scenarios import SCENARIOS, by_name
 
 REPRODUCE_EXAMPLES = ("python -m harness reproduce --quick --out quick --parts table1 pade",)
 

@@ -40,10 +40,7 @@ import sys
 import time
 from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 __all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
            "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences", "main"]

@@ -22,10 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-from . import sweep  # noqa: E402
+from . import sweep
 
 
 def _classes(rows):
