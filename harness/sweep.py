@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
-           "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences", "main"]
+__all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points",
+           "compute_point", "grid_of", "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences"]
 
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 READING_NAMES = {0: "amplitude", 1: "instantaneous"}
@@ -137,7 +137,7 @@ _FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
 def _fmu_point(point, fmu_dir, revolutions):
     """Time marching through the ElasticLinkage FMU (harness.master on fmpy; harness.fmi.Archive extracts
     the FMU once per worker process)."""
-    from linkdamp.periodic import ELASTIC_LIMIT_STRESS, FourBarSteadyState, euler_load
+    from linkdamp.periodic import FourBarSteadyState, link_limits
 
     from .master import simulate
     p = _params(point)
@@ -150,12 +150,7 @@ def _fmu_point(point, fmu_dir, revolutions):
     sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
     base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
                               mode_index=0, mode_share_coupler=math.nan, floquet_fraction=math.nan,
-                              euler_coupler=euler_load(p.coupler_youngs_modulus, p.link_width,
-                                                       p.coupler_height, p.coupler_length),
-                              euler_rocker=euler_load(p.rocker_youngs_modulus, p.link_width,
-                                                      p.rocker_height, p.rocker_length),
-                              elastic_limit_coupler=ELASTIC_LIMIT_STRESS["coupler"] / p.coupler_youngs_modulus,
-                              elastic_limit_rocker=ELASTIC_LIMIT_STRESS["rocker"] / p.rocker_youngs_modulus)
+                              **link_limits(p))
     try:
         res = simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
                                start_values=sv, fmu_dir=fmu_dir)

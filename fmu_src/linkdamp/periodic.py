@@ -53,7 +53,7 @@ from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
 
 __all__ = ["PeriodicOrbit", "step_maps", "periodic_orbit", "euler_load", "classify_multiplier",
            "FourBarSteadyState", "fourbar_steady_state", "ELASTIC_LIMIT_STRESS", "TABLE1_STRAIN_RANGE",
-           "rocker_strain_amplitude"]
+           "link_limits", "rocker_strain_amplitude"]
 
 #: Elastic limit (stress) assumed for each link [Pa]. The paper gives none.
 #: Coupler: 235 MPa, the lowest common structural steel grade (S235), i.e. the
@@ -322,6 +322,17 @@ class _Driven:
         return self.model.matrices(t, u, udot, self.motion)
 
 
+def link_limits(params, elastic_limit_stress=None) -> dict:
+    """euler_coupler, euler_rocker [N] (pi^2 E I / L^2) and elastic_limit_coupler, elastic_limit_rocker
+    (strains [1]: elastic_limit_stress {"coupler": Pa, "rocker": Pa}, default ELASTIC_LIMIT_STRESS, over
+    E) of FourBarParameters params."""
+    p, stress = params, ELASTIC_LIMIT_STRESS if elastic_limit_stress is None else elastic_limit_stress
+    return {"euler_coupler": euler_load(p.coupler_youngs_modulus, p.link_width, p.coupler_height, p.coupler_length),
+            "euler_rocker": euler_load(p.rocker_youngs_modulus, p.link_width, p.rocker_height, p.rocker_length),
+            "elastic_limit_coupler": stress["coupler"] / p.coupler_youngs_modulus,
+            "elastic_limit_rocker": stress["rocker"] / p.rocker_youngs_modulus}
+
+
 def rocker_strain_amplitude(model, theta: float, z: np.ndarray, reading: str = "amplitude") -> float:
     """Largest strain [1] over the rocker's Gauss points at crank angle theta [rad] and state z, in a
     reading of Eq. (9): "amplitude" (what Table 1's root strain amplitudes are compared with over a
@@ -354,7 +365,6 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     if not (math.isfinite(rpm) and rpm > 0.0):
         raise ValueError(f"rpm must be > 0 [1/min], got {rpm!r}")
     steps_per_rev = _check_int(steps_per_rev, "steps_per_rev", 8)
-    limits = dict(ELASTIC_LIMIT_STRESS if elastic_limit_stress is None else elastic_limit_stress)
     omega = rpm * 2.0 * math.pi / 60.0
     period = 2.0 * math.pi / omega
     motion = CrankMotion(0.0, float(theta0), omega, 0.0)
@@ -371,11 +381,7 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
         kind=classify_multiplier(mu), mode_link="coupler" if share >= 0.5 else "rocker",
         mode_index=index, mode_share_coupler=share,
         floquet_fraction=float(np.angle(mu) / (2.0 * math.pi)),
-        euler_coupler=euler_load(p.coupler_youngs_modulus, p.link_width, p.coupler_height, p.coupler_length),
-        euler_rocker=euler_load(p.rocker_youngs_modulus, p.link_width, p.rocker_height, p.rocker_length),
-        elastic_limit_coupler=limits["coupler"] / p.coupler_youngs_modulus,
-        elastic_limit_rocker=limits["rocker"] / p.rocker_youngs_modulus,
-        iterations=orb.iterations, converged=orb.converged)
+        iterations=orb.iterations, converged=orb.converged, **link_limits(p, elastic_limit_stress))
     if keep_orbit:
         res.orbit = orb
     if not orb.stable:

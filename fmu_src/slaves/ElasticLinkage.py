@@ -55,7 +55,7 @@ import numpy as np
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
-from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, rocker_strain_amplitude
+from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
@@ -164,13 +164,13 @@ class ElasticLinkage(TableSlave):
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
                                   f"the damping (damping_model = {p.damping_model}) is extrapolated"))
-        for link, strain, modulus in (("coupler", self.coupler_mid_strain, p.coupler_youngs_modulus),
-                                      ("rocker", self.rocker_mid_strain, p.rocker_youngs_modulus)):
-            limit = ELASTIC_LIMIT_STRESS[link] / modulus
+        limits = link_limits(p)
+        for link in ("coupler", "rocker"):
+            strain, limit = getattr(self, f"{link}_mid_strain"), limits[f"elastic_limit_{link}"]
             if abs(strain) > limit:
                 out.append((f"elastic_{link}", f"{link}_mid_strain = {strain:.4g} [1] is beyond the {link}'s "
                             f"elastic limit {limit:.4g} [1] (assumed {ELASTIC_LIMIT_STRESS[link] / 1e6:g} MPa "
-                            f"/ E = {modulus:.4g} Pa): the linear-elastic model no longer holds"))
+                            f"/ E): the linear-elastic model no longer holds"))
         return out
 
     def model_state(self):
