@@ -1,6 +1,8 @@
-"""Test helpers: patched copies of a built FMU; the C host tests/fmi_host.c (fixtures c_host, extracted)."""
+"""Test helpers: an FMU state as its JSON document; patched copies of a built FMU; the C host tests/fmi_host.c
+(fixtures c_host, extracted)."""
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import zipfile
@@ -9,6 +11,15 @@ from typing import Callable, Mapping
 
 import numpy as np
 import pytest
+
+
+def fmu_state(inst) -> dict:
+    """The FMU's complete state as the FMU serializes it (JSON) of a harness.fmi.Instance, e.g. its clock."""
+    state = inst.fmu.getFMUstate()
+    try:
+        return json.loads(bytes(inst.fmu.serializeFMUstate(state)).decode())
+    finally:
+        inst.fmu.freeFMUstate(state)
 
 
 def patched_fmu(src: Path, dst: Path, edits: Mapping[str, Callable[[bytes], bytes] | bytes | None]) -> Path:

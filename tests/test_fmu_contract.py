@@ -20,6 +20,7 @@ import math
 import numpy as np
 import pytest
 
+from fmu_tools import fmu_state
 from linkdamp_fmi.tables import DC_MOTOR, ELASTIC_LINKAGE
 
 W = 20.943951023931955  # 200 rpm [rad/s]
@@ -48,14 +49,6 @@ def set_derivative(inst, name, value, order=1) -> int:
 def last_message(inst, min_status=2) -> str:
     texts = [text for status, _, text in inst.messages if status >= min_status]
     return texts[-1] if texts else ""
-
-
-def state_json(inst) -> dict:
-    state = inst.fmu.getFMUstate()
-    try:
-        return json.loads(bytes(inst.fmu.serializeFMUstate(state)).decode())
-    finally:
-        inst.fmu.freeFMUstate(state)
 
 
 def set_state_json(inst, doc) -> int:
@@ -266,7 +259,7 @@ def test_a_pending_derivative_travels_with_the_fmu_state(open_fmu, linkage_fmu):
     inst = open_fmu(linkage_fmu)
     assert inst.initialize() == OK
     assert set_derivative(inst, "crank_speed", 300.0) == OK
-    doc = state_json(inst)
+    doc = fmu_state(inst)
     assert doc["input_derivatives"] == {"crank_speed": 300.0}
     other = open_fmu(linkage_fmu, instance_name="other")
     assert set_state_json(other, doc) == OK
@@ -331,21 +324,21 @@ def test_a_wrong_state_is_refused_whole_and_the_instance_continues_unchanged(ope
     exactly as before (its parameter, its clock, its continuation bit for bit, against a twin)."""
     _, path, value, expect = case
     donor = _running(open_fmu, linkage_fmu, "donor", rocker_height=0.0018)
-    doc = _forge(state_json(donor), path, value)
+    doc = _forge(fmu_state(donor), path, value)
     inst = _running(open_fmu, linkage_fmu, "target")
     twin = _running(open_fmu, linkage_fmu, "twin")
-    before = state_json(inst)
+    before = fmu_state(inst)
     assert set_state_json(inst, doc) == ERROR
     message = last_message(inst, 3)
     assert "fmi2SetFMUstate refused, the instance is unchanged" in message and expect in message, message
     assert inst.get("rocker_height") == 0.002
-    assert state_json(inst) == before
+    assert fmu_state(inst) == before
     assert np.array_equal(_continuation(inst), _continuation(twin))
 
 
 def test_a_good_state_from_another_parameter_set_is_applied_whole(open_fmu, linkage_fmu):
     donor = _running(open_fmu, linkage_fmu, "donor", rocker_height=0.0018)
-    doc = state_json(donor)
+    doc = fmu_state(donor)
     inst = _running(open_fmu, linkage_fmu, "target")
     assert set_state_json(inst, doc) == OK
     assert inst.get("rocker_height") == 0.0018
@@ -369,14 +362,14 @@ def test_a_step_that_does_not_converge_is_discarded_and_the_instance_carries_on(
         t = k * h
         saved[k] = inst.fmu.getFMUstate()
         assert inst.set(crank_speed=min(target, target * k / 5 if target < W else (W if k >= 1 else 0.0))) == OK
-        before = state_json(inst)
+        before = fmu_state(inst)
         status = inst.step(t, h)
         if status == DISCARD:
             discarded += 1
             assert "retry from there with a smaller communication step" in last_message(inst)
             assert inst.fmu.getBooleanStatus(3) is False  # fmi2Terminated
             assert inst.fmu.getRealStatus(2) == t  # fmi2LastSuccessfulTime
-            assert state_json(inst) == before
+            assert fmu_state(inst) == before
             assert discarded == 1
             assert inst.call(inst.fmu.setFMUstate, saved[0]) == OK
             target, k = W / 2, 0  # a gentler run-up from the start: a ramp over 5 ms

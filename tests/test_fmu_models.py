@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmu_tools import fmu_state
 from linkdamp_fmi.tables import DAMPED_CANTILEVER, ELASTIC_LINKAGE, STRAIN_LIMIT
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,15 +83,6 @@ def rel_diff(a, b) -> float:
 
 def as_columns(result, names) -> np.ndarray:
     return np.column_stack([result[n] for n in names])
-
-
-def fmu_state(inst) -> dict:
-    """The FMU's complete state as the FMU serializes it (JSON), e.g. its internal clock."""
-    state = inst.fmu.getFMUstate()
-    try:
-        return json.loads(bytes(inst.fmu.serializeFMUstate(state)).decode())
-    finally:
-        inst.fmu.freeFMUstate(state)
 
 
 def crank_speed_profile(k, t):
