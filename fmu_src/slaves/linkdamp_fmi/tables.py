@@ -144,11 +144,10 @@ def _damping_rows(defaults):
 
 
 #: The nonlinear iteration of Sec. 4 stops when ||z_k - z_(k-1)||inf <= tol max(||z_k||, ||z0||);
-#: rounding keeps that relative change from falling below a stall level, measured over the default
-#: experiments of both FMUs, every damping law and reading: up to 1.3e-10 (the linkage at
-#: 1e-13 and the cantilever at 1e-10 are refused within 0.12 s). Below it no step converges.
-#: The declared minimum, 1e-9, is above it; the default keeps a margin of about 80 for hard
-#: steps (a 0 -> 200 rpm jump of the crank: the iteration then contracts slowly, to 8e-9).
+#: rounding keeps that relative change from falling below a stall level, below which no step
+#: converges. The declared minimum is above the stall level of every law and reading, and the
+#: default keeps a margin for hard steps (a jump of the crank speed, where the iteration
+#: contracts slowly): tests/test_fmu_contract.py (8.6) checks both on the default experiments.
 ITERATION_TOLERANCE_MIN, ITERATION_TOLERANCE_DEFAULT = 1e-9, 1e-8
 
 
@@ -159,8 +158,8 @@ def _integrator_rows(internal_step):
              "equal internal steps)", min=1e-7, max=0.1),
         real("iteration_tolerance", "parameter", ITERATION_TOLERANCE_DEFAULT, "1",
              "Relative precision of the nonlinear iteration per step (Sec. 4, eps1). The iteration "
-             "stalls at a rounding level of about 1.3e-10 relative (measured): the minimum 1e-9 is "
-             "above it, the default 1e-8 has a margin of about 80",
+             "stalls at a rounding level below the minimum 1e-9; the default 1e-8 leaves a margin "
+             "for hard steps such as a jump of the crank speed",
              min=ITERATION_TOLERANCE_MIN, max=0.1, quantity="RelativeTolerance"),
         real("pade_tolerance", "parameter", DEFAULT_PADE_DELTA, "1",
              "Precision delta of the Pade approximation of the matrix exponential (Sec. 5)",
