@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .damping import load_table1
+from .element import GAUSS_XI, fiber_strain_magnitude
 from .kinematics import CrankMotion
 from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
 
@@ -65,7 +67,6 @@ ELASTIC_LIMIT_STRESS = {"coupler": 235e6, "rocker": 200e6}
 
 
 def _table1_strain_range():
-    from .damping import load_table1
     s = load_table1().strain
     return float(np.min(s)), float(np.max(s))
 
@@ -338,8 +339,6 @@ def rocker_strain_amplitude(model, theta: float, z: np.ndarray, reading: str = "
     reading of Eq. (9): "amplitude" (what Table 1's root strain amplitudes are compared with over a
     periodic orbit) or "instantaneous" (the extreme-fibre strain now; its largest value over a run
     is the amplitude reached, and it needs no natural frequency)."""
-    from .element import GAUSS_XI, fiber_strain_magnitude
-
     n, lk, p = model.n_dof, model.rocker, model.params
     Br = lk.transform(float(model.geometry.state(theta, 0.0, 0.0)["phi4"]))
     w1 = 1.0
