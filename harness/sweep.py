@@ -418,20 +418,9 @@ def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, 
     t0 = time.perf_counter()
     entries = dict(grid_entries, **({"extra": dict(start_values)} if start_values else {}))
     res = run_sweep(out_dir, entries, quick, engine, scheduler, workers, fmu_dir, progress=progress, base=grid)
-    sec = Section("Speed and design sweep: steady state, stability, where damping matters")
-    sec.text(f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run, "
-             f"{res['seconds']:.0f} s); findings in sweep_findings.md.")
-    report = Path(res.get("report", ""))
-    if report.is_file():
-        for para in report.read_text(encoding="utf-8").split("\n\n"):
-            lines = para.strip().splitlines()
-            if lines and lines[0].startswith("|") and len(lines) > 2:
-                cells = lambda ln: [c.strip() for c in ln.strip().strip("|").split(" | ")]
-                sec.table(cells(lines[0]), [cells(ln) for ln in lines[2:]])
-            elif lines and not lines[0].startswith("#"):
-                sec.text(para)
-    for png in res.get("figures", []):
-        sec.figure(png, Path(png).stem.replace("_", " "))
+    sec = res.get("section") or Section("Speed and design sweep").text(
+        f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run); "
+        "no figures" + (" (interrupted)" if res["interrupted"] else ""))
     files = [Path(res["table"]), Path(out_dir) / "sweep_rows.csv"] + [Path(f) for f in res.get("figures", [])]
     numbers = {k: v for k, v in res.items() if k in ("rows", "computed", "seconds", "interrupted")}
     return Result(sec, numbers, files, time.perf_counter() - t0)

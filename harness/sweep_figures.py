@@ -6,7 +6,7 @@
 - sweep_stability.png: largest Floquet multiplier |mu| over crank speed x
   rocker height (linear damping, geometric stiffness on), |mu| = 1 contour;
 - sweep_difference.png: |p2p_parabolic / p2p_linear - 1| over the same plane;
-- sweep_findings.md: where the linear-nonlinear difference exceeds 1 %, 5 %,
+- sweep_findings.md (and .html): where the linear-nonlinear difference exceeds 1 %, 5 %,
   10 %, where the linkage cannot run, set against the paper's Fig. 5(a).
 """
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .plots import label_axes, new_figure, save_figure
+from .report import Section, write_report
 from .sweep import MODEL_NAMES, READING_NAMES
 from .sweep import _bool as _b
 
@@ -131,22 +132,21 @@ def _maps(out, rows, diffs, heights):
 
 
 def write_figures_and_report(out, rows, diffs, grid, res):
-    """Write the figures and sweep_findings.md; returns {"figures": [paths], "report": path}."""
+    """Write the figures and sweep_findings.md (.html); returns {"figures": [paths], "report": path,
+    "section": its harness.report.Section}."""
     out = Path(out)
     heights = sorted({round(float(h), 7) for h in grid["heights"]})
     models = [tuple(m) for m in grid["models"]]
     figs = [_resonance_figure(out, rows, heights, models)]
     cont = sorted({k[1] for k in rows if k[2] and k[3] == 0})
     figs += _maps(out, rows, diffs, cont)
-    lines = ["## Where nonlinear damping matters, and where the linkage cannot run", "",
-             f"{len(rows)} rows (one per point and model); steps per revolution {grid['steps_per_rev']}; "
+    sec = Section("Speed and design sweep: where nonlinear damping matters, where the linkage cannot run")
+    sec.text(f"{len(rows)} rows (one per point and model); steps per revolution {grid['steps_per_rev']}; "
              f"this run computed {res['computed']} of them in {res['seconds']:.0f} s on "
              f"{res.get('workers') or 'the given scheduler'} worker(s) (the others were in sweep_rows.csv). "
              "Difference = p2p_nonlinear / p2p_linear − 1 of the peak-to-peak mid strain, "
-             "coupler or rocker, whichever is larger.", "",
-             "### Speeds where the linkage cannot run (largest |μ| ≥ 1; linear damping)", "",
-             "| rocker [mm] | stiffening | unstable speeds [rpm] | first onset [rpm] | kind, mode at onset |",
-             "|---|---|---|---|---|"]
+             "coupler or rocker, whichever is larger.")
+    table = []
     for h in sorted({k[1] for k in rows}):
         for s in (True, False):
             x, _, st, _ = _curve(rows, h, s, 0, 0, "p2p_coupler")
@@ -159,45 +159,44 @@ def write_figures_and_report(out, rows, diffs, grid, res):
                 r = rows[(x[i], h, s, 0, 0)]
                 onset = f"{0.5 * (x[i - 1] + x[i]):.0f}" if i else f"≤ {x[0]:.0f}"
                 what = f"{r['kind']}, {r['mode_link']} mode {r['mode_index']}, |μ| = {_f(r['max_multiplier']):.3g}"
-            lines.append(f"| {1e3 * h:.2f} | {'on' if s else 'off'} | {_fmt_ranges(rs)} | {onset} | {what} |")
-    lines += ["", "### Where the damping model changes the strains", "",
-              "| rocker [mm] | stiffening | model, reading | > 1 % [rpm] | > 5 % [rpm] | > 10 % [rpm] | "
-              "largest difference |", "|---|---|---|---|---|---|---|"]
+            table.append([f"{1e3 * h:.2f}", "on" if s else "off", _fmt_ranges(rs), onset, what])
+    sec.table(["rocker [mm]", "stiffening", "unstable speeds [rpm]", "first onset [rpm]", "kind, mode at onset"],
+              table, "Speeds where the linkage cannot run (largest |μ| ≥ 1; linear damping)")
+    table = []
     for h in sorted({k[1] for k in rows}):
         for s in sorted({k[2] for k in rows}, reverse=True):
             for m, r in models:
-                if m == 0:
-                    continue
                 ks = sorted(k for k in diffs if k[1] == h and k[2] == s and k[3] == m and k[4] == r)
-                if not ks:
+                if m == 0 or not ks:
                     continue
                 x = np.array([k[0] for k in ks])
                 d = np.array([max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in ks])
-                cells = [_fmt_ranges(_ranges(x, d > t)) for t in THRESHOLDS]
                 i = int(np.argmax(d))
-                lines.append(f"| {1e3 * h:.1f} | {'on' if s else 'off'} | {MODEL_NAMES[m]}, {READING_NAMES[r]} | "
-                             + " | ".join(cells) + f" | {100 * d[i]:.3g} % at {x[i]:.0f} rpm |")
-    lines += ["", "### Strain range of the laws and the elastic limit", ""]
+                table.append([f"{1e3 * h:.1f}", "on" if s else "off", f"{MODEL_NAMES[m]}, {READING_NAMES[r]}"]
+                             + [_fmt_ranges(_ranges(x, d > t)) for t in THRESHOLDS]
+                             + [f"{100 * d[i]:.3g} % at {x[i]:.0f} rpm"])
+    sec.table(["rocker [mm]", "stiffening", "model, reading", "> 1 % [rpm]", "> 5 % [rpm]", "> 10 % [rpm]",
+               "largest difference"], table, "Where the damping model changes the strains")
     above = sorted({(k[0], k[1]) for k, v in rows.items() if v.get("table1") == "above"})
     within = sorted({(k[0], k[1]) for k, v in rows.items() if v.get("table1") == "within"})
     lim = [k for k, v in rows.items() if _b(v["stable"]) and (
         _f(v["max_strain_coupler"]) > _f(v["elastic_limit_coupler"])
         or _f(v["max_strain_rocker"]) > _f(v["elastic_limit_rocker"]))]
-    lines += [f"- stable points with the rocker's strain amplitude inside Table 1's range: {len(within)} "
-              f"(speed, height) pairs; above it (the fitted laws extrapolated): {len(above)}"
-              + (f", from {min(a[0] for a in above):.0f} rpm" if above else "") + ";",
-              f"- stable rows with a mid-length strain beyond the assumed elastic limit "
-              f"(linkdamp.periodic.ELASTIC_LIMIT_STRESS): {len(lim)}"
-              + (f" (speeds {min(k[0] for k in lim):.0f}–{max(k[0] for k in lim):.0f} rpm)" if lim else "") + ".",
-              "", "### Against the paper's Fig. 5(a)", ""]
+    sec.text(f"- stable points with the rocker's strain amplitude inside Table 1's range: {len(within)} "
+             f"(speed, height) pairs; above it (the fitted laws extrapolated): {len(above)}"
+             + (f", from {min(a[0] for a in above):.0f} rpm" if above else "") + ";\n"
+             f"- stable rows with a mid-length strain beyond the assumed elastic limit "
+             f"(linkdamp.periodic.ELASTIC_LIMIT_STRESS): {len(lim)}"
+             + (f" (speeds {min(k[0] for k in lim):.0f}–{max(k[0] for k in lim):.0f} rpm)" if lim else "") + ".")
     k200 = [k for k in diffs if abs(k[0] - 200.0) < 1e-6 and k[2] and k[3] == 1 and k[4] == 0]
     if k200:
         d = max(max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in k200)
-        lines.append(f"At 200 rpm (parabolic vs linear, amplitude reading, stiffening on) the largest difference "
-                     f"of the peak-to-peak mid strains is {100 * d:.2g} %, against the large difference the "
-                     "paper's Fig. 5(a) shows there: the response is quasi-static and the rocker's strain "
-                     "amplitude lies below Table 1's range. The difference grows only at resonances "
-                     "(a crank harmonic on a mode), tabulated above.")
-    report = out / "sweep_findings.md"
-    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return {"figures": [str(p) for p in figs], "report": str(report)}
+        sec.text(f"Against the paper's Fig. 5(a): at 200 rpm (parabolic vs linear, amplitude reading, stiffening "
+                 f"on) the largest difference of the peak-to-peak mid strains is {100 * d:.2g} %, against the "
+                 "large difference the paper shows there: the response is quasi-static and the rocker's strain "
+                 "amplitude lies below Table 1's range. The difference grows only at resonances (a crank "
+                 "harmonic on a mode), tabulated above.")
+    for png in figs:
+        sec.figure(png, Path(png).stem.replace("_", " "))
+    md, _ = write_report(out, [sec], title="Speed and design sweep", name="sweep_findings")
+    return {"figures": [str(p) for p in figs], "report": str(md), "section": sec}
