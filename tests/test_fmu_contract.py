@@ -491,3 +491,24 @@ def test_strain_beyond_table1_warns_once_and_an_ordinary_run_not(open_fmu, linka
     assert "rocker's strain amplitude" in text and f"[{lo:.4g}, {hi:.4g}] [1]" in text
     value = float(text.split("strain amplitude ")[1].split(" ")[0])
     assert value > hi
+
+
+def test_a_strain_beyond_the_elastic_limit_is_named_with_its_limit():
+    """The slave's check itself (in this process, no FMU): a coupler mid strain of 2e-3 is beyond
+    235 MPa / E of the default steel coupler; the warning names the output, the value and the limit."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves" / "ElasticLinkage.py"
+    spec = importlib.util.spec_from_file_location("_elastic_linkage_slave", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    slave = module.ElasticLinkage(instance_name="check", resources=".", visible=False, logger=None)
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert slave.step_warnings() == []           # the quasi-static start at 200 rpm
+    slave.coupler_mid_strain = 2e-3
+    (cause, text), = slave.step_warnings()
+    limit = 235e6 / ELASTIC_LINKAGE["coupler_youngs_modulus"].start
+    assert cause == "elastic_coupler" and "coupler_mid_strain = 0.002 [1]" in text and f"{limit:.4g} [1]" in text
