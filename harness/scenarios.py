@@ -33,9 +33,9 @@ class Scenario:
         return getattr(importlib.import_module(module), name)
 
 
-def _option(p, flag, dest, help, **kw):
-    """An option whose absence leaves the function's default (default=SUPPRESS)."""
-    p.add_argument(flag, dest=dest, default=argparse.SUPPRESS, help=help.replace("%", "%%"), **kw)
+def _option(p, flag, help, **kw):
+    """An option whose absence leaves the function's default (default=SUPPRESS); dest from the flag."""
+    p.add_argument(flag, default=argparse.SUPPRESS, help=help.replace("%", "%%"), **kw)
 
 
 def _name_value(text):
@@ -66,69 +66,66 @@ def _set_option(p, example):
 
 
 def _pade(p):
-    _option(p, "--crank-angles", "crank_angles", "crank angles [deg] (default 0 90 180 270; quick 0 180)",
+    _option(p, "--crank-angles", "crank angles [deg] (default 0 90 180 270; quick 0 180)",
             nargs="+", type=float)
-    _option(p, "--dts", "dts", "steps dt [s] (default: the FMU's internal_step and 1e-5 1e-4 1e-3)",
+    _option(p, "--dts", "steps dt [s] (default: the FMU's internal_step and 1e-5 1e-4 1e-3)",
             nargs="+", type=float)
-    _option(p, "--q", "q_values", "Padé degrees (default 1 … 8)", nargs="+", type=int)
-    _option(p, "--rocker-height", "rocker_height", "rocker height [m] (default 0.002)", type=float)
-    _option(p, "--internal-step", "internal_step", "the FMU's internal_step [s] (default: read from "
-            "ElasticLinkage.fmu)", type=float)
+    _option(p, "--q", "Padé degrees (default 1 … 8)", dest="q_values", nargs="+", type=int)
+    _option(p, "--rocker-height", "rocker height [m] (default 0.002)", type=float)
+    _option(p, "--internal-step", "the FMU's internal_step [s] (default: read from ElasticLinkage.fmu)",
+            type=float)
 
 
 def _cantilever(p):
-    _option(p, "--loads", "loads", "tip loads P [N] among Table 1's 0.8 1.0 1.2 1.4 1.6 (default 1.6; quick 0.8)",
+    _option(p, "--loads", "tip loads P [N] among Table 1's 0.8 1.0 1.2 1.4 1.6 (default 1.6; quick 0.8)",
             nargs="+", type=float)
-    _option(p, "--stop-time", "stop_time", "simulated time [s] (default 1.2; quick 0.3)", type=float)
-    _option(p, "--output-interval", "output_interval", "communication step [s] (default 2.5e-4)", type=float)
-    _option(p, "--models", "models", "damping_model numbers of Fig. 3 (0 linear, 1 parabolic, 2 exponential, "
-            "3 identified; default 0 1 2)", nargs="+", type=int)
-    _option(p, "--identify", "identify", "DAMPING_MODEL:DAMPING_READING cases whose loss factor is "
-            "re-identified (default 1:0 1:1 3:0 3:1; quick 1:0; no value: skip)", nargs="*", type=_case,
-            metavar="MODEL:READING")
-    _option(p, "--window", "window", "± periods of the local decay fit at Table 1's strains (default 3)",
-            type=float)
+    _option(p, "--stop-time", "simulated time [s] (default 1.2; quick 0.3)", type=float)
+    _option(p, "--output-interval", "communication step [s] (default 2.5e-4)", type=float)
+    _option(p, "--models", "damping_model numbers of Fig. 3 (0 linear, 1 parabolic, 2 exponential, 3 "
+            "identified; default 0 1 2)", nargs="+", type=int)
+    _option(p, "--identify", "DAMPING_MODEL:DAMPING_READING cases whose loss factor is re-identified "
+            "(default 1:0 1:1 3:0 3:1; quick 1:0; no value: skip)",
+            nargs="*", type=_case, metavar="MODEL:READING")
+    _option(p, "--window", "± periods of the local decay fit at Table 1's strains (default 3)", type=float)
     _set_option(p, "elements=10")
 
 
 def _fourbar(p):
-    _option(p, "--heights", "heights", "rocker heights [m] (default 0.0015 0.002 0.0025; quick 0.002)",
+    _option(p, "--heights", "rocker heights [m] (default 0.0015 0.002 0.0025; quick 0.002)",
             nargs="+", type=float)
-    _option(p, "--damping-models", "damping_models", "rocker damping models, nonlinear first (default 1 0)",
+    _option(p, "--damping-models", "rocker damping models, nonlinear first (default 1 0)",
             nargs="+", type=int)
-    _option(p, "--rpm", "rpm", "crank speed [1/min] (default 200)", type=float)
-    _option(p, "--revolutions", "revolutions", "revolutions simulated, the last is analysed (default 3; "
-            "quick 2)", type=int)
-    _option(p, "--output-interval", "output_interval", "communication step [s] (default 1e-3)", type=float)
+    _option(p, "--rpm", "crank speed [1/min] (default 200)", type=float)
+    _option(p, "--revolutions", "revolutions simulated, the last is analysed (default 3; quick 2)", type=int)
+    _option(p, "--output-interval", "communication step [s] (default 1e-3)", type=float)
     _set_option(p, "internal_step=1e-3")
 
 
 def _cosim(p):
-    _option(p, "--voltage", "voltage", "motor supply [V] (default: the DcMotor FMU's start value)", type=float)
-    _option(p, "--stop-time", "stop_time", "run-up length [s] (default 2.0; quick 0.9)", type=float)
-    _option(p, "--step", "step", "communication step of the run-up [s] (default 5e-4)", type=float)
-    _option(p, "--algorithm", "algorithm", "ordering of the run-up (default gauss-seidel)",
+    _option(p, "--voltage", "motor supply [V] (default: the DcMotor FMU's start value)", type=float)
+    _option(p, "--stop-time", "run-up length [s] (default 2.0; quick 0.9)", type=float)
+    _option(p, "--step", "communication step of the run-up [s] (default 5e-4)", type=float)
+    _option(p, "--algorithm", "ordering of the run-up (default gauss-seidel)",
             choices=("gauss-seidel", "jacobi"))
-    _option(p, "--steps", "steps", "communication steps of the coupling study [s] (default 1e-4 2e-4 5e-4 "
-            "1e-3 2e-3)", nargs="+", type=float)
-    _option(p, "--error-window", "error_window", "length of the coupling study [s] (default 0.1; quick 0.04)",
-            type=float)
-    _option(p, "--references", "references", "monolithic references (default physical)", nargs="+",
-            choices=("physical", "zero_order_hold"))
-    _option(p, "--stability-flywheels", "stability_flywheels", "flywheel inertias [kg.m2] of the stability "
-            "study (default 0 and the FMU's; quick none; no value: skip)", nargs="*", type=float)
+    _option(p, "--steps", "communication steps of the coupling study [s] (default 1e-4 2e-4 5e-4 1e-3 2e-3)",
+            nargs="+", type=float)
+    _option(p, "--error-window", "length of the coupling study [s] (default 0.1; quick 0.04)", type=float)
+    _option(p, "--references", "monolithic references (default physical)",
+            nargs="+", choices=("physical", "zero_order_hold"))
+    _option(p, "--stability-flywheels", "flywheel inertias [kg.m2] of the stability study (default 0 and the "
+            "FMU's; quick none; no value: skip)", nargs="*", type=float)
 
 
 def _ssp(p):
-    _option(p, "--ssp", "ssp_path", "the .ssp (default build/LinkageDrive.ssp, packed if missing)")
-    _option(p, "--parameter-set", "parameter_set", "an SSV set of the .ssp (rocker_h1p5, rocker_h2p0, "
-            "rocker_h2p5, damping_linear, damping_parabolic, damping_exponential, damping_identified) or "
-            "an .ssv file")
-    _option(p, "--algorithm", "algorithm", "ordering of our master's reported run (default jacobi)",
+    _option(p, "--ssp", "the .ssp (default build/LinkageDrive.ssp, packed if missing)", dest="ssp_path")
+    _option(p, "--parameter-set", "an SSV set of the .ssp (rocker_h1p5, rocker_h2p0, rocker_h2p5, "
+            "damping_linear, damping_parabolic, damping_exponential, damping_identified) or an .ssv file")
+    _option(p, "--algorithm", "ordering of our master's reported run (default jacobi)",
             choices=("jacobi", "gauss-seidel"))
-    _option(p, "--step", "step", "communication step [s] (default: the SSD's annotation)", type=float)
-    _option(p, "--stop-time", "stop_time", "[s] (default: the SSD's DefaultExperiment; quick 0.1)", type=float)
-    _option(p, "--no-libcosim", "libcosim", "do not run libcosim for the comparison", action="store_false")
+    _option(p, "--step", "communication step [s] (default: the SSD's annotation)", type=float)
+    _option(p, "--stop-time", "[s] (default: the SSD's DefaultExperiment; quick 0.1)", type=float)
+    _option(p, "--no-libcosim", "do not run libcosim for the comparison",
+            dest="libcosim", action="store_false")
 
 
 def _on_off(text):
@@ -138,35 +135,33 @@ def _on_off(text):
 
 
 def _sweep(p):
-    _option(p, "--grid", "grid", "base grid: default (the README's run) or full (every model and reading with "
-            "and without geometric stiffness, 360 steps per revolution); the options below replace its entries",
+    _option(p, "--grid", "base grid: default (the README's run) or full (every model and reading with and "
+            "without geometric stiffness, 360 steps per revolution); the options below replace its entries",
             choices=("default", "full"))
-    _option(p, "--rpm-min", "rpm_min", "lowest crank speed [1/min] (default 50)", type=float)
-    _option(p, "--rpm-max", "rpm_max", "highest crank speed [1/min] (default 1000)", type=float)
-    _option(p, "--rpm-step", "rpm_step", "coarse crank-speed step [1/min] (default 25)", type=float)
-    _option(p, "--heights", "heights", "rocker heights [m] with every model (default 0.0015 0.002 0.0025)",
+    _option(p, "--rpm-min", "lowest crank speed [1/min] (default 50)", type=float)
+    _option(p, "--rpm-max", "highest crank speed [1/min] (default 1000)", type=float)
+    _option(p, "--rpm-step", "coarse crank-speed step [1/min] (default 25)", type=float)
+    _option(p, "--heights", "rocker heights [m] with every model (default 0.0015 0.002 0.0025)",
             nargs="+", type=float)
-    _option(p, "--models", "models", "DAMPING_MODEL:DAMPING_READING pairs (default 0:0 1:0 2:0 3:0 1:1)",
+    _option(p, "--models", "DAMPING_MODEL:DAMPING_READING pairs (default 0:0 1:0 2:0 3:0 1:1)",
             nargs="+", type=_case, metavar="MODEL:READING")
-    _option(p, "--stiffening", "stiffening", "geometric stiffness of the axial forces (default on off)",
+    _option(p, "--stiffening", "geometric stiffness of the axial forces (default on off)",
             nargs="+", type=_on_off, metavar="on|off")
-    _option(p, "--classic-models", "classic_models", "models with stiffening off (default 0:0 1:0)",
+    _option(p, "--classic-models", "models with stiffening off (default 0:0 1:0)",
             nargs="+", type=_case, metavar="MODEL:READING")
-    _option(p, "--continuous-heights", "continuous_heights", "further rocker heights [m] for the maps, "
-            "stiffening on (default 0.0015 … 0.0025 every 0.1 mm; no value: none)", nargs="*", type=float)
-    _option(p, "--continuous-models", "continuous_models", "models of those heights (default 0:0 1:0)",
+    _option(p, "--continuous-heights", "further rocker heights [m] for the maps, stiffening on (default "
+            "0.0015 … 0.0025 every 0.1 mm; no value: none)", nargs="*", type=float)
+    _option(p, "--continuous-models", "models of those heights (default 0:0 1:0)",
             nargs="*", type=_case, metavar="MODEL:READING")
-    _option(p, "--steps-per-rev", "steps_per_rev", "integrator steps per crank revolution (default 180)", type=int)
-    _option(p, "--refine-rounds", "refine_rounds", "refinement rounds (default 5; 0: the coarse grid only)",
-            type=int)
-    _option(p, "--boundary-resolution", "boundary_resolution", "stability boundaries bisected down to [1/min] "
-            "(default 2)", type=float)
-    _option(p, "--peak-resolution", "peak_resolution", "strain peaks refined down to [1/min] (default 5)",
+    _option(p, "--steps-per-rev", "integrator steps per crank revolution (default 180)", type=int)
+    _option(p, "--refine-rounds", "refinement rounds (default 5; 0: the coarse grid only)", type=int)
+    _option(p, "--boundary-resolution", "stability boundaries bisected down to [1/min] (default 2)",
             type=float)
-    _option(p, "--engine", "engine", "core (shooting, default) or fmu (ElasticLinkage through fmpy)",
+    _option(p, "--peak-resolution", "strain peaks refined down to [1/min] (default 5)", type=float)
+    _option(p, "--engine", "core (shooting, default) or fmu (ElasticLinkage through fmpy)",
             choices=("core", "fmu"))
-    _option(p, "--scheduler", "scheduler", "address of an existing Dask scheduler (default: a LocalCluster)")
-    _option(p, "--workers", "workers", "LocalCluster worker processes (default: the CPU count)", type=int)
+    _option(p, "--scheduler", "address of an existing Dask scheduler (default: a LocalCluster)")
+    _option(p, "--workers", "LocalCluster worker processes (default: the CPU count)", type=int)
     _set_option(p, "elements_per_link=2")
 
 
