@@ -57,7 +57,7 @@ from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
-from linkdamp_fmi.tables import ELASTIC_LINKAGE
+from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -119,7 +119,8 @@ class ElasticLinkage(TableSlave):
 
     def create_model(self, p):
         model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
+        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
+                                           iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
