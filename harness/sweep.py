@@ -15,8 +15,9 @@ every local maximum of a peak-to-peak strain (halving the spacing down to
 ``peak_resolution`` rpm). Points are grouped in families (rocker height,
 stiffening); a speed added to a family is computed for all of its models, so
 that every nonlinear row has its linear partner. Families: the Table 4
-heights with every model x reading x stiffening, and a continuous range of
-heights (linear and parabolic-amplitude, stiffening on) for the maps.
+heights with ``models`` (stiffening on) and ``classic_models`` (stiffening
+off; None: ``models``), and a continuous range of heights
+(``continuous_models``, stiffening on) for the maps.
 
 Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
 (an interrupted sweep resumes: points already there are not recomputed and
@@ -39,13 +40,10 @@ import sys
 import time
 from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-__all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points", "compute_point",
-           "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences", "main"]
+__all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points",
+           "compute_point", "grid_of", "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences"]
 
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 READING_NAMES = {0: "amplitude", 1: "instantaneous"}
@@ -139,7 +137,7 @@ _FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
 def _fmu_point(point, fmu_dir, revolutions):
     """Time marching through the ElasticLinkage FMU (harness.master on fmpy; harness.fmi.Archive extracts
     the FMU once per worker process)."""
-    from linkdamp.periodic import ELASTIC_LIMIT_STRESS, FourBarSteadyState, euler_load
+    from linkdamp.periodic import FourBarSteadyState, link_limits
 
     from .master import simulate
     p = _params(point)
@@ -152,12 +150,7 @@ def _fmu_point(point, fmu_dir, revolutions):
     sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
     base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
                               mode_index=0, mode_share_coupler=math.nan, floquet_fraction=math.nan,
-                              euler_coupler=euler_load(p.coupler_youngs_modulus, p.link_width,
-                                                       p.coupler_height, p.coupler_length),
-                              euler_rocker=euler_load(p.rocker_youngs_modulus, p.link_width,
-                                                      p.rocker_height, p.rocker_length),
-                              elastic_limit_coupler=ELASTIC_LIMIT_STRESS["coupler"] / p.coupler_youngs_modulus,
-                              elastic_limit_rocker=ELASTIC_LIMIT_STRESS["rocker"] / p.rocker_youngs_modulus)
+                              **link_limits(p))
     try:
         res = simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
                                start_values=sv, fmu_dir=fmu_dir)
@@ -289,20 +282,8 @@ class _Writer:
 
 
 def _progress(total, desc):
-    try:
-        from tqdm import tqdm
-        return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
-    except ImportError:  # pragma: no cover
-        class _P:
-            n = 0
-
-            def update(self, k=1):
-                self.n += k
-                print(f"\r{desc}: {self.n}/{total}", end="", file=sys.stderr)
-
-            def close(self):
-                print(file=sys.stderr)
-        return _P()
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
 
 
 def _client(scheduler, workers):
@@ -437,20 +418,9 @@ def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, 
     t0 = time.perf_counter()
     entries = dict(grid_entries, **({"extra": dict(start_values)} if start_values else {}))
     res = run_sweep(out_dir, entries, quick, engine, scheduler, workers, fmu_dir, progress=progress, base=grid)
-    sec = Section("Speed and design sweep: steady state, stability, where damping matters")
-    sec.text(f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run, "
-             f"{res['seconds']:.0f} s); findings in sweep_findings.md.")
-    report = Path(res.get("report", ""))
-    if report.is_file():
-        for para in report.read_text(encoding="utf-8").split("\n\n"):
-            lines = para.strip().splitlines()
-            if lines and lines[0].startswith("|") and len(lines) > 2:
-                cells = lambda ln: [c.strip() for c in ln.strip().strip("|").split(" | ")]
-                sec.table(cells(lines[0]), [cells(ln) for ln in lines[2:]])
-            elif lines and not lines[0].startswith("#"):
-                sec.text(para)
-    for png in res.get("figures", []):
-        sec.figure(png, Path(png).stem.replace("_", " "))
+    sec = res.get("section") or Section("Speed and design sweep").text(
+        f"{res['rows']} rows in {Path(res['table']).name} ({res['computed']} computed in this run); "
+        "no figures" + (" (interrupted)" if res["interrupted"] else ""))
     files = [Path(res["table"]), Path(out_dir) / "sweep_rows.csv"] + [Path(f) for f in res.get("figures", [])]
     numbers = {k: v for k, v in res.items() if k in ("rows", "computed", "seconds", "interrupted")}
     return Result(sec, numbers, files, time.perf_counter() - t0)

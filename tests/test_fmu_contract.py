@@ -20,6 +20,7 @@ import math
 import numpy as np
 import pytest
 
+from fmu_tools import fmu_state
 from linkdamp_fmi.tables import DC_MOTOR, ELASTIC_LINKAGE
 
 W = 20.943951023931955  # 200 rpm [rad/s]
@@ -48,14 +49,6 @@ def set_derivative(inst, name, value, order=1) -> int:
 def last_message(inst, min_status=2) -> str:
     texts = [text for status, _, text in inst.messages if status >= min_status]
     return texts[-1] if texts else ""
-
-
-def state_json(inst) -> dict:
-    state = inst.fmu.getFMUstate()
-    try:
-        return json.loads(bytes(inst.fmu.serializeFMUstate(state)).decode())
-    finally:
-        inst.fmu.freeFMUstate(state)
 
 
 def set_state_json(inst, doc) -> int:
@@ -266,7 +259,7 @@ def test_a_pending_derivative_travels_with_the_fmu_state(open_fmu, linkage_fmu):
     inst = open_fmu(linkage_fmu)
     assert inst.initialize() == OK
     assert set_derivative(inst, "crank_speed", 300.0) == OK
-    doc = state_json(inst)
+    doc = fmu_state(inst)
     assert doc["input_derivatives"] == {"crank_speed": 300.0}
     other = open_fmu(linkage_fmu, instance_name="other")
     assert set_state_json(other, doc) == OK
@@ -331,21 +324,21 @@ def test_a_wrong_state_is_refused_whole_and_the_instance_continues_unchanged(ope
     exactly as before (its parameter, its clock, its continuation bit for bit, against a twin)."""
     _, path, value, expect = case
     donor = _running(open_fmu, linkage_fmu, "donor", rocker_height=0.0018)
-    doc = _forge(state_json(donor), path, value)
+    doc = _forge(fmu_state(donor), path, value)
     inst = _running(open_fmu, linkage_fmu, "target")
     twin = _running(open_fmu, linkage_fmu, "twin")
-    before = state_json(inst)
+    before = fmu_state(inst)
     assert set_state_json(inst, doc) == ERROR
     message = last_message(inst, 3)
     assert "fmi2SetFMUstate refused, the instance is unchanged" in message and expect in message, message
     assert inst.get("rocker_height") == 0.002
-    assert state_json(inst) == before
+    assert fmu_state(inst) == before
     assert np.array_equal(_continuation(inst), _continuation(twin))
 
 
 def test_a_good_state_from_another_parameter_set_is_applied_whole(open_fmu, linkage_fmu):
     donor = _running(open_fmu, linkage_fmu, "donor", rocker_height=0.0018)
-    doc = state_json(donor)
+    doc = fmu_state(donor)
     inst = _running(open_fmu, linkage_fmu, "target")
     assert set_state_json(inst, doc) == OK
     assert inst.get("rocker_height") == 0.0018
@@ -370,14 +363,14 @@ def test_a_step_that_does_not_converge_is_discarded_and_the_instance_carries_on(
         t = k * h
         saved[k] = inst.fmu.getFMUstate()
         assert inst.set(crank_speed=min(target, target * k / 5 if target < W else (W if k >= 1 else 0.0))) == OK
-        before = state_json(inst)
+        before = fmu_state(inst)
         status = inst.step(t, h)
         if status == DISCARD:
             discarded += 1
             assert "retry from there with a smaller communication step" in last_message(inst)
             assert inst.fmu.getBooleanStatus(3) is False  # fmi2Terminated
             assert inst.fmu.getRealStatus(2) == t  # fmi2LastSuccessfulTime
-            assert state_json(inst) == before
+            assert fmu_state(inst) == before
             assert discarded == 1
             assert inst.call(inst.fmu.setFMUstate, saved[0]) == OK
             target, k = W / 2, 0  # a gentler run-up from the start: a ramp over 5 ms
@@ -466,3 +459,57 @@ def test_a_set_real_that_fails_partway_sets_nothing(open_fmu, dc_motor_fmu, link
     status = link.call(link.fmu.setReal, [vr(link, "crank_speed"), vr(link, "rocker_height")], [5.0, 0.003])
     assert status == ERROR and "parameter rocker_height is fixed" in last_message(link, 3)
     assert link.get("crank_speed") == ELASTIC_LINKAGE["crank_speed"].start
+
+
+# ---------------------------------------------------------------- warnings: where the model's assumptions stop holding
+def _warnings(inst):
+    return [text for status, _, text in inst.messages if status == 1]
+
+
+def test_strain_beyond_table1_warns_once_and_an_ordinary_run_not(open_fmu, linkage_fmu):
+    """A jump of the crank speed (200 rpm -> 40 rad/s within one 1 ms step) rings the rocker: its strain
+    amplitude leaves the range Table 1 covers. Exactly one fmi2Warning names it, the range and the value
+    (logged with status fmi2Warning; the steps return fmi2OK); 200 rpm at constant speed, none."""
+    from linkdamp.damping import load_table1
+
+    lo, hi = float(load_table1().strain.min()), float(load_table1().strain.max())
+    ordinary = open_fmu(linkage_fmu, "ordinary")
+    ordinary.initialize(0.0, crank_speed=W)
+    assert [ordinary.step(0.001 * k, 0.001) for k in range(30)] == [OK] * 30
+    assert _warnings(ordinary) == []
+
+    inst = open_fmu(linkage_fmu, "jump")
+    inst.initialize(0.0, crank_speed=W)
+    statuses = []
+    for k in range(30):
+        if k == 1:
+            inst.set(crank_speed=40.0)
+        statuses.append(inst.step(0.001 * k, 0.001))
+    warnings = _warnings(inst)
+    assert len(warnings) == 1, warnings
+    assert statuses == [OK] * 30
+    text = warnings[0]
+    assert "rocker's strain amplitude" in text and f"[{lo:.4g}, {hi:.4g}] [1]" in text
+    value = float(text.split("strain amplitude ")[1].split(" ")[0])
+    assert value > hi
+
+
+def test_a_strain_beyond_the_elastic_limit_is_named_with_its_limit():
+    """The slave's check itself (in this process, no FMU): a coupler mid strain of 2e-3 is beyond
+    235 MPa / E of the default steel coupler; the warning names the output, the value and the limit."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves" / "ElasticLinkage.py"
+    spec = importlib.util.spec_from_file_location("_elastic_linkage_slave", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    slave = module.ElasticLinkage(instance_name="check", resources=".", visible=False, logger=None)
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert slave.step_warnings() == []           # the quasi-static start at 200 rpm
+    slave.coupler_mid_strain = 2e-3
+    (cause, text), = slave.step_warnings()
+    limit = 235e6 / ELASTIC_LINKAGE["coupler_youngs_modulus"].start
+    assert cause == "elastic_coupler" and "coupler_mid_strain = 0.002 [1]" in text and f"{limit:.4g} [1]" in text

@@ -35,6 +35,14 @@ jump of the input is spread over the step that follows it (on a finer grid,
 over a finer step: the results converge as the grid is refined). A constant
 input gives α = 0 exactly.
 
+Warnings (fmi2Warning, once per instance and cause): the rocker's strain
+amplitude (its largest extreme-fibre strain at a Gauss point, reached at a
+communication point) above the range of Table 1, over which its loss-factor laws were
+fitted (below it every law is close to the small-strain loss factor), and a
+link's mid-length strain beyond the elastic limit assumed for its material
+(linkdamp.periodic.ELASTIC_LIMIT_STRESS). A diverging state is refused with
+the links' compressive forces against their Euler loads, the usual cause.
+
 The history is part of the FMU state. It keeps the initialization sample, the
 last 8 samples, and at most 64 in all (older samples are thinned where they
 are densest), so a step longer than any before still finds its base.
@@ -47,6 +55,7 @@ import numpy as np
 from linkdamp.fourbar import FourBarModel, FourBarParameters
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
+from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
 from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
 
@@ -141,6 +150,29 @@ class ElasticLinkage(TableSlave):
         run = self.model
         for name, value in run.model.outputs(run.t, run.z, run.motion).items():
             setattr(self, name, value)
+
+    def divergence_cause(self):
+        return self.model.model.divergence_cause(float(self.crank_speed))
+
+    def step_warnings(self):
+        run = self.model
+        p = run.model.params
+        lo, hi = TABLE1_STRAIN_RANGE
+        out = []
+        amp = 0.0 if "table1" in self._warned else rocker_strain_amplitude(  # once warned, not again
+            run.model, run.motion.state(run.t)[0], run.z, "instantaneous")
+        if amp > hi:
+            out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
+                                  f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
+                                  f"the damping (damping_model = {p.damping_model}) is extrapolated"))
+        limits = link_limits(p)
+        for link in ("coupler", "rocker"):
+            strain, limit = getattr(self, f"{link}_mid_strain"), limits[f"elastic_limit_{link}"]
+            if abs(strain) > limit:
+                out.append((f"elastic_{link}", f"{link}_mid_strain = {strain:.4g} [1] is beyond the {link}'s "
+                            f"elastic limit {limit:.4g} [1] (assumed {ELASTIC_LIMIT_STRESS[link] / 1e6:g} MPa "
+                            f"/ E): the linear-elastic model no longer holds"))
+        return out
 
     def model_state(self):
         # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
