@@ -287,8 +287,8 @@ ELASTIC_LINKAGE = ModelTable(
         "with the first dynamic correction.",
         "Outputs are computed at the end of each step from the state: no direct feedthrough.",
     ),
-    notes=("Model details, readings of the paper and measured effects: linkdamp/fourbar.py "
-           "(bundled in resources/linkdamp).",),
+    notes=("Model details: linkdamp/fourbar/ (bundled in resources/linkdamp); the readings of the paper "
+           "and the measured effects: the linkdamp repository's docs/physics.md and README.",),
 )
 
 # ------------------------------------------------------------------ DampedCantilever
