@@ -329,23 +329,19 @@ class Instance:
         status = OK
         for name, value in {**(values or {}), **kw}.items():
             v = self.variable(name)
-            vr = (fmi2ValueReference * 1)(v.valueReference)
+            kind = "Integer" if v.type == "Enumeration" else v.type
             detail = f"setting {name} = {value!r}"
-            if v.type == "Real":
-                if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
-                    raise self.error("fmi2SetReal", None, detail=f"{detail}: not a number")
-                args = ("fmi2SetReal", vr, 1, (fmi2Real * 1)(float(value)))
-            elif v.type in ("Integer", "Enumeration"):
-                if isinstance(value, bool) or int(value) != value:
-                    raise self.error("fmi2SetInteger", None, detail=f"{detail}: not an integer")
-                args = ("fmi2SetInteger", vr, 1, (fmi2Integer * 1)(int(value)))
-            elif v.type == "Boolean":
-                args = ("fmi2SetBoolean", vr, 1, (fmi2Boolean * 1)(1 if value else 0))
-            elif v.type == "String":
-                args = ("fmi2SetString", vr, 1, (fmi2String * 1)(str(value).encode("utf-8")))
-            else:
+            if kind == "Real" and (isinstance(value, bool) or not hasattr(value, "__float__")):
+                raise self.error("fmi2SetReal", None, detail=f"{detail}: not a number")
+            if kind == "Integer" and (isinstance(value, bool) or int(value) != value):
+                raise self.error("fmi2SetInteger", None, detail=f"{detail}: not an integer")
+            ctype, convert = {"Real": (fmi2Real, float), "Integer": (fmi2Integer, int),
+                              "Boolean": (fmi2Boolean, lambda x: 1 if x else 0),
+                              "String": (fmi2String, lambda x: str(x).encode("utf-8"))}.get(kind, (None, None))
+            if ctype is None:
                 raise self.error("set", None, detail=f"{detail}: unsupported type {v.type}")
-            status = max(status, self.call(*args, time=time, detail=detail))
+            status = max(status, self.call(f"fmi2Set{kind}", (fmi2ValueReference * 1)(v.valueReference), 1,
+                                           (ctype * 1)(convert(value)), time=time, detail=detail))
         return status
 
     def get_value(self, name: str, time: float | None = None):

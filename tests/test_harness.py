@@ -47,6 +47,24 @@ def test_missing_fmu_says_how_to_build(tmp_path):
 
 # ------------------------------------------------------------------- FMU driver
 
+def test_values_by_name_round_trip_and_a_wrong_type_is_refused_before_the_call(fmu_dir):
+    """Real, Integer and Boolean set by name read back as set; text for a Real, 1.5 or True for an
+    Integer are refused by the driver (FmiError naming the variable, no FMI call, status None)."""
+    from harness.fmi import FmiError, Instance
+
+    with Instance(fmu_dir / "ElasticLinkage.fmu", "values") as inst:
+        inst.setup(0.0)
+        inst.enter_initialization()
+        inst.set(rocker_height=0.0025, damping_model=2, axial_force_stiffening=False)
+        assert inst.get("rocker_height", "damping_model", "axial_force_stiffening") == [0.0025, 2, False]
+        for name, value, what in (("rocker_height", "thick", "not a number"), ("damping_model", 1.5,
+                                  "not an integer"), ("damping_model", True, "not an integer")):
+            with pytest.raises(FmiError, match=f"setting {name} = {value!r}: {what}") as err:
+                inst.set(**{name: value})
+            assert err.value.status is None
+        assert inst.get("damping_model") == 2
+
+
 def test_each_instance_gets_its_own_log_messages(fmu_dir):
     """Two instances open at once: the error message of one reaches that instance only (fmpy's
     addLoggerProxy keeps one logger per process; harness.fmi passes callbacks per instance)."""
