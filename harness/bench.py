@@ -15,9 +15,10 @@ factor = simulated / wall time, and the error against a refined solution):
    strain| of coupler / rocker after the ramp against the same model refined
    (ours: dt = 0.25 ms with the paper's iteration);
 2. the cantilever release test (1.6 N, parabolic damping, 1 s): the model and
-   the DampedCantilever FMU; error = largest deviation of the decay envelope
-   (peaks of |root strain|, parabolic peak interpolation) relative to the
-   envelope of the model at dt = 2.5e-5 s;
+   the DampedCantilever FMU; error = largest relative deviation from the model
+   at dt = 2.5e-5 s (paper's iteration) of the first-mode modal amplitude (model
+   rows, at every step) or of the decay envelope (FMU rows: peaks of |root
+   strain| at the communication points, parabolic peak interpolation);
 3. the Padé exponential (linkdamp.pade, delta = 1e-16) against
    scipy.linalg.expm on the models' own step matrices F dt (balanced, as the
    integrator uses them);
@@ -178,11 +179,26 @@ def envelope_error(run, ref) -> float:
     return float(np.max(np.abs(np.interp(tr[inside], t, v) / vr[inside] - 1.0)))
 
 
-def cantilever_model_run(dt: float, iteration: str, sample: float = 5e-4):
+def cantilever_model_run(dt: float, iteration: str, sample: float = 5e-4) -> dict:
+    """The release test with the model: "modal" (times, first-mode amplitude sqrt(q1^2 + (q1'/w1)^2),
+    q1 = phi1^T M u, from the state at every step: no peak picking) and "peaks" (the envelope of the
+    root strain sampled every `sample` s, as the FMU rows are measured; None if dt > sample)."""
     model = CantileverModel(CantileverParameters(damping_model=1))
-    out = model.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration)
-    every = max(1, int(round(sample / dt)))
-    return envelope(out["time"][::every], out["root_strain"][::every])
+    out = model.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration,
+                         return_states=True)
+    lam, vec = scipy.linalg.eigh(model.K, model.M, subset_by_index=[0, 0])
+    mphi, n = model.M @ vec[:, 0], model.n_dof
+    amp = np.hypot(out["z"][:, :n] @ mphi, out["z"][:, n:] @ mphi / math.sqrt(lam[0]))
+    every = int(round(sample / dt))
+    peaks = envelope(out["time"][::every], out["root_strain"][::every]) if every >= 1 else None
+    return {"modal": (out["time"], amp), "peaks": peaks}
+
+
+def modal_error(run, ref) -> float:
+    """Largest |first-mode amplitude / reference's - 1| over the run's steps."""
+    t, a = run["modal"]
+    tr, ar = ref["modal"]
+    return float(np.max(np.abs(a / np.interp(t, tr, ar) - 1.0)))
 
 
 def cantilever_fmu(fmu, step: float = 5e-4, **params):
@@ -308,8 +324,10 @@ def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     from .fmi import fmu_path
 
     ref_dt = 1e-4 if quick else 2.5e-5
-    lines = ["", f"### 2. Cantilever release ({RELEASE_FORCE} N, parabolic damping, {RELEASE_END} s; error: "
-             f"decay envelope against the model at dt = {ref_dt:g} s, paper iteration)", "",
+    lines = ["", f"### 2. Cantilever release ({RELEASE_FORCE} N, parabolic damping, {RELEASE_END} s; error "
+             f"against the model at dt = {ref_dt:g} s with the paper's iteration: for the model, the "
+             f"first-mode modal amplitude at every step; for the FMU, the decay envelope of root_strain "
+             f"(its peaks at the 0.5 ms communication points))", "",
              "| run | settings | wall | real time | envelope error |", "|---|---|---|---|---|"]
     ref = cantilever_model_run(ref_dt, "exponential")
     fmu = fmu_path("DampedCantilever", fmu_dir)
@@ -323,7 +341,9 @@ def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              lambda: cantilever_fmu(fmu, internal_step=1e-4, iteration_scheme=0))]
     for label, settings, fn in runs:
         timing = timed(fn, repeat)
-        lines.append(_row(label, settings, RELEASE_END, timing, f"{100.0 * envelope_error(timing[0], ref):.2f} %"))
+        res = timing[0]
+        e = modal_error(res, ref) if isinstance(res, dict) else envelope_error(res, ref["peaks"])
+        lines.append(_row(label, settings, RELEASE_END, timing, f"{100.0 * e:.2f} %"))
     return lines
 
 
