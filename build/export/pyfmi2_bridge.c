@@ -1128,11 +1128,17 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmi2Error;
 }
 
+/* The fmi2Get*Status calls with nothing to report: fmi2Discard, and why. */
+static fmi2Status no_status(fmi2Component c, const char *why)
+{
+    emit((Bridge *)c, fmi2Discard, "logStatusDiscard", why);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
     (void)s, (void)value;
-    emit((Bridge *)c, fmi2Discard, "logStatusDiscard", "fmi2GetStatus: no asynchronous doStep to report on");
-    return fmi2Discard;
+    return no_status(c, "fmi2GetStatus: no asynchronous doStep to report on");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
@@ -1143,15 +1149,13 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
         *value = b->last_successful_time;
         return fmi2OK;
     }
-    emit(b, fmi2Discard, "logStatusDiscard", "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
-    return fmi2Discard;
+    return no_status(c, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
     (void)s, (void)value;
-    emit((Bridge *)c, fmi2Discard, "logStatusDiscard", "fmi2GetIntegerStatus: no integer status");
-    return fmi2Discard;
+    return no_status(c, "fmi2GetIntegerStatus: no integer status");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
@@ -1162,13 +1166,11 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
         *value = b->terminated ? fmi2True : fmi2False;
         return fmi2OK;
     }
-    emit(b, fmi2Discard, "logStatusDiscard", "fmi2GetBooleanStatus: only fmi2Terminated is available");
-    return fmi2Discard;
+    return no_status(c, "fmi2GetBooleanStatus: only fmi2Terminated is available");
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
     (void)s, (void)value;
-    emit((Bridge *)c, fmi2Discard, "logStatusDiscard", "fmi2GetStringStatus: no string status");
-    return fmi2Discard;
+    return no_status(c, "fmi2GetStringStatus: no string status");
 }
