@@ -185,7 +185,7 @@ def test_model_description_declares_can_interpolate_inputs(fmu_paths):
 
     flags = {name: read_model_description(str(path)).coSimulation.canInterpolateInputs
              for name, path in fmu_paths.items()}
-    assert flags == {"ElasticLinkage": True, "DampedCantilever": False, "DcMotor": False}
+    assert flags == {"ElasticLinkage": True, "DampedCantilever": False, "DcMotor": True}
 
 
 def test_input_derivative_sets_the_crank_acceleration_of_the_next_step_only(open_fmu, linkage_fmu):
@@ -255,7 +255,7 @@ def test_bad_input_derivatives_are_refused_and_change_nothing(open_fmu, linkage_
 
 
 def test_other_fmus_refuse_input_derivatives(open_fmu, fmu_paths):
-    for model, name in (("DampedCantilever", "tip_force"), ("DcMotor", "voltage")):
+    for model, name in (("DampedCantilever", "tip_force"),):
         inst = open_fmu(fmu_paths[model])
         assert inst.initialize() == OK
         assert set_derivative(inst, name, 1.0) == ERROR

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from linkdamp.motor import DcMotorParameters, no_load_crank_speed, steady_state
+from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA, DcMotorParameters, no_load_crank_speed, steady_state
 from linkdamp_fmi.tables import DC_MOTOR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -154,8 +154,8 @@ def test_reference_result(dc_motor_fmu, read_reference):
 
 # ---------------------------------------------------------------- physics
 def test_no_load_and_loaded_steady_speed(open_fmu, dc_motor_fmu):
-    """3 s from rest: the slow time constant is about 70 ms with the default flywheel, so the
-    transient has decayed to e^-43 and the state is the DC steady state to rounding."""
+    """3 s from rest: the slow time constant is about 2 ms without flywheel (the default), so the
+    transient has decayed and the state is the DC steady state to rounding."""
     for load in (0.0, 1.5):
         inst = open_fmu(dc_motor_fmu)
         assert inst.initialize(load_torque=load) == 0
@@ -170,9 +170,9 @@ def test_no_load_and_loaded_steady_speed(open_fmu, dc_motor_fmu):
         assert inst.get("current") == pytest.approx(current, rel=1e-9)
 
 
-@pytest.mark.parametrize("flywheel", [None, 0.0, 0.5])
+@pytest.mark.parametrize("flywheel", [None, 0.15, 0.5])
 def test_step_response_matches_analytic_solution(open_fmu, dc_motor_fmu, flywheel):
-    """Default flywheel, none, and a large one: the exact 2x2 solution each time."""
+    """Default (no flywheel), the explicit schemes' flywheel and a large one: the exact 2x2 solution each time."""
     inst = open_fmu(dc_motor_fmu)
     start = dict(initial_current=1.0, initial_speed=5.0, initial_angle=0.3)
     extra = {} if flywheel is None else {"flywheel_inertia": flywheel}
@@ -188,13 +188,16 @@ def test_flywheel_sets_the_mechanical_time_constant_not_the_no_load_speed(open_f
     """The flywheel on the crank shaft turns with the crank: it adds J_f / n^2 to the rotor
     inertia. A motor with flywheel_inertia = J_f gives what a motor without flywheel and rotor
     inertia J + J_f / n^2 gives (to rounding); the slow eigenvalue of the 2x2 system, the
-    mechanical time constant, grows from about 2 ms to about 70 ms with the default flywheel,
-    and the no-load speed (V k / ((k^2 + R b) n), 200 rpm) does not change."""
+    mechanical time constant, grows from about 2 ms (the default, no flywheel) to about 70 ms
+    with the explicit schemes' flywheel of 0.15 kg.m^2, and the no-load speed
+    (V k / ((k^2 + R b) n), 200 rpm) does not change."""
+    assert P.flywheel_inertia == 0.0  # the motor as specified
+    F = DcMotorParameters(flywheel_inertia=EXPLICIT_COUPLING_FLYWHEEL_INERTIA)
     n = P.gear_ratio
     a = open_fmu(dc_motor_fmu, instance_name="flywheel")
     b = open_fmu(dc_motor_fmu, instance_name="equivalent_rotor")
-    assert a.initialize() == 0
-    assert b.initialize(flywheel_inertia=0.0, rotor_inertia=P.rotor_inertia + P.flywheel_inertia / n ** 2) == 0
+    assert a.initialize(flywheel_inertia=F.flywheel_inertia) == 0
+    assert b.initialize(flywheel_inertia=0.0, rotor_inertia=P.rotor_inertia + F.flywheel_inertia / n ** 2) == 0
     _, ga = run_steps(a, [1e-3] * 300)
     _, gb = run_steps(b, [1e-3] * 300)
     for name in ga:
@@ -204,15 +207,71 @@ def test_flywheel_sets_the_mechanical_time_constant_not_the_no_load_speed(open_f
         lam = np.linalg.eigvals(armature_rotor_matrices(p, 0.0, 0.0)[0])
         return 1.0 / min(-lam.real)
 
-    tau, tau0 = slow_time_constant(P), slow_time_constant(DcMotorParameters(flywheel_inertia=0.0))
+    tau, tau0 = slow_time_constant(F), slow_time_constant(P)
     assert 0.06 < tau < 0.08 and 0.0015 < tau0 < 0.003
     # the speed after one time constant from rest: 1 - 1/e of the no-load speed, within the
     # fast (electrical, ~1 ms) part of the response
     k_tau = int(round(tau / 1e-3))
     assert ga["speed"][k_tau] / no_load_crank_speed(P, 24.0) == pytest.approx(1 - math.exp(-1), abs=0.02)
-    for fly in (0.0, P.flywheel_inertia, 3.0):
+    for fly in (0.0, F.flywheel_inertia, 3.0):
         q = DcMotorParameters(flywheel_inertia=fly)
         assert no_load_crank_speed(q, 24.0) == no_load_crank_speed(P, 24.0)
+
+
+def test_linear_inputs_through_input_derivatives_are_integrated_exactly(open_fmu, dc_motor_fmu):
+    """First-order hold: with der(voltage) and der(load_torque) set for each step
+    (fmi2SetRealInputDerivatives, canInterpolateInputs), the FMU integrates inputs linear over
+    the step: sampled ramps V = 12 + 300 t, T = 0.5 − 40 t (set to their values at t_k with their
+    slopes, variable steps) give scipy's solution of the same linear ODE with the ramps as
+    functions of time (Radau, rtol 1e-12) to 1e-9. Held inputs (no derivative) lag the ramp by
+    half a step and miss it by far more; a derivative applies to the next step only."""
+    from scipy.integrate import solve_ivp
+
+    V = lambda t: 12.0 + 300.0 * t  # noqa: E731
+    T = lambda t: 0.5 - 40.0 * t  # noqa: E731
+    p = P
+    a, _ = armature_rotor_matrices(p, 0.0, 0.0)
+    n, jm = p.gear_ratio, p.rotor_inertia + p.flywheel_inertia / p.gear_ratio ** 2
+
+    def rhs(t, x):
+        dx = a @ x[:2] + [V(t) / p.inductance, -T(t) / (n * jm)]
+        return [dx[0], dx[1], x[1] / n]
+
+    steps = [1e-4, 7e-4, 2.5e-3, 1e-3, 3e-4, 2e-3] * 4
+    times = np.concatenate(([0.0], np.cumsum(steps)))
+    ref = solve_ivp(rhs, (0.0, times[-1]), [0.0, 0.0, 0.0], method="Radau", t_eval=times, rtol=1e-12,
+                    atol=1e-13).y
+    inst = open_fmu(dc_motor_fmu)
+    held = open_fmu(dc_motor_fmu, instance_name="held")
+    for i in (inst, held):
+        assert i.initialize(voltage=V(0.0), load_torque=T(0.0)) == 0
+    vr = [inst.variables[name].valueReference for name in ("voltage", "load_torque")]
+    got, got_held = [inst.get("speed", "current", "angle")], [held.get("speed", "current", "angle")]
+    for k, h in enumerate(steps):
+        t = float(times[k])
+        for i in (inst, held):
+            assert i.set(voltage=V(t), load_torque=T(t)) == 0
+        assert inst.call(inst.fmu.setRealInputDerivatives, vr, [1, 1], [300.0, -40.0]) == 0
+        for i in (inst, held):
+            assert i.step(t, h) == 0, i.messages
+        got.append(inst.get("speed", "current", "angle"))
+        got_held.append(held.get("speed", "current", "angle"))
+    got, got_held = np.array(got), np.array(got_held)
+    exact = np.column_stack((ref[1] / n, ref[0], ref[2]))
+    for j, name in enumerate(("speed", "current", "angle")):
+        scale = np.max(np.abs(exact[:, j]))
+        assert np.max(np.abs(got[:, j] - exact[:, j])) <= 1e-9 * scale, name
+        assert np.max(np.abs(got_held[:, j] - exact[:, j])) > 1e-4 * scale, name
+    # the derivative applied to its step only: the next step without one is the step with slope 0
+    t = float(times[-1])
+    state = inst.fmu.getFMUstate()
+    assert inst.step(t, 1e-3) == 0
+    without = inst.get("speed", "current", "angle")
+    inst.fmu.setFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    assert inst.call(inst.fmu.setRealInputDerivatives, vr, [1, 1], [0.0, 0.0]) == 0
+    assert inst.step(t, 1e-3) == 0
+    assert inst.get("speed", "current", "angle") == without
 
 
 def test_variable_communication_steps(open_fmu, dc_motor_fmu):

@@ -1,4 +1,4 @@
-"""DC motor with gear and flywheel: armature R–L circuit, torque constant, rotor inertia, viscous friction.
+"""DC motor with gear (and optional crank-shaft flywheel): armature R–L circuit, torque constant, rotor inertia, viscous friction.
 
 State z = [i, ω_m, θ] (armature current [A], rotor speed [rad/s], crank angle
 [rad]); inputs u = [V, T_load] (terminal voltage [V], load torque at the crank
@@ -15,7 +15,8 @@ k is both the torque constant [N.m/A] and the back-EMF constant [V.s/rad]
 (equal in SI units). The system is linear and time-invariant, so a step of
 length h with the inputs held constant (zero-order hold, the co-simulation
 convention) is exact: z(t + h) = Φ(h) z(t) + Γ(h) u with
-[[Φ, Γ], [0, I]] = expm([[A, B], [0, 0]] h) (Van Loan 1978, Eq. (1.2)).
+[[Φ, Γ], [0, I]] = expm([[A, B], [0, 0]] h) (Van Loan 1978, Eq. (1.2)); so is
+a step with inputs linear in time (below).
 
 Default parameters
 ------------------
@@ -36,32 +37,45 @@ specific product), chosen from these design targets:
 - rotor inertia J = 2.0e-5 kg.m² (rotor plus gear input stage; reflected to
   the crank J n² = 4.5e-3 kg.m²);
 - viscous friction b = 3.6e-5 N.m.s/rad (no-load current b ω_m / k ≈ 0.15 A);
-- flywheel on the crank shaft J_f = 0.15 kg.m² (a steel disc of 290 mm
-  diameter and 28 mm thickness, 14.5 kg: ½ m r² = 0.153 kg.m²). Test rigs of
-  this kind carry a flywheel on the crank shaft to keep the crank speed
-  uniform; here it is what makes the explicit co-simulation of the motor with
-  the ElasticLinkage FMU stable. The linkage's rigid-body inertia reduced to
-  the crank, I(θ) = 1.4e-4 … 6.5e-3 kg.m² over a revolution (Table 4, rocker
-  1.5–2.5 mm; FourBarModel.rigid_inverse_dynamics_torque with unit α),
-  exceeds the reflected rotor inertia J n² = 4.5e-3 kg.m² over part of it.
-  The FMU estimates the crank acceleration from the speeds it was handed,
-  so the linkage's inertia torque reaches the motor one communication step
-  late: for a rigid linkage a loop factor −I / (J n² + J_f) per step, stable
-  below 1 in magnitude. The measured bound is stricter: the lumped mass at
-  the coupler–rocker joint rides on the links' stiffness in two lightly
-  damped modes (415–540 Hz and 730–810 Hz, depending on θ; modal damping a
-  few %), whose dynamic amplification turns the delayed feedback into
-  negative damping. Run-ups from rest over 1 s (about three revolutions),
-  Gauss–Seidel and Jacobi, communication steps 0.1, 0.2, 0.5, 1, 2 ms
-  (harness.cosim.flywheel_stability): with J_f = 0 every run diverged within
-  0.13 s; with J_f = 0.02 and 0.03 kg.m² some diverged (steps 0.1–0.5 ms);
-  0.05 kg.m² still showed a growing torque burst (Jacobi, 0.2 ms); 0.07 kg.m²
-  and more were stable. The default J_f = 0.15 kg.m² puts the drive's inertia
-  at the crank, J n² + J_f = 0.1545 kg.m² (24 × max I(θ)), at about twice the
-  measured stability bound (J n² + J_f ≈ 0.06–0.075 kg.m²). The mechanical
-  time constant becomes (J + J_f / n²) R / (k² + R b) = 71 ms (2.1 ms without
-  the flywheel; the run-up to 200 rpm takes about 0.4 s) and the speed ripple
-  at 200 rpm drops to about 2 %.
+- no flywheel by default (J_f = 0): the motor as specified. The option
+  ``flywheel_inertia`` models a flywheel rigidly fixed to the crank shaft.
+
+Flywheel and the explicit co-simulation
+---------------------------------------
+The linkage's rigid-body inertia reduced to the crank, I(θ) = 1.4e-4 …
+6.5e-3 kg.m² over a revolution (Table 4, rocker 1.5–2.5 mm;
+FourBarModel.rigid_inverse_dynamics_torque with unit α), exceeds the
+reflected rotor inertia J n² = 4.5e-3 kg.m² over part of it. In an explicit
+co-simulation (each communication step taken once) the ElasticLinkage FMU
+estimates the crank acceleration from the speeds it was handed, so the
+linkage's inertia torque reaches the motor one communication step late: for a
+rigid linkage a loop factor −I / (J n² + J_f) per step, stable below 1 in
+magnitude. The measured bound is stricter: the lumped mass at the
+coupler–rocker joint rides on the links' stiffness in two lightly damped modes
+(415–540 Hz and 730–810 Hz, depending on θ), whose dynamic amplification turns
+the delayed feedback into negative damping. Run-ups from rest over 1 s,
+Gauss–Seidel and Jacobi, communication steps 0.1 … 2 ms
+(harness.cosim_studies.flywheel_stability): with J_f = 0 every run diverged
+within 0.13 s; with J_f = 0.02 and 0.03 kg.m² some diverged; 0.05 kg.m² still
+showed a growing torque burst (Jacobi, 0.2 ms); 0.07 kg.m² and more were
+stable. The explicit schemes therefore run with
+:data:`EXPLICIT_COUPLING_FLYWHEEL_INERTIA` = 0.15 kg.m² (a steel disc of
+290 mm diameter and 28 mm thickness, 14.5 kg: ½ m r² = 0.153 kg.m²), which
+puts the drive's inertia at the crank, J n² + J_f = 0.1545 kg.m², at about
+twice the measured bound; the mechanical time constant becomes 71 ms (2.1 ms
+without it) and the run-up to 200 rpm about 0.4 s (10 ms without). The
+motor as specified couples with the iterative scheme of harness.coupling
+(each macro step retaken from the saved FMU states until speed and torque
+agree), the default of ``python -m harness cosim``.
+
+Inputs over a step
+------------------
+Each input is held over a step (zero-order hold), or, when the master passed
+its first time derivative for the step (fmi2SetRealInputDerivatives, the FMU
+declares canInterpolateInputs), it is linear over the step,
+u(t_k + s) = u_k + u̇_k s. Both are integrated exactly, by the Van Loan block
+expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h) = [[Φ, Γ0, Γ1], …]:
+z(t + h) = Φ z + Γ0 u + Γ1 u̇ (Van Loan 1978).
 """
 from __future__ import annotations
 
@@ -73,10 +87,14 @@ from scipy.linalg import expm
 
 __all__ = ["DcMotorParameters", "DcMotorModel", "state_matrix", "input_matrix", "zoh_matrices",
            "no_load_crank_speed", "steady_state", "motor_side_inertia", "crank_side_inertia",
-           "mechanical_time_constant", "DEFAULT_FLYWHEEL_INERTIA"]
+           "mechanical_time_constant", "DEFAULT_FLYWHEEL_INERTIA", "EXPLICIT_COUPLING_FLYWHEEL_INERTIA",
+           "foh_matrices"]
 
-#: Flywheel on the crank shaft [kg.m2] (module docstring: why this value).
-DEFAULT_FLYWHEEL_INERTIA = 0.15
+#: Flywheel on the crank shaft by default [kg.m2]: none, the motor as specified.
+DEFAULT_FLYWHEEL_INERTIA = 0.0
+
+#: The flywheel the explicit co-simulation schemes need to stay stable [kg.m2] (module docstring).
+EXPLICIT_COUPLING_FLYWHEEL_INERTIA = 0.15
 
 
 @dataclass(frozen=True)
@@ -161,6 +179,22 @@ def zoh_matrices(p: DcMotorParameters, h: float) -> tuple[np.ndarray, np.ndarray
     return e[:3, :3], e[:3, 3:]
 
 
+def foh_matrices(p: DcMotorParameters, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact step with inputs linear over it, u(t + s) = u + u̇ s: (Φ, Γ0, Γ1), shapes (3, 3), (3, 2), (3, 2).
+
+    z(t + h) = Φ z + Γ0 u + Γ1 u̇ from expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h) (Van Loan 1978);
+    Φ and Γ0 equal :func:`zoh_matrices`. h : float  Step [s], > 0
+    """
+    if not (h > 0 and math.isfinite(h)):
+        raise ValueError(f"step must be > 0 [s], got {h!r}")
+    m = np.zeros((7, 7))
+    m[:3, :3] = state_matrix(p)
+    m[:3, 3:5] = input_matrix(p)
+    m[3:5, 5:] = np.eye(2)
+    e = expm(m * h)
+    return e[:3, :3], e[:3, 3:5], e[:3, 5:]
+
+
 def no_load_crank_speed(p: DcMotorParameters, voltage: float) -> float:
     """Steady crank speed at T_load = 0: V k / ((k² + R b) n) [rad/s]."""
     k = p.torque_constant
@@ -213,30 +247,41 @@ class DcMotorModel:
         return float(self.params.torque_constant * self.state[0])
 
     # stepping ----------------------------------------------------------
-    def _matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+    def _matrices(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         # a master's steps t_(k+1) - t_k differ in the last bits: keep a few
         if h not in self._cache:
             if len(self._cache) >= 16:
                 self._cache.clear()
-            self._cache[h] = zoh_matrices(self.params, h)
+            self._cache[h] = foh_matrices(self.params, h)
         return self._cache[h]
 
-    def step(self, voltage: float, load_torque: float, h: float) -> None:
-        """One exact step of h [s] with voltage [V] and crank load torque [N.m] held constant."""
-        phi, gamma = self._matrices(h)
-        self.state = phi @ self.state + gamma @ np.array([voltage, load_torque], dtype=float)
+    def step(self, voltage: float, load_torque: float, h: float, slopes=None) -> None:
+        """One exact step of h [s] from voltage [V] and crank load torque [N.m] at its start.
 
-    def advance(self, voltage: float, load_torque: float, h: float, max_step: float) -> int:
+        slopes : (dV/dt [V/s], dT_load/dt [N.m/s]) or None  the inputs are linear over the step
+            (first-order hold); None: held constant.
+        """
+        phi, g0, g1 = self._matrices(h)
+        z = phi @ self.state + g0 @ np.array([voltage, load_torque], dtype=float)
+        if slopes is not None:
+            z = z + g1 @ np.asarray(slopes, dtype=float)
+        self.state = z
+
+    def advance(self, voltage: float, load_torque: float, h: float, max_step: float, slopes=None) -> int:
         """Advance by h [s] in ceil(h / max_step) equal exact steps; returns their number.
 
-        The result does not depend on the number of steps beyond rounding (the
-        step is exact for held inputs); max_step only bounds the step handed to
-        expm.
+        slopes : as in :meth:`step` (the inputs u + u̇ s over the whole of h). The result does not
+        depend on the number of steps beyond rounding (each is exact for held or linear inputs);
+        max_step only bounds the step handed to expm.
         """
         if not (max_step > 0 and math.isfinite(max_step)):
             raise ValueError(f"max_step must be > 0 [s], got {max_step!r}")
         n = max(1, math.ceil(h / max_step * (1.0 - 1e-12)))
         dt = h / n
-        for _ in range(n):
-            self.step(voltage, load_torque, dt)
+        for j in range(n):
+            if slopes is None:
+                self.step(voltage, load_torque, dt)
+            else:
+                s = j * dt
+                self.step(voltage + slopes[0] * s, load_torque + slopes[1] * s, dt, slopes)
         return n

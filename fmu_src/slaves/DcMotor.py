@@ -18,8 +18,14 @@ class DcMotor(TableSlave):
         return DcMotorModel(params, current=p["initial_current"], speed=p["initial_speed"],
                             angle=p["initial_angle"])
 
+    def set_real_input_derivatives(self, vrs, orders, values):
+        """fmi2SetRealInputDerivatives: der(voltage), der(load_torque), order 1, for the next doStep."""
+        self.accept_input_derivatives(vrs, orders, values)
+
     def advance(self, t, h):
-        self.model.advance(self.voltage, self.load_torque, h, self.internal_step)
+        dv, dT = self.input_derivative("voltage"), self.input_derivative("load_torque")
+        slopes = None if dv is None and dT is None else (dv or 0.0, dT or 0.0)
+        self.model.advance(self.voltage, self.load_torque, h, self.internal_step, slopes)
 
     def update_outputs(self):
         m = self.model

@@ -23,18 +23,25 @@ _M = DcMotorParameters()
 #: 1e9 A out, is no motor.
 MOTOR_VOLTAGE_LIMIT, MOTOR_TORQUE_LIMIT = 1e3, 1e4
 MOTOR_CURRENT_LIMIT, MOTOR_SPEED_LIMIT = 1e5, 1e5
+#: Largest first derivatives of the motor's inputs a master may pass (fmi2SetRealInputDerivatives)
+#: [V/s, N.m/s]: each input's whole range in 1 µs.
+MOTOR_VOLTAGE_RATE_LIMIT, MOTOR_TORQUE_RATE_LIMIT = 1e9, 1e10
 
 DC_MOTOR = ModelTable(
     model_name="DcMotor",
-    description=("Permanent-magnet DC motor with an ideal gear to the crank and a flywheel on the crank "
-                 "shaft: armature R-L circuit, torque constant, rotor and flywheel inertia, viscous "
-                 "friction; exact exponential step for inputs held over each communication step."),
+    description=("Permanent-magnet DC motor with an ideal gear to the crank and an optional flywheel on the "
+                 "crank shaft: armature R-L circuit, torque constant, rotor and flywheel inertia, viscous "
+                 "friction; exact exponential step for inputs held, or linear (input derivatives), over "
+                 "each communication step."),
     variables=(
         real("voltage", "input", 24.0, "V", "Armature terminal voltage (24 V nominal; a DC drive of "
-             "at most 1 kV)", min=-MOTOR_VOLTAGE_LIMIT, max=MOTOR_VOLTAGE_LIMIT),
+             "at most 1 kV); held over a step, or linear if the master sets its first derivative "
+             "(fmi2SetRealInputDerivatives) for the step", min=-MOTOR_VOLTAGE_LIMIT, max=MOTOR_VOLTAGE_LIMIT,
+             derivative_max=MOTOR_VOLTAGE_RATE_LIMIT),
         real("load_torque", "input", 0.0, "N.m",
-             "Load torque at the crank shaft (what the driven linkage demands)",
-             min=-MOTOR_TORQUE_LIMIT, max=MOTOR_TORQUE_LIMIT),
+             "Load torque at the crank shaft (what the driven linkage demands); held over a step, or "
+             "linear if the master sets its first derivative (fmi2SetRealInputDerivatives) for the step",
+             min=-MOTOR_TORQUE_LIMIT, max=MOTOR_TORQUE_LIMIT, derivative_max=MOTOR_TORQUE_RATE_LIMIT),
         real("speed", "output", None, "rad/s", "Crank speed (motor speed / gear_ratio); a step that "
              "leaves the range is refused", initial_depends=("initial_speed",),
              min=-MOTOR_SPEED_LIMIT, max=MOTOR_SPEED_LIMIT),
@@ -59,9 +66,10 @@ DC_MOTOR = ModelTable(
              "Gear ratio n = motor speed / crank speed (ideal gear)", min=1e-3, max=1e4),
         real("flywheel_inertia", "parameter", _M.flywheel_inertia, "kg.m2",
              "Flywheel inertia J_f on the crank (output) shaft (adds J_f/n^2 on the motor side; "
-             "0: no flywheel). Default 0.15 kg.m2: explicit co-simulation with ElasticLinkage "
-             "is stable for J n^2 + J_f above about 0.06-0.075 kg.m2 (measured); the default "
-             "gives 0.1545 kg.m2", min=0.0, max=100.0),
+             "default 0: no flywheel, the motor as specified). Explicit co-simulation with "
+             "ElasticLinkage is stable only for J n^2 + J_f above about 0.06-0.075 kg.m2 (measured; "
+             "the harness's explicit schemes use 0.15 kg.m2); iterative coupling needs none",
+             min=0.0, max=100.0),
         real("initial_speed", "parameter", 0.0, "rad/s", "Crank speed at the start time",
              min=-1e4, max=1e4),
         real("initial_angle", "parameter", 0.0, "rad", "Crank angle at the start time",
@@ -77,15 +85,18 @@ DC_MOTOR = ModelTable(
         "L di/dt = V - R i - k omega_m",
         "(J + J_f / n^2) d(omega_m)/dt = k i - b omega_m - T_load / n    (J_f: flywheel_inertia)",
         "d(theta)/dt = omega_m / n,   speed = omega_m / n,   motor_torque = k i",
-        "z(t+h) = Phi(h) z(t) + Gamma(h) u,   [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h)",
+        "z(t+h) = Phi(h) z(t) + Gamma0(h) u + Gamma1(h) du/dt,   "
+        "[[Phi, Gamma0, Gamma1], [0, I, hI], [0, 0, I]] = expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h)  (du/dt = 0: held)",
     ),
     assumptions=(
         "Linear permanent-magnet DC motor: constant R, L, k; no saturation, brush drop or cogging.",
         "Ideal, rigid, lossless gear of ratio n; backlash and gear friction are neglected "
         "(viscous friction b lumps the bearing and gear losses on the motor side). The flywheel "
         "is rigidly fixed to the crank shaft.",
-        "Inputs are held constant over a communication step (zero-order hold): the step is exact "
-        "for any step length, so results do not depend on the communication grid beyond rounding.",
+        "Inputs are held constant over a communication step (zero-order hold), or linear over it "
+        "when the master sets their first derivatives for the step (canInterpolateInputs; they apply "
+        "to the next doStep only): the step is exact in both cases, for any step length, so results "
+        "do not depend on the communication grid beyond rounding.",
         "The load torque acts at the crank; the linkage's inertia reaches the motor only through "
         "it (no direct feedthrough: every output is a function of the state).",
     ),
@@ -97,19 +108,19 @@ DC_MOTOR = ModelTable(
         "(speed drop 0.46 rad/s per N.m at the crank), L = 0.6 mH (L/R = 1 ms), "
         "J = 2e-5 kg.m2 (J n^2 = 4.5e-3 kg.m2 at the crank), b = 3.6e-5 N.m.s/rad (no-load "
         "current 0.15 A).",
-        "Flywheel: flywheel_inertia = 0.15 kg.m2 on the crank shaft (a steel disc of 290 mm "
-        "diameter and 28 mm thickness, 14.5 kg), as test rigs of this kind use to keep the crank "
-        "speed uniform. The linkage's rigid-body inertia reduced to the crank varies over a "
-        "revolution, I(theta) = 1.4e-4 ... 6.5e-3 kg.m2, more than the reflected rotor inertia "
-        "J n^2 = 4.5e-3 kg.m2 over part of it. ElasticLinkage estimates the crank acceleration "
-        "from its input history, so in an explicit co-simulation the linkage's inertia torque "
-        "reaches the motor one communication step late (rigid loop factor -I / (J n^2 + J_f) per "
-        "step); the lightly damped modes of the lumped mass on the links (415-810 Hz) amplify "
-        "it. Measured over run-ups from rest (Gauss-Seidel and Jacobi, steps 0.1 to 2 ms): "
-        "J_f = 0 diverges at every step, 0.02 and 0.03 kg.m2 at some, 0.05 kg.m2 shows a growing "
-        "torque burst, 0.07 kg.m2 and more is stable. The default gives J n^2 + J_f = 0.1545 kg.m2, about twice the measured bound. "
-        "Mechanical time constant (J + J_f/n^2) R / (k^2 + R b) = 71 ms (2.1 ms without the "
-        "flywheel). The no-load speed does not depend on it.",
+        "Flywheel: none by default (flywheel_inertia = 0, the motor as specified). The linkage's "
+        "rigid-body inertia reduced to the crank varies over a revolution, I(theta) = 1.4e-4 ... "
+        "6.5e-3 kg.m2, more than the reflected rotor inertia J n^2 = 4.5e-3 kg.m2 over part of it. "
+        "ElasticLinkage estimates the crank acceleration from its input history, so in an explicit "
+        "co-simulation the linkage's inertia torque reaches the motor one communication step late; "
+        "the lightly damped modes of the lumped mass on the links (415-810 Hz) amplify it. Measured "
+        "over run-ups from rest (Gauss-Seidel and Jacobi, steps 0.1 to 2 ms): J_f = 0 diverges at "
+        "every step, 0.02 and 0.03 kg.m2 at some, 0.05 kg.m2 shows a growing torque burst, "
+        "0.07 kg.m2 and more is stable; explicit schemes therefore need a flywheel (0.15 kg.m2, a "
+        "steel disc of 290 mm diameter and 28 mm thickness: J n^2 + J_f = 0.1545 kg.m2, twice the "
+        "bound, mechanical time constant 71 ms instead of 2.1 ms). An iterative master (each step "
+        "retaken from the saved FMU state until speed and torque agree, canGetAndSetFMUstate) "
+        "couples the motor without one.",
     ),
 )
 
