@@ -1,15 +1,20 @@
 """Motor–linkage co-simulation: run-up to 200 rpm and the coupling error against a monolithic reference.
 
-DcMotor.fmu drives ElasticLinkage.fmu (:mod:`harness.motor_linkage`) on a master
-(:mod:`harness.master` by default; the ``master`` argument takes another scheme):
+DcMotor.fmu drives ElasticLinkage.fmu (:mod:`harness.motor_linkage`) on the master
+:class:`harness.coupling.CouplingMaster` (the ``master`` argument takes another scheme):
+by default the motor as specified (no flywheel) coupled iteratively (IQN-ILS, each macro
+step retaken from the saved FMU states until crank speed and torque agree); the explicit
+schemes (Gauss–Seidel, Jacobi) run with the crank-shaft flywheel they need
+(linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA).
 
 (a) Run-up from rest at a constant voltage: speed (and its ripple), current,
     torque and strains against time and against the crank angle; the strains
     of the last revolution against those of the constant-speed run (the
     ElasticLinkage FMU alone, driven at the mean steady speed).
-(b) Coupling error against the communication step for each ordering, against the
-    monolithic reference, with the observed order (:func:`harness.cosim_studies.coupling_study`).
-(c) Stability of the explicit coupling against the motor's crank-shaft flywheel
+(b) Coupling error against the communication step for every scheme (explicit with their
+    flywheel, iterative without), against the monolithic reference of the same motor, with
+    the observed order (:func:`harness.cosim_studies.coupling_study`).
+(c) On request, stability of the explicit coupling against the motor's crank-shaft flywheel
     (:func:`harness.cosim_studies.flywheel_stability`).
 """
 from __future__ import annotations
@@ -22,8 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from . import plots
-from .cosim_studies import ALGORITHMS, DEFAULT_STEPS, coupling_study, flywheel_stability
-from .coupling import CouplingMaster
+from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
+
+from .cosim_studies import (ALGORITHMS, DEFAULT_STEPS, STUDY_STEPS, coupling_error_figure, coupling_study,
+                            flywheel_stability, merge_studies, step_study)
+from .coupling import METHODS, CouplingMaster
 from .master import Progress
 from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
 from .report import Result, Section
@@ -34,29 +42,34 @@ __all__ = ["run_cosim"]
 
 
 def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
-              fmu_dir=None, voltage: float | None = None, stop_time: float | None = None, step: float = 5e-4,
-              algorithm: str = "gauss-seidel", steps=DEFAULT_STEPS, error_window: float | None = None,
-              references=("physical",), stability_flywheels=None, master=CouplingMaster,
-              iterative_study: bool = False, iterative_steps=(1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3),
-              iterative_stop_time: float = 0.6) -> Result:
+              fmu_dir=None, voltage: float | None = None, stop_time: float | None = None, step: float = 1e-3,
+              algorithm: str = "iqn-ils", flywheel_inertia: float | None = None, steps=DEFAULT_STEPS,
+              error_window: float | None = None, references=("physical",), iterative=("iqn-ils",),
+              stability_flywheels=(), master=CouplingMaster, study: bool = False, study_steps=STUDY_STEPS,
+              study_stop_time: float = 3.3, study_cache=None) -> Result:
     """Run-up, coupling study and flywheel stability; CSV and PNG files into out_dir.
 
     voltage [V]: default the DcMotor's nominal (start value of its input ``voltage``).
-    stop_time [s]: run-up length (default 2.0; quick 0.9 = about 2.5 revolutions).
-    step [s], algorithm: communication step and scheme of the run-up: "gauss-seidel", "jacobi"
-        (explicit) or, with the default master harness.coupling.CouplingMaster, an iterative
-        method "iqn-ils", "aitken", "newton", "fixed-point" (macro steps retaken from the saved FMU
-        states until crank speed and torque agree).
+    stop_time [s]: run-up length (default 0.6 = two revolutions; quick 0.35, one after the run-up).
+    step [s], algorithm: communication step and scheme of the run-up: an iterative method
+        "iqn-ils" (default), "aitken", "newton", "fixed-point" (harness.coupling: macro steps
+        retaken from the saved FMU states until crank speed and torque agree), or explicit
+        "gauss-seidel", "jacobi".
+    flywheel_inertia [kg.m2]: the motor's crank-shaft flywheel in the run-up; default: the FMU's
+        (0, the motor as specified) for an iterative scheme, EXPLICIT_COUPLING_FLYWHEEL_INERTIA
+        (0.15) for an explicit one, which diverges without it.
     steps: communication steps of the coupling study (default 0.1, 0.2, 0.5, 1, 2 ms, also quick).
-    error_window [s]: length of the coupling study from rest (default 0.1; quick 0.04).
-    references: monolithic references of the coupling study (see coupling_study).
-    stability_flywheels: flywheel inertias [kg.m2] for the stability study over `steps`
-        (default (0.0, the FMU's default); quick: none).
+    error_window [s]: length of the coupling study from rest (default 0.04, the run-up and the
+        first elastic response; the long study: harness.cosim_studies).
+    references: monolithic references of the explicit schemes' coupling study (see coupling_study).
+    iterative: iterative methods of the coupling study (without flywheel, physical reference).
+    stability_flywheels: flywheel inertias [kg.m2] for the stability study of the explicit
+        schemes over `steps` (default none; e.g. (0, 0.15): about 40 runs of 1 s).
     master: the co-simulation master class (see harness.motor_linkage.cosimulate).
-    iterative_study: also run harness.coupling_study.implicit_study: the motor without flywheel,
-        coupled iteratively (IQN-ILS) at iterative_steps [s] from rest to iterative_stop_time [s],
-        and the explicit schemes with and without the flywheel, against the monolithic reference
-        (the issue-11 study: python -m harness cosim --iterative-study; about 25 min on 2 cores).
+    study: also run the long step study (harness.cosim_studies.step_study): run-up and steady running
+        to study_stop_time [s] (3.3: 3 s after 0.3 s) at study_steps [s] (0.1 … 5 ms), the motor as
+        specified coupled iteratively, the explicit schemes with and without their flywheel, against
+        the monolithic references (tens of minutes; study_cache: a folder that keeps the runs).
 
     numbers: voltage, stop_time, step, algorithm, steady (steady_state and inertia_margin),
     strains_vs_constant_speed, drift_runup_end_rad, coupling (window, steps, references, rows,
@@ -68,26 +81,33 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     motor = motor_parameters(fmu_dir)
     v = float(voltage) if voltage is not None else float(motor["voltage"])
     if stop_time is None:
-        stop_time = 0.9 if quick else 2.0
+        stop_time = 0.35 if quick else 0.6
     if error_window is None:
-        error_window = 0.04 if quick else 0.1
-    if stability_flywheels is None:
-        stability_flywheels = () if quick else (0.0, float(motor["flywheel_inertia"]))
+        error_window = 0.04
+    if algorithm not in METHODS + ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {METHODS + ALGORITHMS}, got {algorithm!r}")
+    if flywheel_inertia is None:
+        flywheel_inertia = (float(motor["flywheel_inertia"]) if algorithm in METHODS
+                            else EXPLICIT_COUPLING_FLYWHEEL_INERTIA)
+    motor = {**motor, "flywheel_inertia": float(flywheel_inertia)}
+    fly = {"motor.flywheel_inertia": float(flywheel_inertia)}
+    stability_flywheels = tuple(stability_flywheels or ())
     files = []
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
 
     # (a) run-up ------------------------------------------------------------
-    say(f"cosim: run-up from rest at {v:g} V, {algorithm}, h = {step:g} s, to {stop_time:g} s")
+    say(f"cosim: run-up from rest at {v:g} V, {algorithm}, h = {step:g} s, flywheel {flywheel_inertia:g} kg.m2, "
+        f"to {stop_time:g} s")
     t1 = _time.perf_counter()
-    runup = cosimulate(fmu_dir, step, stop_time, algorithm, voltage=v, progress=Progress("run-up", progress),
-                       master=master)
+    runup, runup_coupling = cosimulate(fmu_dir, step, stop_time, algorithm, voltage=v, parameters=fly,
+                                       progress=Progress("run-up", progress), master=master, summary=True)
     runup_seconds = _time.perf_counter() - t1
     files.append(write_csv(out_dir / "cosim_runup.csv", runup))
     steady = steady_state(runup, motor, v)
     steady.update(inertia_margin(motor))
     say(f"cosim: steady mean speed {steady['mean_speed_rpm']:.3f} rpm, ripple {steady['ripple_pp_rpm']:.3f} rpm")
 
-    const_time = 0.9  # three revolutions at 200 rpm: periodic after about one
+    const_time = 0.6  # two revolutions at 200 rpm: periodic after about one
     t1 = _time.perf_counter()
     const = constant_speed_run(fmu_dir, steady["mean_speed_rad_s"], const_time, step,
                                progress=Progress("constant speed", progress))
@@ -111,19 +131,25 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     # (b) coupling error ------------------------------------------------------
     say(f"cosim: coupling study over {error_window:g} s, steps {', '.join(f'{s:g}' for s in steps)} s; "
         "monolithic references (solve_ivp Radau) first")
-    ref_kw = ({"ref_rtol": 1e-6, "ref_atol_scale": 100.0, "check_rtol": 1e-5, "check_atol_scale": 1000.0}
-              if quick else {})
+    ref_kw = {"ref_rtol": 1e-6, "ref_atol_scale": 100.0, "check_rtol": 1e-5, "check_atol_scale": 1000.0}
     study = coupling_study(fmu_dir, steps, ALGORITHMS, error_window, voltage=v, progress=False,
-                           references=references, master=master, **ref_kw)
-    table = structured({k: [row[k] for row in study["rows"]] for k in study["rows"][0]}, first="algorithm")
+                           references=references, master=master,
+                           parameters={"motor.flywheel_inertia": EXPLICIT_COUPLING_FLYWHEEL_INERTIA}, **ref_kw)
+    if iterative:
+        it_study = coupling_study(fmu_dir, steps, tuple(iterative), error_window, voltage=v, progress=False,
+                                  references=("physical",), master=master,
+                                  parameters={"motor.flywheel_inertia": 0.0}, **ref_kw)
+        study = merge_studies(study, it_study, "no_flywheel")
+    keys = list(dict.fromkeys(k for row in study["rows"] for k in row))
+    table = structured({k: [row.get(k, math.nan) for row in study["rows"]] for k in keys}, first="algorithm")
     files.append(write_csv(out_dir / "cosim_coupling_error.csv", table))
     for name, ref in study["references"].items():
         files.append(write_csv(out_dir / f"cosim_monolithic_{name}.csv", ref))
-    files += plots.coupling_error_figure(out_dir, study, show_plot)
+    files += coupling_error_figure(out_dir, study, show_plot)
     for row in study["rows"]:
-        say(f"  {row['algorithm']:12s} h = {row['step']:.0e} s: "
+        say(f"  {row['algorithm']:12s} J_f = {row['flywheel_inertia']:g} h = {row['step']:.0e} s: "
             + ", ".join(f"{name}: speed rms {row[f'{name}.speed_rms']:.2e} rad/s, strain rms "
-                        f"{row[f'{name}.strain_rms']:.2e}" for name in study["references"])
+                        f"{row[f'{name}.strain_rms']:.2e}" for name in study["row_reference"][row["algorithm"]])
             + f", drift {row['drift_end']:.2e} rad")
 
     # (c) stability against the flywheel ---------------------------------------
@@ -150,24 +176,24 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                 + (f", failed at t = {row['failed_at']:.4f} s" if "failed_at" in row else
                    f", torque oscillation {row['oscillation_Nm']:.2e} N.m"))
 
-    implicit = None
-    if iterative_study:
-        from .coupling_study import implicit_study
-
-        say(f"cosim: iterative coupling without flywheel, steps {', '.join(f'{s:g}' for s in iterative_steps)} s, "
-            f"to {iterative_stop_time:g} s, against the monolithic reference")
-        full = implicit_study(out_dir, fmu_dir, iterative_steps, iterative_stop_time, voltage=v,
-                              show_plot=show_plot, progress=progress)
+    long_study = None
+    if study:
+        say(f"cosim: step study, steps {', '.join(f'{h:g}' for h in study_steps)} s, to {study_stop_time:g} s, "
+            "against the monolithic reference (long: see harness.cosim_studies.step_study)")
+        full = step_study(out_dir, fmu_dir, study_steps, study_stop_time, voltage=v, show_plot=show_plot,
+                          progress=progress, cache=study_cache)
         files += [Path(f) for f in full.get("files", [])]
-        implicit = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_window",
-                                         "explicit_flywheel", "rows", "orders", "reference_seconds")}
+        long_study = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_flywheel",
+                                           "internal_step", "rows", "orders", "reference_seconds")}
 
     result = {
-        "iterative_study": implicit,
+        "step_study": long_study,
         "voltage": v,
         "stop_time": stop_time,
         "step": step,
         "algorithm": algorithm,
+        "flywheel_inertia": float(flywheel_inertia),
+        "runup_coupling": runup_coupling,
         "steady": steady,
         "strains_vs_constant_speed": strain_cmp,
         "drift_runup_end_rad": float(runup["motor.angle"][-1] - runup["linkage.crank_angle"][-1]),
@@ -175,6 +201,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
             "window": error_window,
             "steps": list(study["steps"]),
             "references": list(study["references"]),
+            "row_reference": study["row_reference"],
             "rows": study["rows"],
             "orders": study["orders"],
             "reference_info": study["reference_info"],
@@ -199,24 +226,33 @@ def _summary(r: dict) -> str:
              f"{s['mean_load_torque_Nm']:.4f} N.m: {s['expected_mean_speed_rpm']:.3f} rpm; no load "
              f"{s['no_load_speed_rpm']:.3f} rpm), ripple {s['ripple_pp_rpm']:.3f} rpm peak-to-peak "
              f"({s['ripple_percent']:.2f} %)."]
+    rc = r.get("runup_coupling") or {}
+    if rc:
+        lines.append(f"Motor as run: flywheel_inertia = {r['flywheel_inertia']:g} kg.m²; {r['algorithm']} took "
+                     f"{rc['iterations_mean']:.2f} evaluations per macro step on average (max "
+                     f"{rc['iterations_max']}), {rc['unconverged_steps']} step(s) accepted unconverged.")
     c = r["coupling"]
     for alg, o in c["orders"].items():
+        fly = next(row["flywheel_inertia"] for row in c["rows"] if row["algorithm"] == alg)
         parts = [f"{name}: {o[f'{name}.strain_rms']:.2f} (coupler strain), {o[f'{name}.speed_rms']:.2f} (speed), "
-                 f"{o[f'{name}.torque_rms']:.2f} (torque)" for name in c["references"]]
-        lines.append(f"{alg}: observed orders against " + "; against ".join(parts) + ".")
+                 f"{o[f'{name}.torque_rms']:.2f} (torque)" for name in c["row_reference"][alg]]
+        lines.append(f"{alg} (J_f = {fly:g} kg.m²): observed orders against " + "; against ".join(parts) + ".")
     if "physical" in c["references"]:
-        finest = [row for row in c["rows"] if row["step"] == min(c["steps"])]
+        finest = [row for row in c["rows"] if row["step"] == min(c["steps"]) and row["algorithm"] in ALGORITHMS]
         worst = max(row["physical.strain_rms"] for row in finest)
         lines.append(
-            "The ElasticLinkage FMU extrapolates crank_speed over each step with the crank acceleration "
-            "estimated from its input history, so the inertia loads of the crank's acceleration enter the "
-            "co-simulated linkage and the error against the physical reference shrinks with the step "
-            f"(coupler strain RMS {worst:.2%} of the reference at h = {min(c['steps']):g} s).")
+            "In the explicit schemes the ElasticLinkage FMU extrapolates crank_speed over each step with the "
+            "crank acceleration estimated from its input history, so the inertia loads of the crank's "
+            "acceleration enter the co-simulated linkage and the error against the physical reference shrinks "
+            f"with the step (coupler strain RMS {worst:.2%} of the reference at h = {min(c['steps']):g} s); "
+            "the estimate reaches the motor one step late, and only the flywheel "
+            f"(J_f = {EXPLICIT_COUPLING_FLYWHEEL_INERTIA:g} kg.m²) keeps that loop stable. The iterated "
+            "step hands the linkage the slope of the converged crank speed and the motor that of the "
+            "converged torque (first-order hold on both sides), with the motor as specified.")
     lines.append(
-        f"Drive inertia at the crank J n² + J_f = {s['drive_inertia_at_crank_kgm2']:.4g} kg.m², "
-        f"{s['drive_over_max_rigid_inertia']:.1f} × the linkage's largest rigid inertia "
-        f"(I(θ) = {s['rigid_inertia_min_kgm2']:.1e} … {s['rigid_inertia_max_kgm2']:.1e} kg.m²): the estimated "
-        "acceleration reaches the motor one step late, and the flywheel keeps that loop stable.")
+        f"Drive inertia at the crank in the run-up J n² + J_f = {s['drive_inertia_at_crank_kgm2']:.4g} kg.m², "
+        f"{s['drive_over_max_rigid_inertia']:.2f} × the linkage's largest rigid inertia "
+        f"(I(θ) = {s['rigid_inertia_min_kgm2']:.1e} … {s['rigid_inertia_max_kgm2']:.1e} kg.m²).")
     stab = r.get("stability") or []
     for fly in sorted({row["flywheel_inertia"] for row in stab}):
         sel = [row for row in stab if row["flywheel_inertia"] == fly]
@@ -248,13 +284,19 @@ def _section(r: dict, files) -> Section:
                  for n, d in r["strains_vs_constant_speed"].items()],
               f"Run-up at {r['voltage']:g} V, {r['algorithm']}, h = {r['step']:g} s, {r['stop_time']:g} s")
     refs = c["references"]
-    sec.table(["ordering", "step [s]"] + [f"{n}: speed RMS [rad/s]" for n in refs]
-              + [f"{n}: coupler strain RMS [1]" for n in refs] + ["drift at the end [rad]"],
-              [[row["algorithm"], f"{row['step']:g}"] + [f"{row[f'{n}.speed_rms']:.3e}" for n in refs]
-               + [f"{row[f'{n}.strain_rms']:.3e}" for n in refs] + [f"{row['drift_end']:.3e}"]
+
+    def cells(row, metric):
+        return [f"{row[f'{n}.{metric}']:.3e}" if f"{n}.{metric}" in row else "" for n in refs]
+
+    sec.table(["scheme", "J_f [kg.m²]", "step [s]"] + [f"{n}: speed RMS [rad/s]" for n in refs]
+              + [f"{n}: torque RMS [1]" for n in refs] + [f"{n}: coupler strain RMS [1]" for n in refs]
+              + ["drift at the end [rad]"],
+              [[row["algorithm"], f"{row['flywheel_inertia']:g}", f"{row['step']:g}"] + cells(row, "speed_rms")
+               + cells(row, "torque_rms") + cells(row, "strain_rms") + [f"{row['drift_end']:.3e}"]
                for row in c["rows"]],
-              f"Coupling error against the monolithic reference over the first {c['window']:g} s")
-    it = r.get("iterative_study")
+              f"Coupling error against the monolithic reference (of the same motor) over the first "
+              f"{c['window']:g} s")
+    it = r.get("step_study")
     if it:
         rows = [row for row in it["rows"] if row.get("stable") and "runup.torque_rms" in row]
         sec.table(["scheme", "J_f [kg.m²]", "step [s]", "evaluations mean / max", "wall [s]",
@@ -270,9 +312,9 @@ def _section(r: dict, files) -> Section:
                   + [[row["scheme"], f"{row['flywheel_inertia']:g}", f"{row['step']:g}",
                       f"refused / failed at t = {row.get('failed_at')} s", "", "", "", "", "", "", ""]
                      for row in it["rows"] if not row.get("stable")],
-                  f"Iterative coupling without flywheel against the monolithic reference (run-up window "
-                  f"[0, {it['runup_window']:g}] s, steady window [{it['steady_from']:g}, {it['stop_time']:g}] s), "
-                  f"explicit schemes over [0, {it['explicit_window']:g}] s")
+                  f"Step study against the monolithic reference of the same motor (run-up window "
+                  f"[0, {it['runup_window']:g}] s, steady window [{it['steady_from']:g}, {it['stop_time']:g}] s; "
+                  f"linkage internal_step {it['internal_step'] or 'the FMU default'})")
     if r["stability"]:
         sec.table(["flywheel [kg.m²]", "ordering", "step [s]", "stable", "detail"],
                   [[f"{row['flywheel_inertia']:g}", row["algorithm"], f"{row['step']:g}", str(row["stable"]),

@@ -10,11 +10,18 @@
     crank-shaft flywheel. The ElasticLinkage FMU estimates the crank acceleration from its input
     history, so the linkage's inertia torque reaches the motor one step late; without the flywheel
     the loop diverges.
+(d) :func:`step_study`: the long study (``python -m harness cosim --study``): run-up from rest
+    and steady running (default to 3.3 s: 3 s of steady running after 0.3 s) for communication
+    steps 0.1 … 5 ms, the motor as specified coupled iteratively and the explicit schemes with
+    their flywheel (and without: where they fail), against the monolithic reference of the same
+    motor in a run-up and a steady window, with observed orders, evaluations per step, wall
+    time and the work exchanged at the interface.
 """
 from __future__ import annotations
 
 import math
 import time as _time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,12 +30,15 @@ from .master import CosimMaster, Progress
 from .motor_linkage import RPM, cosimulate, inertia_margin, motor_parameters, motor_physics
 from .signals import observed_order
 
-__all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "coupling_study", "flywheel_stability", "predicted_drift"]
+__all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
+           "flywheel_stability", "predicted_drift", "coupling_error_figure", "step_study", "window_errors",
+           "interface_work"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
 DEFAULT_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
+STUDY_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)
 
 
 REFERENCES = ("physical", "zero_order_hold")
@@ -70,9 +80,13 @@ def predicted_drift(result: np.ndarray, algorithm: str, h: float) -> float:
     u_k = ω_k and the extrapolation is second-order accurate: the sums telescope to
     drift = h (ω_n − ω_(n−1)) / 2 − h (ω_n − ω_(n−1))/12 = (5/12) h (ω_n − ω_(n−1))
     ≈ (5/12) h² α(t_n).
+    An iterated step (harness.coupling) hands the linkage u_k = ω_k and the slope to the converged
+    ω_(k+1): the trapezoidal sum, drift = −h (ω_n − ω_(n−1)) / 12, second order.
     """
     w = result["motor.speed"]
     last = w[-1] - w[-2]
+    if algorithm not in ALGORITHMS:  # iterated: the linear interpolant of the converged speeds
+        return float(-h * last / 12.0)
     if algorithm == "gauss-seidel":
         return float(-h * (w[-1] - 0.5 * (w[0] + w[1])) - h * last / 12.0)
     return float(5.0 / 12.0 * h * last)
@@ -175,6 +189,26 @@ def coupling_study(fmu_dir=None, steps=DEFAULT_STEPS, algorithms=ALGORITHMS, win
             "runs": runs, "motor": physics}
 
 
+def merge_studies(study: dict, other: dict, label: str) -> dict:
+    """One coupling study of two (same window and steps; e.g. explicit schemes with the flywheel and
+    iterative ones without): rows and orders of both (each row with its ``flywheel_inertia``); the
+    other's references, their info and checks under "<name>_<label>"."""
+    if study["steps"] != other["steps"] or study["window"] != other["window"]:
+        raise ValueError("the studies to merge must have the same steps and window")
+    out = dict(study)
+    for s in (study, other):
+        for row in s["rows"]:
+            row.setdefault("flywheel_inertia", s["motor"].flywheel_inertia)
+    out["rows"] = study["rows"] + other["rows"]
+    out["orders"] = {**study["orders"], **other["orders"]}
+    out["runs"] = {**study["runs"], **other["runs"]}
+    for key in ("references", "reference_info", "reference_check"):
+        out[key] = {**study[key], **{f"{k}_{label}": v for k, v in other[key].items()}}
+    out["row_reference"] = {**{alg: list(study["references"]) for alg in study["orders"]},
+                            **{alg: list(other["references"]) for alg in other["orders"]}}
+    return out
+
+
 def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STEPS, algorithms=ALGORITHMS,
                        stop_time: float = 1.0, voltage: float | None = None, progress: bool = False,
                        master=CosimMaster) -> list:
@@ -230,3 +264,328 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
                 row["seconds"] = _time.perf_counter() - t0
                 rows.append(row)
     return rows
+
+
+def coupling_error_figure(out_dir, study, show=False):
+    """Coupling error against the communication step for every scheme and reference; [PNG path]."""
+    from matplotlib.ticker import NullFormatter
+
+    from .plots import new_figure, save_figure
+
+    fig, ax = new_figure(2, 2, figsize=(12, 9), show=show)
+    ax = ax.ravel()
+    panels = (("speed_rms", "RMS crank speed error [rad/s]"),
+              ("torque_rms", "RMS crank torque error / RMS torque [1]"),
+              ("strain_rms", "RMS coupler mid strain error / RMS strain [1]"))
+    markers = {"gauss-seidel": "o", "jacobi": "s"}
+    for alg, names in study["row_reference"].items():
+        rows = [r for r in study["rows"] if r["algorithm"] == alg]
+        h = np.array([r["step"] for r in rows])
+        o = study["orders"][alg]
+        fly = rows[0]["flywheel_inertia"]
+        for name in names:
+            style = markers.get(alg, "^") + ("-" if name == "physical" else ":")
+            for a, (metric, _) in zip(ax, panels):
+                a.loglog(h, [r[f"{name}.{metric}"] for r in rows], style,
+                         label=f"{alg}, J_f = {fly:g}, vs {name} (order {o[f'{name}.{metric}']:.2f})")
+        ax[3].loglog(h, [max(r["drift_max"], 1e-18) for r in rows], markers.get(alg, "^") + "-",
+                     label=f"{alg}, J_f = {fly:g} (order {o['drift_max']:.2f})")
+    for chk in study["reference_check"].values():
+        for a, (metric, _) in zip(ax, panels):
+            a.axhline(chk[metric], color="gray", lw=0.8, ls="--")
+    for a, (_, label) in zip(ax, panels):
+        a.set_ylabel(label)
+    ax[3].set_ylabel("max |motor.angle − linkage.crank_angle| [rad]")
+    for a in ax:
+        a.set_xlabel("communication step [s]")
+        a.xaxis.set_minor_formatter(NullFormatter())
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7)
+    fig.suptitle(f"Coupling error against the monolithic reference of the same motor, first {study['window']:g} s "
+                 "of the run-up (dashed grey: change of the references under tolerance refinement)")
+    return [save_figure(fig, Path(out_dir) / "cosim_coupling_error.png", show)]
+
+
+# --------------------------------------------------------------------------- (d) the long study
+
+def window_errors(run, ref, lo: float, hi: float) -> dict:
+    """Errors of a co-simulation against the reference rows at the same times, over [lo, hi] [s]:
+    speed RMS / max [rad/s], torque RMS / max [N.m] and RMS relative to the reference's RMS,
+    coupler and rocker mid strain RMS relative to the reference's RMS, mean torque error [N.m]."""
+    sel = (run["time"] >= lo - 1e-12) & (run["time"] <= hi + 1e-12)
+    ew = run["motor.speed"][sel] - ref["motor.speed"][sel]
+    eT = run["linkage.crank_torque"][sel] - ref["motor.load_torque"][sel]
+    rms = lambda x: float(np.sqrt(np.mean(x ** 2)))  # noqa: E731
+    out = {"speed_rms": rms(ew), "speed_max": float(np.max(np.abs(ew))), "torque_rms_Nm": rms(eT),
+           "torque_max_Nm": float(np.max(np.abs(eT))), "torque_rms": rms(eT) / rms(ref["motor.load_torque"][sel]),
+           "torque_mean_Nm": float(np.mean(eT))}
+    for name in ("coupler_mid_strain", "rocker_mid_strain"):
+        e = run[f"linkage.{name}"][sel] - ref[f"linkage.{name}"][sel]
+        out[f"{name.split('_')[0]}_strain_rms"] = rms(e) / rms(ref[f"linkage.{name}"][sel])
+    return out
+
+
+def interface_work(run, hold: str) -> np.ndarray:
+    """Work [J] exchanged at the crank up to each communication point, from the recorded samples.
+
+    hold "linear" (iterated steps: the motor integrates the torque linear over the step, the
+    linkage the speed linear over it): the work of the two linear interpolants,
+    h/6 (2 T_k ω_k + T_k ω_(k+1) + T_(k+1) ω_k + 2 T_(k+1) ω_(k+1)); "start" (explicit
+    schemes, the motor holds the torque read at t_k): T_k (θ_(k+1) − θ_k), θ the motor's angle.
+    """
+    T, w, t = run["linkage.crank_torque"], run["motor.speed"], run["time"]
+    if hold == "linear":
+        dW = np.diff(t) / 6.0 * (2 * T[:-1] * w[:-1] + T[:-1] * w[1:] + T[1:] * w[:-1] + 2 * T[1:] * w[1:])
+    else:
+        dW = T[:-1] * np.diff(run["motor.angle"])
+    return np.concatenate(([0.0], np.cumsum(dW)))
+
+
+def _reference_work(ref) -> np.ndarray:
+    p = ref["motor.load_torque"] * ref["motor.speed"]
+    return np.concatenate(([0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(ref["time"]))))
+
+
+def _cached(cache, key, compute):
+    """compute() → (array, info dict), or both from cache/<key>.npy and .json if there."""
+    import json
+
+    if cache is None:
+        return compute()
+    cache = Path(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    npy, js = cache / f"{key}.npy", cache / f"{key}.json"
+    if npy.is_file() and js.is_file():
+        return np.load(npy), json.loads(js.read_text())
+    result, info = compute()
+    if result is not None:
+        np.save(npy, result)
+    js.write_text(json.dumps(info))
+    return result, info
+
+
+def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float = 3.3, runup_window: float = 0.1,
+               steady_from: float = 0.3, methods=("iqn-ils",), explicit=ALGORITHMS, explicit_flywheel=None,
+               options=None, internal_step: float | None = None, ref_rtol: float = 1e-8,
+               ref_atol_scale: float = 1.0, voltage: float | None = None, cache=None, select=None,
+               show_plot: bool = False, progress: bool = False) -> dict:
+    """The long study (module docstring (d)); returns {"rows", "orders", "references", "runs", ...}.
+
+    steps : communication steps [s], each a multiple of the smallest and dividing the windows
+    stop_time : [s] end of the run-up and steady running; steady window [steady_from, stop_time],
+        run-up window [0, runup_window]
+    methods : iterative methods (harness.coupling.METHODS), J_f = 0 (the motor as specified)
+    explicit : explicit orderings, with explicit_flywheel (default
+        linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA) to stop_time, and with J_f = 0 over the
+        run-up window (they refuse a step there: recorded, not raised)
+    options : harness.coupling.CouplingOptions of the iterative runs (method replaced)
+    internal_step : the linkage's internal_step [s] in every co-simulation (default: the FMU's,
+        1 ms): the linkage's own integration error is part of the error against the reference
+    cache : folder for the runs and references (.npy + .json, reused when present: resumes a study)
+    select : None or f(scheme, flywheel_inertia, step) → bool: only those runs (processes sharing a
+        cache can split a study; a last call without select assembles it)
+    Rows: scheme, flywheel_inertia, step, stable (or failed_at, message), seconds (wall),
+    iterations_mean / _max (1 for explicit), "<window>.<metric>" of :func:`window_errors`,
+    work_J / work_ref_J / work_rel_error (:func:`interface_work` over the run against the
+    reference's ∫ T ω dt, which is by its equations the linkage's kinetic and strain energy
+    change plus its damping loss), steady.work_rel_error (the same over the steady window).
+    """
+    from dataclasses import replace
+
+    from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
+
+    from .coupling import CouplingError, CouplingMaster, CouplingOptions
+    from .monolithic import simulate_monolithic
+
+    say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
+    steps = tuple(sorted(float(s) for s in steps))
+    fine = steps[0]
+    n = int(round(stop_time / fine))
+    fly = EXPLICIT_COUPLING_FLYWHEEL_INERTIA if explicit_flywheel is None else float(explicit_flywheel)
+    motor = motor_parameters(fmu_dir)
+    v = float(voltage) if voltage is not None else float(motor["voltage"])
+    physics = motor_physics(fmu_dir)
+    base = options or CouplingOptions()
+    extra = {} if internal_step is None else {"linkage.internal_step": float(internal_step)}
+    tag = "" if internal_step is None else f"_is{internal_step:g}"
+    refs, ref_seconds = {}, {}
+    for J in (0.0,) + ((fly,) if explicit else ()):
+        def reference(J=J):
+            t0 = _time.perf_counter()
+            r = simulate_monolithic(stop_time, fine * np.arange(n + 1), voltage=v,
+                                    motor=replace(physics, flywheel_inertia=J), rtol=ref_rtol,
+                                    atol_scale=ref_atol_scale)
+            return r, {"seconds": _time.perf_counter() - t0}
+        say(f"step study: monolithic reference J_f = {J:g} to {stop_time:g} s (Radau rtol {ref_rtol:g})")
+        refs[J], info = _cached(cache, f"ref_J{J:g}_T{stop_time:g}_h{fine:g}_rtol{ref_rtol:g}", reference)
+        ref_seconds[J] = info["seconds"]
+
+    def run(scheme, J, h, stop):
+        def compute():
+            t1 = _time.perf_counter()
+            opts = base if scheme in ALGORITHMS else replace(base, method=scheme)
+            master = (lambda *a, **k: CouplingMaster(*a, coupling=opts, **k))
+            try:
+                r, summary = cosimulate(fmu_dir, h, stop, scheme, voltage=v, master=master, summary=True,
+                                        parameters={"motor.flywheel_inertia": J, **extra})
+            except (CouplingError, FmiError) as e:
+                return None, {"stable": False, "failed_at": getattr(e, "time", math.nan), "message": str(e)[:300],
+                              "seconds": _time.perf_counter() - t1}
+            its = summary.pop("iterations", [1] * (len(r) - 1))
+            return r, {"stable": True, "seconds": _time.perf_counter() - t1, "iterations": list(map(int, its)),
+                       **summary}
+        say(f"step study: {scheme}, J_f = {J:g}, h = {h:g} s, to {stop:g} s")
+        return _cached(cache, f"{scheme}_J{J:g}_h{h:g}_T{stop:g}{tag}", compute)
+
+    rows, runs = [], {}
+    plan = [(m, 0.0, stop_time) for m in methods] + [(a, fly, stop_time) for a in explicit] \
+        + [(a, 0.0, runup_window) for a in explicit]
+    for scheme, J, stop in plan:
+        for h in steps:
+            if select is not None and not select(scheme, J, h):
+                continue
+            r, info = run(scheme, J, h, stop)
+            row = {"scheme": scheme, "flywheel_inertia": J, "step": h, "stop_time": stop,
+                   **{k: val for k, val in info.items() if k != "iterations"}}
+            if r is not None:
+                its = np.array(info["iterations"]) if "iterations" in info else np.ones(len(r) - 1)
+                row.update(iterations_mean=float(its.mean()), iterations_max=int(its.max()))
+                at = _at_step(refs[J], h)[: len(r)]
+                windows = {"runup": (0.0, min(runup_window, stop))}
+                if stop > steady_from:
+                    windows["steady"] = (steady_from, stop)
+                for w, (lo, hi) in windows.items():
+                    row.update({f"{w}.{k}": val for k, val in window_errors(r, at, lo, hi).items()})
+                work = interface_work(r, "linear" if scheme not in ALGORITHMS else "start")
+                wref = _reference_work(at)
+                row.update(work_J=float(work[-1]), work_ref_J=float(wref[-1]),
+                           work_rel_error=float((work[-1] - wref[-1]) / wref[-1]))
+                if "steady" in windows:
+                    k0 = int(np.searchsorted(r["time"], steady_from - 1e-12))
+                    dw, dref = work[-1] - work[k0], wref[-1] - wref[k0]
+                    row["steady.work_rel_error"] = float((dw - dref) / dref)
+                runs[(scheme, J, h)] = (r, its if scheme not in ALGORITHMS else None)
+            rows.append(row)
+    orders = {}
+    for key in dict.fromkeys((r["scheme"], r["flywheel_inertia"]) for r in rows):
+        sel = [r for r in rows if (r["scheme"], r["flywheel_inertia"]) == key and r.get("stable")
+               and "runup.speed_rms" in r]
+        if len(sel) >= 2:
+            orders[f"{key[0]} J_f={key[1]:g}"] = {
+                m: observed_order([r["step"] for r in sel], [abs(r.get(m, math.nan)) for r in sel])
+                for m in sel[0] if m.startswith(("runup.", "steady.")) and not m.endswith("mean_Nm")}
+    result = {"steps": steps, "stop_time": stop_time, "runup_window": runup_window, "steady_from": steady_from,
+              "explicit_flywheel": fly, "internal_step": internal_step, "rows": rows, "orders": orders,
+              "reference_seconds": ref_seconds, "references": refs, "runs": runs, "voltage": v}
+    if out_dir is not None:
+        result["files"] = _write(Path(out_dir), result, show_plot)
+    return result
+
+
+def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
+    from .plots import new_figure, save_figure
+    from .results import structured, write_csv
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    keys = []
+    for r in s["rows"]:
+        for k in r:
+            if k not in keys:
+                keys.append(k)
+
+    def cell(r, k):
+        v = r.get(k, "" if k in ("scheme", "message") else math.nan)
+        return v.replace(",", ";").replace("\n", " ") if isinstance(v, str) else v
+
+    table = structured({k: [cell(r, k) for r in s["rows"]] for k in keys}, first="scheme")
+    files.append(str(write_csv(out_dir / "cosim_step_study.csv", table)))
+    runs, refs = s["runs"], s["references"]
+    iterative = [k for k in runs if runs[k][1] is not None]
+    if not iterative:
+        return files
+    h_show = 1e-3 if any(k[2] == 1e-3 for k in iterative) else iterative[0][2]
+    method = iterative[0][0]
+    run, its = runs[(method, 0.0, h_show)]
+    ref = refs[0.0]
+    # run-up: speed, torque, strains; first runup_window and all
+    fig, ax = new_figure(3, 2, figsize=(13, 10), show=show_plot)
+    for col, hi in enumerate((s["runup_window"], s["stop_time"])):
+        sel, rsel = run["time"] <= hi + 1e-12, ref["time"] <= hi + 1e-12
+        a = ax[0, col]
+        a.plot(ref["time"][rsel], ref["motor.speed"][rsel] * RPM, "k-", lw=1.5, label="monolithic, J_f = 0")
+        a.plot(run["time"][sel], run["motor.speed"][sel] * RPM, "C0.--", ms=3, lw=0.8,
+               label=f"{method}, J_f = 0, h = {h_show:g} s")
+        for alg, c in (("gauss-seidel", "C1"), ("jacobi", "C2")):
+            key = (alg, s["explicit_flywheel"], h_show)
+            if key in runs:
+                e = runs[key][0]
+                es = e["time"] <= hi + 1e-12
+                a.plot(e["time"][es], e["motor.speed"][es] * RPM, c, lw=0.8,
+                       label=f"{alg}, J_f = {s['explicit_flywheel']:g} (explicit)")
+        a.set_ylabel("crank speed [rpm]")
+        a.legend(fontsize=7)
+        a = ax[1, col]
+        a.plot(ref["time"][rsel], ref["motor.load_torque"][rsel], "k-", lw=1.5, label="monolithic")
+        a.plot(run["time"][sel], run["linkage.crank_torque"][sel], "C0.--", ms=3, lw=0.8, label=method)
+        a.set_ylabel("crank torque [N·m]")
+        a.legend(fontsize=7)
+        a = ax[2, col]
+        for name, c in (("coupler_mid_strain", "C0"), ("rocker_mid_strain", "C3")):
+            a.plot(ref["time"][rsel], ref[f"linkage.{name}"][rsel] * 1e6, "k-", lw=1.2)
+            a.plot(run["time"][sel], run[f"linkage.{name}"][sel] * 1e6, c + ".--", ms=2, lw=0.6,
+                   label=f"{name.split('_')[0]} ({method}); black: monolithic")
+        a.set_ylabel("mid surface strain [µε]")
+        a.set_xlabel("time [s]")
+        a.legend(fontsize=7)
+    fig.suptitle("Motor as specified (no flywheel), iterative coupling, against the monolithic reference")
+    files.append(str(save_figure(fig, out_dir / "cosim_step_study_runup.png", show=show_plot)))
+    # speed ripple over the last revolution, iterations per step
+    fig, ax = new_figure(1, 2, figsize=(13, 4.5), show=show_plot)
+    ax = ax.ravel()
+    th = run["motor.angle"]
+    last = th >= th[-1] - 2 * math.pi
+    rth = ref["motor.angle"]
+    rlast = (rth >= th[-1] - 2 * math.pi) & (ref["time"] <= run["time"][-1] + 1e-12)
+    ax[0].plot(np.degrees(np.mod(rth[rlast], 2 * math.pi)), ref["motor.speed"][rlast] * RPM, "k.", ms=1,
+               label="monolithic")
+    ax[0].plot(np.degrees(np.mod(th[last], 2 * math.pi)), run["motor.speed"][last] * RPM, "C0.", ms=3,
+               label=f"{method}, h = {h_show:g} s")
+    ax[0].set_xlabel("crank angle [deg]")
+    ax[0].set_ylabel("crank speed [rpm]")
+    ax[0].set_title("speed ripple, last revolution, J_f = 0")
+    ax[0].legend(fontsize=7)
+    for key in sorted(iterative, key=lambda k: k[2]):
+        r, it = runs[key]
+        ax[1].plot(r["time"][1:], it, lw=0.8, label=f"{key[0]} h = {key[2]:g} s (mean {it.mean():.2f})")
+    ax[1].set_xscale("symlog", linthresh=1e-2)
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_ylabel("evaluations per macro step")
+    ax[1].legend(fontsize=7)
+    files.append(str(save_figure(fig, out_dir / "cosim_step_study_ripple_iterations.png", show=show_plot)))
+    # error against step, every scheme
+    fig, ax = new_figure(2, 3, figsize=(15, 9), show=show_plot)
+    panels = (("speed_rms", "RMS crank speed error [rad/s]"), ("torque_rms", "RMS torque error / RMS torque"),
+              ("coupler_strain_rms", "RMS coupler mid strain error / RMS"))
+    groups = sorted({(r["scheme"], r["flywheel_inertia"]) for r in s["rows"]})
+    for row_i, w in enumerate(("runup", "steady")):
+        for col, (metric, label) in enumerate(panels):
+            a = ax[row_i, col]
+            for g in groups:
+                sel = [r for r in s["rows"] if (r["scheme"], r["flywheel_inertia"]) == g and r.get("stable")
+                       and f"{w}.{metric}" in r]
+                if not sel:
+                    continue
+                o = s["orders"].get(f"{g[0]} J_f={g[1]:g}", {}).get(f"{w}.{metric}", math.nan)
+                a.loglog([r["step"] for r in sel], [r[f"{w}.{metric}"] for r in sel],
+                         "o-" if g[1] == 0 else "s--", label=f"{g[0]} J_f = {g[1]:g} (order {o:.2f})")
+            a.set_title(f"{w} window")
+            a.set_xlabel("communication step [s]")
+            a.set_ylabel(label)
+            a.grid(True, which="both", alpha=0.3)
+            a.legend(fontsize=7)
+            if metric != "speed_rms":
+                a.axhline(1e-3, color="gray", ls=":", lw=0.8)
+    fig.suptitle("Coupling error against the monolithic reference (dotted: the 0.1 % target)")
+    files.append(str(save_figure(fig, out_dir / "cosim_step_study_error_vs_step.png", show=show_plot)))
+    return files

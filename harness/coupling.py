@@ -530,9 +530,10 @@ class CoupledStep:
                 pass
 
     def summary(self) -> dict:
-        """Evaluations per accepted step (mean, max), steps, unconverged steps, total wall time [s]."""
+        """Evaluations per accepted step (mean, max, and per step), steps, unconverged steps, total wall time [s]."""
         its = np.array([r.iterations for r in self.reports]) if self.reports else np.zeros(1)
         return {"steps": len(self.reports), "iterations_mean": float(its.mean()), "iterations_max": int(its.max()),
+                "iterations": [r.iterations for r in self.reports],
                 "evaluations": self.n_evaluations, "unconverged_steps": len(self.unconverged_steps),
                 "seconds": float(sum(r.seconds for r in self.reports))}
 
@@ -544,25 +545,46 @@ class FmuParticipant:
 
     States through fmi2GetFMUstate / fmi2SetFMUstate / fmi2FreeFMUstate (the modelDescription
     must declare canGetAndSetFMUstate); input derivatives through fmi2SetRealInputDerivatives
-    (order 1) when it declares canInterpolateInputs. Every call is checked: a status other than
-    fmi2OK raises harness.fmi.FmiError with the FMU's log.
+    (order 1). Which inputs take a derivative (:meth:`can_interpolate`): with ``interpolate``
+    None (default) the Real inputs of continuous variability when the FMU declares
+    canInterpolateInputs (FMI 2.0 declares the capability per FMU; a discrete or non-Real input
+    has no derivative), none otherwise; True / False: every / no Real continuous input; a
+    collection of input names: exactly those (each must be a Real continuous input, and the FMU
+    must declare canInterpolateInputs). Every call is checked: a status other than fmi2OK raises
+    harness.fmi.FmiError with the FMU's log.
     """
 
-    def __init__(self, instance, interpolate: bool | None = None):
+    def __init__(self, instance, interpolate=None):
         self.instance = instance
         self.name = instance.name
-        cs = instance.archive.model_description.coSimulation
+        md = instance.archive.model_description
+        cs = md.coSimulation
         if not cs.canGetAndSetFMUstate:
             raise ValueError(f"{instance.archive.path.name} cannot get and set its FMU state "
                              "(canGetAndSetFMUstate): an iterated step needs rollback")
-        self._interpolates = bool(cs.canInterpolateInputs) if interpolate is None else bool(interpolate)
+        continuous = {v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"
+                      and (v.variability or "continuous") == "continuous"}
+        if interpolate is None:
+            self._interpolates = continuous if cs.canInterpolateInputs else set()
+        elif isinstance(interpolate, bool):
+            self._interpolates = continuous if interpolate else set()
+        else:
+            names = set(interpolate)
+            bad = sorted(names - continuous)
+            if bad:
+                raise ValueError(f"{instance.archive.path.name}: interpolate names {bad}, which are not Real "
+                                 f"continuous inputs (those are {sorted(continuous)})")
+            if names and not cs.canInterpolateInputs:
+                raise ValueError(f"{instance.archive.path.name} does not declare canInterpolateInputs: "
+                                 f"it takes no input derivatives (asked for {sorted(names)})")
+            self._interpolates = names
         self._writers: dict[tuple, object] = {}
         self._readers: dict[tuple, object] = {}
         self._derivatives: dict[tuple, tuple] = {}
         self.time = None
 
     def can_interpolate(self, input_name: str) -> bool:
-        return self._interpolates
+        return input_name in self._interpolates
 
     def get_state(self):
         return self.instance.get_state()
@@ -606,13 +628,14 @@ class IterativeMaster:
     """Iterated macro steps on the instances of a :class:`harness.master.CosimMaster`.
 
     master : an instantiated CosimMaster (its connections, step and time grid); :meth:`initialize`
-        runs its initialization. options : CouplingOptions.
+        runs its initialization. options : CouplingOptions. interpolate : component name →
+        FmuParticipant's ``interpolate`` (None, a bool or input names; default: from the FMU).
     :meth:`run` has CosimMaster.run's contract (record → structured array, ``time`` first);
     ``coupling.reports`` holds the iterations of every step. A refused step raises CouplingError
     and leaves every instance at the start of that step (``master.time``).
     """
 
-    def __init__(self, master, options: CouplingOptions | None = None, interpolate: Mapping[str, bool] | None = None):
+    def __init__(self, master, options: CouplingOptions | None = None, interpolate: Mapping[str, object] | None = None):
         self.master = master
         self.options = options if options is not None else CouplingOptions()
         self._interpolate = dict(interpolate or {})

@@ -94,12 +94,14 @@ def inertia_margin(motor: dict) -> dict:
 
 def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorithm: str = "gauss-seidel",
                voltage: float | None = None, parameters: dict | None = None, record=RECORD,
-               progress=None, master=CosimMaster) -> np.ndarray:
+               progress=None, master=CosimMaster, summary: bool = False):
     """The motor–linkage co-simulation from rest; record as a structured array (``time`` first).
 
     voltage [V]: the motor's constant supply (default: its nominal start value).
     parameters: extra "component.variable" values (e.g. {"linkage.rocker_height": 0.0025}).
     master: the master class (constructor of CosimMaster; initialize(), run(stop_time, record, progress)).
+    summary: return (record, the master's coupling_summary(): iterations per step, {} for an
+        explicit master) instead of the record alone.
     """
     paths = fmu_paths(fmu_dir)
     values = dict(parameters or {})
@@ -108,7 +110,10 @@ def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorit
     with master(paths, CONNECTIONS, step, algorithm=algorithm, order=("motor", "linkage"),
                 parameters=values, stop_time=stop_time) as m:
         m.initialize()
-        return m.run(stop_time, record=record, progress=progress)
+        result = m.run(stop_time, record=record, progress=progress)
+        if summary:
+            return result, (m.coupling_summary() if hasattr(m, "coupling_summary") else {})
+        return result
 
 
 def constant_speed_run(fmu_dir=None, speed: float = 200.0 / RPM, stop_time: float = 0.9,

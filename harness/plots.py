@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 __all__ = ["new_figure", "save_figure", "table1_figure", "pade_figure", "cantilever_decay_figure",
-           "loss_factor_figure", "fourbar_figure", "cosim_runup_figures", "coupling_error_figure",
+           "loss_factor_figure", "fourbar_figure", "cosim_runup_figures",
            "ssp_masters_figure"]
 
 DPI = 110
@@ -239,45 +239,6 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
     ax[2].legend(fontsize=8)
     files.append(save_figure(fig, out_dir / "cosim_runup_angle.png", show))
     return files
-
-
-def coupling_error_figure(out_dir, study, show=False):
-    """Coupling error against the communication step, per ordering and reference; [PNG path]."""
-    refs = list(study["references"])
-    fig, ax = _axes(show, 2, 2, figsize=(12, 9))
-    styles = {("gauss-seidel", "physical"): "o-", ("jacobi", "physical"): "s-",
-              ("gauss-seidel", "zero_order_hold"): "o:", ("jacobi", "zero_order_hold"): "s:"}
-    panels = (("speed_rms", "RMS crank speed error [rad/s]"),
-              ("torque_rms", "RMS crank torque error / RMS torque [1]"),
-              ("strain_rms", "RMS coupler mid strain error / RMS strain [1]"))
-    for alg in ("gauss-seidel", "jacobi"):
-        rows = [r for r in study["rows"] if r["algorithm"] == alg]
-        if not rows:
-            continue
-        h = np.array([r["step"] for r in rows])
-        o = study["orders"][alg]
-        for name in refs:
-            for a, (metric, _) in zip(ax, panels):
-                a.loglog(h, [r[f"{name}.{metric}"] for r in rows], styles[(alg, name)],
-                         label=f"{alg} vs {name} (order {o[f'{name}.{metric}']:.2f})")
-        ax[3].loglog(h, [max(r["drift_max"], 1e-18) for r in rows], styles[(alg, "physical")],
-                     label=f"{alg} (order {o['drift_max']:.2f})")
-    for name, chk in study["reference_check"].items():
-        for a, (metric, _) in zip(ax, panels):
-            a.axhline(chk[metric], color="gray", lw=0.8, ls="--")
-    for a, (_, label) in zip(ax, panels):
-        a.set_ylabel(label)
-    ax[3].set_ylabel("max |motor.angle − linkage.crank_angle| [rad]")
-    from matplotlib.ticker import NullFormatter
-
-    for a in ax:
-        a.set_xlabel("communication step [s]")
-        a.xaxis.set_minor_formatter(NullFormatter())
-        a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=7)
-    fig.suptitle(f"Coupling error against the monolithic reference, first {study['window']:g} s of the "
-                 "run-up (dashed grey: change of the reference under tolerance refinement)")
-    return [save_figure(fig, out_dir / "cosim_coupling_error.png", show)]
 
 
 def ssp_masters_figure(path, ours, lc, label="", show=False):

@@ -106,17 +106,23 @@ def _fourbar(p):
 def _cosim(p):
     _option(p, "--voltage", "voltage", "motor supply [V] (default: the DcMotor FMU's start value)", type=float)
     _option(p, "--stop-time", "stop_time", "run-up length [s] (default 2.0; quick 0.9)", type=float)
-    _option(p, "--step", "step", "communication step of the run-up [s] (default 5e-4)", type=float)
-    _option(p, "--algorithm", "algorithm", "ordering of the run-up (default gauss-seidel)",
-            choices=("gauss-seidel", "jacobi"))
+    _option(p, "--step", "step", "communication step of the run-up [s] (default 1e-3)", type=float)
+    _option(p, "--algorithm", "algorithm", "coupling of the run-up: iterative (iqn-ils, default; aitken, newton, "
+            "fixed-point) with the motor as specified, or explicit (gauss-seidel, jacobi) with the flywheel they "
+            "need", choices=("iqn-ils", "aitken", "newton", "fixed-point", "gauss-seidel", "jacobi"))
+    _option(p, "--flywheel-inertia", "flywheel_inertia", "motor flywheel of the run-up [kg.m2] (default 0 "
+            "iterative, 0.15 explicit)", type=float)
     _option(p, "--steps", "steps", "communication steps of the coupling study [s] (default 1e-4 2e-4 5e-4 "
             "1e-3 2e-3)", nargs="+", type=float)
     _option(p, "--error-window", "error_window", "length of the coupling study [s] (default 0.1; quick 0.04)",
             type=float)
     _option(p, "--references", "references", "monolithic references (default physical)", nargs="+",
             choices=("physical", "zero_order_hold"))
-    _option(p, "--stability-flywheels", "stability_flywheels", "flywheel inertias [kg.m2] of the stability "
-            "study (default 0 and the FMU's; quick none; no value: skip)", nargs="*", type=float)
+    _option(p, "--stability-flywheels", "stability_flywheels", "flywheel inertias [kg.m2] of the explicit "
+            "schemes' stability study (default none; e.g. 0 0.15)", nargs="*", type=float)
+    _option(p, "--study", "study", "also the long step study: run-up and 3 s steady running at 0.1 ... 5 ms, every "
+            "scheme, against the monolithic reference (tens of minutes)", action="store_true")
+    _option(p, "--study-cache", "study_cache", "folder that keeps the step study's runs (a study resumes from it)")
 
 
 def _ssp(p):
@@ -124,8 +130,10 @@ def _ssp(p):
     _option(p, "--parameter-set", "parameter_set", "an SSV set of the .ssp (rocker_h1p5, rocker_h2p0, "
             "rocker_h2p5, damping_linear, damping_parabolic, damping_exponential, damping_identified) or "
             "an .ssv file")
-    _option(p, "--algorithm", "algorithm", "ordering of our master's reported run (default jacobi)",
-            choices=("jacobi", "gauss-seidel"))
+    _option(p, "--algorithm", "algorithm", "coupling of our master's reported run: iterative (iqn-ils, default; "
+            "aitken, newton, fixed-point) or explicit (jacobi, gauss-seidel; they need a flywheel, e.g. "
+            "--parameter-set motor_flywheel)",
+            choices=("iqn-ils", "aitken", "newton", "fixed-point", "jacobi", "gauss-seidel"))
     _option(p, "--step", "step", "communication step [s] (default: the SSD's annotation)", type=float)
     _option(p, "--stop-time", "stop_time", "[s] (default: the SSD's DefaultExperiment; quick 0.1)", type=float)
     _option(p, "--no-libcosim", "libcosim", "do not run libcosim for the comparison", action="store_false")
@@ -169,15 +177,18 @@ SCENARIOS = [
              outputs="results/fourbar_h<h>mm_<model>.csv (time and every output), fourbar_fig5_h<h>mm.png, "
                      "fourbar_peak_to_peak.csv"),
     Scenario("cosim", "harness.cosim:run_cosim", "motor–linkage co-simulation: run-up, coupling error, stability",
-             "DcMotor.fmu drives ElasticLinkage.fmu on our master: run-up from rest, coupling error against "
-             "the monolithic reference per ordering and step, stability against the crank-shaft flywheel.",
+             "DcMotor.fmu drives ElasticLinkage.fmu on our master: run-up from rest (the motor as specified, "
+             "iterative coupling with FMU-state rollback), coupling error against the monolithic reference per "
+             "scheme and step (explicit schemes with the crank-shaft flywheel they need), on request their "
+             "stability against the flywheel.",
              _cosim, ("python -m harness cosim --out results --quick",),
              outputs="results/cosim_runup.csv, cosim_coupling_error.csv, cosim_runup_time.png, "
                      "cosim_coupling_error.png, …"),
     Scenario("ssp", "harness.ssp.run:run_ssp", "the LinkageDrive SSP with our master and libcosim",
              "The LinkageDrive .ssp with an SSV parameter set, run by our master (every binding applied) and "
-             "by libcosim, compared in Jacobi ordering.", _ssp,
-             ("python -m harness ssp --out results --quick --parameter-set rocker_h2p0 --algorithm gauss-seidel",),
+             "by libcosim, compared in Jacobi ordering (libcosim cannot iterate: the comparison runs with the "
+             "motor_flywheel set laid over).", _ssp,
+             ("python -m harness ssp --out results --quick --parameter-set rocker_h2p0",),
              outputs="results/ssp_<set>_<algorithm>.csv, ssp_<set>_libcosim.csv, ssp_<set>_masters.png"),
     Scenario("sweep", "harness.sweep:run_sweep_scenario",
              "speed and design sweep on Dask: periodic steady state, Floquet stability, damping models",

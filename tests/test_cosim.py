@@ -2,9 +2,10 @@
 (harness.monolithic), the scenario (harness.cosim) and the SSP run (harness.ssp.run).
 
 Uses the session fixture ``fmu_dir`` (tests/conftest.py builds the FMUs). The scenario runs
-once in its short form (about 20 s on a 2-core machine): run-up 0.9 s at h = 5e-4 s, coupling
-study against the physical monolithic reference over the first 0.04 s at h = 0.1, 0.2, 0.5,
-1, 2 ms.
+once in its short form: run-up of the motor as specified (no flywheel) for 0.35 s at h = 1 ms,
+iterative coupling (IQN-ILS); coupling study against the physical monolithic reference of the
+same motor over the first 0.04 s at h = 0.1, 0.2, 0.5, 1, 2 ms: the explicit schemes with the
+crank-shaft flywheel they need (0.15 kg.m2), IQN-ILS without.
 """
 from __future__ import annotations
 
@@ -47,10 +48,10 @@ def test_runup_reaches_the_motor_speed_corrected_by_the_mean_load(cosim_short, f
 
     Averaging the motor's equations over a period, L di/dt and J dω/dt average to zero:
     0 = V − R ī − k ω̄_m and 0 = k ī − b ω̄_m − T̄/n, so ω̄ = (V k − R T̄/n) / ((k² + R b) n)
-    exactly for a periodic state. The state is not exactly periodic (the run-up, time constant
-    about 70 ms with the flywheel, and the start-up vibration of the coupler still decay), which
+    exactly for a periodic state. The state is not exactly periodic (the start-up vibration of
+    the coupler still decays; the motor's own time constant without flywheel is 2 ms), which
     leaves J_m n Δω/Δt and L Δi/Δt over the window; with Δω ≲ 0.01 rad/s over the last
-    revolution (0.6 to 0.9 s) that is ≲ 1e-4 relative: the band asserted is 5e-4.
+    revolution (0.05 to 0.35 s) that is ≲ 1e-4 relative: the band asserted is 5e-4 (measured 1e-5).
     """
     R, k, b, n, V = _motor_start_values(fmu_dir)
     runup = read_csv(next(f for f in cosim_short["files"] if str(f).endswith("cosim_runup.csv")))
@@ -75,10 +76,12 @@ def test_speed_ripple_is_the_crank_torque_filtered_by_the_motor(cosim_short, fmu
     G(s) = −(L s + R) / (n² ((J_m s + b)(L s + R) + k²)). Each harmonic of the recorded
     torque over the last revolution (a period of the steady state) through G gives a predicted
     speed waveform: its peak-to-peak and its shape agree with the recorded speed within 5 %
-    (measured 0.4 % and 1.5 %: the state is periodic only up to the decaying start-up). The
-    flywheel's mechanical time constant (about 70 ms) is not small against the revolution
-    (0.3 s): the static droop line R / (n² (k² + R b)) overestimates the ripple about three
-    times, and the ripple is about 2 % of the mean speed."""
+    (the state is periodic only up to the decaying start-up). Without flywheel (the motor as
+    specified, J_f = 0) the mechanical time constant J R / (k² + R b) = 2.1 ms is small against
+    the revolution (0.3 s): the speed follows the static droop line R / (n² (k² + R b)) =
+    0.46 rad/s per N.m, so the ripple is the droop times the torque swing within 5 % (measured
+    1.5 %), about 7 % of the mean speed. (With the explicit schemes' flywheel of 0.15 kg.m² the
+    time constant is 71 ms and the droop line overestimates the ripple three times.)"""
     from harness.results import read_csv
 
     R, k, b, n, L, J, Jf = _motor_start_values(fmu_dir, ("resistance", "torque_constant", "viscous_friction",
@@ -96,21 +99,26 @@ def test_speed_ripple_is_the_crank_torque_filtered_by_the_motor(cosim_short, fmu
     pp = recorded.max() - recorded.min()
     assert pp == pytest.approx(predicted.max() - predicted.min(), rel=0.05)
     assert np.sqrt(np.mean((recorded - predicted) ** 2)) < 0.05 * np.sqrt(np.mean(recorded ** 2))
+    assert Jf == 0.0  # the motor as specified
     droop = R / (n * n * (k * k + R * b))  # [rad/s per N.m]
-    assert droop * (T.max() - T.min()) > 2.0 * pp
+    assert pp == pytest.approx(droop * (T.max() - T.min()), rel=0.05)
     s = cosim_short["steady"]
     assert s["ripple_pp_rpm"] == pytest.approx((w.max() - w.min()) * RPM, rel=1e-12)
-    assert 1.0 < s["ripple_percent"] < 4.0
+    assert 5.0 < s["ripple_percent"] < 9.0
 
 
 def test_runup_torque_matches_the_constant_speed_run(cosim_short):
     """The last revolution's crank torque against the ElasticLinkage driven alone at the mean
     speed: the torque is dominated by the rigid inertia loads, equal in both up to the speed
-    ripple (2 %) and the inertia of its acceleration — asserted within 5 % of its swing
-    (measured 2.2 %). The strains differ more: the coupler still rings from the start (loss
-    factor 1e-3, decay time ~10 s)."""
+    ripple and the elastic vibration left from the start. Without flywheel the motor reaches
+    200 rpm in about 10 ms: the start excites the links far more than the steady running (mid
+    strain peak-to-peak 3–4 × the constant-speed run's in the last revolution; the coupler's
+    loss factor 1e-3 gives a decay time of ~10 s), and that vibration is in the crank torque:
+    asserted within 15 % of its swing (measured 10.4 %; the rigid inverse dynamics at the run's
+    own speed and acceleration leave 11.6 %, so it is not the 7 % speed ripple)."""
     cmp = cosim_short["strains_vs_constant_speed"]
-    assert cmp["crank_torque"]["max_diff_vs_pp"] < 0.05
+    assert cmp["crank_torque"]["max_diff_vs_pp"] < 0.15
+    assert cmp["crank_torque"]["pp_cosim"] == pytest.approx(cmp["crank_torque"]["pp_constant_speed"], rel=0.15)
     for name in ("coupler_mid_strain", "rocker_mid_strain"):
         assert cmp[name]["pp_constant_speed"] > 1e-5
         assert cmp[name]["pp_cosim"] >= 0.9 * cmp[name]["pp_constant_speed"]
@@ -141,6 +149,7 @@ def test_cosimulation_converges_to_the_physical_reference(cosim_short, algorithm
     c = cosim_short["coupling"]
     rows = sorted((r for r in c["rows"] if r["algorithm"] == algorithm), key=lambda r: r["step"])
     assert [r["step"] for r in rows] == [1e-4, 2e-4, 5e-4, 1e-3, 2e-3]
+    assert all(r["flywheel_inertia"] == 0.15 for r in rows)  # explicit coupling needs the flywheel
     check = c["reference_check"]["physical"]
     for metric in ("speed_rms", "torque_rms", "strain_rms"):
         errors = [r[f"physical.{metric}"] for r in rows]
@@ -151,6 +160,34 @@ def test_cosimulation_converges_to_the_physical_reference(cosim_short, algorithm
     assert finest["physical.speed_rms"] < 1e-3
     assert finest["physical.torque_rms"] < 0.05
     assert finest["physical.strain_rms"] < 0.02
+
+
+def test_iterated_coupling_of_the_motor_as_specified_converges_to_its_reference(cosim_short):
+    """IQN-ILS with the motor as specified (no flywheel), against the physical monolithic
+    reference of that motor over the first 0.04 s (the 10 ms run-up and the start-up vibration):
+    every step from 0.1 to 2 ms runs (explicitly, both orderings refuse a step within 0.1 s at
+    these steps), each step converged, and the errors in crank speed, torque and coupler strain
+    fall strictly with the step; at 0.1 ms speed < 1e-2 rad/s RMS, torque < 5 %, strain < 2 %
+    (measured 4.9e-3, 2.6 %, 0.8 %). The observed order over 0.1–2 ms is below the interface's
+    2 (measured 1.6 speed, 0.8 torque and strain): the run-up drives the coupled motor–linkage
+    modes at 415–810 Hz, which steps of 0.5–2 ms (ω h = 1.3–10) do not resolve; the reference
+    changes by < 1 % of the smallest error under tolerance refinement."""
+    c = cosim_short["coupling"]
+    rows = sorted((r for r in c["rows"] if r["algorithm"] == "iqn-ils"), key=lambda r: r["step"])
+    assert [r["step"] for r in rows] == [1e-4, 2e-4, 5e-4, 1e-3, 2e-3]
+    assert all(r["flywheel_inertia"] == 0.0 for r in rows)
+    check = c["reference_check"]["physical_no_flywheel"]
+    for metric in ("speed_rms", "torque_rms", "strain_rms"):
+        errors = [r[f"physical.{metric}"] for r in rows]
+        assert all(a < b for a, b in zip(errors, errors[1:])), (metric, errors)
+        assert check[metric] < 0.01 * errors[0], (metric, check[metric], errors[0])
+    assert c["orders"]["iqn-ils"]["physical.speed_rms"] > 1.3
+    finest = rows[0]
+    assert finest["physical.speed_rms"] < 1e-2
+    assert finest["physical.torque_rms"] < 0.05
+    assert finest["physical.strain_rms"] < 0.02
+    rc = cosim_short["runup_coupling"]
+    assert rc["unconverged_steps"] == 0 and rc["steps"] == 350 and rc["iterations_max"] <= 10
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
@@ -173,8 +210,9 @@ def test_crank_angle_drift_between_the_two_fmus(cosim_short, algorithm):
 
 def test_reference_integrates_the_fmus_motor(fmu_dir, cosim_short):
     """The monolithic reference is built from the DcMotor FMU's start values (so the two
-    cannot diverge); they are linkdamp.motor's defaults, flywheel included, and the drive's
-    inertia at the crank is well above the linkage's largest rigid inertia."""
+    cannot diverge); they are linkdamp.motor's defaults: the motor as specified, no flywheel,
+    whose inertia at the crank (J n² = 4.5e-3 kg.m²) is below the linkage's largest rigid
+    inertia (6.5e-3 kg.m²) — what makes explicit coupling diverge."""
     from dataclasses import asdict
 
     from harness.motor_linkage import motor_physics
@@ -183,11 +221,12 @@ def test_reference_integrates_the_fmus_motor(fmu_dir, cosim_short):
     physics = motor_physics(fmu_dir)
     assert physics == DcMotorParameters()
     J, Jf, n = _motor_start_values(fmu_dir, ("rotor_inertia", "flywheel_inertia", "gear_ratio"))
-    assert asdict(physics)["flywheel_inertia"] == Jf > 0
+    assert asdict(physics)["flywheel_inertia"] == Jf == 0.0
     s = cosim_short["steady"]
+    assert cosim_short["flywheel_inertia"] == 0.0 and cosim_short["algorithm"] == "iqn-ils"
     assert s["drive_inertia_at_crank_kgm2"] == pytest.approx(J * n * n + Jf, rel=1e-12)
     assert s["drive_inertia_at_crank_kgm2"] == pytest.approx(crank_side_inertia(physics), rel=1e-12)
-    assert s["drive_over_max_rigid_inertia"] > 10.0
+    assert 0.6 < s["drive_over_max_rigid_inertia"] < 0.8
 
 
 def test_linkage_extrapolates_the_crank_speed_and_keeps_the_history_in_its_state(open_fmu, fmu_dir):
@@ -345,26 +384,35 @@ def ssp_default(fmu_dir, tmp_path_factory):
 
 
 def test_ssp_our_master_and_libcosim_agree_in_jacobi(ssp_default):
-    """Same .ssp, Jacobi ordering, SSD step (5e-4 s): agreement to 1e-9 relative (to each
-    variable's range) on the aligned grids; with libcosim's integer-nanosecond time arithmetic
-    our master reproduces libcosim bit for bit."""
+    """Same .ssp, SSD step (5e-4 s). Our reported run couples the motor as specified iteratively
+    (IQN-ILS, the default); libcosim cannot iterate, so the comparison runs the configuration it
+    can: Jacobi with the motor_flywheel set (0.15 kg.m²) laid over, in both masters. Agreement
+    to 1e-9 relative (to each variable's range) on the aligned grids; with libcosim's
+    integer-nanosecond time arithmetic our master reproduces libcosim bit for bit."""
     r = ssp_default
-    assert r["step"] == 5e-4 and r["algorithm"] == "jacobi"
+    assert r["step"] == 5e-4 and r["algorithm"] == "iqn-ils"
+    assert r["comparison_parameters"] == {"motor.flywheel_inertia": 0.15}
     cmp = r["comparison"]
     assert cmp["rows"] == 100 and cmp["time_mismatch"] < 1e-15
     assert cmp["max_rel_overall"] <= 1e-9
     assert r["agree"]
     assert r["comparison_libcosim_time_arithmetic"]["max_rel_overall"] == 0.0
     assert r["bindings_ok"] and r["readback"]["motor.voltage"] == 24.0
-    # the bound voltage drives the crank: after 0.05 s of the run-up (time constant about 70 ms
-    # with the flywheel) about half of the 200 rpm no-load speed (measured 100 rpm)
-    assert 80.0 < r["final"]["motor.speed"] * RPM < 200.0
+    assert "motor.flywheel_inertia" not in r["bindings"]  # the reported run: the FMU's default, no flywheel
+    # the bound voltage drives the crank. Without flywheel the motor's time constant is 2 ms:
+    # after 0.05 s the crank runs at the no-load speed less the droop under the linkage's torque
+    # (200 rpm ± 7 %); with the flywheel (71 ms) it is still in the run-up, about half of it
+    # (measured 100 rpm)
+    assert 185.0 < r["final"]["motor.speed"] * RPM < 215.0
+    assert 80.0 < r["jacobi_final"]["motor.speed"] * RPM < 150.0
     assert "libcosim" in r["explanation"] and "t0 + k·h" in r["explanation"]
+    assert "cannot iterate" in r["explanation"]
 
 
 def test_ssv_set_changes_rocker_height_in_the_running_fmu(fmu_dir, ssp_default, tmp_path):
     """rocker_h2p5 laid over the SSD: the running linkage reports rocker_height = 2.5 mm (read
-    back after initialization), the result changes, and libcosim with the same set agrees."""
+    back after initialization), the result changes, and libcosim with the same set (and the
+    flywheel) agrees."""
     from harness.ssp.run import run_ssp
 
     r = run_ssp(tmp_path, ssp_path=ssp_default["ssp"], parameter_set="rocker_h2p5", stop_time=0.05).numbers

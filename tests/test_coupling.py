@@ -294,9 +294,11 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
 
     Explicit Gauss–Seidel refuses a step within the window (the state diverges); the iterated
     coupling (IQN-ILS, rollback through fmi2GetFMUstate/fmi2SetFMUstate) takes every step,
-    converged. Each accepted step solves the coupled step equations: replaying the motor alone
-    (linkdamp.motor, exact for held inputs) with the held torque (T_k + T_(k+1))/2 taken from the
-    recorded linkage torque reproduces the recorded motor speed.
+    converged. Each accepted step solves the coupled step equations: both FMUs interpolate
+    their inputs (canInterpolateInputs), so the motor gets the torque linear over the step,
+    T_k + (T_(k+1) − T_k) s / h; replaying the motor alone (linkdamp.motor, exact for linear
+    inputs) with that torque taken from the recorded linkage torque reproduces the recorded
+    motor speed.
     """
     from harness.motor_linkage import CONNECTIONS, cosimulate, fmu_paths
     from harness.coupling import IterativeMaster
@@ -332,7 +334,7 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     speeds = [motor.speed]
     T = r["linkage.crank_torque"]
     for k in range(20):
-        motor.step(r["motor.voltage"][k], 0.5 * (T[k] + T[k + 1]), h)
+        motor.step(r["motor.voltage"][k], T[k], h, slopes=(0.0, (T[k + 1] - T[k]) / h))
         speeds.append(motor.speed)
     np.testing.assert_allclose(speeds, r["motor.speed"], rtol=1e-8, atol=1e-9)
     assert np.max(np.abs(T)) < 30.0  # bounded: the stall torque at the crank is 45 N.m

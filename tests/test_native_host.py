@@ -161,7 +161,8 @@ def test_motor_and_linkage_cosimulate_in_one_c_process(threads, c_host, extracte
     outputs = [(0, vr_of(mm, "speed")), (0, vr_of(mm, "current")), (1, vr_of(ml, "crank_torque")),
                (1, vr_of(ml, "rocker_mid_strain"))]
     h = 1e-3
-    sets = [(1, vr_of(ml, "crank_speed"), 0.0)]  # the linkage starts with the motor, at rest
+    # the linkage starts with the motor, at rest; explicit (Jacobi) coupling needs the motor's flywheel
+    sets = [(1, vr_of(ml, "crank_speed"), 0.0), (0, vr_of(mm, "flywheel_inertia"), 0.15)]
     run = run_host(c_host, tmp_path, [fmu_line(motor), fmu_line(linkage), *[f"set {i} {vr} {v!r}" for i, vr, v in sets],
                                       *[f"connect {i} {a} {j} {b}" for i, a, j, b in connections],
                                       *[f"output {i} {vr}" for i, vr in outputs], f"steps {STEPS} {h!r}",

@@ -5,9 +5,16 @@
 component bindings, and runs it with our master (:mod:`harness.master`),
 applying every binding (``fmpy.ssp.simulate_ssp`` applies neither the
 bindings nor a DefaultExperiment step). The communication step is the SSD's
-``com.linkdamp.master`` annotation unless given. The same .ssp then runs in
-libcosim (``libcosim_run``, a fixed-step Jacobi master), and the two
-are compared in Jacobi ordering on the common time grid: libcosim has no row
+``com.linkdamp.master`` annotation unless given. Our master's reported run
+couples iteratively by default (IQN-ILS, :mod:`harness.coupling`: each macro
+step retaken from the FMU states saved at its start), which couples the motor
+as specified (no flywheel). libcosim cannot iterate: its fixed-step Jacobi
+master takes each step once and never restores an FMU state, and explicit
+coupling of this motor and linkage diverges without a crank-shaft flywheel.
+So the comparison with libcosim (``libcosim_run``) runs the configuration it
+can: the chosen set with the ``motor_flywheel`` set (0.15 kg·m²) laid over
+(:data:`COMPARISON_SET`, unless the chosen set gives a flywheel itself), both
+masters in Jacobi ordering, on the common time grid: libcosim has no row
 at t0 (it initialises and takes the first step in one call), so our row k
 (t0 + k·h) is compared with libcosim's row k − 1.
 """
@@ -34,6 +41,9 @@ __all__ = ["run_ssp", "compare_results", "default_ssp_path", "resolve_parameter_
 
 ROOT = Path(__file__).resolve().parents[2]
 TOLERANCE = 1e-9  # agreement asked of the two masters in Jacobi ordering (relative)
+#: The SSV set laid over for the comparison with libcosim (explicit Jacobi needs the flywheel).
+COMPARISON_SET = "motor_flywheel"
+EXPLICIT = ("jacobi", "gauss-seidel")
 
 #: What both masters record: every output connector of the SSD.
 OBSERVE = ("motor.speed", "motor.angle", "motor.current", "motor.motor_torque",
@@ -126,7 +136,7 @@ def compare_results(ours: np.ndarray, libcosim: np.ndarray, names=OBSERVE) -> di
 def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi: float | None,
                  cmp_ticks: dict | None = None) -> str:
     lines = [
-        f"Both masters run the same .ssp in Jacobi ordering at h = {step:g} s: every component steps "
+        f"For the comparison both masters run the same .ssp in Jacobi ordering at h = {step:g} s: every component steps "
         "from t_k with the inputs of t_k, the outputs are exchanged after all have stepped.",
         f"Time grids: libcosim has no row at t0 = {t0:g} s (it initialises and takes the first step in "
         "one call); our row at t0 + k·h is compared with libcosim's k-th row "
@@ -165,7 +175,7 @@ def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi
 
 
 def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
-            fmu_dir=None, ssp_path=None, parameter_set=None, algorithm: str = "jacobi",
+            fmu_dir=None, ssp_path=None, parameter_set=None, algorithm: str = "iqn-ils",
             step: float | None = None, stop_time: float | None = None, libcosim: bool = True) -> Result:
     """Run the .ssp with our master (and libcosim), write CSV and PNG to out_dir; return the numbers.
 
@@ -174,9 +184,11 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
         build/LinkageDrive.ssp, packed into out_dir from build/fmus if it does not exist
     parameter_set : None, a set name of the .ssp ("rocker_h2p5", "damping_linear", …), an .ssv
         path, or a dict from read_ssv
-    algorithm : "jacobi", "gauss-seidel" or an iterative method ("iqn-ils", "aitken", "newton",
-        "fixed-point": harness.coupling) for our master's reported run (the comparison with
-        libcosim is always made in Jacobi: libcosim cannot iterate)
+    algorithm : an iterative method ("iqn-ils", default; "aitken", "newton", "fixed-point":
+        harness.coupling) or "jacobi", "gauss-seidel" (explicit: they diverge without a flywheel,
+        e.g. parameter_set="motor_flywheel") for our master's reported run. The comparison with
+        libcosim is made in Jacobi with the set and COMPARISON_SET laid over (libcosim cannot
+        iterate; module docstring)
     step : communication step [s]; default the SSD's com.linkdamp.master annotation
     stop_time : [s]; default the SSD's DefaultExperiment stopTime
     libcosim : also run libcosim and compare (default True)
@@ -216,52 +228,59 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     algorithm = algorithm.lower().replace("_", "-")
     if algorithm in ("gaussseidel", "gs"):
         algorithm = "gauss-seidel"
-    if algorithm not in ("jacobi", "gauss-seidel") + ITERATIVE_METHODS:
-        raise ValueError(f"algorithm must be jacobi, gauss-seidel or one of {ITERATIVE_METHODS}, got {algorithm!r}")
+    if algorithm not in EXPLICIT + ITERATIVE_METHODS:
+        raise ValueError(f"algorithm must be one of {ITERATIVE_METHODS + EXPLICIT}, got {algorithm!r}")
 
     bindings = system.parameter_values()
-    jacobi, readback = run_with_master(ssp_path, system, "jacobi", step, stop_time)
+    reported, readback = run_with_master(ssp_path, system, algorithm, step, stop_time)
     bad = {n: (bindings[n], readback[n]) for n in bindings if readback[n] != bindings[n]
            and not (isinstance(bindings[n], float) and math.isclose(readback[n], bindings[n], rel_tol=1e-15))}
     result = {"ssp": str(ssp_path), "parameter_set": label, "parameters": {k: p.value for k, p in params.items()},
               "step": float(step), "stop_time": float(stop_time), "algorithm": algorithm,
               "bindings": bindings, "readback": readback, "bindings_ok": not bad, "bindings_wrong": bad,
               "files": []}
-    reported = jacobi
-    gs_diff = None
-    if algorithm != "jacobi":
-        reported, _ = run_with_master(ssp_path, system, algorithm, step, stop_time, readback=())
-        scale = float(np.max(np.abs(jacobi["motor.speed"])))
-        gs_diff = float(np.max(np.abs(reported["motor.speed"] - jacobi["motor.speed"]))) / scale
-        result["gauss_seidel_vs_jacobi" if algorithm == "gauss-seidel" else "iterative_vs_jacobi"] = gs_diff
     result["final"] = {n: float(reported[n][-1]) for n in OBSERVE}
 
     tag = f"_{label}" if label else ""
     result["files"].append(write_csv(out_dir / f"ssp{tag}_{algorithm}.csv", reported))
 
     if libcosim:
-        lc = libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE,
-                                    parameter_set=params or None)
+        # the configuration libcosim can run: explicit Jacobi, so the motor needs the flywheel
+        cparams = dict(params)
+        if "motor.flywheel_inertia" not in cparams:
+            cparams.update(resolve_parameter_set(ssp_path, COMPARISON_SET)[1])
+        csystem = apply_parameter_set(system, cparams)
+        result["comparison_parameters"] = {k: p.value for k, p in cparams.items()}
+        jacobi, _ = run_with_master(ssp_path, csystem, "jacobi", step, stop_time, readback=())
+        gs_diff = None
+        if algorithm == "gauss-seidel" and "motor.flywheel_inertia" in params:  # same configuration
+            scale = float(np.max(np.abs(jacobi["motor.speed"])))
+            gs_diff = float(np.max(np.abs(reported["motor.speed"] - jacobi["motor.speed"]))) / scale
+            result["gauss_seidel_vs_jacobi"] = gs_diff
+        lc = libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE, parameter_set=cparams)
         result["files"].append(write_csv(out_dir / f"ssp{tag}_libcosim.csv", lc))
         cmp = compare_results(jacobi, lc)
         # the same run with libcosim's time arithmetic (integer nanoseconds): isolates the cause
-        ticks, _ = run_with_master(ssp_path, system, "jacobi", step, stop_time, readback=(),
+        ticks, _ = run_with_master(ssp_path, csystem, "jacobi", step, stop_time, readback=(),
                                    time_resolution=1e-9)
         cmp_ticks = compare_results(ticks, lc)
         result["comparison"] = cmp
         result["comparison_libcosim_time_arithmetic"] = cmp_ticks
         result["agree"] = bool(cmp["max_rel_overall"] <= TOLERANCE and cmp["time_mismatch"] < 1e-12)
         result["explanation"] = _explanation(cmp, step, system.start_time, algorithm, gs_diff, cmp_ticks)
-        if algorithm in ITERATIVE_METHODS:
-            result["explanation"] += (
-                f"\nOur master's reported run couples iteratively ({algorithm}, harness.coupling: every macro "
-                "step retaken from the FMU states saved at its start until the connected values agree); its "
-                f"crank speed differs from the Jacobi run by {gs_diff:.2e} of its range. libcosim cannot iterate "
-                "(its fixed-step master takes each step once and never restores an FMU state), so the "
-                "comparison with libcosim is made in Jacobi ordering, the configuration it can run: with the "
-                "motor's flywheel (motor.flywheel_inertia), without which explicit coupling diverges.")
+        fw = cparams["motor.flywheel_inertia"].value
+        result["explanation"] += (
+            f"\nThe comparison runs with motor.flywheel_inertia = {fw:g} kg.m²"
+            + ("" if "motor.flywheel_inertia" in params else f" (the {COMPARISON_SET} set laid over)")
+            + ": libcosim cannot iterate (its fixed-step master takes each step once and never restores an "
+            "FMU state), and explicit coupling of the motor as specified (no flywheel) with the linkage "
+            "diverges. "
+            + (f"Our master's reported run couples iteratively ({algorithm}, harness.coupling: every macro step "
+               "retaken from the FMU states saved at its start until the connected values agree), with the "
+               "motor as the chosen set gives it." if algorithm in ITERATIVE_METHODS else ""))
         result["files"].append(plots.ssp_masters_figure(out_dir / f"ssp{tag}_masters.png", jacobi, lc, label,
                                                         show_plot))
+        result["jacobi_final"] = {n: float(jacobi[n][-1]) for n in OBSERVE}
     result["seconds"] = _time.perf_counter() - t_start
     return Result(_section(result), result, result["files"], result["seconds"])
 
@@ -270,7 +289,7 @@ def _section(r: dict) -> Section:
     """The report section: what ran, the bindings read back, the comparison with libcosim."""
     sec = Section("SSP system LinkageDrive.ssp (our master and libcosim)")
     sec.text(f"Parameter set: {r['parameter_set'] or 'the SSD bindings only'}; h = {r['step']:g} s, "
-             f"{r['stop_time']:g} s, our master's reported run in {r['algorithm']} ordering. Bindings "
+             f"{r['stop_time']:g} s, our master's reported run: {r['algorithm']}. Bindings "
              + ("all read back from the running FMUs as bound." if r["bindings_ok"]
                 else f"NOT as bound: {r['bindings_wrong']}."))
     sec.table(["variable", "value at the end"], [[n, f"{v:.6g}"] for n, v in r["final"].items()],
