@@ -338,3 +338,36 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
         speeds.append(motor.speed)
     np.testing.assert_allclose(speeds, r["motor.speed"], rtol=1e-8, atol=1e-9)
     assert np.max(np.abs(T)) < 30.0  # bounded: the stall torque at the crank is 45 N.m
+
+
+def test_fmu_participant_interpolates_the_inputs_its_fmu_declares(fmu_dir):
+    """Which inputs get a slope over the step: FMI 2.0 declares canInterpolateInputs per FMU, so
+    the default is every Real continuous input of an FMU that declares it (DcMotor: voltage and
+    load_torque; ElasticLinkage: crank_speed) and none of one that does not (DampedCantilever);
+    names can narrow it, and a name that is no Real continuous input, or any name on an FMU
+    without the capability, is refused with the FMU and the names."""
+    from types import SimpleNamespace
+
+    from fmpy import read_model_description
+
+    from harness.coupling import FmuParticipant
+
+    def fake(model):
+        path = fmu_dir / f"{model}.fmu"
+        return SimpleNamespace(name=model, archive=SimpleNamespace(path=path,
+                                                                   model_description=read_model_description(str(path))))
+
+    motor = FmuParticipant(fake("DcMotor"))
+    assert motor.can_interpolate("load_torque") and motor.can_interpolate("voltage")
+    assert not motor.can_interpolate("speed")
+    linkage = FmuParticipant(fake("ElasticLinkage"))
+    assert linkage.can_interpolate("crank_speed")
+    cantilever = FmuParticipant(fake("DampedCantilever"))
+    assert not cantilever.can_interpolate("tip_force")
+    narrowed = FmuParticipant(fake("DcMotor"), interpolate=("load_torque",))
+    assert narrowed.can_interpolate("load_torque") and not narrowed.can_interpolate("voltage")
+    assert not FmuParticipant(fake("DcMotor"), interpolate=False).can_interpolate("load_torque")
+    with pytest.raises(ValueError, match="speed"):
+        FmuParticipant(fake("DcMotor"), interpolate=("speed",))
+    with pytest.raises(ValueError, match="canInterpolateInputs"):
+        FmuParticipant(fake("DampedCantilever"), interpolate=("tip_force",))
