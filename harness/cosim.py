@@ -45,7 +45,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
               fmu_dir=None, voltage: float | None = None, stop_time: float | None = None, step: float = 1e-3,
               algorithm: str = "iqn-ils", flywheel_inertia: float | None = None, steps=DEFAULT_STEPS,
               error_window: float | None = None, references=("physical",), iterative=("iqn-ils",),
-              stability_flywheels=(), master=CouplingMaster, study: bool = False, study_steps=STUDY_STEPS,
+              stability_flywheels=(), master=CouplingMaster, long_study: bool = False, study_steps=STUDY_STEPS,
               study_stop_time: float = 3.3, study_cache=None) -> Result:
     """Run-up, coupling study and flywheel stability; CSV and PNG files into out_dir.
 
@@ -66,7 +66,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     stability_flywheels: flywheel inertias [kg.m2] for the stability study of the explicit
         schemes over `steps` (default none; e.g. (0, 0.15): about 40 runs of 1 s).
     master: the co-simulation master class (see harness.motor_linkage.cosimulate).
-    study: also run the long step study (harness.cosim_studies.step_study): run-up and steady running
+    long_study: also run the long step study (harness.cosim_studies.step_study): run-up and steady running
         to study_stop_time [s] (3.3: 3 s after 0.3 s) at study_steps [s] (0.1 … 5 ms), the motor as
         specified coupled iteratively, the explicit schemes with and without their flywheel, against
         the monolithic references (tens of minutes; study_cache: a folder that keeps the runs).
@@ -176,18 +176,18 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                 + (f", failed at t = {row['failed_at']:.4f} s" if "failed_at" in row else
                    f", torque oscillation {row['oscillation_Nm']:.2e} N.m"))
 
-    long_study = None
-    if study:
+    step_numbers = None
+    if long_study:
         say(f"cosim: step study, steps {', '.join(f'{h:g}' for h in study_steps)} s, to {study_stop_time:g} s, "
             "against the monolithic reference (long: see harness.cosim_studies.step_study)")
         full = step_study(out_dir, fmu_dir, study_steps, study_stop_time, voltage=v, show_plot=show_plot,
                           progress=progress, cache=study_cache)
         files += [Path(f) for f in full.get("files", [])]
-        long_study = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_flywheel",
+        step_numbers = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_flywheel",
                                            "internal_step", "rows", "orders", "reference_seconds")}
 
     result = {
-        "step_study": long_study,
+        "step_study": step_numbers,
         "voltage": v,
         "stop_time": stop_time,
         "step": step,

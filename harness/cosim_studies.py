@@ -32,7 +32,7 @@ from .signals import observed_order
 
 __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
            "flywheel_stability", "predicted_drift", "coupling_error_figure", "step_study", "window_errors",
-           "interface_work"]
+           "interface_work", "interface_floor"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -341,6 +341,21 @@ def interface_work(run, hold: str) -> np.ndarray:
     return np.concatenate(([0.0], np.cumsum(dW)))
 
 
+def interface_floor(ref, h: float, lo: float, hi: float) -> dict:
+    """What an exchange linear over each step can carry at all: the reference's own crank torque and
+    speed sampled every h [s] and interpolated linearly, against themselves over [lo, hi] [s]
+    (torque: RMS relative to its RMS; speed: RMS [rad/s]). The reference's grid must hold h."""
+    t = ref["time"]
+    at = _at_step(ref, h)
+    sel = (t >= lo - 1e-12) & (t <= hi + 1e-12)
+    out = {}
+    for key, name in (("torque_rms", "motor.load_torque"), ("speed_rms", "motor.speed")):
+        x = ref[name][sel]
+        e = float(np.sqrt(np.mean((x - np.interp(t[sel], at["time"], at[name])) ** 2)))
+        out[key] = e / float(np.sqrt(np.mean(x ** 2))) if key == "torque_rms" else e
+    return out
+
+
 def _reference_work(ref) -> np.ndarray:
     p = ref["motor.load_torque"] * ref["motor.speed"]
     return np.concatenate(([0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(ref["time"]))))
@@ -474,8 +489,12 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
             orders[f"{key[0]} J_f={key[1]:g}"] = {
                 m: observed_order([r["step"] for r in sel], [abs(r.get(m, math.nan)) for r in sel])
                 for m in sel[0] if m.startswith(("runup.", "steady.")) and not m.endswith("mean_Nm")}
+    floor = [{"step": h, **{f"{w}.{k}": val for w, (lo, hi) in (("runup", (0.0, runup_window)),
+                                                                 ("steady", (steady_from, stop_time)))
+                            for k, val in interface_floor(refs[0.0], h, lo, hi).items()}} for h in steps]
     result = {"steps": steps, "stop_time": stop_time, "runup_window": runup_window, "steady_from": steady_from,
               "explicit_flywheel": fly, "internal_step": internal_step, "rows": rows, "orders": orders,
+              "interface_floor": floor,
               "reference_seconds": ref_seconds, "references": refs, "runs": runs, "voltage": v}
     if out_dir is not None:
         result["files"] = _write(Path(out_dir), result, show_plot)
@@ -500,6 +519,10 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
 
     table = structured({k: [cell(r, k) for r in s["rows"]] for k in keys}, first="scheme")
     files.append(str(write_csv(out_dir / "cosim_step_study.csv", table)))
+    fl = s.get("interface_floor") or []
+    if fl:
+        files.append(str(write_csv(out_dir / "cosim_step_study_interface_floor.csv",
+                                   structured({k: [f[k] for f in fl] for k in fl[0]}, first="step"))))
     runs, refs = s["runs"], s["references"]
     iterative = [k for k in runs if runs[k][1] is not None]
     if not iterative:
@@ -579,6 +602,10 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
                 o = s["orders"].get(f"{g[0]} J_f={g[1]:g}", {}).get(f"{w}.{metric}", math.nan)
                 a.loglog([r["step"] for r in sel], [r[f"{w}.{metric}"] for r in sel],
                          "o-" if g[1] == 0 else "s--", label=f"{g[0]} J_f = {g[1]:g} (order {o:.2f})")
+            if metric in ("speed_rms", "torque_rms"):
+                fl = [f for f in s.get("interface_floor") or [] if f[f"{w}.{metric}"] > 0]
+                a.loglog([f["step"] for f in fl], [f[f"{w}.{metric}"] for f in fl], "k:", lw=1.2,
+                         label="reference sampled at h, linear in between (J_f = 0)")
             a.set_title(f"{w} window")
             a.set_xlabel("communication step [s]")
             a.set_ylabel(label)

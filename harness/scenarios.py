@@ -120,7 +120,7 @@ def _cosim(p):
             choices=("physical", "zero_order_hold"))
     _option(p, "--stability-flywheels", "stability_flywheels", "flywheel inertias [kg.m2] of the explicit "
             "schemes' stability study (default none; e.g. 0 0.15)", nargs="*", type=float)
-    _option(p, "--study", "study", "also the long step study: run-up and 3 s steady running at 0.1 ... 5 ms, every "
+    _option(p, "--study", "long_study", "also the long step study: run-up and 3 s steady running at 0.1 ... 5 ms, every "
             "scheme, against the monolithic reference (tens of minutes)", action="store_true")
     _option(p, "--study-cache", "study_cache", "folder that keeps the step study's runs (a study resumes from it)")
 
