@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmu_tools import fmu_state
 from linkdamp_fmi.tables import DAMPED_CANTILEVER, ELASTIC_LINKAGE, STRAIN_LIMIT
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,15 +85,6 @@ def as_columns(result, names) -> np.ndarray:
     return np.column_stack([result[n] for n in names])
 
 
-def fmu_state(inst) -> dict:
-    """The FMU's complete state as the FMU serializes it (JSON), e.g. its internal clock."""
-    state = inst.fmu.getFMUstate()
-    try:
-        return json.loads(bytes(inst.fmu.serializeFMUstate(state)).decode())
-    finally:
-        inst.fmu.freeFMUstate(state)
-
-
 def crank_speed_profile(k, t):
     """A varying crank speed around 200 rpm [rad/s] (the state tests must carry the input history)."""
     return {"crank_speed": 20.943951023931955 + 2.0 * math.sin(40.0 * t)}
@@ -122,6 +114,7 @@ ISSUE_3 = {
             "rocker_length", "link_width", "coupler_height", "rocker_height", "lumped_mass",
             "coupler_youngs_modulus", "coupler_density", "rocker_youngs_modulus", "rocker_density",
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_crank_angle")},
+        "iteration_scheme": ("parameter", "Integer"),
     },
     "DampedCantilever": {
         "tip_force": ("input", "Real"),
@@ -131,6 +124,7 @@ ISSUE_3 = {
         **{name: ("parameter", "Real") for name in (
             "linear_loss_factor", "length", "width", "height", "youngs_modulus", "density",
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_tip_force")},
+        "iteration_scheme": ("parameter", "Integer"),
     },
 }
 SPECIFIED_UNITS = {  # the units the interface specifies
@@ -536,8 +530,8 @@ BAD = [
         ("input crank_speed must be finite [rad/s], got nan at initialization",), start={"crank_speed": math.nan}),
     # 100 rad/s: the quasi-static start is already beyond buckling (strain ~1.7)
     Bad("Elas-crank_speed=100-at-init", L_, "init", (
-        "left the range where the model holds", "must be in [-0.01, 0.01] [1], got", "at initialization"),
-        start={"crank_speed": 100.0}),
+        "left the range where the model holds", "must be in [-0.01, 0.01] [1], got", "at initialization",
+        "Euler load"), start={"crank_speed": 100.0}),
     # --- ElasticLinkage inputs and steps
     Bad("Elas-crank_speed=nan", L_, "step", ("input crank_speed must be finite [rad/s], got nan at t = 0.001 s",),
         inputs={"crank_speed": math.nan}, h=1e-3),
@@ -560,7 +554,8 @@ BAD = [
     # grows for ~0.1 s (before the output range check the FMU returned strains of 1e18, finite)
     Bad("Elas-buckling-diverges", L_, "step", (
         "the state diverged", "output coupler_mid_strain must be in [-0.01, 0.01] [1], got",
-        "crank_speed = 50.0 [rad/s]"),
+        "the coupler's largest compressive axial force", "Euler load pi^2 E I / L^2 = 126.6 N (above it: "
+        "the link buckles)", "crank_speed = 50.0 [rad/s]"),
         start={"damping_model": 0}, inputs={"crank_speed": 50.0}, h=1e-3, steps=300, min_good_steps=50),
     # --- DampedCantilever parameters
     _param(C_, "length", 0.0, M_RANGE),
@@ -591,10 +586,11 @@ BAD = [
     Bad("Damp-h=0", C_, "step", ("communicationStepSize must be > 0 and finite [s], got 0.0",), h=0.0),
     Bad("Damp-h=-1e-3", C_, "step", ("communicationStepSize must be > 0 and finite [s], got -0.001",), h=-1e-3),
     # --- DampedCantilever: an iteration that does not converge (fmi2Discard), a state out of range
-    # 100 N: the parabolic law's loss factor at ~3 % strain is ~5, the fixed point runs away
+    # 100 N: the parabolic law's loss factor at ~3 % strain is ~5, the fixed point of the paper's
+    # iteration (iteration_scheme 0) runs away
     Bad("Damp-tip_force=100", C_, "step", (
         "not converged in 30 passes", "tip_force = 100.0 [N]", "retry from there with a smaller communication step"),
-        inputs={"tip_force": 100.0}, h=5e-4, status=2),
+        start={"iteration_scheme": 0}, inputs={"tip_force": 100.0}, h=5e-4, status=2),
     Bad("Damp-tip_force=1e6-linear", C_, "step", (
         "the state diverged", "output root_strain must be in [-0.01, 0.01] [1], got", "tip_force = 1000000.0 [N]"),
         start={"damping_model": 0}, inputs={"tip_force": 1e6}, h=5e-4),

@@ -48,11 +48,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .damping import load_table1
+from .element import GAUSS_XI, fiber_strain_magnitude
 from .kinematics import CrankMotion
 from .pade import DEFAULT_PADE_DELTA, expm_with_forcing
 
 __all__ = ["PeriodicOrbit", "step_maps", "periodic_orbit", "euler_load", "classify_multiplier",
-           "FourBarSteadyState", "fourbar_steady_state", "ELASTIC_LIMIT_STRESS", "TABLE1_STRAIN_RANGE"]
+           "FourBarSteadyState", "fourbar_steady_state", "ELASTIC_LIMIT_STRESS", "TABLE1_STRAIN_RANGE",
+           "link_limits", "rocker_strain_amplitude"]
 
 #: Elastic limit (stress) assumed for each link [Pa]. The paper gives none.
 #: Coupler: 235 MPa, the lowest common structural steel grade (S235), i.e. the
@@ -64,7 +67,6 @@ ELASTIC_LIMIT_STRESS = {"coupler": 235e6, "rocker": 200e6}
 
 
 def _table1_strain_range():
-    from .damping import load_table1
     s = load_table1().strain
     return float(np.min(s)), float(np.max(s))
 
@@ -321,6 +323,32 @@ class _Driven:
         return self.model.matrices(t, u, udot, self.motion)
 
 
+def link_limits(params, elastic_limit_stress=None) -> dict:
+    """euler_coupler, euler_rocker [N] (pi^2 E I / L^2) and elastic_limit_coupler, elastic_limit_rocker
+    (strains [1]: elastic_limit_stress {"coupler": Pa, "rocker": Pa}, default ELASTIC_LIMIT_STRESS, over
+    E) of FourBarParameters params."""
+    p, stress = params, ELASTIC_LIMIT_STRESS if elastic_limit_stress is None else elastic_limit_stress
+    return {"euler_coupler": euler_load(p.coupler_youngs_modulus, p.link_width, p.coupler_height, p.coupler_length),
+            "euler_rocker": euler_load(p.rocker_youngs_modulus, p.link_width, p.rocker_height, p.rocker_length),
+            "elastic_limit_coupler": stress["coupler"] / p.coupler_youngs_modulus,
+            "elastic_limit_rocker": stress["rocker"] / p.rocker_youngs_modulus}
+
+
+def rocker_strain_amplitude(model, theta: float, z: np.ndarray, reading: str = "amplitude") -> float:
+    """Largest strain [1] over the rocker's Gauss points at crank angle theta [rad] and state z, in a
+    reading of Eq. (9): "amplitude" (what Table 1's root strain amplitudes are compared with over a
+    periodic orbit) or "instantaneous" (the extreme-fibre strain now; its largest value over a run
+    is the amplitude reached, and it needs no natural frequency)."""
+    n, lk, p = model.n_dof, model.rocker, model.params
+    Br = lk.transform(float(model.geometry.state(theta, 0.0, 0.0)["phi4"]))
+    w1 = 1.0
+    if reading == "amplitude":
+        w1 = 2.0 * math.pi * float(model.natural_frequencies(theta)[0]) if p.omega is None else float(p.omega)
+    a = fiber_strain_magnitude((Br @ z[:n])[lk.elem_dofs], (Br @ z[n:])[lk.elem_dofs], lk.le, lk.height, w1,
+                               GAUSS_XI, reading)
+    return float(np.max(a))
+
+
 def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0: float = 0.0,
                          tol: float = 1e-8, max_iter: int = 30, elastic_limit_stress=None,
                          keep_orbit: bool = False) -> FourBarSteadyState:
@@ -332,13 +360,10 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
     linkage reaches. elastic_limit_stress: {"coupler": Pa, "rocker": Pa}
     (default ELASTIC_LIMIT_STRESS).
     """
-    from .element import GAUSS_XI, fiber_strain_magnitude
-
     rpm = float(rpm)
     if not (math.isfinite(rpm) and rpm > 0.0):
         raise ValueError(f"rpm must be > 0 [1/min], got {rpm!r}")
     steps_per_rev = _check_int(steps_per_rev, "steps_per_rev", 8)
-    limits = dict(ELASTIC_LIMIT_STRESS if elastic_limit_stress is None else elastic_limit_stress)
     omega = rpm * 2.0 * math.pi / 60.0
     period = 2.0 * math.pi / omega
     motion = CrankMotion(0.0, float(theta0), omega, 0.0)
@@ -355,11 +380,7 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
         kind=classify_multiplier(mu), mode_link="coupler" if share >= 0.5 else "rocker",
         mode_index=index, mode_share_coupler=share,
         floquet_fraction=float(np.angle(mu) / (2.0 * math.pi)),
-        euler_coupler=euler_load(p.coupler_youngs_modulus, p.link_width, p.coupler_height, p.coupler_length),
-        euler_rocker=euler_load(p.rocker_youngs_modulus, p.link_width, p.rocker_height, p.rocker_length),
-        elastic_limit_coupler=limits["coupler"] / p.coupler_youngs_modulus,
-        elastic_limit_rocker=limits["rocker"] / p.rocker_youngs_modulus,
-        iterations=orb.iterations, converged=orb.converged)
+        iterations=orb.iterations, converged=orb.converged, **link_limits(p, elastic_limit_stress))
     if keep_orbit:
         res.orbit = orb
     if not orb.stable:
@@ -376,13 +397,8 @@ def fourbar_steady_state(model, rpm: float, steps_per_rev: int = 360, *, theta0:
         Bc = model.coupler.transform(float(kin["phi3"]))
         Br = lk.transform(float(kin["phi4"]))
         comp["coupler"] = max(comp["coupler"], -float(np.min(model.coupler.axial_forces(Bc @ z[:n]))))
-        ur = Br @ z[:n]
-        comp["rocker"] = max(comp["rocker"], -float(np.min(lk.axial_forces(ur))))
-        w1 = (2.0 * math.pi * float(model.natural_frequencies(th)[0]) if p.omega is None
-              else float(p.omega))
-        a = fiber_strain_magnitude(ur[lk.elem_dofs], (Br @ z[n:])[lk.elem_dofs], lk.le, lk.height, w1,
-                                   GAUSS_XI, "amplitude")
-        amp_r = max(amp_r, float(np.max(a)))
+        comp["rocker"] = max(comp["rocker"], -float(np.min(lk.axial_forces(Br @ z[:n]))))
+        amp_r = max(amp_r, rocker_strain_amplitude(model, th, z))
     lo, hi = TABLE1_STRAIN_RANGE
     res.p2p_coupler = float(np.ptp(out["coupler_mid_strain"]))
     res.p2p_rocker = float(np.ptp(out["rocker_mid_strain"]))
