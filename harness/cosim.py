@@ -184,7 +184,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                           progress=progress, cache=study_cache)
         files += [Path(f) for f in full.get("files", [])]
         step_numbers = {k: full[k] for k in ("steps", "stop_time", "runup_window", "steady_from", "explicit_flywheel",
-                                           "internal_step", "rows", "orders", "reference_seconds")}
+                                             "internal_step", "rows", "orders", "interface_floor", "reference_seconds")}
 
     result = {
         "step_study": step_numbers,
@@ -315,6 +315,12 @@ def _section(r: dict, files) -> Section:
                   f"Step study against the monolithic reference of the same motor (run-up window "
                   f"[0, {it['runup_window']:g}] s, steady window [{it['steady_from']:g}, {it['stop_time']:g}] s; "
                   f"linkage internal_step {it['internal_step'] or 'the FMU default'})")
+        sec.table(["step [s]", "run-up: torque [1]", "run-up: speed [rad/s]", "steady: torque [1]",
+                   "steady: speed [rad/s]"],
+                  [[f"{f['step']:g}", f"{f['runup.torque_rms']:.2e}", f"{f['runup.speed_rms']:.2e}",
+                    f"{f['steady.torque_rms']:.2e}", f"{f['steady.speed_rms']:.2e}"] for f in it["interface_floor"]],
+                  "What an exchange linear over each step can carry at all: the reference's torque and speed "
+                  "sampled every h, linear in between, RMS against themselves (harness.cosim_studies.interface_floor)")
     if r["stability"]:
         sec.table(["flywheel [kg.m²]", "ordering", "step [s]", "stable", "detail"],
                   [[f"{row['flywheel_inertia']:g}", row["algorithm"], f"{row['step']:g}", str(row["stable"]),

@@ -403,7 +403,9 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
     iterations_mean / _max (1 for explicit), "<window>.<metric>" of :func:`window_errors`,
     work_J / work_ref_J / work_rel_error (:func:`interface_work` over the run against the
     reference's ∫ T ω dt, which is by its equations the linkage's kinetic and strain energy
-    change plus its damping loss), steady.work_rel_error (the same over the steady window).
+    change plus its damping loss), steady.work_rel_error (the same over the steady window),
+    steady.power_error_W / steady.power_ref_W (that work difference and the reference's work over
+    the steady window, per second: the linkage's mean damping loss there is a few mW).
     """
     from dataclasses import replace
 
@@ -479,6 +481,8 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
                     k0 = int(np.searchsorted(r["time"], steady_from - 1e-12))
                     dw, dref = work[-1] - work[k0], wref[-1] - wref[k0]
                     row["steady.work_rel_error"] = float((dw - dref) / dref)
+                    row["steady.power_error_W"] = float((dw - dref) / (stop - steady_from))
+                    row["steady.power_ref_W"] = float(dref / (stop - steady_from))
                 runs[(scheme, J, h)] = (r, its if scheme not in ALGORITHMS else None)
             rows.append(row)
     orders = {}
