@@ -30,7 +30,7 @@ from . import plots
 from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
 
 from .cosim_studies import (ALGORITHMS, DEFAULT_STEPS, STUDY_STEPS, coupling_error_figure, coupling_study,
-                            flywheel_stability, merge_studies, step_study)
+                            flywheel_stability, iterations_figure, merge_studies, step_study)
 from .coupling import METHODS, CouplingMaster
 from .master import Progress
 from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
@@ -127,6 +127,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                               **{f"constant_speed_{n}": by_angle_c[n] for n in names}}, first="crank_angle_deg")
     files.append(write_csv(out_dir / "cosim_last_revolution_by_angle.csv", angle_table))
     files += plots.cosim_runup_figures(out_dir, runup, steady, by_angle_cs, by_angle_c, show_plot)
+    files += iterations_figure(out_dir, runup, runup_coupling.get("iterations"), algorithm, show_plot)
 
     # (b) coupling error ------------------------------------------------------
     say(f"cosim: coupling study over {error_window:g} s, steps {', '.join(f'{s:g}' for s in steps)} s; "
@@ -200,7 +201,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
         "coupling": {
             "window": error_window,
             "steps": list(study["steps"]),
-            "references": list(study["references"]),
+            "references": list(references),
             "row_reference": study["row_reference"],
             "rows": study["rows"],
             "orders": study["orders"],

@@ -31,8 +31,8 @@ from .motor_linkage import RPM, cosimulate, inertia_margin, motor_parameters, mo
 from .signals import observed_order
 
 __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
-           "flywheel_stability", "predicted_drift", "coupling_error_figure", "step_study", "window_errors",
-           "interface_work", "interface_floor"]
+           "flywheel_stability", "predicted_drift", "coupling_error_figure", "iterations_figure", "step_study",
+           "window_errors", "interface_work", "interface_floor"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -264,6 +264,25 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
                 row["seconds"] = _time.perf_counter() - t0
                 rows.append(row)
     return rows
+
+
+def iterations_figure(out_dir, runup, iterations, algorithm, show=False):
+    """Evaluations per macro step of an iterated run-up against time; [PNG path] ([] if none)."""
+    from .plots import new_figure, save_figure
+
+    if not iterations:
+        return []
+    fig, ax = new_figure(1, 1, figsize=(9, 3.5), show=show)
+    a = ax[0, 0]
+    its = np.asarray(iterations)
+    a.step(runup["time"][1:], its, where="pre", lw=0.8, label=f"{algorithm} (mean {its.mean():.2f}, max {its.max()})")
+    a.set_xscale("symlog", linthresh=1e-2)
+    a.set_xlabel("time [s]")
+    a.set_ylabel("evaluations per macro step")
+    a.grid(True, alpha=0.3)
+    a.legend(fontsize=8)
+    fig.suptitle("Iterated coupling of the run-up: evaluations (rollbacks + 1) per communication step")
+    return [save_figure(fig, Path(out_dir) / "cosim_runup_iterations.png", show)]
 
 
 def coupling_error_figure(out_dir, study, show=False):

@@ -1,4 +1,4 @@
-"""DC motor with gear (and optional crank-shaft flywheel): armature R–L circuit, torque constant, rotor inertia, viscous friction.
+"""DC motor with gear and optional crank-shaft flywheel: R–L armature, torque constant, inertia, viscous friction.
 
 State z = [i, ω_m, θ] (armature current [A], rotor speed [rad/s], crank angle
 [rad]); inputs u = [V, T_load] (terminal voltage [V], load torque at the crank

@@ -136,8 +136,8 @@ def compare_results(ours: np.ndarray, libcosim: np.ndarray, names=OBSERVE) -> di
 def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi: float | None,
                  cmp_ticks: dict | None = None) -> str:
     lines = [
-        f"For the comparison both masters run the same .ssp in Jacobi ordering at h = {step:g} s: every component steps "
-        "from t_k with the inputs of t_k, the outputs are exchanged after all have stepped.",
+        f"For the comparison both masters run the same .ssp in Jacobi ordering at h = {step:g} s: every "
+        "component steps from t_k with the inputs of t_k, the outputs are exchanged after all have stepped.",
         f"Time grids: libcosim has no row at t0 = {t0:g} s (it initialises and takes the first step in "
         "one call); our row at t0 + k·h is compared with libcosim's k-th row "
         f"({cmp['rows']} rows, largest time mismatch {cmp['time_mismatch']:.1e} s).",
