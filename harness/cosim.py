@@ -300,7 +300,7 @@ def _section(r: dict, files) -> Section:
     it = r.get("step_study")
     if it:
         rows = [row for row in it["rows"] if row.get("stable") and "runup.torque_rms" in row]
-        sec.table(["scheme", "J_f [kg.m²]", "step [s]", "evaluations mean / max", "wall [s]",
+        sec.table(["scheme", "J_f [kg.m²]", "step [s]", "evaluations mean / max", "wall as run [s]",
                    "run-up: speed RMS / max [rad/s]", "run-up: torque RMS [1]", "run-up: coupler strain RMS [1]",
                    "steady: torque RMS [1]", "steady: coupler / rocker strain RMS [1]", "crank work error [1]"],
                   [[row["scheme"], f"{row['flywheel_inertia']:g}", f"{row['step']:g}",
