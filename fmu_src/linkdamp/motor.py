@@ -42,28 +42,15 @@ specific product), chosen from these design targets:
 
 Flywheel and the explicit co-simulation
 ---------------------------------------
-The linkage's rigid-body inertia reduced to the crank, I(θ) = 1.4e-4 …
-6.5e-3 kg.m² over a revolution (Table 4, rocker 1.5–2.5 mm;
-FourBarModel.rigid_inverse_dynamics_torque with unit α), exceeds the
-reflected rotor inertia J n² = 4.5e-3 kg.m² over part of it. In an explicit
-co-simulation (each communication step taken once) the ElasticLinkage FMU
-estimates the crank acceleration from the speeds it was handed, so the
-linkage's inertia torque reaches the motor one communication step late: for a
-rigid linkage a loop factor −I / (J n² + J_f) per step, stable below 1 in
-magnitude. The measured bound is stricter: the lumped mass at the
-coupler–rocker joint rides on the links' stiffness in two lightly damped modes
-(415–540 Hz and 730–810 Hz, depending on θ), whose dynamic amplification turns
-the delayed feedback into negative damping. Run-ups from rest over 1 s,
-Gauss–Seidel and Jacobi, communication steps 0.1 … 2 ms
-(harness.cosim_studies.flywheel_stability): with J_f = 0 every run diverged
-within 0.13 s; with J_f = 0.02 and 0.03 kg.m² some diverged; 0.05 kg.m² still
-showed a growing torque burst (Jacobi, 0.2 ms); 0.07 kg.m² and more were
-stable. The explicit schemes therefore run with
-:data:`EXPLICIT_COUPLING_FLYWHEEL_INERTIA` = 0.15 kg.m² (a steel disc of
-290 mm diameter and 28 mm thickness, 14.5 kg: ½ m r² = 0.153 kg.m²), which
-puts the drive's inertia at the crank, J n² + J_f = 0.1545 kg.m², at about
-twice the measured bound; the mechanical time constant becomes 71 ms (2.1 ms
-without it) and the run-up to 200 rpm about 0.4 s (10 ms without). The
+The linkage's rigid-body inertia reduced to the crank exceeds the reflected
+rotor inertia J n² over part of a revolution. In an explicit co-simulation
+(each communication step taken once) the ElasticLinkage FMU estimates the
+crank acceleration from the speeds it was handed, so the linkage's inertia
+torque reaches the motor one communication step late, and the lumped mass's
+lightly damped modes turn that delay into negative damping: the explicit
+schemes need a flywheel, :data:`EXPLICIT_COUPLING_FLYWHEEL_INERTIA` (the
+measured stability bound and the disc it stands for: docs/physics.md, "The
+DC motor and explicit coupling"). The
 motor as specified couples with the iterative scheme of harness.coupling
 (each macro step retaken from the saved FMU states until speed and torque
 agree), the default of ``python -m harness cosim``.
