@@ -42,7 +42,7 @@ def build_parser():
                                                           "scenario's files"), formatter_class=fmt)
     _common(p, fmus=True)
     p.add_argument("--parts", nargs="+", default=argparse.SUPPRESS, choices=[s.name for s in SCENARIOS],
-                   help="only these scenarios (default: all)")
+                   help="only these scenarios (default: all but sweep, which runs only when named)")
     for s in SCENARIOS:
         p = sub.add_parser(s.name, help=s.help, description=s.description,
                            epilog=_epilog(s.examples, s.outputs), formatter_class=fmt)

@@ -29,7 +29,8 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
     ``report`` (md, html).
     """
     names = [s.name for s in SCENARIOS]
-    # The speed and design sweep (hours at full size) runs only when named: python -m harness sweep.
+    # The speed and design sweep runs only when named (--parts sweep, or python -m harness sweep):
+    # its default grid takes minutes, not seconds.
     parts = list([n for n in names if n != "sweep"] if parts is None else parts)
     unknown = [p for p in parts if p not in names]
     if unknown:
