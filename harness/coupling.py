@@ -95,10 +95,12 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Protocol, Sequence
 
 import numpy as np
+
+from .master import CosimMaster, _split
 
 __all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant", "LinearParticipant",
            "CoupledStep", "FmuParticipant", "IterativeMaster", "CouplingMaster", "METHODS", "StepReport"]
@@ -295,13 +297,6 @@ class StepReport:
     residuals: list
     converged: bool
     seconds: float
-
-
-def _split(q: str) -> tuple[str, str]:
-    c, dot, v = q.partition(".")
-    if not dot or not c or not v:
-        raise ValueError(f"variable names must be 'component.variable', got {q!r}")
-    return c, v
 
 
 class CoupledStep:
@@ -660,25 +655,7 @@ class IterativeMaster:
     def run(self, stop_time: float, record: Sequence[str] = (), progress=None) -> np.ndarray:
         if self.coupling is None:
             self.initialize()
-        m = self.master
-        n_float = (stop_time - m.time) / m.step_size
-        n = int(round(n_float))
-        if n < 0 or not math.isclose(n, n_float, rel_tol=1e-9, abs_tol=1e-6):
-            raise ValueError(f"stop_time - current time must be a whole number of steps of {m.step_size!r} s, "
-                             f"got {stop_time - m.time!r} s")
-        record = list(record)
-        readers = [(q, m.instances[_split(q)[0]].real_reader([_split(q)[1]])) for q in record]
-        out = np.empty(n + 1, dtype=[("time", float)] + [(c, float) for c in record])
-        k0 = m.step_count
-        for i in range(n + 1):
-            if i:
-                self.do_step()
-                if progress is not None:
-                    progress(i, n)
-            out["time"][i] = m.time_at(k0 + i)
-            for q, read in readers:
-                out[q][i] = read(m.time)[0]
-        return out
+        return self.master.run(stop_time, record, progress, step=self.do_step)
 
 
 class CouplingMaster:
@@ -694,10 +671,6 @@ class CouplingMaster:
 
     def __init__(self, components, connections, step_size, *, algorithm: str = "iqn-ils",
                  coupling: CouplingOptions | None = None, **kwargs):
-        from dataclasses import replace
-
-        from .master import CosimMaster
-
         self.iterative = algorithm in METHODS
         self.master = CosimMaster(components, connections, step_size,
                                   algorithm="gauss-seidel" if self.iterative else algorithm, **kwargs)
