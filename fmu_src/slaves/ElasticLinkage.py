@@ -124,6 +124,7 @@ class ElasticLinkage(TableSlave):
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
+        self._link_limits = link_limits(model.params)  # fixed parameters: once per model, not per step
         return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, CrankMotion(t0, theta0, speed, 0.0)),
                     speed)
 
@@ -165,7 +166,7 @@ class ElasticLinkage(TableSlave):
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
                                   f"the damping (damping_model = {p.damping_model}) is extrapolated"))
-        limits = link_limits(p)
+        limits = self._link_limits
         for link in ("coupler", "rocker"):
             strain, limit = getattr(self, f"{link}_mid_strain"), limits[f"elastic_limit_{link}"]
             if abs(strain) > limit:
