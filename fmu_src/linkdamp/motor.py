@@ -72,7 +72,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["DcMotorParameters", "DcMotorModel", "state_matrix", "input_matrix", "zoh_matrices",
+__all__ = ["DcMotorParameters", "DcMotorModel", "state_matrix", "input_matrix",
            "no_load_crank_speed", "steady_state", "motor_side_inertia", "crank_side_inertia",
            "mechanical_time_constant", "DEFAULT_FLYWHEEL_INERTIA", "EXPLICIT_COUPLING_FLYWHEEL_INERTIA",
            "foh_matrices"]
@@ -152,25 +152,11 @@ def input_matrix(p: DcMotorParameters) -> np.ndarray:
                      [0.0, 0.0]])
 
 
-def zoh_matrices(p: DcMotorParameters, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact step with inputs held: Φ shape (3, 3), Γ shape (3, 2), from expm of the Van Loan block.
-
-    h : float  Step [s], > 0
-    """
-    if not (h > 0 and math.isfinite(h)):
-        raise ValueError(f"step must be > 0 [s], got {h!r}")
-    m = np.zeros((5, 5))
-    m[:3, :3] = state_matrix(p)
-    m[:3, 3:] = input_matrix(p)
-    e = expm(m * h)
-    return e[:3, :3], e[:3, 3:]
-
-
 def foh_matrices(p: DcMotorParameters, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact step with inputs linear over it, u(t + s) = u + u̇ s: (Φ, Γ0, Γ1), shapes (3, 3), (3, 2), (3, 2).
 
     z(t + h) = Φ z + Γ0 u + Γ1 u̇ from expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h) (Van Loan 1978);
-    Φ and Γ0 equal :func:`zoh_matrices`. h : float  Step [s], > 0
+    Φ and Γ0 are the step with inputs held (u̇ = 0). h : float  Step [s], > 0
     """
     if not (h > 0 and math.isfinite(h)):
         raise ValueError(f"step must be > 0 [s], got {h!r}")
