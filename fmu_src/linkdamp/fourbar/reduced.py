@@ -1,0 +1,469 @@
+"""Reduced (Ritz) model of the four-bar: the KED equations of FourBarModel projected on a constant basis.
+
+With u = Phi q (Phi: n_dof x r, constant) the Galerkin projection of
+Eq. (11) is
+
+    M_r(theta) q'' + C_r q' + K_r q = p_r,   M_r = Phi^T M Phi,  C_r = Phi^T C Phi,
+    K_r = Phi^T (K_e + K_G) Phi,  p_r = Phi^T P,
+
+the standard of flexible multibody codes (Ritz / modal projection, component
+mode synthesis). The full model stays the accuracy reference: with r = n_dof
+the reduced model is the full one in other coordinates.
+
+The basis (:func:`ritz_basis`) spans, at ``angles`` crank angles over a
+revolution, the lowest ``modes_per_angle`` modes of (K_e(theta), M(theta))
+and the quasi-static deflections K_e^-1 P_1, K_e^-1 P_2 under the two parts
+of the inertia load (P is linear in the crank speed squared and the crank
+acceleration at a given angle: P = omega^2 P_1(theta) + alpha P_2(theta)).
+The quasi-static deflections carry the strains the mechanism's inertia
+imposes (its forced response below the first resonance); the lowest modes
+carry its free vibration. Both move little with the crank angle, so a
+constant basis of a few vectors holds them over the whole revolution. The
+columns, each normalised to unit mass norm, are orthonormalised by an SVD in
+the mass metric of the mean M over the angles (so that [m] and [rad] DOFs are
+weighted by their kinetic energy) and truncated at r vectors, or where the
+singular values fall below ``tol`` times the largest.
+
+Per evaluation nothing of size n_dof is assembled. Every link matrix X
+enters as B(phi)^T X B(phi), and the transform of a link at angle phi is
+B = B_0 + cos(phi) B_1 + sin(phi) B_2 (only the joint B's translations
+rotate), so with a = (1, cos phi, sin phi)
+
+    Phi^T B^T X B Phi = sum_ij a_i a_j (B_i Phi)^T X (B_j Phi),
+
+exact, with the nine r x r products per link matrix computed once. The
+rocker's damping sum_(e,j) g_ej c_unit_ej / omega, the geometric stiffness
+sum_e N_e g_unit_e, the inertia load (linear in the link's rigid
+accelerations, which are linear in four link-frame quantities), the rocker's
+Gauss-point strains (strain_map B Phi) and the outputs (linear in u, u'' and
+the axial forces: ElasticLink.mid_values and the crank-pin force of
+FourBarModel.outputs, taken as linear maps) are tensors contracted with the
+products of a, the loss factors and the axial forces: a few small
+matrix-vector products per evaluation.
+
+The kinetostatic axial forces N(theta, omega, alpha) = omega^2 N_1(theta) +
+alpha N_2(theta) of the geometric stiffness (the full model solves K_e U = P
+for them) are smooth 2 pi-periodic functions of the crank angle: they are
+sampled at AXIAL_SAMPLES angles of the full model and evaluated as their
+trigonometric interpolant (tested against the full model's). omega of
+Eq. (9) is the full model's (the same grid and interpolation).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from ..damping import ConstantLoss
+from ..kinematics import CrankMotion
+from .loads import OMEGA_GRID
+from .model import FourBarModel, _motion
+
+__all__ = ["ReducedFourBarModel", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE"]
+
+#: Default basis size r: the smallest within 1 % of the refined full solution's peak mid strains
+#: (tests/test_reduced_fourbar.py).
+DEFAULT_BASIS_SIZE = 16
+
+#: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
+#: trigonometric interpolant (harmonics 0 .. AXIAL_SAMPLES / 2 - 1).
+AXIAL_SAMPLES = 64
+
+#: Relative singular value below which a direction of the stacked basis vectors is dropped.
+BASIS_TOLERANCE = 1e-10
+
+
+def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, modes_per_angle: int = 4,
+               tol: float = BASIS_TOLERANCE) -> np.ndarray:
+    """Constant Ritz basis Phi, shape (n_dof, r), of a FourBarModel (module docstring).
+
+    At `angles` equally spaced crank angles: the quasi-static deflections K_e^-1 P_1, K_e^-1 P_2
+    (P = omega^2 P_1 + alpha P_2) and the lowest `modes_per_angle` modes of (K_e, M), each of unit
+    mass norm. First the static deflections, orthonormalised by an SVD in the mass metric of the
+    mean M over the angles (directions below tol times the largest singular value dropped), then
+    the modes with that span removed, likewise; truncated at r columns (None: all; r is capped at
+    the rank found). Phi^T M_mean Phi = I.
+    """
+    n = model.n_dof
+    if isinstance(angles, bool) or not isinstance(angles, (int, np.integer)) or angles < 1:
+        raise ValueError(f"angles must be an integer >= 1, got {angles!r}")
+    if (isinstance(modes_per_angle, bool) or not isinstance(modes_per_angle, (int, np.integer))
+            or not 0 <= modes_per_angle <= n):
+        raise ValueError(f"modes_per_angle must be an integer in 0..{n}, got {modes_per_angle!r}")
+    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1):
+        raise ValueError(f"the basis size r must be an integer >= 1 (capped at the basis rank), got {r!r}")
+    statics, modes, masses = [], [], []
+    for theta in 2.0 * math.pi * np.arange(angles) / angles:
+        cfg = model._build_config(float(theta))
+        masses.append(cfg.M)
+        for w, al in ((1.0, 0.0), (0.0, 1.0)):
+            statics.append(np.linalg.solve(cfg.Ke, model._build_load((float(theta), w, al)).p))
+        if modes_per_angle:
+            modes.append(scipy.linalg.eigh(cfg.Ke, cfg.M, subset_by_index=[0, modes_per_angle - 1])[1])
+    L = np.linalg.cholesky(sum(masses) / len(masses))         # M_mean = L L^T; y = L^T u: mass metric
+
+    def orthonormal(Y):
+        Y = Y / np.linalg.norm(Y, axis=0)[None, :]
+        U, s, _ = np.linalg.svd(Y, full_matrices=False)
+        return U[:, :int(np.sum(s > tol * s[0]))] if s.size and s[0] > 0.0 else U[:, :0]
+
+    Q = orthonormal(L.T @ np.column_stack(statics))
+    if modes:
+        Y = L.T @ np.hstack(modes)
+        Y = Y - Q @ (Q.T @ Y)
+        Q = np.hstack((Q, orthonormal(Y)))
+    if r is not None:
+        Q = Q[:, :int(r)]
+    return scipy.linalg.solve_triangular(L.T, Q, lower=False)
+
+
+class _Geometry:
+    """State-independent quantities at one crank state: kinematics, a = (1, cos, sin) of each link and
+    their products, M_r, K_e,r, the constant-loss C_r, omega, the load's link-frame parts k and p_r,
+    the kinetostatic axial forces and K_r (None if state dependent), the rocker's strain map S Phi."""
+
+    __slots__ = ("kin", "a_c", "a_r", "aa_c", "aa_r", "M", "Ke", "C_lin", "omega", "k_c", "k_r", "p",
+                 "axial", "K", "S")
+
+
+def _rotation_parts(link) -> np.ndarray:
+    """(B_0, B_1, B_2), shape (3, 3 (N+1), n_dof): B(phi) = B_0 + cos(phi) B_1 + sin(phi) B_2."""
+    parts = np.zeros((3, link.n, link.n_dof))
+    # kinds of ElasticLink.transform: values (c, s, -s, c, 1)
+    part = np.array([1, 2, 2, 1, 0])[link._b_kinds]
+    sign = np.array([1.0, 1.0, -1.0, 1.0, 1.0])[link._b_kinds]
+    parts[part, link._b_rows, link._b_cols] = sign
+    return parts
+
+
+def _sandwich(P: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """T[i, j] = P[i]^T X P[j], flattened to shape (9, r r)."""
+    r = P.shape[2]
+    return np.einsum("iar,ab,jbs->ijrs", P, X, P).reshape(9, r * r)
+
+
+class ReducedFourBarModel:
+    """The four-bar's KED model projected on a constant Ritz basis; a SecondOrderSystem in q (u = Phi q).
+
+    params : FourBarParameters (default: Table 4); r : basis size (default DEFAULT_BASIS_SIZE;
+    None: the whole basis of :func:`ritz_basis`; capped at its rank); angles, modes_per_angle, tol: of :func:`ritz_basis`; axial_force: as
+    FourBarModel ("kinetostatic" or "elastic").
+
+    The same interface as FourBarModel (matrices, outputs, quasi_static_state, simulate,
+    divergence_cause, ...), with the state z = [q; q'] of shape (2 r,); ``full`` is the full model
+    the basis and the references come from, ``basis`` is Phi; :meth:`full_state` maps z to the full
+    model's [u; u'].
+    """
+
+    def __init__(self, params=None, r: int | None = DEFAULT_BASIS_SIZE, *, angles: int = 8, modes_per_angle: int = 4,
+                 tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic"):
+        full = self.full = FourBarModel(params, axial_force=axial_force)
+        self.params, self.geometry, self.law, self.reading = full.params, full.geometry, full.law, full.reading
+        self.axial_force = axial_force
+        self.coupler, self.rocker, self.n_el = full.coupler, full.rocker, full.n_el
+        self.state_dependent = full.state_dependent
+        self._stiffening, self._elastic_axial = full._stiffening, full._elastic_axial
+        self._rocker_linear = isinstance(self.law, ConstantLoss)
+        Phi = self.basis = ritz_basis(full, r, angles=angles, modes_per_angle=modes_per_angle, tol=tol)
+        self.n_dof = r_ = Phi.shape[1]
+        p = self.params
+        links = (self.coupler, self.rocker)
+        P = [np.einsum("ian,nr->iar", _rotation_parts(lk), Phi) for lk in links]   # B_i Phi, (3, n, r)
+        self._P = P
+        # M_r = [aa_c, aa_r] @ TM + lumped, K_e,r likewise
+        iB = full.iB
+        self._TM = np.vstack([_sandwich(Pl, lk.m) for Pl, lk in zip(P, links)])
+        self._M_lumped = (p.lumped_mass * Phi[iB].T @ Phi[iB]).ravel()
+        self._TK = np.vstack([_sandwich(Pl, lk.k) for Pl, lk in zip(P, links)])
+        # damping: the coupler's constant loss (and a constant-loss rocker) per 1/omega
+        self._TC_c = p.coupler_loss_factor * _sandwich(P[0], self.coupler.c_unit_sum)
+        if self._rocker_linear:
+            self._TC_c = np.vstack([self._TC_c, self.law.eta * _sandwich(P[1], self.rocker.c_unit_sum)])
+        lk = self.rocker
+        ng = lk.c_unit.shape[1]
+        self._TC_g = np.vstack([_sandwich(P[1], lk.c_unit[e, j]) for e in range(lk.n_el) for j in range(ng)])
+        # geometric stiffness per unit axial force of each element: [kron(Nc, aa_c), kron(Nr, aa_r)] @ TG
+        self._TG = np.vstack([_sandwich(Pl, lk_.g_unit[e]) for Pl, lk_ in zip(P, links)
+                              for e in range(lk_.n_el)])
+        # inertia load: ar = ax_l E0 + ay_l E1 - w^2 S0 + al (S1 + E2) in each link's frame
+        self._Tp = np.vstack([self._load_tensor(Pl, lk_) for Pl, lk_ in zip(P, links)]
+                             + [-p.lumped_mass * Phi[iB]])
+        # rocker strains at its Gauss points: [eps_n; kappa] = (a @ SP) q
+        self._SP = np.einsum("sn,inr->isr", lk.strain_map, P[1]).reshape(3, -1)
+        self._n_strain = lk.strain_map.shape[0]
+        # element axial forces of the state (axial_force="elastic"): N = (a @ DP) q per link
+        self._DP = [np.einsum("en,inr->ier", self._axial_rows(lk_), Pl).reshape(3, -1) for Pl, lk_ in zip(P, links)]
+        # omega of Eq. (9): the full model's grid values
+        self._omega_nodes = (None if p.omega is not None else
+                             np.array([full._omega_node(i) for i in range(OMEGA_GRID)]))
+        self._axial_fourier = self._axial_interpolant() if (self._stiffening and not self._elastic_axial) else None
+        self._out = [self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)) for Pl, lk_ in zip(P, links)]
+        self._key = None
+        self._geo = None
+
+    # ------------------------------------------------------------ precomputation
+    @staticmethod
+    def _accel_vectors(lk) -> np.ndarray:
+        """(E0, E1, S0, S1 + E2), shape (4, n): the rigid accelerations' link-frame parts."""
+        V = np.zeros((4, lk.n))
+        V[0, 0::3] = 1.0
+        V[1, 1::3] = 1.0
+        V[2, 0::3] = lk.stations
+        V[3, 1::3] = lk.stations
+        V[3, 2::3] = 1.0
+        return V
+
+    def _load_tensor(self, Pl, lk) -> np.ndarray:
+        """-(B_i Phi)^T m V_k, shape (12, r): p_r of the link = kron(a, k) @ it, k = (ax, ay, -w^2, al)."""
+        return -np.einsum("inr,nm,km->ikr", Pl, lk.m, self._accel_vectors(lk)).reshape(12, -1)
+
+    @staticmethod
+    def _axial_rows(lk) -> np.ndarray:
+        """D with N_e = D @ link vector (ElasticLink.axial_forces), shape (N, n)."""
+        return np.stack([lk.axial_forces(e) for e in np.eye(lk.n)], axis=1)
+
+    def _axial_interpolant(self):
+        """Trigonometric interpolants of N_1, N_2 (N = omega^2 N_1 + alpha N_2), coefficients (2K+1, 2 n_el, 2)."""
+        full = self.full
+        th = 2.0 * math.pi * np.arange(AXIAL_SAMPLES) / AXIAL_SAMPLES
+        samples = np.empty((AXIAL_SAMPLES, 2, 2 * self.n_el))
+        for j, t in enumerate(th):
+            for k, (w, al) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+                ld = full._build_load((float(t), w, al))
+                samples[j, k] = np.concatenate(full._kinetostatic_axial(ld))
+        K = AXIAL_SAMPLES // 2 - 1
+        c = np.fft.rfft(samples, axis=0) / AXIAL_SAMPLES            # (AXIAL_SAMPLES/2 + 1, 2, 2N)
+        coef = np.empty((2 * K + 1, 2, 2 * self.n_el))
+        coef[0] = c[0].real
+        coef[1:K + 1] = 2.0 * c[1:K + 1].real                        # cos k theta
+        coef[K + 1:] = -2.0 * c[1:K + 1].imag                        # sin k theta
+        self._harmonics = np.arange(1, K + 1, dtype=float)
+        return coef.reshape(2 * K + 1, -1)
+
+    def _output_tensor(self, Pl, lk, torque: bool) -> np.ndarray:
+        """Rows (axial, bending, deflection[, crank-pin force x, y in the link frame]) as a map of the
+        features [kron(a, q), kron(kron(N, a), q), kron(a, q''), kron(a, q') / omega, k]."""
+        n, N = lk.n, lk.n_el
+        zero, zeroN = np.zeros(n), np.zeros(N)
+        eye = np.eye(n)
+        Ru = np.array([lk.mid_values(e, zero, zeroN) for e in eye]).T               # (3, n)
+        Ra = np.array([lk.mid_values(zero, e, zeroN) for e in eye]).T
+        Rg = np.array([[np.array(lk.mid_values(e, zero, np.eye(N)[k])) - Ru[:, j] for j, e in enumerate(eye)]
+                       for k in range(N)]).transpose(0, 2, 1)                      # (N, 3, n)
+        Rv = np.zeros((3, n))
+        if torque:   # f_loc[0:2] of the coupler's first element at the pin (FourBarModel.outputs)
+            d = lk.elem_dofs[0]
+            F = lambda X: np.array([np.bincount(d, X[i], minlength=n) for i in (0, 1)])  # noqa: E731
+            Ru = np.vstack([Ru, F(lk.ke)])
+            Ra = np.vstack([Ra, F(lk.me)])
+            Rv = np.vstack([Rv, self.params.coupler_loss_factor * F(lk.c_unit_sum[np.ix_(d, d)])])
+            Rg = np.concatenate([Rg, np.stack([F(lk.ge) if k == 0 else np.zeros((2, n)) for k in range(N)])],
+                                axis=1)
+        rows = Ru.shape[0]
+        parts = [np.einsum("on,inr->oir", Ru, Pl).reshape(rows, -1),
+                 np.einsum("kon,inr->okir", Rg, Pl).reshape(rows, -1),
+                 np.einsum("on,inr->oir", Ra, Pl).reshape(rows, -1),
+                 np.einsum("on,inr->oir", Rv, Pl).reshape(rows, -1),
+                 Ra @ self._accel_vectors(lk).T]
+        return np.hstack(parts)
+
+    # ------------------------------------------------------------------ per time
+    def _omega_at(self, theta: float) -> float:
+        """omega of Eq. (9) [rad/s], as FourBarModel._omega."""
+        if self._omega_nodes is None:
+            return float(self.params.omega)
+        x = (theta % (2.0 * math.pi)) * (OMEGA_GRID / (2.0 * math.pi))
+        i = min(int(x), OMEGA_GRID - 1)
+        f = x - i
+        nodes = self._omega_nodes
+        return float((1.0 - f) * nodes[i] + f * nodes[(i + 1) % OMEGA_GRID])
+
+    def _kinetostatic_axial(self, theta: float, w: float, al: float) -> np.ndarray:
+        """Kinetostatic axial forces (coupler elements, rocker elements) [N], shape (2 N,)."""
+        x = theta * self._harmonics
+        h = np.concatenate(((1.0,), np.cos(x), np.sin(x)))
+        return (h @ self._axial_fourier).reshape(2, -1).T @ np.array([w * w, al])
+
+    def _geometry_at(self, theta: float, w: float, al: float):
+        """The state-independent quantities at a crank state (cached for the last one)."""
+        key = (theta, w, al)
+        if self._key == key:
+            return self._geo
+        kin = self.geometry._state_scalar(theta, w, al)
+        c3, s3 = math.cos(kin["phi3"]), math.sin(kin["phi3"])
+        c4, s4 = math.cos(kin["phi4"]), math.sin(kin["phi4"])
+        a_c, a_r = np.array([1.0, c3, s3]), np.array([1.0, c4, s4])
+        aa_c, aa_r = np.outer(a_c, a_c).ravel(), np.outer(a_r, a_r).ravel()
+        aa = np.concatenate((aa_c, aa_r))
+        r = self.n_dof
+        M = (aa @ self._TM + self._M_lumped).reshape(r, r)
+        Ke = (aa @ self._TK).reshape(r, r)
+        omega = self._omega_at(theta)
+        C_lin = ((aa if self._rocker_linear else aa_c) @ self._TC_c).reshape(r, r) / omega
+        aA = kin["aA"]
+        k_c = (aA[0] * c3 + aA[1] * s3, -aA[0] * s3 + aA[1] * c3, -kin["w3"] ** 2, kin["a3"])
+        k_r = (0.0, 0.0, -kin["w4"] ** 2, kin["a4"])
+        kc, kr = np.outer(a_c, k_c).ravel(), np.outer(a_r, k_r).ravel()
+        p = np.concatenate((kc, kr, kin["aB"])) @ self._Tp
+        axial = K = None
+        if self._axial_fourier is not None:
+            axial = self._kinetostatic_axial(theta, w, al)
+            K = Ke + self._geometric(axial, aa_c, aa_r)
+        elif not self._stiffening:
+            K = Ke
+        g = _Geometry()
+        g.kin, g.a_c, g.a_r, g.aa_c, g.aa_r, g.M, g.Ke, g.C_lin, g.omega = kin, a_c, a_r, aa_c, aa_r, M, Ke, C_lin, omega
+        g.k_c, g.k_r, g.p, g.axial, g.K = k_c, k_r, p, axial, K
+        g.S = (a_r @ self._SP).reshape(self._n_strain, r)
+        self._key, self._geo = key, g
+        return g
+
+    def _geometric(self, axial, aa_c, aa_r) -> np.ndarray:
+        N = self.n_el
+        v = np.concatenate((np.outer(axial[:N], aa_c).ravel(), np.outer(axial[N:], aa_r).ravel()))
+        return (v @ self._TG).reshape(self.n_dof, self.n_dof)
+
+    def _state_axial(self, g, q) -> np.ndarray:
+        """Element axial forces (coupler, rocker) [N] of the state q, shape (2 N,)."""
+        return np.concatenate(((g.a_c @ self._DP[0]).reshape(self.n_el, -1) @ q,
+                               (g.a_r @ self._DP[1]).reshape(self.n_el, -1) @ q))
+
+    def _axial_and_stiffness(self, g, q):
+        """(axial forces or None, K_r) of the state q."""
+        if g.K is not None:
+            return g.axial, g.K
+        axial = self._state_axial(g, q)
+        return axial, g.Ke + self._geometric(axial, g.aa_c, g.aa_r)
+
+    def _damping_of(self, g, q, qd) -> np.ndarray:
+        """C_r(q, q') of Eq. (11), shape (r, r)."""
+        C_lin, omega, S, aa_r = g.C_lin, g.omega, g.S, g.aa_r
+        if self._rocker_linear:
+            return C_lin
+        N = self.n_el
+        x = S @ q
+        eps_n, kappa = x[:N, None], x[N:].reshape(N, -1)
+        half_h = 0.5 * self.rocker.height
+        if self.reading == "instantaneous":
+            amp = np.abs(eps_n) + half_h * np.abs(kappa)
+        else:
+            v = (S @ qd) / omega
+            amp = np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))
+        g = np.asarray(self.law(amp), dtype=float)
+        r = self.n_dof
+        return C_lin + (np.outer(g.ravel(), aa_r).ravel() @ self._TC_g).reshape(r, r) * (1.0 / omega)
+
+    # ------------------------------------------------------- SecondOrderSystem
+    def matrices(self, t: float, q: np.ndarray, qd: np.ndarray, motion):
+        """(M_r, C_r, K_r, p_r) at time t [s], state (q, q') and crank motion; shapes (r, r) x3, (r,)."""
+        g = self._geometry_at(*_motion(motion).state(t))
+        return g.M, self._damping_of(g, q, qd), self._axial_and_stiffness(g, q)[1], g.p
+
+    rhs = FourBarModel.rhs
+    jacobian = FourBarModel.jacobian
+
+    # ------------------------------------------------------------------ outputs
+    def outputs(self, t: float, z: np.ndarray, motion) -> dict:
+        """FourBarModel.outputs of the state z = [q; q'] (shape (2 r,)): dict with the keys OUTPUT_NAMES."""
+        r = self.n_dof
+        z = np.asarray(z, dtype=float)
+        q, qd = z[:r], z[r:]
+        theta, w, al = motion.state(t)
+        g = self._geometry_at(theta, w, al)
+        kin, a_c, omega = g.kin, g.a_c, g.omega
+        C = self._damping_of(g, q, qd)
+        axial, K = self._axial_and_stiffness(g, q)
+        qdd = np.linalg.solve(g.M, g.p - C @ qd - K @ q)
+        N = self.n_el
+        if axial is None:
+            axial = np.zeros(2 * N)
+        vals = []
+        for a, ax, k, T in ((a_c, axial[:N], g.k_c, self._out[0]), (g.a_r, axial[N:], g.k_r, self._out[1])):
+            aq = np.outer(a, q).ravel()
+            f = np.concatenate((aq, np.outer(ax, aq).ravel(), np.outer(a, qdd).ravel(),
+                                np.outer(a, qd).ravel() * (1.0 / omega), k))
+            vals.append(T @ f)
+        c, rk = vals
+        fx0, fy0 = c[3], c[4]
+        c3, s3 = a_c[1], a_c[2]
+        fx, fy = c3 * fx0 - s3 * fy0, s3 * fx0 + c3 * fy0
+        A = kin["A"]
+        return {"coupler_mid_strain": float(c[0] + c[1]), "rocker_mid_strain": float(rk[0] + rk[1]),
+                "coupler_mid_strain_axial": float(c[0]), "coupler_mid_strain_bending": float(c[1]),
+                "rocker_mid_strain_axial": float(rk[0]), "rocker_mid_strain_bending": float(rk[1]),
+                "coupler_mid_deflection": float(c[2]), "rocker_mid_deflection": float(rk[2]),
+                "crank_angle": float(theta), "rocker_angle": float(kin["phi4"]),
+                "crank_torque": float(A[0] * fy - A[1] * fx)}
+
+    def rocker_strain_amplitude(self, theta: float, z: np.ndarray, reading: str = "instantaneous") -> float:
+        """Largest extreme-fibre strain [1] over the rocker's Gauss points (as
+        linkdamp.periodic.rocker_strain_amplitude, "instantaneous" reading, or "amplitude" with omega of
+        Eq. (9) at theta)."""
+        r = self.n_dof
+        kin = self.geometry._state_scalar(float(theta), 0.0, 0.0)
+        a_r = np.array([1.0, math.cos(kin["phi4"]), math.sin(kin["phi4"])])
+        S = (a_r @ self._SP).reshape(self._n_strain, r)
+        N = self.n_el
+        x = S @ z[:r]
+        eps_n, kappa = x[:N, None], x[N:].reshape(N, -1)
+        half_h = 0.5 * self.rocker.height
+        if reading == "instantaneous":
+            return float(np.max(np.abs(eps_n) + half_h * np.abs(kappa)))
+        v = (S @ z[r:]) / self._omega_at(float(theta))
+        return float(np.max(np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))))
+
+    def full_state(self, z: np.ndarray) -> np.ndarray:
+        """[u; u'] = [Phi q; Phi q'] of the full model, shape (2 n_dof_full,)."""
+        r = self.n_dof
+        return np.concatenate((self.basis @ z[:r], self.basis @ z[r:]))
+
+    # ------------------------------------------------------------ quasi-static
+    def _solve_static(self, g, rhs: np.ndarray, tol: float = 1e-10, max_iter: int = 200) -> np.ndarray:
+        """q with K_r(q) q = rhs, shape (r,); elastic axial forces by fixed point."""
+        if not self._elastic_axial:
+            return np.linalg.solve(g.K, rhs)
+        q = np.linalg.solve(g.Ke, rhs)
+        for _ in range(max_iter):
+            q_new = np.linalg.solve(self._axial_and_stiffness(g, q)[1], rhs)
+            if float(np.max(np.abs(q_new - q))) <= tol * float(np.max(np.abs(q_new))):
+                return q_new
+            q = q_new
+        raise RuntimeError("geometric-stiffness fixed point did not converge (axial force near buckling?)")
+
+    def _quasi_static_u(self, theta: float, w: float, al: float) -> np.ndarray:
+        g = self._geometry_at(float(theta), float(w), float(al))
+        return self._solve_static(g, g.p)
+
+    def _corrected_u(self, t: float, h: float, motion: CrankMotion) -> np.ndarray:
+        u0 = self._quasi_static_u(*motion.state(t))
+        up = self._quasi_static_u(*motion.state(t + h))
+        um = self._quasi_static_u(*motion.state(t - h))
+        ud = (up - um) / (2.0 * h)
+        udd = (up - 2.0 * u0 + um) / (h * h)
+        g = self._geometry_at(*motion.state(t))
+        return self._solve_static(g, g.p - g.M @ udd - self._damping_of(g, u0, ud) @ ud)
+
+    quasi_static_state = FourBarModel.quasi_static_state
+
+    # --------------------------------------------------- stability (full model's)
+    def euler_loads(self):
+        return self.full.euler_loads()
+
+    def compressive_axial_forces(self, crank_speed: float, samples: int = 72):
+        return self.full.compressive_axial_forces(crank_speed, samples)
+
+    def divergence_cause(self, crank_speed: float) -> str:
+        return self.full.divergence_cause(crank_speed)
+
+    def natural_frequencies(self, theta: float, k: int = 1) -> np.ndarray:
+        """Lowest k undamped natural frequencies [Hz] of the reduced system (K_e,r, M_r) at theta [rad]."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= self.n_dof:
+            raise ValueError(f"k must be an integer in 1..{self.n_dof}, got {k!r}")
+        g = self._geometry_at(float(theta), 0.0, 0.0)
+        lam = scipy.linalg.eigh(g.Ke, g.M, eigvals_only=True, subset_by_index=[0, k - 1])
+        return np.sqrt(lam) / (2.0 * math.pi)
+
+    rigid_inverse_dynamics_torque = FourBarModel.rigid_inverse_dynamics_torque
+    simulate = FourBarModel.simulate
+

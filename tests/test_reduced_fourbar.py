@@ -1,0 +1,137 @@
+"""Reduced (Ritz) four-bar model (linkdamp.fourbar.reduced) against the full KED model it projects."""
+import math
+
+import numpy as np
+import pytest
+
+from linkdamp.fourbar import Divergence, FourBarModel, FourBarParameters
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, ReducedFourBarModel, ritz_basis
+from linkdamp.kinematics import CrankMotion
+from linkdamp.periodic import rocker_strain_amplitude
+
+W200 = 200.0 * 2.0 * math.pi / 60.0
+REV = 2.0 * math.pi / W200
+
+
+def steady(run, key):
+    return run[key][run["time"] >= REV - 1e-12]
+
+
+@pytest.mark.parametrize("kw, axial_force", [({}, "kinetostatic"), ({"damping_reading": 1}, "elastic"),
+                                             ({"damping_model": 0}, "kinetostatic"),
+                                             ({"axial_force_stiffening": False, "elements_per_link": 3},
+                                              "kinetostatic")])
+def test_complete_basis_reproduces_the_full_models_matrices_and_outputs(kw, axial_force):
+    """With Phi square (r = n_dof) the reduced matrices are Phi^T (M, C, K) Phi and Phi^T P of the full
+    model, and every output of q is the full model's output of u = Phi q: the precomputed link
+    tensors are exact, not an approximation."""
+    p = FourBarParameters(**kw)
+    n = 6 * p.elements_per_link
+    red = ReducedFourBarModel(p, n, modes_per_angle=n, axial_force=axial_force)
+    full, Phi = red.full, red.basis
+    assert Phi.shape == (n, n)
+    motion = CrankMotion(0.0, 1.1, 21.0, 35.0)
+    rng = np.random.default_rng(3)
+    for t in (0.0, 0.013, 0.2):
+        q, qd = 1e-4 * rng.standard_normal(n), 1e-2 * rng.standard_normal(n)
+        for a, b in zip(full.matrices(t, Phi @ q, Phi @ qd, motion), red.matrices(t, q, qd, motion)):
+            proj = Phi.T @ a @ Phi if a.ndim == 2 else Phi.T @ a
+            assert np.abs(proj - b).max() <= 1e-12 * np.abs(proj).max()
+        z = np.concatenate((q, qd))
+        of, orr = full.outputs(t, red.full_state(z), motion), red.outputs(t, z, motion)
+        assert list(orr) == list(of)
+        for key in of:
+            assert orr[key] == pytest.approx(of[key], rel=1e-11, abs=1e-13 * abs(of["crank_torque"])), key
+        theta = motion.state(t)[0]
+        assert red.rocker_strain_amplitude(theta, z) == pytest.approx(
+            rocker_strain_amplitude(full, theta, red.full_state(z), "instantaneous"), rel=1e-12)
+
+
+def test_kinetostatic_axial_forces_interpolant_matches_the_full_solution():
+    """N(theta, omega, alpha) from the trigonometric interpolant vs K_e U = P of the full model, off the
+    sampling grid."""
+    red = ReducedFourBarModel()
+    full = red.full
+    for theta, w, al in ((0.31, 21.0, 35.0), (2.9, 45.0, -800.0), (5.77, 10.0, 0.0)):
+        exact = np.concatenate(full._kinetostatic_axial(full._build_load((theta, w, al))))
+        assert np.abs(red._kinetostatic_axial(theta, w, al) - exact).max() < 1e-9 * np.abs(exact).max()
+
+
+def test_basis_is_mass_orthonormal_and_spans_the_quasi_static_deflections():
+    """Phi^T M_mean Phi = I; the quasi-static deflection K_e^-1 P at an angle between the sampled ones
+    lies in the span (its reduced solution equals the full one), with the statics first in the basis."""
+    p = FourBarParameters(axial_force_stiffening=False)          # K = K_e: the statics' own stiffness
+    m = FourBarModel(p)
+    Phi = ritz_basis(m, DEFAULT_BASIS_SIZE)
+    m_mean = sum(m._build_config(t).M for t in 2 * np.pi * np.arange(8) / 8) / 8
+    assert np.abs(Phi.T @ m_mean @ Phi - np.eye(Phi.shape[1])).max() < 1e-10
+    red = ReducedFourBarModel(p, r=12)     # the static deflections alone (12 of them independent)
+    motion = CrankMotion(0.0, 0.123, W200, 57.0)
+    u_full = m.quasi_static_state(0.0, motion, corrections=0)[:m.n_dof]
+    u_red = red.full_state(red.quasi_static_state(0.0, motion, corrections=0))[:m.n_dof]
+    assert np.abs(u_red - u_full).max() < 1e-6 * np.abs(u_full).max()
+
+
+@pytest.fixture(scope="module")
+def refined():
+    """The paper's algorithm, full model, dt 0.5 ms: two revolutions at 200 rpm from the quasi-static start."""
+    return FourBarModel().simulate(2 * REV, 5e-4)
+
+
+def test_default_basis_within_one_percent_of_the_refined_papers_solution(refined):
+    """DEFAULT_BASIS_SIZE: the smallest r (step 2 from 8) whose run at the FMU's default step and
+    iteration (2 ms, fast) has peak |mid strain| of the second revolution within 1 % of the refined
+    full solution for rocker heights 1.5 / 2.0 / 2.5 mm (test_steady_peak_to_peak...); here 2.0 mm
+    and the crank torque too."""
+    run = ReducedFourBarModel().simulate(2 * REV, 2e-3, tol=1e-8, iteration="forcing")
+    assert run["converged"].all()
+    for key in ("coupler_mid_strain", "rocker_mid_strain", "crank_torque"):
+        ref = np.abs(steady(refined, key)).max()
+        assert np.abs(steady(run, key)).max() == pytest.approx(ref, rel=0.01), key
+
+
+def test_error_falls_as_the_basis_grows():
+    """Peak-to-peak of the second revolution, rocker 1.5 mm (the hardest case), against the full
+    model at the same step: the error falls with r, the complete basis reproduces the full model."""
+    p = FourBarParameters(rocker_height=0.0015)
+    full = FourBarModel(p).simulate(2 * REV, 1e-3, iteration="forcing")
+    ref = {k: np.ptp(steady(full, k)) for k in ("coupler_mid_strain", "rocker_mid_strain")}
+    errors = []
+    for r in (12, 14, 16, 24):
+        run = ReducedFourBarModel(p, r, modes_per_angle=24 if r == 24 else 4).simulate(
+            2 * REV, 1e-3, iteration="forcing")
+        errors.append(max(abs(np.ptp(steady(run, k)) / ref[k] - 1.0) for k in ref))
+    assert errors[0] > errors[1] > errors[2] > errors[3]
+    assert errors[0] > 0.01 > 0.002 > errors[2]        # r = 12 misses 1 %, the default r = 16 does not
+    assert errors[3] < 1e-7
+
+
+@pytest.mark.parametrize("height", [0.0015, 0.002, 0.0025])
+def test_steady_peak_to_peak_of_the_readme_table(height):
+    """The README's "Four-bar at 200 rpm" quantities (peak-to-peak mid strains, linear and parabolic
+    damping) of the default reduced model within 1 % of the full model's at the same step."""
+    for model in (0, 1):
+        p = FourBarParameters(rocker_height=height, damping_model=model)
+        full = FourBarModel(p).simulate(2 * REV, 1e-3, iteration="forcing")
+        red = ReducedFourBarModel(p).simulate(2 * REV, 1e-3, iteration="forcing")
+        for key in ("coupler_mid_strain", "rocker_mid_strain"):
+            assert np.ptp(steady(red, key)) == pytest.approx(np.ptp(steady(full, key)), rel=0.01), (model, key)
+
+
+def test_divergence_above_the_stability_boundary_as_the_full_model():
+    """450 rpm, linear damping: the reduced model diverges like the full one and names the coupler's
+    compressive force against its Euler load."""
+    m = ReducedFourBarModel(FourBarParameters(damping_model=0))
+    with pytest.raises(Divergence, match=r"coupler's largest compressive axial force 1\d\d.\d N against its "
+                                         r"Euler load pi\^2 E I / L\^2 = 126.6 N \(above it: the link buckles\)"):
+        m.simulate(0.5, 1e-3, 450.0 * math.pi / 30.0)
+
+
+@pytest.mark.parametrize("kw, message", [({"r": 0}, r"the basis size r must be an integer >= 1 \(capped at the "
+                                                    r"basis rank\), got 0"),
+                                         ({"r": 4.0}, r"the basis size r must be an integer >= 1.*got 4.0"),
+                                         ({"angles": 0}, r"angles must be an integer >= 1, got 0"),
+                                         ({"modes_per_angle": -1}, r"modes_per_angle must be an integer in 0..24")])
+def test_bad_basis_arguments_raise_naming_them(kw, message):
+    with pytest.raises(ValueError, match=message):
+        ReducedFourBarModel(**kw)
