@@ -75,8 +75,8 @@ DC_MOTOR = ModelTable(
         real("flywheel_inertia", "parameter", _M.flywheel_inertia, "kg.m2",
              "Flywheel inertia J_f on the crank (output) shaft (adds J_f/n^2 on the motor side; "
              "default 0: no flywheel, the motor as specified). Explicit co-simulation with "
-             "ElasticLinkage is stable only for J n^2 + J_f above about 0.06-0.075 kg.m2 (measured; "
-             "the harness's explicit schemes use 0.15 kg.m2); iterative coupling needs none",
+             "ElasticLinkage needs one (the harness's explicit schemes use 0.15 kg.m2; the measured "
+             "bound: the project's docs/physics.md); iterative coupling needs none",
              min=0.0, max=100.0),
         real("initial_speed", "parameter", 0.0, "rad/s", "Crank speed at the start time",
              min=-1e4, max=1e4),
@@ -117,18 +117,15 @@ DC_MOTOR = ModelTable(
         "J = 2e-5 kg.m2 (J n^2 = 4.5e-3 kg.m2 at the crank), b = 3.6e-5 N.m.s/rad (no-load "
         "current 0.15 A).",
         "Flywheel: none by default (flywheel_inertia = 0, the motor as specified). The linkage's "
-        "rigid-body inertia reduced to the crank varies over a revolution, I(theta) = 1.4e-4 ... "
-        "6.5e-3 kg.m2, more than the reflected rotor inertia J n^2 = 4.5e-3 kg.m2 over part of it. "
-        "ElasticLinkage estimates the crank acceleration from its input history, so in an explicit "
-        "co-simulation the linkage's inertia torque reaches the motor one communication step late; "
-        "the lightly damped modes of the lumped mass on the links (415-810 Hz) amplify it. Measured "
-        "over run-ups from rest (Gauss-Seidel and Jacobi, steps 0.1 to 2 ms): J_f = 0 diverges at "
-        "every step, 0.02 and 0.03 kg.m2 at some, 0.05 kg.m2 shows a growing torque burst, "
-        "0.07 kg.m2 and more is stable; explicit schemes therefore need a flywheel (0.15 kg.m2, a "
-        "steel disc of 290 mm diameter and 28 mm thickness: J n^2 + J_f = 0.1545 kg.m2, twice the "
-        "bound, mechanical time constant 71 ms instead of 2.1 ms). An iterative master (each step "
-        "retaken from the saved FMU state until speed and torque agree, canGetAndSetFMUstate) "
-        "couples the motor without one.",
+        "rigid-body inertia reduced to the crank varies over a revolution and exceeds the reflected "
+        "rotor inertia J n^2 over part of it. ElasticLinkage estimates the crank acceleration from "
+        "its input history, so in an explicit co-simulation the linkage's inertia torque reaches the "
+        "motor one communication step late, and the lightly damped modes of the lumped mass on the "
+        "links amplify it: explicit schemes need a flywheel (the harness uses 0.15 kg.m2, a steel "
+        "disc of 290 mm diameter and 28 mm thickness). An iterative master (each step retaken from "
+        "the saved FMU state until speed and torque agree, canGetAndSetFMUstate) couples the motor "
+        "without one. The measured stability bound and how to regenerate it: the project's "
+        "docs/physics.md (The DC motor and explicit coupling).",
     ),
 )
 
