@@ -95,7 +95,7 @@ class Table1:
 
     @property
     def trial_mean(self):
-        """Mean of the five trials per row [1], shape (5,) (row 4: 0.26172 % vs printed 0.2611 %)."""
+        """Mean of the five trials per row [1], shape (5,)."""
         return self.trials.mean(axis=1)
 
     @property
