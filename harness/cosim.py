@@ -19,7 +19,6 @@ schemes (Gauss–Seidel, Jacobi) run with the crank-shaft flywheel they need
 """
 from __future__ import annotations
 
-import math
 import sys
 import time as _time
 from pathlib import Path
@@ -35,7 +34,7 @@ from .coupling import METHODS, CouplingMaster
 from .master import Progress
 from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
 from .report import Result, Section
-from .results import structured, write_csv
+from .results import rows_table, structured, write_csv
 from .signals import steady_state, strains_by_angle
 
 __all__ = ["run_cosim"]
@@ -44,32 +43,18 @@ __all__ = ["run_cosim"]
 def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
               fmu_dir=None, voltage: float | None = None, stop_time: float | None = None, step: float = 1e-3,
               algorithm: str = "iqn-ils", flywheel_inertia: float | None = None, steps=DEFAULT_STEPS,
-              error_window: float | None = None, references=("physical",), iterative=("iqn-ils",),
+              error_window: float = 0.04, references=("physical",), iterative=("iqn-ils",),
               stability_flywheels=(), master=CouplingMaster, long_study: bool = False, study_steps=STUDY_STEPS,
               study_stop_time: float = 3.3, study_cache=None) -> Result:
     """Run-up, coupling study and flywheel stability; CSV and PNG files into out_dir.
 
-    voltage [V]: default the DcMotor's nominal (start value of its input ``voltage``).
-    stop_time [s]: run-up length (default 0.6 = two revolutions; quick 0.35, one after the run-up).
-    step [s], algorithm: communication step and scheme of the run-up: an iterative method
-        "iqn-ils" (default), "aitken", "newton", "fixed-point" (harness.coupling: macro steps
-        retaken from the saved FMU states until crank speed and torque agree), or explicit
-        "gauss-seidel", "jacobi".
-    flywheel_inertia [kg.m2]: the motor's crank-shaft flywheel in the run-up; default: the FMU's
-        (0, the motor as specified) for an iterative scheme, EXPLICIT_COUPLING_FLYWHEEL_INERTIA
-        (0.15) for an explicit one, which diverges without it.
-    steps: communication steps of the coupling study (default 0.1, 0.2, 0.5, 1, 2 ms, also quick).
-    error_window [s]: length of the coupling study from rest (default 0.04, the run-up and the
-        first elastic response; the long study: harness.cosim_studies).
-    references: monolithic references of the explicit schemes' coupling study (see coupling_study).
-    iterative: iterative methods of the coupling study (without flywheel, physical reference).
-    stability_flywheels: flywheel inertias [kg.m2] for the stability study of the explicit
-        schemes over `steps` (default none; e.g. (0, 0.15): about 40 runs of 1 s).
-    master: the co-simulation master class (see harness.motor_linkage.cosimulate).
-    long_study: also run the long step study (harness.cosim_studies.step_study): run-up and steady running
-        to study_stop_time [s] (3.3: 3 s after 0.3 s) at study_steps [s] (0.1 … 5 ms), the motor as
-        specified coupled iteratively, the explicit schemes with and without their flywheel, against
-        the monolithic references (tens of minutes; study_cache: a folder that keeps the runs).
+    The options are those of ``python -m harness cosim --help`` (harness.scenarios), in the same
+    units. flywheel_inertia None: the FMU's (0, the motor as specified) for an iterative
+    algorithm, EXPLICIT_COUPLING_FLYWHEEL_INERTIA for an explicit one, which diverges without it.
+    iterative: the iterative methods of the coupling study (no flywheel, physical reference);
+    master: the master class (harness.motor_linkage.cosimulate); long_study: also
+    harness.cosim_studies.step_study to study_stop_time [s] at study_steps [s], its runs kept in
+    study_cache.
 
     numbers: voltage, stop_time, step, algorithm, steady (steady_state and inertia_margin),
     strains_vs_constant_speed, drift_runup_end_rad, coupling (window, steps, references, rows,
@@ -82,8 +67,6 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     v = float(voltage) if voltage is not None else float(motor["voltage"])
     if stop_time is None:
         stop_time = 0.35 if quick else 0.6
-    if error_window is None:
-        error_window = 0.04
     if algorithm not in METHODS + ALGORITHMS:
         raise ValueError(f"algorithm must be one of {METHODS + ALGORITHMS}, got {algorithm!r}")
     if flywheel_inertia is None:
@@ -141,9 +124,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                                   references=("physical",), master=master,
                                   parameters={"motor.flywheel_inertia": 0.0}, **ref_kw)
         study = merge_studies(study, it_study, "no_flywheel")
-    keys = list(dict.fromkeys(k for row in study["rows"] for k in row))
-    table = structured({k: [row.get(k, math.nan) for row in study["rows"]] for k in keys}, first="algorithm")
-    files.append(write_csv(out_dir / "cosim_coupling_error.csv", table))
+    files.append(write_csv(out_dir / "cosim_coupling_error.csv", rows_table(study["rows"], "algorithm")))
     for name, ref in study["references"].items():
         files.append(write_csv(out_dir / f"cosim_monolithic_{name}.csv", ref))
     files += coupling_error_figure(out_dir, study, show_plot)
@@ -160,16 +141,9 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
             f"{', '.join(f'{f:g}' for f in stability_flywheels)} kg.m2, run-ups of 1 s")
         stability = flywheel_stability(fmu_dir, stability_flywheels, steps, ALGORITHMS, 1.0, voltage=v,
                                        progress=progress, master=master)
-
-        def cell(row, k):  # CSV cells: no commas or newlines in the texts
-            value = row.get(k, "" if k in ("message", "component") else math.nan)
-            return value.replace(",", ";").replace("\n", " ") if isinstance(value, str) else value
-
-        table = structured({k: [cell(row, k) for row in stability]
-                            for k in ("flywheel_inertia", "algorithm", "step", "drive_over_max_rigid_inertia",
-                                      "stable", "failed_at", "max_torque_Nm", "oscillation_Nm",
-                                      "ripple_percent", "component", "message", "seconds")},
-                           first="flywheel_inertia")
+        table = rows_table(stability, "flywheel_inertia", ("flywheel_inertia", "algorithm", "step",
+                           "drive_over_max_rigid_inertia", "stable", "failed_at", "max_torque_Nm", "oscillation_Nm",
+                           "ripple_percent", "component", "message", "seconds"), text=("message", "component"))
         files.append(write_csv(out_dir / "cosim_flywheel_stability.csv", table))
         for row in stability:
             say(f"  J_f = {row['flywheel_inertia']:g} kg.m2 {row['algorithm']:12s} h = {row['step']:.0e} s: "

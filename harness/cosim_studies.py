@@ -57,15 +57,11 @@ def _at_step(reference, h: float) -> np.ndarray:
 
 
 def _errors(g, ref, torque="linkage.crank_torque") -> dict:
-    """Error metrics of a run g against a reference ref on the same times (g's crank torque: `torque`)."""
-    e_w = g["motor.speed"] - ref["motor.speed"]
-    e_T = g[torque] - ref["motor.load_torque"]
-    e_s = g["linkage.coupler_mid_strain"] - ref["linkage.coupler_mid_strain"]
-    return {"speed_end": float(abs(e_w[-1])),
-            "speed_rms": float(np.sqrt(np.mean(e_w ** 2))),
-            "torque_rms": float(np.sqrt(np.mean(e_T ** 2)) / np.sqrt(np.mean(ref["motor.load_torque"] ** 2))),
-            "strain_rms": float(np.sqrt(np.mean(e_s ** 2))
-                                / np.sqrt(np.mean(ref["linkage.coupler_mid_strain"] ** 2)))}
+    """The coupling study's metrics of a run g against a reference ref on the same times (g's crank
+    torque: `torque`): :func:`window_errors` over the whole run and the speed error at its end."""
+    w = window_errors(g, ref, -math.inf, math.inf, torque)
+    return {"speed_end": float(abs(g["motor.speed"][-1] - ref["motor.speed"][-1])), "speed_rms": w["speed_rms"],
+            "torque_rms": w["torque_rms"], "strain_rms": w["coupler_strain_rms"]}
 
 
 def predicted_drift(result: np.ndarray, algorithm: str, h: float) -> float:
@@ -222,12 +218,11 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
     and the FMU refuse the step) or
       max_torque_Nm    largest |crank torque| after 0.1 s
       oscillation_Nm   largest |T_(k+1) − 2 T_k + T_(k−1)| / 4 after 0.1 s: the amplitude of a
-                       step-to-step oscillation (for a smooth torque it is h² |T''| / 4, below
-                       0.011 N.m at h = 2 ms)
+                       step-to-step oscillation (for a smooth torque it is h² |T''| / 4)
       ripple_percent   speed ripple (max − min) / mean over the last 0.3 s.
-    stable: the run reached stop_time with oscillation_Nm below 2 % of the torque swing of the
-    rigid linkage at 200 rpm (max − min over θ of T(θ, ω, 0) = 3.09 N.m, so 0.062 N.m);
-    a larger value is a burst of the loop (an oscillation that grew before it decayed).
+    stable: the run reached stop_time with oscillation_Nm below oscillation_bound_Nm, 2 % of the
+    torque swing of the rigid linkage at 200 rpm (max − min over θ of T(θ, ω, 0)); a larger value
+    is a burst of the loop (an oscillation that grew before it decayed).
     """
     from linkdamp.fourbar import FourBarModel
 
@@ -268,7 +263,7 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
 
 def iterations_figure(out_dir, runup, iterations, algorithm, show=False):
     """Evaluations per macro step of an iterated run-up against time; [PNG path] ([] if none)."""
-    from .plots import new_figure, save_figure
+    from .plots import label_axes, new_figure, save_figure
 
     if not iterations:
         return []
@@ -277,10 +272,7 @@ def iterations_figure(out_dir, runup, iterations, algorithm, show=False):
     its = np.asarray(iterations)
     a.step(runup["time"][1:], its, where="pre", lw=0.8, label=f"{algorithm} (mean {its.mean():.2f}, max {its.max()})")
     a.set_xscale("symlog", linthresh=1e-2)
-    a.set_xlabel("time [s]")
-    a.set_ylabel("evaluations per macro step")
-    a.grid(True, alpha=0.3)
-    a.legend(fontsize=8)
+    label_axes(a, "time [s]", "evaluations per macro step", legend=8)
     fig.suptitle("Iterated coupling of the run-up: evaluations (rollbacks + 1) per communication step")
     return [save_figure(fig, Path(out_dir) / "cosim_runup_iterations.png", show)]
 
@@ -289,7 +281,7 @@ def coupling_error_figure(out_dir, study, show=False):
     """Coupling error against the communication step for every scheme and reference; [PNG path]."""
     from matplotlib.ticker import NullFormatter
 
-    from .plots import new_figure, save_figure
+    from .plots import label_axes, new_figure, save_figure
 
     fig, ax = new_figure(2, 2, figsize=(12, 9), show=show)
     ax = ax.ravel()
@@ -312,14 +304,9 @@ def coupling_error_figure(out_dir, study, show=False):
     for chk in study["reference_check"].values():
         for a, (metric, _) in zip(ax, panels):
             a.axhline(chk[metric], color="gray", lw=0.8, ls="--")
-    for a, (_, label) in zip(ax, panels):
-        a.set_ylabel(label)
-    ax[3].set_ylabel("max |motor.angle − linkage.crank_angle| [rad]")
-    for a in ax:
-        a.set_xlabel("communication step [s]")
+    for a, label in zip(ax, [p[1] for p in panels] + ["max |motor.angle − linkage.crank_angle| [rad]"]):
+        label_axes(a, "communication step [s]", label, legend=7, grid="both")
         a.xaxis.set_minor_formatter(NullFormatter())
-        a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=7)
     fig.suptitle(f"Coupling error against the monolithic reference of the same motor, first {study['window']:g} s "
                  "of the run-up (dashed grey: change of the references under tolerance refinement)")
     return [save_figure(fig, Path(out_dir) / "cosim_coupling_error.png", show)]
@@ -327,13 +314,14 @@ def coupling_error_figure(out_dir, study, show=False):
 
 # --------------------------------------------------------------------------- (d) the long study
 
-def window_errors(run, ref, lo: float, hi: float) -> dict:
+def window_errors(run, ref, lo: float, hi: float, torque="linkage.crank_torque") -> dict:
     """Errors of a co-simulation against the reference rows at the same times, over [lo, hi] [s]:
     speed RMS / max [rad/s], torque RMS / max [N.m] and RMS relative to the reference's RMS,
-    coupler and rocker mid strain RMS relative to the reference's RMS, mean torque error [N.m]."""
+    coupler and rocker mid strain RMS relative to the reference's RMS, mean torque error [N.m]
+    (the run's crank torque: `torque`)."""
     sel = (run["time"] >= lo - 1e-12) & (run["time"] <= hi + 1e-12)
     ew = run["motor.speed"][sel] - ref["motor.speed"][sel]
-    eT = run["linkage.crank_torque"][sel] - ref["motor.load_torque"][sel]
+    eT = run[torque][sel] - ref["motor.load_torque"][sel]
     rms = lambda x: float(np.sqrt(np.mean(x ** 2)))  # noqa: E731
     out = {"speed_rms": rms(ew), "speed_max": float(np.max(np.abs(ew))), "torque_rms_Nm": rms(eT),
            "torque_max_Nm": float(np.max(np.abs(eT))), "torque_rms": rms(eT) / rms(ref["motor.load_torque"][sel]),
@@ -525,23 +513,12 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
 
 
 def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
-    from .plots import new_figure, save_figure
-    from .results import structured, write_csv
+    from .plots import label_axes, new_figure, save_figure
+    from .results import rows_table, structured, write_csv
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    files = []
-    keys = []
-    for r in s["rows"]:
-        for k in r:
-            if k not in keys:
-                keys.append(k)
-
-    def cell(r, k):
-        v = r.get(k, "" if k in ("scheme", "message") else math.nan)
-        return v.replace(",", ";").replace("\n", " ") if isinstance(v, str) else v
-
-    table = structured({k: [cell(r, k) for r in s["rows"]] for k in keys}, first="scheme")
-    files.append(str(write_csv(out_dir / "cosim_step_study.csv", table)))
+    table = rows_table(s["rows"], "scheme", text=("scheme", "message"))
+    files = [str(write_csv(out_dir / "cosim_step_study.csv", table))]
     fl = s.get("interface_floor") or []
     if fl:
         files.append(str(write_csv(out_dir / "cosim_step_study_interface_floor.csv",
@@ -569,21 +546,17 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
                 es = e["time"] <= hi + 1e-12
                 a.plot(e["time"][es], e["motor.speed"][es] * RPM, c, lw=0.8,
                        label=f"{alg}, J_f = {s['explicit_flywheel']:g} (explicit)")
-        a.set_ylabel("crank speed [rpm]")
-        a.legend(fontsize=7)
+        label_axes(a, None, "crank speed [rpm]", legend=7, grid=None)
         a = ax[1, col]
         a.plot(ref["time"][rsel], ref["motor.load_torque"][rsel], "k-", lw=1.5, label="monolithic")
         a.plot(run["time"][sel], run["linkage.crank_torque"][sel], "C0.--", ms=3, lw=0.8, label=method)
-        a.set_ylabel("crank torque [N·m]")
-        a.legend(fontsize=7)
+        label_axes(a, None, "crank torque [N·m]", legend=7, grid=None)
         a = ax[2, col]
         for name, c in (("coupler_mid_strain", "C0"), ("rocker_mid_strain", "C3")):
             a.plot(ref["time"][rsel], ref[f"linkage.{name}"][rsel] * 1e6, "k-", lw=1.2)
             a.plot(run["time"][sel], run[f"linkage.{name}"][sel] * 1e6, c + ".--", ms=2, lw=0.6,
                    label=f"{name.split('_')[0]} ({method}); black: monolithic")
-        a.set_ylabel("mid surface strain [µε]")
-        a.set_xlabel("time [s]")
-        a.legend(fontsize=7)
+        label_axes(a, "time [s]", "mid surface strain [µε]", legend=7, grid=None)
     fig.suptitle("Motor as specified (no flywheel), iterative coupling, against the monolithic reference")
     files.append(str(save_figure(fig, out_dir / "cosim_step_study_runup.png", show=show_plot)))
     # speed ripple over the last revolution, iterations per step
@@ -597,17 +570,12 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
                label="monolithic")
     ax[0].plot(np.degrees(np.mod(th[last], 2 * math.pi)), run["motor.speed"][last] * RPM, "C0.", ms=3,
                label=f"{method}, h = {h_show:g} s")
-    ax[0].set_xlabel("crank angle [deg]")
-    ax[0].set_ylabel("crank speed [rpm]")
-    ax[0].set_title("speed ripple, last revolution, J_f = 0")
-    ax[0].legend(fontsize=7)
+    label_axes(ax[0], "crank angle [deg]", "crank speed [rpm]", "speed ripple, last revolution, J_f = 0", 7, None)
     for key in sorted(iterative, key=lambda k: k[2]):
         r, it = runs[key]
         ax[1].plot(r["time"][1:], it, lw=0.8, label=f"{key[0]} h = {key[2]:g} s (mean {it.mean():.2f})")
     ax[1].set_xscale("symlog", linthresh=1e-2)
-    ax[1].set_xlabel("time [s]")
-    ax[1].set_ylabel("evaluations per macro step")
-    ax[1].legend(fontsize=7)
+    label_axes(ax[1], "time [s]", "evaluations per macro step", legend=7, grid=None)
     files.append(str(save_figure(fig, out_dir / "cosim_step_study_ripple_iterations.png", show=show_plot)))
     # error against step, every scheme
     fig, ax = new_figure(2, 3, figsize=(15, 9), show=show_plot)
@@ -629,11 +597,7 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
                 fl = [f for f in s.get("interface_floor") or [] if f[f"{w}.{metric}"] > 0]
                 a.loglog([f["step"] for f in fl], [f[f"{w}.{metric}"] for f in fl], "k:", lw=1.2,
                          label="reference sampled at h, linear in between (J_f = 0)")
-            a.set_title(f"{w} window")
-            a.set_xlabel("communication step [s]")
-            a.set_ylabel(label)
-            a.grid(True, which="both", alpha=0.3)
-            a.legend(fontsize=7)
+            label_axes(a, "communication step [s]", label, f"{w} window", 7, "both")
             if metric != "speed_rms":
                 a.axhline(1e-3, color="gray", ls=":", lw=0.8)
     fig.suptitle("Coupling error against the monolithic reference (dotted: the 0.1 % target)")

@@ -1,94 +1,14 @@
 """Iterative (implicit) coupling of co-simulation macro steps with state rollback.
 
-An explicit master (:mod:`harness.master`: Gauss–Seidel, Jacobi) takes each
-communication step once, with inputs extrapolated from the past. Here every
-macro step [t_k, t_k + h] is retaken from the participants' states saved at
-t_k (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) until the interface values at
-t_k + h are consistent: the step's coupled equations are solved, not
-extrapolated.
-
-Interface and fixed-point map
------------------------------
-A connection carries a source output y to a target input u. Over a step the
-input is built from the source's accepted value y_k at t_k and its value
-y_(k+1) at t_k + h:
-
-- a target that can interpolate its inputs (FMI 2.0 ``canInterpolateInputs``;
-  :meth:`Participant.can_interpolate`) gets u = y_k and the first derivative
-  du/dt = (y_(k+1) − y_k) / h (``fmi2SetRealInputDerivatives``): the input is
-  the linear interpolant over the step;
-- any other target gets one value held over the step (zero-order hold):
-  ``hold="mean"`` (default) (y_k + y_(k+1)) / 2, whose integral over the step
-  is the trapezoidal rule's (second order), or ``hold="end"`` y_(k+1) (first
-  order, the implicit-Euler reading).
-
-The unknowns x are the values y_(k+1) of the *coupling* sources: with
-``ordering="gauss-seidel"`` (serial, default) those whose target comes before
-(or is) their source in ``order`` — the participants step one after the other
-within an iteration and the later ones use the fresh outputs of the earlier
-ones; with ``ordering="jacobi"`` (parallel) every connected source. One
-evaluation of the map G: restore every participant to t_k, set its inputs,
-step it, read the sources; G(x) = their values at t_k + h. The step is solved
-when the residual r(x) = G(x) − x is small (below). For the motor–linkage pair
-in serial order the unknown is the crank torque alone (scalar interface).
-
-Methods (``method``)
---------------------
-``"fixed-point"``  x ← x + ω r with constant relaxation ω (``relaxation``,
-    default 1 for this method: plain fixed point; 0.5 for the first update of the others). Converges linearly at rate ρ(I + ω (J − I))
-    (J = dG/dx), diverges when that exceeds 1.
-``"aitken"``  dynamic Aitken relaxation (Irons–Tuck; Küttler & Wall 2008):
-    ω_(i+1) = −ω_i r_i·(r_(i+1) − r_i) / |r_(i+1) − r_i|², first ω_0 =
-    ``relaxation``. For a scalar affine G it is the secant method: exact after
-    the second update (3 evaluations).
-``"iqn-ils"`` (default)  interface quasi-Newton with an inverse Jacobian from
-    least squares (Degroote, Bathe & Vierendeels 2009; the scheme preCICE uses
-    for strongly coupled problems): from the differences ΔR of successive
-    residuals and ΔX̃ of successive G values, x_(i+1) = G(x_i) + ΔX̃ c with c
-    the least-squares solution of ΔR c ≈ −r_i; the first update of a step
-    without columns is a relaxation by ``relaxation``. Columns of the last
-    ``reuse`` converged steps are kept (IQN-ILS(q)), at most ``max_columns``
-    (oldest dropped; least squares with rcond ``1e-12``). For an affine G of
-    dimension n without reuse it is exact after n + 1 evaluations
-    (evaluation n + 2 confirms it).
-``"newton"``  Newton on r with the Jacobian dG/dx from forward differences over
-    rollbacks (n extra evaluations, step δ_j = ``fd_step`` · s_j), computed on
-    the first step and kept while a Newton update reduces the residual by at
-    least ``jacobian_rate`` (else recomputed at the current iterate). A
-    directional derivative of the FMU (``fmi2GetDirectionalDerivative``) gives
-    ∂y/∂u at a frozen state, not the step sensitivity ∂y_(k+1)/∂u_(k+1) that
-    this Jacobian needs, so it is not used.
-
-Predictor (``predictor``): x_0 = the last accepted value (``"constant"``) or the
-linear extrapolation 2 y_k − y_(k−1) (``"linear"``, default).
-
-Convergence, limits and failure
--------------------------------
-Converged when every unknown satisfies |r_j| ≤ ``tolerance`` · s_j with the
-scale s_j = max(|G_j(x)|, nominal_j) (``nominal``: per source, default 1 in the
-variable's unit; for FMUs the modelDescription's ``nominal`` if given).
-Defaults: tolerance 1e-8, ``max_iterations`` 30 evaluations per step. The
-participants are then in the state of the last evaluation, whose inputs are
-the converged ones. When the limit is reached, a residual is not finite or a
-participant refuses a step, ``on_failure`` decides:
-
-``"refuse"`` (default)  every participant is restored to t_k and
-    :class:`CouplingError` is raised, naming the time, the method, the
-    iterations and the residual history: the step is not taken.
-``"accept"``  the last evaluation is kept, the step is counted in
-    ``unconverged_steps`` with its residual, and a :class:`CouplingWarning` is
-    issued (never silent). A refused participant step is always refused.
-
-Participants
-------------
-:class:`Participant` is the small interface the scheme needs (states,
-inputs with derivatives, step, outputs). :class:`LinearParticipant` is an
-exact linear time-invariant model (for tests and studies),
-:class:`FmuParticipant` an FMI 2.0 instance of :mod:`harness.master`, and
-:class:`IterativeMaster` runs a :class:`harness.master.CosimMaster`'s
-instances with iterated steps; :class:`CouplingMaster` is a drop-in master class
-(the ``master=`` of harness.motor_linkage.cosimulate and harness.cosim.run_cosim)
-that runs explicit or iterative schemes by ``algorithm``.
+Every macro step [t_k, t_k + h] is retaken from the participants' states saved at t_k
+(``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) until the interface values at t_k + h agree;
+the inputs over the step, the unknowns, the methods (fixed-point, Aitken, IQN-ILS, Newton),
+the convergence test and the failure modes are described in ``docs/fmi.md`` (Iterative
+coupling). :class:`Participant` is what the scheme needs of a model: :class:`LinearParticipant`
+an exact LTI model (tests and studies), :class:`FmuParticipant` an FMI 2.0 instance.
+:class:`IterativeMaster` iterates the steps of a :class:`harness.master.CosimMaster`;
+:class:`CouplingMaster` is a drop-in master that runs explicit or iterative schemes by
+``algorithm``.
 """
 from __future__ import annotations
 
@@ -100,7 +20,7 @@ from typing import Mapping, Protocol, Sequence
 
 import numpy as np
 
-from .master import CosimMaster, _split
+from .master import CosimMaster, _split, parse_connections
 
 __all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant", "LinearParticipant",
            "CoupledStep", "FmuParticipant", "IterativeMaster", "CouplingMaster", "METHODS", "StepReport"]
@@ -133,7 +53,7 @@ class CouplingWarning(UserWarning):
 
 @dataclass(frozen=True)
 class CouplingOptions:
-    """Options of the iterated step (module docstring: what each does). Defaults are documented there.
+    """Options of the iterated step (docs/fmi.md, Iterative coupling: what each does).
 
     method : one of METHODS;  ordering : "gauss-seidel" | "jacobi"
     tolerance : float  scaled residual bound, > 0;  max_iterations : int  evaluations per step, >= 2
@@ -317,18 +237,11 @@ class CoupledStep:
         if sorted(self.order) != sorted(self.participants):
             raise ValueError(f"order must list each participant once, got {self.order}")
         self.options = options if options is not None else CouplingOptions()
-        conns = []
-        for c in connections:
-            if isinstance(c, str):
-                s, arrow, t = c.partition("->")
-                if not arrow:
-                    raise ValueError(f"a connection string must read 'a.x -> b.y', got {c!r}")
-                c = (s.strip(), t.strip())
-            s, t = (str(c[0]), str(c[1])) if not hasattr(c, "source") else (c.source, c.target)
+        conns = [(c.source, c.target) for c in parse_connections(connections)]
+        for s, t in conns:
             for q in (s, t):
                 if _split(q)[0] not in self.participants:
                     raise ValueError(f"connection {s} -> {t}: no participant {_split(q)[0]!r}")
-            conns.append((s, t))
         self.connections = tuple(conns)
         self.sources = tuple(dict.fromkeys(s for s, _ in conns))
         rank = {n: i for i, n in enumerate(self.order)}
@@ -352,13 +265,15 @@ class CoupledStep:
         self.n_evaluations = 0
 
     # -- helpers -------------------------------------------------------------
+    def _read_outputs(self, n: str, into: dict) -> None:
+        names = self._outputs_of[n]
+        if names:
+            into.update((f"{n}.{v}", float(val)) for v, val in zip(names, self.participants[n].get_outputs(names)))
+
     def _read_sources(self) -> dict[str, float]:
-        out = {}
+        out: dict[str, float] = {}
         for n in self.order:
-            names = self._outputs_of[n]
-            if names:
-                for v, val in zip(names, self.participants[n].get_outputs(names)):
-                    out[f"{n}.{v}"] = float(val)
+            self._read_outputs(n, out)
         return out
 
     def initialize(self):
@@ -389,10 +304,7 @@ class CoupledStep:
                     values[inp] = 0.5 * (y0 + y1) if self.options.hold == "mean" else y1
             p.set_inputs(values, derivs)
             p.do_step(t, h)
-            names = self._outputs_of[n]
-            if names:
-                for v, val in zip(names, p.get_outputs(names)):
-                    fresh[f"{n}.{v}"] = float(val)
+            self._read_outputs(n, fresh)
         self.n_evaluations += 1
         return np.array([fresh[q] for q in self.unknowns])
 
@@ -470,8 +382,7 @@ class CoupledStep:
         except CouplingError:
             raise
         except Exception as exc:  # a participant refused a step: the macro step is refused
-            self._restore(states)
-            self._free(states)
+            self._release(states, restore=True)
             raise CouplingError(f"macro step from t = {t!r} s by {h!r} s refused: a participant failed in "
                                 f"evaluation {i + 1} ({type(exc).__name__}: {exc})", t, h, o.method, i,
                                 residuals) from exc
@@ -483,13 +394,12 @@ class CoupledStep:
                     f"{residuals[-1] if residuals else math.nan:.3e} > tolerance {o.tolerance:g} "
                     f"(history {', '.join(f'{e:.2e}' for e in residuals)})")
             if o.on_failure == "refuse" or failure is not None:
-                self._restore(states)
-                self._free(states)
+                self._release(states, restore=True)
                 raise CouplingError(text + "; the step was refused: every participant is back at t = "
                                     f"{t!r} s", t, h, o.method, i, residuals)
             warnings.warn(text + "; accepted (on_failure='accept')", CouplingWarning, stacklevel=2)
             self.unconverged_steps.append(report)
-        self._free(states)
+        self._release(states)
         if o.method == "iqn-ils" and o.reuse > 0:
             if V_new:
                 self._V.append(V_new)
@@ -510,19 +420,14 @@ class CoupledStep:
             J[:, j] = (self._evaluate(xp, t, h, states, restore=True) - g) / d
         return J
 
-    def _restore(self, states):
+    def _release(self, states, restore: bool = False):
+        """Free the saved states, after restoring every participant to them if asked (best effort)."""
         for n in self.order:
-            try:
-                self.participants[n].set_state(states[n])
-            except Exception:
-                pass
-
-    def _free(self, states):
-        for n in self.order:
-            try:
-                self.participants[n].free_state(states[n])
-            except Exception:
-                pass
+            for action in (("set_state", "free_state") if restore else ("free_state",)):
+                try:
+                    getattr(self.participants[n], action)(states[n])
+                except Exception:
+                    pass
 
     def summary(self) -> dict:
         """Evaluations per accepted step (mean, max, and per step), steps, unconverged steps, total wall time [s]."""

@@ -1,37 +1,15 @@
 """A fixed-step co-simulation master on the harness's FMU driver (:mod:`harness.fmi`).
 
-The master couples FMI 2.0 co-simulation FMUs through a list of connections
-(``"motor.speed" -> "linkage.crank_speed"``) and steps them on a fixed
-communication grid t_k = t0 + k·h (from the step counter, never accumulated)
-in one of two orderings:
-
-- **Gauss–Seidel** (``"gauss-seidel"``): the components step one after the
-  other in ``order``; before its step a component reads the outputs its
-  inputs are connected to, so a component later in the order sees the values
-  at the *end* of the step of those before it.
-- **Jacobi** (``"jacobi"``): every component steps from t_k to t_k+1 with the
-  inputs it had at t_k; the outputs are exchanged after all have stepped (the
-  algorithm of libcosim's fixed-step master and of ``fmpy.ssp``).
-
-Initialization (both orderings): the parameters and start values are set in
-the instantiated state; in initialization mode the connected inputs are set
-from their sources component by component in ``order`` (a source later in
-the order is read after that component's outputs exist), then every
-component leaves initialization mode.
-
-Errors: every FMI call is checked. The first status other than fmi2OK
-(fmi2Warning too, unless ``allow_warnings``) stops the run with a
-:class:`harness.fmi.FmiError` naming the component (instance), the FMI function, the
-status and the log messages the FMU emitted during that call (debug logging
-is on by default, through a logger callback per instance). The instances are
-always terminated and freed (``with`` block / :meth:`CosimMaster.close`),
-except after fmi2Fatal: the FMI 2.0 standard then allows no further call on
-any instance (a pythonfmu-based FMU may crash the host on the next call,
-``docs/fmi.md``), so the instances are left as they are and their libraries stay
-loaded.
-
-Results are structured numpy arrays, ``time`` first, the other fields named
-``component.variable``, one row per communication point t0, t1, …, tn.
+FMI 2.0 co-simulation FMUs coupled by connections (``"motor.speed -> linkage.crank_speed"``)
+step on the grid t_k = t0 + k·h (from the step counter, never accumulated), in Gauss–Seidel
+order (the components step one after the other in ``order``, each reading its inputs just
+before its step: a component later in the order sees the values at the end of the step of
+those before it) or Jacobi (every component steps from the inputs of t_k; the outputs are
+exchanged after all have stepped, as in libcosim and ``fmpy.ssp``). Initialization sets the
+parameters in the instantiated state and the connected inputs component by component in
+``order`` in initialization mode. Every FMI call is checked (:class:`harness.fmi.FmiError`);
+the instances are always freed, except after fmi2Fatal (docs/fmi.md). Results are structured
+arrays, ``time`` first, then ``component.variable`` fields, one row per communication point.
 """
 from __future__ import annotations
 
@@ -56,20 +34,23 @@ class Connection:
     source: str
     target: str
 
-    @property
-    def source_component(self) -> str:
-        return self.source.partition(".")[0]
-
-    @property
-    def target_component(self) -> str:
-        return self.target.partition(".")[0]
-
 
 def _split(qualified: str) -> tuple[str, str]:
     component, dot, variable = qualified.partition(".")
     if not dot or not component or not variable:
         raise ValueError(f"variable names must be 'component.variable', got {qualified!r}")
     return component, variable
+
+
+def _by_component(qualified: Iterable[str], known=None) -> dict[str, list[str]]:
+    """{component: [variable, ...]} of "component.variable" names (each component in `known`, if given)."""
+    out: dict[str, list[str]] = {}
+    for q in qualified:
+        comp, var = _split(q)
+        if known is not None and comp not in known:
+            raise ValueError(f"{q!r}: no component {comp!r}; components: {sorted(known)}")
+        out.setdefault(comp, []).append(var)
+    return out
 
 
 def parse_connections(connections) -> tuple[Connection, ...]:
@@ -131,9 +112,6 @@ class CosimMaster:
             raise ValueError(f"step_size must be > 0 [s], got {step_size!r}")
         if not math.isfinite(start_time):
             raise ValueError(f"start_time must be finite [s], got {start_time!r}")
-        algorithm = algorithm.lower().replace("_", "-").replace(" ", "-")
-        if algorithm in ("gaussseidel", "gauss-seidel", "gs"):
-            algorithm = "gauss-seidel"
         if algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
         if not components:
@@ -181,10 +159,7 @@ class CosimMaster:
         if len(set(targets)) != len(targets):
             raise ValueError(f"each input may have one source, got {targets}")
         self.parameters = dict(parameters or {})
-        for q in self.parameters:
-            comp, _ = _split(q)
-            if comp not in self.archives:
-                raise ValueError(f"parameter {q!r}: no component {comp!r}; components: {sorted(self.archives)}")
+        _by_component(self.parameters, self.archives)
         self.instances: dict[str, Instance] = {}
         self._k = 0
         self._initialized = False
@@ -228,12 +203,8 @@ class CosimMaster:
         for name in self.order:
             self.instances[name] = Instance(self.archives[name], name, logging_on=self.debug_logging,
                                             allow_warnings=self.allow_warnings)
-        by_component: dict[str, dict] = {}
-        for q, value in self.parameters.items():
-            comp, var = _split(q)
-            by_component.setdefault(comp, {})[var] = value
         for name in self.order:
-            self.instances[name].set(by_component.get(name, {}))
+            self.instances[name].set({_split(q)[1]: v for q, v in self.parameters.items() if _split(q)[0] == name})
 
     def time_at(self, k: int) -> float:
         """Communication point t_k = t0 + k h [s] (from the counter, never accumulated)."""
@@ -256,7 +227,7 @@ class CosimMaster:
         plan: dict[str, list] = {name: [] for name in self.order}
         grouped: dict[tuple[str, str], list[Connection]] = {}
         for c in self.connections:
-            grouped.setdefault((c.source_component, c.target_component), []).append(c)
+            grouped.setdefault((_split(c.source)[0], _split(c.target)[0]), []).append(c)
         for (src, dst), conns in grouped.items():
             reader = self.instances[src].real_reader([_split(c.source)[1] for c in conns])
             writer = self.instances[dst].real_writer([_split(c.target)[1] for c in conns])
@@ -291,14 +262,8 @@ class CosimMaster:
 
     def set(self, values: Mapping[str, object]):
         """Set variables by "component.variable" (e.g. an unconnected input between steps)."""
-        by_component: dict[str, dict] = {}
-        for q, value in values.items():
-            comp, var = _split(q)
-            if comp not in self.instances:
-                raise ValueError(f"no component {comp!r}")
-            by_component.setdefault(comp, {})[var] = value
-        for comp, vals in by_component.items():
-            self.instances[comp].set(vals, time=self.time)
+        for comp, names in _by_component(values, self.instances).items():
+            self.instances[comp].set({n: values[f"{comp}.{n}"] for n in names}, time=self.time)
 
     def get(self, qualified: str):
         """Value of "component.variable" now (Real, Integer or Boolean)."""
@@ -365,12 +330,7 @@ class CosimMaster:
             raise ValueError(f"stop_time - current time must be a whole number of steps of {self.step_size!r} s, "
                              f"got {stop_time - self.time!r} s")
         record = list(record)
-        by_comp: dict[str, list[str]] = {}
-        for q in record:
-            comp, var = _split(q)
-            if comp not in self.instances:
-                raise ValueError(f"record: no component {comp!r}")
-            by_comp.setdefault(comp, []).append(var)
+        by_comp = _by_component(record, self.instances)
         readers = [(comp, self.instances[comp].real_reader(vars_)) for comp, vars_ in by_comp.items()]
         columns = [f"{comp}.{v}" for comp, vars_ in by_comp.items() for v in vars_]
         data = np.empty((n + 1, len(columns)))

@@ -29,13 +29,10 @@ evaluation: T0 = T(α = 0), T1 = T(α = 1) − T0, then
 
     α = (k i − b ω_m − T0 / n) / (J_m n + T1 / n).
 
-(In this KED model T1 is small, ~1e-5 kg.m² against J_m n² = 0.0245 kg.m²:
-the linkage's inertia reaches the crank mostly through the elastic
-deformation of the coupler, not instantaneously.) The combined ODE is integrated with
-``scipy.integrate.solve_ivp`` (Radau, implicit, for the stiff higher elastic
-modes) at a tight relative tolerance; :func:`refinement_check` compares two
-tolerances to show the reference is converged far below the coupling errors
-it is used to measure.
+The combined ODE is integrated with ``scipy.integrate.solve_ivp`` (Radau,
+implicit, for the stiff higher elastic modes) at a tight relative tolerance
+(harness.cosim_studies.coupling_study recomputes it at a second tolerance, to
+show it is converged far below the coupling errors it measures).
 
 Initial state: the motor at rest (i = 0, ω = 0, θ = θ0) and the linkage
 undeformed at rest (the quasi-static state of a crank at rest), which is what
@@ -53,7 +50,7 @@ from linkdamp.fourbar import OUTPUT_NAMES, FourBarModel, FourBarParameters
 from linkdamp.kinematics import CrankMotion
 from linkdamp.motor import DcMotorParameters, motor_side_inertia
 
-__all__ = ["MotorLinkageSystem", "simulate_monolithic", "refinement_check", "RECORD_NAMES"]
+__all__ = ["MotorLinkageSystem", "simulate_monolithic", "RECORD_NAMES"]
 
 #: Columns of :func:`simulate_monolithic`, named like the co-simulation record
 #: ("component.variable" with the FMUs' variable names).
@@ -190,19 +187,3 @@ def simulate_monolithic(stop_time: float, times=None, *, voltage: float = 24.0,
 
 
 simulate_monolithic.last_info = {}
-
-
-def refinement_check(stop_time: float, times=None, names=("motor.speed", "linkage.coupler_mid_strain"),
-                     rtols=(1e-8, 1e-10), **kwargs) -> dict:
-    """The reference against itself under tolerance refinement.
-
-    Returns {"rtols": rtols, "max_abs_diff": {name: max |y(rtol0) − y(rtol1)|},
-    "scale": {name: max |y|}} — the self-consistency of the reference, to set against
-    the coupling errors it is used to measure.
-    """
-    a = simulate_monolithic(stop_time, times, rtol=rtols[0], **kwargs)
-    b = simulate_monolithic(stop_time, times, rtol=rtols[1], **kwargs)
-    return {"rtols": tuple(rtols),
-            "max_abs_diff": {n: float(np.max(np.abs(a[n] - b[n]))) for n in names},
-            "scale": {n: float(np.max(np.abs(b[n]))) for n in names},
-            "fine": b, "coarse": a}

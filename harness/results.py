@@ -8,11 +8,12 @@ structured arrays too, written the same way.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["structured", "write_csv", "read_csv"]
+__all__ = ["structured", "rows_table", "write_csv", "read_csv"]
 
 
 def structured(columns, first="time"):
@@ -40,11 +41,19 @@ def structured(columns, first="time"):
     return out
 
 
+def rows_table(rows, first, keys=None, text=()):
+    """Structured array of a list of dicts: columns `keys` (default: every key, in order of first
+    appearance); a missing cell is NaN, or "" for the columns named in `text`."""
+    keys = list(dict.fromkeys(k for r in rows for k in r)) if keys is None else list(keys)
+    return structured({k: [r.get(k, "" if k in text else math.nan) for r in rows] for k in keys}, first=first)
+
+
 def write_csv(path, result):
     """Write a structured array in fmpy's CSV format (quoted names, ``time`` first if present).
 
     Numeric tables are written by ``fmpy.util.write_csv``; a table with text cells (case labels)
-    in the same format, its cells' commas written as ';' (the format does not quote cells).
+    in the same format, its cells' commas written as ';' and newlines as spaces (the format does
+    not quote cells).
     Returns the Path written (parent folders are created).
     """
     from fmpy.util import write_csv as fmpy_write_csv
@@ -62,7 +71,7 @@ def write_csv(path, result):
     with path.open("w", encoding="utf-8") as f:
         f.write(",".join(f'"{n}"' for n in names) + "\n")
         for row in result[names].tolist():
-            f.write(",".join(str(v).replace(",", ";") for v in row) + "\n")
+            f.write(",".join(str(v).replace(",", ";").replace("\n", " ") for v in row) + "\n")
     return path
 
 

@@ -225,9 +225,6 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
         stop_time = 0.1 if quick else system.stop_time
     if stop_time is None:
         raise ValueError("stop_time: the SSD's DefaultExperiment has no stopTime; pass stop_time [s]")
-    algorithm = algorithm.lower().replace("_", "-")
-    if algorithm in ("gaussseidel", "gs"):
-        algorithm = "gauss-seidel"
     if algorithm not in EXPLICIT + ITERATIVE_METHODS:
         raise ValueError(f"algorithm must be one of {ITERATIVE_METHODS + EXPLICIT}, got {algorithm!r}")
 
