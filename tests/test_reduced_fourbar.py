@@ -83,6 +83,11 @@ def test_default_basis_within_one_percent_of_the_refined_papers_solution(refined
     iteration (2 ms, fast) has peak |mid strain| of the second revolution within 1 % of the refined
     full solution for rocker heights 1.5 / 2.0 / 2.5 mm (test_steady_peak_to_peak...); here 2.0 mm
     and the crank torque too."""
+    from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
+
+    d = ELASTIC_LINKAGE.defaults()          # the FMU's defaults: this basis, its step and iteration
+    assert d["reduced_basis_size"] == DEFAULT_BASIS_SIZE and d["internal_step"] == 2e-3
+    assert ITERATION_SCHEMES[d["iteration_scheme"]] == "forcing" and d["iteration_tolerance"] == 1e-8
     run = ReducedFourBarModel().simulate(2 * REV, 2e-3, tol=1e-8, iteration="forcing")
     assert run["converged"].all()
     for key in ("coupler_mid_strain", "rocker_mid_strain", "crank_torque"):
@@ -135,3 +140,21 @@ def test_divergence_above_the_stability_boundary_as_the_full_model():
 def test_bad_basis_arguments_raise_naming_them(kw, message):
     with pytest.raises(ValueError, match=message):
         ReducedFourBarModel(**kw)
+
+
+@pytest.mark.parametrize("iteration", ["exponential", "forcing"])
+def test_reduced_integrator_takes_the_steps_of_the_exponential_integrator(iteration):
+    """ReducedIntegrator (the specialised step) against ExponentialIntegrator on the reduced model: the
+    same passes, states within rounding (1e-12 of their size), over 50 steps of a crank-speed ramp."""
+    from linkdamp.fourbar.reduced import ReducedIntegrator
+    from linkdamp.integrator import ExponentialIntegrator
+
+    m = ReducedFourBarModel(FourBarParameters(damping_reading=1))
+    lean, ref = ReducedIntegrator(m, iteration=iteration), ExponentialIntegrator(m, iteration=iteration)
+    motion = CrankMotion(0.0, 0.4, 10.0, 300.0)
+    z = m.quasi_static_state(0.0, motion)
+    for k in range(50):
+        a, b = lean.step(z, k * 2e-3, 2e-3, motion), ref.step(z, k * 2e-3, 2e-3, motion)
+        assert a.converged and b.converged and a.passes == b.passes
+        assert np.abs(a.z - b.z).max() <= 1e-12 * np.abs(b.z).max()
+        z = b.z

@@ -35,6 +35,12 @@ jump of the input is spread over the step that follows it (on a finer grid,
 over a finer step: the results converge as the grid is refined). A constant
 input gives α = 0 exactly.
 
+Model (parameter reduced_basis_size): 0 the full finite-element model
+(linkdamp.fourbar.FourBarModel, stepped by linkdamp.integrator.ExponentialIntegrator), r >= 1
+its projection on a constant Ritz basis of r vectors (linkdamp.fourbar.reduced:
+ReducedFourBarModel, stepped by ReducedIntegrator, the same step specialised); the state is then
+[q; q'] of the reduced coordinates.
+
 Warnings (fmi2Warning, once per instance and cause): the rocker's strain
 amplitude (its largest extreme-fibre strain at a Gauss point, reached at a
 communication point) above the range of Table 1, over which its loss-factor laws were
@@ -53,6 +59,7 @@ from dataclasses import fields
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
+from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
@@ -118,9 +125,13 @@ class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
 
     def create_model(self, p):
-        model = FourBarModel(FourBarParameters(**{name: p[name] for name in _PHYSICS}))
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
-                                           iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
+        params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
+        if p["reduced_basis_size"]:   # the reduced model (its own lean integrator), else the full one
+            model, integrate = ReducedFourBarModel(params, p["reduced_basis_size"]), ReducedIntegrator
+        else:
+            model, integrate = FourBarModel(params), ExponentialIntegrator
+        integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
+                               iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
@@ -160,8 +171,12 @@ class ElasticLinkage(TableSlave):
         p = run.model.params
         lo, hi = TABLE1_STRAIN_RANGE
         out = []
-        amp = 0.0 if "table1" in self._warned else rocker_strain_amplitude(  # once warned, not again
-            run.model, run.motion.state(run.t)[0], run.z, "instantaneous")
+        if "table1" in self._warned:  # once warned, not again
+            amp = 0.0
+        elif isinstance(run.model, ReducedFourBarModel):
+            amp = run.model.rocker_strain_amplitude(run.motion.state(run.t)[0], run.z, "instantaneous")
+        else:
+            amp = rocker_strain_amplitude(run.model, run.motion.state(run.t)[0], run.z, "instantaneous")
         if amp > hi:
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "

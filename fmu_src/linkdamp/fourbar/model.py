@@ -65,6 +65,9 @@ class FourBarModel(Configurations, Forces, Outputs, FirstOrderForm):
     raise it for a caller that revisits more angles, e.g. one revolution of shooting).
     """
 
+    #: The integrator of :meth:`simulate`.
+    integrator_class = ExponentialIntegrator
+
     def __init__(self, params: FourBarParameters | None = None, *, axial_force: str = "kinetostatic"):
         self.params = p = params if params is not None else FourBarParameters()
         p.validate()
@@ -210,7 +213,7 @@ class FourBarModel(Configurations, Forces, Outputs, FirstOrderForm):
             raise ValueError(f"strain_limit must be > 0 [1], got {strain_limit!r}")
         n_steps = int(round(t_end / dt))
         motion = CrankMotion(0.0, theta0, crank_speed, 0.0)
-        integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, iteration=iteration)
+        integ = self.integrator_class(self, tol=tol, max_passes=max_passes, iteration=iteration)
 
         def outputs(t, z):
             out = self.outputs(t, z, motion)

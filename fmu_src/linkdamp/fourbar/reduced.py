@@ -56,11 +56,13 @@ import numpy as np
 import scipy.linalg
 
 from ..damping import ConstantLoss
+from ..integrator import ExponentialIntegrator, StepResult
 from ..kinematics import CrankMotion
 from .loads import OMEGA_GRID
+from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
 
-__all__ = ["ReducedFourBarModel", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE"]
+__all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE"]
 
 #: Default basis size r: the smallest within 1 % of the refined full solution's peak mid strains
 #: (tests/test_reduced_fourbar.py).
@@ -467,3 +469,158 @@ class ReducedFourBarModel:
     rigid_inverse_dynamics_torque = FourBarModel.rigid_inverse_dynamics_torque
     simulate = FourBarModel.simulate
 
+
+
+class ReducedIntegrator:
+    """Sec. 4/5 (Eq. (14), the iteration of Eq. (15)/(16), the Padé exponential with scaling and
+    squaring) specialised for ReducedFourBarModel: the arguments, ``step`` and ``march`` of
+    ExponentialIntegrator, the same passes and convergence test.
+
+    iteration="exponential" (the paper's): a new exponential of the pass's (M, C, K) in every pass,
+    as ExponentialIntegrator, with the balancing scale (powers of two, an exact similarity)
+    computed once from the undamped state matrix of the first step, the Padé sums from one
+    stacked product of the powers of (F dt / 2^j)^2, Gamma formed by the squarings
+    (Gamma_2h = Gamma_h + Phi_h Gamma_h) and applied as one product.
+
+    iteration="forcing" (the fast one): the exponential of pass 1 is kept and the change of C and
+    K in later passes moves into the load, as in ExponentialIntegrator.
+
+    Every result is a pure function of (z0, t0, dt, inputs): the integrator holds no state that
+    changes results (a kept exponential is that of the same arrays).
+    """
+
+    def __init__(self, system, tol: float = 1e-9, max_passes: int = 30,
+                 pade_delta: float = DEFAULT_PADE_DELTA, iteration: str = "exponential"):
+        ref = ExponentialIntegrator(system, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
+                                    iteration=iteration)     # validates the arguments
+        self.system, self.n_dof, self.tol, self.max_passes = system, ref.n_dof, ref.tol, ref.max_passes
+        self.pade_delta, self.iteration = ref.pade_delta, iteration
+        q = self._q = pade_order(ref.pade_delta)
+        c = (1.0,) + _pade_coefficients(q)
+        k = q // 2 + 1                                   # powers I, X^2, ..., X^(2 (k-1)) of X = F dt / 2^j
+        self._coef = np.zeros((2, k))
+        for i in range(k):
+            self._coef[0, i] = c[2 * i]
+            if 2 * i + 1 <= q:
+                self._coef[1, i] = c[2 * i + 1]
+        self._eye2 = np.eye(2 * self.n_dof)
+        self._ratio = None
+        self._key = None
+        self.exponentials = 0
+
+    def _scale(self, F) -> np.ndarray:
+        """F_B = F * ratio = D^-1 F D (D = diag(s), powers of two, from the undamped part of the first F)."""
+        if self._ratio is None:
+            n = self.n_dof
+            undamped = F.copy()
+            undamped[n:, n:] = 0.0
+            s = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)[1][0]
+            self._ratio = s[None, :] / s[:, None]
+        return self._ratio
+
+    def _state_matrix(self, M, C, K):
+        n = self.n_dof
+        m_inv = np.linalg.inv(M)
+        F = np.zeros((2 * n, 2 * n))
+        F[:n, n:] = self._eye2[:n, :n]
+        F[n:, :n] = -(m_inv @ K)
+        F[n:, n:] = -(m_inv @ C)
+        return F, m_inv
+
+    def _gamma(self, F, dt: float) -> np.ndarray:
+        """Gamma = int_0^dt e^(F t) dt by Sec. 5 on Van Loan's block matrix (pade._scaled_phi_gamma)."""
+        ratio = self._scale(F)
+        A = (F * ratio) * dt
+        norm = float(np.abs(A).sum(axis=1).max()) + dt
+        if not math.isfinite(norm):
+            raise FloatingPointError("non-finite M^-1 K or M^-1 C (ill-conditioned M?)")
+        j = max(0, math.frexp(norm)[1])
+        As = np.ldexp(A, -j) if j else A
+        hs = math.ldexp(dt, -j)
+        A2 = As @ As
+        powers = [self._eye2, A2]
+        while len(powers) < self._coef.shape[1]:
+            powers.append(powers[-1] @ A2)
+        E, P = np.tensordot(self._coef, np.stack(powers[:self._coef.shape[1]]), 1)
+        odd = As @ P
+        n2 = F.shape[0]
+        sol = np.linalg.solve(E - odd, np.hstack((E + odd, (2.0 * hs) * P)))
+        phi, gam = sol[:, :n2], sol[:, n2:]
+        for _ in range(j):
+            gam = gam + phi @ gam
+            phi = phi @ phi
+        self.exponentials += 1
+        return gam / ratio      # Gamma = D Gamma_B D^-1
+
+    def exponential(self, M, C, K, dt: float):
+        """(F, Gamma, M^-1) of (M, C, K, dt) (kept for the same arrays)."""
+        key = self._key
+        if key is not None and key[0] == dt and key[1] is M and key[2] is C and key[3] is K:
+            return self._ex
+        F, m_inv = self._state_matrix(M, C, K)
+        ex = (F, self._gamma(F, dt), m_inv)
+        self._key, self._ex = (dt, M, C, K), ex
+        return ex
+
+    march = ExponentialIntegrator.march
+
+    def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
+        """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s]."""
+        n = self.n_dof
+        z0 = np.asarray(z0, dtype=float)
+        if z0.shape != (2 * n,):
+            raise ValueError(f"z0 must have shape ({2 * n},), got {z0.shape}")
+        if not math.isfinite(float(np.add.reduce(z0))) and not np.all(np.isfinite(z0)):
+            raise ValueError("z0 must be finite, got NaN or infinite entries")
+        if not math.isfinite(t0):
+            raise ValueError(f"t0 must be finite [s], got {t0!r}")
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+        dt = float(dt)
+        t_mid = t0 + 0.5 * dt
+        forcing = self.iteration == "forcing"
+        lti = not self.system.state_dependent
+        norm0 = float(np.max(np.abs(z0)))
+        z_est, z_prev, change = z0, None, math.nan
+        z = z0.copy()
+        ex = M1 = C1 = K1 = base = None
+        for k in range(1, self.max_passes + 1):
+            M, C, K, p = self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs)
+            try:
+                if forcing and ex is not None and M is M1:
+                    # the exponential of pass 1; the change of C and K moves into the load
+                    f = p - (C - C1) @ z_est[n:] - (K - K1) @ z_est[:n]
+                else:
+                    ex = self.exponential(M, C, K, dt)
+                    M1, C1, K1 = M, C, K
+                    base = ex[0] @ z0
+                    f = p
+                F, gam, m_inv = ex
+                rate = base.copy()
+                rate[n:] += m_inv @ f
+                z = z0 + gam @ rate
+            except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+                return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
+                                  f"(pass {k}): {exc}")
+            if not math.isfinite(float(np.add.reduce(z))):
+                return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
+            if lti:
+                return StepResult(z, 1, True, 0.0, "LTI system: one pass")
+            if z_prev is not None:
+                scale = max(float(np.max(np.abs(z))), norm0)
+                diff = float(np.max(np.abs(z - z_prev)))
+                change = diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+                if change <= self.tol:
+                    return StepResult(z, k, True, change, f"converged in {k} passes")
+            z_prev = z
+            z_est = 0.5 * (z0 + z)
+        if self.max_passes == 1:
+            msg = ("not converged: max_passes = 1, a state-dependent system needs >= 2 passes "
+                   "to measure the change")
+        else:
+            msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} "
+                   f"> tol {self.tol:.3g}")
+        return StepResult(z, self.max_passes, False, change, msg)
+
+
+ReducedFourBarModel.integrator_class = ReducedIntegrator

@@ -8,6 +8,7 @@ from __future__ import annotations
 from linkdamp.cantilever import MAX_ELEMENTS, CantileverParameters
 from linkdamp.damping import VALIDATED_MAX_AMPLITUDE
 from linkdamp.fourbar import DEFAULT_CRANK_SPEED, MAX_ELEMENTS_PER_LINK, FourBarParameters
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE
 from linkdamp.motor import DcMotorParameters
 from linkdamp.pade import DEFAULT_PADE_DELTA
 
@@ -266,6 +267,13 @@ ELASTIC_LINKAGE = ModelTable(
              min=-1e3, max=1e3),
         boolean("axial_force_stiffening", "parameter", _F.axial_force_stiffening,
                 "Geometric stiffness of the axial forces (false: the paper's classic KED)"),
+        integer("reduced_basis_size", "parameter", DEFAULT_BASIS_SIZE,
+                "Model: 0 the full finite-element model (6 elements_per_link DOFs, the accuracy "
+                "reference); r >= 1 its projection on a constant Ritz basis of r vectors (the "
+                "quasi-static deflections under the inertia loads, then the lowest modes, at 8 crank "
+                "angles; r is capped at the basis rank). The default is the smallest r within 1 % of "
+                "the full model's peak mid-length strains",
+                min=0, max=6 * MAX_ELEMENTS_PER_LINK),
     ),
     default_experiment=(0.0, 1.5, 1e-3),
     equations=_INTEGRATOR_EQUATIONS + (
