@@ -4,11 +4,10 @@ Every macro step [t_k, t_k + h] is retaken from the participants' states saved a
 (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) until the interface values at t_k + h agree;
 the inputs over the step, the unknowns, the methods (fixed-point, Aitken, IQN-ILS, Newton),
 the convergence test and the failure modes are described in ``docs/fmi.md`` (Iterative
-coupling). :class:`Participant` is what the scheme needs of a model: :class:`LinearParticipant`
-an exact LTI model (tests and studies), :class:`FmuParticipant` an FMI 2.0 instance.
-:class:`IterativeMaster` iterates the steps of a :class:`harness.master.CosimMaster`;
-:class:`CouplingMaster` is a drop-in master that runs explicit or iterative schemes by
-``algorithm``.
+coupling). :class:`Participant` is what the scheme needs of a model, :class:`FmuParticipant` an FMI 2.0
+instance (tests/test_coupling.py adds an exact linear one).
+:class:`CouplingMaster` is a :class:`harness.master.CosimMaster` that runs explicit or
+iterative schemes by ``algorithm``.
 """
 from __future__ import annotations
 
@@ -22,8 +21,8 @@ import numpy as np
 
 from .master import CosimMaster, _split, parse_connections
 
-__all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant", "LinearParticipant",
-           "CoupledStep", "FmuParticipant", "IterativeMaster", "CouplingMaster", "METHODS", "StepReport"]
+__all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant",
+           "CoupledStep", "FmuParticipant", "CouplingMaster", "METHODS", "StepReport"]
 
 METHODS = ("fixed-point", "aitken", "iqn-ils", "newton")
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -129,81 +128,6 @@ class Participant(Protocol):
 
     def get_outputs(self, names: Sequence[str]) -> list[float]:
         """Current values of the outputs `names`."""
-
-
-# --------------------------------------------------------------------------- linear participant
-
-class LinearParticipant:
-    """An exact linear time-invariant model z' = A z + B u, y = C z + D u.
-
-    A : shape (n, n);  B : shape (n, m);  C : shape (p, n);  D : shape (p, m) or None (zero)
-    inputs : m names;  outputs : p names;  z0 : shape (n,) (default zeros)
-    interpolate : input names that accept a first derivative: u(t) = u_k + u̇ (t − t_k) over the
-        step; the others are held. The step is exact for such inputs (expm of the augmented
-        matrix [[A, B, 0], [0, 0, I], [0, 0, 0]], Van Loan 1978).
-    """
-
-    def __init__(self, name: str, A, B, C, D=None, inputs: Sequence[str] = (), outputs: Sequence[str] = (),
-                 z0=None, interpolate: Sequence[str] = ()):
-        self.name = name
-        self.A, self.B, self.C = (np.atleast_2d(np.asarray(a, float)) for a in (A, B, C))
-        n, m = self.B.shape
-        self.D = np.zeros((self.C.shape[0], m)) if D is None else np.atleast_2d(np.asarray(D, float))
-        if self.A.shape != (n, n) or self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
-            raise ValueError(f"{name}: inconsistent shapes A {self.A.shape}, B {self.B.shape}, "
-                             f"C {self.C.shape}, D {self.D.shape}")
-        self.inputs, self.outputs = tuple(inputs), tuple(outputs)
-        if len(self.inputs) != m or len(self.outputs) != self.C.shape[0]:
-            raise ValueError(f"{name}: {m} inputs and {self.C.shape[0]} outputs, got names "
-                             f"{self.inputs} and {self.outputs}")
-        self.z = np.zeros(n) if z0 is None else np.array(z0, float)
-        self.u = np.zeros(m)
-        self.du = np.zeros(m)
-        self._interp = set(interpolate)
-        self._cache: dict[float, tuple] = {}
-        self.n_steps = 0
-
-    def can_interpolate(self, input_name: str) -> bool:
-        return input_name in self._interp
-
-    def get_state(self):
-        return (self.z.copy(), self.u.copy(), self.du.copy())
-
-    def set_state(self, state):
-        self.z, self.u, self.du = (a.copy() for a in state)
-
-    def free_state(self, state):
-        pass
-
-    def set_inputs(self, values, derivatives):
-        for k, v in values.items():
-            self.u[self.inputs.index(k)] = v
-        for k, v in derivatives.items():
-            if k not in self._interp:
-                raise ValueError(f"{self.name}.{k} does not interpolate")
-            self.du[self.inputs.index(k)] = v
-
-    def step_matrices(self, h: float):
-        """(Φ, Γ0, Γ1): z(t + h) = Φ z + Γ0 u + Γ1 u̇ for u(t + s) = u + u̇ s."""
-        if h not in self._cache:
-            from scipy.linalg import expm
-
-            n, m = self.B.shape
-            M = np.zeros((n + 2 * m, n + 2 * m))
-            M[:n, :n], M[:n, n:n + m], M[n:n + m, n + m:] = self.A, self.B, np.eye(m)
-            E = expm(M * h)
-            self._cache[h] = (E[:n, :n], E[:n, n:n + m], E[:n, n + m:])
-        return self._cache[h]
-
-    def do_step(self, t, h):
-        phi, g0, g1 = self.step_matrices(h)
-        self.z = phi @ self.z + g0 @ self.u + g1 @ self.du
-        self.u = self.u + self.du * h  # the input at the end of the step (for the outputs' feedthrough)
-        self.n_steps += 1
-
-    def get_outputs(self, names):
-        y = self.C @ self.z + self.D @ self.u
-        return [float(y[self.outputs.index(n)]) for n in names]
 
 
 # --------------------------------------------------------------------------- the iterated step
@@ -524,84 +448,44 @@ class FmuParticipant:
         return self._readers[key](self.time)
 
 
-class IterativeMaster:
-    """Iterated macro steps on the instances of a :class:`harness.master.CosimMaster`.
+class CouplingMaster(CosimMaster):
+    """:class:`harness.master.CosimMaster` whose ``algorithm`` may also be iterative.
 
-    master : an instantiated CosimMaster (its connections, step and time grid); :meth:`initialize`
-        runs its initialization. options : CouplingOptions. interpolate : component name →
-        FmuParticipant's ``interpolate`` (None, a bool or input names; default: from the FMU).
-    :meth:`run` has CosimMaster.run's contract (record → structured array, ``time`` first);
-    ``coupling.reports`` holds the iterations of every step. A refused step raises CouplingError
-    and leaves every instance at the start of that step (``master.time``).
+    algorithm : "gauss-seidel" or "jacobi" (explicit: CosimMaster's steps), or one of METHODS: every
+        macro step iterated with rollback (:class:`CoupledStep`, in the Gauss–Seidel order of
+        ``order``) with the options ``coupling`` (a CouplingOptions; its method replaced by
+        ``algorithm``). interpolate : component name → FmuParticipant's ``interpolate``.
+    Other arguments are CosimMaster's. ``coupling_summary()`` gives the iterations after a run ({}
+    for an explicit one); a refused step raises CouplingError and leaves every instance at the
+    start of that step (``time``).
     """
 
-    def __init__(self, master, options: CouplingOptions | None = None, interpolate: Mapping[str, object] | None = None):
-        self.master = master
-        self.options = options if options is not None else CouplingOptions()
+    def __init__(self, components, connections, step_size, *, algorithm: str = "iqn-ils",
+                 coupling: CouplingOptions | None = None, interpolate: Mapping[str, object] | None = None, **kwargs):
+        iterative = algorithm in METHODS
+        super().__init__(components, connections, step_size, algorithm="gauss-seidel" if iterative else algorithm,
+                         **kwargs)
+        self.algorithm = algorithm
+        self.options = replace(coupling or CouplingOptions(), method=algorithm) if iterative else None
         self._interpolate = dict(interpolate or {})
         self.coupling: CoupledStep | None = None
 
     def initialize(self):
-        m = self.master
-        m.initialize()
-        parts = {n: FmuParticipant(m.instances[n], self._interpolate.get(n)) for n in m.order}
-        self.coupling = CoupledStep(parts, [(c.source, c.target) for c in m.connections], self.options, m.order)
-        self.coupling.initialize()
+        super().initialize()
+        if self.options is not None:
+            parts = {n: FmuParticipant(self.instances[n], self._interpolate.get(n)) for n in self.order}
+            self.coupling = CoupledStep(parts, self.connections, self.options, self.order)
+            self.coupling.initialize()
 
     def do_step(self):
-        m = self.master
-        t, t_next = m.time, m.time_at(m.step_count + 1)
-        h = t_next - t
+        if self.coupling is None:
+            return super().do_step()
+        t = self.time
         for p in self.coupling.participants.values():
             p.time = t
-        self.coupling.step(t, h)
-        m._k += 1
-
-    def run(self, stop_time: float, record: Sequence[str] = (), progress=None) -> np.ndarray:
-        if self.coupling is None:
-            self.initialize()
-        return self.master.run(stop_time, record, progress, step=self.do_step)
-
-
-class CouplingMaster:
-    """A drop-in for :class:`harness.master.CosimMaster` whose ``algorithm`` may also be iterative.
-
-    algorithm : "gauss-seidel" or "jacobi" (explicit: CosimMaster itself), or one of METHODS
-        ("iqn-ils", "aitken", "newton", "fixed-point"): every macro step iterated with rollback
-        (:class:`IterativeMaster`, Gauss–Seidel order of ``order``), options ``coupling`` (a
-        CouplingOptions; its method is replaced by ``algorithm``).
-    Other arguments are CosimMaster's. Use as CosimMaster (``with``, initialize(), run(), get(),
-    set()); ``coupling_summary()`` gives the iterations after a run (empty for explicit runs).
-    """
-
-    def __init__(self, components, connections, step_size, *, algorithm: str = "iqn-ils",
-                 coupling: CouplingOptions | None = None, **kwargs):
-        self.iterative = algorithm in METHODS
-        self.master = CosimMaster(components, connections, step_size,
-                                  algorithm="gauss-seidel" if self.iterative else algorithm, **kwargs)
-        self.algorithm = algorithm
-        self._runner = (IterativeMaster(self.master, replace(coupling or CouplingOptions(), method=algorithm))
-                        if self.iterative else None)
-
-    def __enter__(self):
-        self.master.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        return self.master.__exit__(*exc)
-
-    def __getattr__(self, name):  # instances, time, step_count, get, set, close, ...
-        return getattr(self.master, name)
-
-    def initialize(self):
-        (self._runner or self.master).initialize()
-
-    def do_step(self):
-        (self._runner or self.master).do_step()
-
-    def run(self, stop_time: float, record: Sequence[str] = (), progress=None) -> np.ndarray:
-        return (self._runner or self.master).run(stop_time, record=record, progress=progress)
+        self.coupling.step(t, self.time_at(self._k + 1) - t)
+        self._k += 1
 
     def coupling_summary(self) -> dict:
         """CoupledStep.summary() of the iterated steps so far ({} for an explicit run)."""
-        return self._runner.coupling.summary() if self._runner and self._runner.coupling else {}
+        return self.coupling.summary() if self.coupling is not None else {}

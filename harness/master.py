@@ -312,16 +312,14 @@ class CosimMaster:
             # value at t until its next step).
         self._k += 1
 
-    def run(self, stop_time: float, record: Sequence[str] = (), progress: Callable[[int, int], None] | None = None,
-            step: Callable[[], None] | None = None) -> np.ndarray:
+    def run(self, stop_time: float, record: Sequence[str] = (),
+            progress: Callable[[int, int], None] | None = None) -> np.ndarray:
         """Step from the current time to stop_time [s] (a whole number of steps); return the record.
 
         record : "component.variable" Real names. Returns a structured array, ``time`` first,
         one row per communication point from the current one to stop_time (n + 1 rows).
-        progress(k, n) is called after each step. step : what takes one communication step
-        (default :meth:`do_step`; harness.coupling.IterativeMaster passes its iterated step).
+        progress(k, n) is called after each step.
         """
-        step = self.do_step if step is None else step
         if not self._initialized:
             self.initialize()
         n_float = (stop_time - self.time) / self.step_size
@@ -346,7 +344,7 @@ class CosimMaster:
 
         sample(0)
         for i in range(1, n + 1):
-            step()
+            self.do_step()
             sample(i)
             if progress is not None:
                 progress(i, n)

@@ -25,14 +25,86 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Sequence
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from harness.coupling import (CoupledStep, CouplingError, CouplingOptions, CouplingWarning, LinearParticipant,
-                              METHODS)
+from harness.coupling import METHODS, CoupledStep, CouplingError, CouplingOptions, CouplingWarning
 from linkdamp.motor import DcMotorParameters, input_matrix, state_matrix
+
+
+class LinearParticipant:
+    """An exact linear time-invariant model z' = A z + B u, y = C z + D u.
+
+    A : shape (n, n);  B : shape (n, m);  C : shape (p, n);  D : shape (p, m) or None (zero)
+    inputs : m names;  outputs : p names;  z0 : shape (n,) (default zeros)
+    interpolate : input names that accept a first derivative: u(t) = u_k + u̇ (t − t_k) over the
+        step; the others are held. The step is exact for such inputs (expm of the augmented
+        matrix [[A, B, 0], [0, 0, I], [0, 0, 0]], Van Loan 1978).
+    """
+
+    def __init__(self, name: str, A, B, C, D=None, inputs: Sequence[str] = (), outputs: Sequence[str] = (),
+                 z0=None, interpolate: Sequence[str] = ()):
+        self.name = name
+        self.A, self.B, self.C = (np.atleast_2d(np.asarray(a, float)) for a in (A, B, C))
+        n, m = self.B.shape
+        self.D = np.zeros((self.C.shape[0], m)) if D is None else np.atleast_2d(np.asarray(D, float))
+        if self.A.shape != (n, n) or self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
+            raise ValueError(f"{name}: inconsistent shapes A {self.A.shape}, B {self.B.shape}, "
+                             f"C {self.C.shape}, D {self.D.shape}")
+        self.inputs, self.outputs = tuple(inputs), tuple(outputs)
+        if len(self.inputs) != m or len(self.outputs) != self.C.shape[0]:
+            raise ValueError(f"{name}: {m} inputs and {self.C.shape[0]} outputs, got names "
+                             f"{self.inputs} and {self.outputs}")
+        self.z = np.zeros(n) if z0 is None else np.array(z0, float)
+        self.u = np.zeros(m)
+        self.du = np.zeros(m)
+        self._interp = set(interpolate)
+        self._cache: dict[float, tuple] = {}
+        self.n_steps = 0
+
+    def can_interpolate(self, input_name: str) -> bool:
+        return input_name in self._interp
+
+    def get_state(self):
+        return (self.z.copy(), self.u.copy(), self.du.copy())
+
+    def set_state(self, state):
+        self.z, self.u, self.du = (a.copy() for a in state)
+
+    def free_state(self, state):
+        pass
+
+    def set_inputs(self, values, derivatives):
+        for k, v in values.items():
+            self.u[self.inputs.index(k)] = v
+        for k, v in derivatives.items():
+            if k not in self._interp:
+                raise ValueError(f"{self.name}.{k} does not interpolate")
+            self.du[self.inputs.index(k)] = v
+
+    def step_matrices(self, h: float):
+        """(Φ, Γ0, Γ1): z(t + h) = Φ z + Γ0 u + Γ1 u̇ for u(t + s) = u + u̇ s."""
+        if h not in self._cache:
+            n, m = self.B.shape
+            M = np.zeros((n + 2 * m, n + 2 * m))
+            M[:n, :n], M[:n, n:n + m], M[n:n + m, n + m:] = self.A, self.B, np.eye(m)
+            E = expm(M * h)
+            self._cache[h] = (E[:n, :n], E[:n, n:n + m], E[:n, n + m:])
+        return self._cache[h]
+
+    def do_step(self, t, h):
+        phi, g0, g1 = self.step_matrices(h)
+        self.z = phi @ self.z + g0 @ self.u + g1 @ self.du
+        self.u = self.u + self.du * h  # the input at the end of the step (for the outputs' feedthrough)
+        self.n_steps += 1
+
+    def get_outputs(self, names):
+        y = self.C @ self.z + self.D @ self.u
+        return [float(y[self.outputs.index(n)]) for n in names]
+
 
 MOTOR = DcMotorParameters(flywheel_inertia=0.0)  # the motor as specified: no flywheel
 N = MOTOR.gear_ratio
@@ -301,7 +373,7 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     motor speed.
     """
     from harness.motor_linkage import CONNECTIONS, cosimulate, fmu_paths
-    from harness.coupling import IterativeMaster
+    from harness.coupling import CouplingMaster
     from harness.fmi import FmiError
     from harness.master import CosimMaster
     from linkdamp.motor import DcMotorModel
@@ -314,17 +386,14 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     with pytest.raises(FmiError):
         cosimulate(fmu_dir, h, stop, "gauss-seidel", parameters=params)
     record = ("motor.speed", "motor.voltage", "linkage.crank_torque")
-    with CosimMaster(fmu_paths(fmu_dir), CONNECTIONS, h, order=("motor", "linkage"), parameters=params,
-                     stop_time=stop) as master:
-        it = IterativeMaster(master, CouplingOptions(tolerance=1e-10))
-        r = it.run(stop, record=record)
-        summary = it.coupling.summary()
+    with CouplingMaster(fmu_paths(fmu_dir), CONNECTIONS, h, algorithm="iqn-ils", order=("motor", "linkage"),
+                        parameters=params, stop_time=stop, coupling=CouplingOptions(tolerance=1e-10)) as master:
+        r = master.run(stop, record=record)
+        summary = master.coupling_summary()
     assert summary["steps"] == 20 and summary["unconverged_steps"] == 0
     assert summary["iterations_max"] <= 10
-    # the drop-in master class gives the same run through the scenario's cosimulate, bit for bit,
-    # and runs the explicit orderings as CosimMaster does
-    from harness.coupling import CouplingMaster
-
+    # the scenario's cosimulate gives the same run, bit for bit, and the master class runs the
+    # explicit orderings as CosimMaster does
     same = cosimulate(fmu_dir, h, stop, "iqn-ils", parameters=params, record=record,
                       master=lambda *a, **k: CouplingMaster(*a, coupling=CouplingOptions(tolerance=1e-10), **k))
     for name in record:
