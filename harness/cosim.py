@@ -1,21 +1,12 @@
 """Motor–linkage co-simulation: run-up to 200 rpm and the coupling error against a monolithic reference.
 
-DcMotor.fmu drives ElasticLinkage.fmu (:mod:`harness.motor_linkage`) on the master
-:class:`harness.coupling.CouplingMaster` (the ``master`` argument takes another scheme):
-by default the motor as specified (no flywheel) coupled iteratively (IQN-ILS, each macro
-step retaken from the saved FMU states until crank speed and torque agree); the explicit
-schemes (Gauss–Seidel, Jacobi) run with the crank-shaft flywheel they need
-(linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA).
-
-(a) Run-up from rest at a constant voltage: speed (and its ripple), current,
-    torque and strains against time and against the crank angle; the strains
-    of the last revolution against those of the constant-speed run (the
-    ElasticLinkage FMU alone, driven at the mean steady speed).
-(b) Coupling error against the communication step for every scheme (explicit with their
-    flywheel, iterative without), against the monolithic reference of the same motor, with
-    the observed order (:func:`harness.cosim_studies.coupling_study`).
-(c) On request, stability of the explicit coupling against the motor's crank-shaft flywheel
-    (:func:`harness.cosim_studies.flywheel_stability`).
+DcMotor.fmu drives ElasticLinkage.fmu (:mod:`harness.motor_linkage`) on
+:class:`harness.coupling.CouplingMaster`: by default the motor as specified (no flywheel),
+coupled iteratively (IQN-ILS); the explicit schemes run with the crank-shaft flywheel they need
+(linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA). (a) The run-up from rest at constant voltage,
+its last revolution against the ElasticLinkage FMU alone at the mean steady speed; (b) the
+coupling error against the communication step for every scheme; (c) on request, the explicit
+schemes' stability against the flywheel and the long step study (:mod:`harness.cosim_studies`).
 """
 from __future__ import annotations
 

@@ -1,33 +1,34 @@
-"""Studies of the motor–linkage co-simulation: coupling error against the step, stability against the flywheel.
+"""Studies of the motor–linkage co-simulation, parts (b)–(d) of :mod:`harness.cosim`.
 
-(b) :func:`coupling_study`: coupling error against the communication step for each ordering
-    (Gauss–Seidel, Jacobi), against the physical monolithic reference (:mod:`harness.monolithic`:
-    both models in one ODE, no FMI, the crank acceleration in the linkage's inertia loads resolved
-    exactly), with the observed order (least-squares slope of log error against log step), and the
-    drift between the crank angle integrated by the motor (``angle``) and by the linkage
-    (``crank_angle``).
-(c) :func:`flywheel_stability`: the stability of the explicit coupling against the motor's
-    crank-shaft flywheel. The ElasticLinkage FMU estimates the crank acceleration from its input
-    history, so the linkage's inertia torque reaches the motor one step late; without the flywheel
-    the loop diverges.
-(d) :func:`step_study`: the long study (``python -m harness cosim --study``): run-up from rest
-    and steady running (default to 3.3 s: 3 s of steady running after 0.3 s) for communication
-    steps 0.1 … 5 ms, the motor as specified coupled iteratively and the explicit schemes with
-    their flywheel (and without: where they fail), against the monolithic reference of the same
-    motor in a run-up and a steady window, with observed orders, evaluations per step, wall
-    time and the work exchanged at the interface.
+- :func:`coupling_study`: coupling error against the communication step per scheme, against the
+  monolithic reference (:mod:`harness.monolithic`), with the observed orders and the drift between
+  the crank angles integrated by the motor and by the linkage;
+- :func:`flywheel_stability`: whether the explicit coupling stays stable against the motor's
+  crank-shaft flywheel (the linkage's inertia torque reaches the motor one step late);
+- :func:`step_study`: the long study (``python -m harness cosim --study``): run-up and steady
+  running at steps of 0.1 … 5 ms against the monolithic reference of the same motor.
 """
 from __future__ import annotations
 
+import json
 import math
 import time as _time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import NullFormatter
 
+from linkdamp.fourbar import FourBarModel
+from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
+
+from .coupling import CouplingError, CouplingMaster, CouplingOptions
 from .fmi import FmiError
 from .master import CosimMaster, Progress
+from .monolithic import simulate_monolithic
 from .motor_linkage import RPM, cosimulate, inertia_margin, motor_parameters, motor_physics
+from .plots import label_axes, new_figure, save_figure
+from .results import rows_table, structured, write_csv
 from .signals import observed_order
 
 __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
@@ -119,10 +120,6 @@ def coupling_study(fmu_dir=None, steps=DEFAULT_STEPS, algorithms=ALGORITHMS, win
     Each reference is recomputed at check_rtol (if given); reference_check holds the change,
     to set against the coupling errors.
     """
-    from dataclasses import replace
-
-    from .monolithic import simulate_monolithic
-
     steps = tuple(sorted(float(s) for s in steps))
     fine = steps[0]
     n_grid = int(round(window / fine))
@@ -224,8 +221,6 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
     torque swing of the rigid linkage at 200 rpm (max − min over θ of T(θ, ω, 0)); a larger value
     is a burst of the loop (an oscillation that grew before it decayed).
     """
-    from linkdamp.fourbar import FourBarModel
-
     motor = motor_parameters(fmu_dir)
     th = np.radians(np.arange(0.0, 360.0, 0.5))
     rigid = FourBarModel().rigid_inverse_dynamics_torque(th, np.full_like(th, 200.0 / RPM), np.zeros_like(th))
@@ -263,8 +258,6 @@ def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STE
 
 def iterations_figure(out_dir, runup, iterations, algorithm, show=False):
     """Evaluations per macro step of an iterated run-up against time; [PNG path] ([] if none)."""
-    from .plots import label_axes, new_figure, save_figure
-
     if not iterations:
         return []
     fig, ax = new_figure(1, 1, figsize=(9, 3.5), show=show)
@@ -279,10 +272,6 @@ def iterations_figure(out_dir, runup, iterations, algorithm, show=False):
 
 def coupling_error_figure(out_dir, study, show=False):
     """Coupling error against the communication step for every scheme and reference; [PNG path]."""
-    from matplotlib.ticker import NullFormatter
-
-    from .plots import label_axes, new_figure, save_figure
-
     fig, ax = new_figure(2, 2, figsize=(12, 9), show=show)
     ax = ax.ravel()
     panels = (("speed_rms", "RMS crank speed error [rad/s]"),
@@ -370,8 +359,6 @@ def _reference_work(ref) -> np.ndarray:
 
 def _cached(cache, key, compute):
     """compute() → (array, info dict), or both from cache/<key>.npy and .json if there."""
-    import json
-
     if cache is None:
         return compute()
     cache = Path(cache)
@@ -391,7 +378,7 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
                options=None, internal_step: float | None = None, ref_rtol: float = 1e-8,
                ref_atol_scale: float = 1.0, voltage: float | None = None, cache=None, select=None,
                show_plot: bool = False, progress: bool = False) -> dict:
-    """The long study (module docstring (d)); returns {"rows", "orders", "references", "runs", ...}.
+    """The long study (``python -m harness cosim --study``); returns {"rows", "orders", "references", "runs", ...}.
 
     steps : communication steps [s], each a multiple of the smallest and dividing the windows
     stop_time : [s] end of the run-up and steady running; steady window [steady_from, stop_time],
@@ -414,13 +401,6 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
     steady.power_error_W / steady.power_ref_W (that work difference and the reference's work over
     the steady window, per second: the linkage's mean damping loss there is a few mW).
     """
-    from dataclasses import replace
-
-    from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
-
-    from .coupling import CouplingError, CouplingMaster, CouplingOptions
-    from .monolithic import simulate_monolithic
-
     say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
     steps = tuple(sorted(float(s) for s in steps))
     fine = steps[0]
@@ -513,8 +493,6 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
 
 
 def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
-    from .plots import label_axes, new_figure, save_figure
-    from .results import rows_table, structured, write_csv
 
     out_dir.mkdir(parents=True, exist_ok=True)
     table = rows_table(s["rows"], "scheme", text=("scheme", "message"))

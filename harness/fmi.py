@@ -1,22 +1,13 @@
 """The one FMU driver of the harness and the tests: an FMI 2.0 co-simulation instance on fmpy.
 
-- :func:`fmu_path` finds a built FMU (``build/fmus/<Name>.fmu``) and says how to build it if missing.
-- :class:`Archive` is an FMU extracted once per process (one cache, keyed by path, size and
-  modification time) with its modelDescription and variables by name.
-- :class:`Instance` is one instance (fmpy's ``FMU2Slave``) with its own logger: fmpy's
-  ``addLoggerProxy`` keeps one logger per process, so with two instances open the messages of
-  one would reach the other's; each instance here passes its own callbacks to
-  ``fmi2Instantiate``. Every call is checked: with ``strict=True`` (the default) a status other
-  than fmi2OK raises :class:`FmiError` naming the instance, its FMU, the FMI function, the status,
-  the time and the messages the FMU logged during that call; with ``strict=False`` the calls
-  return the status (tests of the error handling). Values are set and read by modelDescription
-  name; the FMU state can be saved, restored, serialized and freed (rollback of iterative
-  coupling schemes). After fmi2Fatal nothing more is called on the instance (the FMI 2.0
-  standard allows no further call; see ``docs/fmi.md``).
-
-The FMUs pass their log text as the printf format with '%' doubled and no arguments
-(``build/export/pyfmi2_bridge.c``): the logger undoubles it; an FMU that passes arguments shows
-its format string unexpanded.
+:func:`fmu_path` finds a built FMU (and says how to build it if missing); :class:`Archive` is an
+FMU extracted once per process with its modelDescription; :class:`Instance` is one instance
+(fmpy's ``FMU2Slave``) with its own logger callbacks (fmpy's ``addLoggerProxy`` keeps one logger
+per process), every call checked (:class:`FmiError` with the FMU's log of that call, or the
+status with ``strict=False``), values by modelDescription name, and the FMU state saved,
+restored, serialized and freed. The decisions behind it: docs/fmi.md (Driving an FMU). The FMUs
+pass their log text as the printf format with '%' doubled (``build/export/pyfmi2_bridge.c``):
+the logger undoubles it.
 """
 from __future__ import annotations
 

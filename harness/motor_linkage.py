@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .fmi import Archive, fmu_path
-from .master import CosimMaster
+from .master import CosimMaster, run
 
 __all__ = ["CONNECTIONS", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "motor_parameters", "motor_physics",
            "expected_mean_speed", "inertia_margin", "cosimulate", "constant_speed_run"]
@@ -119,10 +119,6 @@ def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorit
 def constant_speed_run(fmu_dir=None, speed: float = 200.0 / RPM, stop_time: float = 0.9,
                        step: float = 5e-4, parameters: dict | None = None, progress=None) -> np.ndarray:
     """ElasticLinkage alone at a constant crank speed [rad/s] (its input held), from its quasi-static start."""
-    paths = fmu_paths(fmu_dir)
-    values = {"linkage.crank_speed": float(speed), **(parameters or {})}
-    record = tuple(f"linkage.{n}" for n in LINKAGE_OUTPUTS)
-    with CosimMaster({"linkage": paths["linkage"]}, (), step, parameters=values,
-                     stop_time=stop_time) as master:
-        master.initialize()
-        return master.run(stop_time, record=record, progress=progress)
+    return run({"linkage": fmu_paths(fmu_dir)["linkage"]}, (), step, stop_time, progress=progress,
+               parameters={"linkage.crank_speed": float(speed), **(parameters or {})},
+               record=tuple(f"linkage.{n}" for n in LINKAGE_OUTPUTS))

@@ -8,16 +8,11 @@ multipliers come from :func:`linkdamp.periodic.fourbar_steady_state`
 transient). An unstable point (largest |mu| >= 1) is a finding: the row says
 so, with the multiplier, its kind and the mode, and carries no strains.
 
-Grid (``GRIDS``: ``DEFAULT_GRID``, the whole ``FULL_GRID``, ``QUICK_GRID``): crank speeds on a coarse
-grid over 50..1000 rpm, refined automatically in rounds: between neighbours
-whose stability differs (bisection to ``boundary_resolution`` rpm) and around
-every local maximum of a peak-to-peak strain (halving the spacing down to
-``peak_resolution`` rpm). Points are grouped in families (rocker height,
-stiffening); a speed added to a family is computed for all of its models, so
-that every nonlinear row has its linear partner. Families: the Table 4
-heights with ``models`` (stiffening on) and ``classic_models`` (stiffening
-off; None: ``models``), and a continuous range of heights
-(``continuous_models``, stiffening on) for the maps.
+Grid (``GRIDS``): crank speeds on a coarse grid, refined in rounds between neighbours whose
+stability differs (bisection to ``boundary_resolution`` rpm) and around every local maximum of a
+peak-to-peak strain (down to ``peak_resolution`` rpm). Points are grouped in families (rocker
+height, stiffening); a speed added to a family is computed for all of its models, so that every
+nonlinear row has its linear partner.
 
 Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
 (an interrupted sweep resumes: points already there are not recomputed and
@@ -281,9 +276,9 @@ class _Writer:
         self.f.close()
 
 
-def _progress(total, desc):
+def _progress(total, desc, enabled):
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False, disable=not enabled)
 
 
 def _client(scheduler, workers):
@@ -327,10 +322,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     fams = family_points(g)
     workers = workers or os.cpu_count() or 1
     own = client is None
-    if own:
-        client, cluster = _client(scheduler, workers)
-    else:
-        cluster = None
+    client, cluster = _client(scheduler, workers) if own else (client, None)
     writer = _Writer(rows_path)
     computed, stopped = 0, False
     t_start = time.perf_counter()
@@ -349,17 +341,14 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
                 if not todo:
                     stopped = True
                     break
-            bar = _progress(len(todo), f"sweep round {rnd}") if progress else None
             futs = client.map(compute_point, todo, engine=engine, fmu_dir=fmu_dir,
                               fmu_revolutions=fmu_revolutions, pure=False)
-            for fut in as_completed(futs):
-                row = writer.write(fut.result())
-                rows[_key(row)] = row
-                computed += 1
-                if bar is not None:
+            with _progress(len(todo), f"sweep round {rnd}", progress) as bar:
+                for fut in as_completed(futs):
+                    row = writer.write(fut.result())
+                    rows[_key(row)] = row
+                    computed += 1
                     bar.update(1)
-            if bar is not None:
-                bar.close()
             if max_points is not None and computed >= max_points:
                 stopped = True
                 break

@@ -152,14 +152,7 @@ def libcosim_run(ssp_path, step_size: float | None = None, stop_time: float | No
         parameter_set = read_ssv(parameter_set)
     if parameter_set:
         apply_parameter_set(system, parameter_set)  # names must be component.variable of this system
-    if step_size is None:
-        if system.master is None:
-            raise ValueError("step_size: the SSD has no com.linkdamp.master annotation; pass step_size [s]")
-        step_size = system.master.step_size
-    if stop_time is None:
-        stop_time = system.stop_time
-    if stop_time is None:
-        raise ValueError("stop_time: the SSD's DefaultExperiment has no stopTime; pass stop_time [s]")
+    step_size, stop_time = system.experiment(step_size, stop_time)
     if not step_size > 0:
         raise ValueError(f"step_size must be > 0 [s], got {step_size!r}")
     if not stop_time > system.start_time:

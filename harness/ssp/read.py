@@ -127,6 +127,17 @@ class SystemModel:
     master: MasterSettings | None
     osp_step_size: float | None = None
 
+    def experiment(self, step_size: float | None = None, stop_time: float | None = None) -> tuple[float, float]:
+        """(step [s], stop time [s]): those given, else the master annotation's step and the
+        DefaultExperiment's stopTime (a ValueError says which one is missing)."""
+        if step_size is None:
+            if self.master is None:
+                raise ValueError("step_size: the SSD has no com.linkdamp.master annotation; pass the step [s]")
+            step_size = self.master.step_size
+        if stop_time is None and self.stop_time is None:
+            raise ValueError("stop_time: the SSD's DefaultExperiment has no stopTime; pass stop_time [s]")
+        return step_size, self.stop_time if stop_time is None else stop_time
+
     def parameter_values(self) -> dict[str, float | int | bool | str]:
         """All bound values by hierarchical name ``component.variable``."""
         return {

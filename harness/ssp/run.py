@@ -1,22 +1,12 @@
 """Run the LinkageDrive .ssp with our master and with libcosim, and compare them.
 
-``run_ssp`` packs ``LinkageDrive.ssp`` if needed, reads the system
-(:mod:`harness.ssp.read`), lays the chosen SSV parameter set over the SSD's
-component bindings, and runs it with our master (:mod:`harness.master`),
-applying every binding (``fmpy.ssp.simulate_ssp`` applies neither the
-bindings nor a DefaultExperiment step). The communication step is the SSD's
-``com.linkdamp.master`` annotation unless given. Our master's reported run
-couples iteratively by default (IQN-ILS, :mod:`harness.coupling`: each macro
-step retaken from the FMU states saved at its start), which couples the motor
-as specified (no flywheel). libcosim cannot iterate: its fixed-step Jacobi
-master takes each step once and never restores an FMU state, and explicit
-coupling of this motor and linkage diverges without a crank-shaft flywheel.
-So the comparison with libcosim (``libcosim_run``) runs the configuration it
-can: the chosen set with the ``motor_flywheel`` set (0.15 kg·m²) laid over
-(:data:`COMPARISON_SET`, unless the chosen set gives a flywheel itself), both
-masters in Jacobi ordering, on the common time grid: libcosim has no row
-at t0 (it initialises and takes the first step in one call), so our row k
-(t0 + k·h) is compared with libcosim's row k − 1.
+:func:`run_ssp` packs ``LinkageDrive.ssp`` if needed, lays the chosen SSV parameter set over the
+SSD's bindings and runs it with our master, applying every binding (``fmpy.ssp.simulate_ssp``
+applies neither the bindings nor a DefaultExperiment step), iteratively coupled by default
+(harness.coupling: the motor as specified). libcosim's fixed-step Jacobi master cannot iterate
+and explicit coupling of this motor diverges without a flywheel, so the comparison runs both
+masters in Jacobi ordering with the ``motor_flywheel`` set laid over (:data:`COMPARISON_SET`),
+our row k (t0 + k·h) against libcosim's row k − 1 (libcosim has no row at t0).
 """
 from __future__ import annotations
 
@@ -179,26 +169,15 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
             step: float | None = None, stop_time: float | None = None, libcosim: bool = True) -> Result:
     """Run the .ssp with our master (and libcosim), write CSV and PNG to out_dir; return the numbers.
 
-    out_dir : folder for results (created)
-    ssp_path : the .ssp; default: packed into out_dir from fmu_dir if fmu_dir is given, else
-        build/LinkageDrive.ssp, packed into out_dir from build/fmus if it does not exist
-    parameter_set : None, a set name of the .ssp ("rocker_h2p5", "damping_linear", …), an .ssv
-        path, or a dict from read_ssv
-    algorithm : an iterative method ("iqn-ils", default; "aitken", "newton", "fixed-point":
-        harness.coupling) or "jacobi", "gauss-seidel" (explicit: they diverge without a flywheel,
-        e.g. parameter_set="motor_flywheel") for our master's reported run. The comparison with
-        libcosim is made in Jacobi with the set and COMPARISON_SET laid over (libcosim cannot
-        iterate; module docstring)
-    step : communication step [s]; default the SSD's com.linkdamp.master annotation
-    stop_time : [s]; default the SSD's DefaultExperiment stopTime
-    libcosim : also run libcosim and compare (default True)
-    quick : the reduced form: stop_time 0.1 s unless given
+    The options are those of ``python -m harness ssp --help`` (harness.scenarios). ssp_path None:
+    packed into out_dir from fmu_dir if fmu_dir is given, else build/LinkageDrive.ssp (packed from
+    build/fmus if missing); parameter_set: a set name of the .ssp, an .ssv path or a dict from
+    read_ssv; step and stop_time default to the SSD's (quick: 0.1 s).
 
-    numbers: ssp, parameter_set, step, stop_time, algorithm, bindings (name → value
-    bound), readback (name → value read from the running FMUs), bindings_ok, final values,
-    comparison (see compare_results), comparison_libcosim_time_arithmetic (the same with our
-    master on libcosim's integer-nanosecond time arithmetic), agree (bool), explanation (text),
-    and the figure as a report section.
+    numbers: ssp, parameter_set, step, stop_time, algorithm, bindings (name → value bound),
+    readback (name → value read from the running FMUs), bindings_ok, final values, comparison
+    (see compare_results), comparison_libcosim_time_arithmetic (the same with our master on
+    libcosim's integer-nanosecond time arithmetic), agree (bool), explanation (text).
     """
     t_start = _time.perf_counter()
     out_dir = Path(out_dir)
@@ -217,14 +196,7 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     system = read_system(ssp_path)
     if params:
         system = apply_parameter_set(system, params)
-    if step is None:
-        if system.master is None:
-            raise ValueError("step: the SSD has no com.linkdamp.master annotation; pass step [s]")
-        step = system.master.step_size
-    if stop_time is None:
-        stop_time = 0.1 if quick else system.stop_time
-    if stop_time is None:
-        raise ValueError("stop_time: the SSD's DefaultExperiment has no stopTime; pass stop_time [s]")
+    step, stop_time = system.experiment(step, 0.1 if quick and stop_time is None else stop_time)
     if algorithm not in EXPLICIT + ITERATIVE_METHODS:
         raise ValueError(f"algorithm must be one of {ITERATIVE_METHODS + EXPLICIT}, got {algorithm!r}")
 

@@ -143,6 +143,16 @@ def _same_unit(ssp_name, ssp_units, fmu_name, fmu_base) -> bool:
     return fmu_base is not None and ssp_units.get(ssp_name) == fmu_base
 
 
+def _type_unit_problems(where, type_, unit, md, v, units) -> list[str]:
+    """A connector's or binding's type and unit against the FMU variable v (type None: not declared)."""
+    out = [] if type_ is None or type_ == v.type else [f"{where}: type {type_} but the FMU's is {v.type}"]
+    if unit is not None:
+        fmu_unit, base = _fmu_unit(md, v)
+        if not _same_unit(unit, units, fmu_unit, base):
+            out.append(f"{where}: unit {unit!r} but the FMU's is {fmu_unit!r}")
+    return out
+
+
 def interface_problems(system: SystemModel, model_descriptions: dict, parameter_sets=None) -> list[str]:
     """Problems of the SSD (and parameter sets) against the FMUs' interfaces.
 
@@ -168,12 +178,7 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
                 continue
             if k.kind in ("input", "output", "parameter", "calculatedParameter") and v.causality != k.kind:
                 problems.append(f"{where}: kind {k.kind!r} but the FMU's causality is {v.causality!r}")
-            if k.type is not None and k.type != v.type:
-                problems.append(f"{where}: type {k.type} but the FMU's is {v.type}")
-            if k.unit is not None:
-                unit, base = _fmu_unit(md, v)
-                if not _same_unit(k.unit, system.units, unit, base):
-                    problems.append(f"{where}: unit {k.unit!r} but the FMU's is {unit!r}")
+            problems += _type_unit_problems(where, k.type, k.unit, md, v, system.units)
     for k in system.connections:
         for element, connector, kind in ((k.start_element, k.start_connector, "output"),
                                          (k.end_element, k.end_connector, "input")):
@@ -203,12 +208,7 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
         if v.causality not in ("parameter", "input") or v.variability == "constant":
             problems.append(f"{where}: must bind a parameter or input that is not constant, "
                             f"got causality {v.causality!r}, variability {v.variability!r}")
-        if p.type != v.type:
-            problems.append(f"{where}: type {p.type} but the FMU's is {v.type}")
-        if p.unit is not None:
-            unit, base = _fmu_unit(md, v)
-            if not _same_unit(p.unit, system.units, unit, base):
-                problems.append(f"{where}: unit {p.unit!r} but the FMU's is {unit!r}")
+        problems += _type_unit_problems(where, p.type, p.unit, md, v, system.units)
     return problems
 
 
