@@ -128,30 +128,37 @@ def test_damped_static_hold_stays_static():
         assert out["converged"].all() and out["passes"][1:].max() <= 2
 
 
-def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution():
-    """DampedCantilever's defaults (its table: internal_step, iteration_tolerance, elements and the
-    fast iteration), release from 1.6 N with the parabolic law, against the same model at a quarter
-    of that step with the paper's iteration: the decay envelope of the first mode, its modal amplitude
-    sqrt(q1^2 + (q1'/w1)^2) with q1 = phi1^T M u (exact at every step, no peak picking), within 1 %
-    over 1 s."""
+@pytest.mark.parametrize("damping_model", [1, 3])
+def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_model):
+    """DampedCantilever's defaults (its table: ritz_vectors, internal_step, iteration_tolerance,
+    elements and the fast iteration), release from 1.6 N with the parabolic law (the default) and the
+    identified law (the steepest), against the full model at a quarter of that step with the paper's
+    iteration: the decay envelope of the first mode, its modal amplitude sqrt(q1^2 + (q1'/w1)^2) with
+    q1 = phi1^T M u (exact at every step, no peak picking), within 1 % over 1 s; so is the full model
+    (ritz_vectors 0) with the fast iteration at the same step."""
     from scipy.linalg import eigh
 
+    from linkdamp.cantilever import ReducedCantilever
     from linkdamp_fmi.tables import DAMPED_CANTILEVER, ITERATION_SCHEMES
 
     d = DAMPED_CANTILEVER.defaults()
     dt = d["internal_step"]
-    assert ITERATION_SCHEMES[d["iteration_scheme"]] == "forcing"
-    model = CantileverModel(CantileverParameters(elements=d["elements"], damping_model=1))
+    assert ITERATION_SCHEMES[d["iteration_scheme"]] == "forcing" and d["ritz_vectors"] >= 1
+    model = CantileverModel(CantileverParameters(elements=d["elements"], damping_model=damping_model))
     lam, vec = eigh(model.K, model.M, subset_by_index=[0, 0])
     w1, mphi, n = math.sqrt(lam[0]), model.M @ vec[:, 0], model.n_dof
 
-    def envelope(run):
-        return np.hypot(run["z"][:, :n] @ mphi, run["z"][:, n:] @ mphi / w1)
+    def envelope(z):
+        return np.hypot(z[:, :n] @ mphi, z[:, n:] @ mphi / w1)
 
-    fast = model.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"],
+    reduced = ReducedCantilever(model, d["ritz_vectors"])
+    fast = reduced.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"], return_states=True)
+    full = model.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"],
                           iteration=ITERATION_SCHEMES[d["iteration_scheme"]], return_states=True)
     ref = model.simulate(1.0, dt / 4, initial_tip_force=1.6, iteration="exponential", return_states=True)
-    assert fast["converged"].all() and ref["converged"].all()
-    env, env_ref = envelope(fast), envelope(ref)[::4]
+    assert fast["converged"].all() and full["converged"].all() and ref["converged"].all()
+    env_ref = envelope(ref["z"])[::4]
     assert env_ref[-1] < 0.5 * env_ref[0]          # the run covers the decay, not its start only
-    assert np.abs(env / env_ref - 1.0).max() <= 0.01
+    env_fast = envelope(np.array([reduced.full_state(z) for z in fast["z"]]))
+    assert np.abs(env_fast / env_ref - 1.0).max() <= 0.01
+    assert np.abs(envelope(full["z"]) / env_ref - 1.0).max() <= 0.01

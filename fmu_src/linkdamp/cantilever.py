@@ -12,6 +12,23 @@ strain of the selected reading (:func:`linkdamp.element.fiber_strain_magnitude`)
 The same equations are offered to the exponential integrator (``matrices``)
 and, as a first-order ODE, to any other solver (``rhs``, ``jacobian``). The
 input held over a step is the tip force (``inputs`` of ``matrices``).
+
+Reduced model (:class:`ReducedCantilever`): M, K and the tip load are
+constant and only C depends on the state, through the Gauss-point strains.
+The displacement is sought in a constant Ritz basis V (n_dof, r), u = V q:
+the static deflection under a tip force (the release starts from it, so the
+start state is in the basis exactly) and the lowest r - 1 bending modes,
+M-orthonormalized. Then M_r = V^T M V, K_r = V^T K V, p_r = V^T p, and C_r =
+V^T C(V q, V q') V = sum_eg g_eg V^T c_eg V with the Gauss-point strains a
+linear map of (q, q') (the projected strain map) and the per-Gauss-point
+damping matrices V^T c_eg V computed once: the same laws and readings at the
+same Gauss points, on 2 r states instead of 2 n_dof. :class:`ReducedStepper`
+steps it with one exponential per step length: that of the damping at zero
+strain amplitude C0_r, the whole strain-dependent part C_r - C0_r in the load
+with the fixed-point iteration of Sec. 4 (the iteration of
+``ExponentialIntegrator(iteration="forcing")`` with the exponential of C0_r
+instead of pass 1's). ``ExponentialIntegrator`` steps the reduced model as
+well (the paper's iteration on the reduced equations).
 """
 from __future__ import annotations
 
@@ -23,15 +40,18 @@ import numpy as np
 import scipy.linalg
 
 from .damping import DAMPING_MODELS, DAMPING_READINGS, DEFAULT_LINEAR_LOSS, make_law
-from .element import (GAUSS_XI, fiber_strain_magnitude, frame_damping, frame_mass,
+from .element import (GAUSS_XI, curvature, fiber_strain_magnitude, frame_damping, frame_mass,
                       frame_stiffness, strain_parts)
 from .assembly import chain_dofs, scatter
-from .integrator import ExponentialIntegrator, FirstOrderForm
-from .pade import DEFAULT_PADE_DELTA
+from .integrator import ExponentialIntegrator, FirstOrderForm, StepResult
+from .pade import DEFAULT_PADE_DELTA, expm_and_integral
 
-__all__ = ["CantileverParameters", "CantileverModel"]
+__all__ = ["CantileverParameters", "CantileverModel", "ReducedCantilever", "ReducedStepper"]
 
 MAX_ELEMENTS = 200
+#: Ritz vectors of the reduced model by default (the static tip-load deflection and the lowest bending
+#: modes; ReducedCantilever); 0 selects the full model where a caller offers the choice (the FMU).
+DEFAULT_RITZ_VECTORS = 8
 
 
 def _positive(obj, name: str, unit: str) -> None:
@@ -238,3 +258,281 @@ class CantileverModel(FirstOrderForm):
         return integ.march(z, dt, n_steps, lambda t, z: {"root_strain": self.root_strain(z),
                                                          "tip_displacement": z[self.n_dof - 2]},
                            return_states=return_states, inputs=tip_force)
+
+
+# --------------------------------------------------------------- reduced model
+class ReducedCantilever(FirstOrderForm):
+    """Ritz reduction u = V q of a :class:`CantileverModel`; implements the SecondOrderSystem protocol.
+
+    full : the CantileverModel reduced; ritz_vectors r (1 .. 2 elements): the static
+    deflection under a tip force and the lowest r - 1 bending modes of the full model,
+    M-orthonormalized (module docstring). n_dof = r; the state is z = [q; q'] [sqrt(kg) m,
+    sqrt(kg) m/s]; ``full_state`` and ``reduced_state`` map it to and from the full model's
+    [u; u']. The input of ``matrices`` is the tip force [N], as for the full model. The damping
+    uses the full model's law, reading and omega at its Gauss points.
+    """
+
+    def __init__(self, full: CantileverModel, ritz_vectors: int):
+        n_bending = 2 * full.n_el
+        if (isinstance(ritz_vectors, bool) or not isinstance(ritz_vectors, (int, np.integer))
+                or not 1 <= ritz_vectors <= n_bending):
+            raise ValueError(f"ritz_vectors must be an integer in 1..{n_bending} (2 x elements = "
+                             f"{full.n_el}), got {ritz_vectors!r}")
+        self.full = full
+        self.n_dof = r = int(ritz_vectors)
+        self.params, self.omega, self.law, self.reading = full.params, full.omega, full.law, full.reading
+        self.state_dependent = full.state_dependent
+        n = full.n_dof
+        static = full.static_state(1.0)[:n]
+        if r > 1:
+            lam, vec = scipy.linalg.eigh(full.K, full.M)
+            axial = np.zeros(n, dtype=bool)
+            axial[0::3] = True                      # u of nodes 1..n: the axial DOFs
+            bending = np.flatnonzero(np.sum(vec[axial] ** 2, axis=0) < 0.5 * np.sum(vec ** 2, axis=0))
+            basis = np.column_stack((vec[:, bending[:r - 1]], static))
+        else:
+            basis = static[:, None]
+        # Ritz vectors: M-orthonormal, K-orthogonal in the span of the basis
+        mr, kr = basis.T @ full.M @ basis, basis.T @ full.K @ basis
+        _, w = scipy.linalg.eigh(0.5 * (kr + kr.T), 0.5 * (mr + mr.T))
+        self.V = V = basis @ w                                               # (n_dof_full, r)
+        self.M = 0.5 * (V.T @ full.M @ V + (V.T @ full.M @ V).T)
+        self.K = 0.5 * (V.T @ full.K @ V + (V.T @ full.K @ V).T)
+        self._m_chol = scipy.linalg.cho_factor(self.M)
+        self._k_chol = scipy.linalg.cho_factor(self.K)
+        self._tip = V[n - 2].copy()                                          # p_r = V^T p per N of tip force
+        # projected strain maps: element local DOFs, axial strain, Gauss-point curvature per Ritz vector
+        ue = np.stack([full.element_displacements(V[:, k]) for k in range(r)], axis=-1)   # (n_el, 6, r)
+        L, half_h = full.element_length, 0.5 * full.params.height
+        self._shape = (full.n_el, GAUSS_XI.size)
+        # extreme-fibre bending strain (h/2) kappa at the Gauss points, (n_el ng, r), and axial strain
+        # per element, (n_el, r) (zero for this basis: no axial load, K has no axial-bending coupling)
+        kappa = np.stack([curvature(ue[..., k], L, GAUSS_XI) for k in range(r)], axis=-1)
+        self._bending = half_h * kappa.reshape(-1, r)
+        self._axial = (ue[:, 3] - ue[:, 0]) / L
+        self._has_axial = bool(np.any(self._axial != 0.0))
+        self._m = m = self._bending.shape[0]
+        self._bending_rates = np.zeros((2 * m, 2 * r))           # [(h/2) kappa; (h/2) kappa' / omega]
+        self._bending_rates[:m, :r] = self._bending
+        self._bending_rates[m:, r:] = self._bending / self.omega
+        root_axial, root_bending = strain_parts(np.moveaxis(ue[0], -1, 0), L, full.params.height,
+                                                np.zeros(1))
+        self._root = (root_axial + root_bending)[:, 0]                                    # (r,)
+        # V^T c_eg V per element e and Gauss point g, flattened to (n_el ng, r r): C_r = g @ it
+        cb = np.einsum("eir,gij,ejs->egrs", ue, full._c_basis, ue)
+        self._c_basis = (0.5 * (cb + np.swapaxes(cb, -1, -2))).reshape(-1, r * r)
+        self._c_const = self._damping(np.zeros(r), np.zeros(r)) if not self.state_dependent else None
+
+    # ------------------------------------------------------------ strains
+    def gauss_strain(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """Strain amplitude at which g is evaluated (reading of Eq. (9)), shape (n_el, n_gauss) [1]."""
+        return self._gauss_strain(q, qdot).reshape(self._shape)
+
+    def _gauss_strain(self, q, qdot):
+        """gauss_strain flattened, shape (n_el n_gauss,)."""
+        if self.reading == "instantaneous":
+            out = np.abs(self._bending @ q)
+            if self._has_axial:
+                out = (out.reshape(self._shape) + np.abs(self._axial @ q)[:, None]).ravel()
+            return out
+        w = self.omega
+        if not self._has_axial:
+            x = self._bending_rates @ np.concatenate((q, qdot))
+            return np.hypot(x[:self._m], x[self._m:])
+        out = np.hypot(self._bending @ q, (self._bending @ qdot) / w)
+        return (out.reshape(self._shape) + np.hypot(self._axial @ q, (self._axial @ qdot) / w)[:, None]).ravel()
+
+    def gauss_loss_factor(self, z: np.ndarray) -> np.ndarray:
+        """Loss factor g at every Gauss point for the state z = [q; q'], shape (n_el n_gauss,) [1]."""
+        if self.reading == "amplitude" and not self._has_axial:
+            x = self._bending_rates @ z
+            return self.law.of_valid_amplitudes(np.hypot(x[:self._m], x[self._m:]))
+        r = self.n_dof
+        return self.law.of_valid_amplitudes(self._gauss_strain(z[:r], z[r:]))
+
+    @property
+    def damping_basis(self) -> np.ndarray:
+        """V^T c_eg V per Gauss point, shape (n_el n_gauss, r r): C_r = (g @ it).reshape(r, r)."""
+        return self._c_basis
+
+    def _damping(self, q, qdot) -> np.ndarray:
+        eps = self._gauss_strain(q, qdot)
+        g = self.law.of_valid_amplitudes(eps) if self.state_dependent else self.law(eps)
+        r = self.n_dof
+        return (g @ self._c_basis).reshape(r, r)
+
+    def damping_matrix(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """C_r(q, q') = V^T C(V q, V q') V, shape (r, r)."""
+        return self._c_const if self._c_const is not None else self._damping(q, qdot)
+
+    def zero_strain_damping(self) -> np.ndarray:
+        """C_r with the loss factor at zero strain amplitude at every Gauss point, shape (r, r)."""
+        return self._damping(np.zeros(self.n_dof), np.zeros(self.n_dof))
+
+    def load(self, t: float, tip_force=None) -> np.ndarray:
+        """p_r(t) = V^T p(t), shape (r,): tip_force [N] (number, callable of t, None: 0)."""
+        f = tip_force(t) if callable(tip_force) else (0.0 if tip_force is None else tip_force)
+        return f * self._tip
+
+    def matrices(self, t: float, q: np.ndarray, qdot: np.ndarray, inputs=None):
+        """(M_r, C_r, K_r, p_r) at time t [s], state (q, q') and tip force ``inputs`` [N]."""
+        return self.M, self.damping_matrix(q, qdot), self.K, self.load(t, inputs)
+
+    # ------------------------------------------------------------ states and outputs
+    def natural_frequencies(self, k: int | None = None) -> np.ndarray:
+        """Undamped natural frequencies of the reduced model [Hz], lowest k (None: all r)."""
+        k = self.n_dof if k is None else k
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= self.n_dof:
+            raise ValueError(f"k must be an integer in 1..{self.n_dof}, got {k!r}")
+        lam = scipy.linalg.eigh(self.K, self.M, eigvals_only=True, subset_by_index=[0, k - 1])
+        return np.sqrt(lam) / (2.0 * math.pi)
+
+    def static_state(self, tip_force: float) -> np.ndarray:
+        """Static deflection under a tip force [N] (K_r q = p_r), zero velocity: z shape (2 r,)."""
+        return np.concatenate((scipy.linalg.cho_solve(self._k_chol, tip_force * self._tip),
+                               np.zeros(self.n_dof)))
+
+    def full_state(self, z: np.ndarray) -> np.ndarray:
+        """[V q; V q'] of the full model, shape (2 n_dof_full,)."""
+        r = self.n_dof
+        return np.concatenate((self.V @ z[:r], self.V @ z[r:]))
+
+    def reduced_state(self, z_full: np.ndarray) -> np.ndarray:
+        """M-orthogonal projection of a full state [u; u'] on the basis: [q; q'], shape (2 r,)."""
+        n, M = self.full.n_dof, self.full.M
+        return np.concatenate((scipy.linalg.cho_solve(self._m_chol, self.V.T @ (M @ z_full[:n])),
+                               scipy.linalg.cho_solve(self._m_chol, self.V.T @ (M @ z_full[n:]))))
+
+    def root_strain(self, z: np.ndarray) -> float:
+        """Surface strain at the clamped end on the +y surface [1] (as CantileverModel.root_strain)."""
+        return float(self._root @ z[:self.n_dof])
+
+    def tip_displacement(self, z: np.ndarray) -> float:
+        """Transverse (+y) displacement of the free end [m]."""
+        return float(self._tip @ z[:self.n_dof])
+
+    def mechanical_energy(self, z: np.ndarray) -> float:
+        """Kinetic plus strain energy [J]."""
+        r = self.n_dof
+        return 0.5 * float(z[r:] @ self.M @ z[r:] + z[:r] @ self.K @ z[:r])
+
+    def simulate(self, t_end: float, dt: float, initial_tip_force: float,
+                 tip_force: float | Callable[[float], float] = 0.0, tol: float = 1e-9,
+                 max_passes: int = 30, pade_delta: float = DEFAULT_PADE_DELTA,
+                 return_states: bool = False, iteration: str = "reduced") -> dict:
+        """Release test as :meth:`CantileverModel.simulate`; ``iteration`` "reduced" (ReducedStepper)
+        or one of ExponentialIntegrator's ("exponential", "forcing"). ``z`` are reduced states."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+        if not (math.isfinite(t_end) and t_end >= 0.0):
+            raise ValueError(f"t_end must be >= 0 [s], got {t_end!r}")
+        n_steps = round(t_end / dt)
+        if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
+            raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
+        if iteration == "reduced":
+            integ = ReducedStepper(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
+        else:
+            integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
+                                          iteration=iteration)
+        z = self.static_state(initial_tip_force)
+        return integ.march(z, dt, n_steps, lambda t, z: {"root_strain": self.root_strain(z),
+                                                         "tip_displacement": self.tip_displacement(z)},
+                           return_states=return_states, inputs=tip_force)
+
+
+class ReducedStepper:
+    """Exponential step of a :class:`ReducedCantilever` with one exponential per step length.
+
+    The exponential is that of the damping at zero strain amplitude, C0 (a
+    constant), and the strain-dependent rest C(z) - C0 enters the load: z_0 is the
+    step with C0 alone, pass k >= 1 evaluates C at (z0 + z_(k-1)) / 2 (the midpoint
+    estimate of Sec. 4; the paper's pass 1 takes z0 itself), each pass re-taking
+    the step from z0, until ||z_k - z_(k-1)||_inf <= tol max(||z_k||_inf, ||z0||_inf)
+    (Sec. 4's test). Its fixed point differs from the step with C
+    frozen at the midpoint by O(dt^2 (C - C0)). A constant loss factor takes one
+    pass (C = C0: exact). Exponential and integral Gamma from the Padé algorithm of
+    Sec. 5 (linkdamp.pade.expm_and_integral) on the power-of-two balanced F, per
+    step length dt; they are pure functions of (dt, M, C0, K), so the stepper has
+    no state that changes results. Same interface as ExponentialIntegrator.step.
+    """
+
+    def __init__(self, system: ReducedCantilever, tol: float = 1e-9, max_passes: int = 30,
+                 pade_delta: float = DEFAULT_PADE_DELTA):
+        probe = ExponentialIntegrator(system, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
+        self.system, self.n_dof = system, system.n_dof
+        self.tol, self.max_passes, self.pade_delta = probe.tol, probe.max_passes, probe.pade_delta
+        r = self.n_dof
+        self._c0 = system.zero_strain_damping()
+        self._g0 = system.gauss_loss_factor(np.zeros(2 * r))
+        m_inv = np.linalg.inv(system.M)
+        F = np.zeros((2 * r, 2 * r))
+        F[:r, r:] = np.eye(r)
+        F[r:, :r] = -(m_inv @ system.K)
+        F[r:, r:] = -(m_inv @ self._c0)
+        self._F, self._m_inv = F, m_inv
+        self._scale = scipy.linalg.matrix_balance(F, permute=False, separate=True)[1][0]
+        self._dt = None
+        self.exponentials = 0
+
+    #: n_steps steps from z0 recording outputs: ExponentialIntegrator.march (it calls only ``step``)
+    march = ExponentialIntegrator.march
+
+    def _matrices(self, dt: float):
+        """(A, B): z1 = z0 + A z0 + B f for a force f (r,) held over dt, A = Gamma F, B = Gamma [0; M^-1]."""
+        if self._dt != dt:
+            s = self._scale
+            _, gamma_b = expm_and_integral(self._F * s[None, :] / s[:, None], dt, self.pade_delta)
+            gamma = gamma_b * s[:, None] / s[None, :]
+            r = self.n_dof
+            self._A, self._B = gamma @ self._F, gamma[:, r:] @ self._m_inv
+            self._dt = dt
+            self.exponentials += 1
+        return self._A, self._B
+
+    def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
+        """Advance z0 = [q; q'] (shape (2 r,)) from t0 [s] to t0 + dt [s] with the tip force ``inputs``
+        [N] held (number, callable of t, None: 0); ValueError for bad arguments, numerical failure as
+        ``converged=False`` with a message (as ExponentialIntegrator.step)."""
+        r = self.n_dof
+        z0 = np.asarray(z0, dtype=float)
+        if z0.shape != (2 * r,):
+            raise ValueError(f"z0 must have shape ({2 * r},), got {z0.shape}")
+        norm0 = float(np.abs(z0).max())
+        if not math.isfinite(norm0):
+            raise ValueError("z0 must be finite, got NaN or infinite entries")
+        if not math.isfinite(t0):
+            raise ValueError(f"t0 must be finite [s], got {t0!r}")
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+        dt = float(dt)
+        system = self.system
+        A, B = self._matrices(dt)
+        p = system.load(t0 + 0.5 * dt, inputs)
+        base = z0 + A @ z0 + B @ p          # the step with C0: exact for a constant loss factor
+        if not math.isfinite(float(np.abs(base).max())):
+            return StepResult(base, 1, False, math.nan, f"non-finite state at t = {t0 + dt!r} s (pass 1)")
+        if not system.state_dependent:
+            return StepResult(base, 1, True, 0.0, "constant loss factor: one pass")
+        z_prev, change, z = base, math.nan, base
+        z_est = 0.5 * (z0 + base)
+        for k in range(1, self.max_passes + 1):
+            try:
+                dg = system.gauss_loss_factor(z_est) - self._g0
+            except ValueError as exc:       # a law refusing the strain (outside its validated range)
+                return StepResult(z, k, False, change, f"damping failed at t = {t0 + 0.5 * dt!r} s "
+                                  f"(pass {k}): {exc}")
+            z = base - B @ ((dg @ system.damping_basis).reshape(r, r) @ z_est[r:])
+            zmax = float(np.abs(z).max())
+            if not math.isfinite(zmax):
+                return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
+            scale = max(zmax, norm0)
+            diff = float(np.abs(z - z_prev).max())
+            change = diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+            if change <= self.tol:
+                return StepResult(z, k, True, change, f"converged in {k} passes")
+            z_prev = z
+            z_est = 0.5 * (z0 + z)
+        msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} > tol {self.tol:.3g}"
+               if self.max_passes > 1 else
+               "not converged: max_passes = 1, a state-dependent system needs >= 2 passes to measure the change")
+        return StepResult(z, self.max_passes, False, change, msg)

@@ -161,6 +161,14 @@ class LossFactorLaw:
                 f"amplitude {a.flat[i]:.6g} (validated on [0, {VALIDATED_MAX_AMPLITUDE}])")
         return _as_output(g)
 
+    def of_valid_amplitudes(self, a):
+        """g(eps) [1] for a float ndarray of amplitudes the caller guarantees finite and >= 0 (not
+        checked: the inner loop of a model); a non-positive g raises as in ``__call__``."""
+        g = self._value(a)
+        if not g.min() > 0.0:
+            return self(a)          # the checked path raises with the message
+        return g
+
     def derivative(self, amplitude):
         """dg/deps [1] for eps [1], float or ndarray of any shape (same shape out)."""
         return _as_output(self._slope(_check_amplitude(amplitude)))

@@ -1,7 +1,7 @@
 """FMU slave DampedCantilever: linkdamp.cantilever behind the table linkdamp_fmi.tables.DAMPED_CANTILEVER."""
 import numpy as np
 
-from linkdamp.cantilever import CantileverModel, CantileverParameters
+from linkdamp.cantilever import CantileverModel, CantileverParameters, ReducedCantilever, ReducedStepper
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp_fmi.base import TableSlave, _check_run_state
 from linkdamp_fmi.tables import DAMPED_CANTILEVER, ITERATION_SCHEMES
@@ -22,8 +22,18 @@ class DampedCantilever(TableSlave):
 
     def create_model(self, p):
         model = CantileverModel(CantileverParameters(**{name: p[name] for name in _PHYSICS}))
-        integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
-                                           iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
+        iteration = ITERATION_SCHEMES[p["iteration_scheme"]]
+        r = p["ritz_vectors"]
+        if r > 2 * model.n_el:
+            raise ValueError(f"parameter ritz_vectors must be 0 (the full model) or an integer in "
+                             f"[1, {2 * model.n_el}] (2 x elements, elements = {model.n_el}), got {r!r}")
+        if r:
+            model = ReducedCantilever(model, r)
+        if r and iteration == "forcing":
+            integrator = ReducedStepper(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"])
+        else:
+            integrator = ExponentialIntegrator(model, tol=p["iteration_tolerance"],
+                                               pade_delta=p["pade_tolerance"], iteration=iteration)
         return _Run(model, integrator, self._start_time, model.static_state(p["initial_tip_force"]))
 
     def advance(self, t, h):

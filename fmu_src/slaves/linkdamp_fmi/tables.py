@@ -5,7 +5,7 @@ the FMU, the physics and the docs cannot disagree.
 """
 from __future__ import annotations
 
-from linkdamp.cantilever import MAX_ELEMENTS, CantileverParameters
+from linkdamp.cantilever import DEFAULT_RITZ_VECTORS, MAX_ELEMENTS, CantileverParameters
 from linkdamp.damping import VALIDATED_MAX_AMPLITUDE
 from linkdamp.fourbar import DEFAULT_CRANK_SPEED, MAX_ELEMENTS_PER_LINK, FourBarParameters
 from linkdamp.motor import DcMotorParameters
@@ -304,12 +304,15 @@ ELASTIC_LINKAGE = ModelTable(
 
 # ------------------------------------------------------------------ DampedCantilever
 _C = CantileverParameters()
+#: Default internal step of DampedCantilever [s], also the step of its default experiment.
+CANTILEVER_INTERNAL_STEP = 1e-3
 
 DAMPED_CANTILEVER = ModelTable(
     model_name="DampedCantilever",
     description=("Al-33Zn-6Si cantilever specimen of Table 1 / Fig. 2: clamped-free frame-element beam "
                  "with strain-dependent material damping under a tip force, exponential integrator "
-                 "with the nonlinear iteration of Sec. 4."),
+                 "with the nonlinear iteration of Sec. 4; by default reduced to a Ritz basis of the static "
+                 "deflection and the lowest bending modes (ritz_vectors; 0: the full model)."),
     variables=(
         real("tip_force", "input", 0.0, "N", "Transverse (+y) force at the free end"),
         real("root_strain", "output", None, "1",
@@ -330,13 +333,23 @@ DAMPED_CANTILEVER = ModelTable(
         real("density", "parameter", _C.density, "kg/m3", "Density", min=1.0, max=1e5),
         integer("elements", "parameter", _C.elements, "Frame elements along the beam",
                 min=1, max=MAX_ELEMENTS),
-        *_integrator_rows(1e-3),
+        integer("ritz_vectors", "parameter", DEFAULT_RITZ_VECTORS,
+                "Reduced model: size r of the constant Ritz basis, the static deflection under a tip "
+                "force and the lowest r - 1 bending modes of the frame-element beam (1 .. 2 x elements; "
+                "damping at the same Gauss points through the projected strains); 0 the full "
+                "frame-element model (3 x elements DOFs). With r >= 1, iteration_scheme 1 takes one "
+                "exponential per step length (of the damping at zero strain, its strain-dependent part "
+                "in the load), 0 the paper's iteration on the reduced equations",
+                min=0, max=2 * MAX_ELEMENTS),
+        *_integrator_rows(CANTILEVER_INTERNAL_STEP),
         real("initial_tip_force", "parameter", 1.6, "N",
              "Tip force of the static equilibrium the beam starts from (release test: "
              "initial_tip_force = P, tip_force = 0)", min=-1e4, max=1e4),
     ),
-    default_experiment=(0.0, 0.2, 5e-4),
+    default_experiment=(0.0, 0.2, CANTILEVER_INTERNAL_STEP),
     equations=_INTEGRATOR_EQUATIONS + (
+        "ritz_vectors = r >= 1: u = V q, V the r Ritz vectors (M-orthonormal); M_r = V^T M V, "
+        "K_r = V^T K V, C_r = V^T C(V q, V q') V, p_r = V^T p; the same equations in q",
         "p = tip_force on the transverse DOF of the free end, held over each communication step",
         "start: K u0 = p(initial_tip_force), u0' = 0",
     ),
