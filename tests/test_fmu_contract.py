@@ -294,7 +294,8 @@ def _forge(doc, path, value):
 
 FORGED = [  # (id, path in the JSON state, new value, expected text in the message)
     ("z-three-short", ("model_state", "z"), lambda z: {**z, "__ndarray__": z["__ndarray__"][:-3],
-                                                       "shape": [z["shape"][0] - 3]}, "z (the 48"),
+                                                       "shape": [z["shape"][0] - 3]},
+     f"z (the {2 * ELASTIC_LINKAGE.defaults()['reduced_basis_size']} "),  # the default model's [q; q']
     ("z-nan", ("model_state", "z", "__ndarray__"), lambda z: [math.nan] + z[1:], "must be finite"),
     ("z-shape-lie", ("model_state", "z", "shape"), lambda s: [s[0] - 3], "cannot reshape"),
     ("mode-bogus", ("mode",), "bogus", "mode must be one of"),
