@@ -109,6 +109,7 @@ ISSUE_3 = {
             "crank_torque")},
         "damping_model": ("parameter", "Integer"), "damping_reading": ("parameter", "Integer"),
         "elements_per_link": ("parameter", "Integer"), "axial_force_stiffening": ("parameter", "Boolean"),
+        "reduced_basis_size": ("parameter", "Integer"),  # issue 10: the reduced model (0: the full one)
         **{name: ("parameter", "Real") for name in (
             "linear_loss_factor", "coupler_loss_factor", "crank_length", "frame_length", "coupler_length",
             "rocker_length", "link_width", "coupler_height", "rocker_height", "lumped_mass",
