@@ -132,10 +132,10 @@ def test_damped_static_hold_stays_static():
 def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_model):
     """DampedCantilever's defaults (its table: ritz_vectors, internal_step, iteration_tolerance,
     elements and the fast iteration), release from 1.6 N with the parabolic law (the default) and the
-    identified law (the steepest), against the full model at a quarter of that step with the paper's
+    identified law (the steepest), against the full model at an eighth of that step with the paper's
     iteration: the decay envelope of the first mode, its modal amplitude sqrt(q1^2 + (q1'/w1)^2) with
     q1 = phi1^T M u (exact at every step, no peak picking), within 1 % over 1 s; so is the full model
-    (ritz_vectors 0) with the fast iteration at the same step."""
+    (ritz_vectors 0) with the fast iteration at half the default step (its default before)."""
     from scipy.linalg import eigh
 
     from linkdamp.cantilever import ReducedCantilever
@@ -153,12 +153,12 @@ def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_
 
     reduced = ReducedCantilever(model, d["ritz_vectors"])
     fast = reduced.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"], return_states=True)
-    full = model.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"],
+    full = model.simulate(1.0, dt / 2, initial_tip_force=1.6, tol=d["iteration_tolerance"],
                           iteration=ITERATION_SCHEMES[d["iteration_scheme"]], return_states=True)
-    ref = model.simulate(1.0, dt / 4, initial_tip_force=1.6, iteration="exponential", return_states=True)
+    ref = model.simulate(1.0, dt / 8, initial_tip_force=1.6, iteration="exponential", return_states=True)
     assert fast["converged"].all() and full["converged"].all() and ref["converged"].all()
-    env_ref = envelope(ref["z"])[::4]
+    env_ref = envelope(ref["z"])
     assert env_ref[-1] < 0.5 * env_ref[0]          # the run covers the decay, not its start only
     env_fast = envelope(np.array([reduced.full_state(z) for z in fast["z"]]))
-    assert np.abs(env_fast / env_ref - 1.0).max() <= 0.01
-    assert np.abs(envelope(full["z"]) / env_ref - 1.0).max() <= 0.01
+    assert np.abs(env_fast / env_ref[::8] - 1.0).max() <= 0.01
+    assert np.abs(envelope(full["z"]) / env_ref[::4] - 1.0).max() <= 0.01

@@ -98,16 +98,47 @@ def test_constant_loss_factor_step_is_the_exact_modal_solution():
         assert np.allclose(z[:4], q, rtol=0, atol=1e-10 * np.abs(z0).max()), k
 
 
-def test_the_stepper_reaches_the_papers_iteration_on_the_reduced_model():
-    """One exponential (the damping at zero strain) with the strain-dependent rest in the load,
-    against the paper's iteration (an exponential per pass) on the same reduced equations: the same
-    fixed point to O(dt^2 (C - C0)), for the identified law (the steepest) over 0.1 s at 1 ms."""
+def test_the_chord_stepper_reaches_the_papers_iteration_on_the_reduced_model():
+    """With Sec. 4's chord midpoint, one exponential (the damping at zero strain) with the
+    strain-dependent rest in the load against the paper's iteration (an exponential per pass) on the
+    same reduced equations: the same fixed point to O(dt^2 (C - C0)), for the identified law (the
+    steepest) over 0.1 s at 1 ms."""
     red = ReducedCantilever(CantileverModel(CantileverParameters(damping_model=3)), DEFAULT_RITZ_VECTORS)
-    fast = red.simulate(0.1, 1e-3, 1.6, tol=1e-9)
+    fast = red.simulate(0.1, 1e-3, 1.6, tol=1e-9, midpoint="chord")
     paper = red.simulate(0.1, 1e-3, 1.6, tol=1e-9, iteration="exponential")
     assert fast["converged"].all() and paper["converged"].all()
     peak = np.abs(paper["root_strain"]).max()
     assert np.abs(fast["root_strain"] - paper["root_strain"]).max() <= 1e-3 * peak
+
+
+def test_the_half_step_midpoint_reads_the_amplitude_on_the_orbit():
+    """A free first-mode vibration (no higher modes), identified law, amplitude reading: the
+    amplitude of Eq. (9) at the half-step estimate is the orbit's (to the decay over dt/2), at the
+    chord's midpoint cos(omega dt / 2) of it (0.35 at 4 ms). Over 0.2 s at 4 ms (2.6 steps per
+    period) the half-step decay is within 0.15 % of the refined one (measured 0.09 %), the chord's
+    error more than twice that (measured 0.23 %)."""
+    full = CantileverModel(CantileverParameters(damping_model=3))
+    red = ReducedCantilever(full, 3)
+    lam, vec = scipy.linalg.eigh(red.K, red.M, subset_by_index=[0, 0])
+    w1 = math.sqrt(lam[0])
+    z0 = np.concatenate((vec[:, 0], np.zeros(3)))
+    z0 *= 3e-4 / np.abs(red.gauss_strain(z0[:3], z0[3:])).max()    # root strain amplitude 3e-4
+
+    def amplitude(z):
+        return np.hypot(vec[:, 0] @ red.M @ z[:3], vec[:, 0] @ red.M @ z[3:] / w1)
+
+    def decay(dt, midpoint, t_end=0.2):
+        stepper, z = ReducedStepper(red, midpoint=midpoint), z0
+        for k in range(round(t_end / dt)):
+            step = stepper.step(z, k * dt, dt, 0.0)
+            assert step.converged
+            z = step.z
+        return amplitude(z) / amplitude(z0)
+
+    ref = decay(2.5e-4, "half-step")
+    assert ref < 0.9                                             # it decays
+    half, chord = abs(decay(4e-3, "half-step") / ref - 1), abs(decay(4e-3, "chord") / ref - 1)
+    assert half < 1.5e-3 and chord > 2 * half, (half, chord)
 
 
 def test_ritz_vectors_is_range_checked():

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TABLES = {"ElasticLinkage": ELASTIC_LINKAGE, "DampedCantilever": DAMPED_CANTILEVER}
 MODELS = tuple(TABLES)
 OUTPUTS = {name: tuple(v.name for v in table.outputs) for name, table in TABLES.items()}
-STEP = {name: table.default_experiment[2] for name, table in TABLES.items()}  # 1e-3 s each
+STEP = {name: table.default_experiment[2] for name, table in TABLES.items()}  # 1e-3 s, 2e-3 s
 
 
 @pytest.fixture(scope="module")
@@ -577,11 +577,11 @@ BAD = [
         "left the range where the model holds", "output root_strain must be in [-0.01, 0.01] [1], got",
         "at initialization"), start={"initial_tip_force": 100.0}),
     # --- DampedCantilever inputs and steps
-    Bad("Damp-tip_force=nan", C_, "step", ("input tip_force must be finite [N], got nan at t = 0.001 s",),
+    Bad("Damp-tip_force=nan", C_, "step", ("input tip_force must be finite [N], got nan at t = 0.002 s",),
         inputs={"tip_force": math.nan}, h=5e-4),
-    Bad("Damp-tip_force=+inf", C_, "step", ("input tip_force must be finite [N], got inf at t = 0.001 s",),
+    Bad("Damp-tip_force=+inf", C_, "step", ("input tip_force must be finite [N], got inf at t = 0.002 s",),
         inputs={"tip_force": math.inf}, h=5e-4),
-    Bad("Damp-tip_force=-inf", C_, "step", ("input tip_force must be finite [N], got -inf at t = 0.001 s",),
+    Bad("Damp-tip_force=-inf", C_, "step", ("input tip_force must be finite [N], got -inf at t = 0.002 s",),
         inputs={"tip_force": -math.inf}, h=5e-4),
     Bad("Damp-h=0", C_, "step", ("communicationStepSize must be > 0 and finite [s], got 0.0",), h=0.0),
     Bad("Damp-h=-1e-3", C_, "step", ("communicationStepSize must be > 0 and finite [s], got -0.001",), h=-1e-3),
@@ -702,7 +702,7 @@ def test_runs_where_the_source_tree_is_invisible(fmu_paths, tmp_path, read_refer
     script = tmp_path / "isolated.py"
     script.write_text(ISOLATED)
     jobs = [(str(fmu_paths["ElasticLinkage"]), "crank_torque", 0.02, 1e-3),
-            (str(fmu_paths["DampedCantilever"]), "root_strain", 0.02, 1e-3)]
+            (str(fmu_paths["DampedCantilever"]), "root_strain", 0.04, 2e-3)]
     run = subprocess.run([sys.executable, "-I", str(script), str(ROOT / "fmu_src"), json.dumps(jobs)],
                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr

@@ -62,11 +62,12 @@ def test_the_fmu_steps_the_models_equations(open_fmu, cantilever_fmu, r):
     stepper; the FMU's outputs are those of the model stepped directly (to rounding)."""
     d = DAMPED_CANTILEVER.defaults()
     full = CantileverModel(CantileverParameters(damping_model=1))
+    n = 25
     if r:
-        ref = ReducedCantilever(full, r).simulate(0.05, H, 1.6, tol=d["iteration_tolerance"])
+        ref = ReducedCantilever(full, r).simulate(n * H, H, 1.6, tol=d["iteration_tolerance"])
     else:
-        ref = full.simulate(0.05, H, 1.6, tol=d["iteration_tolerance"], iteration="forcing")
-    got = release(open_fmu(cantilever_fmu), 50, ritz_vectors=r)
+        ref = full.simulate(n * H, H, 1.6, tol=d["iteration_tolerance"], iteration="forcing")
+    got = release(open_fmu(cantilever_fmu), n, ritz_vectors=r)
     assert np.abs(got - ref["root_strain"]).max() <= 1e-12 * np.abs(ref["root_strain"]).max()
 
 

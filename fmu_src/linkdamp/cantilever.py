@@ -284,14 +284,16 @@ class ReducedCantilever(FirstOrderForm):
         self.state_dependent = full.state_dependent
         n = full.n_dof
         static = full.static_state(1.0)[:n]
+        # the bending DOFs (v, theta of every node): the straight beam's M and K do not couple them to
+        # the axial ones, so its bending modes are those of this block, with zero axial displacement
+        bending = np.flatnonzero(np.arange(n) % 3 != 0)
+        static[np.arange(n) % 3 == 0] = 0.0        # zero already (no axial load): exactly so
+        basis = np.zeros((n, r))
+        basis[:, -1] = static
         if r > 1:
-            lam, vec = scipy.linalg.eigh(full.K, full.M)
-            axial = np.zeros(n, dtype=bool)
-            axial[0::3] = True                      # u of nodes 1..n: the axial DOFs
-            bending = np.flatnonzero(np.sum(vec[axial] ** 2, axis=0) < 0.5 * np.sum(vec ** 2, axis=0))
-            basis = np.column_stack((vec[:, bending[:r - 1]], static))
-        else:
-            basis = static[:, None]
+            ix = np.ix_(bending, bending)
+            _, vec = scipy.linalg.eigh(full.K[ix], full.M[ix], subset_by_index=[0, r - 2])
+            basis[bending, :r - 1] = vec
         # Ritz vectors: M-orthonormal, K-orthogonal in the span of the basis
         mr, kr = basis.T @ full.M @ basis, basis.T @ full.K @ basis
         _, w = scipy.linalg.eigh(0.5 * (kr + kr.T), 0.5 * (mr + mr.T))
@@ -315,6 +317,8 @@ class ReducedCantilever(FirstOrderForm):
         self._bending_rates = np.zeros((2 * m, 2 * r))           # [(h/2) kappa; (h/2) kappa' / omega]
         self._bending_rates[:m, :r] = self._bending
         self._bending_rates[m:, r:] = self._bending / self.omega
+        self._bending_only = self.reading == "amplitude" and not self._has_axial
+        self._law_values = self.law.of_valid_amplitudes
         root_axial, root_bending = strain_parts(np.moveaxis(ue[0], -1, 0), L, full.params.height,
                                                 np.zeros(1))
         self._root = (root_axial + root_bending)[:, 0]                                    # (r,)
@@ -344,11 +348,12 @@ class ReducedCantilever(FirstOrderForm):
 
     def gauss_loss_factor(self, z: np.ndarray) -> np.ndarray:
         """Loss factor g at every Gauss point for the state z = [q; q'], shape (n_el n_gauss,) [1]."""
-        if self.reading == "amplitude" and not self._has_axial:
+        if self._bending_only:
             x = self._bending_rates @ z
-            return self.law.of_valid_amplitudes(np.hypot(x[:self._m], x[self._m:]))
+            m = self._m
+            return self._law_values(np.hypot(x[:m], x[m:]))
         r = self.n_dof
-        return self.law.of_valid_amplitudes(self._gauss_strain(z[:r], z[r:]))
+        return self._law_values(self._gauss_strain(z[:r], z[r:]))
 
     @property
     def damping_basis(self) -> np.ndarray:
@@ -419,9 +424,10 @@ class ReducedCantilever(FirstOrderForm):
     def simulate(self, t_end: float, dt: float, initial_tip_force: float,
                  tip_force: float | Callable[[float], float] = 0.0, tol: float = 1e-9,
                  max_passes: int = 30, pade_delta: float = DEFAULT_PADE_DELTA,
-                 return_states: bool = False, iteration: str = "reduced") -> dict:
-        """Release test as :meth:`CantileverModel.simulate`; ``iteration`` "reduced" (ReducedStepper)
-        or one of ExponentialIntegrator's ("exponential", "forcing"). ``z`` are reduced states."""
+                 return_states: bool = False, iteration: str = "reduced", midpoint: str = "half-step") -> dict:
+        """Release test as :meth:`CantileverModel.simulate`; ``iteration`` "reduced" (ReducedStepper,
+        with ``midpoint``) or one of ExponentialIntegrator's ("exponential", "forcing"). ``z`` are
+        reduced states."""
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be > 0 [s], got {dt!r}")
         if not (math.isfinite(t_end) and t_end >= 0.0):
@@ -430,7 +436,8 @@ class ReducedCantilever(FirstOrderForm):
         if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
             raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
         if iteration == "reduced":
-            integ = ReducedStepper(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
+            integ = ReducedStepper(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
+                                   midpoint=midpoint)
         else:
             integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
                                           iteration=iteration)
@@ -444,22 +451,35 @@ class ReducedStepper:
     """Exponential step of a :class:`ReducedCantilever` with one exponential per step length.
 
     The exponential is that of the damping at zero strain amplitude, C0 (a
-    constant), and the strain-dependent rest C(z) - C0 enters the load: z_0 is the
-    step with C0 alone, pass k >= 1 evaluates C at (z0 + z_(k-1)) / 2 (the midpoint
-    estimate of Sec. 4; the paper's pass 1 takes z0 itself), each pass re-taking
-    the step from z0, until ||z_k - z_(k-1)||_inf <= tol max(||z_k||_inf, ||z0||_inf)
-    (Sec. 4's test). Its fixed point differs from the step with C
-    frozen at the midpoint by O(dt^2 (C - C0)). A constant loss factor takes one
-    pass (C = C0: exact). Exponential and integral Gamma from the Padé algorithm of
-    Sec. 5 (linkdamp.pade.expm_and_integral) on the power-of-two balanced F, per
-    step length dt; they are pure functions of (dt, M, C0, K), so the stepper has
-    no state that changes results. Same interface as ExponentialIntegrator.step.
+    constant), and the strain-dependent rest enters the load held over the step,
+    f = -(C(z_m) - C0) q'_m at an estimate z_m of the state at the step's midpoint
+    t0 + dt/2. Each pass re-takes the step from z0 with the load of the previous
+    pass's estimate, until ||z_k - z_(k-1)||_inf <= tol max(||z_k||_inf, ||z0||_inf)
+    (Sec. 4's test). The midpoint estimate (``midpoint``):
+
+    - "half-step" (default): z0 advanced by dt/2 with the same exponential and load,
+      a point of the step's own trajectory (the first pass: with C0 alone);
+    - "chord": (z0 + z_k) / 2, Sec. 4's estimate (the first pass: z_k the step with
+      C0 alone). For an oscillation the chord's midpoint lies inside the orbit, by
+      the factor cos(omega dt / 2): the amplitude reading of Eq. (9) then reads the
+      strain amplitude low, and the loss factor with it.
+
+    A constant loss factor takes one pass (C = C0: exact). Exponential and
+    integral Gamma from the Padé algorithm of Sec. 5
+    (linkdamp.pade.expm_and_integral) on the power-of-two balanced F, for dt and
+    dt/2 per step length; they are pure functions of (dt, M, C0, K), so the
+    stepper has no state that changes results. Same interface as
+    ExponentialIntegrator.step.
     """
 
+    MIDPOINTS = ("half-step", "chord")
+
     def __init__(self, system: ReducedCantilever, tol: float = 1e-9, max_passes: int = 30,
-                 pade_delta: float = DEFAULT_PADE_DELTA):
+                 pade_delta: float = DEFAULT_PADE_DELTA, midpoint: str = "half-step"):
         probe = ExponentialIntegrator(system, tol=tol, max_passes=max_passes, pade_delta=pade_delta)
-        self.system, self.n_dof = system, system.n_dof
+        if midpoint not in self.MIDPOINTS:
+            raise ValueError(f"midpoint must be one of {self.MIDPOINTS}, got {midpoint!r}")
+        self.system, self.n_dof, self.midpoint = system, system.n_dof, midpoint
         self.tol, self.max_passes, self.pade_delta = probe.tol, probe.max_passes, probe.pade_delta
         r = self.n_dof
         self._c0 = system.zero_strain_damping()
@@ -477,26 +497,34 @@ class ReducedStepper:
     #: n_steps steps from z0 recording outputs: ExponentialIntegrator.march (it calls only ``step``)
     march = ExponentialIntegrator.march
 
+    def _gamma(self, dt):
+        s = self._scale
+        _, gamma_b = expm_and_integral(self._F * s[None, :] / s[:, None], dt, self.pade_delta)
+        self.exponentials += 1
+        return gamma_b * s[:, None] / s[None, :]
+
     def _matrices(self, dt: float):
-        """(A, B): z1 = z0 + A z0 + B f for a force f (r,) held over dt, A = Gamma F, B = Gamma [0; M^-1]."""
+        """(A, B, b): [z1; z_half] = [z0; z0] + A z0 + B f + b tip_force for a force f (r,) held over the
+        step, A = [Gamma F; Gamma_h F], B = [Gamma; Gamma_h] [0; M^-1], b = B V^T e_tip (Gamma_h of dt/2)."""
         if self._dt != dt:
-            s = self._scale
-            _, gamma_b = expm_and_integral(self._F * s[None, :] / s[:, None], dt, self.pade_delta)
-            gamma = gamma_b * s[:, None] / s[None, :]
             r = self.n_dof
-            self._A, self._B = gamma @ self._F, gamma[:, r:] @ self._m_inv
+            gamma = self._gamma(dt)
+            gamma_h = self._gamma(0.5 * dt) if self.midpoint == "half-step" else np.zeros_like(gamma)
+            g2 = np.vstack((gamma, gamma_h))
+            self._A, self._B = g2 @ self._F, g2[:, r:] @ self._m_inv
+            self._b = self._B @ self.system.load(0.0, 1.0)
             self._dt = dt
-            self.exponentials += 1
-        return self._A, self._B
+        return self._A, self._B, self._b
 
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
         """Advance z0 = [q; q'] (shape (2 r,)) from t0 [s] to t0 + dt [s] with the tip force ``inputs``
         [N] held (number, callable of t, None: 0); ValueError for bad arguments, numerical failure as
         ``converged=False`` with a message (as ExponentialIntegrator.step)."""
         r = self.n_dof
+        n = 2 * r
         z0 = np.asarray(z0, dtype=float)
-        if z0.shape != (2 * r,):
-            raise ValueError(f"z0 must have shape ({2 * r},), got {z0.shape}")
+        if z0.shape != (n,):
+            raise ValueError(f"z0 must have shape ({n},), got {z0.shape}")
         norm0 = float(np.abs(z0).max())
         if not math.isfinite(norm0):
             raise ValueError("z0 must be finite, got NaN or infinite entries")
@@ -506,32 +534,38 @@ class ReducedStepper:
             raise ValueError(f"dt must be > 0 [s], got {dt!r}")
         dt = float(dt)
         system = self.system
-        A, B = self._matrices(dt)
-        p = system.load(t0 + 0.5 * dt, inputs)
-        base = z0 + A @ z0 + B @ p          # the step with C0: exact for a constant loss factor
+        A, B, b = self._matrices(dt)
+        force = inputs(t0 + 0.5 * dt) if callable(inputs) else (0.0 if inputs is None else inputs)
+        # [the step; the half step] with C0: exact for a constant loss factor
+        base = np.concatenate((z0, z0)) + A @ z0 + b * force
+        z = base[:n]
         if not math.isfinite(float(np.abs(base).max())):
-            return StepResult(base, 1, False, math.nan, f"non-finite state at t = {t0 + dt!r} s (pass 1)")
+            return StepResult(z, 1, False, math.nan, f"non-finite state at t = {t0 + dt!r} s (pass 1)")
         if not system.state_dependent:
-            return StepResult(base, 1, True, 0.0, "constant loss factor: one pass")
-        z_prev, change, z = base, math.nan, base
-        z_est = 0.5 * (z0 + base)
+            return StepResult(z, 1, True, 0.0, "constant loss factor: one pass")
+        half = self.midpoint == "half-step"
+        z_prev, change, tol = z, math.nan, self.tol
+        z_mid = base[n:] if half else 0.5 * (z0 + z)
+        loss_factor, c_basis, g0 = system.gauss_loss_factor, system.damping_basis, self._g0
         for k in range(1, self.max_passes + 1):
             try:
-                dg = system.gauss_loss_factor(z_est) - self._g0
+                dg = loss_factor(z_mid) - g0
             except ValueError as exc:       # a law refusing the strain (outside its validated range)
                 return StepResult(z, k, False, change, f"damping failed at t = {t0 + 0.5 * dt!r} s "
                                   f"(pass {k}): {exc}")
-            z = base - B @ ((dg @ system.damping_basis).reshape(r, r) @ z_est[r:])
-            zmax = float(np.abs(z).max())
-            if not math.isfinite(zmax):
+            y = base - B @ ((dg @ c_basis).reshape(r, r) @ z_mid[r:])
+            z = y[:n]
+            diff = float(np.abs(z - z_prev).max())      # z_prev is finite: so is diff unless z is not
+            if not math.isfinite(diff):
                 return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
-            scale = max(zmax, norm0)
-            diff = float(np.abs(z - z_prev).max())
-            change = diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
-            if change <= self.tol:
-                return StepResult(z, k, True, change, f"converged in {k} passes")
+            # the test of Sec. 4, diff <= tol max(||z_k||, ||z0||), with ||z_k|| taken only when needed
+            if diff <= tol * norm0 or diff <= tol * float(np.abs(z).max()):
+                scale = max(float(np.abs(z).max()), norm0)
+                return StepResult(z, k, True, diff / scale if scale > 0.0 else 0.0, f"converged in {k} passes")
+            scale = max(float(np.abs(z).max()), norm0)
+            change = diff / scale if scale > 0.0 else math.inf
             z_prev = z
-            z_est = 0.5 * (z0 + z)
+            z_mid = y[n:] if half else 0.5 * (z0 + z)
         msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} > tol {self.tol:.3g}"
                if self.max_passes > 1 else
                "not converged: max_passes = 1, a state-dependent system needs >= 2 passes to measure the change")

@@ -10,6 +10,14 @@ _PHYSICS = ("length", "width", "height", "youngs_modulus", "density", "elements"
             "damping_reading", "linear_loss_factor")
 
 
+class _Snapshot(dict):
+    """The physics' state {"z", "t"}. A step replaces run.z by a new array and never changes one in
+    place, so the deep copy the base class takes before each step (its rollback) is a shallow one."""
+
+    def __deepcopy__(self, memo):
+        return _Snapshot(self)
+
+
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s]."""
 
@@ -50,7 +58,7 @@ class DampedCantilever(TableSlave):
         # the integrator holds no state that changes results (a reused exponential equals a
         # recomputed one); the tip force is an input, set before each step
         run = self.model
-        return {"z": run.z, "t": run.t}
+        return _Snapshot(z=run.z, t=run.t)
 
     def check_model_state(self, run, state, time):
         z, t = _check_run_state(state, {"z", "t"}, run.integrator.n_dof, "displacements and velocities", time)

@@ -302,7 +302,7 @@ ELASTIC_LINKAGE = ModelTable(
 # ------------------------------------------------------------------ DampedCantilever
 _C = CantileverParameters()
 #: Default internal step of DampedCantilever [s], also the step of its default experiment.
-CANTILEVER_INTERNAL_STEP = 1e-3
+CANTILEVER_INTERNAL_STEP = 2e-3
 
 DAMPED_CANTILEVER = ModelTable(
     model_name="DampedCantilever",
