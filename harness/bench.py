@@ -7,7 +7,8 @@ factor = simulated / wall time, and the error against a refined solution):
 
 1. the linkage scenario (rocker 2.0 mm, quintic crank-speed ramp 0 -> 200 rpm
    over 0.6 s, then 10 revolutions: 3.6 s): the model stepped directly (the
-   paper's iteration and the fast one), the ElasticLinkage FMU through an
+   paper's iteration and the fast one; the full model and the reduced one,
+   linkdamp.fourbar.reduced, the FMU's default), the ElasticLinkage FMU through an
    FMU2Slave loop and through fmpy.simulate_fmu at 1 ms, scipy's Radau on the
    same equations, and Exudyn (optional, ``[bench]``: harness.bench_exudyn)
    modelling the same linkage with its own beam elements at the cheapest of
@@ -50,6 +51,7 @@ from scipy.signal import find_peaks  # noqa: E402
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters  # noqa: E402
 from linkdamp.fourbar import FourBarModel, FourBarParameters  # noqa: E402
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, ReducedFourBarModel, ReducedIntegrator  # noqa: E402
 from linkdamp.integrator import ExponentialIntegrator, first_order  # noqa: E402
 from linkdamp.kinematics import CrankMotion  # noqa: E402
 from linkdamp.pade import expm_pade  # noqa: E402
@@ -83,10 +85,21 @@ def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
     return np.array([np.abs(np.asarray(coupler)[after]).max(), np.abs(np.asarray(rocker)[after]).max()])
 
 
-def linkage_model_run(dt: float, iteration: str, elements: int = 4) -> np.ndarray:
-    """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated)."""
-    model = FourBarModel(FourBarParameters(elements_per_link=elements))
-    integ = ExponentialIntegrator(model, iteration=iteration)
+def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing"):
+    """(model, integrator): the full model (reduced = 0) or its projection on `reduced` Ritz vectors
+    (linkdamp.fourbar.reduced, stepped by its ReducedIntegrator), as the ElasticLinkage FMU builds them."""
+    params = FourBarParameters(elements_per_link=elements)
+    if reduced:
+        model = ReducedFourBarModel(params, reduced)
+        return model, ReducedIntegrator(model, iteration=iteration)
+    model = FourBarModel(params)
+    return model, ExponentialIntegrator(model, iteration=iteration)
+
+
+def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0) -> np.ndarray:
+    """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated);
+    reduced: the Ritz basis size (0: the full model). The model's construction is part of the run."""
+    model, integ = linkage_model(elements, reduced, iteration)
     n = int(round(SCENARIO_END / dt))
     theta, prev = 0.0, None
     motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
@@ -272,22 +285,35 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
         return f"{e[0]:.2f} % / {e[1]:.2f} %"
 
     fmu = fmu_path("ElasticLinkage", fmu_dir)
+    r = DEFAULT_BASIS_SIZE
+    red = f"reduced model (r = {r} of 24)"
     runs = [("model", "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential")),
             ("model", "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing")),
             ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
             ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2)),
-            ("ElasticLinkage.fmu, FMU2Slave loop", "defaults (4 el./link, fast iteration), 1 ms",
+            (red, "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential", reduced=r)),
+            (red, "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing", reduced=r)),
+            (red, "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", reduced=r)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", f"defaults (reduced r = {r}, 4 el./link, fast iteration), 1 ms",
              lambda: linkage_fmu(fmu)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", "reduced_basis_size 0 (full model), 1 ms",
+             lambda: linkage_fmu(fmu, reduced_basis_size=0)),
             ("ElasticLinkage.fmu, FMU2Slave loop", "iteration_scheme 0 (paper), 1 ms",
              lambda: linkage_fmu(fmu, iteration_scheme=0)),
-            ("ElasticLinkage.fmu, FMU2Slave loop", "2 el./link, 1 ms", lambda: linkage_fmu(fmu, elements_per_link=2)),
             ("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table",
-             lambda: linkage_simulate_fmu(fmu))]
+             lambda: linkage_simulate_fmu(fmu)),
+            ("ElasticLinkage.fmu, fmpy.simulate_fmu", "reduced_basis_size 0 (full model), 1 ms, input table",
+             lambda: linkage_simulate_fmu(fmu, reduced_basis_size=0))]
     walls = {}
     for label, settings, fn in runs:
         timing = timed(fn, repeat)
         walls[(label, settings)] = timing[1]
         lines.append(_row(label, settings, SCENARIO_END, timing, err(timing[0])))
+    per_step = {key: wall / round(SCENARIO_END / (2e-3 if "dt 2 ms" in key[1] else 1e-3)) * 1e6
+                for key, wall in walls.items()}
+    notes.append("Wall time per step (model rows: per integrator step with its outputs; FMU rows: per 1 ms "
+                 "communication step, everything included): " + "; ".join(
+                     f"{label} ({settings}): {us:.0f} µs" for (label, settings), us in per_step.items()) + ".")
     if not quick:
         for rtol in (1e-4, 1e-5, 1e-6):
             timing = timed(lambda: linkage_radau(rtol), 1)
@@ -378,23 +404,29 @@ def section_pade(repeat: int) -> list[str]:
 def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
     counts = (2, 4, 8) if quick else (2, 4, 8, 16, 32)
     sim = 0.03
+    r = DEFAULT_BASIS_SIZE
     lines = ["", f"### 4. Cost per simulated second against elements per link (model, 200 rpm, dt 1 ms, "
-             f"{sim} s runs)", "", "| elements per link | paper iteration | fast iteration |", "|---|---|---|"]
-    res = {"exponential": [], "forcing": []}
+             f"{sim} s runs; the reduced model's construction, once per model, not included)", "",
+             f"| elements per link | paper iteration | fast iteration | reduced r = {r}, fast iteration |",
+             "|---|---|---|---|"]
+    res = {"exponential": [], "forcing": [], "reduced": []}
     for n in counts:
         row = []
         for it in res:
-            m = FourBarModel(FourBarParameters(elements_per_link=n))
-            _, med, lo, hi = timed(lambda: m.simulate(sim, 1e-3, iteration=it), repeat)
+            params = FourBarParameters(elements_per_link=n)
+            m = ReducedFourBarModel(params, r) if it == "reduced" else FourBarModel(params)
+            iteration = "forcing" if it == "reduced" else it
+            _, med, lo, hi = timed(lambda: m.simulate(sim, 1e-3, iteration=iteration), repeat)
             res[it].append(med / sim)
             row.append(f"{med / sim:.3g} s [{lo / sim:.3g}..{hi / sim:.3g}]")
-        lines.append(f"| {n} | {row[0]} | {row[1]} |")
+        lines.append(f"| {n} | {row[0]} | {row[1]} | {row[2]} |")
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(5, 3.5))
-        for it, label in (("exponential", "paper iteration"), ("forcing", "fast iteration")):
+        for it, label in (("exponential", "paper iteration"), ("forcing", "fast iteration"),
+                          ("reduced", f"reduced r = {r}, fast iteration")):
             ax.loglog(counts, res[it], "o-", label=label)
         ax.set_xlabel("elements per link")
         ax.set_ylabel("wall time per simulated second [s]")

@@ -176,7 +176,7 @@ class ReducedFourBarModel:
         # M_r = [aa_c, aa_r] @ TM + lumped, K_e,r likewise
         iB = full.iB
         self._TM = np.vstack([_sandwich(Pl, lk.m) for Pl, lk in zip(P, links)])
-        self._M_lumped = (p.lumped_mass * Phi[iB].T @ Phi[iB]).ravel()
+        self._M_lumped = p.lumped_mass * Phi[iB].T @ Phi[iB]
         self._TK = np.vstack([_sandwich(Pl, lk.k) for Pl, lk in zip(P, links)])
         # damping: the coupler's constant loss (and a constant-loss rocker) per 1/omega
         self._TC_c = p.coupler_loss_factor * _sandwich(P[0], self.coupler.c_unit_sum)
@@ -200,6 +200,15 @@ class ReducedFourBarModel:
         self._omega_nodes = (None if p.omega is not None else
                              np.array([full._omega_node(i) for i in range(OMEGA_GRID)]))
         self._axial_fourier = self._axial_interpolant() if (self._stiffening and not self._elastic_axial) else None
+        # one product per crank state: [aa_c, aa_r] @ [TM | TK | TC] -> M_r, K_e,r, omega C_lin
+        rr = r_ * r_
+        TC = np.zeros((18, rr))
+        TC[:self._TC_c.shape[0]] = self._TC_c
+        self._T_mkc = np.hstack((self._TM, self._TK, TC))
+        self._rr = rr
+        # the kinetostatic K_G = omega^2 G_1(theta) + alpha G_2(theta): trigonometric coefficients
+        # of G_1, G_2 from the exact K_G of the interpolated axial forces at the sampling angles
+        self._TKG = self._geometric_interpolant() if self._axial_fourier is not None else None
         self._out = [self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)) for Pl, lk_ in zip(P, links)]
         self._key = None
         self._geo = None
@@ -243,6 +252,24 @@ class ReducedFourBarModel:
         self._harmonics = np.arange(1, K + 1, dtype=float)
         return coef.reshape(2 * K + 1, -1)
 
+    def _geometric_interpolant(self) -> np.ndarray:
+        """Coefficients (2K+1, 2 r^2) of the trigonometric interpolants of G_1, G_2 (K_G = omega^2 G_1
+        + alpha G_2), from K_G of the axial forces' interpolant at AXIAL_SAMPLES angles."""
+        th = 2.0 * math.pi * np.arange(AXIAL_SAMPLES) / AXIAL_SAMPLES
+        rr = self.n_dof ** 2
+        samples = np.empty((AXIAL_SAMPLES, 2 * rr))
+        for j, t in enumerate(th):
+            kin = self.geometry._state_scalar(float(t), 0.0, 0.0)
+            a_c = np.array([1.0, math.cos(kin["phi3"]), math.sin(kin["phi3"])])
+            a_r = np.array([1.0, math.cos(kin["phi4"]), math.sin(kin["phi4"])])
+            aa_c, aa_r = np.outer(a_c, a_c).ravel(), np.outer(a_r, a_r).ravel()
+            for k, (w, al) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+                samples[j, k * rr:(k + 1) * rr] = self._geometric(
+                    self._kinetostatic_axial_exact(float(t), w, al), aa_c, aa_r).ravel()
+        K = AXIAL_SAMPLES // 2 - 1
+        c = np.fft.rfft(samples, axis=0) / AXIAL_SAMPLES
+        return np.vstack((c[0].real, 2.0 * c[1:K + 1].real, -2.0 * c[1:K + 1].imag))
+
     def _output_tensor(self, Pl, lk, torque: bool) -> np.ndarray:
         """Rows (axial, bending, deflection[, crank-pin force x, y in the link frame]) as a map of the
         features [kron(a, q), kron(kron(N, a), q), kron(a, q''), kron(a, q') / omega, k]."""
@@ -283,6 +310,9 @@ class ReducedFourBarModel:
 
     def _kinetostatic_axial(self, theta: float, w: float, al: float) -> np.ndarray:
         """Kinetostatic axial forces (coupler elements, rocker elements) [N], shape (2 N,)."""
+        return self._kinetostatic_axial_exact(theta, w, al)
+
+    def _kinetostatic_axial_exact(self, theta: float, w: float, al: float) -> np.ndarray:
         x = theta * self._harmonics
         h = np.concatenate(((1.0,), np.cos(x), np.sin(x)))
         return (h @ self._axial_fourier).reshape(2, -1).T @ np.array([w * w, al])
@@ -295,23 +325,27 @@ class ReducedFourBarModel:
         kin = self.geometry._state_scalar(theta, w, al)
         c3, s3 = math.cos(kin["phi3"]), math.sin(kin["phi3"])
         c4, s4 = math.cos(kin["phi4"]), math.sin(kin["phi4"])
-        a_c, a_r = np.array([1.0, c3, s3]), np.array([1.0, c4, s4])
-        aa_c, aa_r = np.outer(a_c, a_c).ravel(), np.outer(a_r, a_r).ravel()
-        aa = np.concatenate((aa_c, aa_r))
-        r = self.n_dof
-        M = (aa @ self._TM + self._M_lumped).reshape(r, r)
-        Ke = (aa @ self._TK).reshape(r, r)
+        a = np.array((1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
+                      1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4))
+        a_c, a_r, aa_c, aa_r = a[:3], a[9:12], a[:9], a[9:]
+        r, rr = self.n_dof, self._rr
+        mkc = a @ self._T_mkc
+        M = mkc[:rr].reshape(r, r) + self._M_lumped
+        Ke = mkc[rr:2 * rr].reshape(r, r)
         omega = self._omega_at(theta)
-        C_lin = ((aa if self._rocker_linear else aa_c) @ self._TC_c).reshape(r, r) / omega
-        aA = kin["aA"]
+        C_lin = mkc[2 * rr:].reshape(r, r) * (1.0 / omega)
+        aA, aB = kin["aA"], kin["aB"]
         k_c = (aA[0] * c3 + aA[1] * s3, -aA[0] * s3 + aA[1] * c3, -kin["w3"] ** 2, kin["a3"])
         k_r = (0.0, 0.0, -kin["w4"] ** 2, kin["a4"])
-        kc, kr = np.outer(a_c, k_c).ravel(), np.outer(a_r, k_r).ravel()
-        p = np.concatenate((kc, kr, kin["aB"])) @ self._Tp
+        p = np.array([x * y for x in (1.0, c3, s3) for y in k_c] + [x * y for x in (1.0, c4, s4) for y in k_r]
+                     + [aB[0], aB[1]]) @ self._Tp
         axial = K = None
-        if self._axial_fourier is not None:
-            axial = self._kinetostatic_axial(theta, w, al)
-            K = Ke + self._geometric(axial, aa_c, aa_r)
+        if self._TKG is not None:
+            x = theta * self._harmonics
+            h = np.concatenate(((1.0,), np.cos(x), np.sin(x)))
+            axial = (h @ self._axial_fourier).reshape(2, -1).T @ np.array([w * w, al])
+            G = h @ self._TKG
+            K = Ke + (w * w * G[:rr] + al * G[rr:]).reshape(r, r)
         elif not self._stiffening:
             K = Ke
         g = _Geometry()
