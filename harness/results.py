@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["structured", "rows_table", "write_csv", "read_csv"]
+__all__ = ["structured", "rows_table", "write_csv"]
 
 
 def structured(columns, first="time"):
@@ -73,10 +73,3 @@ def write_csv(path, result):
         for row in result[names].tolist():
             f.write(",".join(str(v).replace(",", ";").replace("\n", " ") for v in row) + "\n")
     return path
-
-
-def read_csv(path):
-    """A CSV of numbers (written by `write_csv` or any FMI cross-check CSV) as a structured array."""
-    from fmpy.util import read_csv as fmpy_read_csv
-
-    return fmpy_read_csv(path)

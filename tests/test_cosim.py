@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from fmpy.util import read_csv
 
 from harness.master import CosimMaster, FmiError, run
-from harness.results import read_csv
 
 RPM = 30.0 / math.pi
 
@@ -82,8 +82,6 @@ def test_speed_ripple_is_the_crank_torque_filtered_by_the_motor(cosim_short, fmu
     0.46 rad/s per N.m, so the ripple is the droop times the torque swing within 5 % (measured
     1.5 %), about 7 % of the mean speed. (With the explicit schemes' flywheel of 0.15 kg.m² the
     time constant is 71 ms and the droop line overestimates the ripple three times.)"""
-    from harness.results import read_csv
-
     R, k, b, n, L, J, Jf = _motor_start_values(fmu_dir, ("resistance", "torque_constant", "viscous_friction",
                                                           "gear_ratio", "inductance", "rotor_inertia",
                                                           "flywheel_inertia"))

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy.util import read_csv
 
 from harness.fmi import Archive, FmuMissingError
 from harness.master import simulate
-from harness.results import read_csv, structured, write_csv
+from harness.results import structured, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
