@@ -399,7 +399,7 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
     reference's ∫ T ω dt, which is by its equations the linkage's kinetic and strain energy
     change plus its damping loss), steady.work_rel_error (the same over the steady window),
     steady.power_error_W / steady.power_ref_W (that work difference and the reference's work over
-    the steady window, per second: the linkage's mean damping loss there is a few mW).
+    the steady window, per second, to set against the linkage's mean damping loss).
     """
     say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
     steps = tuple(sorted(float(s) for s in steps))

@@ -79,7 +79,7 @@ def inertia_margin(motor: dict) -> dict:
     linkage, 0.1° grid); drive: J n² + J_f of the motor parameters (dict of the FMU's start
     values). ElasticLinkage estimates α from its input history, so I(θ) α reaches the motor one
     step late; the explicit coupling needs J n² + J_f well above I(θ) (see
-    :func:`flywheel_stability` and linkdamp/motor.py for the measured bound).
+    harness.cosim_studies.flywheel_stability; the measured bound: docs/physics.md).
     """
     from linkdamp.fourbar import FourBarModel
 
