@@ -1,6 +1,6 @@
 """Benchmark of the models and FMUs: one table of medians over repeats, ratios from the same run.
 
-    python -m harness bench [--out DIR] [--repeat 3] [--quick]      (default DIR: results/bench)
+    python -m harness bench [--out DIR] [--repeat 3] [--quick] [--sections 1 4]   (default DIR: results/bench)
 
 Sections (each row: wall time median [min..max] over the repeats, real-time
 factor = simulated / wall time, and the error against a refined solution):
@@ -442,12 +442,17 @@ def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
     return lines
 
 
-def run_bench(out_dir="results/bench", *, repeat: int = 3, quick: bool = False, fmu_dir=None, progress: bool = True):
-    """All four sections; prints the table and writes DIR/bench.md. Returns the lines."""
+SECTIONS = (1, 2, 3, 4)
+
+
+def run_bench(out_dir="results/bench", *, repeat: int = 3, quick: bool = False, fmu_dir=None, progress: bool = True,
+              sections=SECTIONS):
+    """The sections (default all four); prints the table and writes DIR/bench.md. Returns the lines."""
     out_dir = Path(out_dir)
     lines = ["## Benchmark", ""] + header()
-    for part in (lambda: section_linkage(repeat, quick, fmu_dir), lambda: section_cantilever(repeat, quick, fmu_dir),
-                 lambda: section_pade(repeat), lambda: section_elements(repeat, quick, out_dir)):
+    parts = {1: lambda: section_linkage(repeat, quick, fmu_dir), 2: lambda: section_cantilever(repeat, quick, fmu_dir),
+             3: lambda: section_pade(repeat), 4: lambda: section_elements(repeat, quick, out_dir)}
+    for part in (parts[k] for k in sections):
         new = part()
         if progress:
             print("\n".join(new), flush=True)
@@ -462,9 +467,11 @@ def main(argv=None):
     ap.add_argument("--out", default="results/bench", help="folder for bench.md and bench_elements.png")
     ap.add_argument("--repeat", type=int, default=3, help="repeats per row (median and spread)")
     ap.add_argument("--quick", action="store_true", help="coarser references, fewer rows (a smoke run)")
+    ap.add_argument("--sections", type=int, nargs="+", choices=SECTIONS, default=list(SECTIONS), metavar="N",
+                    help="sections to run, of 1 (linkage), 2 (cantilever), 3 (Padé), 4 (elements); default all")
     args = ap.parse_args(argv)
     print(header()[0])
-    run_bench(args.out, repeat=args.repeat, quick=args.quick)
+    run_bench(args.out, repeat=args.repeat, quick=args.quick, sections=args.sections)
 
 
 if __name__ == "__main__":

@@ -19,10 +19,10 @@ The quasi-static deflections carry the strains the mechanism's inertia
 imposes (its forced response below the first resonance); the lowest modes
 carry its free vibration. Both move little with the crank angle, so a
 constant basis of a few vectors holds them over the whole revolution. The
-columns, each normalised to unit mass norm, are orthonormalised by an SVD in
-the mass metric of the mean M over the angles (so that [m] and [rad] DOFs are
-weighted by their kinetic energy) and truncated at r vectors, or where the
-singular values fall below ``tol`` times the largest.
+statics come first, orthonormalised by an SVD in the mass metric of the mean
+M over the angles, then the modes with the statics' span removed, likewise;
+the basis is truncated at r vectors (directions whose singular value is below
+``tol`` times the largest are dropped).
 
 Per evaluation nothing of size n_dof is assembled. Every link matrix X
 enters as B(phi)^T X B(phi), and the transform of a link at angle phi is
@@ -45,8 +45,17 @@ The kinetostatic axial forces N(theta, omega, alpha) = omega^2 N_1(theta) +
 alpha N_2(theta) of the geometric stiffness (the full model solves K_e U = P
 for them) are smooth 2 pi-periodic functions of the crank angle: they are
 sampled at AXIAL_SAMPLES angles of the full model and evaluated as their
-trigonometric interpolant (tested against the full model's). omega of
+trigonometric interpolant (tested against the full model's); so is the
+reduced K_G = omega^2 G_1(theta) + alpha G_2(theta) built from them. omega of
 Eq. (9) is the full model's (the same grid and interpolation).
+
+Why statics first: they carry the strains, including the axial ones of
+modes far above the load's harmonics that respond quasi-statically; the
+lowest modes after them carry the vibration. Ordered by singular value in a
+single SVD, the modes (more of them, of unit mass norm) would push the
+statics' directions down the list and a small basis would miss the axial
+strain. The SVD is in the mass metric so that the [m] and [rad] DOFs are
+weighted by their kinetic energy.
 """
 from __future__ import annotations
 
