@@ -442,6 +442,54 @@ def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
     return lines
 
 
+def reduced_accuracy(heights=(0.0015, 0.002, 0.0025), sizes=(8, 10, 12, 14, 16, 18, 20, 24),
+                     speeds=(420.0, 430.0, 440.0, 450.0)) -> list[str]:
+    """The reduced model (linkdamp.fourbar.reduced) against the full one, both at dt 1 ms with the fast
+    iteration, second revolution at 200 rpm: peak-to-peak of the README's "Four-bar at 200 rpm" table
+    (rocker heights, linear and parabolic law), its convergence in r (rocker 1.5 mm; r = 24 the
+    complete basis), and the largest |Floquet multiplier| of the orbit near the stability boundary."""
+    from linkdamp.periodic import _Driven, periodic_orbit
+
+    rev = 2.0 * math.pi / TOP_SPEED
+    keys = ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")
+
+    def ptp(run):
+        after = run["time"] >= rev - 1e-12
+        return np.array([np.ptp(run[k][after]) for k in keys])
+
+    lines = ["", f"### Reduced model (default r = {DEFAULT_BASIS_SIZE}) against the full model (dt 1 ms, fast "
+             "iteration; peak-to-peak of the second revolution at 200 rpm)", "",
+             "| rocker height | damping | full: coupler / rocker p-p [1e-6] | reduced - full: coupler / rocker / "
+             "crank torque |", "|---|---|---|---|"]
+    for h in heights:
+        for law in (0, 1):
+            p = FourBarParameters(rocker_height=h, damping_model=law)
+            full = ptp(FourBarModel(p).simulate(2 * rev, 1e-3, iteration="forcing"))
+            red = ptp(ReducedFourBarModel(p).simulate(2 * rev, 1e-3, iteration="forcing"))
+            e = (red / full - 1.0) * 100.0
+            lines.append(f"| {h * 1e3:g} mm | {('linear', 'parabolic')[law]} | {full[0] * 1e6:.3f} / "
+                         f"{full[1] * 1e6:.3f} | {e[0]:+.3f} % / {e[1]:+.3f} % / {e[2]:+.3f} % |")
+    p = FourBarParameters(rocker_height=heights[0])
+    full = ptp(FourBarModel(p).simulate(2 * rev, 1e-3, iteration="forcing"))
+    lines += ["", f"Convergence in r (rocker {heights[0] * 1e3:g} mm; error of the p-p, coupler / rocker / crank "
+              "torque): " + "; ".join(
+                  f"r = {r}: " + " / ".join(f"{x:+.4f} %" for x in (ptp(ReducedFourBarModel(
+                      p, r, modes_per_angle=24 if r == 24 else 4).simulate(2 * rev, 1e-3, iteration="forcing"))
+                      / full - 1.0) * 100.0) for r in sizes) + "."]
+    mus = []
+    for rpm in speeds:
+        w = rpm * math.pi / 30.0
+        mu = []
+        for m in (FourBarModel(), ReducedFourBarModel()):
+            m.cache_size = 2 * 360 + 8
+            mu.append(abs(complex(periodic_orbit(_Driven(m, CrankMotion(0.0, 0.0, w, 0.0)), 2 * math.pi / w,
+                                                 360).multipliers[0])))
+        mus.append(f"{rpm:g} rpm: {mu[0]:.6f} / {mu[1]:.6f}")
+    lines += ["", "Largest |Floquet multiplier| (rocker 2.0 mm, parabolic law, 360 steps per revolution), full / "
+              "reduced: " + "; ".join(mus) + "."]
+    return lines
+
+
 SECTIONS = (1, 2, 3, 4)
 
 
@@ -469,7 +517,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="coarser references, fewer rows (a smoke run)")
     ap.add_argument("--sections", type=int, nargs="+", choices=SECTIONS, default=list(SECTIONS), metavar="N",
                     help="sections to run, of 1 (linkage), 2 (cantilever), 3 (Padé), 4 (elements); default all")
+    ap.add_argument("--reduced-accuracy", action="store_true",
+                    help="instead: the reduced linkage model against the full one (accuracy, not time)")
     args = ap.parse_args(argv)
+    if args.reduced_accuracy:
+        print("\n".join(reduced_accuracy()))
+        return
     print(header()[0])
     run_bench(args.out, repeat=args.repeat, quick=args.quick, sections=args.sections)
 

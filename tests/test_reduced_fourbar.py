@@ -158,3 +158,20 @@ def test_reduced_integrator_takes_the_steps_of_the_exponential_integrator(iterat
         assert a.converged and b.converged and a.passes == b.passes
         assert np.abs(a.z - b.z).max() <= 1e-12 * np.abs(b.z).max()
         z = b.z
+
+
+def test_stability_boundary_the_floquet_multipliers_of_the_full_model():
+    """The sweep's boundary (2.0 mm, parabolic law: coupler period doubling between 430 and 440 rpm)
+    from the default reduced model: its largest |Floquet multiplier| of the 200 rpm orbit and
+    of 440 rpm equal the full model's (shooting over one revolution, 180 steps)."""
+    from linkdamp.periodic import _Driven, periodic_orbit
+
+    for rpm, stable in ((200.0, True), (440.0, False)):
+        w = rpm * math.pi / 30.0
+        mu = []
+        for m in (FourBarModel(), ReducedFourBarModel()):
+            m.cache_size = 400
+            orb = periodic_orbit(_Driven(m, CrankMotion(0.0, 0.0, w, 0.0)), 2 * math.pi / w, 180)
+            mu.append(abs(complex(orb.multipliers[0])))
+        assert (mu[0] < 1.0) is stable and (mu[1] < 1.0) is stable
+        assert mu[1] == pytest.approx(mu[0], rel=1e-5), (rpm, mu)
