@@ -111,10 +111,12 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
     variants = ("as implemented", "balanced")
     rows = {k: [] for k in ("variant", "kind", "crank_angle_deg", "dt", "norm_inf", "q", "j", "rel_error")}
     err = {v: np.zeros((len(mats), len(qs))) for v in variants}
+    err_def = 0.0  # at the default delta = 1e-16
     for i, m in enumerate(mats):
         A = m["A"]
         ref = scipy.linalg.expm(A)
         nref = np.linalg.norm(ref, 1)
+        err_def = max(err_def, np.linalg.norm(expm_pade(A, 1e-16) - ref, 1) / nref)
         # Diagonal balancing (not in the paper): B = D^-1 A D with D = diag(s), s powers of two.
         B, (s, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         for k, q in enumerate(qs):
@@ -141,10 +143,6 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
     by_dt_bal = {dt: bal[[m["dt"] == dt for m in mats]].max(axis=0) for dt in dts}
     max_err, max_bal = raw.max(axis=0), bal.max(axis=0)
     q_def = pade_order(1e-16)
-    err_def = 0.0
-    for m in mats:
-        ref = scipy.linalg.expm(m["A"])
-        err_def = max(err_def, np.linalg.norm(expm_pade(m["A"], 1e-16) - ref, 1) / np.linalg.norm(ref, 1))
     js = np.array(rows["j"]).reshape(len(mats), len(qs), len(variants))[:, 0, :]
     norms = np.array([np.linalg.norm(m["A"], np.inf) for m in mats])
     rho = np.array([np.max(np.abs(np.linalg.eigvals(m["A"]))) for m in mats])

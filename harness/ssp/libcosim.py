@@ -55,21 +55,16 @@ def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step
         if not setters[vtype](index, ref, p.value):
             return None, f"parameter {qualified!r}: libcosim refused the value {p.value!r}: {_libcosim_last_error()}"
 
+    by_slave: dict[int, list[str]] = {}  # slave index → observed names
     for name in observe:
         if name not in variables:
             return None, f"observe: {name!r} is not a variable of the slaves {sorted(slaves)}"
         if variables[name][2] != T.REAL.value:
             return None, f"observe: {name!r} must be a Real variable"
-
+        by_slave.setdefault(variables[name][0], []).append(name)
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
-    by_slave: dict[int, list[int]] = {}
-    for name in observe:
-        index, ref, _ = variables[name]
-        by_slave.setdefault(index, []).append(ref)
-
-    time = np.empty(n_steps)
-    data = np.empty((n_steps, len(observe)))
+    rows = np.empty(n_steps, dtype=[("time", float)] + [(n, float) for n in observe])
     for k in range(n_steps):
         if not execution.step():
             return None, (f"libcosim step {k + 1} (t = {execution.status().current_time * 1e-9:g} s) failed: "
@@ -78,21 +73,13 @@ def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step
             problem = _check_bindings_applied(observer, system, variables, parameter_set)
             if problem:
                 return None, problem
-        time[k] = system.start_time + (k + 1) * step_size  # t_k from the counter, never accumulated
+        t_k = rows["time"][k] = system.start_time + (k + 1) * step_size  # from the counter, never accumulated
         clock = execution.status().current_time * 1e-9
-        if not math.isclose(clock, time[k], rel_tol=1e-12, abs_tol=1e-12):
-            return None, f"libcosim's clock {clock!r} s left the grid t0 + k·h = {time[k]!r} s"
-        values = {index: observer.last_real_values(index, refs) for index, refs in by_slave.items()}
-        cursor = dict.fromkeys(by_slave, 0)
-        for j, name in enumerate(observe):
-            index = variables[name][0]
-            data[k, j] = values[index][cursor[index]]
-            cursor[index] += 1
-
-    rows = np.empty(n_steps, dtype=[("time", float)] + [(n, float) for n in observe])
-    rows["time"] = time
-    for j, name in enumerate(observe):
-        rows[name] = data[:, j]
+        if not math.isclose(clock, t_k, rel_tol=1e-12, abs_tol=1e-12):
+            return None, f"libcosim's clock {clock!r} s left the grid t0 + k·h = {t_k!r} s"
+        for index, names in by_slave.items():
+            for name, value in zip(names, observer.last_real_values(index, [variables[n][1] for n in names])):
+                rows[name][k] = value
     return rows, None
 
 
