@@ -5,6 +5,7 @@ harness.scenarios.SCENARIOS and writes its report; ``reproduce`` runs them all;
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .scenarios import SCENARIOS, by_name
@@ -43,6 +44,8 @@ def build_parser():
     _common(p, fmus=True)
     p.add_argument("--parts", nargs="+", default=argparse.SUPPRESS, choices=[s.name for s in SCENARIOS],
                    help="only these scenarios (default: all but sweep, which runs only when named)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                   help="worker processes for the scenarios (default: 2, or 1 on a single CPU)")
     for s in SCENARIOS:
         p = sub.add_parser(s.name, help=s.help, description=s.description,
                            epilog=_epilog(s.examples, s.outputs), formatter_class=fmt)

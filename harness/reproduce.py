@@ -3,7 +3,10 @@
 Each scenario runs with its own defaults (or its short form with ``quick=True``)
 and prints its progress; the report (``report.md``, ``report.html``) collects
 every section and a summary of the run. A scenario that fails is reported and
-the others still run; the command then exits with status 1.
+the others still run; the command then exits with status 1. With ``jobs`` > 1
+the scenarios run in that many worker processes (the longest first: they are
+independent, each writes its own files); the report is the same, in SCENARIOS
+order.
 """
 from __future__ import annotations
 
@@ -13,7 +16,10 @@ import traceback
 from pathlib import Path
 
 from .report import Result, Section, write_report
-from .scenarios import SCENARIOS
+from .scenarios import SCENARIOS, by_name
+
+#: Scenarios by their run time, longest first: the order in which worker processes take them.
+_LONGEST_FIRST = ("sweep", "ssp", "cosim", "fourbar", "cantilever", "table1", "pade")
 
 __all__ = ["run_reproduce"]
 
@@ -21,10 +27,28 @@ INTRO = ("Strain-dependent nonlinear damping and application to dynamic analysis
          "mechanism: the paper's experiments reproduced with the project's FMUs.")
 
 
+def _run_part(name, out_dir, quick, progress, show_plot, fmu_dir):
+    """One scenario: (Result or None, failure text or None, seconds). FileNotFoundError (FMUs not
+    built) propagates."""
+    scenario = by_name(name)
+    t0 = time.perf_counter()
+    kw = {"fmu_dir": fmu_dir} if scenario.fmus else {}
+    try:
+        result = scenario.function()(out_dir, quick=quick, progress=progress, show_plot=show_plot, **kw)
+    except FileNotFoundError:
+        raise  # the FMUs are not built: nothing else would run either
+    except Exception as exc:  # keep going, report it, and fail at the end
+        if progress:
+            traceback.print_exc()
+        return None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0
+    return result, None, time.perf_counter() - t0
+
+
 def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
-                  parts=None) -> Result:
+                  parts=None, jobs=1) -> Result:
     """Run the scenarios `parts` (default: all, in SCENARIOS order) into out_dir; write the report.
 
+    jobs : worker processes (1: in this process, one after the other; with show_plot always 1).
     numbers: {scenario: its numbers}, ``failed`` {scenario: message}, ``timings`` {scenario: s},
     ``report`` (md, html).
     """
@@ -35,37 +59,54 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
     unknown = [p for p in parts if p not in names]
     if unknown:
         raise ValueError(f"parts must be among {names}, got {unknown}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     numbers, failed, timings, sections, files = {}, {}, {}, [], []
-    for k, scenario in enumerate(s for s in SCENARIOS if s.name in parts):
+    order = [s.name for s in SCENARIOS if s.name in parts]
+    args = (out_dir, quick, progress, show_plot, fmu_dir)
+    outcomes = {}
+
+    def done(name, outcome):
+        outcomes[name] = outcome
         if progress:
-            print(f"[reproduce] ({k + 1}/{len(parts)}) {scenario.name} ...", flush=True)
-        t0 = time.perf_counter()
-        kw = {"fmu_dir": fmu_dir} if scenario.fmus else {}
-        try:
-            result = scenario.function()(out_dir, quick=quick, progress=progress, show_plot=show_plot, **kw)
-        except FileNotFoundError:
-            raise  # the FMUs are not built: nothing else would run either
-        except Exception as exc:  # keep going, report it, and fail at the end
-            failed[scenario.name] = f"{type(exc).__name__}: {exc}"
+            print(f"[reproduce] {name} {'FAILED' if outcome[1] else 'done'} in {outcome[2]:.1f} s "
+                  f"(total {time.perf_counter() - t_all:.1f} s)", flush=True)
+
+    jobs = 1 if show_plot else min(jobs, len(order))
+    if jobs == 1:
+        for k, name in enumerate(order):
             if progress:
-                traceback.print_exc()
+                print(f"[reproduce] ({k + 1}/{len(parts)}) {name} ...", flush=True)
+            done(name, _run_part(name, *args))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        queue = sorted(order, key=lambda n: _LONGEST_FIRST.index(n) if n in _LONGEST_FIRST else -1)
+        if progress:
+            print(f"[reproduce] {len(order)} parts in {jobs} processes: {', '.join(queue)}", flush=True)
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_run_part, name, *args): name for name in queue}
+            for future in as_completed(futures):
+                done(futures[future], future.result())
+    for name in order:
+        result, failure, seconds = outcomes[name]
+        if failure:
+            failed[name] = failure
         else:
-            numbers[scenario.name] = result.numbers
+            numbers[name] = result.numbers
             sections.append(result.section)
             files += result.files
-        timings[scenario.name] = time.perf_counter() - t0
-        if progress:
-            print(f"[reproduce] {scenario.name} {'FAILED' if scenario.name in failed else 'done'} in "
-                  f"{timings[scenario.name]:.1f} s (total {time.perf_counter() - t_all:.1f} s)", flush=True)
+        timings[name] = seconds
     summary = Section("Run summary")
     summary.table(["part", "status", "time [s]"],
                   [[p, "failed: " + failed[p] if p in failed else "done", f"{timings.get(p, math.nan):.1f}"]
                    for p in parts], "Parts of this run" + (" (short forms)" if quick else ""))
     elapsed = time.perf_counter() - t_all
-    summary.text(f"Total {elapsed:.1f} s.")
+    summary.text(f"Total {elapsed:.1f} s" + (f", the parts in {jobs} processes." if jobs > 1 else "."))
     report = write_report(out_dir, sections + [summary], title="Reproduction report", intro=INTRO)
     if progress:
         print(f"[reproduce] report: {report[0].name}, {report[1].name} in {out_dir.as_posix()} "
