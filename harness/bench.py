@@ -14,11 +14,14 @@ factor = simulated / wall time, and the error against a refined solution):
    EXUDYN_CANDIDATES within 1 % of its own refined solution; error = peak |mid
    strain| of coupler / rocker after the ramp against the same model refined
    (ours: dt = 0.25 ms with the paper's iteration);
-2. the cantilever release test (1.6 N, parabolic damping, 1 s): the model and
-   the DampedCantilever FMU; error = largest relative deviation from the model
-   at dt = 2.5e-5 s (paper's iteration) of the first-mode modal amplitude (model
-   rows, at every step) or of the decay envelope (FMU rows: peaks of |root
-   strain| at the communication points, parabolic peak interpolation);
+2. the cantilever release test (1.6 N, parabolic damping, 1 s): the full and
+   the reduced model and the DampedCantilever FMU; error = largest relative
+   deviation from the full model at dt = 2.5e-5 s (paper's iteration) of the
+   first-mode modal amplitude (model rows, at every step) or of the decay
+   envelope (FMU rows: peaks of |root strain| at the communication points,
+   parabolic peak interpolation, against the reference's root strain sampled
+   and interpolated the same way); the time per doStep, and the reduced
+   stepper's step without FMI;
 3. the Padé exponential (linkdamp.pade, delta = 1e-16) against
    scipy.linalg.expm on the models' own step matrices F dt (balanced, as the
    integrator uses them);
@@ -48,7 +51,7 @@ import scipy.linalg  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 from scipy.signal import find_peaks  # noqa: E402
 
-from linkdamp.cantilever import CantileverModel, CantileverParameters  # noqa: E402
+from linkdamp.cantilever import CantileverModel, CantileverParameters, ReducedCantilever  # noqa: E402
 from linkdamp.fourbar import FourBarModel, FourBarParameters  # noqa: E402
 from linkdamp.integrator import ExponentialIntegrator, first_order  # noqa: E402
 from linkdamp.kinematics import CrankMotion  # noqa: E402
@@ -179,19 +182,18 @@ def envelope_error(run, ref) -> float:
     return float(np.max(np.abs(np.interp(tr[inside], t, v) / vr[inside] - 1.0)))
 
 
-def cantilever_model_run(dt: float, iteration: str, sample: float = 5e-4) -> dict:
-    """The release test with the model: "modal" (times, first-mode amplitude sqrt(q1^2 + (q1'/w1)^2),
-    q1 = phi1^T M u, from the state at every step: no peak picking) and "peaks" (the envelope of the
-    root strain sampled every `sample` s, as the FMU rows are measured; None if dt > sample)."""
+def cantilever_model_run(dt: float, iteration: str, ritz_vectors: int = 0) -> dict:
+    """The release test with the model (ritz_vectors 0: the full model; r >= 1: ReducedCantilever,
+    iteration "reduced" its stepper): "modal" (times, first-mode amplitude sqrt(q1^2 + (q1'/w1)^2),
+    q1 = phi1^T M u, from the state at every step: no peak picking) and "strain" (times, root strain)."""
     model = CantileverModel(CantileverParameters(damping_model=1))
-    out = model.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration,
-                         return_states=True)
+    run = model if not ritz_vectors else ReducedCantilever(model, ritz_vectors)
+    out = run.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration, return_states=True)
+    z = out["z"] if not ritz_vectors else np.array([run.full_state(x) for x in out["z"]])
     lam, vec = scipy.linalg.eigh(model.K, model.M, subset_by_index=[0, 0])
     mphi, n = model.M @ vec[:, 0], model.n_dof
-    amp = np.hypot(out["z"][:, :n] @ mphi, out["z"][:, n:] @ mphi / math.sqrt(lam[0]))
-    every = int(round(sample / dt))
-    peaks = envelope(out["time"][::every], out["root_strain"][::every]) if every >= 1 else None
-    return {"modal": (out["time"], amp), "peaks": peaks}
+    amp = np.hypot(z[:, :n] @ mphi, z[:, n:] @ mphi / math.sqrt(lam[0]))
+    return {"modal": (out["time"], amp), "strain": (out["time"], out["root_strain"])}
 
 
 def modal_error(run, ref) -> float:
@@ -201,9 +203,23 @@ def modal_error(run, ref) -> float:
     return float(np.max(np.abs(a / np.interp(t, tr, ar) - 1.0)))
 
 
-def cantilever_fmu(fmu, step: float = 5e-4, **params):
+def sampled_envelope(ref, step: float):
+    """The reference's root strain at the communication points of `step` [s], its envelope (the FMU
+    rows' envelope is taken the same way, so that the peak interpolation's error cancels)."""
+    t, y = ref["strain"]
+    every = int(round(step / (t[1] - t[0])))
+    return envelope(t[::every], y[::every])
+
+
+def cantilever_fmu(fmu, step: float | None = None, **params):
+    """DampedCantilever through the FMU2Slave driver at `step` (None: its default experiment's):
+    (times, envelope of root_strain), and the mean wall time per doStep [s]."""
+    from fmpy import read_model_description
+
     from .fmi import Instance
 
+    if step is None:
+        step = float(read_model_description(str(fmu)).defaultExperiment.stepSize)
     n = int(round(RELEASE_END / step))
     t_out, e_out = np.empty(n + 1), np.empty(n + 1)
     with Instance(fmu, "bench") as inst:
@@ -211,10 +227,12 @@ def cantilever_fmu(fmu, step: float = 5e-4, **params):
                         **params)
         read = inst.real_reader(["root_strain"])
         t_out[0], e_out[0] = 0.0, read()[0]
+        t0 = time.perf_counter()
         for k in range(n):
             inst.step(k * step, step)
             t_out[k + 1], e_out[k + 1] = (k + 1) * step, read()[0]
-    return envelope(t_out, e_out)
+        per_step = (time.perf_counter() - t0) / n
+    return envelope(t_out, e_out), per_step, step
 
 
 # ------------------------------------------------------------------- timing
@@ -321,30 +339,79 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
 
 
 def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
+    from linkdamp.cantilever import DEFAULT_RITZ_VECTORS as R
+
     from .fmi import fmu_path
 
     ref_dt = 1e-4 if quick else 2.5e-5
     lines = ["", f"### 2. Cantilever release ({RELEASE_FORCE} N, parabolic damping, {RELEASE_END} s; error "
-             f"against the model at dt = {ref_dt:g} s with the paper's iteration: for the model, the "
+             f"against the full model at dt = {ref_dt:g} s with the paper's iteration: for the model, the "
              f"first-mode modal amplitude at every step; for the FMU, the decay envelope of root_strain "
-             f"(its peaks at the 0.5 ms communication points))", "",
+             f"at the communication points against the reference's sampled at the same points)", "",
              "| run | settings | wall | real time | envelope error |", "|---|---|---|---|---|"]
     ref = cantilever_model_run(ref_dt, "exponential")
     fmu = fmu_path("DampedCantilever", fmu_dir)
-    runs = [("model", "dt 1e-4 s, paper iteration", lambda: cantilever_model_run(1e-4, "exponential")),
-            ("model", "dt 1e-4 s, fast iteration", lambda: cantilever_model_run(1e-4, "forcing")),
-            ("model", "dt 5e-4 s, fast iteration", lambda: cantilever_model_run(5e-4, "forcing")),
-            ("model", "dt 1e-3 s, fast iteration", lambda: cantilever_model_run(1e-3, "forcing")),
-            ("DampedCantilever.fmu, FMU2Slave loop", "defaults (internal_step 1 ms, fast iteration), 0.5 ms",
+    runs = [("model, full (30 DOFs)", "dt 1e-4 s, paper iteration", lambda: cantilever_model_run(1e-4, "exponential")),
+            ("model, full (30 DOFs)", "dt 1 ms, fast iteration", lambda: cantilever_model_run(1e-3, "forcing")),
+            ("model, reduced", f"{R} Ritz vectors, dt 2 ms, paper iteration",
+             lambda: cantilever_model_run(2e-3, "exponential", R)),
+            ("model, reduced", f"{R} Ritz vectors, dt 1 ms, reduced stepper",
+             lambda: cantilever_model_run(1e-3, "reduced", R)),
+            ("model, reduced", f"{R} Ritz vectors, dt 2 ms, reduced stepper (the FMU's default)",
+             lambda: cantilever_model_run(2e-3, "reduced", R)),
+            ("DampedCantilever.fmu, FMU2Slave loop", f"defaults ({R} Ritz vectors, internal_step 2 ms), 2 ms",
              lambda: cantilever_fmu(fmu)),
-            ("DampedCantilever.fmu, FMU2Slave loop", "internal_step 1e-4 s, iteration_scheme 0 (paper), 0.5 ms",
-             lambda: cantilever_fmu(fmu, internal_step=1e-4, iteration_scheme=0))]
+            ("DampedCantilever.fmu, FMU2Slave loop", "defaults, 1 ms", lambda: cantilever_fmu(fmu, 1e-3)),
+            ("DampedCantilever.fmu, FMU2Slave loop", "ritz_vectors 0 (full model), internal_step 1 ms, 1 ms",
+             lambda: cantilever_fmu(fmu, 1e-3, ritz_vectors=0, internal_step=1e-3)),
+            ("DampedCantilever.fmu, FMU2Slave loop", "ritz_vectors 0, internal_step 1e-4 s, iteration_scheme 0 "
+             "(paper), 0.5 ms", lambda: cantilever_fmu(fmu, 5e-4, ritz_vectors=0, internal_step=1e-4,
+                                                      iteration_scheme=0))]
+    notes = []
     for label, settings, fn in runs:
+        if quick and "1e-4" in settings:
+            continue
         timing = timed(fn, repeat)
         res = timing[0]
-        e = modal_error(res, ref) if isinstance(res, dict) else envelope_error(res, ref["peaks"])
+        if isinstance(res, dict):
+            e = modal_error(res, ref)
+        else:
+            (env, per_step, step) = res
+            e = envelope_error(env, sampled_envelope(ref, step))
+            notes.append(f"{label}, {settings}: the stepping loop {per_step * 1e6:.0f} µs per doStep, "
+                         f"{step / per_step:.3g}x real time (last repeat; the row's wall includes "
+                         "instantiation and initialization).")
         lines.append(_row(label, settings, RELEASE_END, timing, f"{100.0 * e:.2f} %"))
-    return lines
+    step_us = _reduced_step_time(R)
+    floor = _dc_motor_step_time(fmu_path("DcMotor", fmu_dir))
+    notes.append(f"The reduced stepper alone ({R} Ritz vectors, dt 2 ms, no FMI): {step_us * 1e6:.0f} µs per "
+                 f"step; the FMI floor, a DcMotor.fmu doStep (one cached exponential): {floor * 1e6:.0f} µs; "
+                 "a DampedCantilever doStep is about their sum.")
+    return lines + [""] + notes
+
+
+def _dc_motor_step_time(fmu, n: int = 2000) -> float:
+    """Mean wall time [s] of a DcMotor doStep at 1 ms in an FMU2Slave loop (the FMI floor)."""
+    from .fmi import Instance
+
+    with Instance(fmu, "floor") as inst:
+        inst.initialize(0.0, n * 1e-3)
+        t0 = time.perf_counter()
+        for k in range(n):
+            inst.step(k * 1e-3, 1e-3)
+        return (time.perf_counter() - t0) / n
+
+
+def _reduced_step_time(r: int, n: int = 2000) -> float:
+    """Mean wall time [s] of one step of the reduced stepper at 2 ms (the FMU default), no FMI."""
+    from linkdamp.cantilever import ReducedStepper
+
+    red = ReducedCantilever(CantileverModel(CantileverParameters(damping_model=1)), r)
+    stepper, z = ReducedStepper(red, tol=1e-8), red.static_state(RELEASE_FORCE)
+    t0 = time.perf_counter()
+    for k in range(n):
+        z = stepper.step(z, k * 2e-3, 2e-3, 0.0).z
+    return (time.perf_counter() - t0) / n
 
 
 def step_matrices():
