@@ -151,7 +151,7 @@ def _rotation_parts(link) -> np.ndarray:
 def _sandwich(P: np.ndarray, X: np.ndarray) -> np.ndarray:
     """T[i, j] = P[i]^T X P[j], flattened to shape (9, r r)."""
     r = P.shape[2]
-    return np.einsum("iar,ab,jbs->ijrs", P, X, P).reshape(9, r * r)
+    return np.matmul(P.transpose(0, 2, 1)[:, None], np.matmul(X, P)[None, :]).reshape(9, r * r)
 
 
 class ReducedFourBarModel:
