@@ -79,10 +79,9 @@ def refined():
 
 
 def test_default_basis_within_one_percent_of_the_refined_papers_solution(refined):
-    """DEFAULT_BASIS_SIZE: the smallest r (step 2 from 8) whose run at the FMU's default step and
-    iteration (2 ms, fast) has peak |mid strain| of the second revolution within 1 % of the refined
-    full solution for rocker heights 1.5 / 2.0 / 2.5 mm (test_steady_peak_to_peak...); here 2.0 mm
-    and the crank torque too."""
+    """DEFAULT_BASIS_SIZE at the FMU's default step and iteration (2 ms, fast): peak |mid strain| and
+    crank torque of the second revolution within 1 % of the refined full solution (the paper's
+    iteration at 0.5 ms), rocker 2.0 mm. (The choice of 16 itself: test_error_falls_as_the_basis_grows.)"""
     from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
 
     d = ELASTIC_LINKAGE.defaults()          # the FMU's defaults: this basis, its step and iteration
@@ -97,7 +96,8 @@ def test_default_basis_within_one_percent_of_the_refined_papers_solution(refined
 
 def test_error_falls_as_the_basis_grows():
     """Peak-to-peak of the second revolution, rocker 1.5 mm (the hardest case), against the full
-    model at the same step: the error falls with r, the complete basis reproduces the full model."""
+    model at the same step: the error falls with r, the complete basis reproduces the full model;
+    the default 16 is the first size within 0.1 % (14 is not)."""
     p = FourBarParameters(rocker_height=0.0015)
     full = FourBarModel(p).simulate(2 * REV, 1e-3, iteration="forcing")
     ref = {k: np.ptp(steady(full, k)) for k in ("coupler_mid_strain", "rocker_mid_strain")}
@@ -107,7 +107,8 @@ def test_error_falls_as_the_basis_grows():
             2 * REV, 1e-3, iteration="forcing")
         errors.append(max(abs(np.ptp(steady(run, k)) / ref[k] - 1.0) for k in ref))
     assert errors[0] > errors[1] > errors[2] > errors[3]
-    assert errors[0] > 0.01 > 0.002 > errors[2]        # r = 12 misses 1 %, the default r = 16 does not
+    assert errors[0] > 0.01 and errors[1] > 0.001 > errors[2]   # r = 12 misses 1 %, 14 misses 0.1 %
+    assert DEFAULT_BASIS_SIZE == 16
     assert errors[3] < 1e-7
 
 

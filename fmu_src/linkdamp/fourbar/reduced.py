@@ -73,8 +73,9 @@ from .model import FourBarModel, _motion
 
 __all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE"]
 
-#: Default basis size r: the smallest within 1 % of the refined full solution's peak mid strains
-#: (tests/test_reduced_fourbar.py).
+#: Default basis size r: the smallest (of 8, 10, ..., 20) whose peak-to-peak mid strains at 200 rpm
+#: are within 0.1 % of the full model's at the same step for the rocker heights 1.5 / 2.0 / 2.5 mm;
+#: within 1 % of the refined full solution at the FMU's step (tests/test_reduced_fourbar.py).
 DEFAULT_BASIS_SIZE = 16
 
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their

@@ -271,8 +271,8 @@ ELASTIC_LINKAGE = ModelTable(
                 "Model: 0 the full finite-element model (6 elements_per_link DOFs, the accuracy "
                 "reference); r >= 1 its projection on a constant Ritz basis of r vectors (the "
                 "quasi-static deflections under the inertia loads, then the lowest modes, at 8 crank "
-                "angles; r is capped at the basis rank). The default is the smallest r within 1 % of "
-                "the full model's peak mid-length strains",
+                "angles; r is capped at the basis rank). The default is the smallest r whose "
+                "peak-to-peak mid-length strains are within 0.1 % of the full model's at 200 rpm",
                 min=0, max=6 * MAX_ELEMENTS_PER_LINK),
     ),
     default_experiment=(0.0, 1.5, 1e-3),
