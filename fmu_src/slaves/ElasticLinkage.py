@@ -197,6 +197,14 @@ class ElasticLinkage(TableSlave):
         return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
                 "history": [list(s) for s in run.history]}
 
+    def rollback_state(self):
+        # complete without a deep copy: the history's samples are replaced or deleted, never changed in
+        # place (record, set_model_state), so a copy of its list keeps them; z is copied (cheap)
+        run = self.model
+        m = run.motion
+        return {"z": run.z.copy(), "t": run.t, "theta": run.theta,
+                "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history)}
+
     def check_model_state(self, run, state, time):
         z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history"}, run.model.n_dof,
                                 "elastic displacements and velocities", time)

@@ -162,6 +162,7 @@ class TableSlave(Fmi2Slave):
         t0, t1, dt = table.default_experiment
         self.default_experiment = DefaultExperiment(start_time=t0, stop_time=t1, step_size=dt)
         self._by_vr: dict[int, Variable] = {}
+        self._inputs, self._outputs = table.inputs, table.outputs  # the table is fixed: once, not per step
         for v in table.variables:
             if hasattr(self, v.name):
                 raise TypeError(f"{table.model_name}: variable {v.name} shadows an attribute of the slave")
@@ -202,6 +203,11 @@ class TableSlave(Fmi2Slave):
     def set_model_state(self, state: dict[str, Any]) -> None:
         """Restore what model_state (or check_model_state) returned; must not fail on such a state."""
         raise NotImplementedError
+
+    def rollback_state(self) -> Any:
+        """A snapshot of the physics' state before a step, which set_model_state restores if the step
+        is refused: a deep copy of model_state() unless the slave knows a cheaper complete one."""
+        return copy.deepcopy(self.model_state())
 
     def check_model_state(self, model, state: Any, time: float | None) -> dict[str, Any]:
         """`state` (decoded from an FMU state) checked against `model`, the physics object it is
@@ -418,7 +424,7 @@ class TableSlave(Fmi2Slave):
 
     def _check_outputs(self, when: str):
         """Refuse a non-finite output, or one outside its declared min/max (the model's validity range)."""
-        for v in self.table.outputs:
+        for v in self._outputs:
             value = getattr(self, v.name)
             if v.type == "Real" and not v.in_range(value):
                 cause = self.divergence_cause() if self._model is not None else ""
@@ -439,12 +445,11 @@ class TableSlave(Fmi2Slave):
         if not math.isclose(current_time, self._time, rel_tol=1e-9, abs_tol=1e-9 * step_size):
             raise SlaveError(f"currentCommunicationPoint must be the end of the previous step, "
                              f"{self._time!r} [s], got {current_time!r}")
-        for v in self.table.inputs:
+        for v in self._inputs:
             value = getattr(self, v.name)
             if not v.in_range(value):
                 raise SlaveError(f"{v.refusal(value)} at t = {current_time!r} s")
-        before = (copy.deepcopy(self.model_state()),
-                  {v.name: getattr(self, v.name) for v in self.table.outputs})
+        before = (self.rollback_state(), {v.name: getattr(self, v.name) for v in self._outputs})
         try:
             # overflow etc. inside a diverging step: reported below through the log, not as
             # RuntimeWarnings on the host's stderr
