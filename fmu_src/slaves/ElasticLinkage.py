@@ -106,9 +106,8 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
         history.append([t, speed])
     while len(history) > HISTORY_MAX:
         # drop the interior, not recent, sample whose neighbours are closest (the oldest of equals)
-        candidates = range(1, len(history) - HISTORY_RECENT)
-        i = min(candidates, key=lambda i: (history[i + 1][0] - history[i - 1][0], i))
-        del history[i]
+        gaps = [history[i + 1][0] - history[i - 1][0] for i in range(1, len(history) - HISTORY_RECENT)]
+        del history[1 + gaps.index(min(gaps))]   # index: the first (oldest) of equal gaps
 
 
 class _Run:
@@ -174,7 +173,7 @@ class ElasticLinkage(TableSlave):
         if "table1" in self._warned:  # once warned, not again
             amp = 0.0
         elif isinstance(run.model, ReducedFourBarModel):
-            amp = run.model.rocker_strain_amplitude(run.motion.state(run.t)[0], run.z, "instantaneous")
+            amp = run.model.rocker_strain_amplitude_at(run.t, run.z, run.motion)  # geometry of the outputs
         else:
             amp = rocker_strain_amplitude(run.model, run.motion.state(run.t)[0], run.z, "instantaneous")
         if amp > hi:

@@ -459,6 +459,15 @@ class ReducedFourBarModel:
         v = (S @ z[r:]) / self._omega_at(float(theta))
         return float(np.max(np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))))
 
+    def rocker_strain_amplitude_at(self, t: float, z: np.ndarray, motion) -> float:
+        """rocker_strain_amplitude(theta, z, "instantaneous") at the crank state motion.state(t), from
+        the geometry kept by the last outputs (or matrices) at that state: no kinematics again."""
+        g = self._geometry_at(*motion.state(t))
+        N = self.n_el
+        x = g.S @ z[:self.n_dof]
+        eps_n, kappa = x[:N, None], x[N:].reshape(N, -1)
+        return float(np.max(np.abs(eps_n) + (0.5 * self.rocker.height) * np.abs(kappa)))
+
     def full_state(self, z: np.ndarray) -> np.ndarray:
         """[u; u'] = [Phi q; Phi q'] of the full model, shape (2 n_dof_full,)."""
         r = self.n_dof
