@@ -367,7 +367,7 @@ class ReducedFourBarModel:
 
     def _geometric(self, axial, aa_c, aa_r) -> np.ndarray:
         N = self.n_el
-        v = np.concatenate((np.outer(axial[:N], aa_c).ravel(), np.outer(axial[N:], aa_r).ravel()))
+        v = np.concatenate(((axial[:N, None] * aa_c).ravel(), (axial[N:, None] * aa_r).ravel()))  # np.outer
         return (v @ self._TG).reshape(self.n_dof, self.n_dof)
 
     def _state_axial(self, g, q) -> np.ndarray:
@@ -398,7 +398,7 @@ class ReducedFourBarModel:
             amp = np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))
         g = np.asarray(self.law(amp), dtype=float)
         r = self.n_dof
-        return C_lin + (np.outer(g.ravel(), aa_r).ravel() @ self._TC_g).reshape(r, r) * (1.0 / omega)
+        return C_lin + ((g.reshape(-1, 1) * aa_r).ravel() @ self._TC_g).reshape(r, r) * (1.0 / omega)
 
     # ------------------------------------------------------- SecondOrderSystem
     def matrices(self, t: float, q: np.ndarray, qd: np.ndarray, motion):
@@ -426,9 +426,11 @@ class ReducedFourBarModel:
             axial = np.zeros(2 * N)
         vals = []
         for a, ax, k, T in ((a_c, axial[:N], g.k_c, self._out[0]), (g.a_r, axial[N:], g.k_r, self._out[1])):
-            aq = np.outer(a, q).ravel()
-            f = np.concatenate((aq, np.outer(ax, aq).ravel(), np.outer(a, qdd).ravel(),
-                                np.outer(a, qd).ravel() * (1.0 / omega), k))
+            # outer products by broadcasting (np.outer's own arithmetic, without its wrapper's cost)
+            a_ = a[:, None]
+            aq = (a_ * q).ravel()
+            f = np.concatenate((aq, (ax[:, None] * aq).ravel(), (a_ * qdd).ravel(),
+                                (a_ * qd).ravel() * (1.0 / omega), k))
             vals.append(T @ f)
         c, rk = vals
         fx0, fy0 = c[3], c[4]
