@@ -160,6 +160,40 @@ def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
     return peaks_after_ramp(t_out, c_out, r_out)
 
 
+def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3) -> float:
+    """Two builds of ElasticLinkage (e.g. before and after a change), alternately old, new, old, ...
+    over the scenario in the FMU2Slave loop of linkage_fmu, all outputs read at every step: prints
+    each pair's time per doStep (the loop only, not instantiation) and whether every output is equal
+    (np.array_equal); returns the median of the ratios new / old."""
+    from linkdamp.fourbar.outputs import OUTPUT_NAMES
+
+    from .fmi import Instance
+
+    def run(fmu):
+        n = int(round(SCENARIO_END / step))
+        out = np.empty((n, len(OUTPUT_NAMES)))
+        with Instance(fmu, "bench") as inst:
+            inst.initialize(0.0, SCENARIO_END, crank_speed=0.0)
+            write, read = inst.real_writer(["crank_speed"]), inst.real_reader(list(OUTPUT_NAMES))
+            start = time.perf_counter()
+            for k in range(n):
+                t = k * step
+                write([ramp_speed(t)])
+                inst.step(t, step)
+                out[k] = read()
+            return (time.perf_counter() - start) / n, out
+
+    ratios = []
+    for r in range(repeat):
+        (a, out_a), (b, out_b) = run(old_fmu), run(new_fmu)
+        ratios.append(b / a)
+        print(f"pair {r + 1}: old {a * 1e6:.0f} us/doStep, new {b * 1e6:.0f} us/doStep, new/old {b / a:.3f}, "
+              f"outputs equal: {np.array_equal(out_a, out_b)}", flush=True)
+    ratio = statistics.median(ratios)
+    print(f"median new/old {ratio:.3f} [{min(ratios):.3f}..{max(ratios):.3f}] over {repeat} pairs")
+    return ratio
+
+
 def linkage_simulate_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
     """ElasticLinkage through fmpy.simulate_fmu with the ramp as an input table (fmpy interpolates it
     and records the outputs at every communication point)."""
