@@ -43,7 +43,7 @@ from .damping import DAMPING_MODELS, DAMPING_READINGS, DEFAULT_LINEAR_LOSS, make
 from .element import (GAUSS_XI, curvature, fiber_strain_magnitude, frame_damping, frame_mass,
                       frame_stiffness, strain_parts)
 from .assembly import chain_dofs, scatter
-from .integrator import ExponentialIntegrator, FirstOrderForm, StepResult
+from .integrator import ExponentialIntegrator, FirstOrderForm, StepResult, not_converged, step_arguments
 from .pade import DEFAULT_PADE_DELTA, expm_and_integral
 
 __all__ = ["CantileverParameters", "CantileverModel", "ReducedCantilever", "ReducedStepper"]
@@ -68,6 +68,18 @@ def _choice(obj, name: str, allowed) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value not in allowed:
         raise ValueError(f"{name} must be an integer in {sorted(allowed)}, got {value!r}")
     setattr(obj, name, int(value))
+
+
+def _step_count(t_end: float, dt: float) -> int:
+    """Steps of dt [s] > 0 in a run to t_end [s] >= 0, a multiple of dt (ValueError otherwise)."""
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+    if not (math.isfinite(t_end) and t_end >= 0.0):
+        raise ValueError(f"t_end must be >= 0 [s], got {t_end!r}")
+    n_steps = round(t_end / dt)
+    if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
+        raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
+    return n_steps
 
 
 @dataclass
@@ -245,13 +257,7 @@ class CantileverModel(FirstOrderForm):
         (0 at t = 0), ``converged`` (bool), and ``z`` (n + 1, 2 n_dof) if
         return_states. Raises RuntimeError if the state becomes non-finite.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        if not (math.isfinite(t_end) and t_end >= 0.0):
-            raise ValueError(f"t_end must be >= 0 [s], got {t_end!r}")
-        n_steps = round(t_end / dt)
-        if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
-            raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
+        n_steps = _step_count(t_end, dt)
         integ = ExponentialIntegrator(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
                                       iteration=iteration)
         z = self.static_state(initial_tip_force)
@@ -428,13 +434,7 @@ class ReducedCantilever(FirstOrderForm):
         """Release test as :meth:`CantileverModel.simulate`; ``iteration`` "reduced" (ReducedStepper,
         with ``midpoint``) or one of ExponentialIntegrator's ("exponential", "forcing"). ``z`` are
         reduced states."""
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        if not (math.isfinite(t_end) and t_end >= 0.0):
-            raise ValueError(f"t_end must be >= 0 [s], got {t_end!r}")
-        n_steps = round(t_end / dt)
-        if not math.isclose(n_steps * dt, t_end, rel_tol=1e-9, abs_tol=1e-15):
-            raise ValueError(f"t_end must be a multiple of dt, got t_end={t_end!r}, dt={dt!r}")
+        n_steps = _step_count(t_end, dt)
         if iteration == "reduced":
             integ = ReducedStepper(self, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
                                    midpoint=midpoint)
@@ -522,17 +522,8 @@ class ReducedStepper:
         ``converged=False`` with a message (as ExponentialIntegrator.step)."""
         r = self.n_dof
         n = 2 * r
-        z0 = np.asarray(z0, dtype=float)
-        if z0.shape != (n,):
-            raise ValueError(f"z0 must have shape ({n},), got {z0.shape}")
+        z0, dt = step_arguments(z0, n, t0, dt)
         norm0 = float(np.abs(z0).max())
-        if not math.isfinite(norm0):
-            raise ValueError("z0 must be finite, got NaN or infinite entries")
-        if not math.isfinite(t0):
-            raise ValueError(f"t0 must be finite [s], got {t0!r}")
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        dt = float(dt)
         system = self.system
         A, B, b = self._matrices(dt)
         force = inputs(t0 + 0.5 * dt) if callable(inputs) else (0.0 if inputs is None else inputs)
@@ -566,7 +557,4 @@ class ReducedStepper:
             change = diff / scale if scale > 0.0 else math.inf
             z_prev = z
             z_mid = y[n:] if half else 0.5 * (z0 + z)
-        msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} > tol {self.tol:.3g}"
-               if self.max_passes > 1 else
-               "not converged: max_passes = 1, a state-dependent system needs >= 2 passes to measure the change")
-        return StepResult(z, self.max_passes, False, change, msg)
+        return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))

@@ -70,6 +70,36 @@ def _finite(*arrays) -> bool:
                for a in arrays)
 
 
+def step_arguments(z0, size: int, t0: float, dt: float):
+    """(z0 as a float array, dt as a float) of a step from t0 [s] by dt [s]; ValueError naming the
+    argument when z0 is not finite of shape (size,), t0 is not finite or dt is not > 0."""
+    z0 = np.asarray(z0, dtype=float)
+    if z0.shape != (size,):
+        raise ValueError(f"z0 must have shape ({size},), got {z0.shape}")
+    if not _finite(z0):
+        raise ValueError("z0 must be finite, got NaN or infinite entries")
+    if not math.isfinite(t0):
+        raise ValueError(f"t0 must be finite [s], got {t0!r}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+    return z0, float(dt)
+
+
+def pass_change(z: np.ndarray, z_prev: np.ndarray, norm0: float) -> float:
+    """Relative change of a pass, ||z - z_prev||_inf / max(||z||_inf, norm0) [1] (Sec. 4 step (3))."""
+    scale = max(float(np.max(np.abs(z))), norm0)
+    diff = float(np.max(np.abs(z - z_prev)))
+    return diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+
+
+def not_converged(max_passes: int, change: float, tol: float) -> str:
+    """The message of a step whose passes did not meet tol."""
+    if max_passes == 1:
+        return ("not converged: max_passes = 1, a state-dependent system needs >= 2 passes "
+                "to measure the change")
+    return f"not converged in {max_passes} passes: relative change {change:.3g} > tol {tol:.3g}"
+
+
 def first_order(M, C, K, p):
     """Eq. (12): (F, G P) of Z' = F Z + G P from (M, C, K, p); shapes (2n, 2n), (2n,).
 
@@ -279,16 +309,7 @@ class ExponentialIntegrator:
         ``converged=False`` with a message.
         """
         n = self.n_dof
-        z0 = np.asarray(z0, dtype=float)
-        if z0.shape != (2 * n,):
-            raise ValueError(f"z0 must have shape ({2 * n},), got {z0.shape}")
-        if not np.all(np.isfinite(z0)):
-            raise ValueError("z0 must be finite, got NaN or infinite entries")
-        if not math.isfinite(t0):
-            raise ValueError(f"t0 must be finite [s], got {t0!r}")
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        dt = float(dt)
+        z0, dt = step_arguments(z0, 2 * n, t0, dt)
         t_mid = t0 + 0.5 * dt
         lti = not self.system.state_dependent
         forcing = self.iteration == "forcing"
@@ -319,17 +340,9 @@ class ExponentialIntegrator:
             if lti:
                 return StepResult(z, 1, True, 0.0, "LTI system: one pass")
             if z_prev is not None:
-                scale = max(float(np.max(np.abs(z))), norm0)
-                diff = float(np.max(np.abs(z - z_prev)))
-                change = diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+                change = pass_change(z, z_prev, norm0)
                 if change <= self.tol:
                     return StepResult(z, k, True, change, f"converged in {k} passes")
             z_prev = z
             z_est = 0.5 * (z0 + z)
-        if self.max_passes == 1:
-            msg = ("not converged: max_passes = 1, a state-dependent system needs >= 2 passes "
-                   "to measure the change")
-        else:
-            msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} "
-                   f"> tol {self.tol:.3g}")
-        return StepResult(z, self.max_passes, False, change, msg)
+        return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))

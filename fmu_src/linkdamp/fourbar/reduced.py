@@ -65,7 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from ..damping import ConstantLoss
-from ..integrator import ExponentialIntegrator, StepResult
+from ..integrator import ExponentialIntegrator, StepResult, not_converged, pass_change, step_arguments
 from ..kinematics import CrankMotion
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
@@ -622,16 +622,7 @@ class ReducedIntegrator:
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
         """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s]."""
         n = self.n_dof
-        z0 = np.asarray(z0, dtype=float)
-        if z0.shape != (2 * n,):
-            raise ValueError(f"z0 must have shape ({2 * n},), got {z0.shape}")
-        if not math.isfinite(float(np.add.reduce(z0))) and not np.all(np.isfinite(z0)):
-            raise ValueError("z0 must be finite, got NaN or infinite entries")
-        if not math.isfinite(t0):
-            raise ValueError(f"t0 must be finite [s], got {t0!r}")
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        dt = float(dt)
+        z0, dt = step_arguments(z0, 2 * n, t0, dt)
         t_mid = t0 + 0.5 * dt
         forcing = self.iteration == "forcing"
         lti = not self.system.state_dependent
@@ -662,20 +653,12 @@ class ReducedIntegrator:
             if lti:
                 return StepResult(z, 1, True, 0.0, "LTI system: one pass")
             if z_prev is not None:
-                scale = max(float(np.max(np.abs(z))), norm0)
-                diff = float(np.max(np.abs(z - z_prev)))
-                change = diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+                change = pass_change(z, z_prev, norm0)
                 if change <= self.tol:
                     return StepResult(z, k, True, change, f"converged in {k} passes")
             z_prev = z
             z_est = 0.5 * (z0 + z)
-        if self.max_passes == 1:
-            msg = ("not converged: max_passes = 1, a state-dependent system needs >= 2 passes "
-                   "to measure the change")
-        else:
-            msg = (f"not converged in {self.max_passes} passes: relative change {change:.3g} "
-                   f"> tol {self.tol:.3g}")
-        return StepResult(z, self.max_passes, False, change, msg)
+        return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
 
 
 ReducedFourBarModel.integrator_class = ReducedIntegrator
