@@ -126,7 +126,11 @@ class FourBarModel(Configurations, Forces, Outputs, FirstOrderForm):
         um = self._quasi_static_u(*motion.state(t - h))
         ud = (up - um) / (2.0 * h)
         udd = (up - 2.0 * u0 + um) / (h * h)
-        ld = self._load(*motion.state(t))
+        return self._dynamic_correction(motion.state(t), u0, ud, udd)
+
+    def _dynamic_correction(self, crank_state, u0: np.ndarray, ud: np.ndarray, udd: np.ndarray) -> np.ndarray:
+        """u with K u = P - M udd - C(u0, ud) ud at the crank state (theta, w, al)."""
+        ld = self._load(*crank_state)
         return self._solve_static(ld, ld.p - ld.cfg.M @ udd - self._damping(ld.cfg, u0, ud) @ ud)
 
 

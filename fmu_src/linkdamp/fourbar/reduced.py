@@ -66,7 +66,6 @@ import scipy.linalg
 
 from ..damping import ConstantLoss
 from ..integrator import ExponentialIntegrator, StepResult, not_converged, pass_change, step_arguments
-from ..kinematics import CrankMotion
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
@@ -492,14 +491,12 @@ class ReducedFourBarModel:
         g = self._geometry_at(float(theta), float(w), float(al))
         return self._solve_static(g, g.p)
 
-    def _corrected_u(self, t: float, h: float, motion: CrankMotion) -> np.ndarray:
-        u0 = self._quasi_static_u(*motion.state(t))
-        up = self._quasi_static_u(*motion.state(t + h))
-        um = self._quasi_static_u(*motion.state(t - h))
-        ud = (up - um) / (2.0 * h)
-        udd = (up - 2.0 * u0 + um) / (h * h)
-        g = self._geometry_at(*motion.state(t))
+    def _dynamic_correction(self, crank_state, u0: np.ndarray, ud: np.ndarray, udd: np.ndarray) -> np.ndarray:
+        """q with K_r q = p_r - M_r qdd - C_r(q0, qd) qd at the crank state (theta, w, al)."""
+        g = self._geometry_at(*crank_state)
         return self._solve_static(g, g.p - g.M @ udd - self._damping_of(g, u0, ud) @ ud)
+
+    _corrected_u = FourBarModel._corrected_u
 
     quasi_static_state = FourBarModel.quasi_static_state
 
