@@ -522,8 +522,7 @@ class ReducedStepper:
         ``converged=False`` with a message (as ExponentialIntegrator.step)."""
         r = self.n_dof
         n = 2 * r
-        z0, dt = step_arguments(z0, n, t0, dt)
-        norm0 = float(np.abs(z0).max())
+        z0, dt, norm0 = step_arguments(z0, n, t0, dt)
         system = self.system
         A, B, b = self._matrices(dt)
         force = inputs(t0 + 0.5 * dt) if callable(inputs) else (0.0 if inputs is None else inputs)

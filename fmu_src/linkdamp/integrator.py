@@ -71,18 +71,19 @@ def _finite(*arrays) -> bool:
 
 
 def step_arguments(z0, size: int, t0: float, dt: float):
-    """(z0 as a float array, dt as a float) of a step from t0 [s] by dt [s]; ValueError naming the
-    argument when z0 is not finite of shape (size,), t0 is not finite or dt is not > 0."""
+    """(z0 as a float array, dt as a float, ||z0||_inf) of a step from t0 [s] by dt [s]; ValueError
+    naming the argument when z0 is not finite of shape (size,), t0 is not finite or dt is not > 0."""
     z0 = np.asarray(z0, dtype=float)
     if z0.shape != (size,):
         raise ValueError(f"z0 must have shape ({size},), got {z0.shape}")
-    if not _finite(z0):
+    norm0 = float(np.max(np.abs(z0)))      # NaN or inf if any entry is
+    if not math.isfinite(norm0):
         raise ValueError("z0 must be finite, got NaN or infinite entries")
     if not math.isfinite(t0):
         raise ValueError(f"t0 must be finite [s], got {t0!r}")
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-    return z0, float(dt)
+    return z0, float(dt), norm0
 
 
 def pass_change(z: np.ndarray, z_prev: np.ndarray, norm0: float) -> float:
@@ -309,11 +310,10 @@ class ExponentialIntegrator:
         ``converged=False`` with a message.
         """
         n = self.n_dof
-        z0, dt = step_arguments(z0, 2 * n, t0, dt)
+        z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
         t_mid = t0 + 0.5 * dt
         lti = not self.system.state_dependent
         forcing = self.iteration == "forcing"
-        norm0 = float(np.max(np.abs(z0)))
         z_est, z_prev, change = z0, None, math.nan
         z = z0.copy()
         ex = None

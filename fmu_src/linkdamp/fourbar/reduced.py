@@ -619,11 +619,10 @@ class ReducedIntegrator:
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
         """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s]."""
         n = self.n_dof
-        z0, dt = step_arguments(z0, 2 * n, t0, dt)
+        z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
         t_mid = t0 + 0.5 * dt
         forcing = self.iteration == "forcing"
         lti = not self.system.state_dependent
-        norm0 = float(np.max(np.abs(z0)))
         z_est, z_prev, change = z0, None, math.nan
         z = z0.copy()
         ex = M1 = C1 = K1 = base = None
