@@ -20,7 +20,10 @@ DampedCantilever, DcMotor):
    = the Python of this build, which the loader starts in a host without
    Python (override: LINKDAMP_FMU_PYTHON). pythonfmu's binary reads freed
    memory at process exit and needs a Python host; its win64 DLL is removed
-   (no win64 binary is shipped).
+   (no win64 binary is shipped). And the compiled step of the reduced four-bar
+   (fmu_src/linkdamp/fourbar/_reduced_kernel.c, linkdamp.fourbar.kernel) as
+   resources/linkdamp/fourbar/_reduced_kernel-<hash>.so in every FMU (the
+   package stays identical in all of them): the FMU needs no compiler at run time.
 4. Validation: fmpy.validation.validate_fmu must report nothing and
    fmu-manipulation-toolbox's `fmutool -check` no error; otherwise the build
    fails (exit status 1) and says why.
@@ -55,6 +58,7 @@ import mdpatch
 import native
 import reference
 from harness.ssp.pack import SspPackError, pack_ssp
+from linkdamp.fourbar.kernel import compile_library
 
 BRIDGE_NOTE = ("binaries/linux64 holds the linkdamp binaries, compiled at build time in place of "
                "pythonfmu 0.7.0's (whose exit-time destructor reads freed memory and can abort a finished "
@@ -91,7 +95,7 @@ def pythonfmu_build(script: Path, dest: Path) -> Path:
 
 
 def repack(generated: Path, out: Path, table, binary: "native.Binaries | None", ref_csv: str,
-           record: str | None = None) -> None:
+           record: str | None = None, kernel: Path | None = None) -> None:
     """Step 3: new modelDescription, documentation and (unless None) our binaries and Python record."""
     model = table.model_name
     with zipfile.ZipFile(generated) as zin:
@@ -113,6 +117,8 @@ def repack(generated: Path, out: Path, table, binary: "native.Binaries | None", 
                 zout.write(binary.bridge, f"binaries/linux64/{native.BRIDGE_NAME}")
                 zout.writestr(f"resources/{native.RECORD_NAME}", record or native.python_record())
                 zout.writestr(f"resources/{native.GUID_NAME}", mdpatch_guid(md) + "\n")
+            if kernel is not None:
+                zout.write(kernel, f"resources/linkdamp/fourbar/{kernel.name}")
             note = BRIDGE_NOTE if binary is not None else ORIGINAL_NOTE
             zout.writestr("documentation/index.html", fmudoc.index_html(table, note))
             zout.writestr(f"documentation/{model}_ref.csv", ref_csv)
@@ -140,7 +146,8 @@ def _load_slave(script: Path):
     return module
 
 
-def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | None", record: str | None = None) -> Path:
+def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | None", record: str | None = None,
+                kernel: Path | None = None) -> Path:
     model = table.model_name
     script = SLAVES / f"{model}.py"
     if not script.is_file():
@@ -151,7 +158,7 @@ def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | Non
     slave_class = getattr(_load_slave(script), model)
     ref_csv = reference.to_csv(reference.simulate_slave(slave_class, table))
     out = out_dir / f"{model}.fmu"
-    repack(generated, out, table, binary, ref_csv, record)
+    repack(generated, out, table, binary, ref_csv, record, kernel)
     problems = validate(out)
     if problems:
         raise BuildError(f"{out.name} is not valid:\n  " + "\n  ".join(problems))
@@ -178,8 +185,12 @@ def build(out_dir: Path = DEFAULT_OUT, only: list[str] | None = None,
                 record = native.python_record()
             except native.BridgeBuildError as e:
                 raise BuildError(f"cannot build the FMU binary: {e}") from e
+        try:
+            kernel = compile_library(work / "kernel")
+        except RuntimeError as e:
+            raise BuildError(f"cannot compile the reduced four-bar's kernel: {e}") from e
         for name in names:
-            built.append(build_model(TABLES[name], out_dir, work, binary, record))
+            built.append(build_model(TABLES[name], out_dir, work, binary, record, kernel))
             print(f"built and validated {built[-1]}")
     return built
 

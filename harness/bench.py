@@ -30,34 +30,30 @@ factor = simulated / wall time, and the error against a refined solution):
    a log-log plot (bench_elements.png).
 
 Not a test: figures depend on the machine; the ratios are what carries over.
-BLAS runs single-threaded (set before numpy is imported, as in the CLI).
+BLAS runs single-threaded (harness/__init__.py sets it before numpy is imported).
 """
 from __future__ import annotations
 
+import argparse
+import math
 import os
+import platform
+import statistics
+import time
+from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
+import scipy
+import scipy.linalg
+from scipy.integrate import solve_ivp
+from scipy.signal import find_peaks
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-import scipy.linalg  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
-from scipy.signal import find_peaks  # noqa: E402
-
-from linkdamp.cantilever import CantileverModel, CantileverParameters, ReducedCantilever  # noqa: E402
-from linkdamp.fourbar import FourBarModel, FourBarParameters  # noqa: E402
-from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, ReducedFourBarModel, ReducedIntegrator  # noqa: E402
-from linkdamp.integrator import ExponentialIntegrator, first_order  # noqa: E402
-from linkdamp.kinematics import CrankMotion  # noqa: E402
-from linkdamp.pade import expm_pade  # noqa: E402
+from linkdamp.cantilever import CantileverModel, CantileverParameters, ReducedCantilever
+from linkdamp.fourbar import FourBarModel, FourBarParameters
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, ReducedFourBarModel, ReducedIntegrator
+from linkdamp.integrator import ExponentialIntegrator, first_order
+from linkdamp.kinematics import CrankMotion
+from linkdamp.pade import expm_pade
 
 RPM = 2.0 * math.pi / 60.0
 RAMP_TIME = 0.6                     # [s]
@@ -88,21 +84,24 @@ def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
     return np.array([np.abs(np.asarray(coupler)[after]).max(), np.abs(np.asarray(rocker)[after]).max()])
 
 
-def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing"):
+def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing", kernel: bool | None = None):
     """(model, integrator): the full model (reduced = 0) or its projection on `reduced` Ritz vectors
-    (linkdamp.fourbar.reduced, stepped by its ReducedIntegrator), as the ElasticLinkage FMU builds them."""
+    (linkdamp.fourbar.reduced, stepped by its ReducedIntegrator), as the ElasticLinkage FMU builds them;
+    kernel: of ReducedFourBarModel (None: the compiled step when available, False: the Python step)."""
     params = FourBarParameters(elements_per_link=elements)
     if reduced:
-        model = ReducedFourBarModel(params, reduced)
+        model = ReducedFourBarModel(params, reduced, kernel=kernel)
         return model, ReducedIntegrator(model, iteration=iteration)
     model = FourBarModel(params)
     return model, ExponentialIntegrator(model, iteration=iteration)
 
 
-def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0) -> np.ndarray:
+def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0,
+                      kernel: bool | None = None) -> np.ndarray:
     """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated);
-    reduced: the Ritz basis size (0: the full model). The model's construction is part of the run."""
-    model, integ = linkage_model(elements, reduced, iteration)
+    reduced: the Ritz basis size (0: the full model), kernel: of linkage_model. The model's
+    construction is part of the run."""
+    model, integ = linkage_model(elements, reduced, iteration, kernel)
     n = int(round(SCENARIO_END / dt))
     theta, prev = 0.0, None
     motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
@@ -346,6 +345,10 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
             (red, "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential", reduced=r)),
             (red, "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing", reduced=r)),
             (red, "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", reduced=r)),
+            (red + ", Python step", "4 el./link, dt 1 ms, fast iteration",
+             lambda: linkage_model_run(1e-3, "forcing", reduced=r, kernel=False)),
+            (red + ", Python step", "4 el./link, dt 2 ms, fast iteration",
+             lambda: linkage_model_run(2e-3, "forcing", reduced=r, kernel=False)),
             ("ElasticLinkage.fmu, FMU2Slave loop", f"defaults (reduced r = {r}, 4 el./link, fast iteration), 1 ms",
              lambda: linkage_fmu(fmu)),
             ("ElasticLinkage.fmu, FMU2Slave loop", "reduced_basis_size 0 (full model), 1 ms",

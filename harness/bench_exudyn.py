@@ -23,6 +23,7 @@ beam where ours is the linear KED model. The peaks agree with ours to a few per 
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
@@ -37,11 +38,8 @@ MODIFIED_NEWTON = False
 
 
 def available() -> bool:
-    try:
-        import exudyn  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """True if exudyn is installed (found without importing it)."""
+    return importlib.util.find_spec("exudyn") is not None
 
 
 def version() -> str:

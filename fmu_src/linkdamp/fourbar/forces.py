@@ -102,7 +102,7 @@ class Forces:
         else:
             r = (S @ udot) / self._omega(cfg)
             amp = np.hypot(eps_n, r[:N, None]) + half_h * np.hypot(kappa, r[N:].reshape(N, -1))
-        return np.asarray(self.law(amp), dtype=float)
+        return self.law.of_valid_amplitudes(amp)  # amp >= 0 or NaN by construction (NaN: checked path raises)
 
     def _damping(self, cfg, u: np.ndarray, udot: np.ndarray) -> np.ndarray:
         """C(u, udot) of Eq. (11), shape (n_dof, n_dof)."""

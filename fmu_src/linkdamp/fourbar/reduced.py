@@ -66,6 +66,8 @@ import scipy.linalg
 
 from ..damping import ConstantLoss
 from ..integrator import ExponentialIntegrator, StepResult, not_converged, pass_change, step_arguments
+from ..kinematics import CrankMotion
+from . import kernel as _kernel
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
@@ -168,7 +170,7 @@ class ReducedFourBarModel:
     """
 
     def __init__(self, params=None, r: int | None = DEFAULT_BASIS_SIZE, *, angles: int = 8, modes_per_angle: int = 4,
-                 tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic"):
+                 tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic", kernel: bool | None = None):
         full = self.full = FourBarModel(params, axial_force=axial_force)
         self.params, self.geometry, self.law, self.reading = full.params, full.geometry, full.law, full.reading
         self.axial_force = axial_force
@@ -221,6 +223,10 @@ class ReducedFourBarModel:
         self._out = [self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)) for Pl, lk_ in zip(P, links)]
         self._key = None
         self._geo = None
+        if kernel not in (None, True, False):
+            raise ValueError(f"kernel must be None (the compiled step when available), True or False, got {kernel!r}")
+        self._kernel = _kernel.kernel_for(self, kernel)   # linkdamp.fourbar.kernel: the compiled step, or None
+        self._amp = None                                    # (t, motion, z, amplitude) of the last compiled outputs
 
     # ------------------------------------------------------------ precomputation
     @staticmethod
@@ -395,7 +401,7 @@ class ReducedFourBarModel:
         else:
             v = (S @ qd) / omega
             amp = np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))
-        g = np.asarray(self.law(amp), dtype=float)
+        g = self.law.of_valid_amplitudes(amp)     # amp >= 0 or NaN by construction (NaN: checked path raises)
         r = self.n_dof
         return C_lin + ((g.reshape(-1, 1) * aa_r).ravel() @ self._TC_g).reshape(r, r) * (1.0 / omega)
 
@@ -413,6 +419,13 @@ class ReducedFourBarModel:
         """FourBarModel.outputs of the state z = [q; q'] (shape (2 r,)): dict with the keys OUTPUT_NAMES."""
         r = self.n_dof
         z = np.asarray(z, dtype=float)
+        k = self._kernel
+        if k is not None and type(motion) is CrankMotion and z.shape == (2 * r,) and isinstance(t, (int, float)):
+            out = k.outputs(t, np.ascontiguousarray(z), motion)
+            if out is not None:
+                vals = out.tolist()
+                self._amp = (t, motion, z, vals[11])
+                return dict(zip(_kernel.OUTPUT_KEYS, vals))
         q, qd = z[:r], z[r:]
         theta, w, al = motion.state(t)
         g = self._geometry_at(theta, w, al)
@@ -463,6 +476,9 @@ class ReducedFourBarModel:
     def rocker_strain_amplitude_at(self, t: float, z: np.ndarray, motion) -> float:
         """rocker_strain_amplitude(theta, z, "instantaneous") at the crank state motion.state(t), from
         the geometry kept by the last outputs (or matrices) at that state: no kinematics again."""
+        amp = self._amp
+        if amp is not None and amp[0] == t and amp[1] is motion and amp[2] is z:
+            return amp[3]
         g = self._geometry_at(*motion.state(t))
         N = self.n_el
         x = g.S @ z[:self.n_dof]
@@ -559,6 +575,7 @@ class ReducedIntegrator:
         self._ratio = None
         self._key = None
         self.exponentials = 0
+        self._compiled = None      # the kernel's view with this integrator's settings (after the first step)
 
     def _scale(self, F) -> np.ndarray:
         """F_B = F * ratio = D^-1 F D (D = diag(s), powers of two, from the undamped part of the first F)."""
@@ -566,7 +583,7 @@ class ReducedIntegrator:
             n = self.n_dof
             undamped = F.copy()
             undamped[n:, n:] = 0.0
-            s = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)[1][0]
+            s = self._balance = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)[1][0]
             self._ratio = s[None, :] / s[:, None]
         return self._ratio
 
@@ -617,7 +634,33 @@ class ReducedIntegrator:
     march = ExponentialIntegrator.march
 
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
-        """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s]."""
+        """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s].
+
+        With the model's compiled kernel (linkdamp.fourbar.kernel) the step runs there once the
+        balancing scale is known (after the first step); a failure there re-takes the step here."""
+        compiled = self._compiled
+        if compiled is None and self._ratio is not None:
+            k = getattr(self.system, "_kernel", None)
+            if k is not None:
+                compiled = self._compiled = (k,) + k.for_integrator(self.iteration, self.tol, self.max_passes,
+                                                                    self._coef, self._balance)
+        if (compiled is not None and type(inputs) is CrankMotion and isinstance(t0, (int, float))
+                and isinstance(dt, (int, float))):
+            z0a = np.ascontiguousarray(z0, dtype=float)
+            if z0a.shape == (2 * self.n_dof,):
+                status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
+                self.exponentials += exps
+                if status == _kernel.STATUS_OK:
+                    if not self.system.state_dependent:
+                        return StepResult(z, 1, True, 0.0, "LTI system: one pass")
+                    return StepResult(z, passes, True, change, f"converged in {passes} passes")
+                if status == _kernel.STATUS_NOT_CONVERGED:
+                    return StepResult(z, self.max_passes, False, change,
+                                      not_converged(self.max_passes, change, self.tol))
+        return self._python_step(z0, t0, dt, inputs)
+
+    def _python_step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
+        """The step in Python (the reference of the compiled one)."""
         n = self.n_dof
         z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
         t_mid = t0 + 0.5 * dt

@@ -1,0 +1,559 @@
+/* Compiled step of the reduced four-bar (linkdamp.fourbar.reduced, kernel.py): the same arithmetic as
+ * ReducedFourBarModel._geometry_at / _damping_of / outputs and ReducedIntegrator.step (Sec. 4/5:
+ * Eq. (14), the iteration of Eq. (15)/(16), the Pade exponential with scaling and squaring), written
+ * once in C for the FMU's default configuration (kinetostatic or no geometric stiffness; constant,
+ * parabolic or exponential loss factor). The Python code is the reference; tests/test_reduced_kernel.py
+ * compares the two. Plain C99 with libm only: compiled at build time into the FMU, loaded by ctypes.
+ *
+ * Two differences of association (rounding only): Gamma is applied to a vector as
+ * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
+ * (Gamma_2h = Gamma_h + Phi_h Gamma_h), and Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
+ * factors; the rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank
+ * state.
+ *
+ * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
+ * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
+ * code (its exact messages and exceptions).
+ */
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#define LDK_OK 0
+#define LDK_NOT_CONVERGED 1
+#define LDK_FAIL 2
+
+#define LDK_PI 3.141592653589793   /* math.pi */
+
+typedef struct {
+    int r;            /* basis size */
+    int n_el;         /* elements per link N */
+    int ng;           /* Gauss points per element */
+    int law;          /* 0 constant loss (no state-dependent damping), 1 parabolic, 2 exponential */
+    int reading;      /* 0 amplitude, 1 instantaneous */
+    int stiffness;    /* 0 K = K_e, 1 kinetostatic K_G from the trigonometric interpolant */
+    int harmonics;    /* K of the interpolants (2K + 1 coefficients) */
+    int omega_grid;   /* 0: omega fixed (omega_value), else the grid size */
+    int iteration;    /* 0 exponential (a new exponential per pass), 1 forcing */
+    int max_passes;
+    int kc;           /* Pade coefficient columns */
+    int pad;
+    double law_c[3];  /* parabolic: c2, c1, c0; exponential: a, b */
+    double half_h;    /* rocker half height [m] */
+    double omega_value;
+    double tol;
+    double crank, coupler, rocker, frame;   /* link lengths [m] */
+    const double *T_mkc;    /* (18, 3 r r) */
+    const double *M_lumped; /* (r r) */
+    const double *Tp;       /* (26, r) */
+    const double *TKG;      /* (2K+1, 2 r r) */
+    const double *axial_f;  /* (2K+1, 4 N) */
+    const double *SP;       /* (3, n_strain r) */
+    const double *TC_g;     /* (N ng 9, r r) */
+    const double *out_c;    /* (5, nf) */
+    const double *out_r;    /* (3, nf) */
+    const double *omega_nodes;  /* (omega_grid,) */
+    const double *coef;     /* (2, kc) */
+    const double *scale;    /* (2 r,) balancing s: F_B = D^-1 F D */
+    double *work;           /* workspace, ldk_workspace(r, N, ng, K) doubles */
+} ldk_model;
+
+/* ------------------------------------------------------------------ small dense algebra */
+static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
+{   /* c = a b, n x n */
+    for (int i = 0; i < n; i++) {
+        double *ci = c + (size_t)i * n;
+        for (int j = 0; j < n; j++) ci[j] = 0.0;
+        for (int k = 0; k < n; k++) {
+            const double aik = a[(size_t)i * n + k];
+            const double *bk = b + (size_t)k * n;
+            for (int j = 0; j < n; j++) ci[j] += aik * bk[j];
+        }
+    }
+}
+
+static void matvec(int m, int n, const double *restrict a, const double *restrict x, double *restrict y)
+{   /* y = a x, a m x n */
+    for (int i = 0; i < m; i++) {
+        const double *ai = a + (size_t)i * n;
+        double s = 0.0;
+        for (int j = 0; j < n; j++) s += ai[j] * x[j];
+        y[i] = s;
+    }
+}
+
+static void vecmat(int m, int n, const double *restrict x, const double *restrict a, double *restrict y)
+{   /* y = x a, a m x n, y (n,) */
+    for (int j = 0; j < n; j++) y[j] = 0.0;
+    for (int i = 0; i < m; i++) {
+        const double xi = x[i];
+        const double *ai = a + (size_t)i * n;
+        for (int j = 0; j < n; j++) y[j] += xi * ai[j];
+    }
+}
+
+static int lu(int n, double *a, int *piv)
+{   /* in place, partial pivoting; 0 if singular or not finite */
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(a[(size_t)k * n + k]);
+        for (int i = k + 1; i < n; i++) {
+            double v = fabs(a[(size_t)i * n + k]);
+            if (v > best) { best = v; p = i; }
+        }
+        if (!(best > 0.0) || !isfinite(best)) return 0;
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double t = a[(size_t)k * n + j]; a[(size_t)k * n + j] = a[(size_t)p * n + j]; a[(size_t)p * n + j] = t;
+            }
+        const double inv = 1.0 / a[(size_t)k * n + k];
+        for (int i = k + 1; i < n; i++) {
+            double *ai = a + (size_t)i * n;
+            const double f = ai[k] * inv;
+            ai[k] = f;
+            if (f != 0.0) {
+                const double *ak = a + (size_t)k * n;
+                for (int j = k + 1; j < n; j++) ai[j] -= f * ak[j];
+            }
+        }
+    }
+    return 1;
+}
+
+static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
+{   /* b (n, nrhs) overwritten by a^-1 b */
+    for (int k = 0; k < n; k++) {
+        int p = piv[k];
+        if (p != k)
+            for (int j = 0; j < nrhs; j++) {
+                double t = b[(size_t)k * nrhs + j]; b[(size_t)k * nrhs + j] = b[(size_t)p * nrhs + j]; b[(size_t)p * nrhs + j] = t;
+            }
+    }
+    for (int i = 1; i < n; i++)
+        for (int k = 0; k < i; k++) {
+            const double f = a[(size_t)i * n + k];
+            if (f != 0.0)
+                for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] -= f * b[(size_t)k * nrhs + j];
+        }
+    for (int i = n - 1; i >= 0; i--) {
+        for (int k = i + 1; k < n; k++) {
+            const double f = a[(size_t)i * n + k];
+            if (f != 0.0)
+                for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] -= f * b[(size_t)k * nrhs + j];
+        }
+        const double inv = 1.0 / a[(size_t)i * n + i];
+        for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] *= inv;
+    }
+}
+
+static double py_mod(double x, double m)
+{   /* Python's float x % m for m > 0 */
+    double r = fmod(x, m);
+    if (r != 0.0) { if (r < 0.0) r += m; }
+    else r = 0.0;
+    return r;
+}
+
+/* ------------------------------------------------------------------ kinematics (FourBarGeometry._state_scalar) */
+typedef struct { double phi3, phi4, w3, w4, a3, a4, ax, ay, aAx, aAy, aBx, aBy; } kin_t;
+
+static int kinematics(const ldk_model *m, double th, double w, double al, kin_t *k)
+{
+    const double a = m->crank, b = m->coupler, c = m->rocker, d = m->frame;
+    const double ct = cos(th), st = sin(th);
+    const double ax = a * ct, ay = a * st;
+    const double dx = d - ax, dy = -ay;
+    const double f2 = dx * dx + dy * dy;
+    const double f = sqrt(f2);
+    const double cos_beta = (b * b + f2 - c * c) / (2.0 * b * f);
+    if (!(fabs(cos_beta) <= 1.0 + 1e-12)) return 0;
+    double phi3 = atan2(dy, dx) + acos(fmax(-1.0, fmin(1.0, cos_beta)));
+    const double c3 = cos(phi3), s3 = sin(phi3);
+    const double bx = ax + b * c3, by = ay + b * s3;
+    const double phi4 = atan2(by, bx - d);
+    phi3 = atan2(s3, c3);
+    const double c4 = cos(phi4), s4 = sin(phi4);
+    const double s34 = sin(phi4 - phi3), c34 = cos(phi4 - phi3);
+    const double w3 = -a * w * sin(phi4 - th) / (b * s34);
+    const double w4 = -a * w * sin(phi3 - th) / (c * s34);
+    k->a3 = (a * w * w * cos(th - phi4) - a * al * sin(phi4 - th) + b * w3 * w3 * c34 - c * w4 * w4) / (b * s34);
+    k->a4 = (a * al * sin(phi3 - th) - a * w * w * cos(th - phi3) - b * w3 * w3 + c * w4 * w4 * c34) / (-c * s34);
+    k->phi3 = phi3; k->phi4 = phi4; k->w3 = w3; k->w4 = w4; k->ax = ax; k->ay = ay;
+    k->aAx = a * (-al * st - w * w * ct); k->aAy = a * (al * ct - w * w * st);
+    k->aBx = c * (-k->a4 * s4 - w4 * w4 * c4); k->aBy = c * (k->a4 * c4 - w4 * w4 * s4);
+    return 1;
+}
+
+/* ------------------------------------------------------------------ geometry (ReducedFourBarModel._geometry_at) */
+typedef struct {
+    kin_t kin;
+    double a[18];         /* (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4) with a_c = a[0:3], a_r = a[9:12] */
+    double omega;
+    double k_c[4], k_r[4];
+    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, r r) rocker damping per Gauss point with aa_r */
+} geo_t;
+
+static double omega_at(const ldk_model *m, double theta)
+{
+    if (!m->omega_grid) return m->omega_value;
+    const int G = m->omega_grid;
+    const double x = py_mod(theta, 2.0 * LDK_PI) * (G / (2.0 * LDK_PI));
+    int i = (int)x;
+    if (i > G - 1) i = G - 1;
+    const double f = x - i;
+    return (1.0 - f) * m->omega_nodes[i] + f * m->omega_nodes[(i + 1) % G];
+}
+
+static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g)
+{
+    const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
+    if (!kinematics(m, theta, w, al, &g->kin)) return 0;
+    const kin_t *k = &g->kin;
+    const double c3 = cos(k->phi3), s3 = sin(k->phi3), c4 = cos(k->phi4), s4 = sin(k->phi4);
+    const double a[18] = {1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
+                          1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4};
+    memcpy(g->a, a, sizeof a);
+    /* mkc = a @ T_mkc -> M, K_e (in K), C_lin omega */
+    double *mkc = g->Cg + (size_t)N * m->ng * rr;    /* scratch after Cg: 3 rr */
+    vecmat(18, 3 * rr, a, m->T_mkc, mkc);
+    for (int i = 0; i < rr; i++) g->M[i] = mkc[i] + m->M_lumped[i];
+    const double omega = g->omega = omega_at(m, theta);
+    const double inv_omega = 1.0 / omega;
+    for (int i = 0; i < rr; i++) g->C_lin[i] = mkc[2 * rr + i] * inv_omega;
+    g->k_c[0] = k->aAx * c3 + k->aAy * s3;
+    g->k_c[1] = -k->aAx * s3 + k->aAy * c3;
+    g->k_c[2] = -(k->w3 * k->w3);
+    g->k_c[3] = k->a3;
+    g->k_r[0] = 0.0; g->k_r[1] = 0.0; g->k_r[2] = -(k->w4 * k->w4); g->k_r[3] = k->a4;
+    double pv[26];
+    const double ac[3] = {1.0, c3, s3}, ar[3] = {1.0, c4, s4};
+    for (int x = 0; x < 3; x++)
+        for (int y = 0; y < 4; y++) { pv[4 * x + y] = ac[x] * g->k_c[y]; pv[12 + 4 * x + y] = ar[x] * g->k_r[y]; }
+    pv[24] = k->aBx; pv[25] = k->aBy;
+    vecmat(26, r, pv, m->Tp, g->p);
+    if (m->stiffness == 1) {
+        const int H = m->harmonics, nh = 2 * H + 1;
+        double *h = mkc + 3 * rr;          /* nh */
+        double *hA = h + nh;               /* 4 N */
+        double *G = hA + 4 * N;            /* 2 rr */
+        h[0] = 1.0;
+        for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
+        vecmat(nh, 4 * N, h, m->axial_f, hA);
+        for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
+        vecmat(nh, 2 * rr, h, m->TKG, G);
+        for (int i = 0; i < rr; i++) g->K[i] = mkc[rr + i] + (w * w * G[i] + al * G[rr + i]);
+    } else {
+        for (int i = 0; i < rr; i++) g->K[i] = mkc[rr + i];
+        for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
+    }
+    /* S = a_r @ SP */
+    for (int i = 0; i < ns * r; i++)
+        g->S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
+    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
+        const int nej = N * m->ng;
+        for (int e = 0; e < nej; e++) vecmat(9, rr, a + 9, m->TC_g + (size_t)e * 9 * rr, g->Cg + (size_t)e * rr);
+    }
+    return 1;
+}
+
+/* C_r(q, q') of Eq. (11) into C; 0 if the loss factor is not > 0 (or not finite) somewhere */
+static int damping(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *C, double *x)
+{
+    const int r = m->r, rr = r * r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
+    if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
+    double *v = x + ns, *gl = v + ns;
+    matvec(ns, r, g->S, q, x);
+    const double inv_omega = 1.0 / g->omega;
+    if (m->reading == 0) { matvec(ns, r, g->S, qd, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
+    for (int e = 0; e < N; e++)
+        for (int j = 0; j < ng; j++) {
+            const int i = N + e * ng + j;
+            const double amp = m->reading == 1 ? fabs(x[e]) + m->half_h * fabs(x[i])
+                                               : hypot(x[e], v[e]) + m->half_h * hypot(x[i], v[i]);
+            double gv;
+            if (m->law == 1) gv = (m->law_c[0] * amp + m->law_c[1]) * amp + m->law_c[2];
+            else gv = m->law_c[0] * exp(m->law_c[1] * amp);
+            if (!(gv > 0.0) || !isfinite(gv) || !isfinite(amp)) return 0;
+            gl[e * ng + j] = gv;
+        }
+    for (int i = 0; i < rr; i++) C[i] = 0.0;
+    for (int e = 0; e < N * ng; e++) {
+        const double ge = gl[e];
+        const double *ce = g->Cg + (size_t)e * rr;
+        for (int i = 0; i < rr; i++) C[i] += ge * ce[i];
+    }
+    for (int i = 0; i < rr; i++) C[i] = g->C_lin[i] + C[i] * inv_omega;
+    return 1;
+}
+
+/* ------------------------------------------------------------------ workspace layout */
+typedef struct {
+    double *M, *K, *C_lin, *p, *S, *axial, *Cg, *scratch;   /* geometry */
+    double *C, *C1, *m_inv, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
+    double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
+    int *piv_m, *piv_d;
+} ws_t;
+
+#define JMAX 60
+
+size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
+{
+    const size_t rr = (size_t)r * r, n2 = 2 * (size_t)r, nn = n2 * n2, ns = (size_t)n_el * (1 + ng);
+    size_t geo = 3 * rr + r + ns * r + 2 * n_el + (size_t)n_el * ng * rr
+                 + 3 * rr + (2 * harmonics + 1) + 4 * n_el + 2 * rr;
+    size_t step = 4 * rr + 2 * rr + nn + 3 * n2 + 4 * n2 + 3 * ns + 64
+                  + nn + kc * nn + 3 * nn + 16 * nn;    /* Phi: 16 squarings kept in place; more: recomputed */
+    return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
+}
+
+static void layout(const ldk_model *m, ws_t *w, geo_t *g)
+{
+    const int r = m->r, N = m->n_el, ng = m->ng, H = m->harmonics, kc = m->kc;
+    const size_t rr = (size_t)r * r, n2 = 2 * (size_t)r, nn = n2 * n2, ns = (size_t)N * (1 + ng);
+    double *p = m->work;
+    g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
+    g->S = p; p += ns * r; g->axial = p; p += 2 * N;
+    g->Cg = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
+    w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
+    p += 2 * rr;
+    w->F = p; p += nn; w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
+    w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; p += n2;
+    w->x = p; p += 3 * ns + 64;
+    w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
+    w->Phi = p; p += 16 * nn;
+    w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p;
+}
+
+/* ------------------------------------------------------------------ exponential (ReducedIntegrator._gamma) */
+typedef struct { int j, nphi; double hs; } expo_t;
+
+/* F (n2 x n2) of (M^-1, C, K); the Pade approximant of the balanced, scaled F dt: D = LU of (E - O),
+ * P, Phi_0 .. Phi_(j-1) (at most 16 kept; j > 16 fails) */
+static int exponential(const ldk_model *m, ws_t *w, const double *K, const double *C, double dt, expo_t *ex)
+{
+    const int r = m->r, n2 = 2 * r, kc = m->kc;
+    const size_t nn = (size_t)n2 * n2;
+    double *F = w->F;
+    for (size_t i = 0; i < nn; i++) F[i] = 0.0;
+    for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
+    for (int i = 0; i < r; i++)
+        for (int jj = 0; jj < r; jj++) {
+            double sk = 0.0, sc = 0.0;
+            for (int k = 0; k < r; k++) { sk += w->m_inv[i * r + k] * K[k * r + jj]; sc += w->m_inv[i * r + k] * C[k * r + jj]; }
+            F[(size_t)(r + i) * n2 + jj] = -sk;
+            F[(size_t)(r + i) * n2 + r + jj] = -sc;
+        }
+    const double *s = m->scale;
+    double norm = 0.0;
+    double *A = w->A;
+    for (int i = 0; i < n2; i++) {
+        double row = 0.0;
+        for (int jj = 0; jj < n2; jj++) {
+            const double v = (F[(size_t)i * n2 + jj] * (s[jj] / s[i])) * dt;
+            A[(size_t)i * n2 + jj] = v;
+            row += fabs(v);
+        }
+        if (!(row <= norm)) norm = row;     /* NaN propagates */
+    }
+    norm += dt;
+    if (!isfinite(norm)) return 0;
+    int j;
+    frexp(norm, &j);
+    if (j < 0) j = 0;
+    if (j > 16) return 0;
+    if (j) for (size_t i = 0; i < nn; i++) A[i] = ldexp(A[i], -j);
+    ex->j = j;
+    ex->hs = ldexp(dt, -j);
+    /* powers I, A^2, A^4, ... */
+    double *pw = w->pw;
+    for (size_t i = 0; i < nn; i++) pw[i] = 0.0;
+    for (int i = 0; i < n2; i++) pw[(size_t)i * n2 + i] = 1.0;
+    if (kc > 1) matmul(n2, A, A, pw + nn);
+    for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
+    double *E = w->E, *P = w->P;
+    for (size_t i = 0; i < nn; i++) {
+        double e = 0.0, p = 0.0;
+        for (int k = 0; k < kc; k++) { e += m->coef[k] * pw[k * nn + i]; p += m->coef[kc + k] * pw[k * nn + i]; }
+        E[i] = e; P[i] = p;
+    }
+    double *O = w->pw;          /* odd = A P (the powers are no longer needed) */
+    matmul(n2, A, P, O);
+    double *D = w->D, *Phi = w->Phi;
+    for (size_t i = 0; i < nn; i++) { D[i] = E[i] - O[i]; Phi[i] = E[i] + O[i]; }
+    if (!lu(n2, D, w->piv_d)) return 0;
+    lu_solve(n2, D, w->piv_d, Phi, n2);
+    for (int k = 1; k < j; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
+    const size_t kept = (size_t)(j > 0 ? j : 1) * nn;
+    for (size_t i = 0; i < kept; i++) if (!isfinite(Phi[i])) return 0;
+    return 1;
+}
+
+/* y = Gamma v, Gamma = D_s Gamma_B D_s^-1 (Gamma_B of the balanced matrix); v is overwritten */
+static void gamma_apply(const ldk_model *m, ws_t *w, const expo_t *ex, double *v, double *y)
+{
+    const int n2 = 2 * m->r;
+    const size_t nn = (size_t)n2 * n2;
+    const double *s = m->scale;
+    for (int i = 0; i < n2; i++) v[i] /= s[i];
+    matvec(n2, n2, w->P, v, y);                     /* Gamma_h v = (E - O)^-1 2 h_s P v */
+    for (int i = 0; i < n2; i++) y[i] *= 2.0 * ex->hs;
+    lu_solve(n2, w->D, w->piv_d, y, 1);
+    for (int k = 0; k < ex->j; k++) {               /* Gamma_2h = (I + Phi_h) Gamma_h */
+        matvec(n2, n2, w->Phi + k * nn, y, v);
+        for (int i = 0; i < n2; i++) y[i] += v[i];
+    }
+    for (int i = 0; i < n2; i++) y[i] *= s[i];
+}
+
+static double max_abs(int n, const double *x)
+{
+    double s = 0.0;
+    for (int i = 0; i < n; i++) { const double a = fabs(x[i]); if (!(a <= s)) s = a; }
+    return s;
+}
+
+/* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
+/* info: passes, last relative change, exponentials computed */
+int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
+             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
+{
+    const int r = m->r, n2 = 2 * r, rr = r * r;
+    ws_t w; geo_t g; expo_t ex = {0, 0, 0.0};
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    layout(m, &w, &g);
+    info[0] = 0.0; info[1] = NAN; info[2] = 0.0;
+    double *change_out = info + 1;
+    const double norm0 = max_abs(n2, z0);
+    if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
+    const double t_mid = t0 + 0.5 * dt;
+    const double s = t_mid - motion[0];
+    const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+    const double wv = motion[2] + motion[3] * s;
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    /* M^-1 (numpy.linalg.inv: LU, then solve for I) */
+    memcpy(w.Mlu, g.M, sizeof(double) * rr);
+    if (!lu(r, w.Mlu, w.piv_m)) return LDK_FAIL;
+    for (int i = 0; i < rr; i++) w.m_inv[i] = 0.0;
+    for (int i = 0; i < r; i++) w.m_inv[i * r + i] = 1.0;
+    lu_solve(r, w.Mlu, w.piv_m, w.m_inv, r);
+    const int forcing = m->iteration == 1, lti = !m->law;
+    const double *z_est = z0;
+    int have_ex = 0, have_prev = 0;
+    double change = NAN;
+    for (int k = 1; k <= m->max_passes; k++) {
+        double *fv = w.tmp;         /* the load f (r,) */
+        if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
+        if (forcing && have_ex) {
+            /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
+            for (int i = 0; i < r; i++) {
+                double sacc = 0.0;
+                for (int jj = 0; jj < r; jj++) sacc += (w.C[i * r + jj] - w.C1[i * r + jj]) * z_est[r + jj];
+                fv[i] = g.p[i] - sacc;
+            }
+        } else {
+            if (!exponential(m, &w, g.K, w.C, dt, &ex)) return LDK_FAIL;
+            info[2] += 1.0;
+            have_ex = 1;
+            memcpy(w.C1, w.C, sizeof(double) * rr);
+            matvec(n2, n2, w.F, z0, w.base);
+            memcpy(fv, g.p, sizeof(double) * r);
+        }
+        memcpy(w.rate, w.base, sizeof(double) * n2);
+        for (int i = 0; i < r; i++) {
+            double sacc = 0.0;
+            for (int jj = 0; jj < r; jj++) sacc += w.m_inv[i * r + jj] * fv[jj];
+            w.rate[r + i] += sacc;
+        }
+        double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
+        double *zp = (k % 2) ? w.z_prev : w.z;
+        gamma_apply(m, &w, &ex, w.rate, zk);
+        double sum = 0.0;
+        for (int i = 0; i < n2; i++) { zk[i] += z0[i]; sum += zk[i]; }
+        memcpy(z_out, zk, sizeof(double) * n2);
+        info[0] = k;
+        if (!isfinite(sum)) return LDK_FAIL;
+        if (lti) { *change_out = 0.0; return LDK_OK; }
+        if (have_prev) {
+            const double scale = fmax(max_abs(n2, zk), norm0);
+            double diff = 0.0;
+            for (int i = 0; i < n2; i++) { const double a = fabs(zk[i] - zp[i]); if (!(a <= diff)) diff = a; }
+            change = scale > 0.0 ? diff / scale : (diff == 0.0 ? 0.0 : INFINITY);
+            *change_out = change;
+            if (change <= m->tol) return LDK_OK;
+        }
+        have_prev = 1;
+        for (int i = 0; i < n2; i++) w.z_est[i] = 0.5 * (z0[i] + zk[i]);
+        z_est = w.z_est;
+        if (!forcing) have_ex = 0;
+    }
+    return LDK_NOT_CONVERGED;
+}
+
+/* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
+/* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
+ * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque, and the rocker's
+ * largest extreme-fibre strain over its Gauss points ("instantaneous" reading: rocker_strain_amplitude_at) */
+int ldk_outputs(const ldk_model *m, double t, const double *z,
+                double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const int r = m->r, rr = r * r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    const double s = t - motion[0];
+    const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+    const double wv = motion[2] + motion[3] * s;
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    const double *q = z, *qd = z + r;
+    if (!damping(m, &g, q, qd, w.C, w.x)) return LDK_FAIL;
+    /* qdd = M^-1 (p - C qd - K q) */
+    double *qdd = w.rate;
+    for (int i = 0; i < r; i++) {
+        double a = 0.0, b = 0.0;
+        for (int j = 0; j < r; j++) { a += w.C[i * r + j] * qd[j]; b += g.K[i * r + j] * q[j]; }
+        qdd[i] = g.p[i] - a - b;
+    }
+    memcpy(w.Mlu, g.M, sizeof(double) * rr);
+    if (!lu(r, w.Mlu, w.piv_m)) return LDK_FAIL;
+    lu_solve(r, w.Mlu, w.piv_m, qdd, 1);
+    const int nf = 3 * r + N * 3 * r + 3 * r + 3 * r + 4;
+    double *f = w.F;      /* features, nf */
+    double vals[2][5];
+    const double inv_omega = 1.0 / g.omega;
+    for (int link = 0; link < 2; link++) {
+        const double *a = g.a + 9 * link;          /* (1, cos, sin) of the link */
+        const double *ax = g.axial + N * link;
+        const double *kk = link ? g.k_r : g.k_c;
+        double *fp = f;
+        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = a[i] * q[j];
+        fp += 3 * r;
+        for (int e = 0; e < N; e++) for (int i = 0; i < 3 * r; i++) fp[e * 3 * r + i] = ax[e] * f[i];
+        fp += N * 3 * r;
+        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = a[i] * qdd[j];
+        fp += 3 * r;
+        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = (a[i] * qd[j]) * inv_omega;
+        fp += 3 * r;
+        for (int i = 0; i < 4; i++) fp[i] = kk[i];
+        matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
+    }
+    const double *c = vals[0], *rk = vals[1];
+    const double c3 = g.a[1], s3 = g.a[2];
+    const double fx = c3 * c[3] - s3 * c[4], fy = s3 * c[3] + c3 * c[4];
+    out[0] = c[0] + c[1]; out[1] = rk[0] + rk[1];
+    out[2] = c[0]; out[3] = c[1]; out[4] = rk[0]; out[5] = rk[1];
+    out[6] = c[2]; out[7] = rk[2];
+    out[8] = theta; out[9] = g.kin.phi4;
+    out[10] = g.kin.ax * fy - g.kin.ay * fx;
+    /* rocker amplitude, instantaneous reading */
+    double *x = w.x;
+    matvec(ns, r, g.S, q, x);
+    double amax = -INFINITY;
+    for (int e = 0; e < N; e++)
+        for (int j = 0; j < ng; j++) {
+            const double v = fabs(x[e]) + m->half_h * fabs(x[N + e * ng + j]);
+            if (!(v <= amax)) amax = v;
+        }
+    out[11] = amax;
+    return LDK_OK;
+}

@@ -1,0 +1,260 @@
+"""The compiled step of the reduced four-bar (_reduced_kernel.c), loaded with ctypes.
+
+:class:`ReducedKernel` holds, for one ReducedFourBarModel, the C view of its tensors
+(``ldk_model`` of _reduced_kernel.c) and runs there what ReducedIntegrator.step and
+ReducedFourBarModel.outputs do in Python, with the same arithmetic up to the order of
+summation (tests/test_reduced_kernel.py: ~1e-13 relative). The Python code stays the
+reference and the fallback: the kernel covers the FMU's configurations (kinetostatic or no
+geometric stiffness; constant, parabolic/identified or exponential loss factor; either
+reading, either iteration); any failure inside it (a non-finite state, a loss factor <= 0,
+a singular matrix, more than 16 squarings) makes the caller re-take the step in Python, which
+gives the exact messages and exceptions.
+
+The library: ``_reduced_kernel-<hash>.so`` beside this module (the FMU ships it, built by
+build/build.py), else compiled once from the C source with the system's C compiler ($CC, cc,
+gcc or clang) into a cache folder ($LINKDAMP_KERNEL_CACHE, else the user's cache folder or the
+temporary folder); <hash> is that of the source, so a stale library is never loaded. If neither
+works, or the environment variable LINKDAMP_KERNEL is "python", the models run the Python code
+and say why once on the "linkdamp" logger (warning; info for the explicit choice).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
+
+__all__ = ["ReducedKernel", "load_library", "library_name", "compile_library", "unsupported", "ENV_VAR",
+           "CACHE_VAR", "SOURCE"]
+
+log = logging.getLogger("linkdamp")
+
+SOURCE = Path(__file__).with_name("_reduced_kernel.c")
+ENV_VAR = "LINKDAMP_KERNEL"          # "python": do not use the compiled kernel
+CACHE_VAR = "LINKDAMP_KERNEL_CACHE"  # folder for a library compiled at run time
+STATUS_OK, STATUS_NOT_CONVERGED = 0, 1
+OUTPUT_KEYS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
+               "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection",
+               "rocker_mid_deflection", "crank_angle", "rocker_angle", "crank_torque")
+_MAX_SQUARINGS = 16    # Phi kept for at most 16 squarings (_reduced_kernel.c)
+
+
+class _Model(ctypes.Structure):
+    """ldk_model of _reduced_kernel.c."""
+
+    _fields_ = ([(name, ctypes.c_int) for name in ("r", "n_el", "ng", "law", "reading", "stiffness", "harmonics",
+                                                   "omega_grid", "iteration", "max_passes", "kc", "pad")]
+                + [("law_c", ctypes.c_double * 3)]
+                + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
+                                                        "rocker", "frame")]
+                + [(name, ctypes.c_void_p) for name in ("T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
+                                                        "out_c", "out_r", "omega_nodes", "coef", "scale", "work")])
+
+
+def library_name() -> str:
+    """_reduced_kernel-<first 16 hex digits of the source's sha256>.so."""
+    return f"_reduced_kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
+
+
+def _compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compile_library(out_dir: Path) -> Path:
+    """Compile SOURCE into out_dir/library_name() (atomically); returns the path. RuntimeError if it fails."""
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / library_name()
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+    os.close(fd)
+    try:
+        run = subprocess.run([cc, "-O3", "-std=c99", "-fPIC", "-shared", "-o", tmp, str(SOURCE), "-lm"],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            raise RuntimeError(f"{cc} failed on {SOURCE.name}: {run.stderr.strip()[:500]}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+def _cache_dir() -> Path:
+    if os.environ.get(CACHE_VAR):
+        return Path(os.environ[CACHE_VAR])
+    base = os.environ.get("XDG_CACHE_HOME") or (os.path.join(os.path.expanduser("~"), ".cache")
+                                                 if os.path.expanduser("~") != "~" else tempfile.gettempdir())
+    return Path(base) / "linkdamp"
+
+
+_LIBRARY: list = []      # [CDLL or None, reason]
+
+
+def load_library():
+    """The kernel's ctypes.CDLL, or None (the reason logged once on the "linkdamp" logger)."""
+    if _LIBRARY:
+        return _LIBRARY[0]
+    lib, reason = None, ""
+    if os.environ.get(ENV_VAR, "").strip().lower() == "python":
+        reason = f"{ENV_VAR}=python"
+    else:
+        try:
+            name = library_name()
+            path = SOURCE.with_name(name)
+            if not path.is_file():
+                path = _cache_dir() / name
+                if not path.is_file():
+                    path = compile_library(path.parent)
+            lib = ctypes.CDLL(str(path))
+            double_p, c_double = ctypes.c_void_p, ctypes.c_double
+            lib.ldk_step.argtypes = [ctypes.POINTER(_Model), double_p, c_double, c_double, c_double, c_double,
+                                     c_double, c_double, double_p, double_p]
+            lib.ldk_step.restype = ctypes.c_int
+            lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
+                                        c_double, double_p]
+            lib.ldk_outputs.restype = ctypes.c_int
+            lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
+            lib.ldk_workspace.restype = ctypes.c_size_t
+        except (OSError, RuntimeError, AttributeError) as exc:
+            lib, reason = None, str(exc)
+    if lib is None:
+        (log.info if reason.startswith(ENV_VAR) else log.warning)(
+            f"linkdamp: the compiled reduced-model kernel is not used ({reason}); the reduced four-bar runs "
+            f"its Python step (same results, slower)")
+    _LIBRARY[:] = [lib, reason]
+    return lib
+
+
+def unsupported(model) -> str | None:
+    """Why the kernel cannot run this ReducedFourBarModel (None: it can)."""
+    if model._elastic_axial:
+        return "axial_force='elastic' (state-dependent geometric stiffness)"
+    if type(model.law) not in (ConstantLoss, ParabolicLoss, ExponentialLoss):
+        return f"loss-factor law {type(model.law).__name__}"
+    if model.reading not in ("amplitude", "instantaneous"):
+        return f"reading {model.reading!r}"
+    return None
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+class ReducedKernel:
+    """The C view of a ReducedFourBarModel (its tensors, kept alive here) for ldk_step and ldk_outputs."""
+
+    def __init__(self, model, lib):
+        self.lib = lib
+        m = self._m = _Model()
+        N = model.n_el
+        ng = model.rocker.c_unit.shape[1]
+        m.r, m.n_el, m.ng = model.n_dof, N, ng
+        law = model.law
+        if isinstance(law, ConstantLoss):
+            m.law = 0
+        elif isinstance(law, ParabolicLoss):
+            m.law, m.law_c[0], m.law_c[1], m.law_c[2] = 1, law.c2, law.c1, law.c0
+        else:
+            m.law, m.law_c[0], m.law_c[1] = 2, law.a, law.b
+        m.reading = 1 if model.reading == "instantaneous" else 0
+        m.stiffness = 1 if model._TKG is not None else 0
+        m.harmonics = len(model._harmonics) if m.stiffness else 0
+        m.half_h = 0.5 * model.rocker.height
+        geo = model.geometry
+        m.crank, m.coupler, m.rocker, m.frame = geo.crank, geo.coupler, geo.rocker, geo.frame
+        if model._omega_nodes is None:
+            m.omega_grid, m.omega_value = 0, float(model.params.omega)
+        else:
+            m.omega_grid = len(model._omega_nodes)
+        keep = {}
+
+        def arr(name, a):
+            a = keep[name] = np.ascontiguousarray(a, dtype=float)
+            setattr(m, name, _ptr(a))
+
+        arr("T_mkc", model._T_mkc)
+        arr("M_lumped", model._M_lumped)
+        arr("Tp", model._Tp)
+        arr("TC_g", model._TC_g)
+        arr("SP", model._SP)
+        arr("out_c", model._out[0])
+        arr("out_r", model._out[1])
+        if m.stiffness:
+            arr("TKG", model._TKG)
+            arr("axial_f", model._axial_fourier)
+        if m.omega_grid:
+            arr("omega_nodes", model._omega_nodes)
+        self._keep = keep
+        self._ng = ng
+        self._work_size = None
+        self._out = np.empty(12)
+        self._info = np.empty(3)
+
+    def _workspace(self, m: _Model, kc: int) -> np.ndarray:
+        size = self.lib.ldk_workspace(m.r, m.n_el, m.ng, m.harmonics, kc)
+        return np.zeros(size)
+
+    def for_integrator(self, iteration: str, tol: float, max_passes: int, coef: np.ndarray, scale: np.ndarray):
+        """A copy of the model's view with an integrator's settings and its own workspace: (struct, keep)."""
+        m = _Model.from_buffer_copy(self._m)
+        m.iteration = 1 if iteration == "forcing" else 0
+        m.tol, m.max_passes = float(tol), int(max_passes)
+        coef = np.ascontiguousarray(coef, dtype=float)
+        scale = np.ascontiguousarray(scale, dtype=float)
+        m.kc = coef.shape[1]
+        work = self._workspace(m, m.kc)
+        m.coef, m.scale, m.work = _ptr(coef), _ptr(scale), _ptr(work)
+        return m, (coef, scale, work)
+
+    def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
+        """(status, z, passes, change, exponentials) of ldk_step; status STATUS_OK, STATUS_NOT_CONVERGED or a
+        failure (> 1: re-take the step in Python)."""
+        z = np.empty(z0.size)
+        info = self._info
+        status = self.lib.ldk_step(ctypes.byref(m), z0.ctypes.data, t0, dt, motion.t0, motion.theta0, motion.omega0,
+                                   motion.alpha, z.ctypes.data, info.ctypes.data)
+        return status, z, int(info[0]), float(info[1]), int(info[2])
+
+    def outputs(self, t: float, z: np.ndarray, motion):
+        """The 11 outputs and the rocker's largest instantaneous extreme-fibre strain, shape (12,); None on
+        failure (the caller computes them in Python)."""
+        if self._work_size is None:
+            self._m.kc = 1
+            self._work = self._workspace(self._m, 1)
+            self._m.work = _ptr(self._work)
+            self._work_size = self._work.size
+        out = self._out
+        status = self.lib.ldk_outputs(ctypes.byref(self._m), t, z.ctypes.data, motion.t0, motion.theta0,
+                                      motion.omega0, motion.alpha, out.ctypes.data)
+        return out if status == STATUS_OK else None
+
+
+def kernel_for(model, choice):
+    """ReducedKernel of the model, or None: choice None (use it when available and supported), True (required:
+    RuntimeError otherwise), False (never)."""
+    if choice is False:
+        return None
+    why = unsupported(model)
+    lib = load_library() if why is None else None
+    if lib is None:
+        if choice is True:
+            raise RuntimeError(f"the compiled reduced-model kernel is not available: "
+                               f"{why or _LIBRARY[1]}")
+        if why is not None:
+            log.info(f"linkdamp: the compiled reduced-model kernel does not cover {why}: Python step")
+        return None
+    return ReducedKernel(model, lib)

@@ -1,0 +1,136 @@
+"""The compiled step of the reduced four-bar (linkdamp.fourbar.kernel, _reduced_kernel.c) against its
+Python reference (ReducedIntegrator.step / ReducedFourBarModel.outputs with kernel=False): the same
+arithmetic up to the order of summation, so the states and outputs agree to ~1e-12 relative over a
+run, with the same number of passes per step; the configurations it does not cover, an unavailable
+library and a failing step fall back to the Python code with its messages. (The fast default
+against the paper's algorithm, the full model with iteration="exponential": test_reduced_fourbar.py,
+which runs the compiled step since it is the default.)"""
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from linkdamp.fourbar import FourBarParameters
+from linkdamp.fourbar import kernel as K
+from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
+from linkdamp.kinematics import CrankMotion
+
+RPM = 2.0 * math.pi / 60.0
+
+pytestmark = pytest.mark.skipif(K.load_library() is None, reason="no compiled kernel (no C compiler?)")
+
+
+def ramp(t: float) -> float:
+    """Crank speed [rad/s]: quintic ramp 0 -> 200 rpm over 0.3 s, then constant."""
+    s = min(t / 0.3, 1.0)
+    return 200.0 * RPM * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def run_pair(params, steps: int, dt: float, iteration: str = "forcing", r: int = 16):
+    """Both paths from the same states (each step from the compiled path's state): largest differences
+    of z and of each output (with the rocker's strain amplitude) relative to their largest magnitude
+    over the run, and the pass counts and exponentials of both."""
+    compiled, python = ReducedFourBarModel(params, r, kernel=True), ReducedFourBarModel(params, r, kernel=False)
+    assert compiled._kernel is not None and python._kernel is None
+    ic, ip = ReducedIntegrator(compiled, iteration=iteration), ReducedIntegrator(python, iteration=iteration)
+    z = compiled.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+    theta, prev = 0.0, None
+    zs, outs, passes_c, passes_p = [], [], [], []
+    for k in range(steps):
+        t = k * dt
+        w = ramp(t)
+        al = 0.0 if prev is None else (w - prev) / dt
+        motion = CrankMotion(t, theta, w, al)
+        sc, sp = ic.step(z, t, dt, motion), ip.step(z, t, dt, motion)
+        assert sc.converged and sp.converged, (sc.message, sp.message)
+        passes_c.append(sc.passes)
+        passes_p.append(sp.passes)
+        oc, op = compiled.outputs(t + dt, sc.z, motion), python.outputs(t + dt, sc.z, motion)
+        assert list(oc) == list(op)
+        zs.append((sc.z, sp.z))
+        outs.append([(oc[key], op[key]) for key in op]
+                    + [(compiled.rocker_strain_amplitude_at(t + dt, sc.z, motion),
+                        python.rocker_strain_amplitude_at(t + dt, sc.z, motion))])
+        z = sc.z
+        theta += w * dt + 0.5 * al * dt * dt
+        prev = w
+    zs, outs = np.array(zs), np.array(outs)                 # (steps, 2, 2 r), (steps, 12, 2)
+    dz = np.max(np.abs(zs[:, 0] - zs[:, 1])) / np.max(np.abs(zs[:, 1]))
+    dout = np.max(np.max(np.abs(outs[:, :, 0] - outs[:, :, 1]), axis=0)
+                  / np.maximum(np.max(np.abs(outs[:, :, 1]), axis=0), 1e-300))
+    return float(dz), float(dout), passes_c, passes_p, ic.exponentials, ip.exponentials
+
+
+@pytest.mark.parametrize("iteration", ["forcing", "exponential"])
+def test_compiled_step_equals_the_python_step_over_the_ramp(iteration):
+    """Default model (parabolic law, amplitude reading, kinetostatic geometric stiffness), the ramp and
+    constant speed after it, dt 2 ms."""
+    dz, dout, pc, pp, ec, ep = run_pair(FourBarParameters(), 250, 2e-3, iteration)
+    assert dz <= 2e-12 and dout <= 1e-13, (dz, dout)
+    assert pc == pp and ec == ep
+    assert max(pc) >= 3          # state-dependent: several passes, the pass logic is exercised
+
+
+@pytest.mark.parametrize("settings", [dict(damping_model=0), dict(damping_model=2), dict(damping_model=3),
+                                      dict(damping_reading=1), dict(axial_force_stiffening=False),
+                                      dict(omega=600.0), dict(rocker_height=0.0015, elements_per_link=2)],
+                         ids=["linear", "exponential", "identified", "instantaneous", "no-stiffening",
+                              "fixed-omega", "2-elements"])
+def test_compiled_step_equals_the_python_step_for_each_option(settings):
+    r = 8 if settings.get("elements_per_link") == 2 else 16
+    dz, dout, pc, pp, ec, ep = run_pair(FourBarParameters(**settings), 60, 2e-3, r=r)
+    assert dz <= 2e-12 and dout <= 1e-13, (dz, dout)
+    assert pc == pp and ec == ep
+    if settings.get("damping_model") == 0:
+        assert set(pc) == {1}     # constant loss factor: a linear system, one pass
+
+
+def test_configurations_the_kernel_does_not_cover_run_the_python_step():
+    model = ReducedFourBarModel(axial_force="elastic")
+    assert model._kernel is None and "elastic" in K.unsupported(model)
+    with pytest.raises(RuntimeError, match="not available: axial_force='elastic'"):
+        ReducedFourBarModel(axial_force="elastic", kernel=True)
+    with pytest.raises(ValueError, match="kernel must be None"):
+        ReducedFourBarModel(kernel="yes")
+
+
+def test_without_the_library_the_model_says_so_and_runs_python(monkeypatch, caplog):
+    saved = list(K._LIBRARY)
+    monkeypatch.setenv(K.ENV_VAR, "python")
+    K._LIBRARY[:] = []
+    try:
+        with caplog.at_level(logging.INFO, logger="linkdamp"):
+            model = ReducedFourBarModel()
+        assert model._kernel is None
+        assert any("kernel is not used (LINKDAMP_KERNEL=python)" in rec.getMessage() for rec in caplog.records)
+        with pytest.raises(RuntimeError, match="not available: LINKDAMP_KERNEL=python"):
+            ReducedFourBarModel(kernel=True)
+    finally:
+        K._LIBRARY[:] = saved
+
+
+def test_a_failing_compiled_step_is_retaken_in_python_with_its_message():
+    compiled, python = ReducedFourBarModel(kernel=True), ReducedFourBarModel(kernel=False)
+    ic, ip = ReducedIntegrator(compiled), ReducedIntegrator(python)
+    motion = CrankMotion(0.0, 0.0, 20.0, 0.0)
+    z = compiled.quasi_static_state(0.0, motion)
+    ic.step(z, 0.0, 1e-3, motion)
+    ic.step(z, 0.0, 1e-3, motion)
+    assert ic._compiled is not None          # the compiled path is active from here on
+    bad = z.copy()
+    bad[3] = np.nan
+    for integ in (ic, ip):
+        with pytest.raises(ValueError, match="z0 must be finite"):
+            integ.step(bad, 0.0, 1e-3, motion)
+    with pytest.raises(ValueError, match=r"dt must be > 0 \[s\], got -0.001"):
+        ic.step(z, 0.0, -1e-3, motion)
+    # a state far beyond small strains: the loss factor's extrapolation is still > 0, the step runs;
+    # non-finite results come back as the Python step's message
+    huge = z * 1e300
+    rc, rp = ic.step(huge, 0.0, 1e-3, motion), ip.step(huge, 0.0, 1e-3, motion)
+    assert rc.converged == rp.converged and rc.message == rp.message
+    with pytest.raises(ValueError, match="strain amplitude must be finite"):
+        compiled.outputs(0.0, bad, motion)
