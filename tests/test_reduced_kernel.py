@@ -134,3 +134,32 @@ def test_a_failing_compiled_step_is_retaken_in_python_with_its_message():
     assert rc.converged == rp.converged and rc.message == rp.message
     with pytest.raises(ValueError, match="strain amplitude must be finite"):
         compiled.outputs(0.0, bad, motion)
+
+
+def test_the_compiled_step_is_a_pure_function_of_its_arguments():
+    """An integrator that stepped elsewhere before and a fresh one (a restored FMU state) give the same
+    bits from the same (z0, t0, dt, motion): the first step runs compiled too."""
+    model = ReducedFourBarModel(kernel=True)
+    used, fresh = ReducedIntegrator(model), ReducedIntegrator(model)
+    m0 = CrankMotion(0.0, 0.0, 5.0, 0.0)
+    z = model.quasi_static_state(0.0, m0)
+    for k in range(3):
+        z = used.step(z, k * 1e-3, 1e-3, m0).z
+    motion = CrankMotion(3e-3, 0.015, 12.0, 40.0)
+    a, b = used.step(z, 3e-3, 1e-3, motion), fresh.step(z, 3e-3, 1e-3, motion)
+    assert fresh._compiled is not None
+    assert np.array_equal(a.z, b.z) and a.passes == b.passes
+
+
+def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
+    """The library beside the bundled package, named by the hash of the bundled C source: an FMU needs
+    no compiler at run time, and the package stays identical in every FMU."""
+    import hashlib
+    import zipfile
+
+    for path in fmu_paths.values():
+        with zipfile.ZipFile(path) as z:
+            source = z.read("resources/linkdamp/fourbar/_reduced_kernel.c")
+            name = f"_reduced_kernel-{hashlib.sha256(source).hexdigest()[:16]}.so"
+            assert f"resources/linkdamp/fourbar/{name}" in z.namelist(), path.name
+            assert source == K.SOURCE.read_bytes()

@@ -37,19 +37,20 @@ typedef struct {
     int iteration;    /* 0 exponential (a new exponential per pass), 1 forcing */
     int max_passes;
     int kc;           /* Pade coefficient columns */
-    int pad;
+    int np;           /* r (r + 1) / 2: the symmetric matrices' upper triangles, as the tensors store them */
     double law_c[3];  /* parabolic: c2, c1, c0; exponential: a, b */
     double half_h;    /* rocker half height [m] */
     double omega_value;
     double tol;
     double crank, coupler, rocker, frame;   /* link lengths [m] */
-    const double *T_mkc;    /* (18, 3 r r) */
+    const int *tri;         /* (2, np): flat index (i, j) of the upper triangle's entries, then of (j, i) */
+    const double *T_mkc;    /* (18, 3 np) */
     const double *M_lumped; /* (r r) */
     const double *Tp;       /* (26, r) */
-    const double *TKG;      /* (2K+1, 2 r r) */
+    const double *TKG;      /* (2K+1, 2 np) */
     const double *axial_f;  /* (2K+1, 4 N) */
     const double *SP;       /* (3, n_strain r) */
-    const double *TC_g;     /* (N ng 9, r r) */
+    const double *TC_g;     /* (N ng 9, np) */
     const double *out_c;    /* (5, nf) */
     const double *out_r;    /* (3, nf) */
     const double *omega_nodes;  /* (omega_grid,) */
@@ -68,6 +69,29 @@ static void matmul(int n, const double *restrict a, const double *restrict b, do
             const double aik = a[(size_t)i * n + k];
             const double *bk = b + (size_t)k * n;
             for (int j = 0; j < n; j++) ci[j] += aik * bk[j];
+        }
+    }
+}
+
+/* A^2 of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal, the balanced identity block), by blocks:
+ * [[D X, D Y], [Y X, X D + Y Y]]; the same sums as the full product without its exact zeros */
+static void square_state(int r, const double *restrict A, double *restrict S)
+{
+    const int n2 = 2 * r;
+    for (int i = 0; i < r; i++) {
+        const double d = A[(size_t)i * n2 + r + i];
+        for (int j = 0; j < n2; j++) S[(size_t)i * n2 + j] = d * A[(size_t)(r + i) * n2 + j];
+    }
+    for (int i = r; i < n2; i++) {
+        const double *ai = A + (size_t)i * n2;
+        double *si = S + (size_t)i * n2;
+        for (int j = 0; j < n2; j++) si[j] = 0.0;
+        for (int k = 0; k < r; k++)             /* X D: row k of A's top block is d_k e_(r+k) */
+            si[r + k] += ai[k] * A[(size_t)k * n2 + r + k];
+        for (int k = r; k < n2; k++) {          /* Y [X, Y] */
+            const double aik = ai[k];
+            const double *ak = A + (size_t)k * n2;
+            for (int j = 0; j < n2; j++) si[j] += aik * ak[j];
         }
     }
 }
@@ -191,7 +215,7 @@ typedef struct {
     double a[18];         /* (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4) with a_c = a[0:3], a_r = a[9:12] */
     double omega;
     double k_c[4], k_r[4];
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, r r) rocker damping per Gauss point with aa_r */
+    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r */
 } geo_t;
 
 static double omega_at(const ldk_model *m, double theta)
@@ -214,13 +238,18 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     const double a[18] = {1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
                           1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4};
     memcpy(g->a, a, sizeof a);
-    /* mkc = a @ T_mkc -> M, K_e (in K), C_lin omega */
+    /* mkc = a @ T_mkc -> M, K_e (in K), C_lin omega; symmetric: the upper triangles, mirrored */
+    const int np = m->np;
+    const int *tu = m->tri, *tl = m->tri + np;
     double *mkc = g->Cg + (size_t)N * m->ng * rr;    /* scratch after Cg: 3 rr */
-    vecmat(18, 3 * rr, a, m->T_mkc, mkc);
-    for (int i = 0; i < rr; i++) g->M[i] = mkc[i] + m->M_lumped[i];
+    vecmat(18, 3 * np, a, m->T_mkc, mkc);
     const double omega = g->omega = omega_at(m, theta);
     const double inv_omega = 1.0 / omega;
-    for (int i = 0; i < rr; i++) g->C_lin[i] = mkc[2 * rr + i] * inv_omega;
+    for (int t = 0; t < np; t++) {
+        const int u = tu[t], l = tl[t];
+        g->M[u] = g->M[l] = mkc[t] + m->M_lumped[u];
+        g->C_lin[u] = g->C_lin[l] = mkc[2 * np + t] * inv_omega;
+    }
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
     g->k_c[1] = -k->aAx * s3 + k->aAy * c3;
     g->k_c[2] = -(k->w3 * k->w3);
@@ -241,10 +270,10 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
         vecmat(nh, 4 * N, h, m->axial_f, hA);
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
-        vecmat(nh, 2 * rr, h, m->TKG, G);
-        for (int i = 0; i < rr; i++) g->K[i] = mkc[rr + i] + (w * w * G[i] + al * G[rr + i]);
+        vecmat(nh, 2 * np, h, m->TKG, G);
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t] + (w * w * G[t] + al * G[np + t]);
     } else {
-        for (int i = 0; i < rr; i++) g->K[i] = mkc[rr + i];
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
     }
     /* S = a_r @ SP */
@@ -252,7 +281,7 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         g->S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
     if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
         const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) vecmat(9, rr, a + 9, m->TC_g + (size_t)e * 9 * rr, g->Cg + (size_t)e * rr);
+        for (int e = 0; e < nej; e++) vecmat(9, np, a + 9, m->TC_g + (size_t)e * 9 * np, g->Cg + (size_t)e * np);
     }
     return 1;
 }
@@ -277,13 +306,18 @@ static int damping(const ldk_model *m, const geo_t *g, const double *q, const do
             if (!(gv > 0.0) || !isfinite(gv) || !isfinite(amp)) return 0;
             gl[e * ng + j] = gv;
         }
-    for (int i = 0; i < rr; i++) C[i] = 0.0;
+    const int np = m->np;
+    double *cp = gl + N * ng;          /* packed sum, np */
+    for (int t = 0; t < np; t++) cp[t] = 0.0;
     for (int e = 0; e < N * ng; e++) {
         const double ge = gl[e];
-        const double *ce = g->Cg + (size_t)e * rr;
-        for (int i = 0; i < rr; i++) C[i] += ge * ce[i];
+        const double *ce = g->Cg + (size_t)e * np;
+        for (int t = 0; t < np; t++) cp[t] += ge * ce[t];
     }
-    for (int i = 0; i < rr; i++) C[i] = g->C_lin[i] + C[i] * inv_omega;
+    for (int t = 0; t < np; t++) {
+        const int u = m->tri[t], l = m->tri[np + t];
+        C[u] = C[l] = g->C_lin[u] + cp[t] * inv_omega;
+    }
     return 1;
 }
 
@@ -302,7 +336,7 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
     const size_t rr = (size_t)r * r, n2 = 2 * (size_t)r, nn = n2 * n2, ns = (size_t)n_el * (1 + ng);
     size_t geo = 3 * rr + r + ns * r + 2 * n_el + (size_t)n_el * ng * rr
                  + 3 * rr + (2 * harmonics + 1) + 4 * n_el + 2 * rr;
-    size_t step = 4 * rr + 2 * rr + nn + 3 * n2 + 4 * n2 + 3 * ns + 64
+    size_t step = 4 * rr + 2 * rr + nn + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn;    /* Phi: 16 squarings kept in place; more: recomputed */
     return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
@@ -319,7 +353,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     p += 2 * rr;
     w->F = p; p += nn; w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; p += n2;
-    w->x = p; p += 3 * ns + 64;
+    w->x = p; p += 3 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p;
@@ -369,7 +403,7 @@ static int exponential(const ldk_model *m, ws_t *w, const double *K, const doubl
     double *pw = w->pw;
     for (size_t i = 0; i < nn; i++) pw[i] = 0.0;
     for (int i = 0; i < n2; i++) pw[(size_t)i * n2 + i] = 1.0;
-    if (kc > 1) matmul(n2, A, A, pw + nn);
+    if (kc > 1) square_state(r, A, pw + nn);
     for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
     double *E = w->E, *P = w->P;
     for (size_t i = 0; i < nn; i++) {

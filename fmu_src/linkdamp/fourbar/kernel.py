@@ -51,11 +51,11 @@ class _Model(ctypes.Structure):
     """ldk_model of _reduced_kernel.c."""
 
     _fields_ = ([(name, ctypes.c_int) for name in ("r", "n_el", "ng", "law", "reading", "stiffness", "harmonics",
-                                                   "omega_grid", "iteration", "max_passes", "kc", "pad")]
+                                                   "omega_grid", "iteration", "max_passes", "kc", "np")]
                 + [("law_c", ctypes.c_double * 3)]
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
-                + [(name, ctypes.c_void_p) for name in ("T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
+                + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
                                                         "out_c", "out_r", "omega_nodes", "coef", "scale", "work")])
 
 
@@ -182,19 +182,30 @@ class ReducedKernel:
             m.omega_grid = len(model._omega_nodes)
         keep = {}
 
-        def arr(name, a):
-            a = keep[name] = np.ascontiguousarray(a, dtype=float)
+        def arr(name, a, dtype=float):
+            a = keep[name] = np.ascontiguousarray(a, dtype=dtype)
             setattr(m, name, _ptr(a))
 
-        arr("T_mkc", model._T_mkc)
+        # M, K_e, C, K_G are symmetric: the tensors keep the upper triangles' columns (tri: their flat
+        # indices, then those of the mirrored entries)
+        r = model.n_dof
+        iu, ju = np.triu_indices(r)
+        upper = iu * r + ju
+        m.np = upper.size
+        arr("tri", np.concatenate((upper, ju * r + iu)), np.intc)
+
+        def packed(T, blocks):
+            return T.reshape(T.shape[0], blocks, r * r)[:, :, upper].reshape(T.shape[0], -1)
+
+        arr("T_mkc", packed(model._T_mkc, 3))
         arr("M_lumped", model._M_lumped)
         arr("Tp", model._Tp)
-        arr("TC_g", model._TC_g)
+        arr("TC_g", packed(model._TC_g, 1))
         arr("SP", model._SP)
         arr("out_c", model._out[0])
         arr("out_r", model._out[1])
         if m.stiffness:
-            arr("TKG", model._TKG)
+            arr("TKG", packed(model._TKG, 2))
             arr("axial_f", model._axial_fourier)
         if m.omega_grid:
             arr("omega_nodes", model._omega_nodes)

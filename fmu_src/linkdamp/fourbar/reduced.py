@@ -636,18 +636,24 @@ class ReducedIntegrator:
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
         """ExponentialIntegrator.step: advance z0 (shape (2 n_dof,)) from t0 [s] to t0 + dt [s].
 
-        With the model's compiled kernel (linkdamp.fourbar.kernel) the step runs there once the
-        balancing scale is known (after the first step); a failure there re-takes the step here."""
+        With the model's compiled kernel (linkdamp.fourbar.kernel) every step runs there (the
+        balancing scale of the first step's F is taken here first, as the Python step takes it); a
+        failure there re-takes the step here."""
         compiled = self._compiled
-        if compiled is None and self._ratio is not None:
-            k = getattr(self.system, "_kernel", None)
-            if k is not None:
+        if (type(inputs) is CrankMotion and isinstance(t0, (int, float)) and isinstance(dt, (int, float))
+                and (compiled is not None or getattr(self.system, "_kernel", None) is not None)):
+            z0a = np.ascontiguousarray(z0, dtype=float)
+            n = self.n_dof
+            if z0a.shape == (2 * n,) and compiled is None and math.isfinite(t0) and math.isfinite(dt):
+                try:
+                    M, C, K, _ = self.system.matrices(t0 + 0.5 * dt, z0a[:n], z0a[n:], inputs)
+                    self._scale(self._state_matrix(M, C, K)[0])
+                except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+                    return self._python_step(z0, t0, dt, inputs)      # its exceptions and messages
+                k = self.system._kernel
                 compiled = self._compiled = (k,) + k.for_integrator(self.iteration, self.tol, self.max_passes,
                                                                     self._coef, self._balance)
-        if (compiled is not None and type(inputs) is CrankMotion and isinstance(t0, (int, float))
-                and isinstance(dt, (int, float))):
-            z0a = np.ascontiguousarray(z0, dtype=float)
-            if z0a.shape == (2 * self.n_dof,):
+            if z0a.shape == (2 * n,) and compiled is not None:
                 status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
                 self.exponentials += exps
                 if status == _kernel.STATUS_OK:
