@@ -44,7 +44,7 @@ import scipy.linalg
 from .pade import DEFAULT_PADE_DELTA, StepIntegral, pade_order
 
 __all__ = ["SecondOrderSystem", "StepResult", "ExponentialIntegrator", "FirstOrderForm", "first_order",
-           "ITERATIONS"]
+           "ITERATIONS", "accept_pass"]
 
 
 class SecondOrderSystem(Protocol):
@@ -91,6 +91,20 @@ def pass_change(z: np.ndarray, z_prev: np.ndarray, norm0: float) -> float:
     scale = max(float(np.max(np.abs(z))), norm0)
     diff = float(np.max(np.abs(z - z_prev)))
     return diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
+
+
+def accept_pass(z: np.ndarray, k: int, z_prev, norm0: float, tol: float, lti: bool, t_end: float, change: float):
+    """Sec. 4 step (3) for the end state z of pass k: (the StepResult that ends the step, or None to
+    take another pass; the relative change, that of the previous pass if z_prev is None)."""
+    if not _finite(z):
+        return StepResult(z, k, False, change, f"non-finite state at t = {t_end!r} s (pass {k})"), change
+    if lti:
+        return StepResult(z, 1, True, 0.0, "LTI system: one pass"), change
+    if z_prev is not None:
+        change = pass_change(z, z_prev, norm0)
+        if change <= tol:
+            return StepResult(z, k, True, change, f"converged in {k} passes"), change
+    return None, change
 
 
 def not_converged(max_passes: int, change: float, tol: float) -> str:
@@ -335,14 +349,9 @@ class ExponentialIntegrator:
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
                 return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
                                   f"(pass {k}): {exc}")
-            if not _finite(z):
-                return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
-            if lti:
-                return StepResult(z, 1, True, 0.0, "LTI system: one pass")
-            if z_prev is not None:
-                change = pass_change(z, z_prev, norm0)
-                if change <= self.tol:
-                    return StepResult(z, k, True, change, f"converged in {k} passes")
+            done, change = accept_pass(z, k, z_prev, norm0, self.tol, lti, t0 + dt, change)
+            if done is not None:
+                return done
             z_prev = z
             z_est = 0.5 * (z0 + z)
         return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))

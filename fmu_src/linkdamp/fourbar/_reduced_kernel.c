@@ -526,13 +526,12 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
 
 /* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
 /* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
- * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque, and the rocker's
- * largest extreme-fibre strain over its Gauss points ("instantaneous" reading: rocker_strain_amplitude_at) */
+ * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
 int ldk_outputs(const ldk_model *m, double t, const double *z,
                 double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
 {
     const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
-    const int r = m->r, rr = r * r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
+    const int r = m->r, rr = r * r, N = m->n_el;
     ws_t w; geo_t g;
     layout(m, &w, &g);
     const double s = t - motion[0];
@@ -579,15 +578,5 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
     out[6] = c[2]; out[7] = rk[2];
     out[8] = theta; out[9] = g.kin.phi4;
     out[10] = g.kin.ax * fy - g.kin.ay * fx;
-    /* rocker amplitude, instantaneous reading */
-    double *x = w.x;
-    matvec(ns, r, g.S, q, x);
-    double amax = -INFINITY;
-    for (int e = 0; e < N; e++)
-        for (int j = 0; j < ng; j++) {
-            const double v = fabs(x[e]) + m->half_h * fabs(x[N + e * ng + j]);
-            if (!(v <= amax)) amax = v;
-        }
-    out[11] = amax;
     return LDK_OK;
 }

@@ -212,7 +212,7 @@ class ReducedKernel:
         self._keep = keep
         self._ng = ng
         self._work_size = None
-        self._out = np.empty(12)
+        self._out = np.empty(len(OUTPUT_KEYS))
         self._info = np.empty(3)
 
     def _workspace(self, m: _Model, kc: int) -> np.ndarray:
@@ -241,8 +241,7 @@ class ReducedKernel:
         return status, z, int(info[0]), float(info[1]), int(info[2])
 
     def outputs(self, t: float, z: np.ndarray, motion):
-        """The 11 outputs and the rocker's largest instantaneous extreme-fibre strain, shape (12,); None on
-        failure (the caller computes them in Python)."""
+        """The 11 outputs (OUTPUT_KEYS), shape (11,); None on failure (the caller computes them in Python)."""
         if self._work_size is None:
             self._m.kc = 1
             self._work = self._workspace(self._m, 1)

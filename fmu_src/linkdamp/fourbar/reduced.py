@@ -65,7 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from ..damping import ConstantLoss
-from ..integrator import ExponentialIntegrator, StepResult, not_converged, pass_change, step_arguments
+from ..integrator import ExponentialIntegrator, StepResult, accept_pass, not_converged, step_arguments
 from ..kinematics import CrankMotion
 from . import kernel as _kernel
 from .loads import OMEGA_GRID
@@ -226,7 +226,6 @@ class ReducedFourBarModel:
         if kernel not in (None, True, False):
             raise ValueError(f"kernel must be None (the compiled step when available), True or False, got {kernel!r}")
         self._kernel = _kernel.kernel_for(self, kernel)   # linkdamp.fourbar.kernel: the compiled step, or None
-        self._amp = None                                    # (t, motion, z, amplitude) of the last compiled outputs
 
     # ------------------------------------------------------------ precomputation
     @staticmethod
@@ -423,9 +422,7 @@ class ReducedFourBarModel:
         if k is not None and type(motion) is CrankMotion and z.shape == (2 * r,) and isinstance(t, (int, float)):
             out = k.outputs(t, np.ascontiguousarray(z), motion)
             if out is not None:
-                vals = out.tolist()
-                self._amp = (t, motion, z, vals[11])
-                return dict(zip(_kernel.OUTPUT_KEYS, vals))
+                return dict(zip(_kernel.OUTPUT_KEYS, out.tolist()))
         q, qd = z[:r], z[r:]
         theta, w, al = motion.state(t)
         g = self._geometry_at(theta, w, al)
@@ -476,9 +473,8 @@ class ReducedFourBarModel:
     def rocker_strain_amplitude_at(self, t: float, z: np.ndarray, motion) -> float:
         """rocker_strain_amplitude(theta, z, "instantaneous") at the crank state motion.state(t), from
         the geometry kept by the last outputs (or matrices) at that state: no kinematics again."""
-        amp = self._amp
-        if amp is not None and amp[0] == t and amp[1] is motion and amp[2] is z:
-            return amp[3]
+        if self._kernel is not None:     # the outputs ran compiled and kept no geometry here
+            return self.rocker_strain_amplitude(motion.state(t)[0], z, "instantaneous")
         g = self._geometry_at(*motion.state(t))
         N = self.n_el
         x = g.S @ z[:self.n_dof]
@@ -693,14 +689,9 @@ class ReducedIntegrator:
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
                 return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
                                   f"(pass {k}): {exc}")
-            if not math.isfinite(float(np.add.reduce(z))):
-                return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
-            if lti:
-                return StepResult(z, 1, True, 0.0, "LTI system: one pass")
-            if z_prev is not None:
-                change = pass_change(z, z_prev, norm0)
-                if change <= self.tol:
-                    return StepResult(z, k, True, change, f"converged in {k} passes")
+            done, change = accept_pass(z, k, z_prev, norm0, self.tol, lti, t0 + dt, change)
+            if done is not None:
+                return done
             z_prev = z
             z_est = 0.5 * (z0 + z)
         return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
