@@ -33,7 +33,8 @@ from .signals import observed_order
 
 __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
            "flywheel_stability", "predicted_drift", "coupling_error_figure", "iterations_figure", "step_study",
-           "window_errors", "interface_work", "interface_floor"]
+           "window_errors", "interface_work", "interface_floor", "linkage_floor", "internal_step_dissipation",
+           "internal_step_figure"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -352,6 +353,101 @@ def interface_floor(ref, h: float, lo: float, hi: float) -> dict:
     return out
 
 
+def linkage_floor(ref, h: float, fmu_dir=None, parameters: dict | None = None) -> np.ndarray:
+    """The ElasticLinkage FMU alone, driven by the reference's own crank speed sampled every h [s]:
+    at each step crank_speed = ω_ref(t_k) and its slope (ω_ref(t_(k+1)) − ω_ref(t_k)) / h
+    (fmi2SetRealInputDerivatives), what an iterated master hands the linkage when its coupling has
+    converged to the reference's speed at the communication points. Whatever the motor side and the
+    iteration do, the linkage cannot answer closer to the reference than this: its error is that of
+    a crank speed known only at the communication points (and of the linkage's own model and
+    integration). Returns a record like a co-simulation's (``time``, ``motor.speed`` = the reference's
+    samples, ``linkage.<output>``) for :func:`window_errors`. parameters: "linkage.<name>" values.
+    """
+    from .coupling import FmuParticipant
+    from .fmi import Archive, Instance
+    from .motor_linkage import LINKAGE_OUTPUTS, fmu_paths
+
+    at = _at_step(ref, h)
+    w = at["motor.speed"]
+    n = len(at) - 1
+    rows = np.empty((n + 1, len(LINKAGE_OUTPUTS)))
+    values = {k.partition(".")[2]: v for k, v in (parameters or {}).items() if k.startswith("linkage.")}
+    with Instance(Archive.load(fmu_paths(fmu_dir)["linkage"]), "linkage") as inst:
+        inst.set(values)
+        inst.initialize(float(at["time"][0]), float(at["time"][-1]), crank_speed=float(w[0]))
+        part, read = FmuParticipant(inst, interpolate=("crank_speed",)), inst.real_reader(list(LINKAGE_OUTPUTS))
+        rows[0] = read()
+        for k in range(n):
+            t, dt = float(at["time"][k]), float(at["time"][k + 1] - at["time"][k])
+            part.time = t
+            part.set_inputs({"crank_speed": float(w[k])}, {"crank_speed": float((w[k + 1] - w[k]) / dt)})
+            inst.step(t, dt)
+            rows[k + 1] = read()
+    out = np.empty(n + 1, dtype=[("time", float), ("motor.speed", float)]
+                   + [(f"linkage.{o}", float) for o in LINKAGE_OUTPUTS])
+    out["time"], out["motor.speed"] = at["time"], w
+    for j, o in enumerate(LINKAGE_OUTPUTS):
+        out[f"linkage.{o}"] = rows[:, j]
+    return out
+
+
+def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 300, 240, 220, 200, 160, 150, 140, 130,
+                                                                     120, 110, 100, 90, 80, 75), speed: float = 200.0 / RPM,
+                              revolutions: int = 2, modes: int = 12, out_dir=None, show_plot: bool = False) -> dict:
+    """The ElasticLinkage FMU alone at a constant crank speed [rad/s] against its internal step.
+
+    For each n of periods_per_revolution the communication and internal step is h = T_rev / n
+    (T_rev = 2π / speed, so that every mean is over whole revolutions); the linkage runs one
+    revolution to settle and then `revolutions` more, over which the mean crank torque is taken:
+    by the energy balance of a periodic state it is the linkage's damping loss over the speed. Rows:
+    step, step frequency 1/h [Hz], mean_torque_Nm, power_W (mean torque × speed). Also the lowest
+    `modes` natural frequencies of the full model (linkdamp FourBarModel, every 10° of crank angle:
+    min and max per mode) [Hz]: with f h a whole number a mode aliases to zero frequency at the
+    steps, and the step's damping and loads, frozen at its midpoint estimate, see it as a static
+    deflection. out_dir: a figure.
+    """
+    from .motor_linkage import constant_speed_run
+
+    period = 2.0 * math.pi / speed
+    rows = []
+    for n in sorted(periods_per_revolution):
+        h = period / n
+        r = constant_speed_run(fmu_dir, speed, (1 + revolutions) * period, h,
+                               parameters={"linkage.internal_step": h})
+        T = r["linkage.crank_torque"][n:(1 + revolutions) * n]   # whole revolutions, each sample once
+        rows.append({"step": h, "step_frequency_Hz": 1.0 / h, "mean_torque_Nm": float(np.mean(T)),
+                     "power_W": float(np.mean(T) * speed)})
+    model = FourBarModel()
+    f = np.array([model.natural_frequencies(th, k=modes) for th in np.radians(np.arange(0.0, 360.0, 10.0))])
+    out = {"rows": rows, "speed": speed, "mode_bands_Hz": [(float(a), float(b)) for a, b in zip(f.min(0), f.max(0))]}
+    if out_dir is not None:
+        out["files"] = internal_step_figure(out_dir, out, show_plot)
+    return out
+
+
+def internal_step_figure(out_dir, scan, show=False):
+    """Mean crank torque of the linkage alone against its step frequency, the mode bands shaded; [PNG]."""
+    fig, ax = new_figure(1, 1, figsize=(10, 4.5), show=show)
+    a = ax[0, 0]
+    rows = scan["rows"]
+    a.semilogy([r["step_frequency_Hz"] for r in rows], [abs(r["mean_torque_Nm"]) for r in rows], "o-",
+               label="ElasticLinkage FMU, internal step = communication step h")
+    top = 1.1 * max(r["step_frequency_Hz"] for r in rows)
+    for i, (lo, hi) in enumerate(scan["mode_bands_Hz"]):
+        for m, color in ((1, "C1"), (2, "C2")):   # f h = m: the mode aliases to zero frequency
+            if lo / m < top:
+                a.axvspan(lo / m - 1.0, hi / m + 1.0, color=color, alpha=0.25,
+                          label=None if i else f"1/h = f{'' if m == 1 else ' / 2'}: natural frequency bands")
+    finest = min(rows, key=lambda r: r["step"])
+    a.axhline(abs(finest["mean_torque_Nm"]), color="k", ls=":", lw=1,
+              label=f"finest step ({finest['step'] * 1e3:.2g} ms)")
+    a.set_xlim(0, top)
+    label_axes(a, "step frequency 1/h [Hz]", "|mean crank torque| [N·m]",
+               f"Linkage alone at {scan['speed'] * RPM:.0f} rpm: mean torque (damping loss / speed) against its step",
+               7, "both")
+    return [save_figure(fig, Path(out_dir) / "linkage_internal_step_dissipation.png", show)]
+
+
 def _reference_work(ref) -> np.ndarray:
     p = ref["motor.load_torque"] * ref["motor.speed"]
     return np.concatenate(([0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(ref["time"]))))
@@ -388,11 +484,14 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
         linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA) to stop_time, and with J_f = 0 over the
         run-up window (they refuse a step there: recorded, not raised)
     options : harness.coupling.CouplingOptions of the iterative runs (method replaced)
-    internal_step : the linkage's internal_step [s] in every co-simulation (default: the FMU's,
-        1 ms): the linkage's own integration error is part of the error against the reference
+    internal_step : the linkage's internal_step [s] in every co-simulation and floor run (default:
+        the FMU's, 2 ms, so min(h, 2 ms)): the linkage's own integration error is part of the error
+        against the reference (at an internal step of 2 ms it dissipates about 50 times the physical
+        loss: :func:`internal_step_dissipation`)
     cache : folder for the runs and references (.npy + .json, reused when present: resumes a study)
     select : None or f(scheme, flywheel_inertia, step) → bool: only those runs (processes sharing a
-        cache can split a study; a last call without select assembles it)
+        cache can split a study; a last call without select assembles it); scheme "linkage_floor"
+        for the floor runs
     Rows: scheme, flywheel_inertia, step, stable (or failed_at, message), seconds (wall),
     iterations_mean / _max (1 for explicit), "<window>.<metric>" of :func:`window_errors`,
     work_J / work_ref_J / work_rel_error (:func:`interface_work` over the run against the
@@ -400,6 +499,10 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
     change plus its damping loss), steady.work_rel_error (the same over the steady window),
     steady.power_error_W / steady.power_ref_W (that work difference and the reference's work over
     the steady window, per second, to set against the linkage's mean damping loss).
+    interface_floor: per step, "<window>.torque_rms" / ".speed_rms" of :func:`interface_floor` (the
+    reference's own signals linear between samples) and "<window>.linkage_torque_rms" /
+    "_coupler_strain_rms" / "_rocker_strain_rms" of :func:`linkage_floor` (the linkage alone on the
+    reference's speed samples: no master can do better on the linkage's side).
     """
     say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
     steps = tuple(sorted(float(s) for s in steps))
@@ -480,9 +583,21 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
             orders[f"{key[0]} J_f={key[1]:g}"] = {
                 m: observed_order([r["step"] for r in sel], [abs(r.get(m, math.nan)) for r in sel])
                 for m in sel[0] if m.startswith(("runup.", "steady.")) and not m.endswith("mean_Nm")}
-    floor = [{"step": h, **{f"{w}.{k}": val for w, (lo, hi) in (("runup", (0.0, runup_window)),
-                                                                 ("steady", (steady_from, stop_time)))
-                            for k, val in interface_floor(refs[0.0], h, lo, hi).items()}} for h in steps]
+    windows = (("runup", (0.0, runup_window)), ("steady", (steady_from, stop_time)))
+    floor = []
+    for h in steps:
+        if select is not None and not select("linkage_floor", 0.0, h):
+            continue
+        say(f"step study: linkage floor, h = {h:g} s")
+        lf, _ = _cached(cache, f"linkage_floor_h{h:g}_T{stop_time:g}{tag}",
+                        lambda h=h: (linkage_floor(refs[0.0], h, fmu_dir, extra), {}))
+        at = _at_step(refs[0.0], h)
+        row = {"step": h}
+        for w, (lo, hi) in windows:
+            row.update({f"{w}.{k}": val for k, val in interface_floor(refs[0.0], h, lo, hi).items()})
+            e = window_errors(lf, at, lo, hi)
+            row.update({f"{w}.linkage_{k}": e[k] for k in ("torque_rms", "coupler_strain_rms", "rocker_strain_rms")})
+        floor.append(row)
     result = {"steps": steps, "stop_time": stop_time, "runup_window": runup_window, "steady_from": steady_from,
               "explicit_flywheel": fly, "internal_step": internal_step, "rows": rows, "orders": orders,
               "interface_floor": floor,
@@ -575,6 +690,10 @@ def _write(out_dir: Path, s: dict, show_plot: bool) -> list:
                 fl = [f for f in s.get("interface_floor") or [] if f[f"{w}.{metric}"] > 0]
                 a.loglog([f["step"] for f in fl], [f[f"{w}.{metric}"] for f in fl], "k:", lw=1.2,
                          label="reference sampled at h, linear in between (J_f = 0)")
+            if metric != "speed_rms":
+                fl = [f for f in s.get("interface_floor") or [] if f.get(f"{w}.linkage_{metric}", 0) > 0]
+                a.loglog([f["step"] for f in fl], [f[f"{w}.linkage_{metric}"] for f in fl], "k--", lw=1.2,
+                         label="linkage alone on the reference's speed sampled at h (J_f = 0)")
             label_axes(a, "communication step [s]", label, f"{w} window", 7, "both")
             if metric != "speed_rms":
                 a.axhline(1e-3, color="gray", ls=":", lw=0.8)

@@ -303,6 +303,51 @@ def test_monolithic_reference_resolves_the_algebraic_loop_exactly():
     assert t3 == pytest.approx(t0 - 37.5 * (t1 - t0), rel=1e-10, abs=1e-12)
 
 
+def test_step_study_converges_to_the_monolithic_reference_at_the_interface_order(fmu_dir):
+    """A short step study (harness.cosim_studies.step_study: IQN-ILS, the motor as specified,
+    steps 0.1, 0.2, 0.4 ms, the first 12 ms of the run-up from rest, where the crank reaches
+    200 rpm and the drive and the linkage's lumped mass vibrate at 415–810 Hz) against the
+    monolithic reference of the same motor (Radau, rtol 1e-6, atol ×100; at rtol 1e-8, atol ×1 every
+    figure below is the same to three digits):
+
+    - every step converges (none refused) and the co-simulation converges to the reference:
+      its crank speed, crank torque and both mid strains get strictly closer as the step falls,
+      the speed at least at first order (measured 1.27; the interface is second order for a smooth
+      solution, the vibration at ω h = 0.26–2 is not);
+    - energy: the work exchanged at the crank (the motor's input, interface_work) tends to the
+      reference's ∫ T ω dt, by its equations the linkage's kinetic and strain energy change plus
+      its damping loss: its relative difference shrinks strictly with the step and is below 0.2 %
+      at 0.1 ms (measured 0.082 / 0.29 / −0.60 %);
+    - the linkage floor (the linkage alone on the reference's own speed at the communication points,
+      linear over each step): its torque error falls at the order of that linear interpolant, 2
+      (measured 2.00, 2.03), and lies below the co-simulation's (measured 0.31 / 1.2 / 5.1 % against
+      2.2 / 7.7 / 12 %): given exact samples of the speed, the linkage's side of the exchange is
+      second order, as its interpolant; the coupled run, whose speed samples carry the coupling's
+      own error, converges slower.
+    """
+    from harness.cosim_studies import step_study
+    from harness.signals import observed_order
+
+    s = step_study(fmu_dir=fmu_dir, steps=(1e-4, 2e-4, 4e-4), stop_time=0.012, runup_window=0.012,
+                   steady_from=0.006, explicit=(), ref_rtol=1e-6, ref_atol_scale=100.0)
+    rows = sorted(s["rows"], key=lambda r: r["step"])
+    floor = sorted(s["interface_floor"], key=lambda r: r["step"])
+    h = [r["step"] for r in rows]
+    assert h == [1e-4, 2e-4, 4e-4] and [f["step"] for f in floor] == h
+    for r in rows:
+        assert r["stable"] and r["steps"] == round(0.012 / r["step"]) and r["unconverged_steps"] == 0
+        assert r["iterations_max"] < 30
+    for metric in ("speed_rms", "torque_rms", "coupler_strain_rms", "rocker_strain_rms"):
+        e = [r[f"runup.{metric}"] for r in rows]
+        assert all(a < b for a, b in zip(e, e[1:])), (metric, e)
+    assert observed_order(h, [r["runup.speed_rms"] for r in rows]) > 1.0
+    work = [abs(r["work_rel_error"]) for r in rows]
+    assert all(a < b for a, b in zip(work, work[1:])) and work[0] < 2e-3, work
+    lf = [f["runup.linkage_torque_rms"] for f in floor]
+    assert 1.7 <= observed_order(h, lf) <= 2.3, lf
+    assert all(f < r["runup.torque_rms"] for f, r in zip(lf, rows)), (lf, [r["runup.torque_rms"] for r in rows])
+
+
 # ----------------------------------------------------------------------------- the master
 
 def test_master_time_grid_from_the_counter_and_fmpy_agreement(fmu_dir):
