@@ -14,8 +14,8 @@ REPRODUCE_EXAMPLES = ("python -m harness reproduce --quick --out quick --parts t
 
 
 def _epilog(examples, outputs=""):
-    text = "example" + ("s" if len(examples) > 1 else "") + ":\n" + "\n".join(f"  {e}" for e in examples)
-    return text + (f"\n  -> {outputs}" if outputs else "")
+    return ("example" + ("s" if len(examples) > 1 else "") + ":\n" + "\n".join(f"  {e}" for e in examples)
+            + (f"\n  -> {outputs}" if outputs else ""))
 
 
 def _common(p, fmus):

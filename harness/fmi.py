@@ -1,20 +1,15 @@
 """The one FMU driver of the harness and the tests: an FMI 2.0 co-simulation instance on fmpy.
 
-:func:`fmu_path` finds a built FMU (and says how to build it if missing); :class:`Archive` is an
-FMU extracted once per process with its modelDescription; :class:`Instance` is one instance
-(fmpy's ``FMU2Slave``) with its own logger callbacks (fmpy's ``addLoggerProxy`` keeps one logger
-per process), every call checked (:class:`FmiError` with the FMU's log of that call, or the
-status with ``strict=False``), values by modelDescription name, and the FMU state saved,
-restored, serialized and freed. The decisions behind it: docs/fmi.md (Driving an FMU). The FMUs
-pass their log text as the printf format with '%' doubled (``build/export/pyfmi2_bridge.c``):
-the logger undoubles it.
+:func:`fmu_path` finds a built FMU; :class:`Archive` is an FMU extracted once per process;
+:class:`Instance` is one instance (fmpy's ``FMU2Slave``) with its own logger, every call checked
+(:class:`FmiError` with the FMU's log of that call), values by name, and the FMU state saved,
+restored, serialized and freed. The decisions behind it: docs/fmi.md (Driving an FMU).
 """
 from __future__ import annotations
 
 import atexit
 import collections
 import ctypes
-import pathlib
 import shutil
 import tempfile
 from pathlib import Path
@@ -23,16 +18,18 @@ from typing import Mapping, Sequence
 __all__ = ["PROJECT_ROOT", "DEFAULT_FMU_DIR", "FmuMissingError", "FmiError", "Archive", "Instance",
            "fmu_path", "display_path", "STATUS_NAMES", "OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
 
-#: The repository root (two levels above this file).
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-#: Where ``build/build.py`` writes the FMUs.
-DEFAULT_FMU_DIR = PROJECT_ROOT / "build" / "fmus"
+DEFAULT_FMU_DIR = PROJECT_ROOT / "build" / "fmus"  # where build/build.py writes the FMUs
 BUILD_HINT = "build the FMUs first: python build/build.py"
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 _MAX_LOG = 1000  # log messages kept per instance
 _LEAKED: list = []  # callbacks of instances left alive after fmi2Fatal (the FMU may still call them)
+#: modelDescription type -> (fmpy ctype name, FMI function suffix, conversion to the C value)
+_TYPES = {"Real": ("fmi2Real", "Real", float), "Integer": ("fmi2Integer", "Integer", int),
+          "Enumeration": ("fmi2Integer", "Integer", int), "Boolean": ("fmi2Boolean", "Boolean", bool),
+          "String": ("fmi2String", "String", lambda x: str(x).encode("utf-8"))}
 
 
 def status_name(status: int) -> str:
@@ -44,14 +41,9 @@ class FmuMissingError(FileNotFoundError):
 
 
 class FmiError(RuntimeError):
-    """An FMI call did not return fmi2OK (or was refused before the call).
+    """An FMI call did not return fmi2OK (or was refused before the call: ``status`` None).
 
-    component : str  Instance name
-    call : str  FMI function, e.g. "fmi2ExitInitializationMode"
-    status : int or None  FMI status returned (None: refused before any call)
-    messages : list of str  The FMU's log messages during that call ("[status][category] text")
-    time : float or None  Communication point of the failed call [s]
-    fmu : str  File name of the instance's FMU
+    Attributes component, call, status, messages (the FMU's log during that call), time [s], fmu.
     """
 
     def __init__(self, component: str, call: str, status: int | None, messages: Sequence[str] = (),
@@ -79,10 +71,8 @@ def display_path(path) -> str:
 
 
 def fmu_path(name, fmu_dir=None) -> Path:
-    """Path of ``<name>.fmu`` in fmu_dir (default build/fmus), or ``name`` itself if it is a .fmu file.
-
-    Raises FmuMissingError, with the build command, when the file is missing.
-    """
+    """``<name>.fmu`` in fmu_dir (default build/fmus), or ``name`` itself if it is a .fmu file;
+    FmuMissingError, with the build command, when the file is missing."""
     p = Path(name)
     if p.suffix == ".fmu" and p.is_file():
         return p
@@ -92,8 +82,6 @@ def fmu_path(name, fmu_dir=None) -> Path:
         raise FmuMissingError(f"{display_path(path)} not found: {BUILD_HINT}")
     return path
 
-
-# --------------------------------------------------------------------------- archives
 
 _ARCHIVES: dict[tuple, "Archive"] = {}
 
@@ -106,7 +94,8 @@ def _remove_extracted():
 
 
 class Archive:
-    """An FMU extracted once per process: path, unzip folder, modelDescription, variables by name."""
+    """An FMU extracted once per process (keyed by path, size and mtime): path, unzip folder,
+    modelDescription, variables by name."""
 
     def __init__(self, path: Path, tmp: str, unzipdir: str, model_description):
         self.path, self.tmp, self.unzipdir, self.model_description = path, tmp, unzipdir, model_description
@@ -122,37 +111,27 @@ class Archive:
         path = fmu_path(fmu).resolve()
         st = path.stat()
         key = (str(path), st.st_size, st.st_mtime_ns)
-        archive = _ARCHIVES.get(key)
-        if archive is None:
+        if key not in _ARCHIVES:
             md = read_model_description(str(path), validate=False)
             if md.coSimulation is None:
                 raise ValueError(f"{path.name} is not a co-simulation FMU")
             if not md.fmiVersion.startswith("2."):
                 raise ValueError(f"{path.name}: FMI {md.fmiVersion}; this driver runs FMI 2.0 only")
             tmp = tempfile.mkdtemp(prefix="linkdamp_fmu_")
-            archive = _ARCHIVES[key] = cls(path, tmp, str(extract(str(path), unzipdir=tmp)), md)
-        return archive
+            _ARCHIVES[key] = cls(path, tmp, str(extract(str(path), unzipdir=tmp)), md)
+        return _ARCHIVES[key]
 
     def start_values(self) -> dict:
         """{name: start value} of every variable with one (float, int or bool as declared)."""
-        out = {}
-        for v in self.model_description.modelVariables:
-            if v.start is not None:
-                out[v.name] = _typed(v.type, v.start)
-        return out
+        return {v.name: _typed(v.type, v.start) for v in self.model_description.modelVariables
+                if v.start is not None}
 
 
 def _typed(type_: str, text):
-    if type_ == "Real":
-        return float(text)
-    if type_ in ("Integer", "Enumeration"):
-        return int(text)
     if type_ == "Boolean":
         return str(text).lower() in ("true", "1")
-    return text
+    return _TYPES[type_][2](text) if type_ in ("Real", "Integer", "Enumeration") else text
 
-
-# --------------------------------------------------------------------------- instances
 
 class Instance:
     """One co-simulation instance of an FMU, instantiated on construction (a context manager).
@@ -163,8 +142,8 @@ class Instance:
     strict : bool  Raise FmiError for a status other than fmi2OK (True), or return it (False)
     allow_warnings : bool  With strict, let fmi2Warning pass
 
-    ``messages`` holds (status, category, text) of the last messages logged; ``fmu`` is the
-    underlying ``fmpy.fmi2.FMU2Slave``.
+    ``messages`` holds (status, category, text) of the last messages logged (the FMUs double '%'
+    in their text, the logger undoubles it); ``fmu`` is the underlying ``fmpy.fmi2.FMU2Slave``.
     """
 
     def __init__(self, fmu, name: str = "instance", *, logging_on: bool = False, strict: bool = True,
@@ -178,7 +157,7 @@ class Instance:
         self.variables = self.archive.variables
         self.messages: collections.deque[tuple[int, str, str]] = collections.deque(maxlen=_MAX_LOG)
         self._n_logged = 0
-        self.state = "new"  # new, instantiated, initialization, step, terminated, error, fatal, freed
+        self.state = "new"  # new, instantiated, initialization, step, failed, fatal, freed
 
         def logger(env, instance_name, status, category, message):
             text = message.decode("utf-8", errors="replace").replace("%%", "%") if message else ""
@@ -193,7 +172,7 @@ class Instance:
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.archive.unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.callbacks = self._callbacks
-        resources = pathlib.Path(self.archive.unzipdir, "resources").as_uri()
+        resources = Path(self.archive.unzipdir, "resources").as_uri()
         component = self.fmu.fmi2Instantiate(name.encode(), fmi2CoSimulation, md.guid.encode(),
                                              resources.encode(), ctypes.byref(self._callbacks), 0,
                                              1 if logging_on else 0)
@@ -214,7 +193,7 @@ class Instance:
         self.close()
         return False
 
-    # -- checked calls ---------------------------------------------------------
+    # -- checked calls
     def error(self, call: str, status: int | None, messages: Sequence[str] = (), time: float | None = None,
               detail: str = "") -> FmiError:
         return FmiError(self.name, call, status, messages, time, detail, fmu=self.archive.path.name)
@@ -235,8 +214,9 @@ class Instance:
         status is not fmi2OK (nor a tolerated warning)."""
         from fmpy.fmi1 import FMICallException
 
+        name = function if isinstance(function, str) else getattr(function, "__name__", str(function))
         if self.state == "fatal":
-            raise self.error(getattr(function, "__name__", str(function)), None, time=time,
+            raise self.error(name, None, time=time,
                              detail="the instance returned fmi2Fatal earlier: no further call is allowed")
         mark = self._n_logged
         try:
@@ -251,24 +231,24 @@ class Instance:
             self.state = "fatal"
         if status == OK or (status == WARNING and self.allow_warnings) or not self.strict:
             return status
-        name = function if isinstance(function, str) else getattr(function, "__name__", str(function))
         raise self.error(name, status, self.log_since(mark), time, detail)
 
-    # -- lifecycle ---------------------------------------------------------------
+    def _transition(self, call, new_state, time=None) -> int:
+        status = self.call(call, time=time)
+        self.state = new_state if status <= WARNING else self.state
+        return status
+
+    # -- lifecycle
     def setup(self, start_time: float = 0.0, stop_time: float | None = None) -> int:
         """fmi2SetupExperiment (no tolerance; stop time if given)."""
         return self.call("fmi2SetupExperiment", 0, 0.0, float(start_time), stop_time is not None,
                          0.0 if stop_time is None else float(stop_time), time=start_time)
 
     def enter_initialization(self, time: float | None = None) -> int:
-        status = self.call("fmi2EnterInitializationMode", time=time)
-        self.state = "initialization" if status <= WARNING else self.state
-        return status
+        return self._transition("fmi2EnterInitializationMode", "initialization", time)
 
     def exit_initialization(self, time: float | None = None) -> int:
-        status = self.call("fmi2ExitInitializationMode", time=time)
-        self.state = "step" if status <= WARNING else self.state
-        return status
+        return self._transition("fmi2ExitInitializationMode", "step", time)
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None, **values) -> int:
         """Setup, enter initialization mode, set values by name, exit; the worst status."""
@@ -282,9 +262,7 @@ class Instance:
         return self.call("fmi2DoStep", float(t), float(h), 1, time=t)
 
     def reset(self) -> int:
-        status = self.call("fmi2Reset")
-        self.state = "instantiated" if status <= WARNING else self.state
-        return status
+        return self._transition("fmi2Reset", "instantiated")
 
     def close(self, any_fatal: bool = False):
         """Terminate (if running) and free the instance and its library. Nothing after an fmi2Fatal
@@ -306,51 +284,50 @@ class Instance:
                 self.fmu.freeLibrary()
         self.state = "freed"
 
-    # -- values by name ----------------------------------------------------------
+    # -- values by name
     def variable(self, name: str):
         v = self.variables.get(name)
         if v is None:
             raise self.error("set/get", None, detail=f"{self.archive.path.name} has no variable {name!r}")
         return v
 
+    def _scalar(self, name, call, detail):
+        """(variable, C type, FMI type name, conversion) of one variable, or FmiError."""
+        import fmpy.fmi2
+
+        v = self.variable(name)
+        if v.type not in _TYPES or (call == "get" and v.type == "String"):
+            raise self.error(call, None, detail=f"{detail}: unsupported type {v.type}")
+        ctype, kind, convert = _TYPES[v.type]
+        return v, getattr(fmpy.fmi2, ctype), kind, convert
+
     def set(self, values: Mapping[str, object] | None = None, *, time: float | None = None, **kw) -> int:
         """Set variables by name (one FMI call each, so that an error names it); the worst status."""
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
+        from fmpy.fmi2 import fmi2ValueReference
 
         status = OK
         for name, value in {**(values or {}), **kw}.items():
-            v = self.variable(name)
-            kind = "Integer" if v.type == "Enumeration" else v.type
             detail = f"setting {name} = {value!r}"
+            v, ctype, kind, convert = self._scalar(name, "set", detail)
             if kind == "Real" and (isinstance(value, bool) or not hasattr(value, "__float__")):
                 raise self.error("fmi2SetReal", None, detail=f"{detail}: not a number")
             if kind == "Integer" and (isinstance(value, bool) or int(value) != value):
                 raise self.error("fmi2SetInteger", None, detail=f"{detail}: not an integer")
-            ctype, convert = {"Real": (fmi2Real, float), "Integer": (fmi2Integer, int),
-                              "Boolean": (fmi2Boolean, lambda x: 1 if x else 0),
-                              "String": (fmi2String, lambda x: str(x).encode("utf-8"))}.get(kind, (None, None))
-            if ctype is None:
-                raise self.error("set", None, detail=f"{detail}: unsupported type {v.type}")
             status = max(status, self.call(f"fmi2Set{kind}", (fmi2ValueReference * 1)(v.valueReference), 1,
                                            (ctype * 1)(convert(value)), time=time, detail=detail))
         return status
 
     def get_value(self, name: str, time: float | None = None):
         """Value of one variable (float, int or bool as declared)."""
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+        from fmpy.fmi2 import fmi2ValueReference
 
-        v = self.variable(name)
-        ctype, function, convert = {"Real": (fmi2Real, "fmi2GetReal", float),
-                                    "Integer": (fmi2Integer, "fmi2GetInteger", int),
-                                    "Enumeration": (fmi2Integer, "fmi2GetInteger", int),
-                                    "Boolean": (fmi2Boolean, "fmi2GetBoolean", bool)}.get(v.type, (None,) * 3)
-        if ctype is None:
-            raise self.error("get", None, detail=f"reading {name}: unsupported type {v.type}")
+        detail = f"reading {name}"
+        v, ctype, kind, convert = self._scalar(name, "get", detail)
         out = (ctype * 1)()
-        status = self.call(function, (fmi2ValueReference * 1)(v.valueReference), 1, out, time=time,
-                           detail=f"reading {name}")
+        status = self.call(f"fmi2Get{kind}", (fmi2ValueReference * 1)(v.valueReference), 1, out, time=time,
+                           detail=detail)
         if status > WARNING:
-            raise self.error(function, status, time=time, detail=f"reading {name}")
+            raise self.error(f"fmi2Get{kind}", status, time=time, detail=detail)
         return convert(out[0])
 
     def get(self, *names, time: float | None = None):
@@ -387,7 +364,7 @@ class Instance:
             return self.call("fmi2SetReal", vr, len(names), buf, time=time, detail=detail)
         return write
 
-    # -- FMU state -----------------------------------------------------------------
+    # -- FMU state
     def get_state(self):
         """fmi2GetFMUstate: an opaque handle of the current state (free it with free_state)."""
         from fmpy.fmi2 import fmi2FMUstate
@@ -410,4 +387,3 @@ class Instance:
     def deserialize_state(self, data: bytes):
         """A state handle from serialize_state's bytes (free it with free_state)."""
         return self.fmu.deSerializeFMUstate(bytes(data))
-

@@ -1,12 +1,9 @@
 """Fig. 5: steady-state mid-length strains of the elastic four-bar (ElasticLinkage FMU, fmpy).
 
-For each rocker height and damping model the FMU runs at a constant crank
-speed (input ``crank_speed``) for a few revolutions; the FMU starts in the
-quasi-static state of that speed, so the response is periodic after about one
-revolution. The last full revolution [2πm, 2π(m+1)] of the (unwrapped) output
-``crank_angle`` is extracted, and the coupler and rocker surface strains at
-mid-length are plotted against the crank angle, nonlinear (parabolic, Eq. (2))
-against linear damping. Periodicity is checked against the revolution before.
+For each rocker height and damping model the FMU runs at constant crank speed from its
+quasi-static start for a few revolutions; the last full revolution of the output ``crank_angle``
+gives the coupler and rocker mid strains against crank angle, nonlinear (Eq. (2)) against linear
+damping, checked for periodicity against the revolution before.
 """
 from __future__ import annotations
 
@@ -21,37 +18,27 @@ from .results import structured, write_csv
 
 __all__ = ["HEIGHTS", "DEFAULT_OUTPUT_INTERVAL", "linkage_run", "revolution", "run_fourbar"]
 
-#: Rocker heights of Table 4 [m].
-HEIGHTS = (0.0015, 0.002, 0.0025)
-#: Communication step [s] (1.2 deg of crank angle at 200 rpm).
-DEFAULT_OUTPUT_INTERVAL = 1e-3
+HEIGHTS = (0.0015, 0.002, 0.0025)  # rocker heights of Table 4 [m]
+DEFAULT_OUTPUT_INTERVAL = 1e-3  # communication step [s] (1.2 deg of crank angle at 200 rpm)
 LINKS = ("coupler", "rocker")
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 
 
 def linkage_run(rocker_height, damping_model, stop_time, rpm=200.0, output_interval=DEFAULT_OUTPUT_INTERVAL,
                 start_values=None, fmu_dir=None):
-    """Constant-speed run of the ElasticLinkage FMU: structured array (time first, all outputs).
-
-    rocker_height [m], damping_model (0..3), stop_time [s], rpm [1/min] (input crank_speed),
-    output_interval [s] (communication step), start_values: further parameters.
-    """
+    """Constant-speed run of the ElasticLinkage FMU (rocker_height [m], stop_time [s], rpm [1/min]):
+    structured array, time first, every output."""
     from .master import simulate
 
     sv = {"rocker_height": float(rocker_height), "damping_model": int(damping_model),
-          "crank_speed": float(rpm) * 2.0 * np.pi / 60.0}
-    sv.update(start_values or {})
+          "crank_speed": float(rpm) * 2.0 * np.pi / 60.0, **(start_values or {})}
     return simulate("ElasticLinkage", stop_time=stop_time, output_interval=output_interval,
                     start_values=sv, fmu_dir=fmu_dir)
 
 
 def revolution(result, which=-1, n_grid=721):
-    """One full crank revolution [2πm, 2π(m+1)] of a result, resampled on a crank-angle grid.
-
-    which : -1 the last full revolution in the record, -2 the one before, ...
-    Returns dict(crank_deg (n_grid,) [deg], index (samples inside), m, and for each
-    output field its values on the grid and ``raw_<name>`` inside the revolution).
-    """
+    """Full crank revolution [2πm, 2π(m+1)] number `which` (-1 the last) of a result on a crank-angle
+    grid: dict(crank_deg [deg], index (samples inside), m, each output on the grid and ``raw_<name>``)."""
     th = np.asarray(result["crank_angle"], dtype=float)
     if np.any(np.diff(th) <= 0):
         raise ValueError("crank_angle must increase (constant positive crank speed)")
@@ -84,12 +71,9 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
                 output_interval=DEFAULT_OUTPUT_INTERVAL, start_values=None):
     """Fig. 5 for each rocker height: FMU runs to steady state, last revolution, tables and report section.
 
-    heights [m] (None: 1.5, 2.0, 2.5 mm; quick: 2.0 mm); damping_models: the rocker's model numbers, nonlinear first (default 1 parabolic,
-    0 linear); rpm [1/min]; revolutions: simulated (>= 2; the last is analysed; None: 3, quick: 2); output_interval [s];
-    start_values: further ElasticLinkage parameters (e.g. {"internal_step": 1e-3}).
-
-    numbers: ``cases`` {(height, model): {p2p: {link: [1]}, amplitude, max_abs,
-    periodicity (max |last − previous| / p2p per link), elapsed_s}}, ``differences``
+    heights [m] (None: Table 4's, quick 2 mm); damping_models: nonlinear first; revolutions (>= 2;
+    None: 3, quick 2); start_values: further ElasticLinkage parameters. numbers: ``cases``
+    {(height, model): {p2p, amplitude, max_abs, periodicity, mean, elapsed_s}}, ``differences``
     {height: {link: {abs, percent, max_pointwise_abs, max_pointwise_percent}}} (first model minus
     second), ``explanation`` (numbers behind the report's reasoning), ``timings``.
     """
@@ -114,7 +98,7 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
             name = f"fourbar_h{h * 1e3:g}mm_{MODEL_NAMES[dm]}"
             files.append(write_csv(out_dir / f"{name}.csv", res))
             last, prev = revolution(res, -1), revolution(res, -2)
-            c = {"p2p": {}, "amplitude": {}, "max_abs": {}, "periodicity": {}, "mean": {}}
+            c = {k: {} for k in ("p2p", "amplitude", "max_abs", "periodicity", "mean")}
             for lk in LINKS:
                 key = f"{lk}_mid_strain"
                 c["p2p"][lk] = _p2p(last, key)
@@ -126,8 +110,7 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
                     c["p2p"][f"{lk}_{part}"] = _p2p(last, f"{key}_{part}")
             c["p2p"]["crank_torque"] = _p2p(last, "crank_torque")
             c["elapsed_s"] = timings[name] = time.perf_counter() - t0
-            cases[(h, dm)] = c
-            revs[(h, dm)] = last
+            cases[(h, dm)], revs[(h, dm)] = c, last
             if progress:
                 print(f"[fourbar] h = {h * 1e3:g} mm, {MODEL_NAMES[dm]}: {stop:.3f} s simulated in "
                       f"{timings[name]:.1f} s", flush=True)
@@ -138,16 +121,16 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
                 cols[f"{lk}_mid_strain_{MODEL_NAMES[dm]}"] = revs[(h, dm)][f"{lk}_mid_strain"]
         files.append(write_csv(out_dir / f"fourbar_h{h * 1e3:g}mm_last_revolution.csv",
                                structured(cols, first="crank_angle_deg")))
-        series = {lk: {f"{MODEL_NAMES[dm]} damping": revs[(h, dm)][f"{lk}_mid_strain"] for dm in damping_models}
-                  for lk in LINKS}
+        label = {dm: f"{MODEL_NAMES[dm]} damping" for dm in damping_models}
         png = plots.fourbar_figure(out_dir / f"fourbar_fig5_h{h * 1e3:g}mm.png",
-                                   {f"{MODEL_NAMES[dm]} damping": revs[(h, dm)]["crank_deg"] for dm in damping_models},
-                                   series, h, rpm, show=show_plot)
+                                   {label[dm]: revs[(h, dm)]["crank_deg"] for dm in damping_models},
+                                   {lk: {label[dm]: revs[(h, dm)][f"{lk}_mid_strain"] for dm in damping_models}
+                                    for lk in LINKS}, h, rpm, show=show_plot)
         files.append(png)
         sec.figure(png, f"Fig. 5 reproduced, rocker height {h * 1e3:g} mm: (a) coupler, (b) rocker mid-length "
                         "surface strain over the last full revolution")
         if len(damping_models) >= 2:
-            a, b = damping_models[0], damping_models[1]
+            a, b = damping_models[:2]
             diffs[h] = {}
             for lk in LINKS:
                 pa, pb = cases[(h, a)]["p2p"][lk], cases[(h, b)]["p2p"][lk]
@@ -155,20 +138,16 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
                 diffs[h][lk] = {"abs": pa - pb, "percent": 100.0 * (pa - pb) / pb,
                                 "max_pointwise_abs": pw, "max_pointwise_percent": 100.0 * pw / pb}
 
-    # ---------------- tables
-    hdr = ["rocker height [mm]", "damping", "coupler p-p [1e-6]", "rocker p-p [1e-6]",
-           "coupler axial / bending p-p [1e-6]", "rocker axial / bending p-p [1e-6]", "crank torque p-p [N·m]",
-           "periodicity coupler / rocker [%]"]
-    rows = []
-    for (h, dm), c in cases.items():
-        p = c["p2p"]
-        rows.append([f"{h * 1e3:g}", MODEL_NAMES[dm], f"{p['coupler'] * 1e6:.4f}", f"{p['rocker'] * 1e6:.4f}",
-                     f"{p['coupler_axial'] * 1e6:.3f} / {p['coupler_bending'] * 1e6:.3f}",
-                     f"{p['rocker_axial'] * 1e6:.3f} / {p['rocker_bending'] * 1e6:.3f}",
-                     f"{p['crank_torque']:.4f}",
-                     f"{c['periodicity']['coupler'] * 100:.3f} / {c['periodicity']['rocker'] * 100:.3f}"])
-    sec.table(hdr, rows, f"Peak-to-peak mid-length surface strains over the last revolution "
-                         f"(of {int(revolutions)}); periodicity = max |last − previous revolution| / p-p")
+    sec.table(["rocker height [mm]", "damping", "coupler p-p [1e-6]", "rocker p-p [1e-6]",
+               "coupler axial / bending p-p [1e-6]", "rocker axial / bending p-p [1e-6]", "crank torque p-p [N·m]",
+               "periodicity coupler / rocker [%]"],
+              [[f"{h * 1e3:g}", MODEL_NAMES[dm], f"{c['p2p']['coupler'] * 1e6:.4f}", f"{c['p2p']['rocker'] * 1e6:.4f}",
+                *[f"{c['p2p'][f'{lk}_axial'] * 1e6:.3f} / {c['p2p'][f'{lk}_bending'] * 1e6:.3f}" for lk in LINKS],
+                f"{c['p2p']['crank_torque']:.4f}",
+                f"{c['periodicity']['coupler'] * 100:.3f} / {c['periodicity']['rocker'] * 100:.3f}"]
+               for (h, dm), c in cases.items()],
+              f"Peak-to-peak mid-length surface strains over the last revolution "
+              f"(of {int(revolutions)}); periodicity = max |last − previous revolution| / p-p")
     tab_cols = {"rocker_height": np.array([h for h, _ in cases]),
                 "damping_model": np.array([dm for _, dm in cases]),
                 **{f"p2p_{k}": np.array([c["p2p"][k] for c in cases.values()]) for k in next(iter(cases.values()))["p2p"]},
@@ -183,7 +162,6 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
                    for h, dd in diffs.items() for lk, d in dd.items()],
                   f"Linear–nonlinear differences ({a} minus {b} damping of the rocker)")
 
-    # ---------------- what the model shows, and why (numbers, not guesses)
     expl = _explain(cases, diffs, heights, damping_models, rpm)
     sec.text(expl["text"])
     out = {"cases": cases, "differences": diffs, "explanation": {k: v for k, v in expl.items() if k != "text"},
@@ -204,14 +182,10 @@ def _explain(cases, diffs, heights, damping_models, rpm):
     g_amp, g0 = float(PAPER_PARABOLIC(amp)), float(PAPER_PARABOLIC(0.0))
     e_range = np.linspace(0.0, amp, 201)
     law_dev = float(np.max(np.abs(PAPER_PARABOLIC(e_range) / DEFAULT_LINEAR_LOSS - 1.0)))
-    f1 = {}
-    for h in heights:
-        model = FourBarModel(FourBarParameters(rocker_height=h))
-        f1[h] = [float(model.natural_frequencies(th, 1)[0]) for th in np.linspace(0, 2 * np.pi, 13)[:-1]]
-    f1_min = min(min(v) for v in f1.values())
-    f1_max = max(max(v) for v in f1.values())
-    r1 = f_crank / f1_min
-    eta = DEFAULT_LINEAR_LOSS
+    models = [FourBarModel(FourBarParameters(rocker_height=h)) for h in heights]
+    f1 = [float(m.natural_frequencies(th, 1)[0]) for m in models for th in np.linspace(0, 2 * np.pi, 13)[:-1]]
+    f1_min, f1_max = min(f1), max(f1)
+    r1, eta = f_crank / f1_min, DEFAULT_LINEAR_LOSS
     phase1 = eta * r1 / (1.0 - r1 ** 2)
     per_max = max(max(c["periodicity"].values()) for c in cases.values())
     max_pct = max((abs(d["percent"]) for dd in diffs.values() for d in dd.values()), default=float("nan"))
@@ -231,8 +205,7 @@ def _explain(cases, diffs, heights, damping_models, rpm):
     else:
         head = (f"What the model shows: linear and nonlinear (Eq. (2)) damping differ by up to {max_pct:.2f} % in "
                 f"peak-to-peak and {max_pw:.2f} % of the peak-to-peak pointwise. The numbers behind it:\n\n")
-    text = (
-        head +
+    text = (head +
         f"- The strains are small: the largest mid-length surface strain is {amp:.3g} in the rocker and "
         f"{amp_c:.3g} in the coupler, {info['ratio_to_table1_min_strain']:.2f} × the smallest strain of "
         f"Table 1 ({tab.strain.min():.4g}). Eq. (2) is nearly flat there: g({amp:.2g}) = {g_amp:.5f} against "
@@ -253,5 +226,4 @@ def _explain(cases, diffs, heights, damping_models, rpm):
         f"between the models would need strains in the range where Eq. (2) departs from the constant, "
         f"~1e-3 and above (g(1e-3) = {float(PAPER_PARABOLIC(1e-3)):.4f}, extrapolated beyond Table 1), "
         f"or a response near resonance.")
-    info["text"] = text
-    return info
+    return {**info, "text": text}

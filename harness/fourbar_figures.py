@@ -1,20 +1,11 @@
 """Figures of the KED four-bar model (linkdamp.fourbar), printed as tables.
 
-Every run starts from ``FourBarModel.quasi_static_state`` at 200 rpm and is
-evaluated in steady state over the second revolution (t in [T, 2T], T = 0.3 s):
-
-- strains: peak-to-peak mid-length surface strains of coupler and rocker for
-  rocker heights 1.5 / 2.0 / 2.5 mm and damping models 0 (linear) / 1
-  (parabolic, Eq. (2));
-- stiffening: the same with axial_force_stiffening off (classic KED), and the
-  elastic-state axial force against the kinetostatic one (the default);
-- refinement: peak |mid strain| change when doubling the elements per link
-  (4 -> 8) and when halving dt;
-- frequency: first natural frequency of the mechanism over a crank
-  revolution (min / max), elastic K only (the omega of Eq. (9)) and with the
-  geometric stiffness of the 200 rpm inertia forces;
-- runtime: wall time to simulate 1 s at 200 rpm, dt = 5e-4 s, N = 4, with
-  passes per step.
+Every run starts from ``FourBarModel.quasi_static_state`` at 200 rpm and is evaluated over the
+second revolution: peak-to-peak mid strains for the Table 4 heights and damping models 0 and 1
+(``strains``); the same without the geometric stiffness and with elastic-state axial forces
+(``stiffening``); the change of the peaks when doubling the elements or halving dt
+(``refinement``); the first natural frequency over a revolution with and without the geometric
+stiffness (``frequency``); the wall time of 1 s simulated (``runtime``).
 
 Run from the repository root:  .venv/bin/python harness/fourbar_figures.py [section ...]
 (sections: strains stiffening refinement frequency runtime; default all, ~3 min).
@@ -48,37 +39,32 @@ def steady_run(params: FourBarParameters, dt: float = DT, axial_force: str = "ki
     return run, time.perf_counter() - t0
 
 
-def steady_stats(run: dict, t_from: float = REV) -> dict:
-    """Peak-to-peak and peak |.| of the mid strains over t >= t_from, and passes per step."""
+def steady_stats(run: dict, t_from: float = REV, wall: float = math.nan) -> dict:
+    """Peak-to-peak and peak |.| of the mid strains over t >= t_from, passes per step, wall [s]."""
     sel = run["time"] >= t_from - 1e-12
-    out = {}
-    for k in KEYS:
-        x = run[k][sel]
-        out[k] = {"ptp": float(np.ptp(x)), "peak": float(np.abs(x).max())}
-    out["passes_mean"] = float(run["passes"][1:].mean())
-    out["passes_max"] = int(run["passes"].max())
-    return out
+    out = {k: {"ptp": float(np.ptp(run[k][sel])), "peak": float(np.abs(run[k][sel]).max())} for k in KEYS}
+    return out | {"passes_mean": float(run["passes"][1:].mean()), "passes_max": int(run["passes"].max()),
+                  "wall": wall}
 
 
 def strain_table(stiffening: bool = True, axial_force: str = "kinetostatic", models=MODELS,
                  heights=HEIGHTS, dt: float = DT) -> dict:
     """{(height, model): steady_stats} of the mid strains at 200 rpm."""
-    table = {}
-    for h in heights:
-        for m in models:
-            p = FourBarParameters(rocker_height=h, damping_model=m, axial_force_stiffening=stiffening)
-            run, wall = steady_run(p, dt, axial_force)
-            table[(h, m)] = steady_stats(run) | {"wall": wall}
-    return table
+    return {(h, m): _stats_of(steady_run(FourBarParameters(rocker_height=h, damping_model=m,
+                                                            axial_force_stiffening=stiffening), dt, axial_force))
+            for h in heights for m in models}
+
+
+def _stats_of(run_and_wall):
+    run, wall = run_and_wall
+    return steady_stats(run, wall=wall)
 
 
 def refinement_table(dt: float = DT) -> dict:
     """Peak |mid strain| (second revolution) for (N, dt) = (4, dt), (8, dt), (4, dt/2) and changes [%]."""
     cases = {"N=4, dt": (4, dt), "N=8, dt": (8, dt), "N=4, dt/2": (4, dt / 2)}
-    stats = {}
-    for name, (n, step) in cases.items():
-        run, wall = steady_run(FourBarParameters(elements_per_link=n), step)
-        stats[name] = steady_stats(run) | {"wall": wall}
+    stats = {name: _stats_of(steady_run(FourBarParameters(elements_per_link=n), step))
+             for name, (n, step) in cases.items()}
     base = stats["N=4, dt"]
     change = {name: {k: 100.0 * (s[k]["peak"] / base[k]["peak"] - 1.0) for k in KEYS}
               for name, s in stats.items() if name != "N=4, dt"}
@@ -86,7 +72,7 @@ def refinement_table(dt: float = DT) -> dict:
 
 
 def frequency_range(heights=HEIGHTS, n_angles: int = 72) -> dict:
-    """{height: {"elastic": (min, max), "with_axial": (min, max)}} first natural frequency [Hz]."""
+    """{height: {"elastic": (min, max), "with_axial": (min, max), "second_elastic"}} natural frequencies [Hz]."""
     th = np.linspace(0.0, 2.0 * math.pi, n_angles, endpoint=False)
     out = {}
     for h in heights:
@@ -111,15 +97,12 @@ def runtime(t_end: float = 1.0, dt: float = DT, elements: int = 4) -> dict:
             "ms_per_step": 1e3 * wall / passes.size}
 
 
-# ------------------------------------------------------------------ printing
-
 def _ue(x):
     return f"{1e6 * x:7.2f}"
 
 
 def _print_strains(title, table):
-    print(title)
-    print("  rocker h [mm] | model | coupler ptp [ue] | rocker ptp [ue] | passes/step | wall [s]")
+    print(title + "\n  rocker h [mm] | model | coupler ptp [ue] | rocker ptp [ue] | passes/step | wall [s]")
     for (h, m), s in table.items():
         print(f"  {1e3 * h:13.1f} | {m:5d} | {_ue(s['coupler_mid_strain']['ptp']):>16} | "
               f"{_ue(s['rocker_mid_strain']['ptp']):>15} | {s['passes_mean']:5.2f} (max {s['passes_max']}) | "
@@ -127,12 +110,9 @@ def _print_strains(title, table):
 
 
 def _print_change(title, on, off):
-    print(title)
-    print("  rocker h [mm] | model | coupler ptp change [%] | rocker ptp change [%]")
-    for key in on:
-        h, m = key
-        dc = 100.0 * (on[key]["coupler_mid_strain"]["ptp"] / off[key]["coupler_mid_strain"]["ptp"] - 1.0)
-        dr = 100.0 * (on[key]["rocker_mid_strain"]["ptp"] / off[key]["rocker_mid_strain"]["ptp"] - 1.0)
+    print(title + "\n  rocker h [mm] | model | coupler ptp change [%] | rocker ptp change [%]")
+    for (h, m) in on:
+        dc, dr = (100.0 * (on[(h, m)][k]["ptp"] / off[(h, m)][k]["ptp"] - 1.0) for k in KEYS)
         print(f"  {1e3 * h:13.1f} | {m:5d} | {dc:+22.2f} | {dr:+21.2f}")
 
 
@@ -140,19 +120,18 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("sections", nargs="*",
                     default=["strains", "stiffening", "refinement", "frequency", "runtime"])
-    args = ap.parse_args(argv)
-    base = None
-    if "strains" in args.sections or "stiffening" in args.sections:
+    sections = ap.parse_args(argv).sections
+    if "strains" in sections or "stiffening" in sections:
         base = strain_table()
         _print_strains("Steady 200 rpm, peak-to-peak mid strains (stiffening on, kinetostatic axial force):", base)
-    if "stiffening" in args.sections:
+    if "stiffening" in sections:
         off = strain_table(stiffening=False)
         _print_strains("\nSame, axial_force_stiffening off (classic KED):", off)
         _print_change("\nEffect of the stiffening (on vs off):", base, off)
         elastic = strain_table(axial_force="elastic")
         _print_strains("\nSame, stiffening with elastic-state axial forces (axial_force='elastic'):", elastic)
         _print_change("\nElastic vs kinetostatic axial force:", elastic, base)
-    if "refinement" in args.sections:
+    if "refinement" in sections:
         ref = refinement_table()
         print("\nRefinement, peak |mid strain| over the second revolution (default model, 200 rpm):")
         for name, s in ref["stats"].items():
@@ -162,13 +141,13 @@ def main(argv=None):
         for name, c in ref["change_percent"].items():
             print(f"  change {name:10s}: coupler {c['coupler_mid_strain']:+.4f} %, rocker "
                   f"{c['rocker_mid_strain']:+.4f} %")
-    if "frequency" in args.sections:
+    if "frequency" in sections:
         print("\nFirst natural frequency of the mechanism over a revolution [Hz] (min / max):")
         for h, f in frequency_range().items():
             print(f"  rocker {1e3 * h:.1f} mm: elastic K (omega of Eq. (9)) {f['elastic'][0]:.4f} / "
                   f"{f['elastic'][1]:.4f}; with K_G at 200 rpm {f['with_axial'][0]:.2f} / "
                   f"{f['with_axial'][1]:.2f}; 2nd elastic {f['second_elastic']:.2f}")
-    if "runtime" in args.sections:
+    if "runtime" in sections:
         r = runtime()
         print(f"\nRuntime: 1 s at 200 rpm, dt = 5e-4 s, N = 4: wall {r['wall']:.2f} s, {r['steps']} steps, "
               f"passes/step {r['passes_mean']:.2f} (max {r['passes_max']}), {r['ms_per_step']:.2f} ms/step, "

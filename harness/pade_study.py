@@ -1,18 +1,9 @@
 """Table 3: Padé degree q against its δ bound, and the error measured on the four-bar's own step matrices.
 
-For each q = 1..8 the bound 2^(3-2q)(q!)²/((2q)!(2q+1)!) (:func:`linkdamp.pade.pade_bound`)
-is set against Table 3's printed δ, and :func:`linkdamp.pade.expm_pade` with
-``delta = pade_bound(q)`` (which selects exactly that q) is compared with
-``scipy.linalg.expm`` on matrices the integrator really exponentiates:
-
-- ``F·dt`` with F = [[0, I], [−M⁻¹K, −M⁻¹C]] of Eq. (12), from
-  ``linkdamp.fourbar.FourBarModel.matrices`` at several crank angles of the
-  200 rpm run (state: the model's quasi-static state there, so that C and the
-  geometric stiffness are those of the run), for dt = the FMU's
-  ``internal_step`` and a few others;
-- the augmented Van Loan matrix [[F·dt, g·dt], [0, 0]] of Eq. (14), g = G·P.
-
-Error: ‖e_Padé − e_scipy‖₁ / ‖e_scipy‖₁ (scipy's own error is ~1e-15 here).
+For each q the bound (:func:`linkdamp.pade.pade_bound`) is set against Table 3's printed δ, and
+:func:`linkdamp.pade.expm_pade` with ``delta = pade_bound(q)`` (which selects exactly that q) is
+compared with ``scipy.linalg.expm`` on matrices the integrator exponentiates: F·dt of Eq. (12) at
+the 200 rpm run's quasi-static states, and the augmented Van Loan matrix of Eq. (14).
 """
 from __future__ import annotations
 
@@ -27,12 +18,9 @@ from .results import structured, write_csv
 
 __all__ = ["TABLE3_PRINTED", "DEFAULT_INTERNAL_STEP", "step_matrices", "run_pade"]
 
-#: Table 3 as printed: q -> δ.
 TABLE3_PRINTED = {1: 1e-1, 2: 1e-4, 3: 1e-6, 4: 1e-9, 5: 1e-13, 6: 1e-16, 7: 1e-19, 8: 1e-23}
 
-#: Fallback for the ElasticLinkage ``internal_step`` [s] when the FMU is not built
-#: (the value the FMU declares is used whenever it exists).
-DEFAULT_INTERNAL_STEP = 1e-4
+DEFAULT_INTERNAL_STEP = 1e-4  # [s], when ElasticLinkage.fmu is not built to read it from
 
 
 def _linkage_internal_step(fmu_dir=None):
@@ -49,12 +37,8 @@ def _linkage_internal_step(fmu_dir=None):
 
 def step_matrices(crank_angles_deg=(0.0, 90.0, 180.0, 270.0), dts=(1e-4,), rocker_height=0.002,
                   damping_model=1, crank_speed=200.0 * math.pi / 30.0, elements_per_link=None):
-    """The four-bar's step matrices: list of dicts (kind, crank_angle_deg, dt, A).
-
-    kind "F dt": A = F dt, shape (2 n_dof, 2 n_dof); kind "augmented": the Van Loan
-    matrix [[F dt, g dt], [0, 0]], shape (2 n_dof + 1, 2 n_dof + 1). Crank angles [deg],
-    dts [s], rocker_height [m], crank_speed [rad/s].
-    """
+    """The four-bar's step matrices: list of dicts (kind, crank_angle_deg, dt, A); kind "F dt":
+    A = F dt, or "augmented": the Van Loan matrix [[F dt, g dt], [0, 0]]. Crank speed [rad/s]."""
     from linkdamp.fourbar import FourBarModel, FourBarParameters
     from linkdamp.integrator import first_order
     from linkdamp.kinematics import CrankMotion
@@ -83,12 +67,10 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
              crank_angles=None, dts=None, q_values=range(1, 9), rocker_height=0.002, internal_step=None):
     """Table 3 and the measured Padé error on the four-bar's step matrices; CSV, PNG and report section.
 
-    crank_angles [deg] (None: 0, 90, 180, 270; quick: 0, 180); dts [s] (None: the FMU's internal_step and 1e-5, 1e-4, 1e-3 s);
-    q_values: Padé degrees; internal_step [s] (None: read from the built ElasticLinkage FMU).
-    numbers: ``q``, ``bound``, ``printed``, ``bound_matches_printed_magnitude``
-    (10^floor(log10 bound) == printed, per q), ``max_error`` (per q, over all matrices),
-    ``max_error_by_kind`` ({kind: per q}), ``q_of_delta_1e-16``, ``error_at_default_delta``,
-    ``internal_step``, ``n_matrices``, ``norms`` (‖A‖∞ range).
+    crank_angles [deg] (None: 0 90 180 270, quick 0 180); dts [s] (None: the FMU's internal_step and
+    1e-5 1e-4 1e-3); internal_step [s] (None: read from ElasticLinkage.fmu). numbers: ``q``, ``bound``,
+    ``printed``, ``bound_matches_printed_magnitude``, ``max_error`` (per q, over all matrices),
+    ``max_error_by_kind``, ``q_of_delta_1e-16``, ``error_at_default_delta``, ``norms``, ...
     """
     import scipy.linalg
     from linkdamp.pade import expm_pade, pade_bound, pade_order
@@ -98,14 +80,9 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if crank_angles is None:
-        crank_angles = (0.0, 180.0) if quick else (0.0, 90.0, 180.0, 270.0)
-    if internal_step is None:
-        internal_step, src = _linkage_internal_step(fmu_dir)
-    else:
-        src = "given"
-    if dts is None:
-        dts = sorted({float(internal_step), 1e-5, 1e-4, 1e-3})
+    crank_angles = ((0.0, 180.0) if quick else (0.0, 90.0, 180.0, 270.0)) if crank_angles is None else crank_angles
+    internal_step, src = _linkage_internal_step(fmu_dir) if internal_step is None else (internal_step, "given")
+    dts = sorted({float(internal_step), 1e-5, 1e-4, 1e-3}) if dts is None else dts
     qs = [int(q) for q in q_values]
     mats = step_matrices(crank_angles, dts, rocker_height)
     variants = ("as implemented", "balanced")
@@ -113,25 +90,22 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
     err = {v: np.zeros((len(mats), len(qs))) for v in variants}
     err_def = 0.0  # at the default delta = 1e-16
     for i, m in enumerate(mats):
-        A = m["A"]
-        ref = scipy.linalg.expm(A)
+        A, ref = m["A"], scipy.linalg.expm(m["A"])
         nref = np.linalg.norm(ref, 1)
         err_def = max(err_def, np.linalg.norm(expm_pade(A, 1e-16) - ref, 1) / nref)
         # Diagonal balancing (not in the paper): B = D^-1 A D with D = diag(s), s powers of two.
         B, (s, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         for k, q in enumerate(qs):
             delta = min(pade_bound(q) * (1.0 + 1e-12), 0.999)
-            for var in variants:
-                E, info = expm_pade(A if var == "as implemented" else B, delta=delta, return_info=True)
+            for var, X in zip(variants, (A, B)):
+                E, info = expm_pade(X, delta=delta, return_info=True)
                 if info["q"] != q:
                     raise RuntimeError(f"delta = {delta!r} selected q = {info['q']}, expected {q}")
                 if var == "balanced":
                     E = s[:, None] * E / s[None, :]
                 err[var][i, k] = np.linalg.norm(E - ref, 1) / nref
-                for key, val in (("variant", var), ("kind", m["kind"]),
-                                 ("crank_angle_deg", m["crank_angle_deg"]), ("dt", m["dt"]),
-                                 ("norm_inf", np.linalg.norm(A if var == "as implemented" else B, np.inf)),
-                                 ("q", q), ("j", info["j"]), ("rel_error", err[var][i, k])):
+                for key, val in zip(rows, (var, m["kind"], m["crank_angle_deg"], m["dt"],
+                                           np.linalg.norm(X, np.inf), q, info["j"], err[var][i, k])):
                     rows[key].append(val)
     bound = np.array([pade_bound(q) for q in qs])
     printed = np.array([TABLE3_PRINTED.get(q, np.nan) for q in qs])
@@ -139,8 +113,7 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
     kinds = sorted({m["kind"] for m in mats})
     raw, bal = err["as implemented"], err["balanced"]
     by_kind = {kd: raw[[m["kind"] == kd for m in mats]].max(axis=0) for kd in kinds}
-    by_dt = {dt: raw[[m["dt"] == dt for m in mats]].max(axis=0) for dt in dts}
-    by_dt_bal = {dt: bal[[m["dt"] == dt for m in mats]].max(axis=0) for dt in dts}
+    by_dt, by_dt_bal = ({dt: e[[m["dt"] == dt for m in mats]].max(axis=0) for dt in dts} for e in (raw, bal))
     max_err, max_bal = raw.max(axis=0), bal.max(axis=0)
     q_def = pade_order(1e-16)
     js = np.array(rows["j"]).reshape(len(mats), len(qs), len(variants))[:, 0, :]

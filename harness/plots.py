@@ -1,15 +1,11 @@
-"""Figures of the harness (matplotlib, Agg canvas): every axis labelled with its unit.
-
-Figures are built on ``matplotlib.figure.Figure`` with an Agg canvas, so
-nothing here touches pyplot's global state unless ``show=True`` asks for a
-window. Each function takes the numbers to draw, writes one PNG and returns
-its path.
+"""Figures of the harness, every axis labelled with its unit: each function takes the numbers to
+draw, writes one PNG and returns its path. Figures sit on an Agg canvas: pyplot's global state is
+touched only when ``show=True`` asks for a window.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +17,7 @@ DPI = 110
 
 
 def new_figure(nrows=1, ncols=1, figsize=(7.0, 4.5), show=False, **subplot_kw):
-    """(fig, axes) on an Agg canvas, or a pyplot figure when show is True."""
+    """(fig, axes as a 2-D array) on an Agg canvas, or a pyplot figure when show is True."""
     if show:
         import matplotlib.pyplot as plt
         fig, axes = plt.subplots(nrows, ncols, figsize=figsize, squeeze=False, **subplot_kw)
@@ -36,9 +32,7 @@ def new_figure(nrows=1, ncols=1, figsize=(7.0, 4.5), show=False, **subplot_kw):
 
 def label_axes(ax, xlabel=None, ylabel=None, title=None, legend=None, grid="major"):
     """Axis labels (with units), title, grid ("major", "both" or None) and a legend of that font size."""
-    for setter, value in ((ax.set_xlabel, xlabel), (ax.set_ylabel, ylabel), (ax.set_title, title)):
-        if value is not None:
-            setter(value)
+    ax.set(**{k: v for k, v in (("xlabel", xlabel), ("ylabel", ylabel), ("title", title)) if v is not None})
     if grid:
         ax.grid(True, which=grid, alpha=0.3)
     if legend is not None:
@@ -58,15 +52,9 @@ def save_figure(fig, path, show=False):
     return path
 
 
-# ------------------------------------------------------------------ Table 1
-
 def table1_figure(path, strain, average, trial_std, curves, residuals, show=False):
-    """Fig. 1: loss factor against root strain amplitude with fitted curves; residual subplot.
-
-    strain, average, trial_std : ndarray, shape (5,)  [1]
-    curves : dict label -> (eps, v) arrays [1]
-    residuals : dict label -> ndarray, shape (5,)  fit minus printed average [1]
-    """
+    """Fig. 1: loss factor against root strain amplitude with fitted curves {label: (eps, v)}, and
+    the residuals {label: fit minus printed average} below (every array [1])."""
     fig, ax = new_figure(2, 1, figsize=(7.0, 6.0), show=show, sharex=True,
                          gridspec_kw={"height_ratios": [3, 1.4]})
     a, r = ax[0, 0], ax[1, 0]
@@ -83,34 +71,24 @@ def table1_figure(path, strain, average, trial_std, curves, residuals, show=Fals
     return save_figure(fig, path, show)
 
 
-# --------------------------------------------------------------------- Padé
-
 def pade_figure(path, q, bound, printed, measured, show=False):
-    """Table 3: measured relative error of expm_pade against q, with the bound and the printed δ.
-
-    q : ndarray, shape (m,)  Padé degrees; bound, printed : shape (m,) [1]
-    measured : dict label -> ndarray, shape (m,)  max relative error [1]
-    """
+    """Table 3: measured relative errors {label: per q} of expm_pade against q, with the bound and
+    the printed δ."""
     fig, ax = new_figure(show=show)
     a = ax[0, 0]
     a.semilogy(q, bound, "k-o", label="bound 2^(3-2q)(q!)²/((2q)!(2q+1)!)")
     a.semilogy(q, printed, "ks", mfc="none", ms=8, label="Table 3 (printed δ)")
-    floor = 1e-18
     for (label, err), m in zip(measured.items(), ("v", "^", "d", "x", "+", "*")):
-        a.semilogy(q, np.maximum(err, floor), m + "--", label=label)
+        a.semilogy(q, np.maximum(err, 1e-18), m + "--", label=label)
     a.axhline(np.finfo(float).eps, color="grey", lw=0.8, ls=":", label="machine epsilon")
     label_axes(a, "Padé degree q [-]", "relative error ‖e_Padé − e_scipy‖₁ / ‖e_scipy‖₁ [-]",
                "Table 3: Padé precision on the four-bar's step matrices", 7, "both")
     return save_figure(fig, path, show)
 
 
-# --------------------------------------------------------------- cantilever
-
 def cantilever_decay_figure(path, runs, load, show=False):
-    """Fig. 3: root strain against time, the decay envelopes of each damping model, and their ratios.
-
-    runs : dict label -> dict(time, strain, peak_time, envelope)  [s], [1]; the first is the reference
-    """
+    """Fig. 3: root strain against time, the decay envelopes of each damping model, and their ratios
+    to the first; runs {label: dict(time [s], strain, peak_time [s], envelope)}."""
     fig, ax = new_figure(3, 1, figsize=(8.0, 9.0), show=show,
                          gridspec_kw={"height_ratios": [1, 1.3, 1]})
     a, b, c = ax[0, 0], ax[1, 0], ax[2, 0]
@@ -130,35 +108,25 @@ def cantilever_decay_figure(path, runs, load, show=False):
 
 def loss_factor_figure(path, table_strain, table_average, table_std, eq2, simulated, predicted,
                        show=False):
-    """Loss factor re-identified from the simulated decays over Table 1 and Eq. (2).
-
-    table_* : ndarray, shape (5,) [1]; eq2 : (eps, v) [1]
-    simulated : dict label -> (amplitude, eta) [1] from the log decrement
-    predicted : dict label -> (eps, eta) [1] first-mode effective loss factor
-    """
+    """Loss factor re-identified from the simulated decays {label: (amplitude, eta)} over Table 1 and
+    Eq. (2) (eps, v), with each case's first-mode prediction {label: (eps, eta)}."""
     fig, ax = new_figure(figsize=(8.0, 5.5), show=show)
     a = ax[0, 0]
     a.errorbar(table_strain * 1e3, table_average * 100, yerr=table_std * 100, fmt="ko", capsize=4,
                label="Table 1 (bars: trial std)", zorder=5)
     a.plot(eq2[0] * 1e3, eq2[1] * 100, "k-", lw=1.5, label="Eq. (2)")
-    colors = ["C0", "C1", "C2", "C3", "C4", "C5"]
-    for (label, (e, v)), c in zip(simulated.items(), colors):
-        a.plot(e * 1e3, v * 100, ".", ms=3, color=c, label=f"simulated: {label}")
-    for (label, (e, v)), c in zip(predicted.items(), colors):
-        a.plot(e * 1e3, v * 100, "--", lw=1.0, color=c, label=f"predicted: {label}")
+    for what, style, curves in (("simulated", dict(ls="", marker=".", ms=3), simulated),
+                                ("predicted", dict(ls="--", lw=1.0), predicted)):
+        for k, (label, (e, v)) in enumerate(curves.items()):
+            a.plot(e * 1e3, v * 100, color=f"C{k}", label=f"{what}: {label}", **style)
     label_axes(a, "root strain amplitude ε [10⁻³]", "loss factor η = δ_log/π [%]",
                "Loss factor re-identified from the simulated release test", 7)
     return save_figure(fig, path, show)
 
 
-# ----------------------------------------------------------------- four-bar
-
 def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
-    """Fig. 5: mid-length surface strains of coupler (a) and rocker (b) against crank angle.
-
-    crank_deg : dict label -> ndarray, shape (n,) [deg]
-    series : dict link -> dict label -> ndarray, shape (n,) [1]
-    """
+    """Fig. 5: mid-length surface strains {link: {label: strain}} of coupler (a) and rocker (b)
+    against crank angle {label: [deg]}."""
     fig, ax = new_figure(2, 1, figsize=(8.0, 7.0), show=show, sharex=True)
     titles = {"coupler": "(a) middle point of link 5 (coupler)",
               "rocker": "(b) middle point of rocker 6"}
@@ -173,10 +141,7 @@ def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
     return save_figure(fig, path, show)
 
 
-# ------------------------------------------------------------------ co-simulation
-
 def _axes(show, nrows, ncols=1, figsize=(9, 6), **kw):
-    """(fig, axes as a flat array)."""
     fig, axes = new_figure(nrows, ncols, figsize=figsize, show=show, **kw)
     return fig, axes.ravel()
 

@@ -1,9 +1,5 @@
-"""The report: ``report.md`` and ``report.html`` (figures embedded as base64 PNG) with every table.
-
-A scenario builds one :class:`Section` (text paragraphs, tables, figures);
-:func:`write_report` writes any number of sections into one folder. Figures
-are referenced by file name in the Markdown (the PNGs sit beside it) and
-embedded in the HTML, so the HTML file alone is the whole report.
+"""The report: ``<name>.md`` and ``<name>.html`` (figures embedded as base64 PNG, so the HTML file
+alone is the whole report) from any number of :class:`Section` (paragraphs, tables, figures).
 """
 from __future__ import annotations
 
@@ -47,12 +43,8 @@ class Section:
 
 @dataclass
 class Result:
-    """What every scenario returns: its report section, its figures as numbers, the files it wrote.
-
-    numbers : dict  The key figures (floats, arrays, nested dicts), documented by each scenario
-    files : list of Path  CSV and PNG files written into the scenario's out_dir
-    seconds : float  Wall time of the scenario [s]
-    """
+    """What every scenario returns: its report section, its key figures as numbers (documented by
+    each scenario), the files it wrote, its wall time [s]."""
 
     section: Section
     numbers: dict
@@ -60,45 +52,31 @@ class Result:
     seconds: float = float("nan")
 
 
-# ---------------------------------------------------------------- Markdown
-
-def _md_cell(s):
-    return s.replace("|", "\\|").replace("\n", " ")
+def _md_block(b, out_dir):
+    if b[0] == "text":
+        return [b[1], ""]
+    if b[0] == "table":
+        _, header, rows, caption = b
+        cell = lambda s: s.replace("|", "\\|").replace("\n", " ")
+        return ([f"*{caption}*", ""] if caption else []) + [
+            "| " + " | ".join(cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|",
+            *("| " + " | ".join(cell(c) for c in r) + " |" for r in rows), ""]
+    _, png, caption = b
+    rel = Path(os.path.relpath(Path(png).resolve(), Path(out_dir).resolve())).as_posix()
+    return [f"![{caption}]({rel})", ""] + ([f"*{caption}*", ""] if caption else [])
 
 
 def _markdown(sections, title, intro, out_dir):
-    out = [f"# {title}", ""]
-    if intro:
-        out += [intro.strip(), ""]
+    out = [f"# {title}", ""] + ([intro.strip(), ""] if intro else [])
     for sec in sections:
-        out += [f"## {sec.title}", ""]
-        for b in sec.blocks:
-            if b[0] == "text":
-                out += [b[1], ""]
-            elif b[0] == "table":
-                _, header, rows, caption = b
-                if caption:
-                    out += [f"*{caption}*", ""]
-                out.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
-                out.append("|" + "|".join("---" for _ in header) + "|")
-                out += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows]
-                out.append("")
-            else:
-                _, png, caption = b
-                rel = Path(os.path.relpath(Path(png).resolve(), Path(out_dir).resolve())).as_posix()
-                out += [f"![{caption}]({rel})", ""]
-                if caption:
-                    out += [f"*{caption}*", ""]
+        out += [f"## {sec.title}", ""] + [line for b in sec.blocks for line in _md_block(b, out_dir)]
     return "\n".join(out).rstrip() + "\n"
 
-
-# -------------------------------------------------------------------- HTML
 
 def _inline(s):
     s = html.escape(s, quote=False)
     s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
-    s = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
-    return s
+    return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
 
 
 def _html_text(text):
@@ -106,11 +84,26 @@ def _html_text(text):
     for para in re.split(r"\n\s*\n", text):
         lines = para.splitlines()
         if lines and all(ln.lstrip().startswith("- ") for ln in lines if ln.strip()):
-            items = "".join(f"<li>{_inline(ln.lstrip()[2:])}</li>" for ln in lines if ln.strip())
-            parts.append(f"<ul>{items}</ul>")
+            parts.append("<ul>" + "".join(f"<li>{_inline(ln.lstrip()[2:])}</li>" for ln in lines if ln.strip())
+                         + "</ul>")
         else:
             parts.append(f"<p>{_inline(' '.join(ln.strip() for ln in lines))}</p>")
     return "\n".join(parts)
+
+
+def _html_block(b):
+    if b[0] == "text":
+        return _html_text(b[1])
+    if b[0] == "table":
+        _, header, rows, caption = b
+        cap = f"<caption>{_inline(caption)}</caption>" if caption else ""
+        head = "".join(f"<th>{_inline(h)}</th>" for h in header)
+        body = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows)
+        return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    _, png, caption = b
+    data = base64.b64encode(Path(png).read_bytes()).decode("ascii")
+    return (f"<figure><img alt=\"{html.escape(caption)}\" src=\"data:image/png;base64,{data}\">"
+            f"<figcaption>{_inline(caption)}</figcaption></figure>")
 
 
 _CSS = """body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4;color:#222}
@@ -122,27 +115,10 @@ figure{margin:1em 0}figure img{max-width:100%}figcaption{font-style:italic}code{
 def _html(sections, title, intro):
     out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\">",
            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
-           f"<h1>{html.escape(title)}</h1>"]
-    if intro:
-        out.append(_html_text(intro))
+           f"<h1>{html.escape(title)}</h1>"] + ([_html_text(intro)] if intro else [])
     for sec in sections:
-        out.append(f"<h2>{html.escape(sec.title)}</h2>")
-        for b in sec.blocks:
-            if b[0] == "text":
-                out.append(_html_text(b[1]))
-            elif b[0] == "table":
-                _, header, rows, caption = b
-                cap = f"<caption>{_inline(caption)}</caption>" if caption else ""
-                head = "".join(f"<th>{_inline(h)}</th>" for h in header)
-                body = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows)
-                out.append(f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
-            else:
-                _, png, caption = b
-                data = base64.b64encode(Path(png).read_bytes()).decode("ascii")
-                out.append(f"<figure><img alt=\"{html.escape(caption)}\" src=\"data:image/png;base64,{data}\">"
-                           f"<figcaption>{_inline(caption)}</figcaption></figure>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
+        out += [f"<h2>{html.escape(sec.title)}</h2>"] + [_html_block(b) for b in sec.blocks]
+    return "\n".join(out + ["</body></html>"]) + "\n"
 
 
 def write_report(out_dir, sections, title="Reproduction report", intro="", name="report"):
@@ -150,8 +126,7 @@ def write_report(out_dir, sections, title="Reproduction report", intro="", name=
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sections = [s for s in sections if s is not None]
-    md = out_dir / f"{name}.md"
+    md, page = out_dir / f"{name}.md", out_dir / f"{name}.html"
     md.write_text(_markdown(sections, title, intro, out_dir), encoding="utf-8")
-    page = out_dir / f"{name}.html"
     page.write_text(_html(sections, title, intro), encoding="utf-8")
     return md, page

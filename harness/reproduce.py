@@ -1,12 +1,9 @@
 """Everything into one folder: every scenario of harness.scenarios.SCENARIOS, then the report.
 
-Each scenario runs with its own defaults (or its short form with ``quick=True``)
-and prints its progress; the report (``report.md``, ``report.html``) collects
-every section and a summary of the run. A scenario that fails is reported and
-the others still run; the command then exits with status 1. With ``jobs`` > 1
-the scenarios run in that many worker processes (the longest first: they are
-independent, each writes its own files); the report is the same, in SCENARIOS
-order.
+Each scenario runs with its own defaults (or its short form) and prints its progress. A scenario
+that fails is reported and the others still run; the command then exits with status 1. With
+``jobs`` > 1 the scenarios run in that many worker processes, the longest first (they are
+independent, each writes its own files); the report is the same, in SCENARIOS order.
 """
 from __future__ import annotations
 
@@ -18,25 +15,23 @@ from pathlib import Path
 from .report import Result, Section, write_report
 from .scenarios import SCENARIOS, by_name
 
-#: Scenarios by their run time, longest first: the order in which worker processes take them.
-_LONGEST_FIRST = ("sweep", "ssp", "cosim", "fourbar", "cantilever", "table1", "pade")
-
 __all__ = ["run_reproduce"]
 
+_LONGEST_FIRST = ("sweep", "ssp", "cosim", "fourbar", "cantilever", "table1", "pade")  # order of the workers
 INTRO = ("Strain-dependent nonlinear damping and application to dynamic analysis of elastic linkage "
          "mechanism: the paper's experiments reproduced with the project's FMUs.")
 
 
 def _run_part(name, out_dir, quick, progress, show_plot, fmu_dir):
     """One scenario: (Result or None, failure text or None, seconds). FileNotFoundError (FMUs not
-    built) propagates."""
+    built: nothing else would run either) propagates."""
     scenario = by_name(name)
     t0 = time.perf_counter()
     kw = {"fmu_dir": fmu_dir} if scenario.fmus else {}
     try:
         result = scenario.function()(out_dir, quick=quick, progress=progress, show_plot=show_plot, **kw)
     except FileNotFoundError:
-        raise  # the FMUs are not built: nothing else would run either
+        raise
     except Exception as exc:  # keep going, report it, and fail at the end
         if progress:
             traceback.print_exc()
@@ -46,15 +41,13 @@ def _run_part(name, out_dir, quick, progress, show_plot, fmu_dir):
 
 def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
                   parts=None, jobs=1) -> Result:
-    """Run the scenarios `parts` (default: all, in SCENARIOS order) into out_dir; write the report.
+    """Run the scenarios `parts` (default: all but sweep, whose default grid takes minutes) into
+    out_dir in `jobs` processes (with show_plot always 1); write the report.
 
-    jobs : worker processes (1: in this process, one after the other; with show_plot always 1).
     numbers: {scenario: its numbers}, ``failed`` {scenario: message}, ``timings`` {scenario: s},
     ``report`` (md, html).
     """
     names = [s.name for s in SCENARIOS]
-    # The speed and design sweep runs only when named (--parts sweep, or python -m harness sweep):
-    # its default grid takes minutes, not seconds.
     parts = list([n for n in names if n != "sweep"] if parts is None else parts)
     unknown = [p for p in parts if p not in names]
     if unknown:
@@ -64,8 +57,7 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
-    numbers, failed, timings, sections, files = {}, {}, {}, [], []
-    order = [s.name for s in SCENARIOS if s.name in parts]
+    order = [n for n in names if n in parts]
     args = (out_dir, quick, progress, show_plot, fmu_dir)
     outcomes = {}
 
@@ -92,24 +84,20 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
             futures = {pool.submit(_run_part, name, *args): name for name in queue}
             for future in as_completed(futures):
                 done(futures[future], future.result())
-    for name in order:
-        result, failure, seconds = outcomes[name]
-        if failure:
-            failed[name] = failure
-        else:
-            numbers[name] = result.numbers
-            sections.append(result.section)
-            files += result.files
-        timings[name] = seconds
+    ok = [n for n in order if not outcomes[n][1]]
+    failed = {n: outcomes[n][1] for n in order if outcomes[n][1]}
+    timings = {n: outcomes[n][2] for n in order}
     summary = Section("Run summary")
     summary.table(["part", "status", "time [s]"],
                   [[p, "failed: " + failed[p] if p in failed else "done", f"{timings.get(p, math.nan):.1f}"]
                    for p in parts], "Parts of this run" + (" (short forms)" if quick else ""))
     elapsed = time.perf_counter() - t_all
     summary.text(f"Total {elapsed:.1f} s" + (f", the parts in {jobs} processes." if jobs > 1 else "."))
-    report = write_report(out_dir, sections + [summary], title="Reproduction report", intro=INTRO)
+    report = write_report(out_dir, [outcomes[n][0].section for n in ok] + [summary],
+                          title="Reproduction report", intro=INTRO)
     if progress:
         print(f"[reproduce] report: {report[0].name}, {report[1].name} in {out_dir.as_posix()} "
               f"({elapsed:.1f} s)", flush=True)
+    numbers = {n: outcomes[n][0].numbers for n in ok}
     numbers.update(failed=failed, timings=timings, report=report)
-    return Result(summary, numbers, files + list(report), elapsed)
+    return Result(summary, numbers, [f for n in ok for f in outcomes[n][0].files] + list(report), elapsed)

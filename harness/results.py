@@ -1,10 +1,6 @@
-"""Results as structured numpy arrays (``time`` first, modelDescription names) and CSV files.
-
-The convention is fmpy's: a simulation result is a structured array whose
-first field is ``time`` [s] and whose other fields carry the variable names of
-the FMU's modelDescription; CSV files are read and written with fmpy's
-functions. Tables that are not time series (fits, peak-to-peak strains) are
-structured arrays too, written the same way.
+"""Results as structured numpy arrays, fmpy's convention (``time`` [s] first, then the
+modelDescription's names), and CSV files in fmpy's format; tables that are not time series
+(fits, peak-to-peak strains) are structured arrays too.
 """
 from __future__ import annotations
 
@@ -49,12 +45,10 @@ def rows_table(rows, first, keys=None, text=()):
 
 
 def write_csv(path, result):
-    """Write a structured array in fmpy's CSV format (quoted names, ``time`` first if present).
+    """Write a structured array in fmpy's CSV format (``time`` first if present) and return its Path.
 
-    Numeric tables are written by ``fmpy.util.write_csv``; a table with text cells (case labels)
-    in the same format, its cells' commas written as ';' and newlines as spaces (the format does
-    not quote cells).
-    Returns the Path written (parent folders are created).
+    Numeric tables are written by ``fmpy.util.write_csv``; a table with text cells in the same
+    format, commas in cells written as ';' and newlines as spaces (the format does not quote).
     """
     from fmpy.util import write_csv as fmpy_write_csv
 

@@ -1,11 +1,9 @@
 """The scenarios of the harness, one entry each: adding a scenario is adding an entry to SCENARIOS.
 
-Every scenario is a function ``run_x(out_dir, *, quick=False, progress=True, show_plot=False,
-...) -> harness.report.Result`` (those that run FMUs also take ``fmu_dir``). An entry names
-the function, says what it reproduces, declares its command-line options (plain argparse;
-``dest`` is the function's keyword, and an option not given leaves the function's default)
-and gives the worked examples that ``python -m harness <name> --help`` prints (the tests run
-every one of them).
+A scenario is ``run_x(out_dir, *, quick=False, progress=True, show_plot=False, [fmu_dir,] ...) ->
+harness.report.Result``. Its entry says what it reproduces, declares its options (plain argparse;
+``dest`` is the keyword, an option not given leaves the function's default) and the examples its
+``--help`` prints (the tests run every one).
 """
 from __future__ import annotations
 
@@ -43,12 +41,11 @@ def _name_value(text):
     name, sep, value = text.partition("=")
     if not sep or not name.strip():
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    for convert in (int, float):
+    for convert in (int, float, str.strip):
         try:
             return name.strip(), convert(value)
         except ValueError:
             pass
-    return name.strip(), value.strip()
 
 
 def _case(text):
@@ -232,7 +229,7 @@ SCENARIOS = [
 
 
 def by_name(name: str) -> Scenario:
-    for s in SCENARIOS:
-        if s.name == name:
-            return s
-    raise KeyError(f"no scenario {name!r}; scenarios: {[s.name for s in SCENARIOS]}")
+    found = [s for s in SCENARIOS if s.name == name]
+    if not found:
+        raise KeyError(f"no scenario {name!r}; scenarios: {[s.name for s in SCENARIOS]}")
+    return found[0]

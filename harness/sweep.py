@@ -1,30 +1,18 @@
 """Speed and design sweep of the elastic four-bar on Dask: periodic steady state, stability, where damping matters.
 
-``python -m harness sweep`` (options: ``--help``). For every
-point (crank speed, rocker height, damping model, reading of Eq. (9),
-geometric stiffness on/off) the steady periodic response and its Floquet
-multipliers come from :func:`linkdamp.periodic.fourbar_steady_state`
-(shooting on the integrator's step maps: no waiting for the lightly damped
-transient). An unstable point (largest |mu| >= 1) is a finding: the row says
-so, with the multiplier, its kind and the mode, and carries no strains.
+Every point (crank speed, rocker height, damping model and reading, geometric stiffness on/off)
+gets its steady periodic response and Floquet multipliers from
+:func:`linkdamp.periodic.fourbar_steady_state` (shooting on the integrator's step maps), or, with
+engine ``fmu``, from a march of the ElasticLinkage FMU (|mu| from the decay of the change from
+revolution to revolution; a refusal is instability). An unstable point (largest |mu| >= 1) is a
+finding: its row names the multiplier, its kind and the mode, and carries no strains.
 
-Grid (``GRIDS``): crank speeds on a coarse grid, refined in rounds between neighbours whose
-stability differs (bisection to ``boundary_resolution`` rpm) and around every local maximum of a
-peak-to-peak strain (down to ``peak_resolution`` rpm). Points are grouped in families (rocker
-height, stiffening); a speed added to a family is computed for all of its models, so that every
-nonlinear row has its linear partner.
-
-Output (``--out``): ``sweep_rows.csv`` written row by row as points finish
-(an interrupted sweep resumes: points already there are not recomputed and
-the refinement, a function of the table, makes the same choices);
-``sweep.csv`` the sorted table with the linear-nonlinear differences;
-figures and ``sweep_findings.md``.
-
-Engines: ``core`` (default: the physics core, shooting) or ``fmu`` (the
-ElasticLinkage FMU through fmpy, each worker extracting it once, marching
-``fmu_revolutions`` revolutions from the FMU's quasi-static start: the strains
-of the last revolution, and |mu| estimated from the decay of the
-revolution-to-revolution change; the FMU's refusal is reported as instability).
+The crank speeds of a coarse grid are refined in rounds between neighbours of different stability
+and around local maxima of a peak-to-peak strain. A speed added to a family (rocker height,
+stiffening) is computed for all of its models, so every nonlinear row has its linear partner.
+``sweep_rows.csv`` grows row by row, so an interrupted sweep resumes (the refinement, a function
+of the table, makes the same choices); ``sweep.csv`` is the sorted table with the linear-nonlinear
+differences, then the figures and ``sweep_findings.md``.
 """
 from __future__ import annotations
 
@@ -43,7 +31,6 @@ __all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "K
 MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 READING_NAMES = {0: "amplitude", 1: "instantaneous"}
 
-#: Key columns of a row: one row per point and model.
 KEY = ("rpm", "rocker_height", "stiffening", "damping_model", "damping_reading")
 RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index", "mode_share_coupler",
                   "floquet_fraction", "p2p_coupler", "p2p_rocker", "torque_min", "torque_max",
@@ -52,11 +39,8 @@ RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index",
                   "elastic_limit_coupler", "elastic_limit_rocker", "iterations", "converged")
 COLUMNS = KEY + ("engine", "steps_per_rev", "round") + RESULT_COLUMNS + ("seconds",)
 
-#: The default grid (``python -m harness sweep``): what the README's findings and its stated run time
-#: come from. The Table 4 heights with linear damping, the three fitted laws (amplitude reading) and
-#: the parabolic law's instantaneous reading under the geometric stiffness; the classic KED (stiffening
-#: off) with linear and parabolic damping; a continuous range of heights (linear, parabolic) for the
-#: maps; 180 steps per revolution; boundaries bisected to 2 rpm, strain peaks to 5 rpm.
+#: ``python -m harness sweep``, the README's findings: the classic KED (stiffening off) with linear and
+#: parabolic damping only, and a continuous range of heights for the maps.
 DEFAULT_GRID = dict(
     rpm_min=50.0, rpm_max=1000.0, rpm_step=25.0,
     heights=(0.0015, 0.002, 0.0025),
@@ -67,12 +51,10 @@ DEFAULT_GRID = dict(
     continuous_models=((0, 0), (1, 0)),
     steps_per_rev=180, refine_rounds=5, boundary_resolution=2.0, peak_resolution=5.0,
 )
-#: The whole grid of the design question (``--grid full``): every model and reading with and without
-#: the geometric stiffness, 360 steps per revolution, boundaries to 1 rpm and peaks to 0.5 rpm.
+#: ``--grid full``: every model and reading with and without the geometric stiffness, finer.
 FULL_GRID = dict(DEFAULT_GRID, models=((0, 0), (1, 0), (2, 0), (3, 0), (1, 1), (2, 1), (3, 1)),
                  classic_models=None, steps_per_rev=360, refine_rounds=6, boundary_resolution=1.0,
                  peak_resolution=0.5)
-#: A few points for the tests and ``--quick``.
 QUICK_GRID = dict(
     rpm_min=100.0, rpm_max=500.0, rpm_step=100.0,
     heights=(0.002,), models=((0, 0), (1, 0)), stiffening=(True,), classic_models=None,
@@ -88,12 +70,9 @@ def _key(row) -> tuple:
 
 
 def _bool(v) -> bool:
-    if isinstance(v, str):
-        return v.strip().lower() in ("true", "1")
-    return bool(v)
+    return v.strip().lower() in ("true", "1") if isinstance(v, str) else bool(v)
 
 
-# ------------------------------------------------------------------ points
 def compute_point(point: dict, engine: str = "core", fmu_dir=None, fmu_revolutions: int = 12) -> dict:
     """One row: point = {rpm, rocker_height, stiffening, damping_model, damping_reading, steps_per_rev, ...}."""
     t0 = time.perf_counter()
@@ -103,35 +82,29 @@ def compute_point(point: dict, engine: str = "core", fmu_dir=None, fmu_revolutio
         row = _fmu_point(point, fmu_dir, fmu_revolutions)
     else:
         raise ValueError(f"engine must be 'core' or 'fmu', got {engine!r}")
-    row.update({k: point[k] for k in KEY})
-    row["engine"] = engine
-    row["steps_per_rev"] = int(point["steps_per_rev"])
-    row["round"] = int(point.get("round", 0))
-    row["seconds"] = time.perf_counter() - t0
+    row.update({k: point[k] for k in KEY}, engine=engine, steps_per_rev=int(point["steps_per_rev"]),
+               round=int(point.get("round", 0)), seconds=time.perf_counter() - t0)
     return {c: row.get(c, math.nan) for c in COLUMNS}
 
 
 def _params(point):
     from linkdamp.fourbar import FourBarParameters
-    extra = dict(point.get("extra") or {})
     return FourBarParameters(rocker_height=float(point["rocker_height"]), damping_model=int(point["damping_model"]),
                              damping_reading=int(point["damping_reading"]),
-                             axial_force_stiffening=bool(point["stiffening"]), **extra)
+                             axial_force_stiffening=bool(point["stiffening"]), **(point.get("extra") or {}))
 
 
 def _core_point(point):
     from linkdamp.fourbar import FourBarModel
     from linkdamp.periodic import fourbar_steady_state
-    model = FourBarModel(_params(point))
-    return fourbar_steady_state(model, float(point["rpm"]), int(point["steps_per_rev"])).row()
+    return fourbar_steady_state(FourBarModel(_params(point)), float(point["rpm"]), int(point["steps_per_rev"])).row()
 
 
 _FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
 
 
 def _fmu_point(point, fmu_dir, revolutions):
-    """Time marching through the ElasticLinkage FMU (harness.master on fmpy; harness.fmi.Archive extracts
-    the FMU once per worker process)."""
+    """Time marching through the ElasticLinkage FMU (extracted once per worker process)."""
     from linkdamp.periodic import FourBarSteadyState, link_limits
 
     from .master import simulate
@@ -148,14 +121,12 @@ def _fmu_point(point, fmu_dir, revolutions):
                               **link_limits(p))
     try:
         res = simulate("ElasticLinkage", stop_time=revolutions * period, output_interval=period / n,
-                               start_values=sv, fmu_dir=fmu_dir)
+                       start_values=sv, fmu_dir=fmu_dir)
     except RuntimeError as exc:
         base.kind = f"FMU refused: {str(exc)[:200]}"
         return base.row()
-    revs = []
-    for k in range(revolutions):
-        i0, i1 = k * n, (k + 1) * n
-        revs.append(np.column_stack([res[name][i0:i1] for name in ("coupler_mid_strain", "rocker_mid_strain")]))
+    revs = [np.column_stack([res[name][k * n:(k + 1) * n] for name in ("coupler_mid_strain", "rocker_mid_strain")])
+            for k in range(revolutions)]
     d = [float(np.max(np.abs(revs[k] - revs[k - 1]))) for k in range(1, revolutions)]
     # Geometric mean of the decay over an even number of revolutions (a complex multiplier pair
     # near a quarter turn makes consecutive ratios alternate); the first change is skipped.
@@ -165,17 +136,14 @@ def _fmu_point(point, fmu_dir, revolutions):
     base.max_multiplier = mu
     base.stable = bool(np.isfinite(mu) and mu < 1.0 and np.all(np.isfinite(last)))
     if base.stable:
-        base.p2p_coupler = float(np.ptp(last[:, 0]))
-        base.p2p_rocker = float(np.ptp(last[:, 1]))
+        base.p2p_coupler, base.p2p_rocker = (float(x) for x in np.ptp(last, axis=0))
         tq = np.asarray(res["crank_torque"][(revolutions - 1) * n:revolutions * n])
         base.torque_min, base.torque_max = float(tq.min()), float(tq.max())
-        base.max_strain_coupler = float(np.max(np.abs(last[:, 0])))
-        base.max_strain_rocker = float(np.max(np.abs(last[:, 1])))
+        base.max_strain_coupler, base.max_strain_rocker = (float(x) for x in np.max(np.abs(last), axis=0))
     base.converged = True
     return base.row()
 
 
-# ------------------------------------------------------------------ grid
 def family_points(grid: dict) -> list[tuple[float, bool, tuple]]:
     """Families (rocker height [m], stiffening, models ((model, reading), ...)) of a grid."""
     fams = {}
@@ -198,11 +166,10 @@ def _coarse_rpms(grid):
 
 
 def refine(rows_by_key: dict, family, grid, before_round: int) -> list[float]:
-    """New crank speeds for a family from its rows of rounds < before_round: stability boundaries, strain peaks.
+    """New crank speeds for a family: stability boundaries and strain peaks (scipy.signal.find_peaks)
+    of its rows of rounds < before_round, so that a resumed sweep makes the same choices."""
+    from scipy.signal import find_peaks
 
-    Only earlier rounds count, so that a resumed sweep (holding part of a later
-    round) makes the same choices as an uninterrupted one.
-    """
     h, s, models = family
     rows_by_key = {k: v for k, v in rows_by_key.items() if int(v.get("round", 0)) < before_round}
     rpms = sorted({k[0] for k in rows_by_key if k[1] == h and k[2] == s})
@@ -215,15 +182,11 @@ def refine(rows_by_key: dict, family, grid, before_round: int) -> list[float]:
         for i in range(len(rpms) - 1):
             if stable[i] != stable[i + 1] and rpms[i + 1] - rpms[i] > grid["boundary_resolution"]:
                 new.add(round(0.5 * (rpms[i] + rpms[i + 1]), 6))
-        for col in ("p2p_coupler", "p2p_rocker"):
-            y = [float(row[col]) if stable[i] else math.nan for i, row in enumerate(rows)]
-            for i in range(1, len(rpms) - 1):
-                if not all(math.isfinite(v) for v in y[i - 1:i + 2]):
-                    continue
-                if y[i] > y[i - 1] and y[i] > y[i + 1]:
-                    for j in (i - 1, i + 1):
-                        if abs(rpms[j] - rpms[i]) > grid["peak_resolution"]:
-                            new.add(round(0.5 * (rpms[i] + rpms[j]), 6))
+        for col in ("p2p_coupler", "p2p_rocker"):  # a NaN (unstable) neighbour is never below a peak
+            for i in find_peaks([float(row[col]) if st else math.nan for st, row in zip(stable, rows)])[0]:
+                for j in (i - 1, i + 1):
+                    if abs(rpms[j] - rpms[i]) > grid["peak_resolution"]:
+                        new.add(round(0.5 * (rpms[i] + rpms[j]), 6))
     return sorted(new - set(rpms))
 
 
@@ -234,18 +197,12 @@ def _points_of(family, rpms, grid, rnd):
             for x in rpms for (m, r) in models]
 
 
-# ------------------------------------------------------------------ table
 def load_rows(path) -> dict:
     """Rows of a sweep_rows.csv by key (empty if the file does not exist)."""
-    path = Path(path)
-    out = {}
-    if not path.exists():
-        return out
-    with path.open(newline="") as f:
-        for row in csv.DictReader(f):
-            if row.get("rpm"):
-                out[_key(row)] = row
-    return out
+    if not Path(path).exists():
+        return {}
+    with Path(path).open(newline="") as f:
+        return {_key(row): row for row in csv.DictReader(f) if row.get("rpm")}
 
 
 def _fmt(v):
@@ -256,29 +213,13 @@ def _fmt(v):
     return str(v)
 
 
-class _Writer:
-    def __init__(self, path):
-        self.path = Path(path)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self.f = self.path.open("a", newline="")
-        self.w = csv.writer(self.f)
-        if new:
-            self.w.writerow(COLUMNS)
-            self.f.flush()
-
-    def write(self, row):
-        self.w.writerow([_fmt(row[c]) for c in COLUMNS])
-        self.f.flush()
-        os.fsync(self.f.fileno())
-        return {c: _fmt(row[c]) for c in COLUMNS}
-
-    def close(self):
-        self.f.close()
-
-
-def _progress(total, desc, enabled):
-    from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False, disable=not enabled)
+def _append(f, writer, row):
+    """Write a row to sweep_rows.csv at once (an interrupted sweep keeps it); the row as text."""
+    text = {c: _fmt(row[c]) for c in COLUMNS}
+    writer.writerow(text)
+    f.flush()
+    os.fsync(f.fileno())
+    return text
 
 
 def _client(scheduler, workers):
@@ -313,6 +254,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     client: a dask.distributed Client to use instead (left open).
     """
     from dask.distributed import as_completed
+    from tqdm import tqdm
 
     g = grid_of("quick" if quick else base, grid)
     out = Path(out)
@@ -323,7 +265,12 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     workers = workers or os.cpu_count() or 1
     own = client is None
     client, cluster = _client(scheduler, workers) if own else (client, None)
-    writer = _Writer(rows_path)
+    new_file = not rows_path.exists() or rows_path.stat().st_size == 0
+    rows_file = rows_path.open("a", newline="")
+    writer = csv.DictWriter(rows_file, COLUMNS)
+    if new_file:
+        writer.writeheader()
+        rows_file.flush()
     computed, stopped = 0, False
     t_start = time.perf_counter()
     try:
@@ -343,9 +290,10 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
                     break
             futs = client.map(compute_point, todo, engine=engine, fmu_dir=fmu_dir,
                               fmu_revolutions=fmu_revolutions, pure=False)
-            with _progress(len(todo), f"sweep round {rnd}", progress) as bar:
+            with tqdm(total=len(todo), desc=f"sweep round {rnd}", unit="pt", file=sys.stderr, leave=False,
+                      disable=not progress) as bar:
                 for fut in as_completed(futs):
-                    row = writer.write(fut.result())
+                    row = _append(rows_file, writer, fut.result())
                     rows[_key(row)] = row
                     computed += 1
                     bar.update(1)
@@ -353,7 +301,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
                 stopped = True
                 break
     finally:
-        writer.close()
+        rows_file.close()
         if own:
             client.close()
         if cluster is not None:

@@ -1,16 +1,13 @@
 """Figures and the findings section of the speed and design sweep (harness/sweep.py).
 
-- sweep_resonance.png: peak-to-peak mid strain of coupler and rocker against
-  crank speed per damping model (log scale), one column per Table 4 height,
-  with the speeds where the linkage cannot run (largest |mu| >= 1) shaded;
-- sweep_stability.png: largest Floquet multiplier |mu| over crank speed x
-  rocker height (linear damping, geometric stiffness on), |mu| = 1 contour;
-- sweep_difference.png: |p2p_parabolic / p2p_linear - 1| over the same plane;
-- sweep_findings.md (and .html): where the linear-nonlinear difference exceeds 1 %, 5 %,
-  10 %, where the linkage cannot run, set against the paper's Fig. 5(a).
+sweep_resonance.png (peak-to-peak strains against crank speed per model and height, the speeds
+where the linkage cannot run shaded), sweep_stability.png (largest |mu| over speed x height),
+sweep_difference.png (|p2p_parabolic / p2p_linear - 1| there) and sweep_findings.md (.html): where
+the linear-nonlinear difference exceeds 1, 5, 10 %, where the linkage cannot run, against Fig. 5(a).
 """
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -44,20 +41,13 @@ def _curve(rows, h, s, m, r, col):
 
 def _ranges(x, flags):
     """Speed intervals [a, b] where flags hold (midpoints between samples as edges)."""
-    out = []
-    i = 0
-    n = len(x)
-    while i < n:
-        if flags[i]:
-            j = i
-            while j + 1 < n and flags[j + 1]:
-                j += 1
-            a = x[i] if i == 0 else 0.5 * (x[i - 1] + x[i])
-            b = x[j] if j == n - 1 else 0.5 * (x[j] + x[j + 1])
-            out.append((float(a), float(b)))
-            i = j + 1
-        else:
-            i += 1
+    n, out = len(x), []
+    for flag, run in itertools.groupby(range(n), key=lambda k: bool(flags[k])):
+        if flag:
+            run = list(run)
+            i, j = run[0], run[-1]
+            out.append((float(x[i] if i == 0 else 0.5 * (x[i - 1] + x[i])),
+                        float(x[j] if j == n - 1 else 0.5 * (x[j] + x[j + 1]))))
     return out
 
 
@@ -102,9 +92,8 @@ def _map(rows, heights, value):
 
 
 def _maps(out, rows, diffs, heights):
-    figs = []
     if len(heights) < 2:
-        return figs
+        return []
     H = 1e3 * np.array(heights)
     x, Z = _map(rows, heights, lambda x, h: _f(rows.get((x, h, True, 0, 0), {}).get("max_multiplier")))
     fig, axes = new_figure(1, 1, figsize=(8.0, 4.2))
@@ -115,7 +104,7 @@ def _maps(out, rows, diffs, heights):
         ax.contour(x, H, Z, levels=[1.0], colors="r", linewidths=1.2)
     label_axes(ax, "crank speed [rpm]", "rocker height [mm]", grid=None)
     ax.set_title("Floquet stability, linear damping, geometric stiffness on (red: |μ| = 1)", fontsize=9)
-    figs.append(save_figure(fig, Path(out) / "sweep_stability.png"))
+    figs = [save_figure(fig, Path(out) / "sweep_stability.png")]
 
     def dv(x, h):
         d = diffs.get((x, h, True, 1, 0))

@@ -1,15 +1,11 @@
 """Scaling of the sweep: wall time on 1 and 2 LocalCluster workers, cost per point, a grid on N workers.
 
-``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]``: runs the same
-grid (rocker 2.0 mm, linear and parabolic damping, stiffening on, no refinement)
-into fresh temporary folders once per worker count and prints the wall times,
-the speed-up against one worker measured in the same run, the mean cost of a
-point by class (linear / nonlinear, stable / unstable) from the table's
-``seconds`` column, and what the coarse pass of a grid (``--grid``, default the full
-harness.sweep.FULL_GRID) would cost on N workers from those costs (refinement adds to it: the factor
-measured on a real sweep is printed by ``--table``).
-
-The figures are only as good as the machine is quiet: on a shared machine say so.
+``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]`` runs one grid (rocker 2.0 mm,
+linear and parabolic damping, no refinement) once per worker count and prints the wall times, the
+speed-up against the first count in the same run, the mean cost of a point by class (linear or
+nonlinear, stable or unstable) and what the coarse pass of ``--grid`` (default full) would cost on
+N workers (``--table``: costs and refinement factor of a finished sweep). The figures are only as
+good as the machine is quiet: on a shared machine say so.
 """
 from __future__ import annotations
 
@@ -50,8 +46,7 @@ def main(argv=None) -> int:
     grid = dict(rpm_min=100.0, rpm_max=600.0, rpm_step=args.grid_step, heights=(0.002,),
                 models=((0, 0), (1, 0)), stiffening=(True,), continuous_heights=(), continuous_models=(),
                 steps_per_rev=args.steps_per_rev, refine_rounds=0, boundary_resolution=1.0, peak_resolution=1.0)
-    walls = {}
-    rows = None
+    walls, rows = {}, None
     for w in args.workers:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -85,11 +80,11 @@ def main(argv=None) -> int:
     n_rpm = len(sweep._coarse_rpms(g))
     n_lin = sum(1 for f in fams for m in f[2] if m[0] == 0) * n_rpm
     n_nl = sum(1 for f in fams for m in f[2] if m[0] != 0) * n_rpm
-    mean = lambda cls: sum(n * c for (k, (n, c)) in cost.items() if k[0] == cls) / max(
-        1, sum(n for (k, (n, c)) in cost.items() if k[0] == cls))
-    total = n_lin * mean("linear") + n_nl * mean("nonlinear")
+    def mean(cls):
+        return sum(n * c for k, (n, c) in cost.items() if k[0] == cls) / max(
+            1, sum(n for k, (n, _) in cost.items() if k[0] == cls))
     scale = g["steps_per_rev"] / table_steps
-    total *= scale
+    total = (n_lin * mean("linear") + n_nl * mean("nonlinear")) * scale
     print(f"{args.grid} grid, coarse pass: {n_lin} linear + {n_nl} nonlinear points, ~{total / 3600:.2f} CPU-hours "
           f"(cost scaled by {scale:.2f} for {g['steps_per_rev']} steps per revolution)")
     for n in (1, 2, 8, 32, 128):

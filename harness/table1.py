@@ -26,14 +26,9 @@ PRINTED = {
 }
 
 
-def _decimals(literal):
-    """Number of decimals printed in a numeric literal ("5104.4" -> 1)."""
-    return len(literal.split(".")[1]) if "." in literal else 0
-
-
 def _agrees(value, literal):
     """True if value rounded to the literal's printed decimals equals the printed number."""
-    return round(value, _decimals(literal)) == float(literal)
+    return round(value, len(literal.split(".")[1]) if "." in literal else 0) == float(literal)
 
 
 def _pct(measured, printed):
@@ -41,13 +36,12 @@ def _pct(measured, printed):
 
 
 def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False):
-    """Reproduce Table 1, Fig. 1 and Table 2; write CSVs, ``table1_fig1.png`` and a report section.
+    """Reproduce Table 1, Fig. 1 and Table 2: CSVs, ``table1_fig1.png`` and a report section.
 
-    quick changes nothing (the fits take milliseconds). numbers: ``parabolic`` (coefficients c2, c1, c0 and
-    their printed values, per-row ``residuals`` [1], ``delta``, ``delta_printed``,
-    ``delta_diff_percent``), ``exponential`` (a, b, ...likewise), ``strain``
-    (computed root strains [1], printed, max relative difference), ``row_mean``
-    (means of the trials vs the printed averages).
+    quick changes nothing (the fits take milliseconds). numbers: ``parabolic`` and ``exponential``
+    (coefficients, ``printed``, ``agrees_to_printed_digits``, per-row ``residuals`` [1], ``delta``,
+    ``delta_printed``, ``delta_diff_percent``, ``delta_of_printed_equation``), ``strain`` (computed
+    root strains, printed, max relative difference), ``row_mean`` (trial means vs printed averages).
     """
     from linkdamp import damping as dmp
 
@@ -57,49 +51,29 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tab = dmp.load_table1()
-    eps, v = tab.strain, tab.average
-
+    eps, v, mean, std = tab.strain, tab.average, tab.trial_mean, tab.trial_std
     (c2, c1, c0), delta_p = dmp.fit_parabolic(eps, v)
     (a, b), delta_e = dmp.fit_exponential(eps, v)
-    par = dmp.ParabolicLoss(c2, c1, c0)
-    expo = dmp.ExponentialLoss(a, b)
-    res_p = par(eps) - v
-    res_e = expo(eps) - v
-    res_pp = dmp.PAPER_PARABOLIC(eps) - v
-    res_pe = dmp.PAPER_EXPONENTIAL(eps) - v
+    par, expo = dmp.ParabolicLoss(c2, c1, c0), dmp.ExponentialLoss(a, b)
+    res_p, res_e = par(eps) - v, expo(eps) - v
+    res_pp, res_pe = dmp.PAPER_PARABOLIC(eps) - v, dmp.PAPER_EXPONENTIAL(eps) - v
     strain_calc = np.asarray(dmp.specimen_root_strain(tab.load))
-    strain_rel = (strain_calc - eps) / eps
-    mean, std = tab.trial_mean, tab.trial_std
-
     pr = PRINTED
     d_pp, d_pe = float(pr["delta_parabolic"]), float(pr["delta_exponential"])
-    out = {
-        "parabolic": {
-            "c2": c2, "c1": c1, "c0": c0,
-            "printed": {k: float(s) for k, s in pr["parabolic"].items()},
-            "agrees_to_printed_digits": {k: _agrees(val, pr["parabolic"][k])
-                                         for k, val in zip(("c2", "c1", "c0"), (c2, c1, c0))},
-            "residuals": res_p, "delta": delta_p, "delta_printed": d_pp,
-            "delta_diff_percent": _pct(delta_p, d_pp),
-            "delta_of_printed_equation": dmp.fit_delta(dmp.PAPER_PARABOLIC, eps, v),
-        },
-        "exponential": {
-            "a": a, "b": b,
-            "printed": {k: float(s) for k, s in pr["exponential"].items()},
-            "agrees_to_printed_digits": {k: _agrees(val, pr["exponential"][k])
-                                         for k, val in (("a", a), ("b", b))},
-            "residuals": res_e, "delta": delta_e, "delta_printed": d_pe,
-            "delta_diff_percent": _pct(delta_e, d_pe),
-            "delta_of_printed_equation": dmp.fit_delta(dmp.PAPER_EXPONENTIAL, eps, v),
-        },
-        "strain": {"computed": strain_calc, "printed": eps,
-                   "max_rel_diff": float(np.max(np.abs(strain_rel)))},
-        "row_mean": {"trial_mean": mean, "printed_average": v, "trial_std": std,
-                     "max_abs_diff": float(np.max(np.abs(mean - v))),
-                     "worst_row_load": float(tab.load[np.argmax(np.abs(mean - v))])},
-    }
+    out = {}
+    for law, coef, res, delta, d_pr, paper in (
+            ("parabolic", {"c2": c2, "c1": c1, "c0": c0}, res_p, delta_p, d_pp, dmp.PAPER_PARABOLIC),
+            ("exponential", {"a": a, "b": b}, res_e, delta_e, d_pe, dmp.PAPER_EXPONENTIAL)):
+        out[law] = {**coef, "printed": {k: float(s) for k, s in pr[law].items()},
+                    "agrees_to_printed_digits": {k: _agrees(val, pr[law][k]) for k, val in coef.items()},
+                    "residuals": res, "delta": delta, "delta_printed": d_pr,
+                    "delta_diff_percent": _pct(delta, d_pr), "delta_of_printed_equation": dmp.fit_delta(paper, eps, v)}
+    iw = int(np.argmax(np.abs(mean - v)))
+    out["strain"] = {"computed": strain_calc, "printed": eps,
+                     "max_rel_diff": float(np.max(np.abs((strain_calc - eps) / eps)))}
+    out["row_mean"] = {"trial_mean": mean, "printed_average": v, "trial_std": std,
+                       "max_abs_diff": float(np.max(np.abs(mean - v))), "worst_row_load": float(tab.load[iw])}
 
-    # ---- CSV
     rows = structured({
         "load": tab.load, "strain_printed": eps, "strain_computed": strain_calc,
         **{f"trial{i + 1}": tab.trials[:, i] for i in range(5)},
@@ -116,8 +90,6 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
                             + [d_pp, d_pe]),
     }, first="coefficient")
     f_coef = write_csv(out_dir / "table1_coefficients.csv", coef)
-
-    # ---- Fig. 1
     e_plot = np.linspace(0.15e-3, 0.39e-3, 200)
     png = plots.table1_figure(
         out_dir / "table1_fig1.png", eps, v, std,
@@ -125,7 +97,6 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
          f"exponential fit ({a:.6f} exp({b:.2f} ε))": (e_plot, expo(e_plot))},
         {"parabolic": res_p, "exponential": res_e}, show=show_plot)
 
-    # ---- report section
     sec = Section("Table 1, Fig. 1, Table 2: loss factor against strain amplitude")
     sec.text("Data: Table 1 as shipped in `linkdamp/data/table1.csv` (loss factors in percent in the "
              "paper, fractions here). Fitted data: the printed *Average* column, as the paper did. "
@@ -137,31 +108,26 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
                 f"{v[i] * 100:.4f}", f"{mean[i] * 100:.5f}", f"{std[i] * 100:.4f}",
                 f"{eps[i] * 1e3:.4f}", f"{strain_calc[i] * 1e3:.4f}"] for i in range(5)],
               "Table 1 with the trial statistics and the strain column recomputed from the loads")
-    wl = out["row_mean"]["worst_row_load"]
-    iw = int(np.argmax(np.abs(mean - v)))
     sec.text(f"The strain column follows from the loads to {out['strain']['max_rel_diff'] * 100:.3f} % "
-             f"(largest relative difference). The printed average of the {wl:g} N row "
+             f"(largest relative difference). The printed average of the {tab.load[iw]:g} N row "
              f"({v[iw] * 100:.4f} %) is not the mean of its five trials ({mean[iw] * 100:.5f} %); "
              "the printed column is what is fitted.")
-    coefficients = [(f"Eq. ({2 if law == 'parabolic' else 3}) {k}", law, k) for law in ("parabolic", "exponential")
-                    for k in pr[law]]
     sec.table(["quantity", "fitted", "printed", "difference [%]", "equal to printed digits"],
-              [[label, f"{out[law][k]:.6g}", pr[law][k], f"{_pct(out[law][k], float(pr[law][k])):+.4f}",
-                str(out[law]["agrees_to_printed_digits"][k])] for label, law, k in coefficients] + [
-               ["Table 2 δ parabolic", f"{delta_p:.4g}", pr["delta_parabolic"],
-                f"{_pct(delta_p, d_pp):+.2f}", str(round(delta_p, 8) == d_pp)],
-               ["Table 2 δ exponential", f"{delta_e:.4g}", pr["delta_exponential"],
-                f"{_pct(delta_e, d_pe):+.2f}", str(round(delta_e, 8) == d_pe)]],
+              [[f"Eq. ({2 if law == 'parabolic' else 3}) {k}", f"{out[law][k]:.6g}", s,
+                f"{_pct(out[law][k], float(s)):+.4f}", str(out[law]["agrees_to_printed_digits"][k])]
+               for law in ("parabolic", "exponential") for k, s in pr[law].items()]
+              + [[f"Table 2 δ {law}", f"{d:.4g}", pr[f"delta_{law}"], f"{_pct(d, dp):+.2f}", str(round(d, 8) == dp)]
+                 for law, d, dp in (("parabolic", delta_p, d_pp), ("exponential", delta_e, d_pe))],
               "Eq. (2), Eq. (3) and Table 2: fitted against printed")
     sec.table(["load [N]", "strain [1e-3]", "parabolic residual [%]", "exponential residual [%]",
                "Eq. (2) as printed, residual [%]", "Eq. (3) as printed, residual [%]"],
-              [[f"{tab.load[i]:.1f}", f"{eps[i] * 1e3:.4f}", f"{res_p[i] * 100:+.5f}",
-                f"{res_e[i] * 100:+.5f}", f"{res_pp[i] * 100:+.5f}", f"{res_pe[i] * 100:+.5f}"]
-               for i in range(5)], "Residuals, fit minus printed average")
+              [[f"{tab.load[i]:.1f}", f"{eps[i] * 1e3:.4f}"]
+               + [f"{r[i] * 100:+.5f}" for r in (res_p, res_e, res_pp, res_pe)] for i in range(5)],
+              "Residuals, fit minus printed average")
     sec.text(f"Eq. (2) is reproduced to every printed digit with δ = {delta_p:.4g} "
              f"(printed {pr['delta_parabolic']}). Eq. (3) is reproduced to its printed digits "
              f"(a = {a:.6g}, b = {b:.5g}), but its δ is {delta_e:.4g} against the printed "
-             f"{float(pr['delta_exponential']):.4g} ({_pct(delta_e, d_pe):+.1f} %); the δ of the "
+             f"{d_pe:.4g} ({_pct(delta_e, d_pe):+.1f} %); the δ of the "
              f"printed, rounded Eq. (3) is {out['exponential']['delta_of_printed_equation']:.4g}. "
              "The difference is reported, not tuned away. As in the paper, the parabola fits better.")
     sec.figure(png, "Fig. 1 reproduced: Table 1 (error bars: trial standard deviation), both fits "

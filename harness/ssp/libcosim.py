@@ -9,8 +9,6 @@ from .read import SystemModel, apply_parameter_set, read_ssv, read_system
 from .validate import range_problems
 
 
-# --------------------------------------------------------------- libcosim ----
-
 class LibcosimError(RuntimeError):
     """libcosim refused the system or a step failed."""
 
@@ -34,17 +32,15 @@ def _ns(seconds: float, what: str) -> int:
 
 
 def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step_size):
-    """Run the execution; return (array, None) or (None, problem). Never raises
-    for an expected failure, so the caller can delete the execution first."""
+    """Run the execution: (array, None) or (None, problem); no raise for an expected failure, so
+    the caller can delete the execution first."""
     import numpy as np
     from libcosimpy.CosimEnums import CosimVariableType as T
     from libcosimpy.CosimObserver import CosimObserver
 
     slaves = {info.name.decode(): info.index for info in execution.slave_infos()}
-    variables = {}
-    for name, index in slaves.items():
-        for v in execution.slave_variables(index):
-            variables[f"{name}.{v.name.decode()}"] = (index, v.reference, v.type)
+    variables = {f"{name}.{v.name.decode()}": (index, v.reference, v.type)
+                 for name, index in slaves.items() for v in execution.slave_variables(index)}
 
     setters = {T.REAL.value: execution.real_initial_value, T.INTEGER.value: execution.integer_initial_value,
                T.BOOLEAN.value: execution.boolean_initial_value, T.STRING.value: execution.string_initial_value}
@@ -84,16 +80,12 @@ def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step
 
 
 def _check_bindings_applied(observer, system, variables, parameter_set) -> str | None:
-    """libcosim skips a binding it cannot apply with only a log warning:
-    compare what the slaves hold after the first step with what the SSD and
-    the parameter set ask for. Connected inputs are skipped (the connection
-    overrides their start value); an unconnected input bound as a start
-    value (motor.voltage) is checked."""
+    """libcosim skips a binding it cannot apply with only a log warning: compare what the slaves
+    hold after the first step with what the SSD and the parameter set ask for (connected inputs
+    excepted: the connection overrides their start value)."""
     from libcosimpy.CosimEnums import CosimVariableType as T
 
-    expected = dict(system.parameter_values())
-    for qualified, p in (parameter_set or {}).items():
-        expected[qualified] = p.value
+    expected = {**system.parameter_values(), **{q: p.value for q, p in (parameter_set or {}).items()}}
     connected = {k.end for k in system.connections}
     readers = {T.REAL.value: observer.last_real_values, T.INTEGER.value: observer.last_integer_values,
                T.BOOLEAN.value: observer.last_boolean_values, T.STRING.value: observer.last_string_values}
@@ -113,21 +105,14 @@ def _check_bindings_applied(observer, system, variables, parameter_set) -> str |
 
 def libcosim_run(ssp_path, step_size: float | None = None, stop_time: float | None = None,
                  observe=("motor.speed", "linkage.crank_torque"), parameter_set=None):
-    """Run a .ssp (or .ssd) in libcosim, a fixed-step Jacobi master.
+    """Run a .ssp (or .ssd) in libcosim, a fixed-step Jacobi master; LibcosimError if it fails.
 
-    ssp_path : path of the .ssp (SSD at its root, FMUs under resources/)
-    step_size : float  Communication step [s]; default the SSD's master annotation
-    stop_time : float  [s]; default the DefaultExperiment's stopTime
-    observe : sequence of "component.variable" (Real variables)
-    parameter_set : dict from ``read_ssv`` (hierarchical names), the path of
-        an .ssv, or None; applied as initial values over the SSD's bindings.
-
-    Returns a structured array, ``time`` first then one column per observed
-    name, one row per communication point t0 + k·h, k = 1 … n (libcosim
-    initialises and takes the first step in one call, so t0 has no row).
-    Sets libcosim's log level to warning. libcosim applies the SSD's inline bindings itself; this function checks
-    after the first step that every binding arrived, because libcosim
-    only logs a warning for one it cannot apply. Raises LibcosimError.
+    step_size [s] (default: the SSD's master annotation), stop_time [s] (default: its
+    DefaultExperiment); observe: "component.variable" Real variables; parameter_set: from
+    ``read_ssv``, an .ssv path or None, laid over the SSD's bindings as initial values (checked
+    after the first step: libcosim only warns about a binding it cannot apply).
+    Returns a structured array, ``time`` first, one row per t0 + k·h, k = 1 … n (libcosim
+    initialises and takes the first step in one call).
     """
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -145,8 +130,7 @@ def libcosim_run(ssp_path, step_size: float | None = None, stop_time: float | No
     if not stop_time > system.start_time:
         raise ValueError(f"stop_time must be > start time {system.start_time} [s], got {stop_time!r}")
     n_float = (stop_time - system.start_time) / step_size
-    n_steps = round(n_float)
-    if not math.isclose(n_steps, n_float, rel_tol=1e-9):
+    if not math.isclose(n_steps := round(n_float), n_float, rel_tol=1e-9):
         raise ValueError(f"stop_time - start time must be a whole number of steps of {step_size} s, "
                          f"got {stop_time - system.start_time} s")
     if zipfile.is_zipfile(ssp_path):

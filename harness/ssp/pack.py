@@ -1,18 +1,9 @@
 """Pack LinkageDrive.ssp from the repository's ssp/ folder and the built FMUs.
 
-Layout of the archive (SSP 1.0):
-
-    SystemStructure.ssd           the system (ssp/SystemStructure.ssd)
-    resources/DcMotor.fmu         every FMU a component of the SSD references
-    resources/ElasticLinkage.fmu
-    resources/<set>.ssv           every parameter set of ssp/parameters/
-
-Nothing is packed unless the sources validate: the SSD and every SSV
-against the SSP 1.0 schemas, and the SSD's connectors, connections and
-bindings (and the SSVs' parameters) against the FMUs' modelDescriptions. The
-packed archive is validated again (:mod:`harness.ssp.validate`).
-
-    python build/pack_ssp.py --fmu-dir build/fmus --out build/LinkageDrive.ssp
+The archive holds ``SystemStructure.ssd``, under ``resources/`` every FMU a component references
+and every parameter set of ``ssp/parameters/``. Nothing is packed unless the sources validate
+against the SSP 1.0 schemas and the FMUs' modelDescriptions, and the archive is validated again
+(:mod:`harness.ssp.validate`):  python build/pack_ssp.py --fmu-dir build/fmus --out build/LinkageDrive.ssp
 """
 from __future__ import annotations
 
@@ -47,8 +38,7 @@ def ssv_files(ssp_dir: str | os.PathLike = SSP_DIR) -> list[Path]:
 
 
 def pack_problems(fmu_dir: str | os.PathLike, ssp_dir: str | os.PathLike = SSP_DIR) -> list[str]:
-    """Everything that stops ``pack_ssp``: source problems, then missing FMUs
-    and mismatches against their modelDescriptions."""
+    """Everything that stops ``pack_ssp``: source problems, then missing FMUs and mismatches."""
     ssd = Path(ssp_dir) / SSD_NAME
     if not ssd.is_file():
         return [f"{ssd.name} not found in the ssp folder {ssp_dir}"]
@@ -63,11 +53,8 @@ def pack_problems(fmu_dir: str | os.PathLike, ssp_dir: str | os.PathLike = SSP_D
 
 def pack_ssp(fmu_dir: str | os.PathLike, out_path: str | os.PathLike,
              ssp_dir: str | os.PathLike = SSP_DIR) -> Path:
-    """Validate ssp/ against the FMUs in ``fmu_dir``, write the .ssp to
-    ``out_path`` (atomically) and validate the result. Returns the path.
-
-    Raises SspPackError listing every problem; nothing is written then.
-    """
+    """Validate ssp/ against the FMUs in ``fmu_dir``, write the .ssp to ``out_path`` atomically and
+    validate it; returns the path, or raises SspPackError listing every problem (nothing written)."""
     problems = pack_problems(fmu_dir, ssp_dir)
     if problems:
         raise SspPackError(problems)

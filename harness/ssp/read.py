@@ -1,18 +1,8 @@
-"""Read the LinkageDrive SSP: system structure, parameter sets, master settings.
-
-Pure parsing (lxml) of SSP 1.0 files: ``read_system`` for a
-``SystemStructure.ssd`` or a packed ``.ssp``, ``read_ssv`` for a parameter
-set, ``apply_parameter_set`` to lay a set over the SSD's own bindings.
-
-Conventions (ssp/README.md):
-
-- Bindings inside the SSD sit on the components; their names are FMU
-  variable names (``rocker_height``).
-- Parameter sets (``.ssv``) name variables hierarchically relative to the
-  system, ``component.variable`` (``linkage.rocker_height``): the names a
-  ParameterBinding on the system uses in SSP 1.0, and the names
-  ``fmpy.ssp.simulate_ssp(parameter_set=...)`` expects. A set bound on the
-  system takes precedence over the component bindings.
+"""Read the LinkageDrive SSP (SSP 1.0, lxml): ``read_system`` for a ``SystemStructure.ssd`` or a
+packed ``.ssp``, ``read_ssv`` for a parameter set, ``apply_parameter_set`` to lay a set over the
+SSD's bindings. Conventions (ssp/README.md): bindings in the SSD sit on the components and name
+FMU variables (``rocker_height``); parameter sets name them ``component.variable``, as a binding
+on the system does in SSP 1.0 and as ``fmpy.ssp.simulate_ssp`` expects, and take precedence.
 """
 from __future__ import annotations
 
@@ -79,9 +69,8 @@ class Connection:
 
 @dataclass(frozen=True)
 class Component:
-    """A component: ``source`` relative to the SSD (``resources/X.fmu``);
-    ``parameters`` maps FMU variable name → Parameter, bindings applied in
-    document order (a later binding overrides an earlier one)."""
+    """``source`` relative to the SSD (``resources/X.fmu``); ``parameters``: FMU variable name →
+    Parameter, bindings applied in document order (a later one overrides an earlier one)."""
 
     name: str
     source: str
@@ -89,20 +78,15 @@ class Component:
     parameters: dict[str, Parameter] = field(default_factory=dict)
 
     def connector(self, name: str) -> Connector:
-        for c in self.connectors:
-            if c.name == name:
-                return c
-        raise KeyError(f"component {self.name!r} has no connector {name!r}")
+        found = [c for c in self.connectors if c.name == name]
+        if not found:
+            raise KeyError(f"component {self.name!r} has no connector {name!r}")
+        return found[0]
 
 
 @dataclass(frozen=True)
 class MasterSettings:
-    """From the ``com.linkdamp.master`` annotation.
-
-    step_size : float  Communication step [s]
-    algorithm : str    "Jacobi" or "GaussSeidel"
-    order : tuple of str  Component names in stepping order (Gauss–Seidel)
-    """
+    """The ``com.linkdamp.master`` annotation: step [s], "Jacobi" or "GaussSeidel", stepping order."""
 
     step_size: float
     algorithm: str
@@ -111,11 +95,8 @@ class MasterSettings:
 
 @dataclass(frozen=True)
 class SystemModel:
-    """What a master needs from the SSD.
-
-    units : dict  unit name → {base unit: exponent} (plus "factor", "offset")
-    osp_step_size : float or None  Step of the OSP annotation [s] (libcosim)
-    """
+    """What a master needs from the SSD; units: name → {base unit: exponent, "factor", "offset"},
+    osp_step_size [s]: the OSP annotation's step (libcosim)."""
 
     name: str
     system_name: str
@@ -140,14 +121,8 @@ class SystemModel:
 
     def parameter_values(self) -> dict[str, float | int | bool | str]:
         """All bound values by hierarchical name ``component.variable``."""
-        return {
-            f"{c.name}.{p.name}": p.value
-            for c in self.components.values()
-            for p in c.parameters.values()
-        }
+        return {f"{c.name}.{p.name}": p.value for c in self.components.values() for p in c.parameters.values()}
 
-
-# ---------------------------------------------------------------- parsing ----
 
 def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
@@ -157,18 +132,10 @@ def _parse_value(type_: str, text: str | None, where: str):
     if text is None:
         raise SspFormatError(f"{where}: {type_} without a value attribute")
     try:
-        if type_ == "Real":
-            return float(text)
-        if type_ == "Integer":
-            return int(text)
         if type_ == "Boolean":
-            if text.strip() in ("true", "1"):
-                return True
-            if text.strip() in ("false", "0"):
-                return False
-            raise ValueError(text)
-        return text
-    except ValueError:
+            return {"true": True, "1": True, "false": False, "0": False}[text.strip()]
+        return {"Real": float, "Integer": int}.get(type_, str)(text)
+    except (ValueError, KeyError):
         raise SspFormatError(f"{where}: {type_} value must be an xs:{type_.lower()}, got {text!r}") from None
 
 
@@ -180,8 +147,7 @@ def _parameter_set(element: etree._Element) -> dict[str, Parameter]:
         name = p.get("name")
         typed = [c for c in p if isinstance(c.tag, str) and etree.QName(c).localname in VALUE_TYPES]
         if not typed:
-            raise SspFormatError(
-                f"parameter set {set_name!r}: parameter {name!r} needs one of {VALUE_TYPES}")
+            raise SspFormatError(f"parameter set {set_name!r}: parameter {name!r} needs one of {VALUE_TYPES}")
         t = etree.QName(typed[0]).localname
         value = _parse_value(t, typed[0].get("value"), f"parameter set {set_name!r}, {name!r}")
         result[name] = Parameter(name, t, value, typed[0].get("unit"))
@@ -190,14 +156,10 @@ def _parameter_set(element: etree._Element) -> dict[str, Parameter]:
 
 def _units(parent: etree._Element | None, path: str) -> dict[str, dict[str, float]]:
     units = {}
-    if parent is None:
-        return units
-    for u in parent.findall(path, NS):
+    for u in parent.findall(path, NS) if parent is not None else ():
         base = u.find("ssc:BaseUnit", NS)
-        exps = {k: int(base.get(k, 0)) for k in BASE_UNIT_EXPONENTS}
-        exps["factor"] = float(base.get("factor", 1.0))
-        exps["offset"] = float(base.get("offset", 0.0))
-        units[u.get("name")] = exps
+        units[u.get("name")] = {**{k: int(base.get(k, 0)) for k in BASE_UNIT_EXPONENTS},
+                                "factor": float(base.get("factor", 1.0)), "offset": float(base.get("offset", 0.0))}
     return units
 
 
@@ -232,13 +194,10 @@ def _master_settings(annotations: list[etree._Element]) -> tuple[MasterSettings 
 
 
 def read_system(path: str | os.PathLike) -> SystemModel:
-    """Components, connections, bindings, default experiment and master
-    settings of a ``SystemStructure.ssd`` or of the SSD at the root of a ``.ssp``.
-
-    Parses only; validate with ``source_problems`` / ``validate_ssp``.
-    Component-level bindings with a ``source`` are read from the .ssp (or
-    next to the .ssd); their names are FMU variable names.
-    """
+    """Components, connections, bindings, default experiment and master settings of a
+    ``SystemStructure.ssd`` or of the SSD at the root of a ``.ssp`` (parsing only: validation is
+    ``source_problems`` / ``validate_ssp``). A binding's ``source`` is read from the .ssp or next
+    to the .ssd."""
     root = _load_root(path)
     if root.tag != _q("ssd", "SystemStructureDescription"):
         raise SspFormatError(f"{os.fspath(path)}: root must be ssd:SystemStructureDescription, got {root.tag}")
@@ -291,17 +250,8 @@ def read_system(path: str | os.PathLike) -> SystemModel:
     annotations += root.findall("ssd:Annotations/ssc:Annotation", NS)
     master, osp = _master_settings(annotations)
 
-    return SystemModel(
-        name=root.get("name"),
-        system_name=system.get("name"),
-        components=components,
-        connections=tuple(connections),
-        units=_units(root, "ssd:Units/ssc:Unit"),
-        start_time=start,
-        stop_time=stop,
-        master=master,
-        osp_step_size=osp,
-    )
+    return SystemModel(root.get("name"), system.get("name"), components, tuple(connections),
+                       _units(root, "ssd:Units/ssc:Unit"), start, stop, master, osp)
 
 
 def _load_ssv_root(ssd_path, source: str) -> etree._Element:
@@ -312,12 +262,8 @@ def _load_ssv_root(ssd_path, source: str) -> etree._Element:
 
 
 def read_ssv(path: str | os.PathLike, member: str | None = None) -> dict[str, Parameter]:
-    """Parameters of an ``.ssv`` file, by name, in document order.
-
-    path : an .ssv file, or a .ssp with ``member`` the SSV inside it
-    (``resources/rocker_h2p5.ssv``). Returns name → Parameter; the SSV's
-    units are not returned (see ``read_ssv_units``).
-    """
+    """Parameters (name → Parameter, in document order) of an ``.ssv`` file, or of the SSV ``member``
+    (``resources/rocker_h2p5.ssv``) of a .ssp; its units: ``read_ssv_units``."""
     root = _load_root(path, member)
     if root.tag != _q("ssv", "ParameterSet"):
         raise SspFormatError(f"{os.fspath(path)}: root must be ssv:ParameterSet, got {root.tag}")
@@ -339,14 +285,10 @@ def split_name(qualified: str) -> tuple[str, str]:
 
 
 def apply_parameter_set(system: SystemModel, parameter_set: dict[str, Parameter]) -> SystemModel:
-    """A copy of ``system`` with ``parameter_set`` (hierarchical names, as
-    from ``read_ssv``) laid over the components' bindings — the precedence of
-    a set bound on the system over bindings on its components (SSP 1.0).
-
-    Raises SspFormatError for a name that is not ``component.variable`` or
-    whose component is not in the system. Whether the variable exists in
-    the FMU is for the master to check against the modelDescription.
-    """
+    """A copy of ``system`` with ``parameter_set`` (``component.variable`` names, from ``read_ssv``)
+    laid over the components' bindings, as a set bound on the system takes precedence in SSP 1.0.
+    SspFormatError for a name whose component is not in the system (whether the variable exists
+    is for the master to check against the modelDescription)."""
     updates: dict[str, dict[str, Parameter]] = {}
     for qualified, p in parameter_set.items():
         component, variable = split_name(qualified)
@@ -354,12 +296,7 @@ def apply_parameter_set(system: SystemModel, parameter_set: dict[str, Parameter]
             raise SspFormatError(
                 f"parameter {qualified!r}: component must be one of {sorted(system.components)}, got {component!r}")
         updates.setdefault(component, {})[variable] = dataclasses.replace(p, name=variable)
-    components = {
+    return dataclasses.replace(system, components={
         name: dataclasses.replace(c, parameters={**c.parameters, **updates.get(name, {})})
-        for name, c in system.components.items()
-    }
-    return dataclasses.replace(system, components=components)
+        for name, c in system.components.items()})
 
-
-# ------------------------------------------------------------- validation ----
-# Each check returns a list of problems (empty: valid), like

@@ -31,18 +31,15 @@ _SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd", "ssv": "SystemStructur
 
 
 def schema_problems(root: etree._Element, kind: str, where: str = "") -> list[str]:
-    """Problems of an SSD (``kind="ssd"``) or SSV (``"ssv"``) element against
-    the normative SSP 1.0 XML Schema 1.0 files. For an SSD, the inline
-    ssv:ParameterSets (which that schema skips: ``processContents="lax"``)
-    are validated against the SSV schema as well."""
+    """Problems of an SSD (``kind="ssd"``) or SSV (``"ssv"``) element against the SSP 1.0 schemas;
+    an SSD's inline parameter sets (which its schema skips: ``processContents="lax"``) too."""
     if kind not in _SCHEMA_FILES:
         raise ValueError(f"kind must be one of {sorted(_SCHEMA_FILES)}, got {kind!r}")
     if kind not in _SCHEMAS:
         _SCHEMAS[kind] = etree.XMLSchema(file=os.path.join(schema_dir(), _SCHEMA_FILES[kind]))
     schema = _SCHEMAS[kind]
-    problems = []
-    if not schema.validate(etree.ElementTree(root)):
-        problems += [f"{where}line {e.line}: {e.message}" for e in schema.error_log]
+    problems = [] if schema.validate(etree.ElementTree(root)) else [
+        f"{where}line {e.line}: {e.message}" for e in schema.error_log]
     if kind == "ssd":
         for ps in root.iter(_q("ssv", "ParameterSet")):
             copy = etree.fromstring(etree.tostring(ps))
@@ -52,18 +49,13 @@ def schema_problems(root: etree._Element, kind: str, where: str = "") -> list[st
 
 
 def prefix_problems(root: etree._Element, where: str = "") -> list[str]:
-    """libcosim matches prefixed tag names literally: the SSP namespaces must
-    use the prefixes ssd, ssc, ssv (and osp for its annotation)."""
+    """libcosim matches prefixed tag names literally: the SSP namespaces must use the prefixes
+    ssd, ssc, ssv (and osp for its annotation)."""
     expected = {uri: prefix for prefix, uri in NS.items()}
-    problems = []
-    for e in root.iter():
-        if not isinstance(e.tag, str):
-            continue
-        uri = etree.QName(e).namespace
-        if uri in expected and e.prefix != expected[uri]:
-            problems.append(f"{where}line {e.sourceline}: {etree.QName(e).localname} must use the prefix "
-                            f"{expected[uri]!r} (libcosim reads prefixes literally), got {e.prefix!r}")
-    return problems
+    return [f"{where}line {e.sourceline}: {etree.QName(e).localname} must use the prefix "
+            f"{expected[etree.QName(e).namespace]!r} (libcosim reads prefixes literally), got {e.prefix!r}"
+            for e in root.iter() if isinstance(e.tag, str) and etree.QName(e).namespace in expected
+            and e.prefix != expected[etree.QName(e).namespace]]
 
 
 def _unit_problems(used: list[tuple[str, str | None]], defined, where: str) -> list[str]:
@@ -72,18 +64,12 @@ def _unit_problems(used: list[tuple[str, str | None]], defined, where: str) -> l
 
 
 def source_problems(ssd_path, ssv_paths=()) -> list[str]:
-    """Schema, prefix, unit and naming problems of the SSD and SSV sources.
-
-    Checks, beyond the schemas: every unit referenced is defined in the same
-    file; parameter set names are unique; the SSV parameters are named
-    ``component.variable`` with a component of the system; the master
-    annotation exists, its order lists the components and the OSP step (if
-    any) equals its step.
-    """
-    problems = []
+    """Schema, prefix, unit and naming problems of the SSD and SSV sources: beyond the schemas,
+    every unit used is defined in its file, parameter set names are unique, SSV names are
+    ``component.variable`` of the system, the master annotation exists, its order lists the
+    components and the OSP step (if any) equals its step."""
     ssd_root = _load_root(ssd_path)
-    problems += schema_problems(ssd_root, "ssd", "SSD ")
-    problems += prefix_problems(ssd_root, "SSD ")
+    problems = schema_problems(ssd_root, "ssd", "SSD ") + prefix_problems(ssd_root, "SSD ")
     if problems:
         return problems
     try:
@@ -111,9 +97,9 @@ def source_problems(ssd_path, ssv_paths=()) -> list[str]:
         if found:
             continue
         set_names.append(root.get("name"))
-        units = _units(root, "ssv:Units/ssc:Unit")
         params = _parameter_set(root)
-        problems += _unit_problems([(n, p.unit) for n, p in params.items()], units, where)
+        problems += _unit_problems([(n, p.unit) for n, p in params.items()], _units(root, "ssv:Units/ssc:Unit"),
+                                   where)
         try:
             apply_parameter_set(system, params)
         except SspFormatError as exc:
@@ -125,6 +111,7 @@ def source_problems(ssd_path, ssv_paths=()) -> list[str]:
 
 
 def _fmu_unit(model_description, variable):
+    """(unit name, {base unit: exponent, "factor", "offset"} or None) of an FMU variable."""
     unit = variable.unit
     if unit is None and variable.declaredType is not None:
         unit = variable.declaredType.unit
@@ -132,15 +119,9 @@ def _fmu_unit(model_description, variable):
     for u in model_description.unitDefinitions:
         if u.name == unit and u.baseUnit is not None:
             b = u.baseUnit
-            base = {k: int(getattr(b, k)) for k in BASE_UNIT_EXPONENTS}
-            base["factor"], base["offset"] = float(b.factor), float(b.offset)
+            base = {**{k: int(getattr(b, k)) for k in BASE_UNIT_EXPONENTS},
+                    "factor": float(b.factor), "offset": float(b.offset)}
     return unit, base
-
-
-def _same_unit(ssp_name, ssp_units, fmu_name, fmu_base) -> bool:
-    if ssp_name == fmu_name:
-        return True
-    return fmu_base is not None and ssp_units.get(ssp_name) == fmu_base
 
 
 def _type_unit_problems(where, type_, unit, md, v, units) -> list[str]:
@@ -148,21 +129,16 @@ def _type_unit_problems(where, type_, unit, md, v, units) -> list[str]:
     out = [] if type_ is None or type_ == v.type else [f"{where}: type {type_} but the FMU's is {v.type}"]
     if unit is not None:
         fmu_unit, base = _fmu_unit(md, v)
-        if not _same_unit(unit, units, fmu_unit, base):
+        if unit != fmu_unit and (base is None or units.get(unit) != base):
             out.append(f"{where}: unit {unit!r} but the FMU's is {fmu_unit!r}")
     return out
 
 
 def interface_problems(system: SystemModel, model_descriptions: dict, parameter_sets=None) -> list[str]:
-    """Problems of the SSD (and parameter sets) against the FMUs' interfaces.
-
-    model_descriptions : component name → fmpy ModelDescription
-    parameter_sets : dict label → parameter set from ``read_ssv`` (hierarchical names)
-
-    Connectors: exist, kind equals causality, same type, same unit (or the
-    same SI base-unit exponents). Connections: output → input. Bindings:
-    exist, causality parameter or input, not constant, same type and unit.
-    """
+    """Problems of the SSD and parameter sets ({label: from ``read_ssv``}) against the FMUs'
+    modelDescriptions ({component: fmpy ModelDescription}): connectors exist with kind =
+    causality, the same type and unit (or SI base-unit exponents); connections go output → input;
+    bindings exist, bind a parameter or input that is not constant, with the same type and unit."""
     problems = []
     for c in system.components.values():
         md = model_descriptions.get(c.name)
@@ -213,10 +189,8 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
 
 
 def system_problems(ssd, ssvs, fmu_of) -> list[str]:
-    """Problems of an SSD and its SSVs: the sources first, then their interface against the FMUs.
-
-    fmu_of(component) -> the Path of its FMU, or a str saying why there is none.
-    """
+    """Problems of an SSD and its SSVs: the sources first, then their interface against the FMUs
+    (fmu_of(component) -> the Path of its FMU, or a str saying why there is none)."""
     from fmpy import read_model_description
 
     problems = source_problems(ssd, ssvs)
@@ -235,8 +209,7 @@ def system_problems(ssd, ssvs, fmu_of) -> list[str]:
 
 
 def validate_ssp(ssp_path) -> list[str]:
-    """All problems of a packed .ssp: the SSD and every resources/*.ssv
-    against the schemas and our rules, and against the FMUs inside it."""
+    """All problems of a packed .ssp: its SSD and resources/*.ssv as sources and against its FMUs."""
     import tempfile
 
     ssp_path = os.fspath(ssp_path)
@@ -254,12 +227,8 @@ def validate_ssp(ssp_path) -> list[str]:
 
 
 def range_problems(ssp_path, system: SystemModel) -> list[str]:
-    """Bound values outside the min/max the FMUs declare, one message each.
-
-    libcosim aborts the whole process (C++ abort, not an error status) when an
-    FMU refuses a parameter in fmi2ExitInitializationMode, so libcosim_run
-    checks the declared ranges first and refuses such a run itself.
-    """
+    """Bound values outside the min/max the FMUs declare, one message each (libcosim aborts the
+    process when an FMU refuses a parameter, so libcosim_run checks the ranges first)."""
     from fmpy import read_model_description
 
     problems = []
