@@ -106,7 +106,8 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
         history.append([t, speed])
     while len(history) > HISTORY_MAX:
         # drop the interior, not recent, sample whose neighbours are closest (the oldest of equals)
-        gaps = [history[i + 1][0] - history[i - 1][0] for i in range(1, len(history) - HISTORY_RECENT)]
+        # gaps[i - 1] = t_(i+1) - t_(i-1) for i = 1 .. len - HISTORY_RECENT - 1
+        gaps = [b[0] - a[0] for a, b in zip(history, history[2:len(history) - HISTORY_RECENT + 1])]
         del history[1 + gaps.index(min(gaps))]   # index: the first (oldest) of equal gaps
 
 
@@ -118,6 +119,37 @@ class _Run:
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
+
+
+class _AmplitudeBound:
+    """Whether the reduced model's rocker strain amplitude (rocker_strain_amplitude_at) is certainly within a
+    limit, without its crank kinematics again (in Python): step_warnings computes the exact amplitude only
+    when this cannot tell.
+
+    The rocker's Gauss-point strains are x = S(φ4) q, S(φ4) = S0 + cos φ4 S1 + sin φ4 S2 (the model's
+    _SP; the first n_el rows the axial strains ε, the others the curvatures κ); here they are evaluated
+    as [1, cos φ4, sin φ4] @ (S' q), S' the same with the curvature rows times h/2, φ4 the rocker_angle
+    output of the same state. That differs from the exact evaluation only by rounding and by the last
+    bits of φ4 (computed in C or in Python): below 1e-14 max|S'_i| √r |q| in each of |ε| and h/2 |κ|;
+    the margin taken in the amplitude max(|ε| + h/2 |κ|) is 1e5 times twice that."""
+
+    def __init__(self, model):
+        r, ns, n = model.n_dof, model._n_strain, model.n_el
+        half_h = 0.5 * model.rocker.height
+        sp = np.array(model._SP, dtype=float).reshape(3, ns, r)
+        sp[:, n:, :] *= half_h
+        self.parts = np.ascontiguousarray(sp.reshape(3 * ns, r))
+        self.r, self.ns, self.n_el = r, ns, n
+        self.margin = 2e-9 * float(np.max(np.abs(sp))) * math.sqrt(r)
+
+    def at_most(self, z: np.ndarray, phi4: float, limit: float) -> bool:
+        """True if the exact amplitude at the state z (rocker angle phi4 [rad]) is certainly <= limit."""
+        q = z[:self.r]
+        n = self.n_el
+        x = np.array((1.0, math.cos(phi4), math.sin(phi4))) @ (self.parts @ q).reshape(3, self.ns)
+        np.abs(x, out=x)
+        amp = (x[:n, None] + x[n:].reshape(n, -1)).max()
+        return float(amp) + self.margin * math.sqrt(float(q @ q)) <= limit
 
 
 class ElasticLinkage(TableSlave):
@@ -135,6 +167,7 @@ class ElasticLinkage(TableSlave):
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
         self._link_limits = link_limits(model.params)  # fixed parameters: once per model, not per step
+        self._amplitude_bound = _AmplitudeBound(model) if isinstance(model, ReducedFourBarModel) else None
         return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, CrankMotion(t0, theta0, speed, 0.0)),
                     speed)
 
@@ -172,6 +205,8 @@ class ElasticLinkage(TableSlave):
         out = []
         if "table1" in self._warned:  # once warned, not again
             amp = 0.0
+        elif self._amplitude_bound is not None and self._amplitude_bound.at_most(run.z, self.rocker_angle, hi):
+            amp = 0.0  # provably not above the range: the exact amplitude would not warn either
         elif isinstance(run.model, ReducedFourBarModel):
             amp = run.model.rocker_strain_amplitude_at(run.t, run.z, run.motion)  # geometry of the outputs
         else:

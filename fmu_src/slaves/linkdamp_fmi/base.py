@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from typing import Any, ClassVar
 
 import numpy as np
@@ -126,6 +127,16 @@ def _finite_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     return a
 
 
+def _bounds(v: Variable) -> tuple[Variable, float, float]:
+    """(v, lo, hi): a float value with lo <= value <= hi is in v's range (v.in_range: finite, within
+    min/max); lo, hi are the largest finite floats where v has no min/max, so that NaN and infinities
+    fail the comparison. Any other value (not a float, or outside) is left to v.in_range."""
+    if v.type != "Real":
+        return v, math.inf, -math.inf  # never true: Integer and Boolean values go to v.in_range
+    big = sys.float_info.max
+    return v, -big if v.min is None else float(v.min), big if v.max is None else float(v.max)
+
+
 def _check_run_state(state, keys: set[str], n_dof: int, z_what: str, time: float | None) -> tuple[np.ndarray, float]:
     """The part every slave's physics state shares: `state` is a mapping holding `keys`, its z is
     finite of shape (2 n_dof,) (`z_what` names its entries) and its t [s] a finite number equal to
@@ -163,6 +174,11 @@ class TableSlave(Fmi2Slave):
         self.default_experiment = DefaultExperiment(start_time=t0, stop_time=t1, step_size=dt)
         self._by_vr: dict[int, Variable] = {}
         self._inputs, self._outputs = table.inputs, table.outputs  # the table is fixed: once, not per step
+        self._output_names = tuple(v.name for v in self._outputs)
+        # (variable, lo, hi) of the Real outputs and of the inputs: the per-step range checks (_bounds)
+        self._real_outputs = tuple(_bounds(v) for v in self._outputs if v.type == "Real")
+        self._input_bounds = tuple(_bounds(v) for v in self._inputs)
+        self._get_lists: dict[tuple, tuple[tuple[str, ...], Variable | None]] = {}  # _get
         for v in table.variables:
             if hasattr(self, v.name):
                 raise TypeError(f"{table.model_name}: variable {v.name} shadows an attribute of the slave")
@@ -284,16 +300,24 @@ class TableSlave(Fmi2Slave):
         return found
 
     def _get(self, vrs, kind):
-        variables = self._variables(vrs, kind)
-        outputs = [v for v in variables if v.causality == "output"]
-        if outputs and self._mode == "instantiated":
-            raise SlaveError(f"output {outputs[0].name} is calculated from the parameters at "
+        # the names of a valueReference list read before (a master reads the same lists every step)
+        key = (kind, *vrs)
+        found = self._get_lists.get(key)
+        if found is None:
+            variables = self._variables(vrs, kind)  # refuses an unknown reference: nothing kept
+            outputs = [v for v in variables if v.causality == "output"]
+            found = (tuple(v.name for v in variables), outputs[0] if outputs else None)
+            if len(self._get_lists) < 64:
+                self._get_lists[key] = found
+        names, output = found
+        if output is not None and self._mode == "instantiated":
+            raise SlaveError(f"output {output.name} is calculated from the parameters at "
                              f"initialization: it can be read from fmi2EnterInitializationMode on "
                              f"(mode {self._mode})")
-        if self._mode == "initialization" and self._dirty and outputs:
+        if self._mode == "initialization" and self._dirty and output is not None:
             self._prepare()  # initial unknowns are computed from the parameters set so far
         convert = _PYTHON_TYPE[kind]
-        return [convert(getattr(self, v.name)) for v in variables]
+        return [convert(getattr(self, name)) for name in names]
 
     def _set(self, vrs, values, kind):
         """All values or none: every one is checked (reference, causality, mode, type) before
@@ -424,9 +448,9 @@ class TableSlave(Fmi2Slave):
 
     def _check_outputs(self, when: str):
         """Refuse a non-finite output, or one outside its declared min/max (the model's validity range)."""
-        for v in self._outputs:
+        for v, lo, hi in self._real_outputs:
             value = getattr(self, v.name)
-            if v.type == "Real" and not v.in_range(value):
+            if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 cause = self.divergence_cause() if self._model is not None else ""
                 raise SlaveError(f"the state diverged or left the range where the model holds: "
                                  f"{v.refusal(value)} at {when}" + (f"; {cause}" if cause else ""))
@@ -445,11 +469,11 @@ class TableSlave(Fmi2Slave):
         if not math.isclose(current_time, self._time, rel_tol=1e-9, abs_tol=1e-9 * step_size):
             raise SlaveError(f"currentCommunicationPoint must be the end of the previous step, "
                              f"{self._time!r} [s], got {current_time!r}")
-        for v in self._inputs:
+        for v, lo, hi in self._input_bounds:
             value = getattr(self, v.name)
-            if not v.in_range(value):
+            if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 raise SlaveError(f"{v.refusal(value)} at t = {current_time!r} s")
-        before = (self.rollback_state(), {v.name: getattr(self, v.name) for v in self._outputs})
+        before = (self.rollback_state(), [getattr(self, name) for name in self._output_names])
         try:
             # overflow etc. inside a diverging step: reported below through the log, not as
             # RuntimeWarnings on the host's stderr
@@ -459,7 +483,7 @@ class TableSlave(Fmi2Slave):
             self._check_outputs(f"t = {current_time + step_size!r} s")
         except Exception as e:
             self.set_model_state(before[0])  # rollback: a refused step changes nothing
-            for name, value in before[1].items():
+            for name, value in zip(self._output_names, before[1]):
                 setattr(self, name, value)
             what = str(e) if isinstance(e, SlaveError) else (
                 f"step from t = {current_time!r} s by {step_size!r} s failed: {type(e).__name__}: {e}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 __all__ = ["Variable", "ModelTable", "UNITS", "QUANTITY_OF_UNIT", "real", "integer", "boolean"]
 
@@ -247,15 +248,15 @@ class ModelTable:
         """True if some input accepts its first derivative (capability flag canInterpolateInputs)."""
         return any(v.derivative_max is not None for v in self.inputs)
 
-    @property
+    @cached_property  # the table is frozen: built once, not on every call
     def parameters(self) -> tuple[Variable, ...]:
         return self.of("parameter")
 
-    @property
+    @cached_property  # the table is frozen: built once, not on every call
     def inputs(self) -> tuple[Variable, ...]:
         return self.of("input")
 
-    @property
+    @cached_property  # the table is frozen: built once, not on every call
     def outputs(self) -> tuple[Variable, ...]:
         return self.of("output")
 
