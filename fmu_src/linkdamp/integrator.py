@@ -44,7 +44,7 @@ import scipy.linalg
 from .pade import DEFAULT_PADE_DELTA, StepIntegral, pade_order
 
 __all__ = ["SecondOrderSystem", "StepResult", "ExponentialIntegrator", "FirstOrderForm", "first_order",
-           "ITERATIONS", "accept_pass"]
+           "ITERATIONS", "iterate_passes", "PassFailure"]
 
 
 class SecondOrderSystem(Protocol):
@@ -93,18 +93,43 @@ def pass_change(z: np.ndarray, z_prev: np.ndarray, norm0: float) -> float:
     return diff / scale if scale > 0.0 else (0.0 if diff == 0.0 else math.inf)
 
 
-def accept_pass(z: np.ndarray, k: int, z_prev, norm0: float, tol: float, lti: bool, t_end: float, change: float):
-    """Sec. 4 step (3) for the end state z of pass k: (the StepResult that ends the step, or None to
-    take another pass; the relative change, that of the previous pass if z_prev is None)."""
-    if not _finite(z):
-        return StepResult(z, k, False, change, f"non-finite state at t = {t_end!r} s (pass {k})"), change
-    if lti:
-        return StepResult(z, 1, True, 0.0, "LTI system: one pass"), change
-    if z_prev is not None:
-        change = pass_change(z, z_prev, norm0)
-        if change <= tol:
-            return StepResult(z, k, True, change, f"converged in {k} passes"), change
-    return None, change
+class PassFailure(Exception):
+    """A pass that cannot be taken (e.g. non-finite matrices from the system); its message ends the step."""
+
+
+def iterate_passes(matrices, advance, z0: np.ndarray, t0: float, dt: float, norm0: float, tol: float,
+                   max_passes: int, lti: bool) -> StepResult:
+    """Sec. 4 steps (1)-(3), Eq. (15)/(16): pass k freezes the matrices at (t0 + dt/2, z_est),
+    mats = matrices(k, t_mid, z_est) (z_est = z0 in pass 1, then (z0 + z_(k-1)) / 2), and re-takes
+    the step from z0, z = advance(k, mats, z_est), until the relative change meets tol.
+
+    matrices may raise PassFailure (its message ends the step; other exceptions propagate);
+    advance may raise LinAlgError, FloatingPointError or ValueError (a failed exponential).
+    """
+    t_mid = t0 + 0.5 * dt
+    z_est, z_prev, change = z0, None, math.nan
+    z = z0.copy()
+    for k in range(1, max_passes + 1):
+        try:
+            mats = matrices(k, t_mid, z_est)
+        except PassFailure as exc:
+            return StepResult(z, k, False, change, str(exc))
+        try:
+            z = advance(k, mats, z_est)
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+            return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
+                              f"(pass {k}): {exc}")
+        if not _finite(z):
+            return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
+        if lti:
+            return StepResult(z, 1, True, 0.0, "LTI system: one pass")
+        if z_prev is not None:
+            change = pass_change(z, z_prev, norm0)
+            if change <= tol:
+                return StepResult(z, k, True, change, f"converged in {k} passes")
+        z_prev = z
+        z_est = 0.5 * (z0 + z)
+    return StepResult(z, max_passes, False, change, not_converged(max_passes, change, tol))
 
 
 def not_converged(max_passes: int, change: float, tol: float) -> str:
@@ -325,33 +350,26 @@ class ExponentialIntegrator:
         """
         n = self.n_dof
         z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
-        t_mid = t0 + 0.5 * dt
-        lti = not self.system.state_dependent
         forcing = self.iteration == "forcing"
-        z_est, z_prev, change = z0, None, math.nan
-        z = z0.copy()
         ex = None
-        for k in range(1, self.max_passes + 1):
+
+        def matrices(k, t_mid, z_est):
             M, C, K, p = (np.asarray(a, dtype=float) for a in
                           self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs))
             if not _finite(M, C, K, p):
-                return StepResult(z, k, False, change,
-                                  f"non-finite M, C, K or p from the system at t = {t_mid!r} s (pass {k})")
-            try:
-                if forcing and ex is not None and np.array_equal(ex.M, M):
-                    # the exponential of pass 1; the change of C and K moves into the load
-                    f = p - (C - ex.C) @ z_est[n:] - (K - ex.K) @ z_est[:n]
-                else:
-                    ex = self.exponential(M, C, K, dt)
-                    f = p
-                g = np.concatenate((np.zeros(n), ex.m_inv @ f))
-                z = self._advance(ex, z0, g)
-            except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-                return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
-                                  f"(pass {k}): {exc}")
-            done, change = accept_pass(z, k, z_prev, norm0, self.tol, lti, t0 + dt, change)
-            if done is not None:
-                return done
-            z_prev = z
-            z_est = 0.5 * (z0 + z)
-        return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
+                raise PassFailure(f"non-finite M, C, K or p from the system at t = {t_mid!r} s (pass {k})")
+            return M, C, K, p
+
+        def advance(k, mats, z_est):
+            nonlocal ex
+            M, C, K, p = mats
+            if forcing and ex is not None and np.array_equal(ex.M, M):
+                # the exponential of pass 1; the change of C and K moves into the load
+                f = p - (C - ex.C) @ z_est[n:] - (K - ex.K) @ z_est[:n]
+            else:
+                ex = self.exponential(M, C, K, dt)
+                f = p
+            return self._advance(ex, z0, np.concatenate((np.zeros(n), ex.m_inv @ f)))
+
+        return iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
+                              not self.system.state_dependent)

@@ -65,7 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from ..damping import ConstantLoss
-from ..integrator import ExponentialIntegrator, StepResult, accept_pass, not_converged, step_arguments
+from ..integrator import ExponentialIntegrator, StepResult, iterate_passes, not_converged, step_arguments
 from ..kinematics import CrankMotion
 from . import kernel as _kernel
 from .loads import OMEGA_GRID
@@ -665,36 +665,29 @@ class ReducedIntegrator:
         """The step in Python (the reference of the compiled one)."""
         n = self.n_dof
         z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
-        t_mid = t0 + 0.5 * dt
         forcing = self.iteration == "forcing"
-        lti = not self.system.state_dependent
-        z_est, z_prev, change = z0, None, math.nan
-        z = z0.copy()
-        ex = M1 = C1 = K1 = base = None
-        for k in range(1, self.max_passes + 1):
-            M, C, K, p = self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs)
-            try:
-                if forcing and ex is not None and M is M1:
-                    # the exponential of pass 1; the change of C and K moves into the load
-                    f = p - (C - C1) @ z_est[n:] - (K - K1) @ z_est[:n]
-                else:
-                    ex = self.exponential(M, C, K, dt)
-                    M1, C1, K1 = M, C, K
-                    base = ex[0] @ z0
-                    f = p
-                F, gam, m_inv = ex
-                rate = base.copy()
-                rate[n:] += m_inv @ f
-                z = z0 + gam @ rate
-            except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-                return StepResult(z, k, False, change, f"matrix exponential failed at t = {t_mid!r} s "
-                                  f"(pass {k}): {exc}")
-            done, change = accept_pass(z, k, z_prev, norm0, self.tol, lti, t0 + dt, change)
-            if done is not None:
-                return done
-            z_prev = z
-            z_est = 0.5 * (z0 + z)
-        return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
+        kept = None      # (M, C, K, their exponential, F z0) of pass 1
+
+        def matrices(k, t_mid, z_est):
+            return self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs)
+
+        def advance(k, mats, z_est):
+            nonlocal kept
+            M, C, K, p = mats
+            if forcing and kept is not None and M is kept[0]:
+                # the exponential of pass 1; the change of C and K moves into the load
+                f = p - (C - kept[1]) @ z_est[n:] - (K - kept[2]) @ z_est[:n]
+            else:
+                ex = self.exponential(M, C, K, dt)
+                kept = (M, C, K, ex, ex[0] @ z0)
+                f = p
+            _, gam, m_inv = kept[3]
+            rate = kept[4].copy()
+            rate[n:] += m_inv @ f
+            return z0 + gam @ rate
+
+        return iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
+                              not self.system.state_dependent)
 
 
 ReducedFourBarModel.integrator_class = ReducedIntegrator
