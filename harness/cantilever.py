@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES, DAMPING_READINGS as READING_NAMES
 
 from .report import Result, Section
 from .results import structured, write_csv
@@ -25,8 +26,6 @@ __all__ = ["TABLE1_LOADS", "DEFAULT_OUTPUT_INTERVAL", "release_run", "first_mode
 
 TABLE1_LOADS = (0.8, 1.0, 1.2, 1.4, 1.6)  # [N]
 DEFAULT_OUTPUT_INTERVAL = 2.5e-4  # communication step [s]: 41 samples per first-mode period
-MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
-READING_NAMES = {0: "amplitude", 1: "instantaneous"}
 
 
 def case_label(model, reading):

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES
 
 from .report import Result, Section
 from .results import structured, write_csv
@@ -21,7 +22,6 @@ __all__ = ["HEIGHTS", "DEFAULT_OUTPUT_INTERVAL", "linkage_run", "revolution", "r
 HEIGHTS = (0.0015, 0.002, 0.0025)  # rocker heights of Table 4 [m]
 DEFAULT_OUTPUT_INTERVAL = 1e-3  # communication step [s] (1.2 deg of crank angle at 200 rpm)
 LINKS = ("coupler", "rocker")
-MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
 
 
 def linkage_run(rocker_height, damping_model, stop_time, rpm=200.0, output_interval=DEFAULT_OUTPUT_INTERVAL,

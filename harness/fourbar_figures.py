@@ -8,7 +8,7 @@ second revolution: peak-to-peak mid strains for the Table 4 heights and damping 
 stiffness (``frequency``); the wall time of 1 s simulated (``runtime``).
 
 Run from the repository root:  .venv/bin/python harness/fourbar_figures.py [section ...]
-(sections: strains stiffening refinement frequency runtime; default all, ~3 min).
+(sections: strains stiffening refinement frequency runtime; default all).
 """
 from __future__ import annotations
 

@@ -24,12 +24,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES
 
 __all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points",
            "compute_point", "grid_of", "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences"]
-
-MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
-READING_NAMES = {0: "amplitude", 1: "instantaneous"}
 
 KEY = ("rpm", "rocker_height", "stiffening", "damping_model", "damping_reading")
 RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index", "mode_share_coupler",

@@ -12,10 +12,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES, DAMPING_READINGS as READING_NAMES
 
 from .plots import label_axes, new_figure, save_figure
 from .report import Section, write_report
-from .sweep import MODEL_NAMES, READING_NAMES
 from .sweep import _bool as _b
 
 __all__ = ["write_figures_and_report"]
