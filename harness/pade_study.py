@@ -36,17 +36,14 @@ def _linkage_internal_step(fmu_dir=None):
 
 
 def step_matrices(crank_angles_deg=(0.0, 90.0, 180.0, 270.0), dts=(1e-4,), rocker_height=0.002,
-                  damping_model=1, crank_speed=200.0 * math.pi / 30.0, elements_per_link=None):
+                  damping_model=1, crank_speed=200.0 * math.pi / 30.0):
     """The four-bar's step matrices: list of dicts (kind, crank_angle_deg, dt, A); kind "F dt":
     A = F dt, or "augmented": the Van Loan matrix [[F dt, g dt], [0, 0]]. Crank speed [rad/s]."""
     from linkdamp.fourbar import FourBarModel, FourBarParameters
     from linkdamp.integrator import first_order
     from linkdamp.kinematics import CrankMotion
 
-    kw = {"rocker_height": rocker_height, "damping_model": damping_model}
-    if elements_per_link is not None:
-        kw["elements_per_link"] = elements_per_link
-    model = FourBarModel(FourBarParameters(**kw))
+    model = FourBarModel(FourBarParameters(rocker_height=rocker_height, damping_model=damping_model))
     motion = CrankMotion(0.0, 0.0, crank_speed, 0.0)
     n = model.n_dof
     out = []

@@ -243,13 +243,12 @@ def grid_of(base="default", overrides=None) -> dict:
 
 def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None, workers=None,
               fmu_dir=None, fmu_revolutions=12, max_points=None, figures=True, progress=True,
-              client=None, base="default") -> dict:
+              base="default") -> dict:
     """Run (or resume) a sweep into the folder out; returns {"table": path, "rows": n, "computed": n, ...}.
 
     grid: dict overriding GRIDS[base] (base "quick" with quick); scheduler: address of an existing
     Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
-    max_points: stop after computing that many new points (to test resuming);
-    client: a dask.distributed Client to use instead (left open).
+    max_points: stop after computing that many new points (to test resuming).
     """
     from dask.distributed import as_completed
     from tqdm import tqdm
@@ -261,8 +260,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     rows = load_rows(rows_path)
     fams = family_points(g)
     workers = workers or os.cpu_count() or 1
-    own = client is None
-    client, cluster = _client(scheduler, workers) if own else (client, None)
+    client, cluster = _client(scheduler, workers)
     new_file = not rows_path.exists() or rows_path.stat().st_size == 0
     rows_file = rows_path.open("a", newline="")
     writer = csv.DictWriter(rows_file, COLUMNS)
@@ -300,8 +298,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
                 break
     finally:
         rows_file.close()
-        if own:
-            client.close()
+        client.close()
         if cluster is not None:
             cluster.close()
     elapsed = time.perf_counter() - t_start
