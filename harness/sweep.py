@@ -24,12 +24,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES
 
 __all__ = ["GRIDS", "DEFAULT_GRID", "FULL_GRID", "QUICK_GRID", "MODEL_NAMES", "KEY", "COLUMNS", "family_points",
            "compute_point", "grid_of", "refine", "run_sweep", "run_sweep_scenario", "load_rows", "differences"]
-
-MODEL_NAMES = {0: "linear", 1: "parabolic", 2: "exponential", 3: "identified"}
-READING_NAMES = {0: "amplitude", 1: "instantaneous"}
 
 KEY = ("rpm", "rocker_height", "stiffening", "damping_model", "damping_reading")
 RESULT_COLUMNS = ("stable", "max_multiplier", "kind", "mode_link", "mode_index", "mode_share_coupler",
@@ -245,13 +243,12 @@ def grid_of(base="default", overrides=None) -> dict:
 
 def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None, workers=None,
               fmu_dir=None, fmu_revolutions=12, max_points=None, figures=True, progress=True,
-              client=None, base="default") -> dict:
+              base="default") -> dict:
     """Run (or resume) a sweep into the folder out; returns {"table": path, "rows": n, "computed": n, ...}.
 
     grid: dict overriding GRIDS[base] (base "quick" with quick); scheduler: address of an existing
     Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
-    max_points: stop after computing that many new points (to test resuming);
-    client: a dask.distributed Client to use instead (left open).
+    max_points: stop after computing that many new points (to test resuming).
     """
     from dask.distributed import as_completed
     from tqdm import tqdm
@@ -263,8 +260,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     rows = load_rows(rows_path)
     fams = family_points(g)
     workers = workers or os.cpu_count() or 1
-    own = client is None
-    client, cluster = _client(scheduler, workers) if own else (client, None)
+    client, cluster = _client(scheduler, workers)
     new_file = not rows_path.exists() or rows_path.stat().st_size == 0
     rows_file = rows_path.open("a", newline="")
     writer = csv.DictWriter(rows_file, COLUMNS)
@@ -302,8 +298,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
                 break
     finally:
         rows_file.close()
-        if own:
-            client.close()
+        client.close()
         if cluster is not None:
             cluster.close()
     elapsed = time.perf_counter() - t_start
