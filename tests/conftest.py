@@ -12,6 +12,11 @@ from pathlib import Path
 
 import pytest
 
+# First, before any test module imports numpy: harness sets a single-threaded BLAS (as
+# `python -m harness` runs), so that results computed in this process equal those of the
+# reproduce workers, which import harness first (tests/test_reproduce_jobs.py).
+import harness  # noqa: F401
+
 ROOT = Path(__file__).resolve().parents[1]
 #: One FMU per slave script (fmu_src/slaves/<Model>.py).
 MODELS = tuple(sorted(p.stem for p in (ROOT / "fmu_src" / "slaves").glob("*.py")))
