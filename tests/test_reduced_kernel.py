@@ -29,11 +29,11 @@ def ramp(t: float) -> float:
     return 200.0 * RPM * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
-def run_pair(params, steps: int, dt: float, iteration: str = "forcing", r: int = 16):
+def run_pair(params, steps: int, dt: float, iteration: str = "forcing", r: int = 16, condense_above=None):
     """Both paths from the same states (each step from the compiled path's state): largest differences
     of z and of each output (with the rocker's strain amplitude) relative to their largest magnitude
     over the run, and the pass counts and exponentials of both."""
-    compiled, python = ReducedFourBarModel(params, r, kernel=True), ReducedFourBarModel(params, r, kernel=False)
+    compiled, python = (ReducedFourBarModel(params, r, kernel=k, condense_above=condense_above) for k in (True, False))
     assert compiled._kernel is not None and python._kernel is None
     ic, ip = ReducedIntegrator(compiled, iteration=iteration), ReducedIntegrator(python, iteration=iteration)
     z = compiled.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
@@ -86,6 +86,18 @@ def test_compiled_step_equals_the_python_step_for_each_option(settings):
     assert pc == pp and ec == ep
     if settings.get("damping_model") == 0:
         assert set(pc) == {1}     # constant loss factor: a linear system, one pass
+
+
+@pytest.mark.parametrize("iteration", ["forcing", "exponential"])
+@pytest.mark.parametrize("condense_above, condensed", [(400.0, 11), (5000.0, 5)])
+def test_compiled_condensed_step_equals_the_python_step(iteration, condense_above, condensed):
+    """Static condensation (ReducedFourBarModel(condense_above=...)): the compiled step of the slow
+    coordinates and the condensed ones set from them, against the Python step, over the ramp."""
+    dz, dout, pc, pp, ec, ep = run_pair(FourBarParameters(), 250, 2e-3, iteration, condense_above=condense_above)
+    assert ReducedFourBarModel(condense_above=condense_above).condensed == condensed
+    assert dz <= 2e-12 and dout <= 1e-13, (dz, dout)
+    assert pc == pp and ec == ep
+    assert max(pc) >= 3
 
 
 def test_configurations_the_kernel_does_not_cover_run_the_python_step():

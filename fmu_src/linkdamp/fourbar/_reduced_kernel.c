@@ -9,7 +9,8 @@
  * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
  * (Gamma_2h = Gamma_h + Phi_h Gamma_h), and Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
  * factors; the rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank
- * state.
+ * state. With condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that
+ * of the slow coordinates (ReducedIntegrator._python_step).
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -38,6 +39,7 @@ typedef struct {
     int max_passes;
     int kc;           /* Pade coefficient columns */
     int np;           /* r (r + 1) / 2: the symmetric matrices' upper triangles, as the tensors store them */
+    int nc;           /* directions condensed statically (the last nc of the basis; 0: none) */
     double law_c[3];  /* parabolic: c2, c1, c0; exponential: a, b */
     double half_h;    /* rocker half height [m] */
     double omega_value;
@@ -229,7 +231,7 @@ static double omega_at(const ldk_model *m, double theta)
     return (1.0 - f) * m->omega_nodes[i] + f * m->omega_nodes[(i + 1) % G];
 }
 
-static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g)
+static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped)
 {
     const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
     if (!kinematics(m, theta, w, al, &g->kin)) return 0;
@@ -276,6 +278,7 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
     }
+    if (!damped) return 1;      /* M, K, p (and C_lin) only */
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         g->S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
@@ -326,7 +329,10 @@ typedef struct {
     double *M, *K, *C_lin, *p, *S, *axial, *Cg, *scratch;   /* geometry */
     double *C, *C1, *m_inv, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
-    int *piv_m, *piv_d;
+    /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
+     * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
+    double *G_end, *h_end, *G_mid, *h_mid, *Mc, *Kc, *Cc, *W, *pc, *Kff, *rhs, *y0, *y;
+    int *piv_m, *piv_d, *piv_f;
 } ws_t;
 
 #define JMAX 60
@@ -337,7 +343,8 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
     size_t geo = 3 * rr + r + ns * r + 2 * n_el + (size_t)n_el * ng * rr
                  + 3 * rr + (2 * harmonics + 1) + 4 * n_el + 2 * rr;
     size_t step = 4 * rr + 2 * rr + nn + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
-                  + nn + kc * nn + 3 * nn + 16 * nn;    /* Phi: 16 squarings kept in place; more: recomputed */
+                  + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
+                  + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -356,17 +363,20 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->x = p; p += 3 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
-    w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p;
+    w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
+    w->Mc = p; p += rr; w->Kc = p; p += rr; w->Cc = p; p += rr; w->W = p; p += rr; w->pc = p; p += r;
+    w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
+    w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
 /* ------------------------------------------------------------------ exponential (ReducedIntegrator._gamma) */
 typedef struct { int j, nphi; double hs; } expo_t;
 
-/* F (n2 x n2) of (M^-1, C, K); the Pade approximant of the balanced, scaled F dt: D = LU of (E - O),
- * P, Phi_0 .. Phi_(j-1) (at most 16 kept; j > 16 fails) */
-static int exponential(const ldk_model *m, ws_t *w, const double *K, const double *C, double dt, expo_t *ex)
+/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M^-1, C, K); the Pade approximant of the
+ * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_(j-1) (at most 16 kept; j > 16 fails) */
+static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, const double *C, double dt, expo_t *ex)
 {
-    const int r = m->r, n2 = 2 * r, kc = m->kc;
+    const int n2 = 2 * r, kc = m->kc;
     const size_t nn = (size_t)n2 * n2;
     double *F = w->F;
     for (size_t i = 0; i < nn; i++) F[i] = 0.0;
@@ -424,9 +434,9 @@ static int exponential(const ldk_model *m, ws_t *w, const double *K, const doubl
 }
 
 /* y = Gamma v, Gamma = D_s Gamma_B D_s^-1 (Gamma_B of the balanced matrix); v is overwritten */
-static void gamma_apply(const ldk_model *m, ws_t *w, const expo_t *ex, double *v, double *y)
+static void gamma_apply(const ldk_model *m, ws_t *w, int r, const expo_t *ex, double *v, double *y)
 {
-    const int n2 = 2 * m->r;
+    const int n2 = 2 * r;
     const size_t nn = (size_t)n2 * n2;
     const double *s = m->scale;
     for (int i = 0; i < n2; i++) v[i] /= s[i];
@@ -447,12 +457,53 @@ static double max_abs(int n, const double *x)
     return s;
 }
 
+/* ------------------------------------------------------------------ static condensation
+ * (ReducedFourBarModel._condensation / _guyan): the last nc coordinates f = G s + h of the first
+ * nd = r - nc, G = -K_ff^-1 K_fs, h = K_ff^-1 p_f */
+static int condense_static(const ldk_model *m, ws_t *w, const double *K, const double *p, double *G, double *h)
+{
+    const int r = m->r, nc = m->nc, nd = r - nc, nr = nd + 1;
+    for (int i = 0; i < nc; i++) {
+        for (int j = 0; j < nc; j++) w->Kff[i * nc + j] = K[(nd + i) * r + nd + j];
+        for (int j = 0; j < nd; j++) w->rhs[i * nr + j] = K[(nd + i) * r + j];
+        w->rhs[i * nr + nd] = p[nd + i];
+    }
+    if (!lu(nc, w->Kff, w->piv_f)) return 0;
+    lu_solve(nc, w->Kff, w->piv_f, w->rhs, nr);
+    for (int i = 0; i < nc; i++) {
+        for (int j = 0; j < nd; j++) G[i * nd + j] = -w->rhs[i * nr + j];
+        h[i] = w->rhs[i * nr + nd];
+    }
+    return 1;
+}
+
+/* out = T^T X T, T = (I, G): W = X_(:, s) + X_(:, f) G, out = W_s + G^T W_f (nd x nd) */
+static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G, double *out)
+{
+    const int r = m->r, nc = m->nc, nd = r - nc;
+    double *W = w->W;
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < nd; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < nc; k++) acc += X[i * r + nd + k] * G[k * nd + j];
+            W[i * nd + j] = X[i * r + j] + acc;
+        }
+    for (int i = 0; i < nd; i++)
+        for (int j = 0; j < nd; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < nc; k++) acc += G[k * nd + i] * W[(nd + k) * nd + j];
+            out[i * nd + j] = W[i * nd + j] + acc;
+        }
+}
+
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
-/* info: passes, last relative change, exponentials computed */
+/* info: passes, last relative change, exponentials computed. With m->nc > 0 the step advances the slow
+ * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
+ * of the step's end (ReducedIntegrator._python_step) */
 int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
              double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
 {
-    const int r = m->r, n2 = 2 * r, rr = r * r;
+    const int r = m->r, n2 = 2 * r, nc = m->nc, nd = r - nc, d2 = 2 * nd, dd = nd * nd;
     ws_t w; geo_t g; expo_t ex = {0, 0, 0.0};
     const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
     layout(m, &w, &g);
@@ -460,50 +511,88 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
     double *change_out = info + 1;
     const double norm0 = max_abs(n2, z0);
     if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
+    if (nc) {   /* (G, h) of the end's crank state */
+        const double s = (t0 + dt) - motion[0];
+        const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g, 0)) return LDK_FAIL;
+        if (!condense_static(m, &w, g.K, g.p, w.G_end, w.h_end)) return LDK_FAIL;
+    }
     const double t_mid = t0 + 0.5 * dt;
     const double s = t_mid - motion[0];
     const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
     const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g, 1)) return LDK_FAIL;
+    const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
+    if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
+        if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
+        const double *G = w.G_mid;
+        guyan(m, &w, g.M, G, w.Mc);
+        for (int i = 0; i < nd; i++) {
+            for (int j = 0; j < nd; j++) {
+                double acc = 0.0;
+                for (int k = 0; k < nc; k++) acc += g.K[i * r + nd + k] * G[k * nd + j];
+                w.Kc[i * nd + j] = g.K[i * r + j] + acc;
+            }
+            double acc = 0.0;
+            for (int k = 0; k < nc; k++) acc += G[k * nd + i] * g.p[nd + k];
+            w.pc[i] = g.p[i] + acc;
+            w.y0[i] = z0[i];
+            w.y0[nd + i] = z0[r + i];
+        }
+        Md = w.Mc; Kd = w.Kc; pd = w.pc; y0 = w.y0;
+    }
     /* M^-1 (numpy.linalg.inv: LU, then solve for I) */
-    memcpy(w.Mlu, g.M, sizeof(double) * rr);
-    if (!lu(r, w.Mlu, w.piv_m)) return LDK_FAIL;
-    for (int i = 0; i < rr; i++) w.m_inv[i] = 0.0;
-    for (int i = 0; i < r; i++) w.m_inv[i * r + i] = 1.0;
-    lu_solve(r, w.Mlu, w.piv_m, w.m_inv, r);
+    memcpy(w.Mlu, Md, sizeof(double) * dd);
+    if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
+    for (int i = 0; i < dd; i++) w.m_inv[i] = 0.0;
+    for (int i = 0; i < nd; i++) w.m_inv[i * nd + i] = 1.0;
+    lu_solve(nd, w.Mlu, w.piv_m, w.m_inv, nd);
     const int forcing = m->iteration == 1, lti = !m->law;
     const double *z_est = z0;
     int have_ex = 0, have_prev = 0;
     double change = NAN;
     for (int k = 1; k <= m->max_passes; k++) {
-        double *fv = w.tmp;         /* the load f (r,) */
+        double *fv = w.tmp;         /* the load f (nd,) */
         if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
+        const double *Cd = w.C;
+        if (nc) { guyan(m, &w, w.C, w.G_mid, w.Cc); Cd = w.Cc; }
         if (forcing && have_ex) {
             /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
-            for (int i = 0; i < r; i++) {
+            for (int i = 0; i < nd; i++) {
                 double sacc = 0.0;
-                for (int jj = 0; jj < r; jj++) sacc += (w.C[i * r + jj] - w.C1[i * r + jj]) * z_est[r + jj];
-                fv[i] = g.p[i] - sacc;
+                for (int jj = 0; jj < nd; jj++) sacc += (Cd[i * nd + jj] - w.C1[i * nd + jj]) * z_est[r + jj];
+                fv[i] = pd[i] - sacc;
             }
         } else {
-            if (!exponential(m, &w, g.K, w.C, dt, &ex)) return LDK_FAIL;
+            if (!exponential(m, &w, nd, Kd, Cd, dt, &ex)) return LDK_FAIL;
             info[2] += 1.0;
             have_ex = 1;
-            memcpy(w.C1, w.C, sizeof(double) * rr);
-            matvec(n2, n2, w.F, z0, w.base);
-            memcpy(fv, g.p, sizeof(double) * r);
+            memcpy(w.C1, Cd, sizeof(double) * dd);
+            matvec(d2, d2, w.F, y0, w.base);
+            memcpy(fv, pd, sizeof(double) * nd);
         }
-        memcpy(w.rate, w.base, sizeof(double) * n2);
-        for (int i = 0; i < r; i++) {
+        memcpy(w.rate, w.base, sizeof(double) * d2);
+        for (int i = 0; i < nd; i++) {
             double sacc = 0.0;
-            for (int jj = 0; jj < r; jj++) sacc += w.m_inv[i * r + jj] * fv[jj];
-            w.rate[r + i] += sacc;
+            for (int jj = 0; jj < nd; jj++) sacc += w.m_inv[i * nd + jj] * fv[jj];
+            w.rate[nd + i] += sacc;
         }
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
-        gamma_apply(m, &w, &ex, w.rate, zk);
+        double *yk = nc ? w.y : zk;
+        gamma_apply(m, &w, nd, &ex, w.rate, yk);
+        for (int i = 0; i < d2; i++) yk[i] += y0[i];
+        if (nc) {   /* z = [s; G s + h; s'; G s'] with (G, h) of the end */
+            for (int i = 0; i < nd; i++) { zk[i] = yk[i]; zk[r + i] = yk[nd + i]; }
+            for (int i = 0; i < nc; i++) {
+                double a = 0.0, b = 0.0;
+                for (int j = 0; j < nd; j++) { a += w.G_end[i * nd + j] * yk[j]; b += w.G_end[i * nd + j] * yk[nd + j]; }
+                zk[nd + i] = a + w.h_end[i];
+                zk[r + nd + i] = b;
+            }
+        }
         double sum = 0.0;
-        for (int i = 0; i < n2; i++) { zk[i] += z0[i]; sum += zk[i]; }
+        for (int i = 0; i < n2; i++) sum += zk[i];
         memcpy(z_out, zk, sizeof(double) * n2);
         info[0] = k;
         if (!isfinite(sum)) return LDK_FAIL;
@@ -537,7 +626,7 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
     const double s = t - motion[0];
     const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
     const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g, 1)) return LDK_FAIL;
     const double *q = z, *qd = z + r;
     if (!damping(m, &g, q, qd, w.C, w.x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */

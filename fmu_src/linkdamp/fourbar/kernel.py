@@ -6,7 +6,7 @@ ReducedFourBarModel.outputs do in Python, with the same arithmetic up to the ord
 summation (tests/test_reduced_kernel.py: ~1e-13 relative). The Python code stays the
 reference and the fallback: the kernel covers the FMU's configurations (kinetostatic or no
 geometric stiffness; constant, parabolic/identified or exponential loss factor; either
-reading, either iteration); any failure inside it (a non-finite state, a loss factor <= 0,
+reading, either iteration; with or without static condensation); any failure inside it (a non-finite state, a loss factor <= 0,
 a singular matrix, more than 16 squarings) makes the caller re-take the step in Python, which
 gives the exact messages and exceptions.
 
@@ -51,7 +51,7 @@ class _Model(ctypes.Structure):
     """ldk_model of _reduced_kernel.c."""
 
     _fields_ = ([(name, ctypes.c_int) for name in ("r", "n_el", "ng", "law", "reading", "stiffness", "harmonics",
-                                                   "omega_grid", "iteration", "max_passes", "kc", "np")]
+                                                   "omega_grid", "iteration", "max_passes", "kc", "np", "nc")]
                 + [("law_c", ctypes.c_double * 3)]
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
@@ -192,6 +192,7 @@ class ReducedKernel:
         iu, ju = np.triu_indices(r)
         upper = iu * r + ju
         m.np = upper.size
+        m.nc = model.condensed
         arr("tri", np.concatenate((upper, ju * r + iu)), np.intc)
 
         def packed(T, blocks):

@@ -137,7 +137,7 @@ class _Geometry:
     the kinetostatic axial forces and K_r (None if state dependent), the rocker's strain map S Phi."""
 
     __slots__ = ("kin", "a_c", "a_r", "aa_c", "aa_r", "M", "Ke", "C_lin", "omega", "k_c", "k_r", "p",
-                 "axial", "K", "S")
+                 "axial", "K", "S", "cond")
 
 
 def _rotation_parts(link) -> np.ndarray:
@@ -161,7 +161,10 @@ class ReducedFourBarModel:
 
     params : FourBarParameters (default: Table 4); r : basis size (default DEFAULT_BASIS_SIZE;
     None: the whole basis of :func:`ritz_basis`; capped at its rank); angles, modes_per_angle, tol: of :func:`ritz_basis`; axial_force: as
-    FourBarModel ("kinetostatic" or "elastic").
+    FourBarModel ("kinetostatic" or "elastic"); condense_above [Hz]: static condensation (None: none):
+    the basis is rotated to the modes of its mean (K_e, M) over the crank angles (``basis_frequencies``,
+    ascending) and the ``condensed`` directions above that frequency follow the others quasi-statically
+    (see "static condensation" below; ReducedIntegrator steps the others). The state stays z = [q; q'].
 
     The same interface as FourBarModel (matrices, outputs, quasi_static_state, simulate,
     divergence_cause, ...), with the state z = [q; q'] of shape (2 r,); ``full`` is the full model
@@ -170,7 +173,8 @@ class ReducedFourBarModel:
     """
 
     def __init__(self, params=None, r: int | None = DEFAULT_BASIS_SIZE, *, angles: int = 8, modes_per_angle: int = 4,
-                 tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic", kernel: bool | None = None):
+                 tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic", kernel: bool | None = None,
+                 condense_above: float | None = None):
         full = self.full = FourBarModel(params, axial_force=axial_force)
         self.params, self.geometry, self.law, self.reading = full.params, full.geometry, full.law, full.reading
         self.axial_force = axial_force
@@ -178,8 +182,26 @@ class ReducedFourBarModel:
         self.state_dependent = full.state_dependent
         self._stiffening, self._elastic_axial = full._stiffening, full._elastic_axial
         self._rocker_linear = isinstance(self.law, ConstantLoss)
-        Phi = self.basis = ritz_basis(full, r, angles=angles, modes_per_angle=modes_per_angle, tol=tol)
-        self.n_dof = r_ = Phi.shape[1]
+        Phi = ritz_basis(full, r, angles=angles, modes_per_angle=modes_per_angle, tol=tol)
+        r_ = Phi.shape[1]
+        self.condense_above, self.condensed, self.basis_frequencies = None, 0, None
+        if condense_above is not None:
+            if (isinstance(condense_above, bool) or not isinstance(condense_above, (int, float, np.floating))
+                    or not (math.isfinite(condense_above) and condense_above > 0.0)):
+                raise ValueError(f"condense_above must be None (no condensation) or a frequency > 0 [Hz], "
+                                 f"got {condense_above!r}")
+            if axial_force == "elastic":
+                raise ValueError("condense_above needs a stiffness of the crank state alone: axial_force "
+                                 "'kinetostatic', got 'elastic'")
+            V, freq = self._mean_modes(full, Phi, angles)
+            nc = int(np.sum(freq > condense_above))
+            if nc == r_:
+                raise ValueError(f"condense_above = {condense_above!r} Hz would condense every direction of the "
+                                 f"basis (its lowest frequency is {freq[0]:.4g} Hz): it must be above that")
+            Phi = Phi @ V
+            self.condense_above, self.condensed, self.basis_frequencies = float(condense_above), nc, freq
+        self.basis = Phi
+        self.n_dof = r_
         p = self.params
         links = (self.coupler, self.rocker)
         P = [np.einsum("ian,nr->iar", _rotation_parts(lk), Phi) for lk in links]   # B_i Phi, (3, n, r)
@@ -228,6 +250,17 @@ class ReducedFourBarModel:
         self._kernel = _kernel.kernel_for(self, kernel)   # linkdamp.fourbar.kernel: the compiled step, or None
 
     # ------------------------------------------------------------ precomputation
+    @staticmethod
+    def _mean_modes(full, Phi, angles: int):
+        """(V, f): V (r, r) the modes of the basis' mean (K_e, M) over `angles` crank angles by ascending
+        frequency f [Hz], V^T M_mean,r V = I: Phi V orders the basis from the slowest to the stiffest direction."""
+        th = 2.0 * math.pi * np.arange(angles) / angles
+        cfgs = [full._build_config(float(t)) for t in th]
+        Km = sum(Phi.T @ c.Ke @ Phi for c in cfgs) / angles
+        Mm = sum(Phi.T @ c.M @ Phi for c in cfgs) / angles
+        lam, V = scipy.linalg.eigh(Km, Mm)
+        return V, np.sqrt(np.maximum(lam, 0.0)) / (2.0 * math.pi)
+
     @staticmethod
     def _accel_vectors(lk) -> np.ndarray:
         """(E0, E1, S0, S1 + E2), shape (4, n): the rigid accelerations' link-frame parts."""
@@ -366,6 +399,7 @@ class ReducedFourBarModel:
         g.kin, g.a_c, g.a_r, g.aa_c, g.aa_r, g.M, g.Ke, g.C_lin, g.omega = kin, a_c, a_r, aa_c, aa_r, M, Ke, C_lin, omega
         g.k_c, g.k_r, g.p, g.axial, g.K = k_c, k_r, p, axial, K
         g.S = (a_r @ self._SP).reshape(self._n_strain, r)
+        g.cond = None
         self._key, self._geo = key, g
         return g
 
@@ -412,6 +446,44 @@ class ReducedFourBarModel:
 
     rhs = FourBarModel.rhs
     jacobian = FourBarModel.jacobian
+
+    # -------------------------------------------------------- static condensation
+    # With condensed = c > 0 the last c basis directions (the modes of the mean (K_e, M) above
+    # condense_above: among them the links' axial ones at 7.9-27 kHz) follow the others quasi-statically:
+    # q = (s, f), their inertia and damping forces neglected, f = G s + h with G = -K_ff^-1 K_fs,
+    # h = K_ff^-1 p_f of the crank state, and the dynamics are those of s in the Guyan projection
+    # q = T s + (0, h), T = (I, G): T^T M T s'' + T^T C T s' + (K_ss + K_sf G) s = p_s + G^T p_f
+    # (T^T K (0, h) = 0). The step (ReducedIntegrator) advances [s; s'] with the exponential of these
+    # 2 (r - c) x 2 (r - c) matrices and sets f = G s + h, f' = G s' with (G, h) of the step's end.
+    def _condensation(self, g):
+        """(G, h, M_c, K_c, p_c) of the crank state's geometry g (kept on it)."""
+        c = g.cond
+        if c is None:
+            ns = self.n_dof - self.condensed
+            K, p = g.K, g.p
+            sol = np.linalg.solve(K[ns:, ns:], np.column_stack((K[ns:, :ns], p[ns:])))
+            G, h = -sol[:, :ns], sol[:, ns]
+            c = g.cond = (G, h, self._guyan(g.M, G), K[:ns, :ns] + K[:ns, ns:] @ G, p[:ns] + G.T @ p[ns:])
+        return c
+
+    def _guyan(self, X: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """T^T X T, T = (I, G): X_ss + X_sf G + G^T (X_fs + X_ff G)."""
+        ns = self.n_dof - self.condensed
+        W = X[:, :ns] + X[:, ns:] @ G
+        return W[:ns] + G.T @ W[ns:]
+
+    def condensed_matrices(self, t: float, q: np.ndarray, qd: np.ndarray, motion):
+        """(M_c, C_c, K_c, p_c) of the slow coordinates s = q[:r - condensed] at time t [s], state (q, q')
+        (the damping's strains of the whole q); M_c, K_c, p_c are the same arrays for the same crank state."""
+        g = self._geometry_at(*_motion(motion).state(t))
+        _, _, Mc, Kc, pc = self._condensation(g)
+        return Mc, self._guyan(self._damping_of(g, q, qd), g.cond[0]), Kc, pc
+
+    def static_part(self, t: float, motion):
+        """(G, h) with f = G s + h of the condensed directions at the crank state of time t [s]."""
+        G, h = self._condensation(self._geometry_at(*_motion(motion).state(t)))[:2]
+        return G, h
+
 
     # ------------------------------------------------------------------ outputs
     def outputs(self, t: float, z: np.ndarray, motion) -> dict:
@@ -567,7 +639,8 @@ class ReducedIntegrator:
             self._coef[0, i] = c[2 * i]
             if 2 * i + 1 <= q:
                 self._coef[1, i] = c[2 * i + 1]
-        self._eye2 = np.eye(2 * self.n_dof)
+        self._nc = getattr(system, "condensed", 0)       # directions condensed statically (the model's)
+        self._eye2 = np.eye(2 * (self.n_dof - self._nc))
         self._ratio = None
         self._key = None
         self.exponentials = 0
@@ -576,7 +649,7 @@ class ReducedIntegrator:
     def _scale(self, F) -> np.ndarray:
         """F_B = F * ratio = D^-1 F D (D = diag(s), powers of two, from the undamped part of the first F)."""
         if self._ratio is None:
-            n = self.n_dof
+            n = F.shape[0] // 2
             undamped = F.copy()
             undamped[n:, n:] = 0.0
             s = self._balance = scipy.linalg.matrix_balance(undamped, permute=False, separate=True)[1][0]
@@ -584,7 +657,7 @@ class ReducedIntegrator:
         return self._ratio
 
     def _state_matrix(self, M, C, K):
-        n = self.n_dof
+        n = M.shape[0]
         m_inv = np.linalg.inv(M)
         F = np.zeros((2 * n, 2 * n))
         F[:n, n:] = self._eye2[:n, :n]
@@ -642,7 +715,7 @@ class ReducedIntegrator:
             n = self.n_dof
             if z0a.shape == (2 * n,) and compiled is None and math.isfinite(t0) and math.isfinite(dt):
                 try:
-                    M, C, K, _ = self.system.matrices(t0 + 0.5 * dt, z0a[:n], z0a[n:], inputs)
+                    M, C, K, _ = self._matrices(t0 + 0.5 * dt, z0a, inputs)
                     self._scale(self._state_matrix(M, C, K)[0])
                 except (ValueError, np.linalg.LinAlgError, FloatingPointError):
                     return self._python_step(z0, t0, dt, inputs)      # its exceptions and messages
@@ -661,30 +734,52 @@ class ReducedIntegrator:
                                       not_converged(self.max_passes, change, self.tol))
         return self._python_step(z0, t0, dt, inputs)
 
+    def _matrices(self, t: float, z: np.ndarray, inputs):
+        """(M, C, K, p) of the dynamic coordinates at t [s] and the state z = [q; q']: the model's, or
+        its condensed ones (ReducedFourBarModel.condensed_matrices)."""
+        n = self.n_dof
+        if self._nc:
+            return self.system.condensed_matrices(t, z[:n], z[n:], inputs)
+        return self.system.matrices(t, z[:n], z[n:], inputs)
+
     def _python_step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
-        """The step in Python (the reference of the compiled one)."""
+        """The step in Python (the reference of the compiled one).
+
+        With condensed directions (ReducedFourBarModel.condensed) the step advances the slow
+        coordinates y = [s; s'] (the first r - condensed of q and q') and sets the condensed ones
+        from them at the step's end: f = G s + h, f' = G s' ((G, h) of the end's crank state)."""
         n = self.n_dof
         z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
         forcing = self.iteration == "forcing"
-        kept = None      # (M, C, K, their exponential, F z0) of pass 1
+        kept = None      # (M, C, K, their exponential, F y0) of pass 1
+        ns = n - self._nc
+        if self._nc:
+            G_end, h_end = self.system.static_part(t0 + dt, inputs)
+            y0 = np.concatenate((z0[:ns], z0[n:n + ns]))
+        else:
+            y0 = z0
 
         def matrices(k, t_mid, z_est):
-            return self.system.matrices(t_mid, z_est[:n], z_est[n:], inputs)
+            return self._matrices(t_mid, z_est, inputs)
 
         def advance(k, mats, z_est):
             nonlocal kept
             M, C, K, p = mats
             if forcing and kept is not None and M is kept[0]:
                 # the exponential of pass 1; the change of C and K moves into the load
-                f = p - (C - kept[1]) @ z_est[n:] - (K - kept[2]) @ z_est[:n]
+                f = p - (C - kept[1]) @ z_est[n:n + ns] - (K - kept[2]) @ z_est[:ns]
             else:
                 ex = self.exponential(M, C, K, dt)
-                kept = (M, C, K, ex, ex[0] @ z0)
+                kept = (M, C, K, ex, ex[0] @ y0)
                 f = p
             _, gam, m_inv = kept[3]
             rate = kept[4].copy()
-            rate[n:] += m_inv @ f
-            return z0 + gam @ rate
+            rate[ns:] += m_inv @ f
+            y = y0 + gam @ rate
+            if not self._nc:
+                return y
+            s, sd = y[:ns], y[ns:]
+            return np.concatenate((s, G_end @ s + h_end, sd, G_end @ sd))
 
         return iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
                               not self.system.state_dependent)
