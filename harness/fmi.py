@@ -123,14 +123,9 @@ class Archive:
 
     def start_values(self) -> dict:
         """{name: start value} of every variable with one (float, int or bool as declared)."""
-        return {v.name: _typed(v.type, v.start) for v in self.model_description.modelVariables
-                if v.start is not None}
-
-
-def _typed(type_: str, text):
-    if type_ == "Boolean":
-        return str(text).lower() in ("true", "1")
-    return _TYPES[type_][2](text) if type_ in ("Real", "Integer", "Enumeration") else text
+        return {v.name: str(v.start).lower() in ("true", "1") if v.type == "Boolean" else
+                _TYPES[v.type][2](v.start) if v.type in ("Real", "Integer", "Enumeration") else v.start
+                for v in self.model_description.modelVariables if v.start is not None}
 
 
 class Instance:

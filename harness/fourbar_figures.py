@@ -20,8 +20,8 @@ import numpy as np
 
 from linkdamp.fourbar import DEFAULT_CRANK_SPEED, FourBarModel, FourBarParameters
 
-__all__ = ["HEIGHTS", "MODELS", "steady_run", "steady_stats", "strain_table", "refinement_table",
-           "frequency_range", "runtime", "main"]
+__all__ = ["HEIGHTS", "MODELS", "steady_stats", "strain_table", "refinement_table", "frequency_range", "runtime",
+           "main"]
 
 HEIGHTS = (0.0015, 0.002, 0.0025)      # rocker heights of Table 4 [m]
 MODELS = (0, 1)                         # linear, parabolic
@@ -30,18 +30,14 @@ DT = 5e-4
 KEYS = ("coupler_mid_strain", "rocker_mid_strain")
 
 
-def steady_run(params: FourBarParameters, dt: float = DT, axial_force: str = "kinetostatic",
-               revolutions: int = 2):
-    """(run dict, wall time [s]) of a constant 200 rpm run from the quasi-static state."""
+def steady_stats(params: FourBarParameters, dt: float = DT, axial_force: str = "kinetostatic") -> dict:
+    """Two revolutions at 200 rpm from the quasi-static state: peak-to-peak and peak |.| of the mid
+    strains over the second, passes per step, wall time [s]."""
     model = FourBarModel(params, axial_force=axial_force)
     t0 = time.perf_counter()
-    run = model.simulate(revolutions * REV, dt, DEFAULT_CRANK_SPEED)
-    return run, time.perf_counter() - t0
-
-
-def steady_stats(run: dict, t_from: float = REV, wall: float = math.nan) -> dict:
-    """Peak-to-peak and peak |.| of the mid strains over t >= t_from, passes per step, wall [s]."""
-    sel = run["time"] >= t_from - 1e-12
+    run = model.simulate(2 * REV, dt, DEFAULT_CRANK_SPEED)
+    wall = time.perf_counter() - t0
+    sel = run["time"] >= REV - 1e-12
     out = {k: {"ptp": float(np.ptp(run[k][sel])), "peak": float(np.abs(run[k][sel]).max())} for k in KEYS}
     return out | {"passes_mean": float(run["passes"][1:].mean()), "passes_max": int(run["passes"].max()),
                   "wall": wall}
@@ -50,21 +46,15 @@ def steady_stats(run: dict, t_from: float = REV, wall: float = math.nan) -> dict
 def strain_table(stiffening: bool = True, axial_force: str = "kinetostatic", models=MODELS,
                  heights=HEIGHTS, dt: float = DT) -> dict:
     """{(height, model): steady_stats} of the mid strains at 200 rpm."""
-    return {(h, m): _stats_of(steady_run(FourBarParameters(rocker_height=h, damping_model=m,
-                                                            axial_force_stiffening=stiffening), dt, axial_force))
+    return {(h, m): steady_stats(FourBarParameters(rocker_height=h, damping_model=m,
+                                                   axial_force_stiffening=stiffening), dt, axial_force)
             for h in heights for m in models}
-
-
-def _stats_of(run_and_wall):
-    run, wall = run_and_wall
-    return steady_stats(run, wall=wall)
 
 
 def refinement_table(dt: float = DT) -> dict:
     """Peak |mid strain| (second revolution) for (N, dt) = (4, dt), (8, dt), (4, dt/2) and changes [%]."""
     cases = {"N=4, dt": (4, dt), "N=8, dt": (8, dt), "N=4, dt/2": (4, dt / 2)}
-    stats = {name: _stats_of(steady_run(FourBarParameters(elements_per_link=n), step))
-             for name, (n, step) in cases.items()}
+    stats = {name: steady_stats(FourBarParameters(elements_per_link=n), step) for name, (n, step) in cases.items()}
     base = stats["N=4, dt"]
     change = {name: {k: 100.0 * (s[k]["peak"] / base[k]["peak"] - 1.0) for k in KEYS}
               for name, s in stats.items() if name != "N=4, dt"}

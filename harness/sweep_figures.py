@@ -34,9 +34,12 @@ def _curve(rows, h, s, m, r, col):
     ks = sorted(k for k in rows if k[1] == h and k[2] == s and k[3] == m and k[4] == r)
     x = np.array([k[0] for k in ks])
     y = np.array([_f(rows[k][col]) if _b(rows[k]["stable"]) else math.nan for k in ks])
-    st = np.array([_b(rows[k]["stable"]) for k in ks], dtype=bool)
-    mu = np.array([_f(rows[k]["max_multiplier"]) for k in ks])
-    return x, y, st, mu
+    return x, y, np.array([_b(rows[k]["stable"]) for k in ks], dtype=bool)
+
+
+def _largest(d):
+    """The larger |relative difference| of coupler and rocker of a differences() entry."""
+    return max(abs(d["diff_coupler"]), abs(d["diff_rocker"]))
 
 
 def _ranges(x, flags):
@@ -60,15 +63,15 @@ def _resonance_figure(out, rows, heights, models):
     for j, h in enumerate(heights):
         for i, link in enumerate(("coupler", "rocker")):
             ax = axes[i][j]
-            x0, _, st0, _ = _curve(rows, h, True, 0, 0, f"p2p_{link}")
+            x0, _, st0 = _curve(rows, h, True, 0, 0, f"p2p_{link}")
             for a, b in _ranges(x0, ~st0):
                 ax.axvspan(a, b, color="0.85", lw=0)
             for m, r in models:
-                x, y, _, _ = _curve(rows, h, True, m, r, f"p2p_{link}")
+                x, y, _ = _curve(rows, h, True, m, r, f"p2p_{link}")
                 if x.size:
                     ax.semilogy(x, 1e6 * y, lw=1.0, label=f"{MODEL_NAMES[m]}" + ("" if m == 0 else
                                                                                    f", {READING_NAMES[r]}"))
-            xk, yk, _, _ = _curve(rows, h, False, 0, 0, f"p2p_{link}")
+            xk, yk, _ = _curve(rows, h, False, 0, 0, f"p2p_{link}")
             if xk.size:
                 ax.semilogy(xk, 1e6 * yk, "k--", lw=0.8, label="linear, classic KED (no K_G)")
             label_axes(ax, "crank speed [rpm]", "peak-to-peak mid strain [µε]",
@@ -107,8 +110,7 @@ def _maps(out, rows, diffs, heights):
     figs = [save_figure(fig, Path(out) / "sweep_stability.png")]
 
     def dv(x, h):
-        d = diffs.get((x, h, True, 1, 0))
-        return max(abs(d["diff_coupler"]), abs(d["diff_rocker"])) if d else math.nan
+        return _largest(diffs[(x, h, True, 1, 0)]) if (x, h, True, 1, 0) in diffs else math.nan
     x, D = _map(rows, heights, dv)
     fig, axes = new_figure(1, 1, figsize=(8.0, 4.2))
     ax = axes[0][0]
@@ -138,7 +140,7 @@ def write_figures_and_report(out, rows, diffs, grid, res):
     table = []
     for h in sorted({k[1] for k in rows}):
         for s in (True, False):
-            x, _, st, _ = _curve(rows, h, s, 0, 0, "p2p_coupler")
+            x, _, st = _curve(rows, h, s, 0, 0, "p2p_coupler")
             if not x.size:
                 continue
             rs = _ranges(x, ~st)
@@ -159,7 +161,7 @@ def write_figures_and_report(out, rows, diffs, grid, res):
                 if m == 0 or not ks:
                     continue
                 x = np.array([k[0] for k in ks])
-                d = np.array([max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in ks])
+                d = np.array([_largest(diffs[k]) for k in ks])
                 i = int(np.argmax(d))
                 table.append([f"{1e3 * h:.1f}", "on" if s else "off", f"{MODEL_NAMES[m]}, {READING_NAMES[r]}"]
                              + [_fmt_ranges(_ranges(x, d > t)) for t in THRESHOLDS]
@@ -179,7 +181,7 @@ def write_figures_and_report(out, rows, diffs, grid, res):
              + (f" (speeds {min(k[0] for k in lim):.0f}–{max(k[0] for k in lim):.0f} rpm)" if lim else "") + ".")
     k200 = [k for k in diffs if abs(k[0] - 200.0) < 1e-6 and k[2] and k[3] == 1 and k[4] == 0]
     if k200:
-        d = max(max(abs(diffs[k]["diff_coupler"]), abs(diffs[k]["diff_rocker"])) for k in k200)
+        d = max(_largest(diffs[k]) for k in k200)
         sec.text(f"Against the paper's Fig. 5(a): at 200 rpm (parabolic vs linear, amplitude reading, stiffening "
                  f"on) the largest difference of the peak-to-peak mid strains is {100 * d:.2g} %, against the "
                  "large difference the paper shows there: the response is quasi-static and the rocker's strain "

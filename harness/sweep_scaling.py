@@ -10,7 +10,6 @@ good as the machine is quiet: on a shared machine say so.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import tempfile
@@ -29,9 +28,8 @@ def _classes(rows):
     return {k: (len(v), sum(v) / len(v)) for k, v in cost.items()}
 
 
-def _read(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+def _rows(path):
+    return list(sweep.load_rows(path).values())
 
 
 def main(argv=None) -> int:
@@ -52,7 +50,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             res = sweep.run_sweep(Path(tmp) / "s", grid, workers=w, figures=False, progress=False)
             walls[w] = time.perf_counter() - t0
-            rows = _read(Path(tmp) / "s" / "sweep_rows.csv")
+            rows = _rows(Path(tmp) / "s" / "sweep_rows.csv")
         print(f"{w} worker(s): {res['rows']} points in {walls[w]:.1f} s wall "
               f"({walls[w] / res['rows']:.2f} s per point), cluster start-up included")
     base = walls[args.workers[0]]
@@ -68,7 +66,7 @@ def main(argv=None) -> int:
         c1, w1 = time.process_time(), time.perf_counter()
         print(f"one point in this process, {sweep.MODEL_NAMES[m]} {rpm:.0f} rpm "
               f"({'stable' if row['stable'] else 'unstable'}): {c1 - c0:.2f} s CPU, {w1 - w0:.2f} s wall")
-    table = _read(args.table) if args.table else rows
+    table = _rows(args.table) if args.table else rows
     cost = _classes(table)
     table_steps = int(table[0]["steps_per_rev"]) if table else args.steps_per_rev
     print(f"costs below: wall seconds inside a worker ({'--table' if args.table else 'this run'}, "
@@ -90,9 +88,8 @@ def main(argv=None) -> int:
     for n in (1, 2, 8, 32, 128):
         print(f"  on {n:4d} workers: ~{total / n / 60:.1f} min (+ refinement rounds)")
     if args.table:
-        t = _read(args.table)
-        r0 = sum(1 for r in t if r.get("round") in ("0", 0))
-        print(f"refinement in {args.table}: {len(t)} rows, {r0} of them coarse: factor {len(t) / max(1, r0):.2f}")
+        r0 = sum(1 for r in table if r.get("round") in ("0", 0))
+        print(f"refinement in {args.table}: {len(table)} rows, {r0} of them coarse: factor {len(table) / max(1, r0):.2f}")
     return 0
 
 

@@ -164,11 +164,12 @@ def _units(parent: etree._Element | None, path: str) -> dict[str, dict[str, floa
 
 
 def _load_root(path: str | os.PathLike, member: str | None = None) -> etree._Element:
+    """The root element of a file, of a zip's member (default the SSD), or of the file member beside path."""
     path = os.fspath(path)
     if zipfile.is_zipfile(path):
         with zipfile.ZipFile(path) as zf:
             return etree.fromstring(zf.read(member or SSD_NAME))
-    return etree.parse(path).getroot()
+    return etree.parse(os.path.join(os.path.dirname(path), member) if member else path).getroot()
 
 
 def _master_settings(annotations: list[etree._Element]) -> tuple[MasterSettings | None, float | None]:
@@ -220,7 +221,7 @@ def read_system(path: str | os.PathLike) -> SystemModel:
         for b in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             prefix = b.get("prefix") or ""
             if b.get("source") is not None:
-                sets = [_load_ssv_root(path, b.get("source"))]
+                sets = [_load_root(path, b.get("source"))]
             else:
                 sets = b.findall("ssd:ParameterValues/ssv:ParameterSet", NS)
             for s in sets:
@@ -252,13 +253,6 @@ def read_system(path: str | os.PathLike) -> SystemModel:
 
     return SystemModel(root.get("name"), system.get("name"), components, tuple(connections),
                        _units(root, "ssd:Units/ssc:Unit"), start, stop, master, osp)
-
-
-def _load_ssv_root(ssd_path, source: str) -> etree._Element:
-    ssd_path = os.fspath(ssd_path)
-    if zipfile.is_zipfile(ssd_path):
-        return _load_root(ssd_path, source)
-    return etree.parse(os.path.join(os.path.dirname(ssd_path), source)).getroot()
 
 
 def read_ssv(path: str | os.PathLike, member: str | None = None) -> dict[str, Parameter]:

@@ -140,21 +140,27 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
     causality, the same type and unit (or SI base-unit exponents); connections go output → input;
     bindings exist, bind a parameter or input that is not constant, with the same type and unit."""
     problems = []
+    variables = {name: {v.name: v for v in md.modelVariables} for name, md in model_descriptions.items()}
+
+    def variable(where, component, name, type_, unit):
+        """The FMU variable of a connector or binding, its type and unit checked (None: listed as missing)."""
+        v = variables[component].get(name)
+        if v is None:
+            problems.append(f"{where}: no such variable in {system.components[component].source}")
+        else:
+            problems.extend(_type_unit_problems(where, type_, unit, model_descriptions[component], v, system.units))
+        return v
+
     for c in system.components.values():
-        md = model_descriptions.get(c.name)
-        if md is None:
+        if c.name not in model_descriptions:
             problems.append(f"component {c.name!r}: no modelDescription for {c.source}")
             continue
-        variables = {v.name: v for v in md.modelVariables}
         for k in c.connectors:
-            v = variables.get(k.name)
-            where = f"connector {c.name}.{k.name}"
-            if v is None:
-                problems.append(f"{where}: no such variable in {c.source}")
-                continue
-            if k.kind in ("input", "output", "parameter", "calculatedParameter") and v.causality != k.kind:
-                problems.append(f"{where}: kind {k.kind!r} but the FMU's causality is {v.causality!r}")
-            problems += _type_unit_problems(where, k.type, k.unit, md, v, system.units)
+            v = variable(f"connector {c.name}.{k.name}", c.name, k.name, k.type, k.unit)
+            if v is not None and k.kind in ("input", "output", "parameter", "calculatedParameter") \
+                    and v.causality != k.kind:
+                problems.append(f"connector {c.name}.{k.name}: kind {k.kind!r} but the FMU's causality is "
+                                f"{v.causality!r}")
     for k in system.connections:
         for element, connector, kind in ((k.start_element, k.start_connector, "output"),
                                          (k.end_element, k.end_connector, "input")):
@@ -172,19 +178,12 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
     for label, ps in (parameter_sets or {}).items():
         bindings += [(n, p, label) for n, p in ps.items()]
     for qualified, p, origin in bindings:
-        component, variable = split_name(qualified)
-        md = model_descriptions.get(component)
-        if md is None:
-            continue
-        v = {v.name: v for v in md.modelVariables}.get(variable)
-        where = f"{origin} binding {qualified}"
-        if v is None:
-            problems.append(f"{where}: no such variable in {system.components[component].source}")
-            continue
-        if v.causality not in ("parameter", "input") or v.variability == "constant":
-            problems.append(f"{where}: must bind a parameter or input that is not constant, "
-                            f"got causality {v.causality!r}, variability {v.variability!r}")
-        problems += _type_unit_problems(where, p.type, p.unit, md, v, system.units)
+        component, name = split_name(qualified)
+        if component in model_descriptions:
+            v = variable(f"{origin} binding {qualified}", component, name, p.type, p.unit)
+            if v is not None and (v.causality not in ("parameter", "input") or v.variability == "constant"):
+                problems.append(f"{origin} binding {qualified}: must bind a parameter or input that is not "
+                                f"constant, got causality {v.causality!r}, variability {v.variability!r}")
     return problems
 
 
@@ -241,9 +240,8 @@ def range_problems(ssp_path, system: SystemModel) -> list[str]:
                 v = declared.get(p.name)
                 if v is None or p.type not in ("Real", "Integer"):
                     continue
-                lo = float(v.min) if v.min is not None else -math.inf
-                hi = float(v.max) if v.max is not None else math.inf
-                if not lo <= float(p.value) <= hi:
-                    problems.append(f"{c.name}.{p.name} must be in [{v.min}, {v.max}] [{v.unit or v.declaredType and v.declaredType.unit or '1'}],"
+                if not (-math.inf if v.min is None else float(v.min)) <= float(p.value) \
+                        <= (math.inf if v.max is None else float(v.max)):
+                    problems.append(f"{c.name}.{p.name} must be in [{v.min}, {v.max}] [{_fmu_unit(md, v)[0] or '1'}],"
                                     f" got {p.value!r}")
     return problems
