@@ -141,11 +141,6 @@ def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
     return save_figure(fig, path, show)
 
 
-def _axes(show, nrows, ncols=1, figsize=(9, 6), **kw):
-    fig, axes = new_figure(nrows, ncols, figsize=figsize, show=show, **kw)
-    return fig, axes.ravel()
-
-
 def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
     """The run-up against time and its last revolution against crank angle; two PNG paths."""
     from .motor_linkage import RPM
@@ -153,7 +148,8 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
 
     files = []
     t = runup["time"]
-    fig, ax = _axes(show, 4, 1, figsize=(9, 10), sharex=True)
+    fig, ax = new_figure(4, 1, figsize=(9, 10), show=show, sharex=True)
+    ax = ax[:, 0]
     ax[0].plot(t, runup["motor.speed"] * RPM)
     ax[0].axhline(steady["mean_speed_rpm"], color="k", lw=0.8, ls="--",
                   label=f"mean of last revolution {steady['mean_speed_rpm']:.2f} rpm")
@@ -168,7 +164,8 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
     fig.suptitle("DcMotor + ElasticLinkage: run-up from rest at constant voltage")
     files.append(save_figure(fig, out_dir / "cosim_runup_time.png", show))
 
-    fig, ax = _axes(show, 3, 1, figsize=(9, 9), sharex=True)
+    fig, ax = new_figure(3, 1, figsize=(9, 9), show=show, sharex=True)
+    ax = ax[:, 0]
     sl = last_revolutions(runup["linkage.crank_angle"])
     deg = np.degrees(np.mod(runup["linkage.crank_angle"][sl], 2 * math.pi))
     order = np.argsort(deg)
@@ -187,7 +184,8 @@ def cosim_runup_figures(out_dir, runup, steady, by_cs, by_c, show=False):
 
 def ssp_masters_figure(path, ours, lc, label="", show=False):
     """Our master against libcosim on the .ssp: speed, strains and the relative difference; PNG path."""
-    fig, axes = _axes(show, 3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = new_figure(3, 1, figsize=(8, 8), show=show, sharex=True)
+    axes = axes[:, 0]
     a = ours[1:]
     n = min(a.shape[0], lc.shape[0])
     a, b = a[:n], lc[:n]

@@ -220,15 +220,6 @@ def _append(f, writer, row):
     return text
 
 
-def _client(scheduler, workers):
-    from dask.distributed import Client, LocalCluster
-    if scheduler:
-        return Client(scheduler), None
-    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                           dashboard_address=None)
-    return Client(cluster), cluster
-
-
 def grid_of(base="default", overrides=None) -> dict:
     """A grid: GRIDS[base] with the entries of overrides replaced (a KeyError names an unknown entry)."""
     if base not in GRIDS:
@@ -250,7 +241,7 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
     max_points: stop after computing that many new points (to test resuming).
     """
-    from dask.distributed import as_completed
+    from dask.distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
     g = grid_of("quick" if quick else base, grid)
@@ -260,7 +251,9 @@ def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None
     rows = load_rows(rows_path)
     fams = family_points(g)
     workers = workers or os.cpu_count() or 1
-    client, cluster = _client(scheduler, workers)
+    cluster = None if scheduler else LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                                  dashboard_address=None)
+    client = Client(scheduler or cluster)
     new_file = not rows_path.exists() or rows_path.stat().st_size == 0
     rows_file = rows_path.open("a", newline="")
     writer = csv.DictWriter(rows_file, COLUMNS)
