@@ -50,7 +50,7 @@ from scipy.signal import find_peaks
 
 from linkdamp.cantilever import CantileverModel, CantileverParameters, ReducedCantilever
 from linkdamp.fourbar import FourBarModel, FourBarParameters
-from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, ReducedFourBarModel, ReducedIntegrator
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, DEFAULT_CONDENSATION, ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator, first_order
 from linkdamp.kinematics import CrankMotion
 from linkdamp.pade import expm_pade
@@ -84,24 +84,26 @@ def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
     return np.array([np.abs(np.asarray(coupler)[after]).max(), np.abs(np.asarray(rocker)[after]).max()])
 
 
-def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing", kernel: bool | None = None):
+def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing", kernel: bool | None = None,
+                  condense_above=None):
     """(model, integrator): the full model (reduced = 0) or its projection on `reduced` Ritz vectors
     (linkdamp.fourbar.reduced, stepped by its ReducedIntegrator), as the ElasticLinkage FMU builds them;
-    kernel: of ReducedFourBarModel (None: the compiled step when available, False: the Python step)."""
+    kernel, condense_above: of ReducedFourBarModel (kernel None: the compiled step when available, False:
+    the Python step; condense_above None: no static condensation)."""
     params = FourBarParameters(elements_per_link=elements)
     if reduced:
-        model = ReducedFourBarModel(params, reduced, kernel=kernel)
+        model = ReducedFourBarModel(params, reduced, kernel=kernel, condense_above=condense_above)
         return model, ReducedIntegrator(model, iteration=iteration)
     model = FourBarModel(params)
     return model, ExponentialIntegrator(model, iteration=iteration)
 
 
 def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0,
-                      kernel: bool | None = None) -> np.ndarray:
+                      kernel: bool | None = None, condense_above=None) -> np.ndarray:
     """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated);
-    reduced: the Ritz basis size (0: the full model), kernel: of linkage_model. The model's
-    construction is part of the run."""
-    model, integ = linkage_model(elements, reduced, iteration, kernel)
+    reduced: the Ritz basis size (0: the full model), kernel, condense_above: of linkage_model. The
+    model's construction is part of the run."""
+    model, integ = linkage_model(elements, reduced, iteration, kernel, condense_above)
     n = int(round(SCENARIO_END / dt))
     theta, prev = 0.0, None
     motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
@@ -338,6 +340,7 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     r = DEFAULT_BASIS_SIZE
     red = f"reduced model (r = {r} of 24)"
+    cond = f"reduced model (r = {r} of 24, condensed above {DEFAULT_CONDENSATION:g} Hz)"
     runs = [("model", "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential")),
             ("model", "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing")),
             ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
@@ -345,6 +348,10 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
             (red, "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential", reduced=r)),
             (red, "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing", reduced=r)),
             (red, "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", reduced=r)),
+            (cond, "4 el./link, dt 1 ms, fast iteration",
+             lambda: linkage_model_run(1e-3, "forcing", reduced=r, condense_above=DEFAULT_CONDENSATION)),
+            (cond, "4 el./link, dt 2 ms, fast iteration",
+             lambda: linkage_model_run(2e-3, "forcing", reduced=r, condense_above=DEFAULT_CONDENSATION)),
             (red + ", Python step", "4 el./link, dt 1 ms, fast iteration",
              lambda: linkage_model_run(1e-3, "forcing", reduced=r, kernel=False)),
             (red + ", Python step", "4 el./link, dt 2 ms, fast iteration",
@@ -575,10 +582,11 @@ def reduced_accuracy(heights=(0.0015, 0.002, 0.0025), sizes=(8, 10, 12, 14, 16, 
                          f"{full[1] * 1e6:.3f} | {e[0]:+.3f} % / {e[1]:+.3f} % / {e[2]:+.3f} % |")
     p = FourBarParameters(rocker_height=heights[0])
     full = ptp(FourBarModel(p).simulate(2 * rev, 1e-3, iteration="forcing"))
-    lines += ["", f"Convergence in r (rocker {heights[0] * 1e3:g} mm; error of the p-p, coupler / rocker / crank "
+    lines += ["", f"Convergence in r, not condensed (rocker {heights[0] * 1e3:g} mm; error of the p-p, coupler / rocker / crank "
               "torque): " + "; ".join(
                   f"r = {r}: " + " / ".join(f"{x:+.4f} %" for x in (ptp(ReducedFourBarModel(
-                      p, r, modes_per_angle=24 if r == 24 else 4).simulate(2 * rev, 1e-3, iteration="forcing"))
+                      p, r, modes_per_angle=24 if r == 24 else 4, condense_above=None).simulate(
+                      2 * rev, 1e-3, iteration="forcing"))
                       / full - 1.0) * 100.0) for r in sizes) + "."]
     mus = []
     for rpm in speeds:
@@ -591,6 +599,39 @@ def reduced_accuracy(heights=(0.0015, 0.002, 0.0025), sizes=(8, 10, 12, 14, 16, 
         mus.append(f"{rpm:g} rpm: {mu[0]:.6f} / {mu[1]:.6f}")
     lines += ["", "Largest |Floquet multiplier| (rocker 2.0 mm, parabolic law, 360 steps per revolution), full / "
               "reduced: " + "; ".join(mus) + "."]
+    return lines
+
+
+def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), ref_dt=2.5e-5) -> list[str]:
+    """The default reduced model with and without static condensation (DEFAULT_CONDENSATION) and the full
+    model, fast / paper iteration, against the step-converged full model (complete basis r = 24 at
+    ref_dt, the paper's iteration): errors of the peak-to-peak and the peak of the second revolution at
+    200 rpm (coupler / rocker mid strain, crank torque)."""
+    rev = 2.0 * math.pi / TOP_SPEED
+    keys = ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")
+
+    def ptp_peak(run):
+        after = run["time"] >= rev - 1e-12
+        return np.array([[np.ptp(run[k][after]), np.abs(run[k][after]).max()] for k in keys]).T
+
+    lines = ["", f"### Static condensation against the step-converged full model (complete basis at "
+             f"{ref_dt * 1e6:g} µs, paper iteration; second revolution at 200 rpm; error of the peak-to-peak "
+             "| of the peak: coupler / rocker mid strain / crank torque)", "",
+             "| rocker height | model | dt | p-p error | peak error |", "|---|---|---|---|---|"]
+    for h in heights:
+        p = FourBarParameters(rocker_height=h)
+        ref = ptp_peak(ReducedFourBarModel(p, 24, modes_per_angle=24, condense_above=None).simulate(2 * rev, ref_dt))
+        for dt in steps:
+            for label, run in (("full, paper iteration", lambda: FourBarModel(p).simulate(2 * rev, dt)),
+                               ("reduced r = 16, not condensed", lambda: ReducedFourBarModel(
+                                   p).simulate(2 * rev, dt, iteration="forcing")),
+                               (f"reduced r = 16, condensed above {DEFAULT_CONDENSATION:g} Hz",
+                                lambda: ReducedFourBarModel(p, condense_above=DEFAULT_CONDENSATION).simulate(
+                                    2 * rev, dt, iteration="forcing"))):
+                e = (ptp_peak(run()) / ref - 1.0) * 100.0
+                lines.append(f"| {h * 1e3:g} mm | {label} | {dt * 1e3:g} ms | "
+                             + " / ".join(f"{x:+.3f} %" for x in e[0]) + " | "
+                             + " / ".join(f"{x:+.3f} %" for x in e[1]) + " |")
     return lines
 
 
@@ -623,9 +664,15 @@ def main(argv=None):
                     help="sections to run, of 1 (linkage), 2 (cantilever), 3 (Padé), 4 (elements); default all")
     ap.add_argument("--reduced-accuracy", action="store_true",
                     help="instead: the reduced linkage model against the full one (accuracy, not time)")
+    ap.add_argument("--condensation", action="store_true",
+                    help="instead: the reduced linkage model with and without static condensation and the full "
+                         "one against the step-converged full model (accuracy, not time; a few minutes)")
     args = ap.parse_args(argv)
     if args.reduced_accuracy:
         print("\n".join(reduced_accuracy()))
+        return
+    if args.condensation:
+        print("\n".join(condensation_accuracy()))
         return
     print(header()[0])
     run_bench(args.out, repeat=args.repeat, quick=args.quick, sections=args.sections)

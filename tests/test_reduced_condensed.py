@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
-from linkdamp.fourbar.reduced import ReducedFourBarModel
+from linkdamp.fourbar.reduced import DEFAULT_CONDENSATION, ReducedFourBarModel
 
 W200 = 200.0 * 2.0 * math.pi / 60.0
 REV = 2.0 * math.pi / W200
@@ -32,7 +32,6 @@ def second_revolution(run):
     (dict(condense_above=float("nan")), "frequency > 0 [Hz], got nan"),
     (dict(condense_above=True), "frequency > 0 [Hz], got True"),
     (dict(condense_above="400"), "frequency > 0 [Hz], got '400'"),
-    (dict(condense_above=1.0), "would condense every direction of the basis (its lowest frequency is 30.87 Hz)"),
     (dict(condense_above=400.0, axial_force="elastic"), "needs a stiffness of the crank state alone")])
 def test_bad_condensation_arguments_raise_naming_them(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
@@ -42,10 +41,13 @@ def test_bad_condensation_arguments_raise_naming_them(kw, message):
 
 def test_the_condensed_directions_are_the_basis_stiff_modes():
     """The rotated basis spans the same space, is mass-orthonormal for the mean M and ordered by the
-    frequency of the mean (K_e, M); 400 Hz condenses the 11 directions above 544 Hz at rocker 2.0 mm
-    (the 5 axial ones at 7.9-27 kHz among them), leaving 5 dynamic ones (31 ... 288 Hz)."""
-    plain, cond = ReducedFourBarModel(), ReducedFourBarModel(condense_above=400.0)
+    frequency of the mean (K_e, M); 400 Hz (DEFAULT_CONDENSATION) condenses the 11 directions above 544 Hz at
+    rocker 2.0 mm (the 5 axial ones at 7.9-27 kHz among them), leaving 5 dynamic ones (31 ... 288 Hz);
+    a frequency below every direction's leaves the slowest one dynamic."""
+    plain, cond = ReducedFourBarModel(), ReducedFourBarModel(condense_above=DEFAULT_CONDENSATION)
+    assert DEFAULT_CONDENSATION == 400.0 and cond.condense_above == 400.0
     assert plain.condensed == 0 and cond.condensed == 11
+    assert ReducedFourBarModel(condense_above=1.0).condensed == 15
     f = cond.basis_frequencies
     assert np.all(np.diff(f) > 0) and f[4] < 400.0 < f[5]
     assert 7.8e3 < f[11] and f[-1] < 2.8e4
@@ -80,8 +82,8 @@ def converged():
     full model in the coordinates of its complete basis (r = n_dof = 24: the full model's steps to
     1e-7, test_reduced_fourbar.py::test_error_falls_as_the_basis_grows), not condensed, at 0.1 ms
     (within 0.035 % of the same at 25 us with the paper's iteration in every quantity below)."""
-    return {h: second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=h), 24, modes_per_angle=24)
-                                 .simulate(2 * REV, 1e-4, iteration="forcing"))
+    return {h: second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=h), 24, modes_per_angle=24,
+                                                     condense_above=None).simulate(2 * REV, 1e-4, iteration="forcing"))
             for h in (0.0015, 0.002, 0.0025)}
 
 
@@ -92,7 +94,8 @@ def test_condensed_model_within_a_tenth_of_a_percent_of_the_converged_full_model
     FMU's 2 ms step and at 1 ms: peak-to-peak mid strains and crank torque within 0.1 % of the
     converged full model, peak |mid strain| and torque within 1 % (measured: p-p <= 0.07 %, peaks
     <= 0.10 %)."""
-    run = second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=height), condense_above=400.0)
+    run = second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=height),
+                                                condense_above=DEFAULT_CONDENSATION)
                             .simulate(2 * REV, dt, iteration="forcing"))
     ref = converged[height]
     for key in KEYS:

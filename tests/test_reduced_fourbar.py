@@ -103,7 +103,7 @@ def test_error_falls_as_the_basis_grows():
     ref = {k: np.ptp(steady(full, k)) for k in ("coupler_mid_strain", "rocker_mid_strain")}
     errors = []
     for r in (12, 14, 16, 24):
-        run = ReducedFourBarModel(p, r, modes_per_angle=24 if r == 24 else 4).simulate(
+        run = ReducedFourBarModel(p, r, modes_per_angle=24 if r == 24 else 4, condense_above=None).simulate(
             2 * REV, 1e-3, iteration="forcing")
         errors.append(max(abs(np.ptp(steady(run, k)) / ref[k] - 1.0) for k in ref))
     assert errors[0] > errors[1] > errors[2] > errors[3]
@@ -150,7 +150,7 @@ def test_reduced_integrator_takes_the_steps_of_the_exponential_integrator(iterat
     from linkdamp.fourbar.reduced import ReducedIntegrator
     from linkdamp.integrator import ExponentialIntegrator
 
-    m = ReducedFourBarModel(FourBarParameters(damping_reading=1))
+    m = ReducedFourBarModel(FourBarParameters(damping_reading=1), condense_above=None)   # the step of all r
     lean, ref = ReducedIntegrator(m, iteration=iteration), ExponentialIntegrator(m, iteration=iteration)
     motion = CrankMotion(0.0, 0.4, 10.0, 300.0)
     z = m.quasi_static_state(0.0, motion)

@@ -163,6 +163,26 @@ def test_the_compiled_step_is_a_pure_function_of_its_arguments():
     assert np.array_equal(a.z, b.z) and a.passes == b.passes
 
 
+def test_the_outputs_at_a_steps_end_reuse_its_crank_state_bit_for_bit():
+    """The condensed step computes the matrices of its end's crank state and keeps them for the outputs
+    there (one geometry fewer per step): the same bits as computing them again, at that state and after
+    it (a different state is computed)."""
+    model = ReducedFourBarModel(kernel=True, condense_above=400.0)
+    assert model.condensed
+    integ = ReducedIntegrator(model)
+    motion = CrankMotion(0.0, 0.2, 15.0, 30.0)
+    z = model.quasi_static_state(0.0, motion)
+    z = integ.step(z, 0.0, 2e-3, motion).z
+    z = integ.step(z, 2e-3, 2e-3, motion).z
+    keep = model._kernel._keep["keep"]
+    assert keep[0] == motion.state(4e-3)[0]                 # the end's state is kept
+    kept = model.outputs(4e-3, z, motion)
+    keep[:] = np.nan                                         # forget it: computed again
+    assert model.outputs(4e-3, z, motion) == kept
+    other = model.outputs(3e-3, z, motion)
+    assert other != kept and keep[0] != keep[0]              # outputs do not store
+
+
 def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
     """The library beside the bundled package, named by the hash of the bundled C source: an FMU needs
     no compiler at run time, and the package stays identical in every FMU."""

@@ -59,6 +59,8 @@ typedef struct {
     const double *coef;     /* (2, kc) */
     const double *scale;    /* (2 r,) balancing s: F_B = D^-1 F D */
     double *work;           /* workspace, ldk_workspace(r, N, ng, K) doubles */
+    double *keep;           /* the crank state's matrices kept for the outputs, ldk_keep_size(r, N, ng) doubles,
+                             * shared by the model's views (NULL: none) */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -108,12 +110,18 @@ static void matvec(int m, int n, const double *restrict a, const double *restric
     }
 }
 
-static void vecmat(int m, int n, const double *restrict x, const double *restrict a, double *restrict y)
-{   /* y = x a, a m x n, y (n,) */
+static void vecmat(int m, int n, int lda, const double *restrict x, const double *restrict a, double *restrict y)
+{   /* y = x a, a m x n (row stride lda), y (n,); four rows per sweep of y (a quarter of y's loads and stores) */
     for (int j = 0; j < n; j++) y[j] = 0.0;
-    for (int i = 0; i < m; i++) {
+    int i = 0;
+    for (; i + 4 <= m; i += 4) {
+        const double x0 = x[i], x1 = x[i + 1], x2 = x[i + 2], x3 = x[i + 3];
+        const double *a0 = a + (size_t)i * lda, *a1 = a0 + lda, *a2 = a1 + lda, *a3 = a2 + lda;
+        for (int j = 0; j < n; j++) y[j] += (x0 * a0[j] + x1 * a1[j]) + (x2 * a2[j] + x3 * a3[j]);
+    }
+    for (; i < m; i++) {
         const double xi = x[i];
-        const double *ai = a + (size_t)i * n;
+        const double *ai = a + (size_t)i * lda;
         for (int j = 0; j < n; j++) y[j] += xi * ai[j];
     }
 }
@@ -231,7 +239,67 @@ static double omega_at(const ldk_model *m, double theta)
     return (1.0 - f) * m->omega_nodes[i] + f * m->omega_nodes[(i + 1) % G];
 }
 
-static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped)
+/* The kept crank state (m->keep): its key (theta, w, al), then the scalars of geo_t and the arrays M, K,
+ * C_lin, p, S, axial (contiguous in the workspace) and Cg (N ng np used): a geometry computed with
+ * keep = 1 is stored there, and geometry() of the same (theta, w, al) copies it back instead of computing
+ * it again (the same numbers: a step's end is the crank state of its outputs) */
+#define KEEP_HEAD (3 + sizeof(kin_t) / sizeof(double) + 18 + 1 + 8)
+
+static size_t keep_arrays(int r, int n_el, int ng)
+{
+    const size_t rr = (size_t)r * r, ns = (size_t)n_el * (1 + ng);
+    return 3 * rr + r + ns * r + 2 * (size_t)n_el;
+}
+
+size_t ldk_keep_size(int r, int n_el, int ng)
+{
+    return KEEP_HEAD + keep_arrays(r, n_el, ng) + (size_t)n_el * ng * ((size_t)r * (r + 1) / 2);
+}
+
+static void keep_store(const ldk_model *m, const geo_t *g, double theta, double w, double al)
+{
+    double *k = m->keep;
+    k[0] = theta; k[1] = w; k[2] = al;
+    double *h = k + 3;
+    memcpy(h, &g->kin, sizeof(kin_t)); h += sizeof(kin_t) / sizeof(double);
+    memcpy(h, g->a, sizeof g->a); h += 18;
+    *h++ = g->omega;
+    memcpy(h, g->k_c, sizeof g->k_c); h += 4;
+    memcpy(h, g->k_r, sizeof g->k_r);
+    const size_t na = keep_arrays(m->r, m->n_el, m->ng);
+    memcpy(k + KEEP_HEAD, g->M, sizeof(double) * na);
+    memcpy(k + KEEP_HEAD + na, g->Cg, sizeof(double) * (size_t)m->n_el * m->ng * m->np);
+}
+
+static int keep_load(const ldk_model *m, geo_t *g, double theta, double w, double al)
+{
+    const double *k = m->keep;
+    if (!k || !(k[0] == theta && k[1] == w && k[2] == al)) return 0;
+    const double *h = k + 3;
+    memcpy(&g->kin, h, sizeof(kin_t)); h += sizeof(kin_t) / sizeof(double);
+    memcpy(g->a, h, sizeof g->a); h += 18;
+    g->omega = *h++;
+    memcpy(g->k_c, h, sizeof g->k_c); h += 4;
+    memcpy(g->k_r, h, sizeof g->k_r);
+    const size_t na = keep_arrays(m->r, m->n_el, m->ng);
+    memcpy(g->M, k + KEEP_HEAD, sizeof(double) * na);
+    memcpy(g->Cg, k + KEEP_HEAD + na, sizeof(double) * (size_t)m->n_el * m->ng * m->np);
+    return 1;
+}
+
+static int geometry_of(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped);
+
+/* the crank state's matrices (damped: with the damping's S and Cg, else M, K, p only); a kept state is
+ * copied back; keep: store this one */
+static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped, int keep)
+{
+    if (damped && keep_load(m, g, theta, w, al)) return 1;
+    if (!geometry_of(m, theta, w, al, g, damped)) return 0;
+    if (keep && damped && m->keep) keep_store(m, g, theta, w, al);
+    return 1;
+}
+
+static int geometry_of(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped)
 {
     const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
     if (!kinematics(m, theta, w, al, &g->kin)) return 0;
@@ -244,14 +312,16 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     const int np = m->np;
     const int *tu = m->tri, *tl = m->tri + np;
     double *mkc = g->Cg + (size_t)N * m->ng * rr;    /* scratch after Cg: 3 rr */
-    vecmat(18, 3 * np, a, m->T_mkc, mkc);
-    const double omega = g->omega = omega_at(m, theta);
-    const double inv_omega = 1.0 / omega;
-    for (int t = 0; t < np; t++) {
-        const int u = tu[t], l = tl[t];
-        g->M[u] = g->M[l] = mkc[t] + m->M_lumped[u];
-        g->C_lin[u] = g->C_lin[l] = mkc[2 * np + t] * inv_omega;
-    }
+    if (damped) {
+        vecmat(18, 3 * np, 3 * np, a, m->T_mkc, mkc);
+        const double omega = g->omega = omega_at(m, theta);
+        const double inv_omega = 1.0 / omega;
+        for (int t = 0; t < np; t++) {
+            const int u = tu[t], l = tl[t];
+            g->M[u] = g->M[l] = mkc[t] + m->M_lumped[u];
+            g->C_lin[u] = g->C_lin[l] = mkc[2 * np + t] * inv_omega;
+        }
+    } else vecmat(18, np, 3 * np, a, m->T_mkc + np, mkc + np);   /* K_e only */
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
     g->k_c[1] = -k->aAx * s3 + k->aAy * c3;
     g->k_c[2] = -(k->w3 * k->w3);
@@ -262,7 +332,7 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     for (int x = 0; x < 3; x++)
         for (int y = 0; y < 4; y++) { pv[4 * x + y] = ac[x] * g->k_c[y]; pv[12 + 4 * x + y] = ar[x] * g->k_r[y]; }
     pv[24] = k->aBx; pv[25] = k->aBy;
-    vecmat(26, r, pv, m->Tp, g->p);
+    vecmat(26, r, r, pv, m->Tp, g->p);
     if (m->stiffness == 1) {
         const int H = m->harmonics, nh = 2 * H + 1;
         double *h = mkc + 3 * rr;          /* nh */
@@ -270,21 +340,21 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         double *G = hA + 4 * N;            /* 2 rr */
         h[0] = 1.0;
         for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
-        vecmat(nh, 4 * N, h, m->axial_f, hA);
+        vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
-        vecmat(nh, 2 * np, h, m->TKG, G);
+        vecmat(nh, 2 * np, 2 * np, h, m->TKG, G);
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t] + (w * w * G[t] + al * G[np + t]);
     } else {
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
     }
-    if (!damped) return 1;      /* M, K, p (and C_lin) only */
+    if (!damped) return 1;      /* K, p only */
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         g->S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
     if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
         const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) vecmat(9, np, a + 9, m->TC_g + (size_t)e * 9 * np, g->Cg + (size_t)e * np);
+        for (int e = 0; e < nej; e++) vecmat(9, np, np, a + 9, m->TC_g + (size_t)e * 9 * np, g->Cg + (size_t)e * np);
     }
     return 1;
 }
@@ -311,12 +381,7 @@ static int damping(const ldk_model *m, const geo_t *g, const double *q, const do
         }
     const int np = m->np;
     double *cp = gl + N * ng;          /* packed sum, np */
-    for (int t = 0; t < np; t++) cp[t] = 0.0;
-    for (int e = 0; e < N * ng; e++) {
-        const double ge = gl[e];
-        const double *ce = g->Cg + (size_t)e * np;
-        for (int t = 0; t < np; t++) cp[t] += ge * ce[t];
-    }
+    vecmat(N * ng, np, np, gl, g->Cg, cp);
     for (int t = 0; t < np; t++) {
         const int u = m->tri[t], l = m->tri[np + t];
         C[u] = C[l] = g->C_lin[u] + cp[t] * inv_omega;
@@ -511,17 +576,17 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
     double *change_out = info + 1;
     const double norm0 = max_abs(n2, z0);
     if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
-    if (nc) {   /* (G, h) of the end's crank state */
+    if (nc) {   /* (G, h) of the end's crank state (kept for the outputs there) */
         const double s = (t0 + dt) - motion[0];
         const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g, 0)) return LDK_FAIL;
+        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g, m->keep != NULL, 1)) return LDK_FAIL;
         if (!condense_static(m, &w, g.K, g.p, w.G_end, w.h_end)) return LDK_FAIL;
     }
     const double t_mid = t0 + 0.5 * dt;
     const double s = t_mid - motion[0];
     const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
     const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g, 1)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
     const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
     if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
         if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
@@ -626,7 +691,7 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
     const double s = t - motion[0];
     const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
     const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g, 1)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
     const double *q = z, *qd = z + r;
     if (!damping(m, &g, q, qd, w.C, w.x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */

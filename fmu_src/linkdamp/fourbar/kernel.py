@@ -56,7 +56,7 @@ class _Model(ctypes.Structure):
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
                 + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
-                                                        "out_c", "out_r", "omega_nodes", "coef", "scale", "work")])
+                                                        "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep")])
 
 
 def library_name() -> str:
@@ -129,6 +129,8 @@ def load_library():
             lib.ldk_outputs.restype = ctypes.c_int
             lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
             lib.ldk_workspace.restype = ctypes.c_size_t
+            lib.ldk_keep_size.argtypes = [ctypes.c_int] * 3
+            lib.ldk_keep_size.restype = ctypes.c_size_t
         except (OSError, RuntimeError, AttributeError) as exc:
             lib, reason = None, str(exc)
     if lib is None:
@@ -210,6 +212,9 @@ class ReducedKernel:
             arr("axial_f", model._axial_fourier)
         if m.omega_grid:
             arr("omega_nodes", model._omega_nodes)
+        # the crank state's matrices of a step's end, kept for the outputs at that state (shared by this
+        # view and the integrators' copies; key NaN: none)
+        arr("keep", np.full(lib.ldk_keep_size(m.r, m.n_el, m.ng), np.nan))
         self._keep = keep
         self._ng = ng
         self._work_size = None

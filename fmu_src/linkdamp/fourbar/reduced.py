@@ -72,12 +72,20 @@ from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
 
-__all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE"]
+__all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE",
+           "DEFAULT_CONDENSATION"]
 
 #: Default basis size r: the smallest (of 8, 10, ..., 20) whose peak-to-peak mid strains at 200 rpm
 #: are within 0.1 % of the full model's at the same step for the rocker heights 1.5 / 2.0 / 2.5 mm;
 #: within 1 % of the refined full solution at the FMU's step (tests/test_reduced_fourbar.py).
 DEFAULT_BASIS_SIZE = 16
+
+#: The studied frequency for ReducedFourBarModel's condense_above [Hz] (not the default: README,
+#: Performance): the basis directions whose frequency (of the mean configuration) is above it follow the
+#: others quasi-statically. At 400 Hz the default basis keeps 5 dynamic coordinates (31 ... 288 Hz at
+#: rocker 2.0 mm; 1.5 / 2.5 mm likewise, the next ones at 460 / 557 Hz): peak-to-peak mid strains and crank
+#: torque within 0.1 % of the step-converged full model at 1 and 2 ms (tests/test_reduced_condensed.py).
+DEFAULT_CONDENSATION = 400.0
 
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
 #: trigonometric interpolant (harmonics 0 .. AXIAL_SAMPLES / 2 - 1).
@@ -161,10 +169,12 @@ class ReducedFourBarModel:
 
     params : FourBarParameters (default: Table 4); r : basis size (default DEFAULT_BASIS_SIZE;
     None: the whole basis of :func:`ritz_basis`; capped at its rank); angles, modes_per_angle, tol: of :func:`ritz_basis`; axial_force: as
-    FourBarModel ("kinetostatic" or "elastic"); condense_above [Hz]: static condensation (None: none):
-    the basis is rotated to the modes of its mean (K_e, M) over the crank angles (``basis_frequencies``,
-    ascending) and the ``condensed`` directions above that frequency follow the others quasi-statically
-    (see "static condensation" below; ReducedIntegrator steps the others). The state stays z = [q; q'].
+    FourBarModel ("kinetostatic" or "elastic"); condense_above [Hz]: static condensation (None, the
+    default: none; DEFAULT_CONDENSATION the studied value; not with axial_force "elastic"): the basis is
+    rotated to the modes of
+    its mean (K_e, M) over the crank angles (``basis_frequencies``, ascending) and the ``condensed``
+    directions above that frequency (never the slowest one) follow the others quasi-statically (see
+    "static condensation" below; ReducedIntegrator steps the others). The state stays z = [q; q'].
 
     The same interface as FourBarModel (matrices, outputs, quasi_static_state, simulate,
     divergence_cause, ...), with the state z = [q; q'] of shape (2 r,); ``full`` is the full model
@@ -194,10 +204,7 @@ class ReducedFourBarModel:
                 raise ValueError("condense_above needs a stiffness of the crank state alone: axial_force "
                                  "'kinetostatic', got 'elastic'")
             V, freq = self._mean_modes(full, Phi, angles)
-            nc = int(np.sum(freq > condense_above))
-            if nc == r_:
-                raise ValueError(f"condense_above = {condense_above!r} Hz would condense every direction of the "
-                                 f"basis (its lowest frequency is {freq[0]:.4g} Hz): it must be above that")
+            nc = min(int(np.sum(freq > condense_above)), r_ - 1)     # the slowest direction stays dynamic
             Phi = Phi @ V
             self.condense_above, self.condensed, self.basis_frequencies = float(condense_above), nc, freq
         self.basis = Phi
