@@ -358,12 +358,17 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              lambda: linkage_model_run(2e-3, "forcing", reduced=r, kernel=False)),
             ("ElasticLinkage.fmu, FMU2Slave loop", f"defaults (reduced r = {r}, 4 el./link, fast iteration), 1 ms",
              lambda: linkage_fmu(fmu)),
+            ("ElasticLinkage.fmu, FMU2Slave loop", f"condensation_frequency {DEFAULT_CONDENSATION:g} Hz, 1 ms",
+             lambda: linkage_fmu(fmu, condensation_frequency=DEFAULT_CONDENSATION)),
             ("ElasticLinkage.fmu, FMU2Slave loop", "reduced_basis_size 0 (full model), 1 ms",
              lambda: linkage_fmu(fmu, reduced_basis_size=0)),
             ("ElasticLinkage.fmu, FMU2Slave loop", "iteration_scheme 0 (paper), 1 ms",
              lambda: linkage_fmu(fmu, iteration_scheme=0)),
             ("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table",
              lambda: linkage_simulate_fmu(fmu)),
+            ("ElasticLinkage.fmu, fmpy.simulate_fmu",
+             f"condensation_frequency {DEFAULT_CONDENSATION:g} Hz, 1 ms, input table",
+             lambda: linkage_simulate_fmu(fmu, condensation_frequency=DEFAULT_CONDENSATION)),
             ("ElasticLinkage.fmu, fmpy.simulate_fmu", "reduced_basis_size 0 (full model), 1 ms, input table",
              lambda: linkage_simulate_fmu(fmu, reduced_basis_size=0))]
     walls = {}

@@ -109,12 +109,22 @@ def rss_over_cycles():
     A cycle: instantiate, setupExperiment, initialization mode, one doStep of
     1 ms, terminate, freeInstance (harness.fmi.Instance on one extraction).
     """
+    import ctypes
     import gc
     import os
 
     from harness.fmi import Archive, Instance
 
+    try:      # glibc keeps freed heap pages mapped (RSS then rises to a plateau that depends on what
+        # ran before: ~23 MB for the linkage when this test runs alone, none after the whole suite);
+        # malloc_trim returns them, so that what remains is what the cycles keep
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        trim = None
+
     def rss_mb():
+        if trim is not None:
+            trim(0)
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 

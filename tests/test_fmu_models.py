@@ -114,7 +114,8 @@ ISSUE_3 = {
             "linear_loss_factor", "coupler_loss_factor", "crank_length", "frame_length", "coupler_length",
             "rocker_length", "link_width", "coupler_height", "rocker_height", "lumped_mass",
             "coupler_youngs_modulus", "coupler_density", "rocker_youngs_modulus", "rocker_density",
-            "internal_step", "iteration_tolerance", "pade_tolerance", "initial_crank_angle")},
+            "internal_step", "iteration_tolerance", "pade_tolerance", "initial_crank_angle",
+            "condensation_frequency")},  # issue 10: static condensation of the reduced model (0: none)
         "iteration_scheme": ("parameter", "Integer"),
     },
     "DampedCantilever": {

@@ -54,12 +54,13 @@ def test_reduced_default_against_the_full_model_through_the_fmu(open_fmu, fmu_pa
     assert np.all(np.abs(red - full).max(axis=0) < 0.01 * scale), np.abs(red - full).max(axis=0) / scale
 
 
-@pytest.mark.parametrize("r", [0, 8])
-def test_state_get_set_and_serialize_are_bit_identical_for_either_model(open_fmu, fmu_paths, r):
-    """The FMU state of the full model (0) and of a non-default basis: a restored state continues bit
-    for bit, in the same instance and in a fresh one (whose basis size travels with the state)."""
+@pytest.mark.parametrize("r, condense", [(0, 0.0), (8, 0.0), (16, 400.0)])
+def test_state_get_set_and_serialize_are_bit_identical_for_either_model(open_fmu, fmu_paths, r, condense):
+    """The FMU state of the full model (0), of a non-default basis and of the condensed model: a restored
+    state continues bit for bit, in the same instance and in a fresh one (whose basis size and
+    condensation travel with the state)."""
     a = open_fmu(fmu_paths["ElasticLinkage"], instance_name="a")
-    assert a.initialize(reduced_basis_size=r, damping_model=2) == 0
+    assert a.initialize(reduced_basis_size=r, condensation_frequency=condense, damping_model=2) == 0
     _drive(a, 50, 1e-3)
     state = a.fmu.getFMUstate()
     blob = a.fmu.serializeFMUstate(state)
@@ -71,5 +72,60 @@ def test_state_get_set_and_serialize_are_bit_identical_for_either_model(open_fmu
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)
     b.fmu.freeFMUstate(restored)
-    assert b.get("reduced_basis_size") == r
+    assert b.get("reduced_basis_size") == r and b.get("condensation_frequency") == condense
     assert np.array_equal(first, _drive(b, 50, 1e-3, 0.05))
+
+
+# ------------------------------------------------- condensation_frequency (the faster, opt-in mode)
+def _ramp(t):
+    """Quintic crank-speed ramp 100 -> 200 rpm over 0.3 s, then constant [rad/s] (zero acceleration
+    at both ends: no acceleration jump for the step's held slope to ring with)."""
+    s = min(t / 0.3, 1.0)
+    return 20.943951023931955 * (0.5 + 0.5 * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s))
+
+
+def _drive_ramp(inst, n, h, **start):
+    assert inst.initialize(crank_speed=_ramp(0.0), **start) == 0, inst.errors()
+    rows = []
+    for k in range(n):
+        inst.set(crank_speed=_ramp(k * h))
+        assert inst.step(k * h, h) == 0, inst.errors()
+        rows.append(inst.get(*NAMES))
+    return np.array(rows)
+
+
+def test_the_condensed_fmu_follows_the_default_model_at_a_quarter_step(open_fmu, fmu_paths):
+    """condensation_frequency 400 Hz at the default internal step against the default (uncondensed)
+    FMU at a quarter of it, 0.9 s at 1 ms (the ramp and two revolutions at 200 rpm): mid strains within
+    0.1 % of their peak at every step (the reduced basis' own criterion), crank torque within 1 %
+    (the criterion of the FMU's defaults); peak-to-peak of the last revolution within 0.1 %."""
+    ref = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="ref"), 900, 1e-3,
+                      internal_step=2.5e-4)
+    fast = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="fast"), 900, 1e-3,
+                       condensation_frequency=400.0)
+    err = np.abs(fast - ref).max(axis=0) / np.abs(ref).max(axis=0)
+    assert np.all(err < [1e-3, 1e-3, 1e-2]), err
+    last = slice(600, 900)
+    pp = lambda x: x[last].max(axis=0) - x[last].min(axis=0)
+    assert np.all(np.abs(pp(fast) / pp(ref) - 1.0) < 1e-3), pp(fast) / pp(ref) - 1.0
+
+
+@pytest.mark.parametrize("value, expect", [
+    (-1.0, "parameter condensation_frequency must be in [0.0, 10000000.0] [Hz], got -1.0"),
+    (float("nan"), "parameter condensation_frequency must be in [0.0, 10000000.0] [Hz], got nan"),
+])
+def test_a_bad_condensation_frequency_is_refused_naming_value_and_range(open_fmu, fmu_paths, value, expect):
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize(condensation_frequency=value) == 3
+    assert any(expect in m for m in inst.errors()), inst.errors()
+    assert inst.call(inst.fmu.reset) == 0
+    assert inst.initialize() == 0 and inst.step(0.0, 1e-3) == 0
+
+
+def test_condensation_without_the_reduced_model_is_refused(open_fmu, fmu_paths):
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize(condensation_frequency=400.0, reduced_basis_size=0) == 3
+    assert any("condensation_frequency = 400.0 Hz needs the reduced model (reduced_basis_size >= 1)" in m
+               for m in inst.errors()), inst.errors()
+    assert inst.call(inst.fmu.reset) == 0
+    assert inst.initialize(condensation_frequency=400.0) == 0 and inst.step(0.0, 1e-3) == 0

@@ -157,8 +157,13 @@ class ElasticLinkage(TableSlave):
 
     def create_model(self, p):
         params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
+        condense = p["condensation_frequency"] or None   # 0: no static condensation
         if p["reduced_basis_size"]:   # the reduced model (its own lean integrator), else the full one
-            model, integrate = ReducedFourBarModel(params, p["reduced_basis_size"]), ReducedIntegrator
+            model = ReducedFourBarModel(params, p["reduced_basis_size"], condense_above=condense)
+            integrate = ReducedIntegrator
+        elif condense is not None:
+            raise ValueError(f"condensation_frequency = {condense!r} Hz needs the reduced model "
+                             f"(reduced_basis_size >= 1), got reduced_basis_size = 0 (the full model)")
         else:
             model, integrate = FourBarModel(params), ExponentialIntegrator
         integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],

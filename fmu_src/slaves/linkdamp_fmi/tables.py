@@ -274,6 +274,14 @@ ELASTIC_LINKAGE = ModelTable(
                 "angles; r is capped at the basis rank). The default is the smallest r whose "
                 "peak-to-peak mid-length strains are within 0.1 % of the full model's at 200 rpm",
                 min=0, max=6 * MAX_ELEMENTS_PER_LINK),
+        real("condensation_frequency", "parameter", 0.0, "Hz",
+             "Static condensation of the reduced model (reduced_basis_size >= 1): the basis directions "
+             "whose frequency (modes of the mean mass and stiffness over the crank angles) is above this "
+             "value follow the others quasi-statically (Guyan; their inertia and damping neglected) and "
+             "the step advances the rest (the slowest direction always stays dynamic). 0: none, the "
+             "default. 400 Hz is the value studied (README, Performance): within 0.1 % of the converged "
+             "full model on peak strains and torque for a smooth crank speed, about 3x faster per step",
+             min=0.0, max=1e7),
     ),
     default_experiment=(0.0, 1.5, 1e-3),
     equations=_INTEGRATOR_EQUATIONS + (

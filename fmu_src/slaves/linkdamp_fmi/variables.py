@@ -32,6 +32,7 @@ UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, {}),
     "Pa": ({"kg": 1, "m": -1, "s": -2}, {"GPa": 1e-9}),
     "kg/m3": ({"kg": 1, "m": -3}, {}),
+    "Hz": ({"s": -1}, {"kHz": 1e-3}),
 }
 
 # default declaredType (quantity) of a Real variable with this unit
@@ -53,6 +54,7 @@ QUANTITY_OF_UNIT: dict[str, str] = {
     "N.m.s/rad": "RotationalDampingCoefficient",
     "Pa": "Pressure",
     "kg/m3": "Density",
+    "Hz": "Frequency",
 }
 
 CAUSALITIES = ("parameter", "input", "output")
