@@ -49,13 +49,18 @@ REFERENCES = ("physical", "zero_order_hold")
 METRICS = ("speed_end", "speed_rms", "torque_rms", "strain_rms")
 
 
-def _at_step(reference, h: float) -> np.ndarray:
-    """Rows of a reference (on the grid of the finest step) at the multiples of h."""
+def _on_step(reference, h: float) -> np.ndarray:
+    """Indices of the rows of a reference (on the grid of the finest step) at the multiples of h."""
     t = reference["time"]
     idx = np.flatnonzero(np.isclose(np.rint(t / h) * h, t, rtol=0, atol=1e-12))
     if idx.size < 2 or not math.isclose(t[idx[-1]], t[-1], abs_tol=1e-12):
         raise ValueError(f"the step {h!r} s is not on the reference grid")
-    return reference[idx]
+    return idx
+
+
+def _at_step(reference, h: float) -> np.ndarray:
+    """Rows of a reference (on the grid of the finest step) at the multiples of h."""
+    return reference[_on_step(reference, h)]
 
 
 def _errors(g, ref, torque="linkage.crank_torque") -> dict:
@@ -322,17 +327,22 @@ def window_errors(run, ref, lo: float, hi: float, torque="linkage.crank_torque")
     return out
 
 
-def interface_work(run, hold: str) -> np.ndarray:
-    """Work [J] exchanged at the crank up to each communication point, from the recorded samples.
+def interface_work(run, hold: str, torque: str = "linkage.crank_torque_mean") -> np.ndarray:
+    """Work [J] done by the motor on the crank up to each communication point, from the recorded
+    samples of the torque it was loaded with (``torque``) and its angle θ.
 
-    hold "linear" (iterated steps: the motor integrates the torque linear over the step, the
-    linkage the speed linear over it): the work of the two linear interpolants,
-    h/6 (2 T_k ω_k + T_k ω_(k+1) + T_(k+1) ω_k + 2 T_(k+1) ω_(k+1)); "start" (explicit
-    schemes, the motor holds the torque read at t_k): T_k (θ_(k+1) − θ_k), θ the motor's angle.
+    hold "step" (iterated steps with a step-mean torque, harness.coupling.CouplingOptions.step_means:
+    the motor holds over each step the linkage's mean over that step): T_(k+1) (θ_(k+1) − θ_k);
+    "linear" (iterated steps with an instantaneous torque: the motor integrates it linear over the
+    step, the linkage the speed linear over it): the work of the two linear interpolants,
+    h/6 (2 T_k ω_k + T_k ω_(k+1) + T_(k+1) ω_k + 2 T_(k+1) ω_(k+1)); "start" (explicit schemes, the
+    motor holds the torque read at t_k): T_k (θ_(k+1) − θ_k).
     """
-    T, w, t = run["linkage.crank_torque"], run["motor.speed"], run["time"]
+    T, w, t = run[torque], run["motor.speed"], run["time"]
     if hold == "linear":
         dW = np.diff(t) / 6.0 * (2 * T[:-1] * w[:-1] + T[:-1] * w[1:] + T[1:] * w[:-1] + 2 * T[1:] * w[1:])
+    elif hold == "step":
+        dW = T[1:] * np.diff(run["motor.angle"])
     else:
         dW = T[:-1] * np.diff(run["motor.angle"])
     return np.concatenate(([0.0], np.cumsum(dW)))
@@ -398,13 +408,15 @@ def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 3
 
     For each n of periods_per_revolution the communication and internal step is h = T_rev / n
     (T_rev = 2π / speed, so that every mean is over whole revolutions); the linkage runs one
-    revolution to settle and then `revolutions` more, over which the mean crank torque is taken:
-    by the energy balance of a periodic state it is the linkage's damping loss over the speed. Rows:
-    step, step frequency 1/h [Hz], mean_torque_Nm, power_W (mean torque × speed). Also the lowest
-    `modes` natural frequencies of the full model (linkdamp FourBarModel, every 10° of crank angle:
-    min and max per mode) [Hz]: with f h a whole number a mode aliases to zero frequency at the
-    steps, and the step's damping and loads, frozen at its midpoint estimate, see it as a static
-    deflection. out_dir: a figure.
+    revolution to settle and then `revolutions` more, over which the mean crank torque is taken,
+    the work done on the crank per radian: in a periodic state the power its equations take. Rows:
+    step, step frequency 1/h [Hz], mean_torque_Nm (the mean of the crank_torque samples at the
+    communication points), step_mean_torque_Nm (the mean of crank_torque_mean, the torque averaged
+    over each step: the work over the steps), power_W and step_mean_power_W (each × speed). Also the
+    lowest `modes` natural frequencies of the full model (linkdamp FourBarModel, every 10° of crank
+    angle: min and max per mode) [Hz]: with f h near a whole number the step leaves a small vibration
+    near a multiple of 1/h, which the samples alias to a mean that the work does not have. out_dir: a
+    figure.
     """
     from .motor_linkage import constant_speed_run
 
@@ -415,8 +427,10 @@ def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 3
         r = constant_speed_run(fmu_dir, speed, (1 + revolutions) * period, h,
                                parameters={"linkage.internal_step": h})
         T = r["linkage.crank_torque"][n:(1 + revolutions) * n]   # whole revolutions, each sample once
+        Tm = r["linkage.crank_torque_mean"][n + 1:(1 + revolutions) * n + 1]   # the steps that end there
         rows.append({"step": h, "step_frequency_Hz": 1.0 / h, "mean_torque_Nm": float(np.mean(T)),
-                     "power_W": float(np.mean(T) * speed)})
+                     "step_mean_torque_Nm": float(np.mean(Tm)), "power_W": float(np.mean(T) * speed),
+                     "step_mean_power_W": float(np.mean(Tm) * speed)})
     model = FourBarModel()
     f = np.array([model.natural_frequencies(th, k=modes) for th in np.radians(np.arange(0.0, 360.0, 10.0))])
     out = {"rows": rows, "speed": speed, "mode_bands_Hz": [(float(a), float(b)) for a, b in zip(f.min(0), f.max(0))]}
@@ -431,7 +445,9 @@ def internal_step_figure(out_dir, scan, show=False):
     a = ax[0, 0]
     rows = scan["rows"]
     a.semilogy([r["step_frequency_Hz"] for r in rows], [abs(r["mean_torque_Nm"]) for r in rows], "o-",
-               label="ElasticLinkage FMU, internal step = communication step h")
+               label="mean of the crank_torque samples (internal step = communication step h)")
+    a.semilogy([r["step_frequency_Hz"] for r in rows], [abs(r["step_mean_torque_Nm"]) for r in rows], "s-",
+               label="mean of crank_torque_mean (the work over the steps)")
     top = 1.1 * max(r["step_frequency_Hz"] for r in rows)
     for i, (lo, hi) in enumerate(scan["mode_bands_Hz"]):
         for m, color in ((1, "C1"), (2, "C2")):   # f h = m: the mode aliases to zero frequency
@@ -439,11 +455,11 @@ def internal_step_figure(out_dir, scan, show=False):
                 a.axvspan(lo / m - 1.0, hi / m + 1.0, color=color, alpha=0.25,
                           label=None if i else f"1/h = f{'' if m == 1 else ' / 2'}: natural frequency bands")
     finest = min(rows, key=lambda r: r["step"])
-    a.axhline(abs(finest["mean_torque_Nm"]), color="k", ls=":", lw=1,
-              label=f"finest step ({finest['step'] * 1e3:.2g} ms)")
+    a.axhline(abs(finest["step_mean_torque_Nm"]), color="k", ls=":", lw=1,
+              label=f"crank_torque_mean at the finest step ({finest['step'] * 1e3:.2g} ms)")
     a.set_xlim(0, top)
     label_axes(a, "step frequency 1/h [Hz]", "|mean crank torque| [N·m]",
-               f"Linkage alone at {scan['speed'] * RPM:.0f} rpm: mean torque (damping loss / speed) against its step",
+               f"Linkage alone at {scan['speed'] * RPM:.0f} rpm: mean crank torque (power / speed) against its step",
                7, "both")
     return [save_figure(fig, Path(out_dir) / "linkage_internal_step_dissipation.png", show)]
 
@@ -563,8 +579,8 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
                     windows["steady"] = (steady_from, stop)
                 for w, (lo, hi) in windows.items():
                     row.update({f"{w}.{k}": val for k, val in window_errors(r, at, lo, hi).items()})
-                work = interface_work(r, "linear" if scheme not in ALGORITHMS else "start")
-                wref = _reference_work(at)
+                work = interface_work(r, "step" if scheme not in ALGORITHMS else "start")
+                wref = _reference_work(refs[J])[_on_step(refs[J], h)][: len(r)]   # on the finest grid
                 row.update(work_J=float(work[-1]), work_ref_J=float(wref[-1]),
                            work_rel_error=float((work[-1] - wref[-1]) / wref[-1]))
                 if "steady" in windows:

@@ -61,6 +61,9 @@ class CouplingOptions:
     predictor : "constant" | "linear";  hold : "mean" | "end"
     fd_step : float  Newton's relative difference step, > 0;  jacobian_rate : float in (0, 1)
     nominal : mapping "component.output" → scale [its unit] (default 1)
+    step_means : output names (the variable, any component) that are means over the step that ends at
+        their reading: their targets hold the iterate's value over the step (default: ElasticLinkage's
+        crank_torque_mean)
     """
 
     method: str = "iqn-ils"
@@ -76,6 +79,7 @@ class CouplingOptions:
     fd_step: float = 1e-6
     jacobian_rate: float = 0.1
     nominal: Mapping[str, float] = field(default_factory=dict)
+    step_means: tuple = ("crank_torque_mean",)
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("ordering", ORDERINGS), ("on_failure", FAILURE_MODES),
@@ -95,6 +99,8 @@ class CouplingOptions:
                 raise ValueError(f"{name} must be {text}, got {value!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.0 if self.method == "fixed-point" else 0.5)
+        if not (isinstance(self.step_means, tuple) and all(isinstance(m, str) for m in self.step_means)):
+            raise ValueError(f"step_means must be a tuple of output names, got {self.step_means!r}")
         for k, v in self.nominal.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"nominal[{k!r}] must be > 0, got {v!r}")
@@ -222,7 +228,11 @@ class CoupledStep:
             for src, inp in self._inputs_of[n]:
                 y0 = self.y_k[src]
                 y1 = fresh[src] if (serial and src in fresh) or src not in guess else guess[src]
-                if p.can_interpolate(inp):
+                if _split(src)[1] in self.options.step_means:   # the mean over this step: held, its integral exact
+                    values[inp] = y1
+                    if p.can_interpolate(inp):
+                        derivs[inp] = 0.0
+                elif p.can_interpolate(inp):
                     values[inp], derivs[inp] = y0, (y1 - y0) / h
                 else:
                     values[inp] = 0.5 * (y0 + y1) if self.options.hold == "mean" else y1

@@ -1,7 +1,14 @@
 """The motor–linkage system as FMUs: DcMotor.fmu drives ElasticLinkage.fmu through a master.
 
-    motor.speed          → linkage.crank_speed   [rad/s]
-    linkage.crank_torque → motor.load_torque     [N.m]
+    motor.speed               → linkage.crank_speed   [rad/s]
+    linkage.crank_torque_mean → motor.load_torque     [N.m]
+
+The motor is loaded with the linkage's torque averaged over the step it took (crank_torque_mean,
+the work over the step per crank angle), not with the instantaneous crank_torque at its end: a
+sample, whose mean over many steps carries an aliasing error where the step frequency meets a
+natural frequency of the linkage (at 200 rpm and 2 ms +340 mW into the motor, against the few mW
+the linkage takes). The iterative schemes hold it over the step it belongs to
+(harness.coupling.CouplingOptions.step_means); the explicit ones, over the next step.
 
 :func:`cosimulate` runs the coupled pair from rest on a master (default
 :class:`harness.master.CosimMaster`; any class with its constructor, ``initialize`` and
@@ -23,13 +30,13 @@ __all__ = ["CONNECTIONS", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "moto
            "expected_mean_speed", "inertia_margin", "cosimulate", "constant_speed_run"]
 
 RPM = 30.0 / math.pi  # rpm per rad/s
-CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque -> motor.load_torque")
+CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque_mean -> motor.load_torque")
 
 
 LINKAGE_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
                    "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
                    "coupler_mid_deflection", "rocker_mid_deflection", "crank_angle", "rocker_angle",
-                   "crank_torque")
+                   "crank_torque", "crank_torque_mean")
 
 
 RECORD = (("motor.speed", "motor.angle", "motor.current", "motor.motor_torque", "motor.load_torque")

@@ -314,10 +314,12 @@ def test_step_study_converges_to_the_monolithic_reference_at_the_interface_order
       its crank speed, crank torque and both mid strains get strictly closer as the step falls,
       the speed at least at first order (measured 1.27; the interface is second order for a smooth
       solution, the vibration at ω h = 0.26–2 is not);
-    - energy: the work exchanged at the crank (the motor's input, interface_work) tends to the
-      reference's ∫ T ω dt, by its equations the linkage's kinetic and strain energy change plus
-      its damping loss: its relative difference shrinks strictly with the step and is below 0.2 %
-      at 0.1 ms (measured 0.082 / 0.29 / −0.60 %);
+    - energy: the work the motor did on the crank (interface_work: the linkage's step-mean torque,
+      crank_torque_mean, held over each step, times the motor's angle increments) is the
+      reference's ∫ T ω dt (on its finest grid) within 0.2 % at every step (measured 0.030 / 0.16 /
+      0.006 %). Not monotone in the step: the work up to the window's end holds the linkage's
+      vibration energy at that instant, whose phase error changes with the step. (Loaded with the
+      instantaneous crank_torque, linear over the step, the figures were 0.082 / 0.29 / −0.60 %.);
     - the linkage floor (the linkage alone on the reference's own speed at the communication points,
       linear over each step): its torque error falls at the order of that linear interpolant, 2
       (measured 2.00, 2.03), and lies below the co-simulation's (measured 0.31 / 1.2 / 5.1 % against
@@ -342,7 +344,7 @@ def test_step_study_converges_to_the_monolithic_reference_at_the_interface_order
         assert all(a < b for a, b in zip(e, e[1:])), (metric, e)
     assert observed_order(h, [r["runup.speed_rms"] for r in rows]) > 1.0
     work = [abs(r["work_rel_error"]) for r in rows]
-    assert all(a < b for a, b in zip(work, work[1:])) and work[0] < 2e-3, work
+    assert max(work) < 2e-3, work
     lf = [f["runup.linkage_torque_rms"] for f in floor]
     assert 1.7 <= observed_order(h, lf) <= 2.3, lf
     assert all(f < r["runup.torque_rms"] for f, r in zip(lf, rows)), (lf, [r["runup.torque_rms"] for r in rows])

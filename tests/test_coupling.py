@@ -366,11 +366,10 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
 
     Explicit Gauss–Seidel refuses a step within the window (the state diverges); the iterated
     coupling (IQN-ILS, rollback through fmi2GetFMUstate/fmi2SetFMUstate) takes every step,
-    converged. Each accepted step solves the coupled step equations: both FMUs interpolate
-    their inputs (canInterpolateInputs), so the motor gets the torque linear over the step,
-    T_k + (T_(k+1) − T_k) s / h; replaying the motor alone (linkdamp.motor, exact for linear
-    inputs) with that torque taken from the recorded linkage torque reproduces the recorded
-    motor speed.
+    converged. Each accepted step solves the coupled step equations: the motor gets the linkage's
+    torque averaged over that step, crank_torque_mean at t_(k+1), held over it (a step mean,
+    CouplingOptions.step_means); replaying the motor alone (linkdamp.motor, exact for held inputs)
+    with that torque taken from the recorded crank_torque_mean reproduces the recorded motor speed.
     """
     from harness.motor_linkage import CONNECTIONS, cosimulate, fmu_paths
     from harness.coupling import CouplingMaster
@@ -385,7 +384,7 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     params = {"motor.flywheel_inertia": 0.0, "linkage.iteration_scheme": 0}
     with pytest.raises(FmiError):
         cosimulate(fmu_dir, h, stop, "gauss-seidel", parameters=params)
-    record = ("motor.speed", "motor.voltage", "linkage.crank_torque")
+    record = ("motor.speed", "motor.voltage", "linkage.crank_torque_mean")
     with CouplingMaster(fmu_paths(fmu_dir), CONNECTIONS, h, algorithm="iqn-ils", order=("motor", "linkage"),
                         parameters=params, stop_time=stop, coupling=CouplingOptions(tolerance=1e-10)) as master:
         r = master.run(stop, record=record)
@@ -404,9 +403,9 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
         np.testing.assert_array_equal(explicit["CouplingMaster"][name], explicit["CosimMaster"][name])
     motor = DcMotorModel(MOTOR)
     speeds = [motor.speed]
-    T = r["linkage.crank_torque"]
+    T = r["linkage.crank_torque_mean"]
     for k in range(20):
-        motor.step(r["motor.voltage"][k], T[k], h, slopes=(0.0, (T[k + 1] - T[k]) / h))
+        motor.step(r["motor.voltage"][k], T[k + 1], h, slopes=(0.0, 0.0))
         speeds.append(motor.speed)
     np.testing.assert_allclose(speeds, r["motor.speed"], rtol=1e-8, atol=1e-9)
     assert np.max(np.abs(T)) < 30.0  # bounded: the stall torque at the crank is 45 N.m

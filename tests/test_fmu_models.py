@@ -73,6 +73,24 @@ def drive(inst, steps, names, inputs=None) -> np.ndarray:
     return np.array(rows, dtype=float)
 
 
+STEP_MEANS = ("crank_torque_mean",)   # means over the communication step: they depend on the grid
+
+
+def grid_free(names) -> list[int]:
+    """Columns of `names` that are no mean over the communication step."""
+    return [i for i, name in enumerate(names) if name not in STEP_MEANS]
+
+
+def assert_step_means(long_rows, fine_rows, names, per: int):
+    """Each STEP_MEANS column of long_rows (communication steps of `per` fine steps) is the mean of
+    the fine steps' values over the same step, to 1e-12."""
+    for name in STEP_MEANS:
+        if name in names:
+            j = names.index(name)
+            means = fine_rows[1:, j].reshape(-1, per).mean(axis=1)
+            assert rel_diff(long_rows[1:, j], means) <= 1e-12, name
+
+
 def rel_diff(a, b) -> float:
     """max over columns of max |a - b| / max |b| (0 where b is identically 0 and a equals it)."""
     a, b = np.atleast_2d(np.asarray(a, float)), np.atleast_2d(np.asarray(b, float))
@@ -106,7 +124,7 @@ ISSUE_3 = {
             "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
             "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
             "coupler_mid_deflection", "rocker_mid_deflection", "crank_angle", "rocker_angle",
-            "crank_torque")},
+            "crank_torque", "crank_torque_mean")},
         "damping_model": ("parameter", "Integer"), "damping_reading": ("parameter", "Integer"),
         "elements_per_link": ("parameter", "Integer"), "axial_force_stiffening": ("parameter", "Boolean"),
         "reduced_basis_size": ("parameter", "Integer"),  # issue 10: the reduced model (0: the full one)
@@ -131,7 +149,7 @@ ISSUE_3 = {
 SPECIFIED_UNITS = {  # the units the interface specifies
     "crank_speed": "rad/s", "coupler_mid_strain": "1", "rocker_mid_strain_bending": "1",
     "coupler_mid_deflection": "m", "rocker_mid_deflection": "m", "crank_angle": "rad",
-    "rocker_angle": "rad", "crank_torque": "N.m", "internal_step": "s", "initial_crank_angle": "rad",
+    "rocker_angle": "rad", "crank_torque": "N.m", "crank_torque_mean": "N.m", "internal_step": "s", "initial_crank_angle": "rad",
     "tip_force": "N", "root_strain": "1", "tip_displacement": "m", "initial_tip_force": "N",
 }
 
@@ -370,9 +388,12 @@ def test_a_long_step_takes_several_internal_steps(open_fmu, fmu_paths, model):
         return drive(inst, steps, names)
 
     long_steps = run(internal, constant(n, long_h))
-    short_steps = run(internal, constant(10 * n, internal))[::10]
+    short_all = run(internal, constant(10 * n, internal))
+    short_steps = short_all[::10]
     coarse = run(long_h, constant(n, long_h))
-    assert rel_diff(long_steps, short_steps) <= 1e-12
+    same = grid_free(names)
+    assert rel_diff(long_steps[:, same], short_steps[:, same]) <= 1e-12
+    assert_step_means(long_steps, short_all, names, 10)
     if model == "DampedCantilever":
         assert np.array_equal(long_steps, short_steps)
     assert rel_diff(coarse, short_steps) > 1e-6  # the subdivision is real
@@ -396,7 +417,9 @@ def test_time_is_never_accumulated(open_fmu, fmu_paths, model):
     assert coarse.initialize(internal_step=1e-4) == 0
     rows_coarse = drive(coarse, constant(10, 1e-2), names)
     assert fmu_state(coarse)["time"] == 9 * 1e-2 + 1e-2  # = 0.09999999999999999, as the master asked
-    assert rel_diff(rows_fine[::100], rows_coarse) <= 1e-12
+    same = grid_free(names)
+    assert rel_diff(rows_fine[::100][:, same], rows_coarse[:, same]) <= 1e-12
+    assert_step_means(rows_coarse, rows_fine, names, 100)
 
     on_grid = open_fmu(fmu_paths[model], instance_name="grid")  # fmpy's arithmetic
     assert on_grid.initialize(internal_step=1e-4) == 0

@@ -49,6 +49,11 @@ link's mid-length strain beyond the elastic limit assumed for its material
 (linkdamp.periodic.ELASTIC_LIMIT_STRESS). A diverging state is refused with
 the links' compressive forces against their Euler loads, the usual cause.
 
+Output crank_torque_mean: the crank torque averaged over the communication step just taken, the
+h-weighted mean of linkdamp.fourbar.outputs.step_mean_crank_torque over its internal steps (each from
+the step's own end states and frozen matrices); the work the crank did over the step is
+crank_torque_mean × its angle increment at constant speed. It is part of the FMU state.
+
 The history is part of the FMU state. It keeps the initialization sample, the
 last 8 samples, and at most 64 in all (older samples are thinned where they
 are densest), so a step longer than any before still finds its base.
@@ -59,6 +64,7 @@ from dataclasses import fields
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
+from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion
@@ -119,6 +125,7 @@ class _Run:
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
+        self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
 
 
 class _AmplitudeBound:
@@ -185,15 +192,21 @@ class ElasticLinkage(TableSlave):
     def advance(self, t, h):
         run, speed = self.model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
-        run.motion = CrankMotion(t, run.theta, speed, alpha)
-        z = self.integrate(run.integrator, run.z, t, h, run.motion)
+        motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
+        z, work = run.z, 0.0
+        for tj, dt in self.substeps(t, h, self.internal_step):   # one internal step each
+            z1 = self.integrate(run.integrator, z, tj, dt, motion)
+            work += dt * step_mean_crank_torque(run.model, tj, dt, z, z1, motion)
+            z = z1
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
+        run.torque_mean = work / h
         record(run.history, t, speed)
 
     def update_outputs(self):
         run = self.model
         for name, value in run.model.outputs(run.t, run.z, run.motion).items():
             setattr(self, name, value)
+        self.crank_torque_mean = self.crank_torque if run.torque_mean is None else run.torque_mean
 
     def divergence_cause(self):
         return self.model.model.divergence_cause(float(self.crank_speed))
@@ -229,7 +242,7 @@ class ElasticLinkage(TableSlave):
         run = self.model
         m = run.motion
         return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
-                "history": [list(s) for s in run.history]}
+                "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
@@ -237,10 +250,11 @@ class ElasticLinkage(TableSlave):
         run = self.model
         m = run.motion
         return {"z": run.z.copy(), "t": run.t, "theta": run.theta,
-                "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history)}
+                "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history),
+                "torque_mean": run.torque_mean}
 
     def check_model_state(self, run, state, time):
-        z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history"}, run.model.n_dof,
+        z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history", "torque_mean"}, run.model.n_dof,
                                 "elastic displacements and velocities", time)
         theta = _finite_number(state["theta"], "theta")
         motion = state["motion"]
@@ -256,7 +270,9 @@ class ElasticLinkage(TableSlave):
         times = [s[0] for s in history]
         if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > t:
             raise ValueError(f"history times must increase and not pass t = {t!r} s")
-        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history}
+        mean = state["torque_mean"]
+        mean = None if mean is None else _finite_number(mean, "torque_mean")
+        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean}
 
     def set_model_state(self, state):
         run = self.model
@@ -264,3 +280,4 @@ class ElasticLinkage(TableSlave):
         run.t, run.theta = float(state["t"]), float(state["theta"])
         run.motion = CrankMotion(*state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
+        run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])

@@ -525,39 +525,41 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
 }
 
 /* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
-/* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
- * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
-int ldk_outputs(const ldk_model *m, double t, const double *z,
-                double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
+static void crank_at(const double *motion, double t, double *theta, double *wv)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
-    const int r = m->r, rr = r * r, N = m->n_el;
-    ws_t w; geo_t g;
-    layout(m, &w, &g);
     const double s = t - motion[0];
-    const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+    *wv = motion[2] + motion[3] * s;
+}
+
+/* the 11 outputs of the state z at the crank state of the geometry g (at crank angle theta);
+ * homogeneous: their part linear in z (the load p and the rigid accelerations left out: the
+ * outputs of z less those of the zero state) */
+static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta, const double *z,
+                      int homogeneous, double *out)
+{
+    const int r = m->r, rr = r * r, N = m->n_el;
     const double *q = z, *qd = z + r;
-    if (!damping(m, &g, q, qd, w.C, w.x)) return LDK_FAIL;
+    if (!damping(m, g, q, qd, w->C, w->x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */
-    double *qdd = w.rate;
+    double *qdd = w->rate;
     for (int i = 0; i < r; i++) {
         double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) { a += w.C[i * r + j] * qd[j]; b += g.K[i * r + j] * q[j]; }
-        qdd[i] = g.p[i] - a - b;
+        for (int j = 0; j < r; j++) { a += w->C[i * r + j] * qd[j]; b += g->K[i * r + j] * q[j]; }
+        qdd[i] = (homogeneous ? 0.0 : g->p[i]) - a - b;
     }
-    memcpy(w.Mlu, g.M, sizeof(double) * rr);
-    if (!lu(r, w.Mlu, w.piv_m)) return LDK_FAIL;
-    lu_solve(r, w.Mlu, w.piv_m, qdd, 1);
+    memcpy(w->Mlu, g->M, sizeof(double) * rr);
+    if (!lu(r, w->Mlu, w->piv_m)) return LDK_FAIL;
+    lu_solve(r, w->Mlu, w->piv_m, qdd, 1);
     const int nf = 3 * r + N * 3 * r + 3 * r + 3 * r + 4;
-    double *f = w.F;      /* features, nf */
+    double *f = w->F;      /* features, nf */
     double vals[2][5];
-    const double inv_omega = 1.0 / g.omega;
+    const double inv_omega = 1.0 / g->omega;
     for (int link = 0; link < 2; link++) {
-        const double *a = g.a + 9 * link;          /* (1, cos, sin) of the link */
-        const double *ax = g.axial + N * link;
-        const double *kk = link ? g.k_r : g.k_c;
+        const double *a = g->a + 9 * link;          /* (1, cos, sin) of the link */
+        const double *ax = g->axial + N * link;
+        const double *kk = link ? g->k_r : g->k_c;
         double *fp = f;
         for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = a[i] * q[j];
         fp += 3 * r;
@@ -567,16 +569,92 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
         fp += 3 * r;
         for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = (a[i] * qd[j]) * inv_omega;
         fp += 3 * r;
-        for (int i = 0; i < 4; i++) fp[i] = kk[i];
+        for (int i = 0; i < 4; i++) fp[i] = homogeneous ? 0.0 : kk[i];
         matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
     }
     const double *c = vals[0], *rk = vals[1];
-    const double c3 = g.a[1], s3 = g.a[2];
+    const double c3 = g->a[1], s3 = g->a[2];
     const double fx = c3 * c[3] - s3 * c[4], fy = s3 * c[3] + c3 * c[4];
     out[0] = c[0] + c[1]; out[1] = rk[0] + rk[1];
     out[2] = c[0]; out[3] = c[1]; out[4] = rk[0]; out[5] = rk[1];
     out[6] = c[2]; out[7] = rk[2];
-    out[8] = theta; out[9] = g.kin.phi4;
-    out[10] = g.kin.ax * fy - g.kin.ay * fx;
+    out[8] = theta; out[9] = g->kin.phi4;
+    out[10] = g->kin.ax * fy - g->kin.ay * fx;
     return LDK_OK;
+}
+
+/* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
+ * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
+int ldk_outputs(const ldk_model *m, double t, const double *z,
+                double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    double theta, wv;
+    crank_at(motion, t, &theta, &wv);
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    return outputs_of(m, &w, &g, theta, z, 0, out);
+}
+
+/* Step-mean crank torque (linkdamp.fourbar.outputs.step_mean_crank_torque, the same arithmetic): the
+ * mean of the crank torque over the step [t0, t0 + dt] from z0 to z1, from the moments of the step's
+ * frozen solution (matrices at the midpoint and the mean end state) and the torque's coefficients
+ * linear over the step. out[0]: the mean [N m]. */
+int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
+                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const int r = m->r, n2 = 2 * r, rr = r * r;
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
+    double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
+    double *Klu = w.D;
+    int *piv = w.piv_d;
+    double theta, wv;
+    const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
+    for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
+    crank_at(motion, tm, &theta, &wv);
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    if (!damping(m, &g, zm, zm + r, w.C, w.x)) return LDK_FAIL;
+    memcpy(Klu, g.K, sizeof(double) * rr);
+    if (!lu(r, Klu, piv)) return LDK_FAIL;
+    /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
+    for (int i = 0; i < r; i++) {
+        double a = 0.0, b = 0.0;
+        for (int j = 0; j < r; j++) {
+            a += g.M[i * r + j] * (z1[r + j] - z0[r + j]);
+            b += w.C[i * r + j] * (z1[j] - z0[j]);
+        }
+        mean[i] = g.p[i] * dt - a - b;
+    }
+    lu_solve(r, Klu, piv, mean, 1);
+    for (int i = 0; i < r; i++) {
+        vs[i] = 0.5 * dt * (z0[i] + z1[i]) - mean[i];
+        as[i] = 0.5 * dt * (z0[r + i] + z1[r + i]) - (z1[i] - z0[i]);
+    }
+    /* K moment_q = -(M as + C vs) */
+    for (int i = 0; i < r; i++) {
+        double a = 0.0, b = 0.0;
+        for (int j = 0; j < r; j++) { a += g.M[i * r + j] * as[j]; b += w.C[i * r + j] * vs[j]; }
+        moment[i] = -(a + b);
+        moment[r + i] = vs[i];
+    }
+    lu_solve(r, Klu, piv, moment, 1);
+    const double dt2 = dt * dt;     /* the moment / dt^2: state-sized, its torque kept beside T_t(0) */
+    for (int i = 0; i < n2; i++) moment[i] /= dt2;
+    for (int i = 0; i < r; i++) { mean[r + i] = (z1[i] - z0[i]) / dt; mean[i] /= dt; }
+    if (outputs_of(m, &w, &g, theta, mean, 0, res) != LDK_OK) return LDK_FAIL;
+    const double tmean = res[10];
+    double slope = 0.0;
+    const double times[2] = {t1, t0}, sign[2] = {1.0, -1.0};
+    for (int k = 0; k < 2; k++) {     /* L_t1 - L_t0 of the moment: its outputs less the zero state's */
+        crank_at(motion, times[k], &theta, &wv);
+        if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+        if (outputs_of(m, &w, &g, theta, moment, 1, res) != LDK_OK) return LDK_FAIL;
+        slope += sign[k] * res[10];
+    }
+    out[0] = tmean + slope;
+    return isfinite(out[0]) ? LDK_OK : LDK_FAIL;
 }

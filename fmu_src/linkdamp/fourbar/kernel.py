@@ -127,6 +127,9 @@ def load_library():
             lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
                                         c_double, double_p]
             lib.ldk_outputs.restype = ctypes.c_int
+            lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
+                                                 c_double, c_double, c_double, c_double, double_p]
+            lib.ldk_step_mean_torque.restype = ctypes.c_int
             lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
             lib.ldk_workspace.restype = ctypes.c_size_t
         except (OSError, RuntimeError, AttributeError) as exc:
@@ -251,6 +254,17 @@ class ReducedKernel:
         status = self.lib.ldk_outputs(ctypes.byref(self._m), t, z.ctypes.data, motion.t0, motion.theta0,
                                       motion.omega0, motion.alpha, out.ctypes.data)
         return out if status == STATUS_OK else None
+
+    def step_mean_torque(self, t0: float, dt: float, z0: np.ndarray, z1: np.ndarray, motion):
+        """linkdamp.fourbar.outputs.step_mean_crank_torque compiled [N m]; None on failure (the caller computes
+        it in Python). z0, z1: contiguous float64 of shape (2 r,)."""
+        if self._work_size is None:
+            self.outputs(t0, z0, motion)          # allocates the outputs' workspace
+        out = self._out
+        status = self.lib.ldk_step_mean_torque(ctypes.byref(self._m), t0, dt, z0.ctypes.data, z1.ctypes.data,
+                                               motion.t0, motion.theta0, motion.omega0, motion.alpha,
+                                               out.ctypes.data)
+        return float(out[0]) if status == STATUS_OK else None
 
 
 def kernel_for(model, choice):

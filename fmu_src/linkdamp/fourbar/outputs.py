@@ -7,6 +7,13 @@ damping part), averaged, which is exact at nodes for a uniform beam under
 any distributed load; the interpolated curvature would err by the load's
 q L_e^2 / 12 there. For odd N the strain is interpolated at the middle of
 the middle element.
+
+Step-mean crank torque (:func:`step_mean_crank_torque`): the crank torque
+averaged over an integrator step, the work the crank does over the step
+divided by its angle increment at constant speed. The instantaneous torque at
+the step ends is a sample: a vibration near a multiple of the step frequency
+1/h (which the frozen step excites where 1/h meets a natural frequency)
+aliases to a mean in those samples that the step's work does not have.
 """
 from __future__ import annotations
 
@@ -15,7 +22,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-__all__ = ["Outputs", "OUTPUT_NAMES"]
+from ..kinematics import CrankMotion
+
+__all__ = ["Outputs", "OUTPUT_NAMES", "step_mean_crank_torque"]
 
 #: Keys of :meth:`FourBarModel.outputs`, in order.
 OUTPUT_NAMES = (
@@ -25,6 +34,67 @@ OUTPUT_NAMES = (
     "coupler_mid_deflection", "rocker_mid_deflection",
     "crank_angle", "rocker_angle", "crank_torque",
 )
+
+
+def step_mean_crank_torque(model, t0: float, h: float, z0: np.ndarray, z1: np.ndarray, motion) -> float:
+    """(1/h) ∫ T dt [N m] of the crank torque T over the step [t0, t0 + h] [s] from z0 to z1 (the step's
+    end states, [u; u'] or the reduced [q; q']) of the crank motion (CrankMotion), for a FourBarModel or a
+    ReducedFourBarModel (``matrices`` and ``outputs``).
+
+    Over the step the integrator solves M q'' + C q' + K q = p with (M, C, K, p) frozen at the midpoint
+    t_m = t0 + h/2 and the mean end state (Eq. (14)); the moments of that solution follow from its end
+    states alone, exactly, whatever it contains between them (s = t - t_m):
+
+        ∫ q' = Δq,   ∫ q'' = Δq',   K ∫ q = p h - M Δq' - C Δq,
+        ∫ s q' = h (q0 + q1) / 2 - ∫ q,   ∫ s q'' = h (q0' + q1') / 2 - Δq,
+        K ∫ s q = -M ∫ s q'' - C ∫ s q'    (∫ s p = 0).
+
+    T is affine in (q, q', q'') with coefficients of the crank state, T = b(t) + L_t(q, q', q''); with
+    them linear over the step,
+
+        ∫ T = h T_(t_m)(∫ q / h, Δq / h) + [L_(t1)(∫ s q, ∫ s q') - L_(t0)(∫ s q, ∫ s q')] / h,
+
+    each term an evaluation of ``outputs`` (its q'' from the same equation of motion: exact for the
+    mean, whose moments satisfy it, and for the first moment, which satisfies it without load), L_t(y)
+    = T_t(y) - T_t(0), evaluated at y / h^2 (a state-sized vector: the difference from the offset
+    T_t(0) keeps its digits) times h^2. Error: second order in h times the coefficients' change
+    over the step.
+    """
+    kernel = getattr(model, "_kernel", None)   # the reduced model's compiled kernel: the same arithmetic
+    if (kernel is not None and type(motion) is CrankMotion and isinstance(t0, (int, float))
+            and isinstance(h, (int, float))):
+        z0c, z1c = np.ascontiguousarray(z0, dtype=float), np.ascontiguousarray(z1, dtype=float)
+        if z0c.shape == z1c.shape == (2 * model.n_dof,):
+            value = kernel.step_mean_torque(float(t0), float(h), z0c, z1c, motion)
+            if value is not None:
+                return value
+    return _step_mean_crank_torque(model, t0, h, z0, z1, motion)
+
+
+def _step_mean_crank_torque(model, t0: float, h: float, z0, z1, motion) -> float:
+    """step_mean_crank_torque in Python (the reference of the compiled one)."""
+    z0 = np.asarray(z0, dtype=float)
+    z1 = np.asarray(z1, dtype=float)
+    n = z0.shape[0] // 2
+    t_m, t1 = t0 + 0.5 * h, t0 + h
+    z_mid = 0.5 * (z0 + z1)
+    M, C, K, p = model.matrices(t_m, z_mid[:n], z_mid[n:], motion)
+    q0, v0, q1, v1 = z0[:n], z0[n:], z1[:n], z1[n:]
+    dq, dv = q1 - q0, v1 - v0
+    lu = scipy.linalg.lu_factor(K)
+    mean_q = scipy.linalg.lu_solve(lu, p * h - M @ dv - C @ dq)
+    v_s = 0.5 * h * (q0 + q1) - mean_q
+    a_s = 0.5 * h * (v0 + v1) - dq
+    # the first moment / h^2, of the size of a state: its torque is not lost beside the offset T_t(0)
+    moment = np.concatenate((scipy.linalg.lu_solve(lu, -(M @ a_s + C @ v_s)), v_s)) / (h * h)
+    zero = np.zeros_like(z0)
+
+    def torque(t, z):
+        return model.outputs(t, z, motion)["crank_torque"]
+
+    mean = torque(t_m, np.concatenate((mean_q / h, dq / h)))
+    slope = (torque(t1, moment) - torque(t1, zero)) - (torque(t0, moment) - torque(t0, zero))
+    return float(mean + slope)
 
 
 class Outputs:

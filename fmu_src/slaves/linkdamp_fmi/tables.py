@@ -236,6 +236,13 @@ ELASTIC_LINKAGE = ModelTable(
         real("rocker_angle", "output", None, "rad", "Rocker angle from the frame line (rigid kinematics)"),
         real("crank_torque", "output", None, "N.m",
              "Torque the crank shaft must deliver to the linkage (counterclockwise positive)"),
+        real("crank_torque_mean", "output", None, "N.m",
+             "crank_torque averaged over the last communication step, (1/h) int T dt from the "
+             "integrator's own step solution: the work the crank did over the step per crank angle "
+             "at constant speed. The torque to load a motor with over that step: the instantaneous "
+             "crank_torque at the step's end is a sample, in which a vibration near a multiple of "
+             "the step frequency aliases to a mean that the work does not have. At initialization: "
+             "crank_torque"),
         *_damping_rows(_F),
         real("coupler_loss_factor", "parameter", _F.coupler_loss_factor, "1",
              "Constant loss factor of the steel coupler", min=0.0, max=0.999, quantity="LossFactor"),
