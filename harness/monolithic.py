@@ -99,13 +99,16 @@ class MotorLinkageSystem:
         return self.linkage.outputs(t, z, CrankMotion(t, theta, omega, alpha))["crank_torque"]
 
     def crank_acceleration(self, t: float, y: np.ndarray) -> tuple[float, float]:
-        """(α [rad/s²], T [N.m]) solving the algebraic loop T = T0 + T1 α exactly at state y."""
+        """(α [rad/s²], T [N.m]) solving the algebraic loop T = T0 + T1 α exactly at state y (T0, T1
+        from the torques at α = 0 and 1, FourBarModel.crank_torques: the state's damping once)."""
         p = self.motor
         i, wm, th = y[0], y[1], y[2]
         z = y[3:]
         w = wm / p.gear_ratio
-        t0 = self.torque(t, th, w, 0.0, z)
-        t1 = self.torque(t, th, w, 1.0, z) - t0 if self.acceleration_loads else 0.0
+        motions = (CrankMotion(t, th, w, 0.0),) + ((CrankMotion(t, th, w, 1.0),) if self.acceleration_loads else ())
+        torques = [T for T, _ in self.linkage.crank_torques(t, z, motions)]
+        t0 = torques[0]
+        t1 = torques[1] - t0 if self.acceleration_loads else 0.0
         n = p.gear_ratio
         alpha = (p.torque_constant * i - p.viscous_friction * wm - t0 / n) / (motor_side_inertia(p) * n + t1 / n)
         return float(alpha), float(t0 + t1 * alpha)
@@ -118,6 +121,8 @@ class MotorLinkageSystem:
         alpha, _ = self.crank_acceleration(t, y)
         i, wm, th = y[0], y[1], y[2]
         w = wm / n
+        # the equations at the resolved α, solved anew: U'' from the line through α = 0 and 1 would
+        # carry the stiff directions' K U rounding times α, noise that Radau's difference Jacobian sees
         dz = self.linkage.rhs(t, y[3:], CrankMotion(t, th, w, alpha if self.acceleration_loads else 0.0))
         out = np.empty_like(y)
         out[0] = (self.voltage - p.resistance * i - p.torque_constant * wm) / p.inductance

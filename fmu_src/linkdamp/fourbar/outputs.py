@@ -118,9 +118,7 @@ class Outputs:
         ld = self._load(theta, w, al)
         cfg, ar_c, ar_r = ld.cfg, ld.ar_c, ld.ar_r
         C = self._damping(cfg, u, ud)
-        K = self._stiffness(ld, u)
-        udd = np.linalg.solve(cfg.M, ld.p - C @ ud - K @ u)
-        axial = self._axial(ld, u)
+        udd, axial = self._accelerations(ld, C, u, ud)
         nc, nr = (None, None) if axial is None else axial
         out = {}
         for name, link, B, ar, nf in (("coupler", self.coupler, cfg.Bc, ar_c, nc),
@@ -130,20 +128,49 @@ class Outputs:
             out[f"{name}_mid_strain_axial"] = ax
             out[f"{name}_mid_strain_bending"] = be
             out[f"{name}_mid_deflection"] = dv
-        # Force of the crank pin on the coupler: node 0 of the coupler's element equation.
+        out["crank_angle"] = float(theta)
+        out["rocker_angle"] = cfg.phi4
+        out["crank_torque"] = self._crank_torque(ld, u, ud, udd, nc)
+        return {k: float(out[k]) for k in OUTPUT_NAMES}
+
+    def crank_torques(self, t: float, z: np.ndarray, motions) -> list:
+        """[(crank_torque [N m], U'' shape (n_dof,))] of the state z (2 n_dof,) at time t [s] under each
+        crank motion of `motions` (CrankMotions that differ in the crank state only, e.g. its
+        acceleration): the torque of :meth:`outputs` and the elastic accelerations of the equations of
+        motion, the damping of the state computed once."""
+        n = self.n_dof
+        z = np.asarray(z, dtype=float)
+        u, ud = z[:n], z[n:]
+        C = None
+        out = []
+        for motion in motions:
+            ld = self._load(*motion.state(t))
+            if C is None:
+                C = self._damping(ld.cfg, u, ud)
+            udd, axial = self._accelerations(ld, C, u, ud)
+            out.append((self._crank_torque(ld, u, ud, udd, None if axial is None else axial[0]), udd))
+        return out
+
+    def _accelerations(self, ld, C: np.ndarray, u: np.ndarray, ud: np.ndarray):
+        """(U'' of Eq. (11) at the crank state of ld with the damping C, the axial forces or None)."""
+        K = self._stiffness(ld, u)
+        udd = np.linalg.solve(ld.cfg.M, ld.p - C @ ud - K @ u)
+        return udd, self._axial(ld, u)
+
+    def _crank_torque(self, ld, u: np.ndarray, ud: np.ndarray, udd: np.ndarray, nc) -> float:
+        """A x F_A [N m], F_A the force of the crank pin on the coupler: node 0 of the coupler's element
+        equation (nc: the coupler's element axial forces or None)."""
+        cfg = ld.cfg
         lk = self.coupler
         d = lk.elem_dofs[0]
-        uc, vc, ac = cfg.Bc @ u, cfg.Bc @ ud, ar_c + cfg.Bc @ udd
+        uc, vc, ac = cfg.Bc @ u, cfg.Bc @ ud, ld.ar_c + cfg.Bc @ udd
         c_loc = (self.params.coupler_loss_factor / self._omega(cfg)) * lk.c_unit_sum
         k_e = lk.ke if nc is None else lk.ke + nc[0] * lk.ge
         f_loc = lk.me @ ac[d] + c_loc[np.ix_(d, d)] @ vc[d] + k_e @ uc[d]
         c3, s3 = math.cos(cfg.phi3), math.sin(cfg.phi3)
         fx = c3 * f_loc[0] - s3 * f_loc[1]
         fy = s3 * f_loc[0] + c3 * f_loc[1]
-        out["crank_angle"] = float(theta)
-        out["rocker_angle"] = cfg.phi4
-        out["crank_torque"] = float(cfg.A[0] * fy - cfg.A[1] * fx)
-        return {k: float(out[k]) for k in OUTPUT_NAMES}
+        return float(cfg.A[0] * fy - cfg.A[1] * fx)
 
     # ------------------------------------------------------------- references
     def rigid_inverse_dynamics_torque(self, theta, omega, alpha):
