@@ -47,7 +47,7 @@ def test_the_linkage_at_its_defaults_takes_the_power_its_equations_take(fmu_dir,
     1 ms: within 5 % of it (measured 2.1 %). 2 ms (the default step, where 1/h = 500 Hz meets the
     415-540 Hz mode): within 1e-4 of the torque's RMS (0.9 N.m; measured 4e-5, 0.8 mW of spurious
     power at 200 rpm, the step's own integration error). The samples' mean (crank_torque) is 1.4e-3
-    N.m at 1 ms and 1.7e-2 N.m at 2 ms: 40x and 190x these bounds."""
+    N.m at 1 ms and 1.7e-2 N.m at 2 ms: about 800x and 190x these bounds."""
     mean_ref, rms = radau_torque
     for h, bound in ((1e-3, 0.05 * abs(mean_ref)), (2e-3, 1e-4 * rms)):
         n = round(PERIOD / h)
