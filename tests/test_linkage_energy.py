@@ -119,3 +119,19 @@ def test_the_step_mean_of_the_full_model_is_that_of_its_reduction_with_the_whole
         b = step_mean_crank_torque(full, k * 1e-3, 1e-3, reduced.full_state(z), reduced.full_state(z1), motion)
         assert b == pytest.approx(a, abs=1e-7 * max(1.0, abs(a))), k
         z = z1
+
+
+def test_the_condensed_linkage_takes_that_power_at_every_step_and_its_samples_do_not_alias(fmu_dir,
+                                                                                          radau_torque):
+    """condensation_frequency 400 Hz (the 415-540 Hz mode is among the quasi-static directions): at
+    2 ms and 1 ms the mean of crank_torque_mean and that of the crank_torque samples over the second
+    revolution within 1e-4 of the torque's RMS of the Radau mean of the uncondensed equations (the
+    default's bound at 2 ms): no aliased power in either output, at either step."""
+    mean_ref, rms = radau_torque
+    for h in (2e-3, 1e-3):
+        n = round(PERIOD / h)
+        run = constant_speed_run(fmu_dir, W200, 2.0 * PERIOD, h,
+                                 parameters={"linkage.condensation_frequency": 400.0})
+        for name in ("linkage.crank_torque_mean", "linkage.crank_torque"):
+            mean = float(np.mean(run[name][n + 1:2 * n + 1]))
+            assert abs(mean - mean_ref) <= 1e-4 * rms, (h, name, mean, mean_ref)
