@@ -15,11 +15,11 @@ def _speed(t):
     return 20.943951023931955 + 2.0 * math.sin(40.0 * t)
 
 
-def _drive(inst, n, h, t0=0.0):
+def _drive(inst, n, h, t0=0.0, speed=_speed):
     rows = []
     for k in range(n):
         t = t0 + k * h
-        inst.set(crank_speed=_speed(t))
+        inst.set(crank_speed=speed(t))
         assert inst.step(t, h) == 0, list(inst.messages)[-3:]
         rows.append(inst.get(*NAMES))
     return np.array(rows)
@@ -86,12 +86,7 @@ def _ramp(t):
 
 def _drive_ramp(inst, n, h, **start):
     assert inst.initialize(crank_speed=_ramp(0.0), **start) == 0, inst.errors()
-    rows = []
-    for k in range(n):
-        inst.set(crank_speed=_ramp(k * h))
-        assert inst.step(k * h, h) == 0, inst.errors()
-        rows.append(inst.get(*NAMES))
-    return np.array(rows)
+    return _drive(inst, n, h, speed=_ramp)
 
 
 def test_the_condensed_fmu_follows_the_default_model_at_a_quarter_step(open_fmu, fmu_paths):
