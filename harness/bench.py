@@ -161,21 +161,24 @@ def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
     return peaks_after_ramp(t_out, c_out, r_out)
 
 
-def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3) -> float:
+def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3, **params) -> float:
     """Two builds of ElasticLinkage (e.g. before and after a change), alternately old, new, old, ...
-    over the scenario in the FMU2Slave loop of linkage_fmu, all outputs read at every step: prints
-    each pair's time per doStep (the loop only, not instantiation) and whether every output is equal
-    (np.array_equal); returns the median of the ratios new / old."""
+    over the scenario in the FMU2Slave loop of linkage_fmu (with these parameters), all outputs
+    (crank_torque_mean included) read at every step: prints each pair's time per doStep (the loop only,
+    not instantiation), whether every output is equal (np.array_equal) and the largest difference
+    relative to each output's largest magnitude; returns the median of the ratios new / old."""
     from linkdamp.fourbar.outputs import OUTPUT_NAMES
 
     from .fmi import Instance
 
+    names = list(OUTPUT_NAMES) + ["crank_torque_mean"]
+
     def run(fmu):
         n = int(round(SCENARIO_END / step))
-        out = np.empty((n, len(OUTPUT_NAMES)))
+        out = np.empty((n, len(names)))
         with Instance(fmu, "bench") as inst:
-            inst.initialize(0.0, SCENARIO_END, crank_speed=0.0)
-            write, read = inst.real_writer(["crank_speed"]), inst.real_reader(list(OUTPUT_NAMES))
+            inst.initialize(0.0, SCENARIO_END, crank_speed=0.0, **params)
+            write, read = inst.real_writer(["crank_speed"]), inst.real_reader(names)
             start = time.perf_counter()
             for k in range(n):
                 t = k * step
@@ -188,8 +191,10 @@ def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3) -> flo
     for r in range(repeat):
         (a, out_a), (b, out_b) = run(old_fmu), run(new_fmu)
         ratios.append(b / a)
+        rel = float(np.max(np.max(np.abs(out_b - out_a), axis=0) / np.maximum(np.max(np.abs(out_a), axis=0), 1e-300)))
         print(f"pair {r + 1}: old {a * 1e6:.0f} us/doStep, new {b * 1e6:.0f} us/doStep, new/old {b / a:.3f}, "
-              f"outputs equal: {np.array_equal(out_a, out_b)}", flush=True)
+              f"outputs equal: {np.array_equal(out_a, out_b)} (largest difference {rel:.1e} of the output's "
+              f"largest magnitude)", flush=True)
     ratio = statistics.median(ratios)
     print(f"median new/old {ratio:.3f} [{min(ratios):.3f}..{max(ratios):.3f}] over {repeat} pairs")
     return ratio

@@ -101,26 +101,35 @@ def test_a_refused_step_restores_the_state_from_the_rollback_snapshot_exactly():
 
 def test_the_amplitude_bound_never_hides_a_warning_and_the_warning_comes_at_the_same_step():
     """step_warnings skips the exact rocker strain amplitude when _AmplitudeBound says it is within the
-    top of Table 1's range. Along a ramp whose amplitude crosses that top (45 rad/s over 0.5 s), at
-    every step: the bound refuses any limit below the exact amplitude (rocker_strain_amplitude, the
-    crank kinematics again) and accepts one 1e-5 of that top above it (it decides, not just defers); the table1
-    warning is logged at the first step whose exact amplitude is above the range, with that value."""
+    top of Table 1's range, from its own evaluation or from the compiled kernel's (computed with the
+    step's outputs). Along a ramp whose amplitude crosses that top (45 rad/s over 0.5 s), at every step:
+    each refuses any limit below the exact amplitude (rocker_strain_amplitude, the crank kinematics
+    again) and accepts one 1e-5 of that top above it (it decides, not just defers); the table1 warning is
+    logged at the first step whose exact amplitude is above the range, with that value."""
     module = _module()
     slave = _slave(module, crank_speed=0.0)
     logs = []
     slave.log = lambda message, status=None, **kw: logs.append((slave._time, message))
-    run, bound, hi = slave.model, slave._amplitude_bound, module.TABLE1_STRAIN_RANGE[1]
-    first = None
+    run, hi = slave.model, module.TABLE1_STRAIN_RANGE[1]
+    bound = run.bound
+    first, compiled = None, 0
     for k in range(560):
         t = k * 1e-3
         slave.crank_speed = 45.0 * min(1.0, t / 0.5)
         assert slave.do_step(t, 1e-3)
         exact = run.model.rocker_strain_amplitude(run.motion.state(run.t)[0], run.z, "instantaneous")
+        below = float(np.nextafter(exact, 0.0))
         if k > 0:
-            assert not bound.at_most(run.z, slave.rocker_angle, float(np.nextafter(exact, 0.0))), k
+            assert not bound.at_most(run.z, slave.rocker_angle, below), k
             assert bound.at_most(run.z, slave.rocker_angle, exact + 1e-5 * hi), k
+        if run.extra is not None:
+            compiled += 1
+            amp, q_norm = run.extra[11], run.extra[12]
+            assert not bound.estimate_at_most(amp, q_norm, below), k
+            assert bound.estimate_at_most(amp, q_norm, exact + 1e-5 * hi), k
         if first is None and exact > hi:
             first = (run.t, f"{exact:.4g}")
     assert first is not None and first[0] > 0.1     # crossed during the ramp, not at the start
+    assert compiled >= 500 or slave.model.model._kernel is None
     table1 = [(t, m) for t, m in logs if "Table 1" in m]
     assert len(table1) == 1 and table1[0][0] == first[0] and f"amplitude {first[1]} [1]" in table1[0][1]

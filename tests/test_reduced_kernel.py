@@ -163,24 +163,68 @@ def test_the_compiled_step_is_a_pure_function_of_its_arguments():
     assert np.array_equal(a.z, b.z) and a.passes == b.passes
 
 
-def test_the_outputs_at_a_steps_end_reuse_its_crank_state_bit_for_bit():
-    """The condensed step computes the matrices of its end's crank state and keeps them for the outputs
-    there (one geometry fewer per step): the same bits as computing them again, at that state and after
-    it (a different state is computed)."""
+def test_the_angle_cache_gives_the_bits_of_computing_again():
+    """The crank angle's part of the matrices is kept for the last few angles (a step's midpoint and end,
+    the previous step's end): the outputs and steps from a warm cache, from a cleared one and from a
+    fresh model are the same bits, and the cache holds the angles of the last step."""
     model = ReducedFourBarModel(kernel=True, condense_above=400.0)
     assert model.condensed
     integ = ReducedIntegrator(model)
     motion = CrankMotion(0.0, 0.2, 15.0, 30.0)
     z = model.quasi_static_state(0.0, motion)
     z = integ.step(z, 0.0, 2e-3, motion).z
-    z = integ.step(z, 2e-3, 2e-3, motion).z
+    z1 = integ.step(z, 2e-3, 2e-3, motion).z
     keep = model._kernel._keep["keep"]
-    assert keep[0] == motion.state(4e-3)[0]                 # the end's state is kept
-    kept = model.outputs(4e-3, z, motion)
-    keep[:] = np.nan                                         # forget it: computed again
-    assert model.outputs(4e-3, z, motion) == kept
-    other = model.outputs(3e-3, z, motion)
-    assert other != kept and keep[0] != keep[0]              # outputs do not store
+    size = (keep.size - 1) // 3
+    angles = {keep[1 + i * size] for i in range(3)}
+    assert {motion.state(4e-3)[0], motion.state(3e-3)[0]} <= angles     # the end and the midpoint
+    warm = model.outputs(4e-3, z1, motion)
+    keep[:] = np.nan                                                   # forget them: computed again
+    assert model.outputs(4e-3, z1, motion) == warm
+    fresh = ReducedFourBarModel(kernel=True, condense_above=400.0)
+    assert fresh.outputs(4e-3, z1, motion) == warm
+    keep[:] = np.nan
+    assert np.array_equal(ReducedIntegrator(model).step(z, 2e-3, 2e-3, motion).z, z1)
+    assert model.outputs(3e-3, z1, motion) != warm
+
+
+@pytest.mark.parametrize("condense_above", [None, 400.0])
+def test_the_step_with_its_torque_and_outputs_in_one_call_equals_the_separate_calls(condense_above):
+    """ReducedIntegrator.step_with_torque (one compiled call, ldk_advance): the step, its step-mean crank
+    torque (step_mean_crank_torque) and at the last internal step the outputs and the rocker's strain
+    amplitude at t_out, bit for bit those of the separate calls, along the ramp at 1 ms; without the
+    kernel the step and torque are the Python ones and the outputs are left to the caller."""
+    from linkdamp.fourbar.outputs import step_mean_crank_torque
+
+    fused_model, ref_model, python = (ReducedFourBarModel(kernel=k, condense_above=condense_above)
+                                      for k in (True, True, False))
+    fused, ref, ip = ReducedIntegrator(fused_model), ReducedIntegrator(ref_model), ReducedIntegrator(python)
+    z = fused_model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+    theta, prev, dt, compiled_outputs = 0.0, None, 1e-3, 0
+    for k in range(120):
+        t = k * dt
+        w = ramp(t)
+        al = 0.0 if prev is None else (w - prev) / dt
+        motion = CrankMotion(t, theta, w, al)
+        t_out = t + dt if k % 2 else None
+        step, torque, extra = fused.step_with_torque(z, t, dt, motion, t_out)
+        expected = ref.step(z, t, dt, motion)
+        assert step.converged and np.array_equal(step.z, expected.z) and step.passes == expected.passes
+        assert step.message == expected.message
+        assert torque == step_mean_crank_torque(ref_model, t, dt, z, expected.z, motion)
+        if t_out is None or k == 0:      # the first step sets the compiled path up: no outputs yet
+            assert extra is None
+        else:
+            compiled_outputs += 1
+            assert list(extra[:11]) == list(ref_model.outputs(t_out, expected.z, motion).values())
+            exact = ref_model.rocker_strain_amplitude(motion.state(t_out)[0], expected.z, "instantaneous")
+            assert abs(extra[11] - exact) <= 1e-13 * exact
+            assert extra[12] == pytest.approx(np.linalg.norm(expected.z[:ref_model.n_dof]), rel=1e-14)
+        ps, pt, pe = ip.step_with_torque(z, t, dt, motion, t_out)
+        assert pe is None and np.allclose(ps.z, step.z, rtol=0, atol=1e-11 * np.max(np.abs(step.z)))
+        assert pt == pytest.approx(torque, rel=1e-11, abs=1e-12)
+        z, theta, prev = step.z, theta + w * dt + 0.5 * al * dt * dt, w
+    assert compiled_outputs > 50
 
 
 def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):

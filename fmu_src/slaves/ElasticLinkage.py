@@ -64,6 +64,7 @@ from dataclasses import fields
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
+from linkdamp.fourbar.kernel import OUTPUT_KEYS
 from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
@@ -119,13 +120,24 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
 
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
-    and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring)."""
+    and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring).
+
+    Derived from the model (not state): ``limits`` (link_limits), ``bound`` (_AmplitudeBound of a reduced
+    model, else None), ``step_with_torque`` (ReducedIntegrator.step_with_torque, else None: the step, its
+    step-mean torque and at the last internal step the outputs in one compiled call) and ``extra``, the
+    outputs and rocker strain amplitude it computed for the current state (None: none; not state, a
+    restored state computes them)."""
 
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
         self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
+        self.limits = link_limits(model.params)   # fixed parameters: once per model, not per step
+        reduced = isinstance(model, ReducedFourBarModel)
+        self.bound = _AmplitudeBound(model) if reduced else None
+        self.step_with_torque = integrator.step_with_torque if isinstance(integrator, ReducedIntegrator) else None
+        self.extra = None
 
 
 class _AmplitudeBound:
@@ -148,6 +160,12 @@ class _AmplitudeBound:
         self.parts = np.ascontiguousarray(sp.reshape(3 * ns, r))
         self.r, self.ns, self.n_el = r, ns, n
         self.margin = 2e-9 * float(np.max(np.abs(sp))) * math.sqrt(r)
+
+    def estimate_at_most(self, amplitude: float, q_norm: float, limit: float) -> bool:
+        """True if the exact amplitude is certainly <= limit, from an evaluation `amplitude` of it by the
+        compiled kernel (its S(φ4) q at the same state, |q| = q_norm): it differs from the exact one by
+        rounding and the last bits of φ4 as this class's own evaluation does, within the same margin."""
+        return amplitude + self.margin * q_norm <= limit
 
     def at_most(self, z: np.ndarray, phi4: float, limit: float) -> bool:
         """True if the exact amplitude at the state z (rocker angle phi4 [rad]) is certainly <= limit."""
@@ -178,8 +196,6 @@ class ElasticLinkage(TableSlave):
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
-        self._link_limits = link_limits(model.params)  # fixed parameters: once per model, not per step
-        self._amplitude_bound = _AmplitudeBound(model) if isinstance(model, ReducedFourBarModel) else None
         return _Run(model, integrator, t0, theta0, model.quasi_static_state(t0, CrankMotion(t0, theta0, speed, 0.0)),
                     speed)
 
@@ -198,19 +214,34 @@ class ElasticLinkage(TableSlave):
         run, speed = self.model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
         motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
-        z, work = run.z, 0.0
-        for tj, dt in self.substeps(t, h, self.internal_step):   # one internal step each
-            z1 = self.integrate(run.integrator, z, tj, dt, motion)
-            work += dt * step_mean_crank_torque(run.model, tj, dt, z, z1, motion)
+        z, work, extra = run.z, 0.0, None
+        run.extra = None
+        steps = self.substeps(t, h, self.internal_step)
+        fused, last = run.step_with_torque, len(steps) - 1
+        for j, (tj, dt) in enumerate(steps):   # one internal step each
+            if fused is not None:   # the step, its mean torque and (last) the outputs at t + h in one call
+                step, torque, extra = fused(z, tj, dt, motion, t + h if j == last else None)
+                if not step.converged:
+                    raise self.step_failed(tj, step)
+                z1 = step.z
+            else:
+                z1 = self.integrate(run.integrator, z, tj, dt, motion)
+                torque = step_mean_crank_torque(run.model, tj, dt, z, z1, motion)
+            work += dt * torque
             z = z1
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
         run.torque_mean = work / h
+        run.extra = extra
         record(run.history, t, speed)
 
     def update_outputs(self):
         run = self.model
-        for name, value in run.model.outputs(run.t, run.z, run.motion).items():
-            setattr(self, name, value)
+        if run.extra is not None:   # computed with the step (the same numbers as run.model.outputs)
+            for name, value in zip(OUTPUT_KEYS, run.extra[:len(OUTPUT_KEYS)].tolist()):
+                setattr(self, name, value)
+        else:
+            for name, value in run.model.outputs(run.t, run.z, run.motion).items():
+                setattr(self, name, value)
         self.crank_torque_mean = self.crank_torque if run.torque_mean is None else run.torque_mean
 
     def divergence_cause(self):
@@ -223,8 +254,10 @@ class ElasticLinkage(TableSlave):
         out = []
         if "table1" in self._warned:  # once warned, not again
             amp = 0.0
-        elif self._amplitude_bound is not None and self._amplitude_bound.at_most(run.z, self.rocker_angle, hi):
-            amp = 0.0  # provably not above the range: the exact amplitude would not warn either
+        elif run.extra is not None and run.bound.estimate_at_most(run.extra[11], run.extra[12], hi):
+            amp = 0.0  # provably not above the range (compiled estimate): the exact amplitude would not warn either
+        elif run.bound is not None and run.extra is None and run.bound.at_most(run.z, self.rocker_angle, hi):
+            amp = 0.0  # likewise, evaluated here
         elif isinstance(run.model, ReducedFourBarModel):
             amp = run.model.rocker_strain_amplitude_at(run.t, run.z, run.motion)  # geometry of the outputs
         else:
@@ -233,7 +266,7 @@ class ElasticLinkage(TableSlave):
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
                                   f"the damping (damping_model = {p.damping_model}) is extrapolated"))
-        limits = self._link_limits
+        limits = run.limits
         for link in ("coupler", "rocker"):
             strain, limit = getattr(self, f"{link}_mid_strain"), limits[f"elastic_limit_{link}"]
             if abs(strain) > limit:
@@ -286,3 +319,4 @@ class ElasticLinkage(TableSlave):
         run.motion = CrankMotion(*state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
+        run.extra = None

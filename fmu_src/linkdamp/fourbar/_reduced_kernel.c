@@ -10,7 +10,9 @@
  * (Gamma_2h = Gamma_h + Phi_h Gamma_h), and Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
  * factors; the rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank
  * state. With condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that
- * of the slow coordinates (ReducedIntegrator._python_step).
+ * of the slow coordinates (ReducedIntegrator._python_step). ldk_advance is one call per internal step of
+ * the FMU (the step, its step-mean crank torque, the outputs at its end); the crank angle's part of the
+ * matrices is kept for the last few angles (the angle cache), which changes no bit.
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -225,7 +227,9 @@ typedef struct {
     double a[18];         /* (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4) with a_c = a[0:3], a_r = a[9:12] */
     double omega;
     double k_c[4], k_r[4];
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r */
+    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r;
+                                                   * M, C_lin, S, Cg in the angle cache */
+    double *scratch;      /* for the angle cache's contractions */
 } geo_t;
 
 static double omega_at(const ldk_model *m, double theta)
@@ -239,89 +243,107 @@ static double omega_at(const ldk_model *m, double theta)
     return (1.0 - f) * m->omega_nodes[i] + f * m->omega_nodes[(i + 1) % G];
 }
 
-/* The kept crank state (m->keep): its key (theta, w, al), then the scalars of geo_t and the arrays M, K,
- * C_lin, p, S, axial (contiguous in the workspace) and Cg (N ng np used): a geometry computed with
- * keep = 1 is stored there, and geometry() of the same (theta, w, al) copies it back instead of computing
- * it again (the same numbers: a step's end is the crank state of its outputs) */
-#define KEEP_HEAD (3 + sizeof(kin_t) / sizeof(double) + 18 + 1 + 8)
+/* The angle cache (m->keep, shared by the model's views): what a crank state's matrices take from the
+ * crank angle alone -- a = (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4), omega, M, C_lin, the
+ * packed K_e, the interpolants' G_1, G_2 and axial forces per unit (omega^2, alpha), S and Cg -- for the
+ * last ANGLE_SLOTS angles (keyed by the bits of theta, the least recently used replaced). These are the
+ * expensive contractions; the parts of the crank speed and acceleration (kinematics, p, K, the axial
+ * forces) are formed per call. A step takes its midpoint and its end, its step-mean torque those and its
+ * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
+ * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
+ * [theta, last use, a (18), omega, 3 spare, M (r r), C_lin (r r), K_e (np), G (2 np), hA (4 N),
+ * S (ns r), Cg (N ng np)]. */
+#define ANGLE_SLOTS 3
+#define SLOT_HEAD 24
 
-static size_t keep_arrays(int r, int n_el, int ng)
+static size_t slot_size(int r, int n_el, int ng)
 {
-    const size_t rr = (size_t)r * r, ns = (size_t)n_el * (1 + ng);
-    return 3 * rr + r + ns * r + 2 * (size_t)n_el;
+    const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
+    return SLOT_HEAD + 2 * rr + 3 * np + 4 * (size_t)n_el + ns * r + (size_t)n_el * ng * np;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
 {
-    return KEEP_HEAD + keep_arrays(r, n_el, ng) + (size_t)n_el * ng * ((size_t)r * (r + 1) / 2);
+    return 1 + ANGLE_SLOTS * slot_size(r, n_el, ng);
 }
 
-static void keep_store(const ldk_model *m, const geo_t *g, double theta, double w, double al)
+/* the quantities of the crank angle theta (kinematics k of that angle) into the slot s; scratch: 3 np + 2K + 1 */
+static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double *s, double *scratch)
 {
-    double *k = m->keep;
-    k[0] = theta; k[1] = w; k[2] = al;
-    double *h = k + 3;
-    memcpy(h, &g->kin, sizeof(kin_t)); h += sizeof(kin_t) / sizeof(double);
-    memcpy(h, g->a, sizeof g->a); h += 18;
-    *h++ = g->omega;
-    memcpy(h, g->k_c, sizeof g->k_c); h += 4;
-    memcpy(h, g->k_r, sizeof g->k_r);
-    const size_t na = keep_arrays(m->r, m->n_el, m->ng);
-    memcpy(k + KEEP_HEAD, g->M, sizeof(double) * na);
-    memcpy(k + KEEP_HEAD + na, g->Cg, sizeof(double) * (size_t)m->n_el * m->ng * m->np);
-}
-
-static int keep_load(const ldk_model *m, geo_t *g, double theta, double w, double al)
-{
-    const double *k = m->keep;
-    if (!k || !(k[0] == theta && k[1] == w && k[2] == al)) return 0;
-    const double *h = k + 3;
-    memcpy(&g->kin, h, sizeof(kin_t)); h += sizeof(kin_t) / sizeof(double);
-    memcpy(g->a, h, sizeof g->a); h += 18;
-    g->omega = *h++;
-    memcpy(g->k_c, h, sizeof g->k_c); h += 4;
-    memcpy(g->k_r, h, sizeof g->k_r);
-    const size_t na = keep_arrays(m->r, m->n_el, m->ng);
-    memcpy(g->M, k + KEEP_HEAD, sizeof(double) * na);
-    memcpy(g->Cg, k + KEEP_HEAD + na, sizeof(double) * (size_t)m->n_el * m->ng * m->np);
-    return 1;
-}
-
-static int geometry_of(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped);
-
-/* the crank state's matrices (damped: with the damping's S and Cg, else M, K, p only); a kept state is
- * copied back; keep: store this one */
-static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped, int keep)
-{
-    if (damped && keep_load(m, g, theta, w, al)) return 1;
-    if (!geometry_of(m, theta, w, al, g, damped)) return 0;
-    if (keep && damped && m->keep) keep_store(m, g, theta, w, al);
-    return 1;
-}
-
-static int geometry_of(const ldk_model *m, double theta, double w, double al, geo_t *g, int damped)
-{
-    const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
-    if (!kinematics(m, theta, w, al, &g->kin)) return 0;
-    const kin_t *k = &g->kin;
+    const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng), np = m->np;
+    const int *tu = m->tri, *tl = m->tri + np;
     const double c3 = cos(k->phi3), s3 = sin(k->phi3), c4 = cos(k->phi4), s4 = sin(k->phi4);
     const double a[18] = {1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
                           1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4};
-    memcpy(g->a, a, sizeof a);
-    /* mkc = a @ T_mkc -> M, K_e (in K), C_lin omega; symmetric: the upper triangles, mirrored */
-    const int np = m->np;
+    memcpy(s + 2, a, sizeof a);
+    double *M = s + SLOT_HEAD, *C_lin = M + rr, *Ke = C_lin + rr, *G = Ke + np, *hA = G + 2 * np;
+    double *S = hA + 4 * N, *Cg = S + (size_t)ns * r;
+    /* mkc = a @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
+    double *mkc = scratch;
+    vecmat(18, 3 * np, 3 * np, a, m->T_mkc, mkc);
+    const double omega = s[20] = omega_at(m, theta);
+    const double inv_omega = 1.0 / omega;
+    for (int t = 0; t < np; t++) {
+        const int u = tu[t], l = tl[t];
+        M[u] = M[l] = mkc[t] + m->M_lumped[u];
+        C_lin[u] = C_lin[l] = mkc[2 * np + t] * inv_omega;
+        Ke[t] = mkc[np + t];
+    }
+    if (m->stiffness == 1) {   /* the trigonometric interpolants at theta */
+        const int H = m->harmonics, nh = 2 * H + 1;
+        double *h = mkc + 3 * np;
+        h[0] = 1.0;
+        for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
+        vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
+        vecmat(nh, 2 * np, 2 * np, h, m->TKG, G);
+    }
+    /* S = a_r @ SP */
+    for (int i = 0; i < ns * r; i++)
+        S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
+    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
+        const int nej = N * m->ng;
+        for (int e = 0; e < nej; e++) vecmat(9, np, np, a + 9, m->TC_g + (size_t)e * 9 * np, Cg + (size_t)e * np);
+    }
+}
+
+/* the slot of theta (computed into the least recently used one if absent) */
+static const double *angle_slot(const ldk_model *m, double theta, const kin_t *k, double *scratch)
+{
+    double *keep = m->keep;
+    const size_t size = slot_size(m->r, m->n_el, m->ng);
+    double *oldest = NULL;
+    if (!(keep[0] >= 0.0)) keep[0] = 0.0;     /* a cleared cache (all NaN) */
+    for (int i = 0; i < ANGLE_SLOTS; i++) {
+        double *s = keep + 1 + i * size;
+        if (memcmp(s, &theta, sizeof theta) == 0) { s[1] = ++keep[0]; return s; }
+        /* an empty slot (last use NaN) first, else the least recently used */
+        if (!oldest || isnan(s[1]) || (!isnan(oldest[1]) && s[1] < oldest[1])) oldest = s;
+    }
+    oldest[0] = NAN;          /* invalid while it is filled */
+    angle_fill(m, theta, k, oldest, scratch);
+    oldest[0] = theta;
+    oldest[1] = ++keep[0];
+    return oldest;
+}
+
+/* the crank state's matrices: those of the angle from its slot (M, C_lin, S, Cg point there), p, K and the
+ * axial forces of (theta, w, al) into the workspace */
+static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g)
+{
+    const int r = m->r, N = m->n_el, np = m->np;
     const int *tu = m->tri, *tl = m->tri + np;
-    double *mkc = g->Cg + (size_t)N * m->ng * rr;    /* scratch after Cg: 3 rr */
-    if (damped) {
-        vecmat(18, 3 * np, 3 * np, a, m->T_mkc, mkc);
-        const double omega = g->omega = omega_at(m, theta);
-        const double inv_omega = 1.0 / omega;
-        for (int t = 0; t < np; t++) {
-            const int u = tu[t], l = tl[t];
-            g->M[u] = g->M[l] = mkc[t] + m->M_lumped[u];
-            g->C_lin[u] = g->C_lin[l] = mkc[2 * np + t] * inv_omega;
-        }
-    } else vecmat(18, np, 3 * np, a, m->T_mkc + np, mkc + np);   /* K_e only */
+    if (!kinematics(m, theta, w, al, &g->kin)) return 0;
+    const kin_t *k = &g->kin;
+    const double *s = angle_slot(m, theta, k, g->scratch);
+    memcpy(g->a, s + 2, sizeof g->a);
+    g->omega = s[20];
+    const size_t rr = (size_t)r * r, ns = (size_t)N * (1 + m->ng);
+    const double *Ke = s + SLOT_HEAD + 2 * rr, *G = Ke + np, *hA = G + 2 * np;
+    g->M = (double *)(s + SLOT_HEAD);
+    g->C_lin = g->M + rr;
+    g->S = (double *)(hA + 4 * N);
+    g->Cg = g->S + ns * r;
+    const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
     g->k_c[1] = -k->aAx * s3 + k->aAy * c3;
     g->k_c[2] = -(k->w3 * k->w3);
@@ -334,27 +356,11 @@ static int geometry_of(const ldk_model *m, double theta, double w, double al, ge
     pv[24] = k->aBx; pv[25] = k->aBy;
     vecmat(26, r, r, pv, m->Tp, g->p);
     if (m->stiffness == 1) {
-        const int H = m->harmonics, nh = 2 * H + 1;
-        double *h = mkc + 3 * rr;          /* nh */
-        double *hA = h + nh;               /* 4 N */
-        double *G = hA + 4 * N;            /* 2 rr */
-        h[0] = 1.0;
-        for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
-        vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
-        vecmat(nh, 2 * np, 2 * np, h, m->TKG, G);
-        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t] + (w * w * G[t] + al * G[np + t]);
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + (w * w * G[t] + al * G[np + t]);
     } else {
-        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = mkc[np + t];
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
-    }
-    if (!damped) return 1;      /* K, p only */
-    /* S = a_r @ SP */
-    for (int i = 0; i < ns * r; i++)
-        g->S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
-    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
-        const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) vecmat(9, np, np, a + 9, m->TC_g + (size_t)e * 9 * np, g->Cg + (size_t)e * np);
     }
     return 1;
 }
@@ -420,7 +426,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     double *p = m->work;
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->axial = p; p += 2 * N;
-    g->Cg = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
+    g->Cg = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += nn; w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
@@ -579,14 +585,14 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
     if (nc) {   /* (G, h) of the end's crank state (kept for the outputs there) */
         const double s = (t0 + dt) - motion[0];
         const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g, m->keep != NULL, 1)) return LDK_FAIL;
+        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g)) return LDK_FAIL;
         if (!condense_static(m, &w, g.K, g.p, w.G_end, w.h_end)) return LDK_FAIL;
     }
     const double t_mid = t0 + 0.5 * dt;
     const double s = t_mid - motion[0];
     const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
     const double wv = motion[2] + motion[3] * s;
-    if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
     const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
     if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
         if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
@@ -737,18 +743,41 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     return LDK_OK;
 }
 
+/* the rocker's strain amplitude (ReducedFourBarModel.rocker_strain_amplitude, "instantaneous") of q at the
+ * crank angle of g: max over its Gauss points of |eps_n| + h/2 |kappa|, (eps_n; kappa) = S q */
+static double rocker_amplitude(const ldk_model *m, const geo_t *g, const double *q, double *x)
+{
+    const int r = m->r, N = m->n_el, ng = m->ng;
+    matvec(N * (1 + ng), r, g->S, q, x);
+    double amp = 0.0;
+    for (int e = 0; e < N; e++)
+        for (int j = 0; j < ng; j++) {
+            const double a = fabs(x[e]) + m->half_h * fabs(x[N + e * ng + j]);
+            if (!(a <= amp)) amp = a;      /* NaN propagates */
+        }
+    return amp;
+}
+
+/* the outputs of z at t (ldk_outputs); amp (not NULL): the rocker's strain amplitude there too */
+static int outputs_at(const ldk_model *m, double t, const double *z, const double *motion, double *out, double *amp)
+{
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    double theta, wv;
+    crank_at(motion, t, &theta, &wv);
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    const int status = outputs_of(m, &w, &g, theta, z, 0, out);
+    if (status == LDK_OK && amp) *amp = rocker_amplitude(m, &g, z, w.x);
+    return status;
+}
+
 /* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
  * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
 int ldk_outputs(const ldk_model *m, double t, const double *z,
                 double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
 {
     const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
-    ws_t w; geo_t g;
-    layout(m, &w, &g);
-    double theta, wv;
-    crank_at(motion, t, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
-    return outputs_of(m, &w, &g, theta, z, 0, out);
+    return outputs_at(m, t, z, motion, out, NULL);
 }
 
 /* Step-mean crank torque (linkdamp.fourbar.outputs.step_mean_crank_torque, the same arithmetic): the
@@ -770,7 +799,7 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
     crank_at(motion, tm, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
+    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
     if (!damping(m, &g, zm, zm + r, w.C, w.x)) return LDK_FAIL;
     memcpy(Klu, g.K, sizeof(double) * rr);
     if (!lu(r, Klu, piv)) return LDK_FAIL;
@@ -805,10 +834,33 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     const double times[2] = {t1, t0}, sign[2] = {1.0, -1.0};
     for (int k = 0; k < 2; k++) {     /* L_t1 - L_t0 of the moment: its outputs less the zero state's */
         crank_at(motion, times[k], &theta, &wv);
-        if (!geometry(m, theta, wv, motion[3], &g, 1, 0)) return LDK_FAIL;
+        if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
         if (outputs_of(m, &w, &g, theta, moment, 1, res) != LDK_OK) return LDK_FAIL;
         slope += sign[k] * res[10];
     }
     out[0] = tmean + slope;
     return isfinite(out[0]) ? LDK_OK : LDK_FAIL;
+}
+
+/* One internal step and what the FMU takes from it (ElasticLinkage.advance) in one call: ldk_step; if it
+ * converged, the step-mean crank torque (ldk_step_mean_torque) into out[0] (info[3] = 1; 0: not computed,
+ * the caller computes it); with `outputs`, the 11 outputs at t_out (ldk_outputs) into out[1..11], the rocker's
+ * strain amplitude there into out[12] and |q| of z_out into out[13] (info[4] = 1; 0: not computed). The
+ * crank states' matrices are shared through the angle cache: the same numbers as the separate calls. */
+int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
+                double m_t0, double m_theta0, double m_omega0, double m_alpha, int outputs, double t_out,
+                double *z_out, double *info, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    info[3] = 0.0; info[4] = 0.0;
+    const int status = ldk_step(m, z0, t0, dt, m_t0, m_theta0, m_omega0, m_alpha, z_out, info);
+    if (status != LDK_OK) return status;
+    if (ldk_step_mean_torque(m, t0, dt, z0, z_out, m_t0, m_theta0, m_omega0, m_alpha, out) == LDK_OK) info[3] = 1.0;
+    if (outputs && outputs_at(m, t_out, z_out, motion, out + 1, out + 12) == LDK_OK) {
+        double s = 0.0;
+        for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];
+        out[13] = sqrt(s);
+        info[4] = 1.0;
+    }
+    return status;
 }

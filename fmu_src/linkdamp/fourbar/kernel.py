@@ -3,7 +3,9 @@
 :class:`ReducedKernel` holds, for one ReducedFourBarModel, the C view of its tensors
 (``ldk_model`` of _reduced_kernel.c) and runs there what ReducedIntegrator.step and
 ReducedFourBarModel.outputs do in Python, with the same arithmetic up to the order of
-summation (tests/test_reduced_kernel.py: ~1e-13 relative). The Python code stays the
+summation (tests/test_reduced_kernel.py: ~1e-13 relative); ``advance`` (ldk_advance) takes an internal
+step, its step-mean crank torque and the outputs at its end in one call, sharing the crank states'
+matrices (an angle cache of the last few crank angles' parts: the same bits). The Python code stays the
 reference and the fallback: the kernel covers the FMU's configurations (kinetostatic or no
 geometric stiffness; constant, parabolic/identified or exponential loss factor; either
 reading, either iteration; with or without static condensation); any failure inside it (a non-finite state, a loss factor <= 0,
@@ -130,6 +132,9 @@ def load_library():
             lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
                                                  c_double, c_double, c_double, c_double, double_p]
             lib.ldk_step_mean_torque.restype = ctypes.c_int
+            lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
+                                        c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
+            lib.ldk_advance.restype = ctypes.c_int
             lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
             lib.ldk_workspace.restype = ctypes.c_size_t
             lib.ldk_keep_size.argtypes = [ctypes.c_int] * 3
@@ -215,14 +220,16 @@ class ReducedKernel:
             arr("axial_f", model._axial_fourier)
         if m.omega_grid:
             arr("omega_nodes", model._omega_nodes)
-        # the crank state's matrices of a step's end, kept for the outputs at that state (shared by this
-        # view and the integrators' copies; key NaN: none)
+        # the angle cache: the crank angle's part of the matrices for the last few angles (shared by this
+        # view and the integrators' copies; all NaN: empty)
         arr("keep", np.full(lib.ldk_keep_size(m.r, m.n_el, m.ng), np.nan))
         self._keep = keep
         self._ng = ng
         self._work_size = None
         self._out = np.empty(len(OUTPUT_KEYS))
         self._info = np.empty(3)
+        self._advance_info, self._advance_out = np.empty(5), np.empty(3 + len(OUTPUT_KEYS))
+        self._advance_info_ptr, self._advance_out_ptr = _ptr(self._advance_info), _ptr(self._advance_out)
 
     def _workspace(self, m: _Model, kc: int) -> np.ndarray:
         size = self.lib.ldk_workspace(m.r, m.n_el, m.ng, m.harmonics, kc)
@@ -239,6 +246,22 @@ class ReducedKernel:
         work = self._workspace(m, m.kc)
         m.coef, m.scale, m.work = _ptr(coef), _ptr(scale), _ptr(work)
         return m, (coef, scale, work)
+
+    def advance(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion, t_out: float | None):
+        """ldk_advance, the step of ``step`` with its step-mean crank torque and, at the last internal step
+        (t_out [s]: the time of the outputs; None: not), the outputs there: (status, z, passes, change,
+        exponentials, mean torque [N m] or None, extra or None), extra = ndarray (13,): the 11 outputs
+        (OUTPUT_KEYS), the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of
+        z. None where the part failed (the caller computes it in Python). z0: contiguous float64."""
+        z = np.empty(z0.size)
+        info, out = self._advance_info, self._advance_out
+        status = self.lib.ldk_advance(ctypes.addressof(m), z0.ctypes.data, t0, dt, motion.t0, motion.theta0,
+                                      motion.omega0, motion.alpha, t_out is not None,
+                                      0.0 if t_out is None else t_out, z.ctypes.data, self._advance_info_ptr,
+                                      self._advance_out_ptr)
+        mean = float(out[0]) if info[3] else None
+        extra = out[1:].copy() if (t_out is not None and info[4]) else None
+        return status, z, int(info[0]), float(info[1]), int(info[2]), mean, extra
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
         """(status, z, passes, change, exponentials) of ldk_step; status STATUS_OK, STATUS_NOT_CONVERGED or a

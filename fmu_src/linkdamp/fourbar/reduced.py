@@ -71,6 +71,7 @@ from . import kernel as _kernel
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
+from .outputs import step_mean_crank_torque
 
 __all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMPLES", "BASIS_TOLERANCE", "DEFAULT_BASIS_SIZE",
            "DEFAULT_CONDENSATION"]
@@ -740,6 +741,37 @@ class ReducedIntegrator:
                     return StepResult(z, self.max_passes, False, change,
                                       not_converged(self.max_passes, change, self.tol))
         return self._python_step(z0, t0, dt, inputs)
+
+    def step_with_torque(self, z0, t0: float, dt: float, motion, t_out: float | None = None):
+        """``step`` and, if it converged, its step-mean crank torque (linkdamp.fourbar.outputs.
+        step_mean_crank_torque of the step's end states): (StepResult, torque [N m] or None, extra or None).
+        t_out [s] (the last internal step of a communication step): also the outputs at t_out of the step's
+        end state, in extra (ndarray (13,): the 11 outputs in the order of kernel.OUTPUT_KEYS, the rocker's
+        strain amplitude rocker_strain_amplitude_at(t_out, z, motion) and |q|, computed compiled), else None
+        (the caller computes them).
+
+        With the compiled kernel, one call (linkdamp.fourbar.kernel: ldk_advance) whose crank states'
+        matrices are shared: the same numbers as ``step`` and the separate calls."""
+        compiled = self._compiled
+        if (compiled is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
+                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == (2 * self.n_dof,)
+                and z0.flags.c_contiguous):
+            status, z, passes, change, exps, mean, extra = compiled[0].advance(compiled[1], z0, t0, dt, motion,
+                                                                               t_out)
+            self.exponentials += exps
+            if status == _kernel.STATUS_OK:
+                step = (StepResult(z, 1, True, 0.0, "LTI system: one pass") if not self.system.state_dependent
+                        else StepResult(z, passes, True, change, f"converged in {passes} passes"))
+                if mean is None:
+                    mean = step_mean_crank_torque(self.system, t0, dt, z0, z, motion)
+                return step, mean, extra
+            if status == _kernel.STATUS_NOT_CONVERGED:
+                return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol)), \
+                    None, None
+        step = self.step(z0, t0, dt, motion)
+        if not step.converged:
+            return step, None, None
+        return step, step_mean_crank_torque(self.system, t0, dt, z0, step.z, motion), None
 
     def _matrices(self, t: float, z: np.ndarray, inputs):
         """(M, C, K, p) of the dynamic coordinates at t [s] and the state z = [q; q']: the model's, or

@@ -263,11 +263,16 @@ class TableSlave(Fmi2Slave):
         for tj, dt in self.substeps(t, h, self.internal_step):
             step = integrator.step(z, tj, dt, inputs)
             if not step.converged:
-                raise StepDiscarded(f"the integrator failed in the internal step from t = {tj!r} s: "
-                                    f"{step.message} (iteration_tolerance = {self.iteration_tolerance!r}, "
-                                    f"internal_step = {self.internal_step!r} s)")
+                raise self.step_failed(tj, step)
             z = step.z
         return z
+
+    def step_failed(self, t: float, step) -> StepDiscarded:
+        """The StepDiscarded of `integrate` for the internal step from t [s] that did not converge (step:
+        its StepResult)."""
+        return StepDiscarded(f"the integrator failed in the internal step from t = {t!r} s: "
+                             f"{step.message} (iteration_tolerance = {self.iteration_tolerance!r}, "
+                             f"internal_step = {self.internal_step!r} s)")
 
     @property
     def model(self):
