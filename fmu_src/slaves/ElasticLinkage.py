@@ -59,6 +59,7 @@ last 8 samples, and at most 64 in all (older samples are thinned where they
 are densest), so a step longer than any before still finds its base.
 """
 import math
+import operator
 from dataclasses import fields
 
 import numpy as np
@@ -114,7 +115,8 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
     while len(history) > HISTORY_MAX:
         # drop the interior, not recent, sample whose neighbours are closest (the oldest of equals)
         # gaps[i - 1] = t_(i+1) - t_(i-1) for i = 1 .. len - HISTORY_RECENT - 1
-        gaps = [b[0] - a[0] for a, b in zip(history, history[2:len(history) - HISTORY_RECENT + 1])]
+        times = [s[0] for s in history[:len(history) - HISTORY_RECENT + 1]]
+        gaps = list(map(operator.sub, times[2:], times[:-2]))
         del history[1 + gaps.index(min(gaps))]   # index: the first (oldest) of equal gaps
 
 
@@ -237,8 +239,8 @@ class ElasticLinkage(TableSlave):
     def update_outputs(self):
         run = self.model
         if run.extra is not None:   # computed with the step (the same numbers as run.model.outputs)
-            for name, value in zip(OUTPUT_KEYS, run.extra[:len(OUTPUT_KEYS)].tolist()):
-                setattr(self, name, value)
+            # plain instance attributes (TableSlave): one dict update instead of a setattr each
+            vars(self).update(zip(OUTPUT_KEYS, run.extra[:len(OUTPUT_KEYS)].tolist()))
         else:
             for name, value in run.model.outputs(run.t, run.z, run.motion).items():
                 setattr(self, name, value)

@@ -67,16 +67,36 @@ typedef struct {
 
 /* ------------------------------------------------------------------ small dense algebra */
 static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
-{   /* c = a b, n x n */
-    for (int i = 0; i < n; i++) {
-        double *ci = c + (size_t)i * n;
-        for (int j = 0; j < n; j++) ci[j] = 0.0;
-        for (int k = 0; k < n; k++) {
-            const double aik = a[(size_t)i * n + k];
-            const double *bk = b + (size_t)k * n;
-            for (int j = 0; j < n; j++) ci[j] += aik * bk[j];
+{   /* c = a b, n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two rows and four
+     * columns of c at a time in registers (the same bits as one element at a time) */
+    int i = 0;
+    for (; i + 2 <= n; i += 2) {
+        const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
+        double *c0 = c + (size_t)i * n, *c1 = c0 + n;
+        int j = 0;
+        for (; j + 4 <= n; j += 4) {
+            double s00 = 0.0, s01 = 0.0, s02 = 0.0, s03 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0, s13 = 0.0;
+            for (int k = 0; k < n; k++) {
+                const double *bk = b + (size_t)k * n + j;
+                const double x0 = a0[k], x1 = a1[k];
+                s00 += x0 * bk[0]; s01 += x0 * bk[1]; s02 += x0 * bk[2]; s03 += x0 * bk[3];
+                s10 += x1 * bk[0]; s11 += x1 * bk[1]; s12 += x1 * bk[2]; s13 += x1 * bk[3];
+            }
+            c0[j] = s00; c0[j + 1] = s01; c0[j + 2] = s02; c0[j + 3] = s03;
+            c1[j] = s10; c1[j + 1] = s11; c1[j + 2] = s12; c1[j + 3] = s13;
+        }
+        for (; j < n; j++) {
+            double s0 = 0.0, s1 = 0.0;
+            for (int k = 0; k < n; k++) { const double bkj = b[(size_t)k * n + j]; s0 += a0[k] * bkj; s1 += a1[k] * bkj; }
+            c0[j] = s0; c1[j] = s1;
         }
     }
+    for (; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k < n; k++) s += a[(size_t)i * n + k] * b[(size_t)k * n + j];
+            c[(size_t)i * n + j] = s;
+        }
 }
 
 /* A^2 of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal, the balanced identity block), by blocks:
@@ -103,12 +123,29 @@ static void square_state(int r, const double *restrict A, double *restrict S)
 }
 
 static void matvec(int m, int n, const double *restrict a, const double *restrict x, double *restrict y)
-{   /* y = a x, a m x n */
-    for (int i = 0; i < m; i++) {
-        const double *ai = a + (size_t)i * n;
-        double s = 0.0;
-        for (int j = 0; j < n; j++) s += ai[j] * x[j];
-        y[i] = s;
+{   /* y = a x, a m x n; four rows per sweep of x: four independent sums (each in the order of j, the same
+     * bits), so that the additions of one row do not wait for each other */
+    int i = 0;
+    for (; i + 4 <= m; i += 4) {
+        const double *a0 = a + (size_t)i * n, *a1 = a0 + n, *a2 = a1 + n, *a3 = a2 + n;
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        for (int j = 0; j < n; j++) {
+            const double xj = x[j];
+            s0 += a0[j] * xj; s1 += a1[j] * xj; s2 += a2[j] * xj; s3 += a3[j] * xj;
+        }
+        y[i] = s0; y[i + 1] = s1; y[i + 2] = s2; y[i + 3] = s3;
+    }
+    const int rest = m - i;         /* the last 1 to 3 rows in one sweep too (a missing one repeats the first) */
+    if (rest > 0) {
+        const double *a0 = a + (size_t)i * n, *a1 = rest > 1 ? a0 + n : a0, *a2 = rest > 2 ? a0 + 2 * (size_t)n : a0;
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+        for (int j = 0; j < n; j++) {
+            const double xj = x[j];
+            s0 += a0[j] * xj; s1 += a1[j] * xj; s2 += a2[j] * xj;
+        }
+        y[i] = s0;
+        if (rest > 1) y[i + 1] = s1;
+        if (rest > 2) y[i + 2] = s2;
     }
 }
 
@@ -230,6 +267,7 @@ typedef struct {
     double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r;
                                                    * M, C_lin, S, Cg in the angle cache */
     double *scratch;      /* for the angle cache's contractions */
+    double *slot;         /* the angle's slot in the cache */
 } geo_t;
 
 static double omega_at(const ldk_model *m, double theta)
@@ -251,15 +289,16 @@ static double omega_at(const ldk_model *m, double theta)
  * forces) are formed per call. A step takes its midpoint and its end, its step-mean torque those and its
  * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
  * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
- * [theta, last use, a (18), omega, 3 spare, M (r r), C_lin (r r), K_e (np), G (2 np), hA (4 N),
- * S (ns r), Cg (N ng np)]. */
+ * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), 2 spare, M (r r),
+ * C_lin (r r), K_e (np), G (2 np), hA (4 N), S (ns r), Cg (N ng np), the LU factors of M (r r) and their
+ * pivots (r ints in r doubles' room)]; M's LU is computed when first needed. */
 #define ANGLE_SLOTS 3
 #define SLOT_HEAD 24
 
 static size_t slot_size(int r, int n_el, int ng)
 {
     const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
-    return SLOT_HEAD + 2 * rr + 3 * np + 4 * (size_t)n_el + ns * r + (size_t)n_el * ng * np;
+    return SLOT_HEAD + 2 * rr + 3 * np + 4 * (size_t)n_el + ns * r + (size_t)n_el * ng * np + rr + r;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
@@ -320,6 +359,7 @@ static const double *angle_slot(const ldk_model *m, double theta, const kin_t *k
         if (!oldest || isnan(s[1]) || (!isnan(oldest[1]) && s[1] < oldest[1])) oldest = s;
     }
     oldest[0] = NAN;          /* invalid while it is filled */
+    oldest[21] = NAN;         /* M's LU: not yet */
     angle_fill(m, theta, k, oldest, scratch);
     oldest[0] = theta;
     oldest[1] = ++keep[0];
@@ -343,6 +383,7 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     g->C_lin = g->M + rr;
     g->S = (double *)(hA + 4 * N);
     g->Cg = g->S + ns * r;
+    g->slot = (double *)s;
     const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
     g->k_c[1] = -k->aAx * s3 + k->aAy * c3;
@@ -363,6 +404,22 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
     }
     return 1;
+}
+
+/* the LU factors of M at the geometry's crank angle (lu with partial pivoting, kept in its slot:
+ * computed once per angle) into *a, *piv; 0 if M is singular */
+static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int **piv)
+{
+    const int r = m->r, N = m->n_el, ng = m->ng, np = m->np;
+    double *s = g->slot;
+    double *f = g->Cg + (size_t)N * ng * np;
+    int *pv = (int *)(f + (size_t)r * r);
+    if (isnan(s[21])) {
+        memcpy(f, g->M, sizeof(double) * r * r);
+        s[21] = lu(r, f, pv) ? 1.0 : 0.0;
+    }
+    *a = f; *piv = pv;
+    return s[21] == 1.0;
 }
 
 /* C_r(q, q') of Eq. (11) into C; 0 if the loss factor is not > 0 (or not finite) somewhere */
@@ -613,11 +670,14 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
         Md = w.Mc; Kd = w.Kc; pd = w.pc; y0 = w.y0;
     }
     /* M^-1 (numpy.linalg.inv: LU, then solve for I) */
-    memcpy(w.Mlu, Md, sizeof(double) * dd);
-    if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
+    const double *Mlu = w.Mlu; const int *piv_m = w.piv_m;
+    if (nc) {
+        memcpy(w.Mlu, Md, sizeof(double) * dd);
+        if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
+    } else if (!m_lu(m, &g, &Mlu, &piv_m)) return LDK_FAIL;     /* M of the midpoint's angle */
     for (int i = 0; i < dd; i++) w.m_inv[i] = 0.0;
     for (int i = 0; i < nd; i++) w.m_inv[i * nd + i] = 1.0;
-    lu_solve(nd, w.Mlu, w.piv_m, w.m_inv, nd);
+    lu_solve(nd, Mlu, piv_m, w.m_inv, nd);
     const int forcing = m->iteration == 1, lti = !m->law;
     const double *z_est = z0;
     int have_ex = 0, have_prev = 0;
@@ -699,19 +759,17 @@ static void crank_at(const double *motion, double t, double *theta, double *wv)
 static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta, const double *z,
                       int homogeneous, double *out)
 {
-    const int r = m->r, rr = r * r, N = m->n_el;
+    const int r = m->r, N = m->n_el;
     const double *q = z, *qd = z + r;
     if (!damping(m, g, q, qd, w->C, w->x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */
-    double *qdd = w->rate;
-    for (int i = 0; i < r; i++) {
-        double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) { a += w->C[i * r + j] * qd[j]; b += g->K[i * r + j] * q[j]; }
-        qdd[i] = (homogeneous ? 0.0 : g->p[i]) - a - b;
-    }
-    memcpy(w->Mlu, g->M, sizeof(double) * rr);
-    if (!lu(r, w->Mlu, w->piv_m)) return LDK_FAIL;
-    lu_solve(r, w->Mlu, w->piv_m, qdd, 1);
+    double *qdd = w->rate, *cqd = w->tmp, *kq = w->base;
+    matvec(r, r, w->C, qd, cqd);
+    matvec(r, r, g->K, q, kq);
+    for (int i = 0; i < r; i++) qdd[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
+    const double *Mlu; const int *piv;
+    if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
+    lu_solve(r, Mlu, piv, qdd, 1);
     const int nf = 3 * r + N * 3 * r + 3 * r + 3 * r + 4;
     double *f = w->F;      /* features, nf */
     double vals[2][5];

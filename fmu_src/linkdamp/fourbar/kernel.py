@@ -228,8 +228,10 @@ class ReducedKernel:
         self._work_size = None
         self._out = np.empty(len(OUTPUT_KEYS))
         self._info = np.empty(3)
+        # ldk_advance's arrays: z0, z, info, out (their addresses once)
+        self._z_in, self._z_out = np.empty(2 * r), np.empty(2 * r)
         self._advance_info, self._advance_out = np.empty(5), np.empty(3 + len(OUTPUT_KEYS))
-        self._advance_info_ptr, self._advance_out_ptr = _ptr(self._advance_info), _ptr(self._advance_out)
+        self._advance_ptr = tuple(_ptr(a) for a in (self._z_in, self._z_out, self._advance_info, self._advance_out))
 
     def _workspace(self, m: _Model, kc: int) -> np.ndarray:
         size = self.lib.ldk_workspace(m.r, m.n_el, m.ng, m.harmonics, kc)
@@ -252,16 +254,15 @@ class ReducedKernel:
         (t_out [s]: the time of the outputs; None: not), the outputs there: (status, z, passes, change,
         exponentials, mean torque [N m] or None, extra or None), extra = ndarray (13,): the 11 outputs
         (OUTPUT_KEYS), the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of
-        z. None where the part failed (the caller computes it in Python). z0: contiguous float64."""
-        z = np.empty(z0.size)
-        info, out = self._advance_info, self._advance_out
-        status = self.lib.ldk_advance(ctypes.addressof(m), z0.ctypes.data, t0, dt, motion.t0, motion.theta0,
+        z. None where the part failed (the caller computes it in Python). z0: float64 of shape (2 r,)."""
+        info, out, z_in, z_out, ptr = self._advance_info, self._advance_out, self._z_in, self._z_out, self._advance_ptr
+        z_in[:] = z0      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
+        status = self.lib.ldk_advance(ctypes.addressof(m), ptr[0], t0, dt, motion.t0, motion.theta0,
                                       motion.omega0, motion.alpha, t_out is not None,
-                                      0.0 if t_out is None else t_out, z.ctypes.data, self._advance_info_ptr,
-                                      self._advance_out_ptr)
+                                      0.0 if t_out is None else t_out, ptr[1], ptr[2], ptr[3])
         mean = float(out[0]) if info[3] else None
         extra = out[1:].copy() if (t_out is not None and info[4]) else None
-        return status, z, int(info[0]), float(info[1]), int(info[2]), mean, extra
+        return status, z_out.copy(), int(info[0]), float(info[1]), int(info[2]), mean, extra
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
         """(status, z, passes, change, exponentials) of ldk_step; status STATUS_OK, STATUS_NOT_CONVERGED or a

@@ -754,8 +754,7 @@ class ReducedIntegrator:
         matrices are shared: the same numbers as ``step`` and the separate calls."""
         compiled = self._compiled
         if (compiled is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
-                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == (2 * self.n_dof,)
-                and z0.flags.c_contiguous):
+                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == (2 * self.n_dof,)):
             status, z, passes, change, exps, mean, extra = compiled[0].advance(compiled[1], z0, t0, dt, motion,
                                                                                t_out)
             self.exponentials += exps

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import math
+import operator
 import sys
 from typing import Any, ClassVar
 
@@ -137,6 +138,13 @@ def _bounds(v: Variable) -> tuple[Variable, float, float]:
     return v, -big if v.min is None else float(v.min), big if v.max is None else float(v.max)
 
 
+def _values_of(names: tuple[str, ...]):
+    """A function slave -> the tuple of these attributes' values (operator.attrgetter: one call)."""
+    if len(names) > 1:
+        return operator.attrgetter(*names)
+    return lambda slave: tuple(getattr(slave, name) for name in names)
+
+
 def _check_run_state(state, keys: set[str], n_dof: int, z_what: str, time: float | None) -> tuple[np.ndarray, float]:
     """The part every slave's physics state shares: `state` is a mapping holding `keys`, its z is
     finite of shape (2 n_dof,) (`z_what` names its entries) and its t [s] a finite number equal to
@@ -175,8 +183,10 @@ class TableSlave(Fmi2Slave):
         self._by_vr: dict[int, Variable] = {}
         self._inputs, self._outputs = table.inputs, table.outputs  # the table is fixed: once, not per step
         self._output_names = tuple(v.name for v in self._outputs)
+        self._output_values = _values_of(self._output_names)   # the rollback snapshot of every step
         # (variable, lo, hi) of the Real outputs and of the inputs: the per-step range checks (_bounds)
         self._real_outputs = tuple(_bounds(v) for v in self._outputs if v.type == "Real")
+        self._real_output_values = _values_of(tuple(v.name for v, _, _ in self._real_outputs))
         self._input_bounds = tuple(_bounds(v) for v in self._inputs)
         self._get_lists: dict[tuple, tuple[tuple[str, ...], Variable | None]] = {}  # _get
         for v in table.variables:
@@ -451,12 +461,13 @@ class TableSlave(Fmi2Slave):
         self._check_outputs(f"initialization at t = {self._start_time!r} s")
         self._dirty = False
 
-    def _check_outputs(self, when: str):
-        """Refuse a non-finite output, or one outside its declared min/max (the model's validity range)."""
-        for v, lo, hi in self._real_outputs:
-            value = getattr(self, v.name)
+    def _check_outputs(self, when: str | float):
+        """Refuse a non-finite output, or one outside its declared min/max (the model's validity range);
+        when: the text naming the moment, or the time t [s] (the text "t = <t> s", formatted only then)."""
+        for (v, lo, hi), value in zip(self._real_outputs, self._real_output_values(self)):
             if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 cause = self.divergence_cause() if self._model is not None else ""
+                when = when if isinstance(when, str) else f"t = {when!r} s"
                 raise SlaveError(f"the state diverged or left the range where the model holds: "
                                  f"{v.refusal(value)} at {when}" + (f"; {cause}" if cause else ""))
 
@@ -478,14 +489,14 @@ class TableSlave(Fmi2Slave):
             value = getattr(self, v.name)
             if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 raise SlaveError(f"{v.refusal(value)} at t = {current_time!r} s")
-        before = (self.rollback_state(), [getattr(self, name) for name in self._output_names])
+        before = (self.rollback_state(), self._output_values(self))
         try:
             # overflow etc. inside a diverging step: reported below through the log, not as
             # RuntimeWarnings on the host's stderr
             with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
                 self.advance(current_time, step_size)
                 self.update_outputs()
-            self._check_outputs(f"t = {current_time + step_size!r} s")
+            self._check_outputs(current_time + step_size)
         except Exception as e:
             self.set_model_state(before[0])  # rollback: a refused step changes nothing
             for name, value in zip(self._output_names, before[1]):
