@@ -39,7 +39,7 @@ INTERFACE = {
             "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending")},
         "coupler_mid_deflection": ("output", "m"), "rocker_mid_deflection": ("output", "m"),
         "crank_angle": ("output", "rad"), "rocker_angle": ("output", "rad"),
-        "crank_torque": ("output", "N.m"),
+        "crank_torque": ("output", "N.m"), "crank_torque_mean": ("output", "N.m"),
     },
 }
 LINKAGE_PARAMETERS = {
@@ -108,7 +108,7 @@ def test_fmpy_read_ssd_parses_components_connections_units(tmp_path):
     assert len(ssd.system.connections) == 2
     pairs = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
     assert pairs == {("motor", "speed", "linkage", "crank_speed"),
-                     ("linkage", "crank_torque", "motor", "load_torque")}
+                     ("linkage", "crank_torque_mean", "motor", "load_torque")}
     units = {u.name: u for u in ssd.units}
     v = units["V"]
     assert (v.kg, v.m, v.s, v.A, v.rad) == (1, 2, -3, -1, 0)
@@ -142,7 +142,7 @@ def test_read_system_from_the_ssd():
     assert {n: c.source for n, c in s.components.items()} == {
         "motor": "resources/DcMotor.fmu", "linkage": "resources/ElasticLinkage.fmu"}
     assert [(k.start, k.end) for k in s.connections] == [
-        ("motor.speed", "linkage.crank_speed"), ("linkage.crank_torque", "motor.load_torque")]
+        ("motor.speed", "linkage.crank_speed"), ("linkage.crank_torque_mean", "motor.load_torque")]
     assert (s.start_time, s.stop_time) == (0.0, 2.0)
     assert s.master == m.MasterSettings(step_size=5e-4, algorithm="GaussSeidel", order=("motor", "linkage"))
     assert s.osp_step_size == s.master.step_size
@@ -156,6 +156,15 @@ def test_read_system_from_the_ssd():
     assert s.units["V"] == {"kg": 1, "m": 2, "s": -3, "A": -1, "K": 0, "mol": 0, "cd": 0, "rad": 0,
                             "factor": 1.0, "offset": 0.0}
 
+
+
+def test_ssd_couples_like_the_harness():
+    """The SSD loads the motor with the step-mean torque, as harness.motor_linkage does (the
+    end-of-step crank_torque is a sample that aliases: docs/fmi.md)."""
+    from harness.motor_linkage import CONNECTIONS
+
+    s = m.read_system(SSD)
+    assert sorted(f"{k.start} -> {k.end}" for k in s.connections) == sorted(CONNECTIONS)
 
 def test_connectors_exist_in_the_interface_with_kind_and_unit():
     s = m.read_system(SSD)

@@ -37,7 +37,7 @@ EXPLICIT = ("jacobi", "gauss-seidel")
 
 #: What both masters record: every output connector of the SSD.
 OBSERVE = ("motor.speed", "motor.angle", "motor.current", "motor.motor_torque",
-           "linkage.crank_torque", "linkage.crank_angle", "linkage.rocker_angle",
+           "linkage.crank_torque_mean", "linkage.crank_torque", "linkage.crank_angle", "linkage.rocker_angle",
            "linkage.coupler_mid_strain", "linkage.rocker_mid_strain",
            "linkage.coupler_mid_deflection", "linkage.rocker_mid_deflection")
 
