@@ -164,9 +164,10 @@ def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
 def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3, **params) -> float:
     """Two builds of ElasticLinkage (e.g. before and after a change), alternately old, new, old, ...
     over the scenario in the FMU2Slave loop of linkage_fmu (with these parameters), all outputs
-    (crank_torque_mean included) read at every step: prints each pair's time per doStep (the loop only,
-    not instantiation), whether every output is equal (np.array_equal) and the largest difference
-    relative to each output's largest magnitude; returns the median of the ratios new / old."""
+    (crank_torque_mean included) read at every step: prints each pair's wall and CPU time
+    (time.process_time: less sensitive to other processes) per doStep (the loop only, not
+    instantiation), whether every output is equal (np.array_equal) and the largest difference
+    relative to each output's largest magnitude; returns the median of the wall-time ratios new / old."""
     from linkdamp.fourbar.outputs import OUTPUT_NAMES
 
     from .fmi import Instance
@@ -179,24 +180,27 @@ def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3, **para
         with Instance(fmu, "bench") as inst:
             inst.initialize(0.0, SCENARIO_END, crank_speed=0.0, **params)
             write, read = inst.real_writer(["crank_speed"]), inst.real_reader(names)
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             for k in range(n):
                 t = k * step
                 write([ramp_speed(t)])
                 inst.step(t, step)
                 out[k] = read()
-            return (time.perf_counter() - start) / n, out
+            return (time.perf_counter() - start) / n, (time.process_time() - cpu) / n, out
 
-    ratios = []
+    ratios, cpu_ratios = [], []
     for r in range(repeat):
-        (a, out_a), (b, out_b) = run(old_fmu), run(new_fmu)
+        (a, ca, out_a), (b, cb, out_b) = run(old_fmu), run(new_fmu)
         ratios.append(b / a)
+        cpu_ratios.append(cb / ca)
         rel = float(np.max(np.max(np.abs(out_b - out_a), axis=0) / np.maximum(np.max(np.abs(out_a), axis=0), 1e-300)))
-        print(f"pair {r + 1}: old {a * 1e6:.0f} us/doStep, new {b * 1e6:.0f} us/doStep, new/old {b / a:.3f}, "
+        print(f"pair {r + 1}: old {a * 1e6:.0f} us/doStep, new {b * 1e6:.0f} us/doStep, new/old {b / a:.3f} "
+              f"(CPU time: old {ca * 1e6:.0f}, new {cb * 1e6:.0f} us, new/old {cb / ca:.3f}), "
               f"outputs equal: {np.array_equal(out_a, out_b)} (largest difference {rel:.1e} of the output's "
               f"largest magnitude)", flush=True)
     ratio = statistics.median(ratios)
-    print(f"median new/old {ratio:.3f} [{min(ratios):.3f}..{max(ratios):.3f}] over {repeat} pairs")
+    print(f"median new/old {ratio:.3f} [{min(ratios):.3f}..{max(ratios):.3f}] over {repeat} pairs; CPU time "
+          f"{statistics.median(cpu_ratios):.3f} [{min(cpu_ratios):.3f}..{max(cpu_ratios):.3f}]")
     return ratio
 
 
@@ -645,6 +649,45 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
     return lines
 
 
+def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
+    """The linkage FMU's speed rows of section 1 alone, in one run: the FMU2Slave loop and fmpy.simulate_fmu
+    at 1 ms, defaults and condensation_frequency 400 / 1000 Hz, a DcMotor doStep (the FMI floor) and
+    Exudyn at `exudyn` (elements per link, dt [s]: section 1's choice by its 1 % rule). Times only (wall,
+    instantiation included, as in section 1): the strain errors are section 1's (the peaks are printed)."""
+    from . import bench_exudyn
+    from .fmi import fmu_path
+
+    fmu = fmu_path("ElasticLinkage", fmu_dir)
+    n = round(SCENARIO_END / 1e-3)
+    configs = [("defaults", {}), ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0}),
+               ("condensation_frequency 1000 Hz", {"condensation_frequency": 1000.0})]
+    runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
+            for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
+            for label, params in configs for fn in [lambda call=call, params=params: call(fmu, **params)]]
+    if bench_exudyn.available():
+        el, dt = exudyn
+        runs.append((f"Exudyn {bench_exudyn.version()}", f"ANCF {el} el./link, dt {dt * 1e3:g} ms, generalized-alpha, "
+                     f"sparse", lambda: bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME)))
+    lines = ["", f"### Linkage FMU speed ({SCENARIO_END:.1f} s simulated, 1 ms communication step; medians of "
+             f"{repeat})", "", "| run | settings | wall | real time | wall per step | peak mid strain, coupler / rocker |",
+             "|---|---|---|---|---|---|"]
+    walls = {}
+    for label, settings, fn in runs:
+        peaks, med, lo, hi = timed(fn, repeat)
+        walls[label, settings] = med
+        per = f"{med / n * 1e6:.0f} µs" if label.startswith("ElasticLinkage") else ""
+        lines.append(f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {SCENARIO_END / med:.3g}x | {per} | "
+                     f"{peaks[0]:.5g} / {peaks[1]:.5g} |")
+    floor = statistics.median(_dc_motor_step_time(fmu_path("DcMotor", fmu_dir)) for _ in range(repeat))
+    lines += ["", f"DcMotor.fmu doStep in an FMU2Slave loop (the FMI floor): {floor * 1e6:.0f} µs."]
+    exu = [w for (label, _), w in walls.items() if label.startswith("Exudyn")]
+    if exu:
+        lines.append("fmpy.simulate_fmu against Exudyn's wall time: " + ", ".join(
+            f"{settings.split(',')[0]} {w / exu[0]:.3g}x" for (label, settings), w in walls.items()
+            if "simulate_fmu" in label) + ".")
+    return lines
+
+
 SECTIONS = (1, 2, 3, 4)
 
 
@@ -677,7 +720,14 @@ def main(argv=None):
     ap.add_argument("--condensation", action="store_true",
                     help="instead: the reduced linkage model with and without static condensation and the full "
                          "one against the step-converged full model (accuracy, not time; a few minutes)")
+    ap.add_argument("--fmu-speed", action="store_true",
+                    help="instead: section 1's linkage FMU speed rows alone (defaults, condensation_frequency 400 / "
+                         "1000 Hz), the FMI floor and Exudyn, in one run (times only; about a minute idle)")
     args = ap.parse_args(argv)
+    if args.fmu_speed:
+        print(header()[0])
+        print("\n".join(linkage_fmu_speed(args.repeat)))
+        return
     if args.reduced_accuracy:
         print("\n".join(reduced_accuracy()))
         return

@@ -79,6 +79,7 @@ _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 HISTORY_MAX = 64      # samples kept in all
 HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
+_TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
 
 
 def history_slope(history: list[list[float]], t: float, speed: float, h: float) -> float:
@@ -115,7 +116,7 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
     while len(history) > HISTORY_MAX:
         # drop the interior, not recent, sample whose neighbours are closest (the oldest of equals)
         # gaps[i - 1] = t_(i+1) - t_(i-1) for i = 1 .. len - HISTORY_RECENT - 1
-        times = [s[0] for s in history[:len(history) - HISTORY_RECENT + 1]]
+        times = list(map(_TIME, history[:len(history) - HISTORY_RECENT + 1]))
         gaps = list(map(operator.sub, times[2:], times[:-2]))
         del history[1 + gaps.index(min(gaps))]   # index: the first (oldest) of equal gaps
 
@@ -240,7 +241,7 @@ class ElasticLinkage(TableSlave):
         run = self.model
         if run.extra is not None:   # computed with the step (the same numbers as run.model.outputs)
             # plain instance attributes (TableSlave): one dict update instead of a setattr each
-            vars(self).update(zip(OUTPUT_KEYS, run.extra[:len(OUTPUT_KEYS)].tolist()))
+            vars(self).update(zip(OUTPUT_KEYS, run.extra))   # zip stops at the 11 outputs
         else:
             for name, value in run.model.outputs(run.t, run.z, run.motion).items():
                 setattr(self, name, value)

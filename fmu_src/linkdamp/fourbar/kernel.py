@@ -252,7 +252,7 @@ class ReducedKernel:
     def advance(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion, t_out: float | None):
         """ldk_advance, the step of ``step`` with its step-mean crank torque and, at the last internal step
         (t_out [s]: the time of the outputs; None: not), the outputs there: (status, z, passes, change,
-        exponentials, mean torque [N m] or None, extra or None), extra = ndarray (13,): the 11 outputs
+        exponentials, mean torque [N m] or None, extra or None), extra = a list of 13 floats: the 11 outputs
         (OUTPUT_KEYS), the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of
         z. None where the part failed (the caller computes it in Python). z0: float64 of shape (2 r,)."""
         info, out, z_in, z_out, ptr = self._advance_info, self._advance_out, self._z_in, self._z_out, self._advance_ptr
@@ -261,7 +261,7 @@ class ReducedKernel:
                                       motion.omega0, motion.alpha, t_out is not None,
                                       0.0 if t_out is None else t_out, ptr[1], ptr[2], ptr[3])
         mean = float(out[0]) if info[3] else None
-        extra = out[1:].copy() if (t_out is not None and info[4]) else None
+        extra = out[1:].tolist() if (t_out is not None and info[4]) else None
         return status, z_out.copy(), int(info[0]), float(info[1]), int(info[2]), mean, extra
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):

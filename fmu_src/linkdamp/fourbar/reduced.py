@@ -746,7 +746,7 @@ class ReducedIntegrator:
         """``step`` and, if it converged, its step-mean crank torque (linkdamp.fourbar.outputs.
         step_mean_crank_torque of the step's end states): (StepResult, torque [N m] or None, extra or None).
         t_out [s] (the last internal step of a communication step): also the outputs at t_out of the step's
-        end state, in extra (ndarray (13,): the 11 outputs in the order of kernel.OUTPUT_KEYS, the rocker's
+        end state, in extra (a list of 13 floats: the 11 outputs in the order of kernel.OUTPUT_KEYS, the rocker's
         strain amplitude rocker_strain_amplitude_at(t_out, z, motion) and |q|, computed compiled), else None
         (the caller computes them).
 
