@@ -88,6 +88,16 @@ def test_compiled_step_equals_the_python_step_for_each_option(settings):
         assert set(pc) == {1}     # constant loss factor: a linear system, one pass
 
 
+@pytest.mark.parametrize("elements, r", [(4, 1), (4, 3), (4, 4), (8, 6), (8, 8)])
+def test_small_bases_run_compiled_as_in_python(elements, r):
+    """Small bases (reduced_basis_size 1 ... 8 is an FMU parameter): the outputs' 3 r (3 + N) + 4 features
+    outgrow the room of the state matrix (4 r^2) there, and the workspace holds the larger (before, the
+    compiled outputs were off by up to 0.7 % at r <= 4, 4 elements per link)."""
+    dz, dout, pc, pp, ec, ep = run_pair(FourBarParameters(elements_per_link=elements), 40, 2e-3, r=r)
+    assert dz <= 2e-12 and dout <= 1e-13, (dz, dout)
+    assert pc == pp and ec == ep
+
+
 @pytest.mark.parametrize("iteration", ["forcing", "exponential"])
 @pytest.mark.parametrize("condense_above, condensed", [(400.0, 11), (5000.0, 5)])
 def test_compiled_condensed_step_equals_the_python_step(iteration, condense_above, condensed):

@@ -465,12 +465,20 @@ typedef struct {
 
 #define JMAX 60
 
+/* the room of w->F: the state matrix (n2 x n2) or the outputs' features (outputs_of: 3 r (3 + N) + 4), the
+ * larger (for small bases the features are the larger: r <= 5 at N = 4) */
+static size_t f_room(int r, int n_el)
+{
+    const size_t nn = 4 * (size_t)r * r, nf = 3 * (size_t)r * (3 + n_el) + 4;
+    return nn > nf ? nn : nf;
+}
+
 size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
 {
     const size_t rr = (size_t)r * r, n2 = 2 * (size_t)r, nn = n2 * n2, ns = (size_t)n_el * (1 + ng);
     size_t geo = 3 * rr + r + ns * r + 2 * n_el + (size_t)n_el * ng * rr
                  + 3 * rr + (2 * harmonics + 1) + 4 * n_el + 2 * rr;
-    size_t step = 4 * rr + 2 * rr + nn + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
+    size_t step = 4 * rr + 2 * rr + f_room(r, n_el) + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
@@ -486,7 +494,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     g->Cg = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
-    w->F = p; p += nn; w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
+    w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; p += n2;
     w->x = p; p += 3 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
