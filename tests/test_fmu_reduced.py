@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, DEFAULT_CONDENSATION
 from linkdamp_fmi.tables import ELASTIC_LINKAGE
 
 NAMES = ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")
@@ -29,6 +29,9 @@ def test_the_default_is_the_reduced_model_of_the_documented_size():
     v = next(v for v in ELASTIC_LINKAGE.parameters if v.name == "reduced_basis_size")
     assert v.start == DEFAULT_BASIS_SIZE and v.type == "Integer" and (v.min, v.max) == (0, 300)
     assert "0 the full finite-element model" in v.description
+    c = next(v for v in ELASTIC_LINKAGE.parameters if v.name == "condensation_frequency")
+    assert c.start == DEFAULT_CONDENSATION == 1000.0 and c.unit == "Hz" and (c.min, c.max) == (0.0, 1e7)
+    assert "No effect on the full model (reduced_basis_size 0)" in c.description
 
 
 @pytest.mark.parametrize("value", [-1, 301])
@@ -42,8 +45,11 @@ def test_a_bad_basis_size_is_refused_naming_value_and_range(open_fmu, fmu_paths,
 
 
 def test_reduced_default_against_the_full_model_through_the_fmu(open_fmu, fmu_paths):
-    """0.3 s at 1 ms with a varying crank speed: the default (reduced) FMU's strains and crank torque
-    within 1 % of their peak from the same FMU with reduced_basis_size 0 (the full model)."""
+    """0.3 s at 1 ms with a varying crank speed: the default (reduced, condensed above
+    DEFAULT_CONDENSATION) FMU's strains and crank torque within 1 % of their peak from the same FMU with
+    reduced_basis_size 0 (the full model). The backward-difference α jumps from 0 to 80 rad/s² at the
+    second step and the full model's directions up to 0.9 kHz ring after it: the default keeps them
+    dynamic (condensed above 400 Hz the torque differs by 8.6 % of its peak here)."""
     runs = []
     for r in (None, 0):
         inst = open_fmu(fmu_paths["ElasticLinkage"], instance_name=f"r{r}")
@@ -54,7 +60,7 @@ def test_reduced_default_against_the_full_model_through_the_fmu(open_fmu, fmu_pa
     assert np.all(np.abs(red - full).max(axis=0) < 0.01 * scale), np.abs(red - full).max(axis=0) / scale
 
 
-@pytest.mark.parametrize("r, condense", [(0, 0.0), (8, 0.0), (16, 400.0)])
+@pytest.mark.parametrize("r, condense", [(0, 0.0), (8, 0.0), (16, DEFAULT_CONDENSATION)])
 def test_state_get_set_and_serialize_are_bit_identical_for_either_model(open_fmu, fmu_paths, r, condense):
     """The FMU state of the full model (0), of a non-default basis and of the condensed model: a restored
     state continues bit for bit, in the same instance and in a fresh one (whose basis size and
@@ -76,7 +82,7 @@ def test_state_get_set_and_serialize_are_bit_identical_for_either_model(open_fmu
     assert np.array_equal(first, _drive(b, 50, 1e-3, 0.05))
 
 
-# ------------------------------------------------- condensation_frequency (the faster, opt-in mode)
+# ------------------------------------------------- condensation_frequency (default DEFAULT_CONDENSATION)
 def _ramp(t):
     """Quintic crank-speed ramp 100 -> 200 rpm over 0.3 s, then constant [rad/s] (zero acceleration
     at both ends: no acceleration jump for the step's held slope to ring with)."""
@@ -89,15 +95,18 @@ def _drive_ramp(inst, n, h, **start):
     return _drive(inst, n, h, speed=_ramp)
 
 
-def test_the_condensed_fmu_follows_the_default_model_at_a_quarter_step(open_fmu, fmu_paths):
-    """condensation_frequency 400 Hz at the default internal step against the default (uncondensed)
-    FMU at a quarter of it, 0.9 s at 1 ms (the ramp and two revolutions at 200 rpm): mid strains within
-    0.1 % of their peak at every step (the reduced basis' own criterion), crank torque within 1 %
-    (the criterion of the FMU's defaults); peak-to-peak of the last revolution within 0.1 %."""
+@pytest.mark.parametrize("condense", [DEFAULT_CONDENSATION, 400.0])
+def test_the_condensed_fmu_follows_the_uncondensed_model_at_a_tenth_of_the_internal_step(open_fmu, fmu_paths, condense):
+    """The default condensation and 400 Hz, at the default internal step, against the uncondensed
+    reduced FMU (condensation_frequency 0) at an internal step of 0.1 ms, 0.9 s at 1 ms (the ramp and
+    two revolutions at 200 rpm): mid strains within 0.1 % of their peak at every step (the reduced
+    basis' own criterion), crank torque within 1 % (the criterion of the FMU's defaults); peak-to-peak
+    of the last revolution within 0.1 %. (The uncondensed model's torque peak-to-peak converges from
+    below: at 0.25 ms 0.09 % short of its 25 µs value, at 0.1 ms 0.013 %; README, Performance.)"""
     ref = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="ref"), 900, 1e-3,
-                      internal_step=2.5e-4)
+                      internal_step=1e-4, condensation_frequency=0.0)
     fast = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="fast"), 900, 1e-3,
-                       condensation_frequency=400.0)
+                       condensation_frequency=condense)
     err = np.abs(fast - ref).max(axis=0) / np.abs(ref).max(axis=0)
     assert np.all(err < [1e-3, 1e-3, 1e-2]), err
     last = slice(600, 900)
@@ -117,10 +126,17 @@ def test_a_bad_condensation_frequency_is_refused_naming_value_and_range(open_fmu
     assert inst.initialize() == 0 and inst.step(0.0, 1e-3) == 0
 
 
-def test_condensation_without_the_reduced_model_is_refused(open_fmu, fmu_paths):
-    inst = open_fmu(fmu_paths["ElasticLinkage"])
-    assert inst.initialize(condensation_frequency=400.0, reduced_basis_size=0) == 3
-    assert any("condensation_frequency = 400.0 Hz needs the reduced model (reduced_basis_size >= 1)" in m
-               for m in inst.errors()), inst.errors()
-    assert inst.call(inst.fmu.reset) == 0
-    assert inst.initialize(condensation_frequency=400.0) == 0 and inst.step(0.0, 1e-3) == 0
+def test_condensation_has_no_effect_on_the_full_model_and_says_so(open_fmu, fmu_paths):
+    """reduced_basis_size 0 with any condensation_frequency: the full model, bit for bit the same run as
+    with condensation_frequency 0, and one message (fmi2OK, with logging on) naming the value and why
+    it has no effect."""
+    runs = []
+    for condense in (0.0, 400.0):
+        inst = open_fmu(fmu_paths["ElasticLinkage"], instance_name=f"full{condense:g}", logging_on=True)
+        assert inst.initialize(condensation_frequency=condense, reduced_basis_size=0) == 0, inst.errors()
+        said = [m for *_, m in inst.messages if "has no effect" in m]
+        assert said == ([] if condense == 0.0 else [
+            "condensation_frequency = 400.0 Hz has no effect: reduced_basis_size = 0 selects the full model, "
+            "which is never condensed"]), said
+        runs.append(_drive(inst, 20, 1e-3))
+    assert np.array_equal(*runs)

@@ -3,7 +3,7 @@
 The ElasticLinkage FMU's crank_torque is the instantaneous torque at the end of each step: a sample.
 Where the step frequency 1/h meets a natural frequency, the frozen step leaves a small vibration
 near a multiple of 1/h that the samples alias to a mean (at 200 rpm and the default 2 ms step the
-samples' mean is 17.3 mN.m, 0.36 W, against 0.035 mN.m converged). crank_torque_mean is the mean over
+samples' mean is 15.9 mN.m, 0.33 W, against 0.035 mN.m converged). crank_torque_mean is the mean over
 the step (linkdamp.fourbar.outputs.step_mean_crank_torque): these tests hold it to the work of the
 same equations solved independently, and to the step's own solution.
 """
@@ -25,7 +25,7 @@ PERIOD = 2.0 * math.pi / W200          # 0.3 s
 
 @pytest.fixture(scope="module")
 def radau_torque():
-    """(mean, RMS) [N.m] of the crank torque of the FMU's default model (reduced, r = 16) at a constant
+    """(mean, RMS) [N.m] of the crank torque of the FMU's reduced model (r = 16, not condensed) at a constant
     200 rpm over the second revolution from the quasi-static start, by scipy's Radau (rtol 1e-8; 1e-7
     and 1e-9 give the same mean to 4 digits, 3.539e-5 N.m) and 3000 midpoint samples of its dense
     output: the mean power the equations take from the crank in their periodic state, over the speed."""
@@ -44,10 +44,12 @@ def test_the_linkage_at_its_defaults_takes_the_power_its_equations_take(fmu_dir,
     2 ms and 1 ms: the mean of crank_torque_mean over the second revolution (the work done on the crank
     over it, divided by 2 pi) against the Radau mean of the same equations.
 
-    1 ms: within 5 % of it (measured 2.1 %). 2 ms (the default step, where 1/h = 500 Hz meets the
-    415-540 Hz mode): within 1e-4 of the torque's RMS (0.9 N.m; measured 4e-5, 0.8 mW of spurious
-    power at 200 rpm, the step's own integration error). The samples' mean (crank_torque) is 1.4e-3
-    N.m at 1 ms and 1.7e-2 N.m at 2 ms: about 800x and 190x these bounds."""
+    The default condenses the directions above 1 kHz, which the Radau reference keeps; the 415-540 Hz
+    mode is dynamic in both. 1 ms: within 5 % of it (measured 2.1 %). 2 ms (the default step, where
+    1/h = 500 Hz meets the 415-540 Hz mode): within 1e-4 of the torque's RMS (0.9 N.m; measured
+    3.6e-5, 0.8 mW of spurious power at 200 rpm, the step's own integration error; not condensed
+    the same to 1e-9 N.m). The samples' mean (crank_torque) is 7.1e-4 N.m at 1 ms and 1.6e-2 N.m at
+    2 ms: about 400x and 180x these bounds."""
     mean_ref, rms = radau_torque
     for h, bound in ((1e-3, 0.05 * abs(mean_ref)), (2e-3, 1e-4 * rms)):
         n = round(PERIOD / h)

@@ -4,11 +4,13 @@ others quasi-statically (Guyan: their inertia and damping neglected), against th
 model. (Compiled against Python: test_reduced_kernel.py.)
 
 Why a step-converged reference and not the full model at the same step: the exponential step holds the
-load at its midpoint value over the step, which makes the stiff axial directions (7.9-27 kHz) ring at
+load at its midpoint value over the step, which makes the directions it keeps dynamic ring a little at
 each step; the crank torque, which carries the coupler's axial force, shows it: the full model's
 peak-to-peak torque at 1 ms is 0.08-0.17 % from its converged value, at 2 ms up to 5 % (rocker
-2.5 mm). The condensed directions cannot ring, so the condensed model is closer to the converged
-solution at a given step than the full model (README, Performance)."""
+2.5 mm). Condensed directions cannot ring: condensed above 400 Hz the model is within 0.1 % at 2 ms
+too; condensed above DEFAULT_CONDENSATION (1000 Hz, the FMU's default) it is within 0.1 % at 1 ms and
+misses the torque's peak-to-peak at 2 ms like the full model, so the 2 ms ringing is of the directions
+between 400 and 1000 Hz (near 1/h = 500 Hz), not of the stiff axial ones (README, Performance)."""
 import math
 
 import numpy as np
@@ -41,16 +43,23 @@ def test_bad_condensation_arguments_raise_naming_them(kw, message):
 
 def test_the_condensed_directions_are_the_basis_stiff_modes():
     """The rotated basis spans the same space, is mass-orthonormal for the mean M and ordered by the
-    frequency of the mean (K_e, M); 400 Hz (DEFAULT_CONDENSATION) condenses the 11 directions above 544 Hz at
-    rocker 2.0 mm (the 5 axial ones at 7.9-27 kHz among them), leaving 5 dynamic ones (31 ... 288 Hz);
-    a frequency below every direction's leaves the slowest one dynamic."""
-    plain, cond = ReducedFourBarModel(), ReducedFourBarModel(condense_above=DEFAULT_CONDENSATION)
-    assert DEFAULT_CONDENSATION == 400.0 and cond.condense_above == 400.0
+    frequency of the mean (K_e, M); at rocker 2.0 mm 400 Hz condenses the 11 directions above 544 Hz
+    (the 5 axial ones at 7.9-27 kHz among them), leaving 5 dynamic ones (31 ... 288 Hz), and the
+    default DEFAULT_CONDENSATION = 1000 Hz the 7 from 1.69 kHz, in the spectrum's gap (the 9th
+    direction at 776 Hz; at 2.5 mm at 897 Hz); a frequency below every direction's leaves the slowest
+    one dynamic."""
+    plain, cond = ReducedFourBarModel(), ReducedFourBarModel(condense_above=400.0)
+    default = ReducedFourBarModel(condense_above=DEFAULT_CONDENSATION)
+    assert DEFAULT_CONDENSATION == 1000.0 and default.condense_above == 1000.0 and default.condensed == 7
     assert plain.condensed == 0 and cond.condensed == 11
     assert ReducedFourBarModel(condense_above=1.0).condensed == 15
     f = cond.basis_frequencies
     assert np.all(np.diff(f) > 0) and f[4] < 400.0 < f[5]
     assert 7.8e3 < f[11] and f[-1] < 2.8e4
+    assert np.array_equal(default.basis_frequencies, f) and 700.0 < f[8] < 1000.0 < 1.5e3 < f[9]
+    for h in (0.0015, 0.0025):   # the gap at the other rocker heights of the studies
+        g = ReducedFourBarModel(FourBarParameters(rocker_height=h), condense_above=DEFAULT_CONDENSATION)
+        assert g.condensed == 7 and g.basis_frequencies[8] < 950.0 and g.basis_frequencies[9] > 1.5e3
     V = np.linalg.lstsq(plain.basis, cond.basis, rcond=None)[0]
     assert np.abs(plain.basis @ V - cond.basis).max() < 1e-12 * np.abs(cond.basis).max()
     full = plain.full
@@ -94,13 +103,35 @@ def test_condensed_model_within_a_tenth_of_a_percent_of_the_converged_full_model
     FMU's 2 ms step and at 1 ms: peak-to-peak mid strains and crank torque within 0.1 % of the
     converged full model, peak |mid strain| and torque within 1 % (measured: p-p <= 0.07 %, peaks
     <= 0.10 %)."""
-    run = second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=height),
-                                                condense_above=DEFAULT_CONDENSATION)
+    run = second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=height), condense_above=400.0)
                             .simulate(2 * REV, dt, iteration="forcing"))
     ref = converged[height]
     for key in KEYS:
         assert run[key][0] == pytest.approx(ref[key][0], rel=1e-3), key
         assert run[key][1] == pytest.approx(ref[key][1], rel=1e-2), key
+
+
+@pytest.mark.parametrize("height", [0.0015, 0.002, 0.0025])
+@pytest.mark.parametrize("dt", [1e-3, 2e-3])
+def test_the_default_condensation_keeps_peak_strains_within_1_percent_at_1_and_2_ms(converged, height, dt):
+    """Condensed above the default 1000 Hz (9 dynamic coordinates), fast iteration, at 1 ms and at the
+    FMU's default internal step of 2 ms: peak |mid strain| and the strains' peak-to-peak within 1 % of
+    the converged full model (the FMU defaults' criterion), at 1 ms the strains' peak-to-peak within
+    0.1 % and the torque's peak-to-peak and peak within 1 %. Measured against the 25 µs solution
+    (README, Performance): at 1 ms strains p-p <= 0.030 %, peaks <= 0.050 %, torque p-p +0.058 /
+    +0.069 / +0.092 % (the uncondensed model -0.17 / -0.13 / -0.08 %); at 2 ms strains p-p <= 0.87 %,
+    peaks <= 0.80 % (the full model <= 0.74 % / 0.81 %), torque p-p up to 5.6 % at 2.5 mm, as the
+    full model's 5.1 % (the next test)."""
+    run = second_revolution(ReducedFourBarModel(FourBarParameters(rocker_height=height),
+                                                condense_above=DEFAULT_CONDENSATION)
+                            .simulate(2 * REV, dt, iteration="forcing"))
+    ref = converged[height]
+    for key in KEYS[:2]:
+        assert run[key][0] == pytest.approx(ref[key][0], rel=1e-3 if dt == 1e-3 else 1e-2), key
+        assert run[key][1] == pytest.approx(ref[key][1], rel=1e-2), key
+    if dt == 1e-3:
+        assert run["crank_torque"][0] == pytest.approx(ref["crank_torque"][0], rel=1e-2)
+        assert run["crank_torque"][1] == pytest.approx(ref["crank_torque"][1], rel=1e-2)
 
 
 def test_the_reference_is_the_full_model_and_the_full_model_rings_at_2_ms(converged):

@@ -168,10 +168,10 @@ class ElasticLinkage(TableSlave):
         if p["reduced_basis_size"]:   # the reduced model (its own lean integrator), else the full one
             model = ReducedFourBarModel(params, p["reduced_basis_size"], condense_above=condense)
             integrate = ReducedIntegrator
-        elif condense is not None:
-            raise ValueError(f"condensation_frequency = {condense!r} Hz needs the reduced model "
-                             f"(reduced_basis_size >= 1), got reduced_basis_size = 0 (the full model)")
-        else:
+        else:   # the full model is never condensed (the parameter's description)
+            if condense is not None:
+                self.log(f"condensation_frequency = {condense!r} Hz has no effect: reduced_basis_size = 0 "
+                         f"selects the full model, which is never condensed")
             model, integrate = FourBarModel(params), ExponentialIntegrator
         integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
                                iteration=ITERATION_SCHEMES[p["iteration_scheme"]])

@@ -80,12 +80,13 @@ __all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMP
 #: within 1 % of the refined full solution at the FMU's step (tests/test_reduced_fourbar.py).
 DEFAULT_BASIS_SIZE = 16
 
-#: The studied frequency for ReducedFourBarModel's condense_above [Hz] (not the default: README,
-#: Performance): the basis directions whose frequency (of the mean configuration) is above it follow the
-#: others quasi-statically. At 400 Hz the default basis keeps 5 dynamic coordinates (31 ... 288 Hz at
-#: rocker 2.0 mm; 1.5 / 2.5 mm likewise, the next ones at 460 / 557 Hz): peak-to-peak mid strains and crank
-#: torque within 0.1 % of the step-converged full model at 1 and 2 ms (tests/test_reduced_condensed.py).
-DEFAULT_CONDENSATION = 400.0
+#: The ElasticLinkage FMU's default condense_above [Hz] (ReducedFourBarModel's own default is None, no
+#: condensation): the basis directions whose frequency (of the mean configuration) is above it follow the
+#: others quasi-statically. 1000 Hz lies in the gap of the default basis' spectrum (below: up to 776 / 897 Hz
+#: at rocker 2.0 / 2.5 mm, dynamic; above: from 1.69 kHz, among them the stiff axial directions): peak-to-peak
+#: mid strains and crank torque within 0.1 % of the step-converged full model at 1 ms
+#: (tests/test_reduced_condensed.py; README, Performance).
+DEFAULT_CONDENSATION = 1000.0
 
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
 #: trigonometric interpolant (harmonics 0 .. AXIAL_SAMPLES / 2 - 1).
@@ -170,7 +171,7 @@ class ReducedFourBarModel:
     params : FourBarParameters (default: Table 4); r : basis size (default DEFAULT_BASIS_SIZE;
     None: the whole basis of :func:`ritz_basis`; capped at its rank); angles, modes_per_angle, tol: of :func:`ritz_basis`; axial_force: as
     FourBarModel ("kinetostatic" or "elastic"); condense_above [Hz]: static condensation (None, the
-    default: none; DEFAULT_CONDENSATION the studied value; not with axial_force "elastic"): the basis is
+    default: none; DEFAULT_CONDENSATION the FMU's default; not with axial_force "elastic"): the basis is
     rotated to the modes of
     its mean (K_e, M) over the crank angles (``basis_frequencies``, ascending) and the ``condensed``
     directions above that frequency (never the slowest one) follow the others quasi-statically (see

@@ -8,7 +8,7 @@ from __future__ import annotations
 from linkdamp.cantilever import DEFAULT_RITZ_VECTORS, MAX_ELEMENTS, CantileverParameters
 from linkdamp.damping import VALIDATED_MAX_AMPLITUDE
 from linkdamp.fourbar import DEFAULT_CRANK_SPEED, MAX_ELEMENTS_PER_LINK, FourBarParameters
-from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, DEFAULT_CONDENSATION
 from linkdamp.motor import DcMotorParameters
 from linkdamp.pade import DEFAULT_PADE_DELTA
 
@@ -281,13 +281,15 @@ ELASTIC_LINKAGE = ModelTable(
                 "angles; r is capped at the basis rank). The default is the smallest r whose "
                 "peak-to-peak mid-length strains are within 0.1 % of the full model's at 200 rpm",
                 min=0, max=6 * MAX_ELEMENTS_PER_LINK),
-        real("condensation_frequency", "parameter", 0.0, "Hz",
-             "Static condensation of the reduced model (reduced_basis_size >= 1): the basis directions "
-             "whose frequency (modes of the mean mass and stiffness over the crank angles) is above this "
-             "value follow the others quasi-statically (Guyan; their inertia and damping neglected) and "
-             "the step advances the rest (the slowest direction always stays dynamic). 0: none, the "
-             "default. 400 Hz is the value studied (README, Performance): within 0.1 % of the converged "
-             "full model on peak strains and torque for a smooth crank speed, about 3x faster per step",
+        real("condensation_frequency", "parameter", DEFAULT_CONDENSATION, "Hz",
+             "Static condensation of the reduced model: the basis directions whose frequency (modes of "
+             "the mean mass and stiffness over the crank angles) is above this value follow the others "
+             "quasi-statically (Guyan; their inertia and damping neglected) and the step advances the "
+             "rest (the slowest direction always stays dynamic). 0: none. The default lies in the gap of "
+             "the default basis' spectrum (dynamic up to 0.9 kHz, condensed from 1.7 kHz: the stiff axial "
+             "directions): within 0.1 % of the converged full model on peak-to-peak strains and torque at "
+             "1 ms, and faster per step than none (README, Performance). No effect on the full "
+             "model (reduced_basis_size 0), which is never condensed",
              min=0.0, max=1e7),
     ),
     default_experiment=(0.0, 1.5, 1e-3),
