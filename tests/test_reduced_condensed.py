@@ -145,3 +145,15 @@ def test_the_reference_is_the_full_model_and_the_full_model_rings_at_2_ms(conver
     for key in KEYS[:2]:
         assert fine[key][0] == pytest.approx(ref[key][0], rel=1e-3), key
     assert abs(coarse["crank_torque"][0] / ref["crank_torque"][0] - 1.0) > 0.01
+
+
+def test_a_basis_whose_statics_span_the_space_has_no_spurious_directions():
+    """One element per link (6 DOFs): the Ritz basis is 6 mass-orthonormal vectors, not 12 (the modes'
+    remainders after the statics' span are rounding), and the condensed model builds on it."""
+    from linkdamp.fourbar.reduced import ritz_basis
+
+    full = FourBarModel(FourBarParameters(elements_per_link=1))
+    phi = ritz_basis(full, 16)
+    m_mean = sum(full._build_config(t).M for t in 2 * np.pi * np.arange(8) / 8) / 8
+    assert phi.shape == (6, 6) and np.abs(phi.T @ m_mean @ phi - np.eye(6)).max() < 1e-10
+    assert ReducedFourBarModel(FourBarParameters(elements_per_link=1), condense_above=DEFAULT_CONDENSATION).n_dof == 6

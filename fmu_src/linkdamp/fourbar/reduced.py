@@ -104,8 +104,8 @@ def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, mo
     (P = omega^2 P_1 + alpha P_2) and the lowest `modes_per_angle` modes of (K_e, M), each of unit
     mass norm. First the static deflections, orthonormalised by an SVD in the mass metric of the
     mean M over the angles (directions below tol times the largest singular value dropped), then
-    the modes with that span removed, likewise; truncated at r columns (None: all; r is capped at
-    the rank found). Phi^T M_mean Phi = I.
+    the modes with that span removed, likewise (none if the statics span the whole space); truncated
+    at r columns (None: all; r is capped at the rank found). Phi^T M_mean Phi = I.
     """
     n = model.n_dof
     if isinstance(angles, bool) or not isinstance(angles, (int, np.integer)) or angles < 1:
@@ -131,8 +131,8 @@ def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, mo
         return U[:, :int(np.sum(s > tol * s[0]))] if s.size and s[0] > 0.0 else U[:, :0]
 
     Q = orthonormal(L.T @ np.column_stack(statics))
-    if modes:
-        Y = L.T @ np.hstack(modes)
+    if modes and Q.shape[1] < n:   # (with 1 element per link the statics span the whole space: the modes'
+        Y = L.T @ np.hstack(modes)  # remainders are rounding, which orthonormal's scaling would make directions)
         Y = Y - Q @ (Q.T @ Y)
         Q = np.hstack((Q, orthonormal(Y)))
     if r is not None:
