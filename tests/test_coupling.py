@@ -378,10 +378,12 @@ def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):
     from linkdamp.motor import DcMotorModel
 
     stop, h = 0.02, 1e-3
-    # the linkage with the paper's iteration (iteration_scheme 0): it refuses the diverging
-    # explicit run's steps (the default scheme converges on them, and the run's oscillation stays
-    # below the strain limit within the window)
-    params = {"motor.flywheel_inertia": 0.0, "linkage.iteration_scheme": 0}
+    # the linkage with the paper's iteration (iteration_scheme 0), not condensed: it refuses the
+    # diverging explicit run's steps within the window (the default scheme converges on them, and
+    # the run's oscillation stays below the strain limit within the window; the explicit runs
+    # diverge all the same, later: refused at 0.084 s condensed with iteration_scheme 0, at 0.089 s
+    # with the defaults, 0.090 s not condensed)
+    params = {"motor.flywheel_inertia": 0.0, "linkage.iteration_scheme": 0, "linkage.condensation_frequency": 0.0}
     with pytest.raises(FmiError):
         cosimulate(fmu_dir, h, stop, "gauss-seidel", parameters=params)
     record = ("motor.speed", "motor.voltage", "linkage.crank_torque_mean")
