@@ -112,7 +112,11 @@ def _fmu_point(point, fmu_dir, revolutions):
     n = int(point["steps_per_rev"])
     sv = {"rocker_height": p.rocker_height, "damping_model": p.damping_model,
           "damping_reading": p.damping_reading, "axial_force_stiffening": bool(p.axial_force_stiffening),
-          "crank_speed": rpm * 2.0 * math.pi / 60.0, "internal_step": period / n}
+          "crank_speed": rpm * 2.0 * math.pi / 60.0, "internal_step": period / n,
+          # the core engine's equations: not condensed (the FMU's default condensation is another model,
+          # whose step error differs: 400 rpm, 90 steps per revolution, torque_min -7.01 N.m against the
+          # full model's -6.91, which is -7.20 at 360 steps)
+          "condensation_frequency": 0.0}
     sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
     base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
                               mode_index=0, mode_share_coupler=math.nan, floquet_fraction=math.nan,
