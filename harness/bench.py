@@ -651,7 +651,7 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
 
 def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
     """The linkage FMU's speed rows of section 1 alone, in one run: the FMU2Slave loop and fmpy.simulate_fmu
-    at 1 ms, defaults and condensation_frequency 400 / 1000 Hz, a DcMotor doStep (the FMI floor) and
+    at 1 ms, defaults and condensation_frequency 0 / 400 Hz, a DcMotor doStep (the FMI floor) and
     Exudyn at `exudyn` (elements per link, dt [s]: section 1's choice by its 1 % rule). Times only (wall,
     instantiation included, as in section 1): the strain errors are section 1's (the peaks are printed)."""
     from . import bench_exudyn
@@ -659,8 +659,8 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
 
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     n = round(SCENARIO_END / 1e-3)
-    configs = [("defaults", {}), ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0}),
-               ("condensation_frequency 1000 Hz", {"condensation_frequency": 1000.0})]
+    configs = [("defaults", {}), ("condensation_frequency 0 (none)", {"condensation_frequency": 0.0}),
+               ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0})]
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in configs for fn in [lambda call=call, params=params: call(fmu, **params)]]
@@ -721,8 +721,8 @@ def main(argv=None):
                     help="instead: the reduced linkage model with and without static condensation and the full "
                          "one against the step-converged full model (accuracy, not time; a few minutes)")
     ap.add_argument("--fmu-speed", action="store_true",
-                    help="instead: section 1's linkage FMU speed rows alone (defaults, condensation_frequency 400 / "
-                         "1000 Hz), the FMI floor and Exudyn, in one run (times only; about a minute idle)")
+                    help="instead: section 1's linkage FMU speed rows alone (defaults, condensation_frequency 0 / "
+                         "400 Hz), the FMI floor and Exudyn, in one run (times only; about a minute idle)")
     args = ap.parse_args(argv)
     if args.fmu_speed:
         print(header()[0])
