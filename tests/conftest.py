@@ -1,12 +1,27 @@
-"""Shared fixtures: the FMUs are built once per test session, into a temporary folder.
+"""Shared fixtures: the FMUs are built once per test session, into a temporary folder; the slowest
+references are computed in a second process while the suite runs.
 
 The build runs `build/build.py --out <tmp>` in its own process (as a user runs
-it), so that pythonfmu's build-time imports do not enter the test process.
+it), so that pythonfmu's build-time imports do not enter the test process. It
+starts with the session and runs beside the first tests.
+
+A test marked ``@pytest.mark.background.with_args(f, ..., name=value)`` gets ``f(**arguments)``
+from the fixture ``background`` (``background(f)``): the marker's keywords and the test's
+parameters that f names. Every such job of the selected tests is known when the session starts;
+one worker process computes them, from the last test's end, while this process runs the tests in
+order and computes itself a job that the worker has not started. The function and its arguments
+are the same either way: only the process differs. ``LINKDAMP_TEST_WORKER=0`` (or a single CPU)
+computes every job in the test's own process.
 """
 from __future__ import annotations
 
+import concurrent.futures
+import inspect
+import multiprocessing
+import os
 import subprocess
 import sys
+import threading
 import zipfile
 from pathlib import Path
 
@@ -22,16 +37,127 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = tuple(sorted(p.stem for p in (ROOT / "fmu_src" / "slaves").glob("*.py")))
 
 
+class _Build:
+    """build/build.py --out <tmp> in its own process, started once."""
+
+    def __init__(self, tmp_path_factory):
+        self.out = tmp_path_factory.mktemp("fmus")
+        ssp = self.out.parent / "LinkageDrive.ssp"  # build.py also packs the SSP: keep it out of the source tree
+        self.log = self.out.parent / "build.log"
+        with open(self.log, "w") as log:
+            self.process = subprocess.Popen([sys.executable, str(ROOT / "build" / "build.py"), "--out",
+                                             str(self.out), "--ssp", str(ssp)], stdout=log, stderr=subprocess.STDOUT)
+
+    def wait(self) -> Path:
+        if self.process.wait() != 0:
+            pytest.fail(f"build/build.py failed (exit {self.process.returncode}):\n{self.log.read_text()}")
+        return self.out
+
+
+class _Job:
+    def __init__(self, function, kwargs):
+        self.function, self.kwargs, self.state, self.value, self.error = function, kwargs, "queued", None, None
+
+
+def _job_key(function, item):
+    """(key, kwargs) of a function of the item's background markers: its keyword arguments are the
+    marker's keywords and the item's parameters that the function names."""
+    params = dict(item.callspec.params) if hasattr(item, "callspec") else {}
+    for marker in item.iter_markers("background"):
+        if function in marker.args:
+            params.update(marker.kwargs)
+    kwargs = {name: params[name] for name in inspect.signature(function).parameters if name in params}
+    return (function.__module__, function.__qualname__, tuple(kwargs.items())), kwargs
+
+
+class _Background:
+    """The jobs of the session's marked tests, in test order, and the thread that hands them one at a
+    time (the last queued first) to a single worker process."""
+
+    def __init__(self, items):
+        self.jobs: dict = {}
+        for item in items:
+            for marker in item.iter_markers("background"):
+                for function in marker.args:
+                    key, kwargs = _job_key(function, item)
+                    self.jobs.setdefault(key, _Job(function, kwargs))
+        self.cond = threading.Condition()
+        self.pool = self.thread = None
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if self.jobs and cpus >= 2 and os.environ.get("LINKDAMP_TEST_WORKER", "1") != "0":
+            self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            self.thread = threading.Thread(target=self._feed, name="background-jobs", daemon=True)
+            self.thread.start()
+
+    def _feed(self):
+        while True:
+            with self.cond:
+                queued = [job for job in self.jobs.values() if job.state == "queued"]
+                if not queued or self.pool is None:
+                    return
+                job = queued[-1]
+                job.state = "worker"
+                pool = self.pool
+            try:
+                value, error = pool.submit(job.function, **job.kwargs).result(), None
+            except BaseException as exc:  # noqa: BLE001 (the test that needs it raises it)
+                value, error = None, exc
+            with self.cond:
+                job.value, job.error, job.state = value, error, "done"
+                self.cond.notify_all()
+
+    def result(self, function, item):
+        key, kwargs = _job_key(function, item)
+        with self.cond:
+            job = self.jobs.setdefault(key, _Job(function, kwargs))
+            here = job.state == "queued"
+            if here:
+                job.state = "here"
+            while not here and job.state != "done":
+                self.cond.wait()
+        if here:
+            try:
+                job.value = function(**kwargs)
+            except BaseException as exc:  # noqa: BLE001
+                job.error = exc
+            job.state = "done"
+        if job.error is not None:
+            raise job.error
+        return job.value
+
+    def close(self):
+        with self.cond:
+            pool, self.pool = self.pool, None
+        if pool is not None:
+            for process in list(getattr(pool, "_processes", {}).values()):  # a job still running: stop it
+                process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            self.thread.join()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_start(request, tmp_path_factory):
+    """Start the FMU build (if a selected test needs the FMUs) and the background jobs."""
+    items = request.session.items
+    build = _Build(tmp_path_factory) if any("fmu_dir" in item.fixturenames for item in items) else None
+    jobs = _Background(items)
+    yield build, jobs
+    jobs.close()
+    if build is not None and build.process.poll() is None:
+        build.process.kill()
+        build.process.wait()
+
+
+@pytest.fixture
+def background(request, _session_start):
+    """background(f) -> f(**its arguments) (module docstring), computed by the worker or here."""
+    return lambda function: _session_start[1].result(function, request.node)
+
+
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory) -> Path:
+def fmu_dir(_session_start, tmp_path_factory) -> Path:
     """Folder with every FMU (one per slave script), built by build/build.py."""
-    out = tmp_path_factory.mktemp("fmus")
-    ssp = out.parent / "LinkageDrive.ssp"  # build.py also packs the SSP: keep it out of the source tree
-    run = subprocess.run([sys.executable, str(ROOT / "build" / "build.py"), "--out", str(out), "--ssp", str(ssp)],
-                         capture_output=True, text=True)
-    if run.returncode != 0:
-        pytest.fail(f"build/build.py failed (exit {run.returncode}):\n{run.stdout}\n{run.stderr}")
-    return out
+    return (_session_start[0] or _Build(tmp_path_factory)).wait()
 
 
 @pytest.fixture(scope="session")

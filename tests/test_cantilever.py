@@ -128,16 +128,40 @@ def test_damped_static_hold_stays_static():
         assert out["converged"].all() and out["passes"][1:].max() <= 2
 
 
+def refined_release(damping_model, dt):
+    """The full model with the FMU's default elements released from 1.6 N, 1 s at dt [s] with the
+    paper's iteration: its run (time, root_strain, z, converged, ...)."""
+    from linkdamp_fmi.tables import DAMPED_CANTILEVER
+
+    model = CantileverModel(CantileverParameters(elements=DAMPED_CANTILEVER.defaults()["elements"],
+                                                 damping_model=damping_model))
+    return model.simulate(1.0, dt, initial_tip_force=1.6, iteration="exponential", return_states=True)
+
+
+def first_mode_envelope(model, z):
+    """Modal amplitude sqrt(q1^2 + (q1'/w1)^2), q1 = phi1^T M u, of full states z, shape (m, 2 n_dof)."""
+    from scipy.linalg import eigh
+
+    lam, vec = eigh(model.K, model.M, subset_by_index=[0, 0])
+    mphi, n = model.M @ vec[:, 0], model.n_dof
+    return np.hypot(z[:, :n] @ mphi, z[:, n:] @ mphi / math.sqrt(lam[0]))
+
+
+def _default_step():
+    from linkdamp_fmi.tables import DAMPED_CANTILEVER
+
+    return DAMPED_CANTILEVER.defaults()["internal_step"]
+
+
 @pytest.mark.parametrize("damping_model", [1, 3])
-def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_model):
+@pytest.mark.background.with_args(refined_release, dt=_default_step() / 8)
+def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_model, background):
     """DampedCantilever's defaults (its table: ritz_vectors, internal_step, iteration_tolerance,
     elements and the fast iteration), release from 1.6 N with the parabolic law (the default) and the
     identified law (the steepest), against the full model at an eighth of that step with the paper's
     iteration: the decay envelope of the first mode, its modal amplitude sqrt(q1^2 + (q1'/w1)^2) with
     q1 = phi1^T M u (exact at every step, no peak picking), within 1 % over 1 s; so is the full model
     (ritz_vectors 0) with the fast iteration at half the default step (its default before)."""
-    from scipy.linalg import eigh
-
     from linkdamp.cantilever import ReducedCantilever
     from linkdamp_fmi.tables import DAMPED_CANTILEVER, ITERATION_SCHEMES
 
@@ -145,20 +169,14 @@ def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(damping_
     dt = d["internal_step"]
     assert ITERATION_SCHEMES[d["iteration_scheme"]] == "forcing" and d["ritz_vectors"] >= 1
     model = CantileverModel(CantileverParameters(elements=d["elements"], damping_model=damping_model))
-    lam, vec = eigh(model.K, model.M, subset_by_index=[0, 0])
-    w1, mphi, n = math.sqrt(lam[0]), model.M @ vec[:, 0], model.n_dof
-
-    def envelope(z):
-        return np.hypot(z[:, :n] @ mphi, z[:, n:] @ mphi / w1)
-
     reduced = ReducedCantilever(model, d["ritz_vectors"])
     fast = reduced.simulate(1.0, dt, initial_tip_force=1.6, tol=d["iteration_tolerance"], return_states=True)
     full = model.simulate(1.0, dt / 2, initial_tip_force=1.6, tol=d["iteration_tolerance"],
                           iteration=ITERATION_SCHEMES[d["iteration_scheme"]], return_states=True)
-    ref = model.simulate(1.0, dt / 8, initial_tip_force=1.6, iteration="exponential", return_states=True)
+    ref = background(refined_release)
     assert fast["converged"].all() and full["converged"].all() and ref["converged"].all()
-    env_ref = envelope(ref["z"])
+    env_ref = first_mode_envelope(model, ref["z"])
     assert env_ref[-1] < 0.5 * env_ref[0]          # the run covers the decay, not its start only
-    env_fast = envelope(np.array([reduced.full_state(z) for z in fast["z"]]))
+    env_fast = first_mode_envelope(model, np.array([reduced.full_state(z) for z in fast["z"]]))
     assert np.abs(env_fast / env_ref[::8] - 1.0).max() <= 0.01
-    assert np.abs(envelope(full["z"]) / env_ref[::4] - 1.0).max() <= 0.01
+    assert np.abs(first_mode_envelope(model, full["z"]) / env_ref[::4] - 1.0).max() <= 0.01

@@ -10,7 +10,7 @@ import scipy.linalg
 from linkdamp.cantilever import (DEFAULT_RITZ_VECTORS, CantileverModel, CantileverParameters,
                                  ReducedCantilever, ReducedStepper)
 from linkdamp.integrator import ExponentialIntegrator
-from test_cantilever import TABLE1, euler_bernoulli_frequencies
+from test_cantilever import TABLE1, euler_bernoulli_frequencies, first_mode_envelope, refined_release
 
 P = CantileverParameters()
 
@@ -51,28 +51,29 @@ def test_reduced_static_root_strain_matches_table1(r, load, strain):
     assert np.abs(red.full_state(z) - z_full).max() <= 1e-12 * np.abs(z_full).max()
 
 
-def modal_envelope(full, z_full):
-    """First-mode amplitude sqrt(q1^2 + (q1'/w1)^2), q1 = phi1^T M u, of full states (m, 2 n_dof)."""
-    lam, vec = scipy.linalg.eigh(full.K, full.M, subset_by_index=[0, 0])
-    mphi, n = full.M @ vec[:, 0], full.n_dof
-    return np.hypot(z_full[:, :n] @ mphi, z_full[:, n:] @ mphi / math.sqrt(lam[0]))
-
-
-def test_convergence_with_the_basis_size():
+@pytest.mark.background.with_args(refined_release, damping_model=P.damping_model, dt=2.5e-4)
+def test_convergence_with_the_basis_size(background):
     """Release from 1.6 N, parabolic law, reduced against full with the same step and the paper's
     iteration on both: the first-mode envelope over 0.3 s and the root strain of the transient (the
-    higher modes the release excites) converge as the basis grows."""
+    higher modes the release excites) converge as the basis grows. The full run is the first 0.3 s of
+    test_cantilever's refined reference (the same model, step and iteration)."""
+    from linkdamp_fmi.tables import DAMPED_CANTILEVER
+
     full = CantileverModel()
+    assert DAMPED_CANTILEVER.defaults()["elements"] == P.elements      # refined_release's model is `full`
     dt, t_end = 2.5e-4, 0.3
-    ref = full.simulate(t_end, dt, 1.6, iteration="exponential", return_states=True)
-    env_ref, peak = modal_envelope(full, ref["z"]), np.abs(ref["root_strain"]).max()
+    ref = background(refined_release)
+    n = round(t_end / dt) + 1
+    assert ref["time"][n - 1] == pytest.approx(t_end, abs=1e-12)
+    ref_strain = ref["root_strain"][:n]
+    env_ref, peak = first_mode_envelope(full, ref["z"][:n]), np.abs(ref_strain).max()
     env_err, strain_err = [], []
     for r in (1, 2, 3, 6, 8):
         red = ReducedCantilever(full, r)
         out = red.simulate(t_end, dt, 1.6, iteration="exponential", return_states=True)
-        env = modal_envelope(full, np.array([red.full_state(z) for z in out["z"]]))
+        env = first_mode_envelope(full, np.array([red.full_state(z) for z in out["z"]]))
         env_err.append(np.abs(env / env_ref - 1).max())
-        strain_err.append(np.abs(out["root_strain"] - ref["root_strain"]).max() / peak)
+        strain_err.append(np.abs(out["root_strain"] - ref_strain).max() / peak)
     # measured: envelope 1.5e-2, 3.5e-4, 1.6e-5, 1.3e-7, 1.0e-8; strain 1.26, 0.175, 0.058, 2.5e-3, 9.5e-5
     assert np.all(np.diff(env_err) < 0) and env_err[0] > 1e-2 and env_err[-1] < 1e-6, env_err
     assert np.all(np.diff(strain_err) < 0) and strain_err[0] > 0.1 and strain_err[-1] < 5e-4, strain_err

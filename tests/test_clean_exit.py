@@ -64,9 +64,9 @@ def run_harness(script: Path, fmus, repeat: int = 3, prefix=(), env=None, timeou
                           capture_output=True, text=True, env=env, timeout=timeout)
 
 
-@pytest.fixture
-def harness(tmp_path) -> Path:
-    script = tmp_path / "clean_exit_harness.py"
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory) -> Path:
+    script = tmp_path_factory.mktemp("clean_exit") / "clean_exit_harness.py"
     script.write_text(HARNESS)
     return script
 
@@ -130,17 +130,42 @@ def test_every_fmu_ships_the_same_binary(fmu_paths):
     assert len(set(binaries.values())) == 1, "the FMUs ship different linux64 binaries"
 
 
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_valgrind_sees_no_invalid_access_in_the_fmu_binary(harness, fmu_paths, tmp_path):
-    # One run (valgrind is slow), with the cheapest model: every FMU ships the same binary
-    # (test above), and what is checked is that binary's behaviour at process exit.
-    log = tmp_path / "valgrind.log"
+def _valgrind_python_host(harness, fmu_paths, folder):
+    """The user's script under valgrind: one run (valgrind is slow) with the cheapest model, as every
+    FMU ships the same binary (test_every_fmu_ships_the_same_binary) and what is checked is that
+    binary's behaviour at process exit. (the run, valgrind's log)"""
+    log = folder / "valgrind_python.log"
     env = dict(os.environ, PYTHONMALLOC="malloc")  # plain malloc: valgrind sees every Python block
     run = run_harness(harness, [fmu_paths["DcMotor"]], repeat=2, env=env, timeout=900,
                       prefix=("valgrind", "--error-exitcode=0", f"--log-file={log}"))
+    return run, log.read_text() if log.exists() else ""
+
+
+def _valgrind_c_host(c_host, extracted, folder):
+    """The C host's co-simulation (2 steps) under valgrind, with an empty environment. (the run, the log)"""
+    log = folder / "valgrind_c_host.log"
+    cfg = folder / "cosim.cfg"
+    cfg.write_text("\n".join(_cosim_config(extracted, steps=2)) + "\n")
+    run = subprocess.run(["valgrind", "--error-exitcode=0", f"--log-file={log}", str(c_host), str(cfg)],
+                         capture_output=True, text=True, env={}, timeout=900)
+    return run, log.read_text() if log.exists() else ""
+
+
+@pytest.fixture(scope="module")
+def valgrind_runs(harness, fmu_paths, c_host, extracted, tmp_path_factory):
+    """Both valgrind runs, started together (independent processes, one per CPU): {"python", "c_host"}
+    -> a future of (the run, valgrind's log)."""
+    folder = tmp_path_factory.mktemp("valgrind")
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        yield {"python": pool.submit(_valgrind_python_host, harness, fmu_paths, folder),
+               "c_host": pool.submit(_valgrind_c_host, c_host, extracted, folder)}
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+def test_valgrind_sees_no_invalid_access_in_the_fmu_binary(valgrind_runs):
+    run, text = valgrind_runs["python"].result()
     assert run.returncode == 0, run.stderr[-2000:]
     assert "harness finished" in run.stdout
-    text = log.read_text()
     assert "ERROR SUMMARY" in text
     records = _invalid_accesses(text)
     in_fmu = [r for r in records if "/binaries/linux64/" in r or "finalizePythonInterpreter" in r]
@@ -192,17 +217,12 @@ def test_a_c_host_exits_zero_twenty_of_twenty_times(c_host, extracted, tmp_path)
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_valgrind_sees_nothing_of_the_fmu_binary_in_a_c_host(c_host, extracted, tmp_path):
+def test_valgrind_sees_nothing_of_the_fmu_binary_in_a_c_host(valgrind_runs):
     """The loader's path: libpython loaded and the interpreter started by the FMU binary, two FMUs,
     a thread per FMU, FMU states, then exit without finalizing the interpreter."""
-    log = tmp_path / "valgrind.log"
-    cfg = tmp_path / "cosim.cfg"
-    cfg.write_text("\n".join(_cosim_config(extracted, steps=2)) + "\n")
-    run = subprocess.run(["valgrind", "--error-exitcode=0", f"--log-file={log}", str(c_host), str(cfg)],
-                         capture_output=True, text=True, env={}, timeout=900)
+    run, text = valgrind_runs["c_host"].result()
     assert run.returncode == 0, run.stdout + run.stderr[-2000:]
     assert run.stdout.rstrip().endswith("done")
-    text = log.read_text()
     assert "ERROR SUMMARY" in text
     invalid, other = _reports_of_the_fmu_binary(text)
     assert invalid == [], "invalid accesses in the FMU binary:\n\n" + "\n\n".join(invalid)

@@ -261,10 +261,18 @@ def test_periodic_after_one_revolution(base_run):
         assert np.abs(last - before).max() < 0.02 * np.ptp(last), key
 
 
-def test_refinement_elements_and_step(base_run):
+def twice_the_elements():
+    return FourBarModel(FourBarParameters(elements_per_link=8)).simulate(2 * REV, DT)
+
+
+def half_the_step():
+    return FourBarModel().simulate(2 * REV, DT / 2)
+
+
+@pytest.mark.background.with_args(twice_the_elements, half_the_step)
+def test_refinement_elements_and_step(base_run, background):
     """Peak |mid strain| in steady state changes < 1 % when doubling N (4 -> 8) and halving dt."""
-    fine_n = FourBarModel(FourBarParameters(elements_per_link=8)).simulate(2 * REV, DT)
-    fine_dt = FourBarModel().simulate(2 * REV, DT / 2)
+    fine_n, fine_dt = background(twice_the_elements), background(half_the_step)
     for key in ("coupler_mid_strain", "rocker_mid_strain"):
         ref = np.abs(steady(base_run, key)).max()
         assert np.abs(steady(fine_n, key)).max() == pytest.approx(ref, rel=0.01), key
@@ -300,18 +308,27 @@ def test_fmu_defaults_within_one_percent_of_the_refined_papers_solution(base_run
         assert np.abs(steady(run, key)).max() == pytest.approx(ref, rel=0.01), key
 
 
+def radau_outputs(axial_force, reading):
+    """Outputs every DT over 0.1 s at 200 rpm by scipy Radau (rtol 1e-10) from the quasi-static start:
+    (success, times, list of output dicts)."""
+    m = FourBarModel(FourBarParameters(damping_reading=reading), axial_force=axial_force)
+    motion = CrankMotion(0.0, 0.0, W200, 0.0)
+    t = DT * np.arange(round(0.1 / DT) + 1)
+    sol = solve_ivp(m.rhs, (0.0, t[-1]), m.quasi_static_state(0.0, motion), method="Radau", rtol=1e-10,
+                    atol=1e-11, t_eval=t, jac=m.jacobian, args=(motion,))
+    return sol.success, sol.t, [m.outputs(t, z, motion) for t, z in zip(sol.t, sol.y.T)]
+
+
 @pytest.mark.parametrize("axial_force, reading", [("kinetostatic", 0), ("elastic", 1)])
-def test_agrees_with_radau(axial_force, reading):
+@pytest.mark.background.with_args(radau_outputs)
+def test_agrees_with_radau(axial_force, reading, background):
     """The exponential integrator vs scipy Radau (rtol 1e-10) on the same ODE, within 0.5 % of peak."""
     m = FourBarModel(FourBarParameters(damping_reading=reading), axial_force=axial_force)
     assert m.state_dependent
-    t_end = 0.1
-    run = m.simulate(t_end, DT, return_states=True)
-    motion = CrankMotion(0.0, 0.0, W200, 0.0)
-    sol = solve_ivp(m.rhs, (0.0, t_end), run["z"][0], method="Radau", rtol=1e-10, atol=1e-11,
-                    t_eval=run["time"], jac=m.jacobian, args=(motion,))
-    assert sol.success
-    ref = [m.outputs(t, z, motion) for t, z in zip(sol.t, sol.y.T)]
+    run = m.simulate(0.1, DT, return_states=True)
+    success, t_ivp, ref = background(radau_outputs)
+    assert success and np.array_equal(t_ivp, run["time"])
+    assert np.array_equal(run["z"][0], m.quasi_static_state(0.0, CrankMotion(0.0, 0.0, W200, 0.0)))
     for key in ("coupler_mid_strain", "rocker_mid_strain", "crank_torque"):
         r = np.array([o[key] for o in ref])
         assert np.abs(run[key] - r).max() < 0.005 * np.abs(r).max(), key

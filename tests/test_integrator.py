@@ -221,23 +221,40 @@ def test_free_decay_constant_loss_factor_log_decrement():
     assert math.isclose(period, 1 / model.natural_frequencies(1)[0], rel_tol=1e-4)
 
 
-@pytest.mark.parametrize("reading", [0, 1])
-def test_energy_balance_parabolic_damping(reading):
-    """Loss of mechanical energy = work of the damping forces, int udot^T C(u, udot) udot dt (trapezoid)."""
+def energy_and_damping_power(reading):
+    """Release from 1.6 N, parabolic law, 0.2 s at 0.1 ms: (converged, time, mechanical energy, damping power)."""
     model = CantileverModel(CantileverParameters(damping_model=1, damping_reading=reading))
     out = model.simulate(0.2, 1e-4, initial_tip_force=1.6, return_states=True)
-    assert out["converged"].all()
-    energy = np.array([model.mechanical_energy(z) for z in out["z"]])
-    power = np.array([model.damping_power(z) for z in out["z"]])
+    return (out["converged"], out["time"], np.array([model.mechanical_energy(z) for z in out["z"]]),
+            np.array([model.damping_power(z) for z in out["z"]]))
+
+
+@pytest.mark.parametrize("reading", [0, 1])
+@pytest.mark.background.with_args(energy_and_damping_power)
+def test_energy_balance_parabolic_damping(reading, background):
+    """Loss of mechanical energy = work of the damping forces, int udot^T C(u, udot) udot dt (trapezoid)."""
+    converged, time, energy, power = background(energy_and_damping_power)
+    assert converged.all()
     assert np.all(power >= 0)
     loss = energy[0] - energy[-1]
     assert loss > 0.25 * energy[0]                                   # a real decay (measured 28 %)
-    work = trapezoid(power, out["time"])
+    work = trapezoid(power, time)
     assert abs(work - loss) <= 0.01 * loss                           # measured ~1e-3
 
 
+def radau_root_strain(reading):
+    """Root strain every 0.1 ms over 0.02 s by Radau (rtol 1e-10) after the release from 1.6 N, 4 elements:
+    (success, times, root strains)."""
+    model = CantileverModel(CantileverParameters(damping_model=1, damping_reading=reading, elements=4))
+    t = 1e-4 * np.arange(201)
+    sol = solve_ivp(model.rhs, (0, t[-1]), model.static_state(1.6), method="Radau", rtol=1e-10, atol=1e-14,
+                    t_eval=t, jac=model.jacobian)
+    return sol.success, sol.t, np.array([model.root_strain(z) for z in sol.y.T])
+
+
 @pytest.mark.parametrize("reading", [0, 1])
-def test_agrees_with_solve_ivp_radau(reading):
+@pytest.mark.background.with_args(radau_root_strain)
+def test_agrees_with_solve_ivp_radau(reading, background):
     """Same nonlinear equations (parabolic law) by Radau (rtol 1e-10): root strain within 0.5 % of its peak.
 
     Four elements keep Radau affordable: it resolves every mode the release excites (11k steps
@@ -245,11 +262,8 @@ def test_agrees_with_solve_ivp_radau(reading):
     """
     model = CantileverModel(CantileverParameters(damping_model=1, damping_reading=reading, elements=4))
     out = model.simulate(0.02, 1e-4, initial_tip_force=1.6)
-    z0 = model.static_state(1.6)
-    sol = solve_ivp(model.rhs, (0, out["time"][-1]), z0, method="Radau", rtol=1e-10, atol=1e-14,
-                    t_eval=out["time"], jac=model.jacobian)
-    assert sol.success
-    eps_ivp = np.array([model.root_strain(z) for z in sol.y.T])
+    success, t_ivp, eps_ivp = background(radau_root_strain)
+    assert success and np.array_equal(t_ivp, out["time"])
     deviation = np.max(np.abs(out["root_strain"] - eps_ivp)) / np.max(np.abs(eps_ivp))
     assert deviation <= 0.005, deviation
 
