@@ -80,12 +80,13 @@ __all__ = ["ReducedFourBarModel", "ReducedIntegrator", "ritz_basis", "AXIAL_SAMP
 #: within 1 % of the refined full solution at the FMU's step (tests/test_reduced_fourbar.py).
 DEFAULT_BASIS_SIZE = 16
 
-#: The studied frequency for ReducedFourBarModel's condense_above [Hz] (not the default: README,
-#: Performance): the basis directions whose frequency (of the mean configuration) is above it follow the
-#: others quasi-statically. At 400 Hz the default basis keeps 5 dynamic coordinates (31 ... 288 Hz at
-#: rocker 2.0 mm; 1.5 / 2.5 mm likewise, the next ones at 460 / 557 Hz): peak-to-peak mid strains and crank
-#: torque within 0.1 % of the step-converged full model at 1 and 2 ms (tests/test_reduced_condensed.py).
-DEFAULT_CONDENSATION = 400.0
+#: The ElasticLinkage FMU's default condense_above [Hz] (ReducedFourBarModel's own default is None, no
+#: condensation): the basis directions whose frequency (of the mean configuration) is above it follow the
+#: others quasi-statically. 1000 Hz lies in the gap of the default basis' spectrum (below: up to 776 / 897 Hz
+#: at rocker 2.0 / 2.5 mm, dynamic; above: from 1.69 kHz, among them the stiff axial directions): peak-to-peak
+#: mid strains and crank torque within 0.1 % of the step-converged full model at 1 ms
+#: (tests/test_reduced_condensed.py; README, Performance).
+DEFAULT_CONDENSATION = 1000.0
 
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
 #: trigonometric interpolant (harmonics 0 .. AXIAL_SAMPLES / 2 - 1).
@@ -103,8 +104,8 @@ def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, mo
     (P = omega^2 P_1 + alpha P_2) and the lowest `modes_per_angle` modes of (K_e, M), each of unit
     mass norm. First the static deflections, orthonormalised by an SVD in the mass metric of the
     mean M over the angles (directions below tol times the largest singular value dropped), then
-    the modes with that span removed, likewise; truncated at r columns (None: all; r is capped at
-    the rank found). Phi^T M_mean Phi = I.
+    the modes with that span removed, likewise (none if the statics span the whole space); truncated
+    at r columns (None: all; r is capped at the rank found). Phi^T M_mean Phi = I.
     """
     n = model.n_dof
     if isinstance(angles, bool) or not isinstance(angles, (int, np.integer)) or angles < 1:
@@ -130,8 +131,8 @@ def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, mo
         return U[:, :int(np.sum(s > tol * s[0]))] if s.size and s[0] > 0.0 else U[:, :0]
 
     Q = orthonormal(L.T @ np.column_stack(statics))
-    if modes:
-        Y = L.T @ np.hstack(modes)
+    if modes and Q.shape[1] < n:   # (with 1 element per link the statics span the whole space: the modes'
+        Y = L.T @ np.hstack(modes)  # remainders are rounding, which orthonormal's scaling would make directions)
         Y = Y - Q @ (Q.T @ Y)
         Q = np.hstack((Q, orthonormal(Y)))
     if r is not None:
@@ -170,7 +171,7 @@ class ReducedFourBarModel:
     params : FourBarParameters (default: Table 4); r : basis size (default DEFAULT_BASIS_SIZE;
     None: the whole basis of :func:`ritz_basis`; capped at its rank); angles, modes_per_angle, tol: of :func:`ritz_basis`; axial_force: as
     FourBarModel ("kinetostatic" or "elastic"); condense_above [Hz]: static condensation (None, the
-    default: none; DEFAULT_CONDENSATION the studied value; not with axial_force "elastic"): the basis is
+    default: none; DEFAULT_CONDENSATION the FMU's default; not with axial_force "elastic"): the basis is
     rotated to the modes of
     its mean (K_e, M) over the crank angles (``basis_frequencies``, ascending) and the ``condensed``
     directions above that frequency (never the slowest one) follow the others quasi-statically (see
