@@ -329,6 +329,12 @@ EXUDYN_CANDIDATES = ((6, 5e-3), (8, 5e-3), (8, 4e-3), (10, 4e-3), (10, 2e-3), (1
 EXUDYN_REFINED = (20, 2.5e-4)
 
 
+#: The ElasticLinkage FMU's modes in the speed rows (label, parameters): the defaults (condensed above
+#: DEFAULT_CONDENSATION), not condensed, and condensed above 400 Hz.
+FMU_MODES = (("defaults", {}), ("condensation_frequency 0 (none)", {"condensation_frequency": 0.0}),
+             ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0}))
+
+
 def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     from . import bench_exudyn
     from .fmi import fmu_path
@@ -365,19 +371,14 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              lambda: linkage_model_run(1e-3, "forcing", reduced=r, kernel=False)),
             (red + ", Python step", "4 el./link, dt 2 ms, fast iteration",
              lambda: linkage_model_run(2e-3, "forcing", reduced=r, kernel=False)),
-            ("ElasticLinkage.fmu, FMU2Slave loop", f"defaults (reduced r = {r}, 4 el./link, fast iteration), 1 ms",
-             lambda: linkage_fmu(fmu)),
-            ("ElasticLinkage.fmu, FMU2Slave loop", f"condensation_frequency {DEFAULT_CONDENSATION:g} Hz, 1 ms",
-             lambda: linkage_fmu(fmu, condensation_frequency=DEFAULT_CONDENSATION)),
+            *[("ElasticLinkage.fmu, FMU2Slave loop", f"{mode}, 1 ms", lambda params=params: linkage_fmu(fmu, **params))
+              for mode, params in FMU_MODES],
             ("ElasticLinkage.fmu, FMU2Slave loop", "reduced_basis_size 0 (full model), 1 ms",
              lambda: linkage_fmu(fmu, reduced_basis_size=0)),
             ("ElasticLinkage.fmu, FMU2Slave loop", "iteration_scheme 0 (paper), 1 ms",
              lambda: linkage_fmu(fmu, iteration_scheme=0)),
-            ("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table",
-             lambda: linkage_simulate_fmu(fmu)),
-            ("ElasticLinkage.fmu, fmpy.simulate_fmu",
-             f"condensation_frequency {DEFAULT_CONDENSATION:g} Hz, 1 ms, input table",
-             lambda: linkage_simulate_fmu(fmu, condensation_frequency=DEFAULT_CONDENSATION)),
+            *[("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
+               lambda params=params: linkage_simulate_fmu(fmu, **params)) for mode, params in FMU_MODES],
             ("ElasticLinkage.fmu, fmpy.simulate_fmu", "reduced_basis_size 0 (full model), 1 ms, input table",
              lambda: linkage_simulate_fmu(fmu, reduced_basis_size=0))]
     walls = {}
@@ -659,11 +660,9 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
 
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     n = round(SCENARIO_END / 1e-3)
-    configs = [("defaults", {}), ("condensation_frequency 0 (none)", {"condensation_frequency": 0.0}),
-               ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0})]
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
-            for label, params in configs for fn in [lambda call=call, params=params: call(fmu, **params)]]
+            for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
     if bench_exudyn.available():
         el, dt = exudyn
         runs.append((f"Exudyn {bench_exudyn.version()}", f"ANCF {el} el./link, dt {dt * 1e3:g} ms, generalized-alpha, "

@@ -177,7 +177,7 @@ class _AmplitudeBound:
         x = np.array((1.0, math.cos(phi4), math.sin(phi4))) @ (self.parts @ q).reshape(3, self.ns)
         np.abs(x, out=x)
         amp = (x[:n, None] + x[n:].reshape(n, -1)).max()
-        return float(amp) + self.margin * math.sqrt(float(q @ q)) <= limit
+        return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
 class ElasticLinkage(TableSlave):

@@ -734,14 +734,20 @@ class ReducedIntegrator:
             if z0a.shape == (2 * n,) and compiled is not None:
                 status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
                 self.exponentials += exps
-                if status == _kernel.STATUS_OK:
-                    if not self.system.state_dependent:
-                        return StepResult(z, 1, True, 0.0, "LTI system: one pass")
-                    return StepResult(z, passes, True, change, f"converged in {passes} passes")
-                if status == _kernel.STATUS_NOT_CONVERGED:
-                    return StepResult(z, self.max_passes, False, change,
-                                      not_converged(self.max_passes, change, self.tol))
+                result = self._compiled_result(status, z, passes, change)
+                if result is not None:
+                    return result
         return self._python_step(z0, t0, dt, inputs)
+
+    def _compiled_result(self, status: int, z: np.ndarray, passes: int, change: float) -> StepResult | None:
+        """The StepResult of a compiled step's status (None: it failed there, re-take it in Python)."""
+        if status == _kernel.STATUS_OK:
+            if not self.system.state_dependent:
+                return StepResult(z, 1, True, 0.0, "LTI system: one pass")
+            return StepResult(z, passes, True, change, f"converged in {passes} passes")
+        if status == _kernel.STATUS_NOT_CONVERGED:
+            return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
+        return None
 
     def step_with_torque(self, z0, t0: float, dt: float, motion, t_out: float | None = None):
         """``step`` and, if it converged, its step-mean crank torque (linkdamp.fourbar.outputs.
@@ -759,15 +765,13 @@ class ReducedIntegrator:
             status, z, passes, change, exps, mean, extra = compiled[0].advance(compiled[1], z0, t0, dt, motion,
                                                                                t_out)
             self.exponentials += exps
-            if status == _kernel.STATUS_OK:
-                step = (StepResult(z, 1, True, 0.0, "LTI system: one pass") if not self.system.state_dependent
-                        else StepResult(z, passes, True, change, f"converged in {passes} passes"))
+            step = self._compiled_result(status, z, passes, change)
+            if step is not None and not step.converged:
+                return step, None, None
+            if step is not None:
                 if mean is None:
                     mean = step_mean_crank_torque(self.system, t0, dt, z0, z, motion)
                 return step, mean, extra
-            if status == _kernel.STATUS_NOT_CONVERGED:
-                return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol)), \
-                    None, None
         step = self.step(z0, t0, dt, motion)
         if not step.converged:
             return step, None, None
