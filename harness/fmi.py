@@ -128,6 +128,28 @@ class Archive:
                 for v in self.model_description.modelVariables if v.start is not None}
 
 
+class _HotCalls:
+    """The FMI functions of a master's every step (fmi2DoStep, fmi2SetReal, fmi2GetReal) as ctypes
+    functions of the FMU's library with their C signatures: called directly, without fmpy's
+    per-call Python layers (FMU2Slave's method and _call); their status is checked by the caller
+    as :meth:`Instance.call` checks it. Their own function objects (``dll[name]``), so that fmpy's
+    are left as they are. component: the instance's fmi2Component."""
+
+    def __init__(self, dll, component):
+        from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Real, fmi2Status, fmi2ValueReference
+
+        def function(name, *argtypes):
+            f = dll[name]
+            f.argtypes, f.restype = argtypes, fmi2Status
+            return f
+
+        array_of = (ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real))
+        self.component = component
+        self.do_step = function("fmi2DoStep", fmi2Component, fmi2Real, fmi2Real, fmi2Boolean)
+        self.set_real = function("fmi2SetReal", fmi2Component, *array_of)
+        self.get_real = function("fmi2GetReal", fmi2Component, *array_of)
+
+
 class Instance:
     """One co-simulation instance of an FMU, instantiated on construction (a context manager).
 
@@ -177,6 +199,7 @@ class Instance:
             self.fmu.freeLibrary()
             raise self.error("fmi2Instantiate", None, messages, detail="returned NULL (no instance)")
         self.fmu.component = component
+        self._hot = _HotCalls(self.fmu.dll, component)
         self.state = "instantiated"
         if logging_on:
             self.call("fmi2SetDebugLogging", 1, 0, None)
@@ -222,6 +245,11 @@ class Instance:
             status = status if isinstance(status, int) else OK
         except FMICallException as exc:
             status = int(exc.status)
+        return self._checked(name, status, mark, time, detail)
+
+    def _checked(self, name: str, status: int, mark: int, time: float | None, detail: str) -> int:
+        """The status of the call `name` made after the log count `mark`: returned, or FmiError (with
+        the messages logged since mark) if strict and not fmi2OK (nor a tolerated warning)."""
         if status >= FATAL:
             self.state = "fatal"
         if status == OK or (status == WARNING and self.allow_warnings) or not self.strict:
@@ -254,7 +282,11 @@ class Instance:
 
     def step(self, t: float, h: float) -> int:
         """fmi2DoStep from t over h [s] (noSetFMUStatePriorToCurrentPoint = true)."""
-        return self.call("fmi2DoStep", float(t), float(h), 1, time=t)
+        if self.state == "fatal":
+            return self.call("fmi2DoStep", float(t), float(h), 1, time=t)   # refused, with the reason
+        mark = self._n_logged
+        status = self._hot.do_step(self._hot.component, float(t), float(h), 1)
+        return OK if status == OK else self._checked("fmi2DoStep", status, mark, t, "")
 
     def reset(self) -> int:
         return self._transition("fmi2Reset", "instantiated")
@@ -343,20 +375,31 @@ class Instance:
         """A function(time=None) returning the Real variables `names` as a list (one fmi2GetReal)."""
         vr, out = self._reals(names, "fmi2GetReal")
         detail = "reading " + ", ".join(names)
+        n, get_real, component = len(names), self._hot.get_real, self._hot.component
 
         def read(time=None):
-            self.call("fmi2GetReal", vr, len(names), out, time=time, detail=detail)
-            return list(out)
+            if self.state == "fatal":
+                self.call("fmi2GetReal", vr, n, out, time=time, detail=detail)   # refused, with the reason
+            mark = self._n_logged
+            status = get_real(component, vr, n, out)
+            if status != OK:
+                self._checked("fmi2GetReal", status, mark, time, detail)
+            return out[:]
         return read
 
     def real_writer(self, names: Sequence[str]):
         """A function(values, time=None) setting the Real variables `names` (one fmi2SetReal)."""
         vr, buf = self._reals(names, "fmi2SetReal")
         detail = "setting " + ", ".join(names)
+        n, set_real, component = len(names), self._hot.set_real, self._hot.component
 
         def write(values, time=None):
-            buf[:] = [float(x) for x in values]
-            return self.call("fmi2SetReal", vr, len(names), buf, time=time, detail=detail)
+            buf[:] = list(map(float, values))
+            if self.state == "fatal":
+                return self.call("fmi2SetReal", vr, n, buf, time=time, detail=detail)   # refused, with the reason
+            mark = self._n_logged
+            status = set_real(component, vr, n, buf)
+            return OK if status == OK else self._checked("fmi2SetReal", status, mark, time, detail)
         return write
 
     # -- FMU state
