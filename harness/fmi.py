@@ -130,24 +130,33 @@ class Archive:
 
 class _HotCalls:
     """The FMI functions of a master's every step (fmi2DoStep, fmi2SetReal, fmi2GetReal) as ctypes
-    functions of the FMU's library with their C signatures: called directly, without fmpy's
-    per-call Python layers (FMU2Slave's method and _call); their status is checked by the caller
-    as :meth:`Instance.call` checks it. Their own function objects (``dll[name]``), so that fmpy's
-    are left as they are. component: the instance's fmi2Component."""
+    functions of the FMU's library: called directly, without fmpy's per-call Python layers
+    (FMU2Slave's method and _call); their status is checked by the caller as :meth:`Instance.call`
+    checks it. Their own function objects (``dll[name]``), so that fmpy's are left as they are.
+
+    ``do_step(component, t, h, noSetFMUStatePriorToCurrentPoint)`` converts its arguments (its C
+    signature); ``set_real`` and ``get_real`` take arguments already made C values, ``reals(vr, values)``
+    (the same at every call of a reader or writer: no conversion per call)."""
 
     def __init__(self, dll, component):
-        from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Real, fmi2Status, fmi2ValueReference
+        from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Real, fmi2Status
 
         def function(name, *argtypes):
             f = dll[name]
-            f.argtypes, f.restype = argtypes, fmi2Status
+            if argtypes:
+                f.argtypes = argtypes
+            f.restype = fmi2Status
             return f
 
-        array_of = (ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real))
         self.component = component
+        self._component = fmi2Component(component)
         self.do_step = function("fmi2DoStep", fmi2Component, fmi2Real, fmi2Real, fmi2Boolean)
-        self.set_real = function("fmi2SetReal", fmi2Component, *array_of)
-        self.get_real = function("fmi2GetReal", fmi2Component, *array_of)
+        self.set_real = function("fmi2SetReal")
+        self.get_real = function("fmi2GetReal")
+
+    def reals(self, vr, values) -> tuple:
+        """The arguments of set_real or get_real: (fmi2Component, vr array, its length as size_t, values array)."""
+        return self._component, vr, ctypes.c_size_t(len(vr)), values
 
 
 class Instance:
@@ -200,6 +209,7 @@ class Instance:
             raise self.error("fmi2Instantiate", None, messages, detail="returned NULL (no instance)")
         self.fmu.component = component
         self._hot = _HotCalls(self.fmu.dll, component)
+        self._do_step, self._component = self._hot.do_step, self._hot._component
         self.state = "instantiated"
         if logging_on:
             self.call("fmi2SetDebugLogging", 1, 0, None)
@@ -285,7 +295,7 @@ class Instance:
         if self.state == "fatal":
             return self.call("fmi2DoStep", float(t), float(h), 1, time=t)   # refused, with the reason
         mark = self._n_logged
-        status = self._hot.do_step(self._hot.component, float(t), float(h), 1)
+        status = self._do_step(self._component, float(t), float(h), 1)
         return OK if status == OK else self._checked("fmi2DoStep", status, mark, t, "")
 
     def reset(self) -> int:
@@ -375,13 +385,13 @@ class Instance:
         """A function(time=None) returning the Real variables `names` as a list (one fmi2GetReal)."""
         vr, out = self._reals(names, "fmi2GetReal")
         detail = "reading " + ", ".join(names)
-        n, get_real, component = len(names), self._hot.get_real, self._hot.component
+        n, get_real, args = len(names), self._hot.get_real, self._hot.reals(vr, out)
 
         def read(time=None):
             if self.state == "fatal":
                 self.call("fmi2GetReal", vr, n, out, time=time, detail=detail)   # refused, with the reason
             mark = self._n_logged
-            status = get_real(component, vr, n, out)
+            status = get_real(*args)
             if status != OK:
                 self._checked("fmi2GetReal", status, mark, time, detail)
             return out[:]
@@ -391,14 +401,14 @@ class Instance:
         """A function(values, time=None) setting the Real variables `names` (one fmi2SetReal)."""
         vr, buf = self._reals(names, "fmi2SetReal")
         detail = "setting " + ", ".join(names)
-        n, set_real, component = len(names), self._hot.set_real, self._hot.component
+        n, set_real, args = len(names), self._hot.set_real, self._hot.reals(vr, buf)
 
         def write(values, time=None):
             buf[:] = list(map(float, values))
             if self.state == "fatal":
                 return self.call("fmi2SetReal", vr, n, buf, time=time, detail=detail)   # refused, with the reason
             mark = self._n_logged
-            status = set_real(component, vr, n, buf)
+            status = set_real(*args)
             return OK if status == OK else self._checked("fmi2SetReal", status, mark, time, detail)
         return write
 

@@ -133,3 +133,152 @@ def test_the_amplitude_bound_never_hides_a_warning_and_the_warning_comes_at_the_
     assert compiled >= 500 or slave.model.model._kernel is None
     table1 = [(t, m) for t, m in logs if "Table 1" in m]
     assert len(table1) == 1 and table1[0][0] == first[0] and f"amplitude {first[1]} [1]" in table1[0][1]
+
+
+def test_record_kept_keeps_the_samples_of_record_and_the_gaps_of_the_history():
+    """record_kept (the slave's per-step record, its interior gaps kept in step) leaves the same samples as
+    record, and its gaps equal interior_gaps of the history, at every step: irregular steps, a regular grid
+    (ties), and samples replaced at the same time (a step retaken after a rollback)."""
+    module = _module()
+    rng = random.Random(11)
+    for grid in ("irregular", "regular", "replaced"):
+        reference, kept = [[0.0, 0.0]], [[0.0, 0.0]]
+        gaps = module.interior_gaps(kept)
+        t = 0.0
+        for k in range(400):
+            if grid == "replaced" and k % 3 == 2:
+                pass   # the same t again: the newest sample is replaced
+            else:
+                t += 1e-3 if grid != "irregular" else rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
+            module.record(reference, t, float(k))
+            module.record_kept(kept, gaps, t, float(k))
+            assert kept == reference, (grid, k)
+            assert gaps == module.interior_gaps(kept), (grid, k)
+        assert len(kept) == module.HISTORY_MAX
+
+
+def test_crank_motion_is_the_checked_crank_motion():
+    """crank_motion (no checks for finite floats) gives a CrankMotion equal, field by field and in type, to
+    the checked constructor's; anything else goes to that constructor (its ValueError naming the field)."""
+    module = _module()
+    for args in ((0.0, 1.5, 20.0, -3.0), (1e-3, -0.0, 0.0, 1e6), (-2.0, 1e300, -1e300, 5e-324)):
+        fast, checked = module.crank_motion(*args), module.CrankMotion(*args)
+        assert type(fast) is module.CrankMotion and fast == checked and vars(fast) == vars(checked)
+        assert [math.copysign(1.0, a) for a in vars(fast).values()] == [math.copysign(1.0, a) for a in args]
+    assert module.crank_motion(0, 1, 2.0, 3.0) == module.CrankMotion(0.0, 1.0, 2.0, 3.0)   # ints: converted
+    for bad in (math.nan, math.inf, -math.inf):
+        try:
+            module.crank_motion(0.0, 0.0, 1.0, bad)
+        except ValueError as e:
+            assert "crank motion alpha must be a finite number" in str(e)
+        else:
+            raise AssertionError(f"alpha = {bad} accepted")
+
+
+def _vr(slave, name):
+    return next(vr for vr, v in slave._by_vr.items() if v.name == name)
+
+
+def _general_path(slave):
+    """The slave made to take every step through the general loop of internal steps (internal_steps)."""
+    slave.fast_path = False
+    return slave
+
+
+def _outputs(slave):
+    return {v.name: getattr(slave, v.name) for v in slave.table.outputs}
+
+
+def test_the_one_internal_step_path_equals_the_general_path_bit_for_bit():
+    """ElasticLinkage.advance's path for one internal step (fused_step) gives, bit for bit, the state, history
+    and every output of the general loop (internal_steps) along a ramp with irregular communication steps,
+    input derivatives set for some steps, and steps at the internal step exactly; a step longer than
+    internal_step takes the general path in both."""
+    module = _module()
+    fast, general = _slave(module, crank_speed=0.0), _general_path(_slave(module, crank_speed=0.0))
+    rng = random.Random(3)
+    t, taken = 0.0, {"fast": 0}
+    original = fast.fused_step
+
+    def counted(*args):
+        taken["fast"] += 1
+        return original(*args)
+
+    fast.fused_step = counted
+    for k in range(300):
+        h = rng.choice((1e-3, 1e-3, 2e-3, 5e-4, 3e-4, 2.5e-3))
+        speed = 30.0 * min(1.0, t / 0.2) + 2.0 * math.sin(50.0 * t)
+        for slave in (fast, general):
+            slave.crank_speed = speed
+            if k % 7 == 3:
+                slave.set_real_input_derivatives([_vr(slave, "crank_speed")], [1], [150.0])
+            assert slave.do_step(t, h)
+        a, b = fast.model_state(), general.model_state()
+        assert np.array_equal(a.pop("z"), b.pop("z")) and a == b, k
+        assert _outputs(fast) == _outputs(general), k
+        t += h
+    assert 0 < taken["fast"] < 300       # both paths taken by the fast slave
+
+
+def _refused(call, *args):
+    try:
+        call(*args)
+    except Exception as e:
+        assert type(e).__name__ == "SlaveError", repr(e)
+        return str(e)
+    raise AssertionError(f"{call.__name__}{args} was not refused")
+
+
+def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
+    """The per-step shortcuts refuse what the general checks refuse, with their messages, and leave the
+    slave usable: a set_real of a list set before (its cached names) with a value that is not a number, a
+    crank_speed out of range at doStep, an output out of its range after the one-internal-step path (the
+    outputs' one-pass check). After each, the slave steps on exactly as a twin that never saw them."""
+    module = _module()
+    slave, twin = _slave(module, crank_speed=0.0), _slave(module, crank_speed=0.0)
+    vr = [_vr(slave, "crank_speed")]
+    t = 0.0
+
+    def step_both(speed):
+        nonlocal t
+        for s in (slave, twin):
+            s.set_real(vr, [speed])
+            assert s.do_step(t, 1e-3)
+        t += 1e-3
+        a, b = slave.model_state(), twin.model_state()
+        assert np.array_equal(a.pop("z"), b.pop("z")) and a == b
+        assert _outputs(slave) == _outputs(twin)
+
+    for k in range(70):
+        step_both(0.3 * k)
+    speed = slave.crank_speed
+    text = _refused(slave.set_real, vr, ["fast"])
+    assert "crank_speed" in text and "'fast'" in text and "nothing of this call was set" in text
+    assert slave.crank_speed == speed
+    step_both(21.5)
+
+    for bad in (math.nan, math.inf, -math.inf):   # crank_speed: any finite number
+        before, outputs = slave.model_state(), _outputs(slave)
+        slave.set_real(vr, [bad])
+        text = _refused(slave.do_step, t, 1e-3)
+        assert "crank_speed" in text and repr(bad) in text, text
+        after = slave.model_state()
+        assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
+    step_both(22.0)
+
+    original = slave.update_outputs
+
+    def diverged():
+        original()
+        slave.coupler_mid_strain = 0.5   # beyond the strains' validity range (tables.STRAIN_LIMIT)
+
+    slave.update_outputs = diverged
+    before, outputs = slave.model_state(), _outputs(slave)
+    slave.set_real(vr, [22.5])
+    text = _refused(slave.do_step, t, 1e-3)
+    assert "coupler_mid_strain" in text and "0.5" in text and "diverged" in text, text
+    after = slave.model_state()
+    assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
+    slave.update_outputs = original
+    for k in range(5):
+        step_both(22.5 + 0.1 * k)

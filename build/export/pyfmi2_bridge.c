@@ -58,6 +58,24 @@
 
 #define BRIDGE_STATE_MAGIC 0x4C4B4446u /* "LKDF" */
 
+typedef enum {
+    METHOD_DO_STEP,
+    METHOD_SET_REAL, METHOD_SET_INTEGER, METHOD_SET_BOOLEAN, METHOD_SET_STRING,
+    METHOD_GET_REAL, METHOD_GET_INTEGER, METHOD_GET_BOOLEAN, METHOD_GET_STRING,
+    METHOD_COUNT
+} Method;
+
+static const char *const METHOD_NAMES[METHOD_COUNT] = {
+    "do_step", "set_real", "set_integer", "set_boolean", "set_string",
+    "get_real", "get_integer", "get_boolean", "get_string",
+};
+
+typedef struct {
+    size_t n;
+    fmi2ValueReference *vr; /* a copy of the references of `tuple` */
+    PyObject *tuple;        /* a tuple of n ints (NULL: none) */
+} VrTuple;
+
 typedef struct {
     fmi2CallbackFunctions cb; /* a copy: the importer's struct may not outlive the call */
     char *instance_name;
@@ -71,6 +89,11 @@ typedef struct {
     PyObject *slave;
     PyObject *log_queue;
     PyObject *strings; /* keeps the last fmi2GetString results alive */
+    /* the slave's bound methods of the calls a master makes at every step, looked up at their first
+       call (NULL: not yet), and the tuple of the last valueReference list set and got: a master sets
+       and gets the same lists at every step. Cleared whenever the slave object is replaced. */
+    PyObject *methods[METHOD_COUNT];
+    VrTuple vr_tuples[2]; /* 0: the last set, 1: the last get */
     double last_successful_time;
     int terminated;
 } Bridge;
@@ -367,6 +390,26 @@ static int load_slave_class(Bridge *b)
     return b->slave_class != NULL;
 }
 
+/* Drop the cached bound methods and valueReference tuples (GIL held). */
+static void clear_call_cache(Bridge *b)
+{
+    size_t i;
+    for (i = 0; i < METHOD_COUNT; i++) Py_CLEAR(b->methods[i]);
+    for (i = 0; i < 2; i++) {
+        Py_CLEAR(b->vr_tuples[i].tuple);
+        free(b->vr_tuples[i].vr);
+        b->vr_tuples[i].vr = NULL;
+        b->vr_tuples[i].n = 0;
+    }
+}
+
+/* The slave's bound method `which` (borrowed; NULL with an exception set if it has none). */
+static PyObject *slave_method(Bridge *b, Method which)
+{
+    if (b->methods[which] == NULL) b->methods[which] = PyObject_GetAttrString(b->slave, METHOD_NAMES[which]);
+    return b->methods[which];
+}
+
 /* Construct a fresh slave object (instantiate and reset). */
 static int create_slave(Bridge *b)
 {
@@ -385,6 +428,7 @@ static int create_slave(Bridge *b)
         Py_DECREF(slave);
         return 0;
     }
+    clear_call_cache(b); /* the old object's methods */
     Py_XDECREF(b->slave);
     Py_XDECREF(b->log_queue);
     b->slave = slave;
@@ -400,12 +444,15 @@ static void free_bridge(Bridge *b)
     if (b == NULL) return;
     if (python_running()) { /* rule 7: no Python object is touched once finalizing */
         PyGILState_STATE gil = PyGILState_Ensure();
+        clear_call_cache(b);
         Py_XDECREF(b->strings);
         Py_XDECREF(b->log_queue);
         Py_XDECREF(b->slave);
         Py_XDECREF(b->slave_class);
         PyGILState_Release(gil);
     }
+    free(b->vr_tuples[0].vr); /* NULL once cleared above */
+    free(b->vr_tuples[1].vr);
     for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
     free(b->categories);
     free(b->instance_name);
@@ -481,9 +528,43 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr)
     return list;
 }
 
+/* The valueReferences as a tuple of ints (new reference): the one of the last call of this
+   direction (slot 0 set, 1 get) if the references are the same, else a new one, kept for the next. */
+static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], size_t nvr)
+{
+    VrTuple *cache = &b->vr_tuples[slot];
+    fmi2ValueReference *copy;
+    PyObject *tuple;
+    size_t i;
+    if (cache->tuple != NULL && cache->n == nvr && memcmp(cache->vr, vr, nvr * sizeof *vr) == 0) {
+        Py_INCREF(cache->tuple);
+        return cache->tuple;
+    }
+    tuple = PyTuple_New((Py_ssize_t)nvr);
+    if (tuple == NULL) return NULL;
+    for (i = 0; i < nvr; i++) {
+        PyObject *v = PyLong_FromUnsignedLong(vr[i]);
+        if (v == NULL) {
+            Py_DECREF(tuple);
+            return NULL;
+        }
+        PyTuple_SetItem(tuple, (Py_ssize_t)i, v); /* steals v */
+    }
+    copy = (fmi2ValueReference *)malloc(nvr * sizeof *vr);
+    if (copy != NULL) { /* else: not kept, the call goes on */
+        memcpy(copy, vr, nvr * sizeof *vr);
+        Py_XDECREF(cache->tuple);
+        free(cache->vr);
+        cache->vr = copy;
+        cache->n = nvr;
+        cache->tuple = tuple;
+        Py_INCREF(tuple);
+    }
+    return tuple;
+}
+
 typedef enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING } Kind;
 
-static const char *const SETTERS[] = {"set_real", "set_integer", "set_boolean", "set_string"};
 static const char *const GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_string"};
 
 static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, const fmi2ValueReference vr[],
@@ -500,7 +581,7 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
         return fmi2Error;
     }
     if (!enter(b, where, &gil)) return fmi2Error;
-    vrs = vr_list(vr, nvr);
+    vrs = vr_tuple(b, 0, vr, nvr);
     vals = PyList_New((Py_ssize_t)nvr);
     for (i = 0; vrs != NULL && vals != NULL && i < nvr; i++) {
         PyObject *v = NULL;
@@ -518,8 +599,10 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
         if (v == NULL) break;
         PyList_SetItem(vals, (Py_ssize_t)i, v);
     }
-    if (!PyErr_Occurred() && vrs != NULL && vals != NULL)
-        res = PyObject_CallMethod(b->slave, SETTERS[kind], "(OO)", vrs, vals);
+    if (!PyErr_Occurred() && vrs != NULL && vals != NULL) {
+        PyObject *setter = slave_method(b, (Method)(METHOD_SET_REAL + kind));
+        if (setter != NULL) res = PyObject_CallFunctionObjArgs(setter, vrs, vals, NULL);
+    }
     if (res == NULL) status = python_error(b, where);
     Py_XDECREF(res);
     Py_XDECREF(vals);
@@ -541,11 +624,16 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
         return fmi2Error;
     }
     if (!enter(b, where, &gil)) return fmi2Error;
-    vrs = vr_list(vr, nvr);
+    vrs = vr_tuple(b, 1, vr, nvr);
     if (vrs != NULL) {
-        PyObject *returned = PyObject_CallMethod(b->slave, GETTERS[kind], "(O)", vrs);
-        if (returned != NULL) res = PySequence_List(returned); /* a list owns the items we point into */
-        Py_XDECREF(returned);
+        PyObject *getter = slave_method(b, (Method)(METHOD_GET_REAL + kind));
+        PyObject *returned = getter != NULL ? PyObject_CallFunctionObjArgs(getter, vrs, NULL) : NULL;
+        if (returned != NULL && kind != KIND_STRING && PyList_CheckExact(returned)) {
+            res = returned; /* read here and released: no copy needed */
+        } else {
+            if (returned != NULL) res = PySequence_List(returned); /* a list of ours owns the strings we point into */
+            Py_XDECREF(returned);
+        }
     }
     Py_XDECREF(vrs);
     if (res != NULL && PyList_Size(res) != (Py_ssize_t)nvr) {
@@ -555,7 +643,7 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
         Py_CLEAR(res);
     }
     for (i = 0; res != NULL && i < nvr; i++) {
-        PyObject *item = PySequence_GetItem(res, (Py_ssize_t)i);
+        PyObject *item = PyList_GetItem(res, (Py_ssize_t)i); /* borrowed: res is a list of nvr items */
         if (item == NULL) {
             Py_CLEAR(res);
             break;
@@ -578,7 +666,6 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
                 ((fmi2String *)values)[i] = PyUnicode_AsUTF8AndSize(item, NULL);
                 break;
         }
-        Py_DECREF(item);
         if (PyErr_Occurred()) Py_CLEAR(res);
     }
     if (res == NULL) {
@@ -1094,7 +1181,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     int ok;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enter(b, "fmi2DoStep", &gil)) return fmi2Error;
-    res = PyObject_CallMethod(b->slave, "do_step", "(dd)", currentCommunicationPoint, communicationStepSize);
+    res = NULL;
+    {
+        PyObject *do_step = slave_method(b, METHOD_DO_STEP);
+        PyObject *t = do_step != NULL ? PyFloat_FromDouble(currentCommunicationPoint) : NULL;
+        PyObject *h = t != NULL ? PyFloat_FromDouble(communicationStepSize) : NULL;
+        if (h != NULL) res = PyObject_CallFunctionObjArgs(do_step, t, h, NULL);
+        Py_XDECREF(t);
+        Py_XDECREF(h);
+    }
     if (res == NULL) {
         b->last_successful_time = currentCommunicationPoint;
         return leave(b, gil, python_error(b, "fmi2DoStep"));

@@ -34,6 +34,11 @@ class DcMotor(TableSlave):
     def model_state(self):
         return {"z": self.model.state}
 
+    def rollback_state(self):
+        # by reference: DcMotorModel.step assigns a new state array, never changes one in place, and
+        # set_model_state copies
+        return {"z": self.model.state}
+
     def check_model_state(self, model, state, time):
         if not (isinstance(state, dict) and set(state) == {"z"}):
             raise ValueError("the physics' state must be {'z': [current, motor speed, angle]}")

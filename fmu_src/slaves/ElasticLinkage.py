@@ -121,6 +121,42 @@ def record(history: list[list[float]], t: float, speed: float) -> None:
         del history[1 + gaps.index(min(gaps))]   # index: the first (oldest) of equal gaps
 
 
+def interior_gaps(history: list[list[float]]) -> list[float]:
+    """[t_(i+1) − t_(i−1) for each interior sample i = 1 .. len − 2] [s]: what record's thinning compares."""
+    times = list(map(_TIME, history))
+    return list(map(operator.sub, times[2:], times[:-2]))
+
+
+def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: float) -> None:
+    """record(history, t, speed), with gaps = interior_gaps(history) kept in step (before and after):
+    the same samples, without recomputing every gap at every step once the history is full."""
+    if history and history[-1][0] == t:
+        history[-1] = [t, speed]   # the times are unchanged, so are the gaps
+    else:
+        history.append([t, speed])
+        if len(history) >= 3:
+            gaps.append(t - history[-3][0])   # the previous newest sample is interior now
+    while len(history) > HISTORY_MAX:
+        head = gaps[:len(history) - HISTORY_RECENT - 1]   # those of i = 1 .. len - HISTORY_RECENT - 1
+        i = 1 + head.index(min(head))   # the first (oldest) of equal gaps, as record
+        del history[i], gaps[i - 1]
+        if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
+            gaps[i - 2] = history[i][0] - history[i - 2][0]
+        if i <= len(history) - 2:
+            gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
+
+
+def crank_motion(t0: float, theta0: float, omega0: float, alpha: float) -> CrankMotion:
+    """CrankMotion(t0, theta0, omega0, alpha), made without its checks when all four are finite floats
+    (what its __post_init__ checks and makes of them, the same fields); otherwise the checked constructor
+    (its ValueError for a non-finite value)."""
+    if type(t0) is type(theta0) is type(omega0) is type(alpha) is float and math.isfinite(t0 + theta0 + omega0 + alpha):
+        motion = object.__new__(CrankMotion)
+        vars(motion).update(t0=t0, theta0=theta0, omega0=omega0, alpha=alpha)
+        return motion
+    return CrankMotion(t0, theta0, omega0, alpha)
+
+
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
     and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring).
@@ -129,14 +165,21 @@ class _Run:
     model, else None), ``step_with_torque`` (ReducedIntegrator.step_with_torque, else None: the step, its
     step-mean torque and at the last internal step the outputs in one compiled call) and ``extra``, the
     outputs and rocker strain amplitude it computed for the current state (None: none; not state, a
-    restored state computes them)."""
+    restored state computes them), ``gaps`` (interior_gaps of the history, kept in step by record_kept; None:
+    to be computed) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
+
+    z is never changed in place (each step and each restored state assign a new array): the rollback
+    snapshot holds it by reference."""
 
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
+        self.gaps = None
         self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
         self.limits = link_limits(model.params)   # fixed parameters: once per model, not per step
+        self.elastic = tuple((link, f"{link}_mid_strain", self.limits[f"elastic_limit_{link}"])
+                             for link in ("coupler", "rocker"))
         reduced = isinstance(model, ReducedFourBarModel)
         self.bound = _AmplitudeBound(model) if reduced else None
         self.step_with_torque = integrator.step_with_torque if isinstance(integrator, ReducedIntegrator) else None
@@ -182,6 +225,9 @@ class _AmplitudeBound:
 
 class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
+    #: advance takes a communication step of one internal step with the compiled model in fused_step (False:
+    #: always internal_steps, the general loop, which gives the same numbers; the tests compare them)
+    fast_path = True
 
     def create_model(self, p):
         params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
@@ -214,13 +260,39 @@ class ElasticLinkage(TableSlave):
         return history_slope(self.model.history, t, float(self.crank_speed), h)
 
     def advance(self, t, h):
-        run, speed = self.model, float(self.crank_speed)
-        alpha = self.crank_acceleration(t, h)
-        motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
-        z, work, extra = run.z, 0.0, None
+        run, speed = self._model, float(self.crank_speed)
+        given = self._input_derivatives.get("crank_speed")   # crank_acceleration, inline
+        alpha = given if given is not None else history_slope(run.history, t, speed, h)
+        motion = run.motion = crank_motion(t, run.theta, speed, alpha)
         run.extra = None
+        if run.step_with_torque is not None and h / self.internal_step * (1.0 - 1e-12) <= 1.0 and self.fast_path:
+            # one internal step: substeps would give ceil(h / internal_step (1 - 1e-12)) = 1 step
+            z, work, extra = self.fused_step(run, t, h, motion)
+        else:
+            z, work, extra = self.internal_steps(run, t, h, motion)
+        run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
+        run.torque_mean = work / h
+        run.extra = extra
+        if run.gaps is None:
+            run.gaps = interior_gaps(run.history)
+        record_kept(run.history, run.gaps, t, speed)
+
+    def fused_step(self, run, t: float, h: float, motion):
+        """internal_steps for one internal step with the compiled fused step (run.step_with_torque):
+        substeps gives [(t + 0 · h, h)], and the same arithmetic without the loop."""
+        t0 = t + 0.0
+        step, torque, extra = run.step_with_torque(run.z, t0, h, motion, t + h)
+        if not step.converged:
+            raise self.step_failed(t0, step)
+        return step.z, 0.0 + h * torque, extra
+
+    def internal_steps(self, run, t: float, h: float, motion):
+        """(z at t + h, the work h · crank_torque_mean [J], extra of the last internal step or None) of the
+        internal steps of substeps(t, h, internal_step) from run.z, crank motion `motion`."""
+        z, work, extra = run.z, 0.0, None
+        fused = run.step_with_torque
         steps = self.substeps(t, h, self.internal_step)
-        fused, last = run.step_with_torque, len(steps) - 1
+        last = len(steps) - 1
         for j, (tj, dt) in enumerate(steps):   # one internal step each
             if fused is not None:   # the step, its mean torque and (last) the outputs at t + h in one call
                 step, torque, extra = fused(z, tj, dt, motion, t + h if j == last else None)
@@ -232,13 +304,10 @@ class ElasticLinkage(TableSlave):
                 torque = step_mean_crank_torque(run.model, tj, dt, z, z1, motion)
             work += dt * torque
             z = z1
-        run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
-        run.torque_mean = work / h
-        run.extra = extra
-        record(run.history, t, speed)
+        return z, work, extra
 
     def update_outputs(self):
-        run = self.model
+        run = self._model
         if run.extra is not None:   # computed with the step (the same numbers as run.model.outputs)
             # plain instance attributes (TableSlave): one dict update instead of a setattr each
             vars(self).update(zip(OUTPUT_KEYS, run.extra))   # zip stops at the 11 outputs
@@ -251,8 +320,7 @@ class ElasticLinkage(TableSlave):
         return self.model.model.divergence_cause(float(self.crank_speed))
 
     def step_warnings(self):
-        run = self.model
-        p = run.model.params
+        run = self._model
         lo, hi = TABLE1_STRAIN_RANGE
         out = []
         if "table1" in self._warned:  # once warned, not again
@@ -268,10 +336,9 @@ class ElasticLinkage(TableSlave):
         if amp > hi:
             out.append(("table1", f"the rocker's strain amplitude {amp:.4g} [1] is above the range of Table 1, "
                                   f"[{lo:.4g}, {hi:.4g}] [1], over which its loss-factor laws were fitted: "
-                                  f"the damping (damping_model = {p.damping_model}) is extrapolated"))
-        limits = run.limits
-        for link in ("coupler", "rocker"):
-            strain, limit = getattr(self, f"{link}_mid_strain"), limits[f"elastic_limit_{link}"]
+                                  f"the damping (damping_model = {run.model.params.damping_model}) is extrapolated"))
+        for link, output, limit in run.elastic:
+            strain = getattr(self, output)
             if abs(strain) > limit:
                 out.append((f"elastic_{link}", f"{link}_mid_strain = {strain:.4g} [1] is beyond the {link}'s "
                             f"elastic limit {limit:.4g} [1] (assumed {ELASTIC_LIMIT_STRESS[link] / 1e6:g} MPa "
@@ -287,10 +354,10 @@ class ElasticLinkage(TableSlave):
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
-        # place (record, set_model_state), so a copy of its list keeps them; z is copied (cheap)
-        run = self.model
+        # place (record_kept, set_model_state), so a copy of its list keeps them; z by reference (_Run)
+        run = self._model
         m = run.motion
-        return {"z": run.z.copy(), "t": run.t, "theta": run.theta,
+        return {"z": run.z, "t": run.t, "theta": run.theta,
                 "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history),
                 "torque_mean": run.torque_mean}
 
@@ -321,5 +388,6 @@ class ElasticLinkage(TableSlave):
         run.t, run.theta = float(state["t"]), float(state["theta"])
         run.motion = CrankMotion(*state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
+        run.gaps = None
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
         run.extra = None

@@ -145,6 +145,21 @@ def _values_of(names: tuple[str, ...]):
     return lambda slave: tuple(getattr(slave, name) for name in names)
 
 
+def _quietly(function):
+    """function(*args) with numpy's floating-point warnings silenced (the step's failures are reported
+    through the FMU's log, not as RuntimeWarnings on the host's stderr). numpy >= 2: errstate as a
+    decorator (a context variable set per call: re-entrant and per thread); older numpy: a new errstate
+    context per call."""
+    quiet = dict(over="ignore", invalid="ignore", divide="ignore", under="ignore")
+    if int(np.__version__.split(".")[0]) >= 2:
+        return np.errstate(**quiet)(function)
+
+    def quietly(*args):
+        with np.errstate(**quiet):
+            return function(*args)
+    return quietly
+
+
 def _check_run_state(state, keys: set[str], n_dof: int, z_what: str, time: float | None) -> tuple[np.ndarray, float]:
     """The part every slave's physics state shares: `state` is a mapping holding `keys`, its z is
     finite of shape (2 n_dof,) (`z_what` names its entries) and its t [s] a finite number equal to
@@ -188,7 +203,8 @@ class TableSlave(Fmi2Slave):
         self._real_outputs = tuple(_bounds(v) for v in self._outputs if v.type == "Real")
         self._real_output_values = _values_of(tuple(v.name for v, _, _ in self._real_outputs))
         self._input_bounds = tuple(_bounds(v) for v in self._inputs)
-        self._get_lists: dict[tuple, tuple[tuple[str, ...], Variable | None]] = {}  # _get
+        self._get_lists: dict[tuple, tuple] = {}  # _get: (values of the names, an output or None, conversion)
+        self._set_inputs: dict[tuple, tuple] = {}  # _set: (names, conversion) of lists of inputs only
         for v in table.variables:
             if hasattr(self, v.name):
                 raise TypeError(f"{table.model_name}: variable {v.name} shadows an attribute of the slave")
@@ -321,23 +337,38 @@ class TableSlave(Fmi2Slave):
         if found is None:
             variables = self._variables(vrs, kind)  # refuses an unknown reference: nothing kept
             outputs = [v for v in variables if v.causality == "output"]
-            found = (tuple(v.name for v in variables), outputs[0] if outputs else None)
+            found = (_values_of(tuple(v.name for v in variables)), outputs[0] if outputs else None,
+                     _PYTHON_TYPE[kind])
             if len(self._get_lists) < 64:
                 self._get_lists[key] = found
-        names, output = found
-        if output is not None and self._mode == "instantiated":
-            raise SlaveError(f"output {output.name} is calculated from the parameters at "
-                             f"initialization: it can be read from fmi2EnterInitializationMode on "
-                             f"(mode {self._mode})")
-        if self._mode == "initialization" and self._dirty and output is not None:
-            self._prepare()  # initial unknowns are computed from the parameters set so far
-        convert = _PYTHON_TYPE[kind]
-        return [convert(getattr(self, name)) for name in names]
+        values, output, convert = found
+        if output is not None and self._mode != "step":
+            if self._mode == "instantiated":
+                raise SlaveError(f"output {output.name} is calculated from the parameters at "
+                                 f"initialization: it can be read from fmi2EnterInitializationMode on "
+                                 f"(mode {self._mode})")
+            if self._mode == "initialization" and self._dirty:
+                self._prepare()  # initial unknowns are computed from the parameters set so far
+        return list(map(convert, values(self)))
 
     def _set(self, vrs, values, kind):
         """All values or none: every one is checked (reference, causality, mode, type) before
         any is written."""
+        key = (kind, *vrs)
+        inputs = self._set_inputs.get(key)
+        if inputs is not None and len(values) == len(inputs[0]):
+            # a list of inputs set before (a master sets the same list every step): only the
+            # values' conversion can fail, and then the general checks below name the value
+            try:
+                converted = list(map(inputs[1], values))
+            except (TypeError, ValueError, OverflowError):
+                pass
+            else:
+                vars(self).update(zip(inputs[0], converted))   # plain instance attributes
+                return
         variables = self._variables(vrs, kind)
+        if inputs is None and len(self._set_inputs) < 64 and all(v.causality == "input" for v in variables):
+            self._set_inputs[key] = (tuple(v.name for v in variables), _PYTHON_TYPE[kind])
         if len(values) != len(variables):
             raise SlaveError(f"{len(variables)} valueReferences but {len(values)} values")
         convert = _PYTHON_TYPE[kind]
@@ -357,7 +388,6 @@ class TableSlave(Fmi2Slave):
             setattr(self, v.name, value)
             if v.causality == "parameter":
                 self._dirty = True
-        return variables
 
     def accept_input_derivatives(self, vrs, orders, values):
         """fmi2SetRealInputDerivatives for a slave whose table declares derivative_max on some
@@ -389,6 +419,9 @@ class TableSlave(Fmi2Slave):
         self._input_derivatives.update(checked)
 
     def get_real(self, vrs):
+        found = self._get_lists.get(("Real", *vrs))
+        if found is not None and self._mode == "step":   # what _get returns then, without its checks
+            return list(map(float, found[0](self)))
         return self._get(vrs, "Real")
 
     def get_integer(self, vrs):
@@ -475,6 +508,13 @@ class TableSlave(Fmi2Slave):
         return ", ".join(f"{v.name} = {getattr(self, v.name)!r}" + (f" [{v.unit}]" if v.unit else "")
                          for v in self.table.inputs)
 
+    @_quietly
+    def _advance_quietly(self, t: float, h: float) -> None:
+        """advance and update_outputs, numpy's floating-point warnings silenced (overflow etc. inside
+        a diverging step: do_step reports it through the log, not as RuntimeWarnings on stderr)."""
+        self.advance(t, h)
+        self.update_outputs()
+
     def do_step(self, current_time, step_size):
         if self._mode != "step":
             raise SlaveError(f"fmi2DoStep in {self._mode} mode: call fmi2ExitInitializationMode first")
@@ -482,7 +522,8 @@ class TableSlave(Fmi2Slave):
             raise SlaveError(f"communicationStepSize must be > 0 and finite [s], got {step_size!r}")
         if not math.isfinite(current_time):
             raise SlaveError(f"currentCommunicationPoint must be finite [s], got {current_time!r}")
-        if not math.isclose(current_time, self._time, rel_tol=1e-9, abs_tol=1e-9 * step_size):
+        if current_time != self._time and not math.isclose(current_time, self._time, rel_tol=1e-9,
+                                                           abs_tol=1e-9 * step_size):
             raise SlaveError(f"currentCommunicationPoint must be the end of the previous step, "
                              f"{self._time!r} [s], got {current_time!r}")
         for v, lo, hi in self._input_bounds:
@@ -491,11 +532,7 @@ class TableSlave(Fmi2Slave):
                 raise SlaveError(f"{v.refusal(value)} at t = {current_time!r} s")
         before = (self.rollback_state(), self._output_values(self))
         try:
-            # overflow etc. inside a diverging step: reported below through the log, not as
-            # RuntimeWarnings on the host's stderr
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-                self.advance(current_time, step_size)
-                self.update_outputs()
+            self._advance_quietly(current_time, step_size)
             self._check_outputs(current_time + step_size)
         except Exception as e:
             self.set_model_state(before[0])  # rollback: a refused step changes nothing
