@@ -2,35 +2,13 @@
 
     python -m harness bench [--out DIR] [--repeat 3] [--quick] [--sections 1 4]   (default DIR: results/bench)
 
-Sections (each row: wall time median [min..max] over the repeats, real-time
-factor = simulated / wall time, and the error against a refined solution):
-
-1. the linkage scenario (rocker 2.0 mm, quintic crank-speed ramp 0 -> 200 rpm
-   over 0.6 s, then 10 revolutions: 3.6 s): the model stepped directly (the
-   paper's iteration and the fast one; the full model and the reduced one,
-   linkdamp.fourbar.reduced, the FMU's default), the ElasticLinkage FMU through an
-   FMU2Slave loop and through fmpy.simulate_fmu at 1 ms, scipy's Radau on the
-   same equations, and Exudyn (optional, ``[bench]``: harness.bench_exudyn)
-   modelling the same linkage with its own beam elements at the cheapest of
-   EXUDYN_CANDIDATES within 1 % of its own refined solution; error = peak |mid
-   strain| of coupler / rocker after the ramp against the same model refined
-   (ours: dt = 0.25 ms with the paper's iteration);
-2. the cantilever release test (1.6 N, parabolic damping, 1 s): the full and
-   the reduced model and the DampedCantilever FMU; error = largest relative
-   deviation from the full model at dt = 2.5e-5 s (paper's iteration) of the
-   first-mode modal amplitude (model rows, at every step) or of the decay
-   envelope (FMU rows: peaks of |root strain| at the communication points,
-   parabolic peak interpolation, against the reference's root strain sampled
-   and interpolated the same way); the time per doStep, and the reduced
-   stepper's step without FMI;
-3. the Padé exponential (linkdamp.pade, delta = 1e-16) against
-   scipy.linalg.expm on the models' own step matrices F dt (balanced, as the
-   integrator uses them);
-4. cost per simulated second against elements per link (2 ... 32), table and
-   a log-log plot (bench_elements.png).
-
+Each row: wall time median [min..max] over the repeats, real-time factor, and the error against a
+refined solution (each section's heading says which). Sections: 1. the linkage scenario (quintic
+crank-speed ramp to 200 rpm over 0.6 s, then 10 revolutions) stepped as model, reduced model, FMU
+(FMU2Slave loop, fmpy.simulate_fmu), scipy's Radau and Exudyn (``[bench]``, harness.bench_exudyn);
+2. the cantilever release test (1.6 N, parabolic damping, 1 s); 3. the Padé exponential against
+scipy.linalg.expm on the models' step matrices; 4. cost against elements per link (bench_elements.png).
 Not a test: figures depend on the machine; the ratios are what carries over.
-BLAS runs single-threaded (harness/__init__.py sets it before numpy is imported).
 """
 from __future__ import annotations
 
@@ -84,26 +62,19 @@ def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
     return np.array([np.abs(np.asarray(coupler)[after]).max(), np.abs(np.asarray(rocker)[after]).max()])
 
 
-def linkage_model(elements: int = 4, reduced: int = 0, iteration: str = "forcing", kernel: bool | None = None,
-                  condense_above=None):
-    """(model, integrator): the full model (reduced = 0) or its projection on `reduced` Ritz vectors
-    (linkdamp.fourbar.reduced, stepped by its ReducedIntegrator), as the ElasticLinkage FMU builds them;
-    kernel, condense_above: of ReducedFourBarModel (kernel None: the compiled step when available, False:
-    the Python step; condense_above None: no static condensation)."""
+def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0,
+                      kernel: bool | None = None, condense_above=None) -> np.ndarray:
+    """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated), the
+    model built in the run: the full model (reduced = 0) or ReducedFourBarModel on `reduced` Ritz vectors
+    (kernel None: the compiled step when available, False: the Python step; condense_above None: no
+    static condensation)."""
     params = FourBarParameters(elements_per_link=elements)
     if reduced:
         model = ReducedFourBarModel(params, reduced, kernel=kernel, condense_above=condense_above)
-        return model, ReducedIntegrator(model, iteration=iteration)
-    model = FourBarModel(params)
-    return model, ExponentialIntegrator(model, iteration=iteration)
-
-
-def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0,
-                      kernel: bool | None = None, condense_above=None) -> np.ndarray:
-    """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated);
-    reduced: the Ritz basis size (0: the full model), kernel, condense_above: of linkage_model. The
-    model's construction is part of the run."""
-    model, integ = linkage_model(elements, reduced, iteration, kernel, condense_above)
+        integ = ReducedIntegrator(model, iteration=iteration)
+    else:
+        model = FourBarModel(params)
+        integ = ExponentialIntegrator(model, iteration=iteration)
     n = int(round(SCENARIO_END / dt))
     theta, prev = 0.0, None
     motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
@@ -142,55 +113,41 @@ def linkage_radau(rtol: float) -> np.ndarray:
     return peaks_after_ramp(sol.t, [o["coupler_mid_strain"] for o in outs], [o["rocker_mid_strain"] for o in outs])
 
 
-def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
-    """ElasticLinkage through the harness's FMU2Slave driver, crank_speed set every step."""
+def _fmu_loop(fmu, step, names, **params):
+    """The scenario through the harness's FMU2Slave driver, crank_speed set every step: the outputs
+    `names` at every step, shape (n, len(names)), and the loop's wall and CPU time per doStep [s]."""
     from .fmi import Instance
 
     n = int(round(SCENARIO_END / step))
-    t_out, c_out, r_out = np.empty(n), np.empty(n), np.empty(n)
+    out = np.empty((n, len(names)))
     with Instance(fmu, "bench") as inst:
         inst.initialize(0.0, SCENARIO_END, crank_speed=0.0, **params)
-        write = inst.real_writer(["crank_speed"])
-        read = inst.real_reader(["coupler_mid_strain", "rocker_mid_strain"])
+        write, read = inst.real_writer(["crank_speed"]), inst.real_reader(names)
+        start, cpu = time.perf_counter(), time.process_time()
         for k in range(n):
-            t = k * step
-            write([ramp_speed(t)])
-            inst.step(t, step)
-            c_out[k], r_out[k] = read()
-            t_out[k] = t + step
-    return peaks_after_ramp(t_out, c_out, r_out)
+            write([ramp_speed(k * step)])
+            inst.step(k * step, step)
+            out[k] = read()
+        return out, (time.perf_counter() - start) / n, (time.process_time() - cpu) / n
+
+
+def linkage_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
+    """ElasticLinkage through the harness's FMU2Slave driver: peaks_after_ramp."""
+    out = _fmu_loop(fmu, step, ["coupler_mid_strain", "rocker_mid_strain"], **params)[0]
+    return peaks_after_ramp(step * np.arange(len(out)) + step, out[:, 0], out[:, 1])
 
 
 def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3, **params) -> float:
-    """Two builds of ElasticLinkage (e.g. before and after a change), alternately old, new, old, ...
-    over the scenario in the FMU2Slave loop of linkage_fmu (with these parameters), all outputs
-    (crank_torque_mean included) read at every step: prints each pair's wall and CPU time
-    (time.process_time: less sensitive to other processes) per doStep (the loop only, not
-    instantiation), whether every output is equal (np.array_equal) and the largest difference
-    relative to each output's largest magnitude; returns the median of the wall-time ratios new / old."""
+    """Two builds of ElasticLinkage alternately (old, new, old, ...) in the loop of linkage_fmu, every
+    output read at every step: prints each pair's wall and CPU time per doStep (the loop only),
+    whether the outputs are equal and their largest difference relative to each output's largest
+    magnitude; returns the median of the wall-time ratios new / old."""
     from linkdamp.fourbar.outputs import OUTPUT_NAMES
 
-    from .fmi import Instance
-
     names = list(OUTPUT_NAMES) + ["crank_torque_mean"]
-
-    def run(fmu):
-        n = int(round(SCENARIO_END / step))
-        out = np.empty((n, len(names)))
-        with Instance(fmu, "bench") as inst:
-            inst.initialize(0.0, SCENARIO_END, crank_speed=0.0, **params)
-            write, read = inst.real_writer(["crank_speed"]), inst.real_reader(names)
-            start, cpu = time.perf_counter(), time.process_time()
-            for k in range(n):
-                t = k * step
-                write([ramp_speed(t)])
-                inst.step(t, step)
-                out[k] = read()
-            return (time.perf_counter() - start) / n, (time.process_time() - cpu) / n, out
-
     ratios, cpu_ratios = [], []
     for r in range(repeat):
-        (a, ca, out_a), (b, cb, out_b) = run(old_fmu), run(new_fmu)
+        (out_a, a, ca), (out_b, b, cb) = (_fmu_loop(fmu, step, names, **params) for fmu in (old_fmu, new_fmu))
         ratios.append(b / a)
         cpu_ratios.append(cb / ca)
         rel = float(np.max(np.max(np.abs(out_b - out_a), axis=0) / np.maximum(np.max(np.abs(out_a), axis=0), 1e-300)))
@@ -240,9 +197,8 @@ def envelope_error(run, ref) -> float:
 
 
 def cantilever_model_run(dt: float, iteration: str, ritz_vectors: int = 0) -> dict:
-    """The release test with the model (ritz_vectors 0: the full model; r >= 1: ReducedCantilever,
-    iteration "reduced" its stepper): "modal" (times, first-mode amplitude sqrt(q1^2 + (q1'/w1)^2),
-    q1 = phi1^T M u, from the state at every step: no peak picking) and "strain" (times, root strain)."""
+    """The release test with the model (ritz_vectors 0: the full model, else ReducedCantilever): "modal"
+    (times, first-mode amplitude sqrt(q1^2 + (q1'/w1)^2) at every step) and "strain" (times, root strain)."""
     model = CantileverModel(CantileverParameters(damping_model=1))
     run = model if not ritz_vectors else ReducedCantilever(model, ritz_vectors)
     out = run.simulate(RELEASE_END, dt, initial_tip_force=RELEASE_FORCE, iteration=iteration, return_states=True)
@@ -261,16 +217,15 @@ def modal_error(run, ref) -> float:
 
 
 def sampled_envelope(ref, step: float):
-    """The reference's root strain at the communication points of `step` [s], its envelope (the FMU
-    rows' envelope is taken the same way, so that the peak interpolation's error cancels)."""
+    """Envelope of the reference's root strain sampled every `step` [s], as the FMU rows' is taken."""
     t, y = ref["strain"]
     every = int(round(step / (t[1] - t[0])))
     return envelope(t[::every], y[::every])
 
 
 def cantilever_fmu(fmu, step: float | None = None, **params):
-    """DampedCantilever through the FMU2Slave driver at `step` (None: its default experiment's):
-    (times, envelope of root_strain), and the mean wall time per doStep [s]."""
+    """DampedCantilever in an FMU2Slave loop at `step` (None: its default experiment's): the envelope
+    of root_strain, the wall time per doStep [s] and the step."""
     from fmpy import read_model_description
 
     from .fmi import Instance
@@ -323,16 +278,24 @@ def header() -> list[str]:
             f"fmpy {fmpy.__version__}, exudyn {exu}; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"]
 
 
-#: Exudyn settings (elements per link, dt [s]) tried, cheapest first; the row is the first within 1 %
-#: of Exudyn's own refined solution (EXUDYN_REFINED).
+#: Exudyn settings (elements per link, dt [s]), cheapest first: the row is the first within 1 % of EXUDYN_REFINED.
 EXUDYN_CANDIDATES = ((6, 5e-3), (8, 5e-3), (8, 4e-3), (10, 4e-3), (10, 2e-3), (12, 2e-3), (16, 1e-3))
 EXUDYN_REFINED = (20, 2.5e-4)
 
 
-#: The ElasticLinkage FMU's modes in the speed rows (label, parameters): the defaults (condensed above
-#: DEFAULT_CONDENSATION), not condensed, and condensed above 400 Hz.
+#: The ElasticLinkage FMU's modes in the speed rows (label, parameters).
 FMU_MODES = (("defaults", {}), ("condensation_frequency 0 (none)", {"condensation_frequency": 0.0}),
              ("condensation_frequency 400 Hz", {"condensation_frequency": 400.0}))
+
+
+def exudyn_run(elements: int, dt: float) -> np.ndarray:
+    """The scenario in Exudyn (harness.bench_exudyn): peaks_after_ramp."""
+    from . import bench_exudyn
+    return bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, elements, after=RAMP_TIME)
+
+
+def exudyn_settings(elements: int, dt: float) -> str:
+    return f"ANCF {elements} el./link, dt {dt * 1e3:g} ms, generalized-alpha, sparse"
 
 
 def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
@@ -355,32 +318,22 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     r = DEFAULT_BASIS_SIZE
     red = f"reduced model (r = {r} of 24)"
-    cond = f"reduced model (r = {r} of 24, condensed above {DEFAULT_CONDENSATION:g} Hz)"
-    runs = [("model", "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential")),
-            ("model", "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing")),
-            ("model", "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing")),
-            ("model", "2 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", 2)),
-            (red, "4 el./link, dt 1 ms, paper iteration", lambda: linkage_model_run(1e-3, "exponential", reduced=r)),
-            (red, "4 el./link, dt 1 ms, fast iteration", lambda: linkage_model_run(1e-3, "forcing", reduced=r)),
-            (red, "4 el./link, dt 2 ms, fast iteration", lambda: linkage_model_run(2e-3, "forcing", reduced=r)),
-            (cond, "4 el./link, dt 1 ms, fast iteration",
-             lambda: linkage_model_run(1e-3, "forcing", reduced=r, condense_above=DEFAULT_CONDENSATION)),
-            (cond, "4 el./link, dt 2 ms, fast iteration",
-             lambda: linkage_model_run(2e-3, "forcing", reduced=r, condense_above=DEFAULT_CONDENSATION)),
-            (red + ", Python step", "4 el./link, dt 1 ms, fast iteration",
-             lambda: linkage_model_run(1e-3, "forcing", reduced=r, kernel=False)),
-            (red + ", Python step", "4 el./link, dt 2 ms, fast iteration",
-             lambda: linkage_model_run(2e-3, "forcing", reduced=r, kernel=False)),
-            *[("ElasticLinkage.fmu, FMU2Slave loop", f"{mode}, 1 ms", lambda params=params: linkage_fmu(fmu, **params))
-              for mode, params in FMU_MODES],
-            ("ElasticLinkage.fmu, FMU2Slave loop", "reduced_basis_size 0 (full model), 1 ms",
-             lambda: linkage_fmu(fmu, reduced_basis_size=0)),
-            ("ElasticLinkage.fmu, FMU2Slave loop", "iteration_scheme 0 (paper), 1 ms",
-             lambda: linkage_fmu(fmu, iteration_scheme=0)),
-            *[("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
-               lambda params=params: linkage_simulate_fmu(fmu, **params)) for mode, params in FMU_MODES],
-            ("ElasticLinkage.fmu, fmpy.simulate_fmu", "reduced_basis_size 0 (full model), 1 ms, input table",
-             lambda: linkage_simulate_fmu(fmu, reduced_basis_size=0))]
+    cond = dict(reduced=r, condense_above=DEFAULT_CONDENSATION)
+    model_rows = [("model", 1, "exponential", {}), ("model", 1, "forcing", {}), ("model", 2, "forcing", {}),
+                  ("model", 2, "forcing", {"elements": 2}), (red, 1, "exponential", {"reduced": r}),
+                  (red, 1, "forcing", {"reduced": r}), (red, 2, "forcing", {"reduced": r}),
+                  *[(f"reduced model (r = {r} of 24, condensed above {DEFAULT_CONDENSATION:g} Hz)", ms, "forcing", cond)
+                    for ms in (1, 2)],
+                  *[(red + ", Python step", ms, "forcing", {"reduced": r, "kernel": False}) for ms in (1, 2)]]
+    modes = FMU_MODES + (("reduced_basis_size 0 (full model)", {"reduced_basis_size": 0}),
+                         ("iteration_scheme 0 (paper)", {"iteration_scheme": 0}))
+    runs = [(label, f"{kw.get('elements', 4)} el./link, dt {ms} ms, {('fast', 'paper')[it == 'exponential']} "
+             "iteration", lambda ms=ms, it=it, kw=kw: linkage_model_run(ms * 1e-3, it, **kw))
+            for label, ms, it, kw in model_rows]
+    runs += [("ElasticLinkage.fmu, FMU2Slave loop", f"{mode}, 1 ms", lambda p=p: linkage_fmu(fmu, **p))
+             for mode, p in modes]
+    runs += [("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
+              lambda p=p: linkage_simulate_fmu(fmu, **p)) for mode, p in modes[:4]]
     walls = {}
     for label, settings, fn in runs:
         timing = timed(fn, repeat)
@@ -401,21 +354,20 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     if not bench_exudyn.available():
         lines.append("| Exudyn | — | not installed (pip install -e '.[bench]') | | |")
         return lines + [""] + notes
-    exu_ref = bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, EXUDYN_REFINED[1], EXUDYN_REFINED[0],
-                                          after=RAMP_TIME)
+    exu_ref = exudyn_run(*EXUDYN_REFINED)
     notes.append(f"Exudyn refined ({EXUDYN_REFINED[0]} el./link, dt {EXUDYN_REFINED[1] * 1e3:g} ms): "
                  f"coupler {exu_ref[0]:.5g}, rocker {exu_ref[1]:.5g}, {err(exu_ref)} from ours refined "
                  f"(an independent flexible-multibody solution: ANCF cables, viscous damping).")
     candidates = EXUDYN_CANDIDATES[-2:] if quick else EXUDYN_CANDIDATES
     for el, dt in candidates:
-        peaks = bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME)
+        peaks = exudyn_run(el, dt)
         if np.all(np.abs(peaks / exu_ref - 1.0) <= 0.01):
             break
     else:
         el, dt = candidates[-1]
-    settings = f"ANCF {el} el./link, dt {dt * 1e3:g} ms, generalized-alpha, sparse"
-    timing = timed(lambda: bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME), repeat)
-    lines.append(_row(f"Exudyn {bench_exudyn.version()}", settings, SCENARIO_END, timing, err(timing[0], exu_ref)))
+    timing = timed(lambda: exudyn_run(el, dt), repeat)
+    lines.append(_row(f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), SCENARIO_END, timing,
+                      err(timing[0], exu_ref)))
     fmpy_wall = walls[("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table")]
     notes.append(f"Exudyn's row: the cheapest of {', '.join(f'{e} el./{d * 1e3:g} ms' for e, d in candidates)} "
                  f"within 1 % of its refined solution. ElasticLinkage.fmu through fmpy.simulate_fmu "
@@ -568,21 +520,25 @@ def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
     return lines
 
 
+REVOLUTION = 2.0 * math.pi / TOP_SPEED  # [s]
+
+
+def second_revolution(run) -> np.ndarray:
+    """Peak-to-peak (row 0) and peak |.| (row 1) over the second revolution at 200 rpm of a model run:
+    coupler / rocker mid strain, crank torque; shape (2, 3)."""
+    after = run["time"] >= REVOLUTION - 1e-12
+    return np.array([[np.ptp(run[k][after]), np.abs(run[k][after]).max()]
+                     for k in ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")]).T
+
+
 def reduced_accuracy(heights=(0.0015, 0.002, 0.0025), sizes=(8, 10, 12, 14, 16, 18, 20, 24),
                      speeds=(420.0, 430.0, 440.0, 450.0)) -> list[str]:
-    """The reduced model (linkdamp.fourbar.reduced) against the full one, both at dt 1 ms with the fast
-    iteration, second revolution at 200 rpm: peak-to-peak of the README's "Four-bar at 200 rpm" table
-    (rocker heights, linear and parabolic law), its convergence in r (rocker 1.5 mm; r = 24 the
-    complete basis), and the largest |Floquet multiplier| of the orbit near the stability boundary."""
+    """The reduced model against the full one (dt 1 ms, fast iteration, second revolution at 200 rpm):
+    peak-to-peak per height and law, convergence in r, and |Floquet multiplier| near the boundary."""
     from linkdamp.periodic import _Driven, periodic_orbit
 
-    rev = 2.0 * math.pi / TOP_SPEED
-    keys = ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")
-
-    def ptp(run):
-        after = run["time"] >= rev - 1e-12
-        return np.array([np.ptp(run[k][after]) for k in keys])
-
+    rev = REVOLUTION
+    ptp = lambda run: second_revolution(run)[0]  # noqa: E731
     lines = ["", f"### Reduced model (default r = {DEFAULT_BASIS_SIZE}) against the full model (dt 1 ms, fast "
              "iteration; peak-to-peak of the second revolution at 200 rpm)", "",
              "| rocker height | damping | full: coupler / rocker p-p [1e-6] | reduced - full: coupler / rocker / "
@@ -618,17 +574,9 @@ def reduced_accuracy(heights=(0.0015, 0.002, 0.0025), sizes=(8, 10, 12, 14, 16, 
 
 
 def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), ref_dt=2.5e-5) -> list[str]:
-    """The default reduced model with and without static condensation (DEFAULT_CONDENSATION) and the full
-    model, fast / paper iteration, against the step-converged full model (complete basis r = 24 at
-    ref_dt, the paper's iteration): errors of the peak-to-peak and the peak of the second revolution at
-    200 rpm (coupler / rocker mid strain, crank torque)."""
-    rev = 2.0 * math.pi / TOP_SPEED
-    keys = ("coupler_mid_strain", "rocker_mid_strain", "crank_torque")
-
-    def ptp_peak(run):
-        after = run["time"] >= rev - 1e-12
-        return np.array([[np.ptp(run[k][after]), np.abs(run[k][after]).max()] for k in keys]).T
-
+    """The reduced model with and without static condensation and the full model against the
+    step-converged full model (r = 24 at ref_dt, paper iteration): errors of second_revolution."""
+    rev, ptp_peak = REVOLUTION, second_revolution
     lines = ["", f"### Static condensation against the step-converged full model (complete basis at "
              f"{ref_dt * 1e6:g} µs, paper iteration; second revolution at 200 rpm; error of the peak-to-peak "
              "| of the peak: coupler / rocker mid strain / crank torque)", "",
@@ -651,10 +599,8 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
 
 
 def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
-    """The linkage FMU's speed rows of section 1 alone, in one run: the FMU2Slave loop and fmpy.simulate_fmu
-    at 1 ms, defaults and condensation_frequency 0 / 400 Hz, a DcMotor doStep (the FMI floor) and
-    Exudyn at `exudyn` (elements per link, dt [s]: section 1's choice by its 1 % rule). Times only (wall,
-    instantiation included, as in section 1): the strain errors are section 1's (the peaks are printed)."""
+    """Section 1's linkage FMU speed rows (FMU_MODES), the FMI floor and Exudyn at `exudyn` (elements per
+    link, dt [s]) in one run; times only (the peaks are printed, the errors are section 1's)."""
     from . import bench_exudyn
     from .fmi import fmu_path
 
@@ -665,8 +611,7 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
     if bench_exudyn.available():
         el, dt = exudyn
-        runs.append((f"Exudyn {bench_exudyn.version()}", f"ANCF {el} el./link, dt {dt * 1e3:g} ms, generalized-alpha, "
-                     f"sparse", lambda: bench_exudyn.linkage_exudyn(ramp_state, SCENARIO_END, dt, el, after=RAMP_TIME)))
+        runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
     lines = ["", f"### Linkage FMU speed ({SCENARIO_END:.1f} s simulated, 1 ms communication step; medians of "
              f"{repeat})", "", "| run | settings | wall | real time | wall per step | peak mid strain, coupler / rocker |",
              "|---|---|---|---|---|---|"]
@@ -723,18 +668,14 @@ def main(argv=None):
                     help="instead: section 1's linkage FMU speed rows alone (defaults, condensation_frequency 0 / "
                          "400 Hz), the FMI floor and Exudyn, in one run (times only; about a minute idle)")
     args = ap.parse_args(argv)
-    if args.fmu_speed:
+    instead = (args.fmu_speed and (lambda: linkage_fmu_speed(args.repeat))
+               or args.reduced_accuracy and reduced_accuracy or args.condensation and condensation_accuracy)
+    if args.fmu_speed or not instead:
         print(header()[0])
-        print("\n".join(linkage_fmu_speed(args.repeat)))
-        return
-    if args.reduced_accuracy:
-        print("\n".join(reduced_accuracy()))
-        return
-    if args.condensation:
-        print("\n".join(condensation_accuracy()))
-        return
-    print(header()[0])
-    run_bench(args.out, repeat=args.repeat, quick=args.quick, sections=args.sections)
+    if instead:
+        print("\n".join(instead()))
+    else:
+        run_bench(args.out, repeat=args.repeat, quick=args.quick, sections=args.sections)
 
 
 if __name__ == "__main__":

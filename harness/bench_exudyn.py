@@ -1,25 +1,12 @@
 """The benchmark's linkage scenario in Exudyn (optional dependency, extra ``[bench]``): a peer solver.
 
-The same crank-rocker (Table 4 geometry and sections, steel coupler, Al-33Zn-6Si
-rocker 2.0 mm, 1.05 kg at the coupler-rocker joint, no gravity) as a flexible
-multibody system of Exudyn's own elements: each elastic link a chain of
-``ANCFCable2D`` elements (absolute nodal coordinates, large rotations, no
-co-rotating frame), the rigid crank a ``RigidBody2D`` whose rotation is
-prescribed by a coordinate constraint (the benchmark's quintic ramp, exact), pins
-as ``JointRevolute2D``, the lumped mass a ``MassPoint2D`` pinned to both link
-ends, solved by Exudyn's implicit generalized-alpha integrator with its sparse
-solver. The links start straight and at rest (the ramp starts at zero speed
-and acceleration).
-
-What differs from our model, and why the benchmark compares each solver only
-with its own refined solution: Exudyn has no strain-dependent damping law, so
-each link gets Exudyn's viscous bending and axial damping, chosen as the
-stiffness-proportional equivalent of a constant loss factor at the first
-natural frequency (Eq. (9) with a constant g: c = g E I / omega1, g E A /
-omega1), the coupler's 0.001 and, for the rocker, the mean loss factor of
-Table 1 (DEFAULT_LINEAR_LOSS); the ANCF cable is a nonlinear (large-deformation)
-beam where ours is the linear KED model. The peaks agree with ours to a few per cent
-(printed by the benchmark).
+The same crank-rocker (Table 4, rocker 2.0 mm, 1.05 kg lumped mass, no gravity) of Exudyn's own
+elements: each link a chain of ``ANCFCable2D`` (large rotations, nonlinear beam), the crank a
+``RigidBody2D`` whose rotation is prescribed (the benchmark's ramp), pins ``JointRevolute2D``,
+solved by its implicit generalized-alpha integrator. Exudyn has no strain-dependent damping: each
+link gets viscous bending and axial damping equivalent to a constant loss factor at the first
+natural frequency (coupler 0.001, rocker DEFAULT_LINEAR_LOSS), so each solver is compared only
+with its own refined solution.
 """
 from __future__ import annotations
 
@@ -50,13 +37,9 @@ def version() -> str:
 
 def linkage_exudyn(scenario_state, end_time: float, dt: float, elements: int = 10,
                    after: float = 0.0, sparse: bool = True) -> np.ndarray:
-    """Peak |mid-length surface strain| (coupler, rocker) after ``after`` [s] of an Exudyn run.
-
-    scenario_state(t) -> (theta [rad], omega, alpha) of the crank; end_time [s], dt [s] (constant
-    step of the generalized-alpha integrator), elements per link (even: a node at mid-length).
-    Strain at mid-length: axial strain - (h/2) curvature (the local +y surface), from Exudyn's
-    StrainLocal and CurvatureLocal at the mid node.
-    """
+    """Peak |mid-length surface strain| (coupler, rocker; axial strain − (h/2) curvature) after
+    ``after`` [s] of an Exudyn run: scenario_state(t) -> (theta [rad], omega, alpha) of the crank,
+    constant step dt [s], an even number of elements per link (a node at mid-length)."""
     import exudyn as exu
     from exudyn.itemInterface import (Cable2D, MarkerBodyPosition, MarkerNodeCoordinate, MarkerNodePosition,
                                       NodePoint2D, NodePoint2DSlope1, NodePointGround, NodeRigidBody2D,
@@ -126,9 +109,7 @@ def linkage_exudyn(scenario_state, end_time: float, dt: float, elements: int = 1
     s.timeIntegration.numberOfSteps = int(round(end_time / dt))
     s.timeIntegration.verboseMode = VERBOSE
     s.timeIntegration.newton.useModifiedNewton = MODIFIED_NEWTON
-    # the default goals (1e-8 relative, 1e-10 absolute [N]) are below what the Newton iteration
-    # reaches here in double precision (it halves the step to 1e-6 s and stops); 1e-6 N is
-    # 1e-6 of the joint forces, and each run is judged against its own refined solution
+    # the default goals (1e-8, 1e-10 N) are below what Newton reaches here in double precision
     s.timeIntegration.newton.relativeTolerance = 1e-6
     s.timeIntegration.newton.absoluteTolerance = 1e-6
     s.timeIntegration.adaptiveStep = False

@@ -1,13 +1,9 @@
-"""Fig. 3 and the closed loop to Table 1: the DampedCantilever FMU released from a tip load P.
+"""Fig. 3 and the closed loop to Table 1: the DampedCantilever FMU released from a tip load P (Sec. 6.1).
 
-The release test (Sec. 6.1): the beam starts in static equilibrium under ``initial_tip_force = P``
-and runs with ``tip_force = 0``. Its ``root_strain`` is reduced to the first mode by a zero-phase
-Butterworth low-pass at 2 f1 (even padding: every mode starts as a cosine; a linear filter keeps
-the decay rate); its extrema (scipy.signal.find_peaks, refined by the formula exact for a
-sinusoid) give the decay envelope of Fig. 3, and the logarithmic decrement of same-sign peaks one
-period apart, η = ln(A_k/A_{k+2})/π at sqrt(A_k A_{k+2}), the loss factor as Table 1 was
-measured. That is compared with Table 1, Eq. (2) and the first-mode prediction
-``linkdamp.damping.effective_loss_factor``.
+The root strain, low-passed to the first mode (zero-phase Butterworth at 2 f1), gives the decay
+envelope of Fig. 3 from its extrema, and the loss factor as Table 1 was measured from the
+logarithmic decrement of same-sign peaks, η = ln(A_k/A_{k+2})/π; both against Table 1, Eq. (2)
+and the first-mode prediction ``linkdamp.damping.effective_loss_factor``.
 """
 from __future__ import annotations
 
@@ -45,8 +41,7 @@ def release_run(load, stop_time, damping_model=1, damping_reading=0,
 
 
 def dominant_frequency(t, y):
-    """Frequency [Hz] from the zero crossings (linearly interpolated) of the second half of the
-    record, where the higher modes are gone."""
+    """Frequency [Hz] from the zero crossings of the record's second half (the higher modes gone)."""
     s = np.signbit(y)
     i = np.nonzero(s[1:] != s[:-1])[0]
     zc = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
@@ -71,11 +66,8 @@ def first_mode_signal(t, y, f1=None, cutoff_ratio=2.0, order=4):
 
 
 def find_peaks(t, y, f1):
-    """Extrema of an oscillating signal: (peak_time [s], peak_value [1]).
-
-    The sampled maxima and minima (at least a quarter period apart), each refined from the three
-    samples around it as a sinusoid of f1 [Hz]; a release at t[0] (zero velocity) is the first.
-    """
+    """Extrema (peak_time [s], peak_value [1]) of a signal oscillating at f1 [Hz]: the sampled ones a
+    quarter period apart, refined as a sinusoid from the three samples around; a release at t[0] first."""
     from scipy.signal import find_peaks as sampled_peaks
 
     h = t[1] - t[0]
@@ -169,17 +161,9 @@ def _analyse(res, load, skip_start_periods=3.0):
 def run_cantilever(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
                    loads=None, stop_time=None, output_interval=DEFAULT_OUTPUT_INTERVAL, models=(0, 1, 2),
                    identify=None, start_values=None, window=3.0):
-    """Fig. 3 and the re-identified loss factor from the DampedCantilever FMU.
-
-    loads : P [N] among Table 1's (a Fig. 3 each; None: 1.6, quick 0.8); stop_time [s] (None: 1.2,
-    quick 0.3); models : damping_model numbers of Fig. 3 (reading 0); identify : (model, reading)
-    cases re-identified from a release at max(loads) (None: 1:0 1:1 3:0 3:1, quick 1:0);
-    start_values : further FMU parameters; window : periods either side at Table 1's strains.
-
-    numbers: ``fig3`` {load: {case: {f1, first_mode_share, envelope_end, ...}}}, ``ordering``
-    {load: {time, measured, predicted, agrees, ...}}, ``identification`` {case: {eta_at_table_strain,
-    rms_vs_table1, ...}}, ``reproduces_table1`` (the smallest RMS), ``timings`` {run: s}.
-    """
+    """Fig. 3 per load (options: ``cantilever --help``) and the loss factor re-identified from a release
+    at max(loads). numbers: ``fig3``, ``ordering`` (per load), ``identification`` (per case),
+    ``reproduces_table1`` (the case of the smallest RMS against Table 1), ``timings``."""
     from linkdamp.damping import effective_loss_factor
 
     from . import plots

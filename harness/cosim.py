@@ -1,12 +1,8 @@
-"""Motor–linkage co-simulation: run-up to 200 rpm and the coupling error against a monolithic reference.
-
-DcMotor.fmu drives ElasticLinkage.fmu (:mod:`harness.motor_linkage`) on
-:class:`harness.coupling.CouplingMaster`: by default the motor as specified (no flywheel),
-coupled iteratively (IQN-ILS); the explicit schemes run with the crank-shaft flywheel they need
-(linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA). (a) The run-up from rest at constant voltage,
-its last revolution against the ElasticLinkage FMU alone at the mean steady speed; (b) the
-coupling error against the communication step for every scheme; (c) on request, the explicit
-schemes' stability against the flywheel and the long step study (:mod:`harness.cosim_studies`).
+"""Motor–linkage co-simulation (:mod:`harness.motor_linkage`) on :class:`harness.coupling.CouplingMaster`:
+(a) the run-up from rest (by default the motor as specified, IQN-ILS), its last revolution against
+the linkage alone at the mean speed; (b) the coupling error per scheme and step (explicit schemes
+with the flywheel they need); (c) on request the flywheel stability and the step study
+(:mod:`harness.cosim_studies`).
 """
 from __future__ import annotations
 
@@ -37,19 +33,11 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
               error_window: float = 0.04, references=("physical",), iterative=("iqn-ils",),
               stability_flywheels=(), master=CouplingMaster, long_study: bool = False, study_steps=STUDY_STEPS,
               study_stop_time: float = 3.3, study_cache=None) -> Result:
-    """Run-up, coupling study and flywheel stability; CSV and PNG files into out_dir.
+    """Run-up, coupling study and flywheel stability into out_dir (options: ``cosim --help``).
 
-    The options are those of ``python -m harness cosim --help`` (harness.scenarios), in the same
-    units. flywheel_inertia None: the FMU's (0, the motor as specified) for an iterative
-    algorithm, EXPLICIT_COUPLING_FLYWHEEL_INERTIA for an explicit one, which diverges without it.
-    iterative: the iterative methods of the coupling study (no flywheel, physical reference);
-    master: the master class (harness.motor_linkage.cosimulate); long_study: also
-    harness.cosim_studies.step_study to study_stop_time [s] at study_steps [s], its runs kept in
-    study_cache.
-
-    numbers: voltage, stop_time, step, algorithm, steady (steady_state and inertia_margin),
-    strains_vs_constant_speed, drift_runup_end_rad, coupling (window, steps, references, rows,
-    orders, reference_info, reference_check), stability (rows), seconds, summary (text).
+    flywheel_inertia None: the FMU's for an iterative algorithm, EXPLICIT_COUPLING_FLYWHEEL_INERTIA
+    for an explicit one; iterative: the methods of the coupling study without flywheel; long_study:
+    also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache.
     """
     t_all = _time.perf_counter()
     out_dir = Path(out_dir)
@@ -153,14 +141,8 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
                                              "internal_step", "rows", "orders", "interface_floor", "reference_seconds")}
 
     result = {
-        "step_study": step_numbers,
-        "voltage": v,
-        "stop_time": stop_time,
-        "step": step,
-        "algorithm": algorithm,
-        "flywheel_inertia": float(flywheel_inertia),
-        "runup_coupling": runup_coupling,
-        "steady": steady,
+        "step_study": step_numbers, "voltage": v, "stop_time": stop_time, "step": step, "algorithm": algorithm,
+        "flywheel_inertia": float(flywheel_inertia), "runup_coupling": runup_coupling, "steady": steady,
         "strains_vs_constant_speed": strain_cmp,
         "drift_runup_end_rad": float(runup["motor.angle"][-1] - runup["linkage.crank_angle"][-1]),
         "coupling": {"window": error_window, "steps": list(study["steps"]), "references": list(references),
@@ -224,7 +206,6 @@ def _summary(r: dict) -> str:
 
 
 def _section(r: dict, files) -> Section:
-    """The report section: the summary, the steady state, the coupling study and the figures."""
     s, c = r["steady"], r["coupling"]
     sec = Section("Motor–linkage co-simulation (DcMotor + ElasticLinkage FMUs)")
     for line in r["summary"].split("\n"):

@@ -1,12 +1,6 @@
-"""Studies of the motor–linkage co-simulation, parts (b)–(d) of :mod:`harness.cosim`.
-
-- :func:`coupling_study`: coupling error against the communication step per scheme, against the
-  monolithic reference (:mod:`harness.monolithic`), with the observed orders and the drift between
-  the crank angles integrated by the motor and by the linkage;
-- :func:`flywheel_stability`: whether the explicit coupling stays stable against the motor's
-  crank-shaft flywheel (the linkage's inertia torque reaches the motor one step late);
-- :func:`step_study`: the long study (``python -m harness cosim --study``): run-up and steady
-  running at steps of 0.1 … 5 ms against the monolithic reference of the same motor.
+"""Studies of the motor–linkage co-simulation against the monolithic reference (:mod:`harness.monolithic`):
+:func:`coupling_study` (error and observed order per scheme and step), :func:`flywheel_stability`
+(explicit coupling against the crank-shaft flywheel), :func:`step_study` (``cosim --study``).
 """
 from __future__ import annotations
 
@@ -37,15 +31,9 @@ __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling
            "internal_step_figure"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-
-
 DEFAULT_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
 STUDY_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)
-
-
 REFERENCES = ("physical", "zero_order_hold")
-
-
 METRICS = ("speed_end", "speed_rms", "torque_rms", "strain_rms")
 
 
@@ -64,27 +52,19 @@ def _at_step(reference, h: float) -> np.ndarray:
 
 
 def _errors(g, ref, torque="linkage.crank_torque") -> dict:
-    """The coupling study's metrics of a run g against a reference ref on the same times (g's crank
-    torque: `torque`): :func:`window_errors` over the whole run and the speed error at its end."""
+    """METRICS of a run g against a reference on the same times (g's crank torque: `torque`)."""
     w = window_errors(g, ref, -math.inf, math.inf, torque)
     return {"speed_end": float(abs(g["motor.speed"][-1] - ref["motor.speed"][-1])), "speed_rms": w["speed_rms"],
             "torque_rms": w["torque_rms"], "strain_rms": w["coupler_strain_rms"]}
 
 
 def predicted_drift(result: np.ndarray, algorithm: str, h: float) -> float:
-    """motor.angle − linkage.crank_angle at the end of a run from rest, from the recorded speeds.
+    """motor.angle − linkage.crank_angle at the end of a run from rest, from the recorded speeds ω_k.
 
-    The motor integrates the crank angle exactly; the linkage as Σ (u_k h + α_k h²/2) with the
-    speed u_k it was handed and α_k = (u_k − u_(k−1))/h (0 on the first step). With ω_k the
-    motor's speed at t_k, the exact integral is the trapezoidal sum − h²/12 (α(t_n) − α(0))
-    (α(0) = 0 from rest, α(t_n) ≈ (ω_n − ω_(n−1))/h). Gauss–Seidel hands the linkage
-    u_k = ω_(k+1) (the end of its step) and the extrapolation runs further ahead:
-    drift = −h (ω_n − (ω_0 + ω_1)/2) − h (ω_n − ω_(n−1))/12, first order. Jacobi hands it
-    u_k = ω_k and the extrapolation is second-order accurate: the sums telescope to
-    drift = h (ω_n − ω_(n−1)) / 2 − h (ω_n − ω_(n−1))/12 = (5/12) h (ω_n − ω_(n−1))
-    ≈ (5/12) h² α(t_n).
-    An iterated step (harness.coupling) hands the linkage u_k = ω_k and the slope to the converged
-    ω_(k+1): the trapezoidal sum, drift = −h (ω_n − ω_(n−1)) / 12, second order.
+    The linkage integrates Σ (u_k h + α_k h²/2) with α_k = (u_k − u_(k−1))/h; the exact integral is
+    the trapezoidal sum − h²/12 α(t_n). Gauss–Seidel hands it u_k = ω_(k+1): drift =
+    −h (ω_n − (ω_0 + ω_1)/2) − h Δω_n/12 (first order); Jacobi u_k = ω_k: the sums telescope to
+    (5/12) h Δω_n (second order); an iterated step the converged slope: −h Δω_n/12.
     """
     w = result["motor.speed"]
     last = w[-1] - w[-2]
@@ -100,31 +80,14 @@ def coupling_study(fmu_dir=None, steps=DEFAULT_STEPS, algorithms=ALGORITHMS, win
                    ref_atol_scale: float = 10.0, check_rtol: float | None = 1e-6,
                    check_atol_scale: float = 100.0, parameters: dict | None = None,
                    progress: bool = False, master=CosimMaster) -> dict:
-    """Coupling error against communication step, per ordering, against monolithic references.
+    """Coupling error against communication step, per ordering, over [0, window] [s].
 
-    references: any of
-      "physical"         the motor and the linkage as one physical system (harness.monolithic):
-                         the crank acceleration α enters the linkage's inertia loads, the algebraic
-                         loop resolved exactly. The ElasticLinkage FMU extrapolates its crank speed
-                         with the α estimated from its input history, so the co-simulation
-                         converges to it as h → 0: the difference is the coupling error.
-      "zero_order_hold"  diagnostic: the same ODE with α left out of the inertia loads (what a
-                         linkage holding crank_speed over each step would converge to).
-    The motor of the references is the DcMotor FMU's (:func:`motor_physics`, with any
-    "motor.<parameter>" of `parameters`); `parameters` also go to every co-simulation.
-    Each run is compared with the reference at its own communication points (the reference is
-    computed on the grid of the finest step, which holds the others), over [0, window].
-    Metrics per run and reference (keys "<reference>.<metric>" in each row):
-      speed_end   |ω(window) − ω_ref(window)| [rad/s]
-      speed_rms   RMS of ω − ω_ref [rad/s]
-      torque_rms  RMS of the crank torque error / RMS of the reference torque [1]
-      strain_rms  RMS of the coupler mid strain error / RMS of the reference strain [1]
-    and drift_end (motor.angle − linkage.crank_angle at the end [rad]), drift_max (largest
-    |·|), drift_predicted (:func:`predicted_drift`: first order for Gauss–Seidel, second order
-    for Jacobi).
-    Orders: least-squares slope of log(metric) against log(step), per ordering and reference.
-    Each reference is recomputed at check_rtol (if given); reference_check holds the change,
-    to set against the coupling errors.
+    references: "physical" (harness.monolithic: α in the inertia loads, the loop resolved exactly; the
+    co-simulation converges to it as h → 0) and/or "zero_order_hold" (diagnostic: α left out). Their
+    motor is the DcMotor FMU's with any "motor.<parameter>" of `parameters` (which also go to every
+    run). Each row holds "<reference>.<metric>" of METRICS (speed [rad/s]; torque and strain RMS
+    relative to the reference's RMS), drift_end / drift_max [rad] and drift_predicted; orders are
+    the log-log slopes per ordering. reference_check: each reference against itself at check_rtol.
     """
     steps = tuple(sorted(float(s) for s in steps))
     fine = steps[0]
@@ -189,9 +152,8 @@ def coupling_study(fmu_dir=None, steps=DEFAULT_STEPS, algorithms=ALGORITHMS, win
 
 
 def merge_studies(study: dict, other: dict, label: str) -> dict:
-    """One coupling study of two (same window and steps; e.g. explicit schemes with the flywheel and
-    iterative ones without): rows and orders of both (each row with its ``flywheel_inertia``); the
-    other's references, their info and checks under "<name>_<label>"."""
+    """One coupling study of two with the same window and steps (each row with its flywheel_inertia;
+    the other's references under "<name>_<label>")."""
     if study["steps"] != other["steps"] or study["window"] != other["window"]:
         raise ValueError("the studies to merge must have the same steps and window")
     out = dict(study)
@@ -211,21 +173,11 @@ def merge_studies(study: dict, other: dict, label: str) -> dict:
 def flywheel_stability(fmu_dir=None, flywheel_inertias=(0.0,), steps=DEFAULT_STEPS, algorithms=ALGORITHMS,
                        stop_time: float = 1.0, voltage: float | None = None, progress: bool = False,
                        master=CosimMaster) -> list:
-    """Run-ups from rest with the motor's flywheel_inertia set: does the explicit coupling stay stable?
-
-    For each flywheel inertia [kg.m2], ordering and communication step [s], a co-simulation from
-    rest to stop_time [s] (1 s: the run-up and about two steady revolutions with the default
-    flywheel). Returns one dict per run: flywheel_inertia, algorithm, step,
-    drive_over_max_rigid_inertia ((J n² + J_f) / max I(θ)), stable, seconds, and either
-    failed_at [s], component and message (a diverging state makes the linkage's integrator fail
-    and the FMU refuse the step) or
-      max_torque_Nm    largest |crank torque| after 0.1 s
-      oscillation_Nm   largest |T_(k+1) − 2 T_k + T_(k−1)| / 4 after 0.1 s: the amplitude of a
-                       step-to-step oscillation (for a smooth torque it is h² |T''| / 4)
-      ripple_percent   speed ripple (max − min) / mean over the last 0.3 s.
-    stable: the run reached stop_time with oscillation_Nm below oscillation_bound_Nm, 2 % of the
-    torque swing of the rigid linkage at 200 rpm (max − min over θ of T(θ, ω, 0)); a larger value
-    is a burst of the loop (an oscillation that grew before it decayed).
+    """Run-ups from rest to stop_time [s] per flywheel inertia [kg.m2], ordering and step [s]: does the
+    explicit coupling stay stable? A row per run: failed_at / component / message (the FMU refused a
+    step), or max_torque_Nm, oscillation_Nm (largest |T_(k+1) − 2 T_k + T_(k−1)| / 4 after 0.1 s) and
+    ripple_percent (last 0.3 s); stable: reached stop_time with oscillation_Nm below 2 % of the rigid
+    linkage's torque swing at 200 rpm (oscillation_bound_Nm).
     """
     motor = motor_parameters(fmu_dir)
     th = np.radians(np.arange(0.0, 360.0, 0.5))
@@ -310,10 +262,8 @@ def coupling_error_figure(out_dir, study, show=False):
 # --------------------------------------------------------------------------- (d) the long study
 
 def window_errors(run, ref, lo: float, hi: float, torque="linkage.crank_torque") -> dict:
-    """Errors of a co-simulation against the reference rows at the same times, over [lo, hi] [s]:
-    speed RMS / max [rad/s], torque RMS / max [N.m] and RMS relative to the reference's RMS,
-    coupler and rocker mid strain RMS relative to the reference's RMS, mean torque error [N.m]
-    (the run's crank torque: `torque`)."""
+    """Errors of a run against the reference rows at the same times over [lo, hi] [s]: speed [rad/s],
+    torque [N.m] and strains (``_rms`` relative to the reference's RMS); the run's torque: `torque`."""
     sel = (run["time"] >= lo - 1e-12) & (run["time"] <= hi + 1e-12)
     ew = run["motor.speed"][sel] - ref["motor.speed"][sel]
     eT = run[torque][sel] - ref["motor.load_torque"][sel]
@@ -328,16 +278,10 @@ def window_errors(run, ref, lo: float, hi: float, torque="linkage.crank_torque")
 
 
 def interface_work(run, hold: str, torque: str = "linkage.crank_torque_mean") -> np.ndarray:
-    """Work [J] done by the motor on the crank up to each communication point, from the recorded
-    samples of the torque it was loaded with (``torque``) and its angle θ.
-
-    hold "step" (iterated steps with a step-mean torque, harness.coupling.CouplingOptions.step_means:
-    the motor holds over each step the linkage's mean over that step): T_(k+1) (θ_(k+1) − θ_k);
-    "linear" (iterated steps with an instantaneous torque: the motor integrates it linear over the
-    step, the linkage the speed linear over it): the work of the two linear interpolants,
-    h/6 (2 T_k ω_k + T_k ω_(k+1) + T_(k+1) ω_k + 2 T_(k+1) ω_(k+1)); "start" (explicit schemes, the
-    motor holds the torque read at t_k): T_k (θ_(k+1) − θ_k).
-    """
+    """Work [J] done by the motor on the crank up to each communication point, from the samples of the
+    torque it was loaded with: hold "step" (a step-mean torque held over its step) T_(k+1) Δθ; "linear"
+    (torque and speed linear over the step) h/6 (2 T_k ω_k + T_k ω_(k+1) + T_(k+1) ω_k + 2 T_(k+1) ω_(k+1));
+    "start" (explicit: the torque read at t_k held) T_k Δθ."""
     T, w, t = run[torque], run["motor.speed"], run["time"]
     if hold == "linear":
         dW = np.diff(t) / 6.0 * (2 * T[:-1] * w[:-1] + T[:-1] * w[1:] + T[1:] * w[:-1] + 2 * T[1:] * w[1:])
@@ -349,9 +293,8 @@ def interface_work(run, hold: str, torque: str = "linkage.crank_torque_mean") ->
 
 
 def interface_floor(ref, h: float, lo: float, hi: float) -> dict:
-    """What an exchange linear over each step can carry at all: the reference's own crank torque and
-    speed sampled every h [s] and interpolated linearly, against themselves over [lo, hi] [s]
-    (torque: RMS relative to its RMS; speed: RMS [rad/s]). The reference's grid must hold h."""
+    """What an exchange linear over each step can carry at all: the reference's torque and speed
+    sampled every h [s], linear in between, RMS against themselves over [lo, hi] [s]."""
     t = ref["time"]
     at = _at_step(ref, h)
     sel = (t >= lo - 1e-12) & (t <= hi + 1e-12)
@@ -364,14 +307,9 @@ def interface_floor(ref, h: float, lo: float, hi: float) -> dict:
 
 
 def linkage_floor(ref, h: float, fmu_dir=None, parameters: dict | None = None) -> np.ndarray:
-    """The ElasticLinkage FMU alone, driven by the reference's own crank speed sampled every h [s]:
-    at each step crank_speed = ω_ref(t_k) and its slope (ω_ref(t_(k+1)) − ω_ref(t_k)) / h
-    (fmi2SetRealInputDerivatives), what an iterated master hands the linkage when its coupling has
-    converged to the reference's speed at the communication points. Whatever the motor side and the
-    iteration do, the linkage cannot answer closer to the reference than this: its error is that of
-    a crank speed known only at the communication points (and of the linkage's own model and
-    integration). Returns a record like a co-simulation's (``time``, ``motor.speed`` = the reference's
-    samples, ``linkage.<output>``) for :func:`window_errors`. parameters: "linkage.<name>" values.
+    """The ElasticLinkage FMU alone on the reference's crank speed sampled every h [s] with its slope
+    (what a converged iterated master hands it: no master can do better on the linkage's side); a
+    record like a co-simulation's for :func:`window_errors`. parameters: "linkage.<name>" values.
     """
     from .coupling import FmuParticipant
     from .fmi import Archive, Instance
@@ -404,19 +342,10 @@ def linkage_floor(ref, h: float, fmu_dir=None, parameters: dict | None = None) -
 def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 300, 240, 220, 200, 160, 150, 140, 130,
                                                                      120, 110, 100, 90, 80, 75), speed: float = 200.0 / RPM,
                               revolutions: int = 2, modes: int = 12, out_dir=None, show_plot: bool = False) -> dict:
-    """The ElasticLinkage FMU alone at a constant crank speed [rad/s] against its internal step.
-
-    For each n of periods_per_revolution the communication and internal step is h = T_rev / n
-    (T_rev = 2π / speed, so that every mean is over whole revolutions); the linkage runs one
-    revolution to settle and then `revolutions` more, over which the mean crank torque is taken,
-    the work done on the crank per radian: in a periodic state the power its equations take. Rows:
-    step, step frequency 1/h [Hz], mean_torque_Nm (the mean of the crank_torque samples at the
-    communication points), step_mean_torque_Nm (the mean of crank_torque_mean, the torque averaged
-    over each step: the work over the steps), power_W and step_mean_power_W (each × speed). Also the
-    lowest `modes` natural frequencies of the full model (linkdamp FourBarModel, every 10° of crank
-    angle: min and max per mode) [Hz]: with f h near a whole number the step leaves a small vibration
-    near a multiple of 1/h, which the samples alias to a mean that the work does not have. out_dir: a
-    figure.
+    """The ElasticLinkage FMU alone at a constant crank speed [rad/s] against its internal step h =
+    T_rev / n (= the communication step): the mean of crank_torque and of crank_torque_mean over
+    `revolutions` after one to settle, and the bands of the lowest `modes` natural frequencies [Hz]
+    (with f h near a whole number the samples alias a vibration to a mean the work does not have).
     """
     from .motor_linkage import constant_speed_run
 
@@ -490,35 +419,15 @@ def step_study(out_dir=None, fmu_dir=None, steps=STUDY_STEPS, stop_time: float =
                options=None, internal_step: float | None = None, ref_rtol: float = 1e-8,
                ref_atol_scale: float = 1.0, voltage: float | None = None, cache=None, select=None,
                show_plot: bool = False, progress: bool = False) -> dict:
-    """The long study (``python -m harness cosim --study``); returns {"rows", "orders", "references", "runs", ...}.
+    """The long study (``python -m harness cosim --study``): {"rows", "orders", "references", "runs", ...}.
 
-    steps : communication steps [s], each a multiple of the smallest and dividing the windows
-    stop_time : [s] end of the run-up and steady running; steady window [steady_from, stop_time],
-        run-up window [0, runup_window]
-    methods : iterative methods (harness.coupling.METHODS), J_f = 0 (the motor as specified)
-    explicit : explicit orderings, with explicit_flywheel (default
-        linkdamp.motor.EXPLICIT_COUPLING_FLYWHEEL_INERTIA) to stop_time, and with J_f = 0 over the
-        run-up window (they refuse a step there: recorded, not raised)
-    options : harness.coupling.CouplingOptions of the iterative runs (method replaced)
-    internal_step : the linkage's internal_step [s] in every co-simulation and floor run (default:
-        the FMU's, 2 ms, so min(h, 2 ms)): the linkage's own integration error is part of the error
-        against the reference (at an internal step of 2 ms it dissipates about 50 times the physical
-        loss: :func:`internal_step_dissipation`)
-    cache : folder for the runs and references (.npy + .json, reused when present: resumes a study)
-    select : None or f(scheme, flywheel_inertia, step) → bool: only those runs (processes sharing a
-        cache can split a study; a last call without select assembles it); scheme "linkage_floor"
-        for the floor runs
-    Rows: scheme, flywheel_inertia, step, stable (or failed_at, message), seconds (wall),
-    iterations_mean / _max (1 for explicit), "<window>.<metric>" of :func:`window_errors`,
-    work_J / work_ref_J / work_rel_error (:func:`interface_work` over the run against the
-    reference's ∫ T ω dt, which is by its equations the linkage's kinetic and strain energy
-    change plus its damping loss), steady.work_rel_error (the same over the steady window),
-    steady.power_error_W / steady.power_ref_W (that work difference and the reference's work over
-    the steady window, per second, to set against the linkage's mean damping loss).
-    interface_floor: per step, "<window>.torque_rms" / ".speed_rms" of :func:`interface_floor` (the
-    reference's own signals linear between samples) and "<window>.linkage_torque_rms" /
-    "_coupler_strain_rms" / "_rocker_strain_rms" of :func:`linkage_floor` (the linkage alone on the
-    reference's speed samples: no master can do better on the linkage's side).
+    Iterative `methods` with J_f = 0, the `explicit` orderings with explicit_flywheel to stop_time and
+    with J_f = 0 over the run-up window, every step against the monolithic reference: errors over the
+    run-up [0, runup_window] and steady [steady_from, stop_time] windows (:func:`window_errors`), the
+    crank work against the reference's (:func:`interface_work`), and per step the floors
+    (:func:`interface_floor`, :func:`linkage_floor`). internal_step: the linkage's (default: the
+    FMU's); cache: a folder that keeps runs and references (a study resumes); select(scheme,
+    flywheel_inertia, step) -> bool: only those runs (processes sharing a cache split a study).
     """
     say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
     steps = tuple(sorted(float(s) for s in steps))

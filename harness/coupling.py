@@ -1,13 +1,9 @@
-"""Iterative (implicit) coupling of co-simulation macro steps with state rollback.
+"""Iterative coupling of co-simulation macro steps with state rollback (docs/fmi.md, Iterative coupling).
 
-Every macro step [t_k, t_k + h] is retaken from the participants' states saved at t_k
-(``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) until the interface values at t_k + h agree;
-the inputs over the step, the unknowns, the methods (fixed-point, Aitken, IQN-ILS, Newton),
-the convergence test and the failure modes are described in ``docs/fmi.md`` (Iterative
-coupling). :class:`Participant` is what the scheme needs of a model, :class:`FmuParticipant` an FMI 2.0
-instance (tests/test_coupling.py adds an exact linear one).
-:class:`CouplingMaster` is a :class:`harness.master.CosimMaster` that runs explicit or
-iterative schemes by ``algorithm``.
+Every macro step [t_k, t_k + h] is retaken from the participants' states saved at t_k until the
+interface values at t_k + h agree. :class:`Participant` is what the scheme needs of a model,
+:class:`FmuParticipant` an FMI 2.0 instance; :class:`CouplingMaster` a CosimMaster whose
+``algorithm`` may be iterative.
 """
 from __future__ import annotations
 
@@ -32,12 +28,8 @@ FAILURE_MODES = ("refuse", "accept")
 
 
 class CouplingError(RuntimeError):
-    """A macro step that did not converge (or whose evaluation failed) and was not taken.
-
-    time : float  Start of the refused step t_k [s]; step : float  its length h [s]
-    method : str; iterations : int  evaluations made
-    residuals : list of float  scaled residual max_j |r_j| / s_j after each evaluation
-    """
+    """A macro step that did not converge (or whose evaluation failed) and was not taken: its start
+    time [s], step [s], method, evaluations made and scaled residual after each."""
 
     def __init__(self, message: str, time: float, step: float, method: str, iterations: int,
                  residuals: Sequence[float]):
@@ -52,19 +44,9 @@ class CouplingWarning(UserWarning):
 
 @dataclass(frozen=True)
 class CouplingOptions:
-    """Options of the iterated step (docs/fmi.md, Iterative coupling: what each does).
-
-    method : one of METHODS;  ordering : "gauss-seidel" | "jacobi"
-    tolerance : float  scaled residual bound, > 0;  max_iterations : int  evaluations per step, >= 2
-    on_failure : "refuse" | "accept";  relaxation : float  in (0, 2]
-    reuse : int  IQN-ILS: past steps whose columns are kept, >= 0;  max_columns : int >= 1
-    predictor : "constant" | "linear";  hold : "mean" | "end"
-    fd_step : float  Newton's relative difference step, > 0;  jacobian_rate : float in (0, 1)
-    nominal : mapping "component.output" → scale [its unit] (default 1)
-    step_means : output names (the variable, any component) that are means over the step that ends at
-        their reading: their targets hold the iterate's value over the step (default: ElasticLinkage's
-        crank_torque_mean)
-    """
+    """Options of the iterated step (docs/fmi.md, Iterative coupling: what each does). nominal:
+    "component.output" → scale [its unit]; step_means: output names that are means over the step
+    ending at their reading (their targets hold the iterate's value over the step)."""
 
     method: str = "iqn-ils"
     ordering: str = "gauss-seidel"
@@ -107,33 +89,19 @@ class CouplingOptions:
 
 
 class Participant(Protocol):
-    """What the iterated step needs from a coupled model (an FMU or a Python model).
-
-    name : str  component name used in connections ("name.variable")
-    """
+    """What the iterated step needs from a coupled model (an FMU or a Python model): its component
+    name, state tokens (get/set/free, as fmi2GetFMUstate), inputs at the step start with derivatives
+    [unit/s] for those that interpolate, a step that raises on refusal, and its outputs."""
 
     name: str
 
-    def can_interpolate(self, input_name: str) -> bool:
-        """True if the input accepts a first time derivative over the step."""
-
-    def get_state(self):
-        """A token of the complete current state (fmi2GetFMUstate)."""
-
-    def set_state(self, state) -> None:
-        """Return to a state token (fmi2SetFMUstate)."""
-
-    def free_state(self, state) -> None:
-        """Release a state token (fmi2FreeFMUstate)."""
-
-    def set_inputs(self, values: Mapping[str, float], derivatives: Mapping[str, float]) -> None:
-        """Set inputs at the step start; derivatives [unit/s] only for inputs that interpolate."""
-
-    def do_step(self, t: float, h: float) -> None:
-        """Advance from t [s] by h [s]; raise on refusal."""
-
-    def get_outputs(self, names: Sequence[str]) -> list[float]:
-        """Current values of the outputs `names`."""
+    def can_interpolate(self, input_name: str) -> bool: ...
+    def get_state(self): ...
+    def set_state(self, state) -> None: ...
+    def free_state(self, state) -> None: ...
+    def set_inputs(self, values: Mapping[str, float], derivatives: Mapping[str, float]) -> None: ...
+    def do_step(self, t: float, h: float) -> None: ...
+    def get_outputs(self, names: Sequence[str]) -> list[float]: ...
 
 
 # --------------------------------------------------------------------------- the iterated step
@@ -141,7 +109,6 @@ class Participant(Protocol):
 @dataclass
 class StepReport:
     """One accepted macro step: time t_k [s], evaluations, scaled residual history, converged, wall time [s]."""
-
     time: float
     iterations: int
     residuals: list
@@ -150,15 +117,9 @@ class StepReport:
 
 
 class CoupledStep:
-    """The iterated macro step over participants and connections.
-
-    participants : mapping name → Participant (stepping order = ``order`` or this mapping's)
-    connections : iterable of (source "a.y", target "b.u") pairs or "a.y -> b.u" strings
-    options : CouplingOptions
-    Call :meth:`initialize` once (the participants initialized, their outputs at t0 valid), then
-    :meth:`step` per macro step. ``reports`` holds a StepReport per accepted step,
-    ``unconverged_steps`` the accepted-but-unconverged ones (on_failure="accept").
-    """
+    """The iterated macro step over participants {name: Participant} (stepping order ``order``) and
+    connections ("a.y -> b.u" or pairs): :meth:`initialize` once the participants are initialized,
+    then :meth:`step` per macro step; ``reports`` a StepReport per accepted step."""
 
     def __init__(self, participants: Mapping[str, Participant], connections, options: CouplingOptions | None = None,
                  order: Sequence[str] | None = None):
@@ -212,11 +173,8 @@ class CoupledStep:
         self.y_prev = None
 
     def _evaluate(self, x: np.ndarray, t: float, h: float, states, restore: bool) -> np.ndarray:
-        """G(x): every participant from t_k (restored unless first), stepped with inputs from x.
-
-        An input reads its source's end-of-step value from x, except (Gauss–Seidel) when the source
-        has already stepped in this evaluation: then its fresh output.
-        """
+        """G(x): every participant from t_k (restored unless first), its inputs from x, or (Gauss–Seidel)
+        from the fresh output of a source that has already stepped in this evaluation."""
         guess = dict(zip(self.unknowns, x))
         fresh: dict[str, float] = {}
         serial = self.options.ordering == "gauss-seidel"
@@ -259,15 +217,9 @@ class CoupledStep:
             x = 2.0 * xk - np.array([self.y_prev[q] for q in self.unknowns])
         else:
             x = xk.copy()
-        residuals: list[float] = []
-        V_new: list[np.ndarray] = []
-        W_new: list[np.ndarray] = []
-        r_old = g_old = None
-        omega = o.relaxation
-        converged = False
-        failure = None
-        g = r = None
-        i = 0
+        residuals, V_new, W_new = [], [], []  # scaled residuals; this step's IQN-ILS columns
+        r_old = g_old = g = r = failure = None
+        omega, converged, i = o.relaxation, False, 0
         try:
             while i < o.max_iterations:
                 g = self._evaluate(x, t, h, states, restore=i > 0)
@@ -375,18 +327,9 @@ class CoupledStep:
 # --------------------------------------------------------------------------- FMUs
 
 class FmuParticipant:
-    """A participant on an FMI 2.0 co-simulation instance (:class:`harness.fmi.Instance`).
-
-    States through fmi2GetFMUstate / fmi2SetFMUstate / fmi2FreeFMUstate (the modelDescription
-    must declare canGetAndSetFMUstate); input derivatives through fmi2SetRealInputDerivatives
-    (order 1). Which inputs take a derivative (:meth:`can_interpolate`): with ``interpolate``
-    None (default) the Real inputs of continuous variability when the FMU declares
-    canInterpolateInputs (FMI 2.0 declares the capability per FMU; a discrete or non-Real input
-    has no derivative), none otherwise; True / False: every / no Real continuous input; a
-    collection of input names: exactly those (each must be a Real continuous input, and the FMU
-    must declare canInterpolateInputs). Every call is checked: a status other than fmi2OK raises
-    harness.fmi.FmiError with the FMU's log.
-    """
+    """A participant on a :class:`harness.fmi.Instance` (canGetAndSetFMUstate required). Inputs that
+    take a derivative (fmi2SetRealInputDerivatives): ``interpolate`` None, the Real continuous inputs
+    if the FMU declares canInterpolateInputs; True / False: all / none; or exactly those named."""
 
     def __init__(self, instance, interpolate=None):
         self.instance = instance
@@ -412,22 +355,14 @@ class FmuParticipant:
                 raise ValueError(f"{instance.archive.path.name} does not declare canInterpolateInputs: "
                                  f"it takes no input derivatives (asked for {sorted(names)})")
             self._interpolates = names
-        self._writers: dict[tuple, object] = {}
-        self._readers: dict[tuple, object] = {}
-        self._derivatives: dict[tuple, tuple] = {}
+        self._writers, self._readers, self._derivatives = {}, {}, {}
         self.time = None
+        # the state and the step are the instance's own
+        self.get_state, self.set_state, self.free_state = instance.get_state, instance.set_state, instance.free_state
+        self.do_step = instance.step
 
     def can_interpolate(self, input_name: str) -> bool:
         return input_name in self._interpolates
-
-    def get_state(self):
-        return self.instance.get_state()
-
-    def set_state(self, state):
-        self.instance.set_state(state)
-
-    def free_state(self, state):
-        self.instance.free_state(state)
 
     def set_inputs(self, values, derivatives):
         from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
@@ -448,9 +383,6 @@ class FmuParticipant:
             self.instance.call("fmi2SetRealInputDerivatives", vr, len(key), order, buf, time=self.time,
                                detail="setting the first derivatives of " + ", ".join(key))
 
-    def do_step(self, t, h):
-        self.instance.step(t, h)
-
     def get_outputs(self, names):
         key = tuple(names)
         if key not in self._readers:
@@ -459,16 +391,10 @@ class FmuParticipant:
 
 
 class CouplingMaster(CosimMaster):
-    """:class:`harness.master.CosimMaster` whose ``algorithm`` may also be iterative.
-
-    algorithm : "gauss-seidel" or "jacobi" (explicit: CosimMaster's steps), or one of METHODS: every
-        macro step iterated with rollback (:class:`CoupledStep`, in the Gauss–Seidel order of
-        ``order``) with the options ``coupling`` (a CouplingOptions; its method replaced by
-        ``algorithm``). interpolate : component name → FmuParticipant's ``interpolate``.
-    Other arguments are CosimMaster's. ``coupling_summary()`` gives the iterations after a run ({}
-    for an explicit one); a refused step raises CouplingError and leaves every instance at the
-    start of that step (``time``).
-    """
+    """:class:`harness.master.CosimMaster` whose ``algorithm`` may also be one of METHODS: every macro
+    step iterated with rollback (:class:`CoupledStep`, options ``coupling``, its method replaced);
+    interpolate: component → FmuParticipant's ``interpolate``. A refused step raises CouplingError
+    and leaves every instance at its start."""
 
     def __init__(self, components, connections, step_size, *, algorithm: str = "iqn-ils",
                  coupling: CouplingOptions | None = None, interpolate: Mapping[str, object] | None = None, **kwargs):

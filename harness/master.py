@@ -1,15 +1,10 @@
 """A fixed-step co-simulation master on the harness's FMU driver (:mod:`harness.fmi`).
 
-FMI 2.0 co-simulation FMUs coupled by connections (``"motor.speed -> linkage.crank_speed"``)
-step on the grid t_k = t0 + k·h (from the step counter, never accumulated), in Gauss–Seidel
-order (the components step one after the other in ``order``, each reading its inputs just
-before its step: a component later in the order sees the values at the end of the step of
-those before it) or Jacobi (every component steps from the inputs of t_k; the outputs are
-exchanged after all have stepped, as in libcosim and ``fmpy.ssp``). Initialization sets the
-parameters in the instantiated state and the connected inputs component by component in
-``order`` in initialization mode. Every FMI call is checked (:class:`harness.fmi.FmiError`);
-the instances are always freed, except after fmi2Fatal (docs/fmi.md). Results are structured
-arrays, ``time`` first, then ``component.variable`` fields, one row per communication point.
+FMUs coupled by connections (``"motor.speed -> linkage.crank_speed"``) step on t_k = t0 + k·h in
+Gauss–Seidel order (each component reads its inputs just before its step, in ``order``) or Jacobi
+(all step from the inputs of t_k, then exchange, as libcosim). Every FMI call is checked; the
+instances are always freed, except after fmi2Fatal (docs/fmi.md). Results are structured arrays,
+``time`` first, then ``component.variable`` fields, one row per communication point.
 """
 from __future__ import annotations
 
@@ -30,7 +25,6 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 @dataclass(frozen=True)
 class Connection:
     """source "component.output" → target "component.input"."""
-
     source: str
     target: str
 
@@ -76,37 +70,20 @@ def parse_connections(connections) -> tuple[Connection, ...]:
 # --------------------------------------------------------------------------- master
 
 class CosimMaster:
-    """Fixed-step co-simulation of FMI 2.0 FMUs (a context manager).
+    """Fixed-step co-simulation of FMI 2.0 FMUs (a context manager): ``with CosimMaster(fmus,
+    connections, 5e-4) as m: m.initialize(); m.run(2.0, record=["motor.speed"])``.
 
-    components : mapping name → FMU path (or harness.fmi.Archive)  Instance names and their FMUs
-    connections : iterable  Connection, (source, target) or "a.x -> b.y"
-    step_size : float  Communication step h [s], > 0
-    start_time : float  t0 [s]
-    algorithm : "gauss-seidel" or "jacobi"
-    order : sequence of component names  Stepping order (Gauss–Seidel) and initialization order
-        (default: the order of ``components``)
-    parameters : mapping "component.variable" → value  Parameters and start values (inputs
-        included), set before initialization; bool → Boolean, int → Integer/Real, float → Real
-    debug_logging : bool  fmi2Instantiate(loggingOn) and fmi2SetDebugLogging (all categories)
-    allow_warnings : bool  Continue after fmi2Warning (default: stop, like any non-OK status)
-    stop_time : float or None  Passed to fmi2SetupExperiment
-    time_resolution : float or None  None: t_k = t0 + k·h in double arithmetic. A tick [s]
-        (e.g. 1e-9): t0 and h are whole numbers of ticks and t_k = (t0_ticks + k·h_ticks) /
-        ticks_per_second and the step handed to fmi2DoStep is t_k+1 − t_k, which is how libcosim
-        (integer nanoseconds) forms the arguments of fmi2DoStep: the arguments then agree with
-        libcosim's to the last bit
-
-    Use::
-
-        with CosimMaster(fmus, connections, 5e-4) as m:
-            m.initialize()
-            result = m.run(2.0, record=["motor.speed", "linkage.crank_torque"])
+    components : name → FMU path or harness.fmi.Archive;  step_size : h [s], > 0;  start_time : t0 [s]
+    order : stepping (Gauss–Seidel) and initialization order (default: that of ``components``)
+    parameters : "component.variable" → value, set before initialization (inputs included)
+    stop_time : for fmi2SetupExperiment (every instance logs all categories; a warning stops the run)
+    time_resolution : None (t_k = t0 + k·h in doubles) or a tick [s]: t_k counted in whole ticks and
+        h = t_k+1 − t_k, as libcosim forms the arguments of fmi2DoStep (integer nanoseconds)
     """
 
     def __init__(self, components: Mapping[str, object], connections: Iterable, step_size: float, *,
                  start_time: float = 0.0, algorithm: str = "gauss-seidel",
                  order: Sequence[str] | None = None, parameters: Mapping[str, object] | None = None,
-                 debug_logging: bool = True, allow_warnings: bool = False,
                  stop_time: float | None = None, time_resolution: float | None = None):
         if not (isinstance(step_size, (int, float)) and math.isfinite(step_size) and step_size > 0):
             raise ValueError(f"step_size must be > 0 [s], got {step_size!r}")
@@ -116,9 +93,7 @@ class CosimMaster:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
         if not components:
             raise ValueError("components must name at least one FMU")
-        self.step_size = float(step_size)
-        self.start_time = float(start_time)
-        self._ticks = None
+        self.step_size, self.start_time, self._ticks = float(step_size), float(start_time), None
         if time_resolution is not None:
             per_second = round(1.0 / time_resolution)
             if not (per_second >= 1 and math.isclose(per_second * time_resolution, 1.0, rel_tol=1e-12)):
@@ -132,12 +107,8 @@ class CosimMaster:
             self._ticks = (t0_ticks, h_ticks, per_second)
             self.step_size = h_ticks / per_second
             self.start_time = t0_ticks / per_second
-        self.stop_time = stop_time
-        self.algorithm = algorithm
-        self.allow_warnings = allow_warnings
-        self.debug_logging = debug_logging
-        self.archives = {name: Archive.load(a)
-                         for name, a in components.items()}
+        self.stop_time, self.algorithm = stop_time, algorithm
+        self.archives = {name: Archive.load(a) for name, a in components.items()}
         self.order = tuple(order) if order else tuple(self.archives)
         if sorted(self.order) != sorted(self.archives):
             raise ValueError(f"order must list each component once, got {list(self.order)} for "
@@ -161,10 +132,7 @@ class CosimMaster:
         self.parameters = dict(parameters or {})
         _by_component(self.parameters, self.archives)
         self.instances: dict[str, Instance] = {}
-        self._k = 0
-        self._initialized = False
-        self._links = None
-        self._closed = False
+        self._k, self._links, self._initialized, self._closed = 0, None, False, False
 
     # -- lifecycle -------------------------------------------------------------
     def __enter__(self) -> "CosimMaster":
@@ -179,16 +147,12 @@ class CosimMaster:
         self.close()
         return False
 
-    @property
-    def any_fatal(self) -> bool:
-        return any(i.state == "fatal" for i in self.instances.values())
-
     def close(self):
-        """Terminate and free every instance (nothing after an fmi2Fatal). Idempotent."""
+        """Terminate and free every instance (nothing after an fmi2Fatal); idempotent."""
         if self._closed:
             return
         self._closed = True
-        fatal = self.any_fatal
+        fatal = any(i.state == "fatal" for i in self.instances.values())
         errors = []
         for inst in self.instances.values():
             try:
@@ -201,8 +165,7 @@ class CosimMaster:
     def instantiate(self):
         """Load and instantiate every component; set parameters and start values."""
         for name in self.order:
-            self.instances[name] = Instance(self.archives[name], name, logging_on=self.debug_logging,
-                                            allow_warnings=self.allow_warnings)
+            self.instances[name] = Instance(self.archives[name], name, logging_on=True)
         for name in self.order:
             self.instances[name].set({_split(q)[1]: v for q, v in self.parameters.items() if _split(q)[0] == name})
 
@@ -217,10 +180,6 @@ class CosimMaster:
     def time(self) -> float:
         """Current communication point t_k [s]."""
         return self.time_at(self._k)
-
-    @property
-    def step_count(self) -> int:
-        return self._k
 
     def _connection_plan(self):
         """Per target component: (source instance reader, target writer) pairs, built once."""
@@ -272,29 +231,12 @@ class CosimMaster:
             raise ValueError(f"no component {comp!r}")
         return self.instances[comp].get_value(var, time=self.time)
 
-    def get_state(self) -> dict:
-        """The state of every instance (fmi2GetFMUstate) and the step counter, for `set_state`."""
-        return {"k": self._k, "fmu": {name: inst.get_state() for name, inst in self.instances.items()}}
-
-    def set_state(self, state: dict):
-        """Return every instance and the step counter to a state from `get_state` (rollback)."""
-        for name, s in state["fmu"].items():
-            self.instances[name].set_state(s)
-        self._k = state["k"]
-
-    def free_state(self, state: dict):
-        """Free the FMU states of a `get_state` result."""
-        for name, s in state["fmu"].items():
-            self.instances[name].free_state(s)
-
     def do_step(self):
         """One communication step t_k → t_k+1 in the chosen ordering."""
         if not self._initialized:
             raise RuntimeError("call initialize() first")
         t = self.time
         t_next = self.time_at(self._k + 1)
-        # With ticks, h is the difference of the two communication points (as libcosim's
-        # to_double_duration), so that t + h lands on t_next in floating point.
         h = self.step_size if self._ticks is None else t_next - t
         if self.algorithm == "jacobi":
             for name in self.order:
@@ -307,19 +249,12 @@ class CosimMaster:
                 for _, reader, writer in self._links[name]:
                     writer(reader(t), t)
                 self.instances[name].step(t, h)
-            # No exchange after the last component: each component reads its inputs just
-            # before its own step (so an input of a component early in the order holds the
-            # value at t until its next step).
         self._k += 1
 
     def run(self, stop_time: float, record: Sequence[str] = (),
             progress: Callable[[int, int], None] | None = None) -> np.ndarray:
-        """Step from the current time to stop_time [s] (a whole number of steps); return the record.
-
-        record : "component.variable" Real names. Returns a structured array, ``time`` first,
-        one row per communication point from the current one to stop_time (n + 1 rows).
-        progress(k, n) is called after each step.
-        """
+        """Step to stop_time [s] (a whole number of steps): the Real "component.variable" names of
+        `record` at every communication point from the current one; progress(k, n) after each step."""
         if not self._initialized:
             self.initialize()
         n_float = (stop_time - self.time) / self.step_size
@@ -358,11 +293,7 @@ class CosimMaster:
 def run(components: Mapping[str, object], connections: Iterable, step_size: float, stop_time: float, *,
         record: Sequence[str] = (), progress: Callable[[int, int], None] | None = None,
         **kwargs) -> np.ndarray:
-    """Instantiate, initialize, run to stop_time [s] and free: the record as a structured array.
-
-    Keyword arguments are those of :class:`CosimMaster` (start_time, algorithm, order,
-    parameters, debug_logging, allow_warnings).
-    """
+    """Instantiate, initialize, run to stop_time [s] and free (keywords: CosimMaster's): the record."""
     kwargs.setdefault("stop_time", stop_time)
     with CosimMaster(components, connections, step_size, **kwargs) as master:
         master.initialize()
@@ -372,14 +303,9 @@ def run(components: Mapping[str, object], connections: Iterable, step_size: floa
 def simulate(fmu, stop_time: float, output_interval: float, start_values: Mapping[str, object] | None = None,
              outputs: Sequence[str] | None = None, fmu_dir=None, progress: Callable[[int, int], None] | None = None,
              ) -> np.ndarray:
-    """One FMU alone on the master: a structured array, ``time`` first, fields named as in its
-    modelDescription, one row per communication point 0, h, …, stop_time.
-
-    fmu : FMU name in fmu_dir (default build/fmus) or a path
-    output_interval : float  The communication step h [s]
-    start_values : parameters and input start values by name (inputs are held)
-    outputs : names recorded (default: every output)
-    """
+    """One FMU (a name in fmu_dir, default build/fmus, or a path) alone on the master at the step
+    output_interval [s], inputs held at start_values: `outputs` (default all) named as in its
+    modelDescription, ``time`` first."""
     archive = Archive.load(fmu_path(fmu, fmu_dir))
     if outputs is None:
         outputs = [v.name for v in archive.model_description.modelVariables if v.causality == "output"]

@@ -3,18 +3,10 @@
     motor.speed               → linkage.crank_speed   [rad/s]
     linkage.crank_torque_mean → motor.load_torque     [N.m]
 
-The motor is loaded with the linkage's torque averaged over the step it took (crank_torque_mean,
-the work over the step per crank angle), not with the instantaneous crank_torque at its end: a
-sample, whose mean over many steps carries an aliasing error where the step frequency meets a
-natural frequency of the linkage (at 200 rpm and 2 ms +340 mW into the motor, against the few mW
-the linkage takes). The iterative schemes hold it over the step it belongs to
-(harness.coupling.CouplingOptions.step_means); the explicit ones, over the next step.
-
-:func:`cosimulate` runs the coupled pair from rest on a master (default
-:class:`harness.master.CosimMaster`; any class with its constructor, ``initialize`` and
-``run`` can be passed, e.g. an iterative coupling scheme); :func:`constant_speed_run` runs
-the linkage alone with its crank speed held. The motor's parameters are read from the
-DcMotor FMU, so that the references built from them integrate the motor the FMU simulates.
+The motor is loaded with the linkage's torque averaged over the step it took (the work over the
+step per crank angle), not the instantaneous crank_torque at its end: a sample's mean over many
+steps aliases where the step frequency meets a natural frequency of the linkage. The motor's
+parameters are read from the DcMotor FMU, so that the references integrate the motor it simulates.
 """
 from __future__ import annotations
 
@@ -31,14 +23,10 @@ __all__ = ["CONNECTIONS", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "moto
 
 RPM = 30.0 / math.pi  # rpm per rad/s
 CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque_mean -> motor.load_torque")
-
-
 LINKAGE_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
                    "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
                    "coupler_mid_deflection", "rocker_mid_deflection", "crank_angle", "rocker_angle",
                    "crank_torque", "crank_torque_mean")
-
-
 RECORD = (("motor.speed", "motor.angle", "motor.current", "motor.motor_torque", "motor.load_torque")
           + tuple(f"linkage.{n}" for n in LINKAGE_OUTPUTS))
 
@@ -54,11 +42,7 @@ def motor_parameters(fmu_dir=None) -> dict:
 
 
 def motor_physics(fmu_dir=None):
-    """linkdamp.motor.DcMotorParameters from the DcMotor FMU's parameter start values.
-
-    The monolithic reference is built from these, so that it integrates the motor the FMU
-    simulates (its defaults come from the same dataclass through linkdamp_fmi.tables).
-    """
+    """linkdamp.motor.DcMotorParameters from the DcMotor FMU's parameter start values."""
     from dataclasses import fields
 
     from linkdamp.motor import DcMotorParameters
@@ -68,26 +52,16 @@ def motor_physics(fmu_dir=None):
 
 
 def expected_mean_speed(motor: dict, voltage: float, mean_load_torque: float) -> float:
-    """Mean crank speed [rad/s] of the periodic steady state from the motor equations.
-
-    Averaging L di/dt = V − R i − k ω_m and J dω_m/dt = k i − b ω_m − T/n over a
-    period (the derivatives average to zero) gives the DC steady state with the
-    mean load: ω̄ = (V k − R T̄ / n) / ((k² + R b) n), exactly (the motor is linear).
-    """
+    """Mean crank speed [rad/s] of the periodic steady state, the motor equations averaged over a
+    period (exact, the motor is linear): ω̄ = (V k − R T̄ / n) / ((k² + R b) n)."""
     R, k, b, n = (motor["resistance"], motor["torque_constant"], motor["viscous_friction"],
                   motor["gear_ratio"])
     return (voltage * k - R * mean_load_torque / n) / ((k * k + R * b) * n)
 
 
 def inertia_margin(motor: dict) -> dict:
-    """The linkage's rigid-body inertia at the crank against the drive's (rotor and flywheel).
-
-    I(θ) = ∂T/∂α of the rigid linkage (linkdamp's rigid inverse dynamics, default Table 4
-    linkage, 0.1° grid); drive: J n² + J_f of the motor parameters (dict of the FMU's start
-    values). ElasticLinkage estimates α from its input history, so I(θ) α reaches the motor one
-    step late; the explicit coupling needs J n² + J_f well above I(θ) (see
-    harness.cosim_studies.flywheel_stability; the measured bound: docs/physics.md).
-    """
+    """The rigid linkage's inertia at the crank I(θ) = ∂T/∂α (0.1° grid) against the drive's J n² + J_f
+    (motor: the FMU's start values): the explicit coupling needs the drive well above I(θ)."""
     from linkdamp.fourbar import FourBarModel
 
     th = np.radians(np.arange(0.0, 360.0, 0.1))
@@ -102,14 +76,9 @@ def inertia_margin(motor: dict) -> dict:
 def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorithm: str = "gauss-seidel",
                voltage: float | None = None, parameters: dict | None = None, record=RECORD,
                progress=None, master=CosimMaster, summary: bool = False):
-    """The motor–linkage co-simulation from rest; record as a structured array (``time`` first).
-
-    voltage [V]: the motor's constant supply (default: its nominal start value).
-    parameters: extra "component.variable" values (e.g. {"linkage.rocker_height": 0.0025}).
-    master: the master class (constructor of CosimMaster; initialize(), run(stop_time, record, progress)).
-    summary: return (record, the master's coupling_summary(): iterations per step, {} for an
-        explicit master) instead of the record alone.
-    """
+    """The motor–linkage co-simulation from rest at `voltage` [V] (default the FMU's) on `master` (a
+    CosimMaster class), with further "component.variable" parameters: the record, and with summary
+    the master's coupling_summary() ({} for an explicit master)."""
     paths = fmu_paths(fmu_dir)
     values = dict(parameters or {})
     if voltage is not None:

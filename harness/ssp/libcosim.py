@@ -32,8 +32,7 @@ def _ns(seconds: float, what: str) -> int:
 
 
 def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step_size):
-    """Run the execution: (array, None) or (None, problem); no raise for an expected failure, so
-    the caller can delete the execution first."""
+    """Run the execution: (array, None) or (None, problem), not a raise (the caller deletes the execution first)."""
     import numpy as np
     from libcosimpy.CosimEnums import CosimVariableType as T
     from libcosimpy.CosimObserver import CosimObserver
@@ -80,9 +79,8 @@ def _drive(execution, system: SystemModel, observe, parameter_set, n_steps, step
 
 
 def _check_bindings_applied(observer, system, variables, parameter_set) -> str | None:
-    """libcosim skips a binding it cannot apply with only a log warning: compare what the slaves
-    hold after the first step with what the SSD and the parameter set ask for (connected inputs
-    excepted: the connection overrides their start value)."""
+    """What the slaves hold after the first step against what the SSD and the parameter set ask for
+    (libcosim only warns about a binding it cannot apply), connected inputs excepted."""
     from libcosimpy.CosimEnums import CosimVariableType as T
 
     expected = {**system.parameter_values(), **{q: p.value for q, p in (parameter_set or {}).items()}}
@@ -105,15 +103,10 @@ def _check_bindings_applied(observer, system, variables, parameter_set) -> str |
 
 def libcosim_run(ssp_path, step_size: float | None = None, stop_time: float | None = None,
                  observe=("motor.speed", "linkage.crank_torque"), parameter_set=None):
-    """Run a .ssp (or .ssd) in libcosim, a fixed-step Jacobi master; LibcosimError if it fails.
-
-    step_size [s] (default: the SSD's master annotation), stop_time [s] (default: its
-    DefaultExperiment); observe: "component.variable" Real variables; parameter_set: from
-    ``read_ssv``, an .ssv path or None, laid over the SSD's bindings as initial values (checked
-    after the first step: libcosim only warns about a binding it cannot apply).
-    Returns a structured array, ``time`` first, one row per t0 + k·h, k = 1 … n (libcosim
-    initialises and takes the first step in one call).
-    """
+    """Run a .ssp (or .ssd) in libcosim, a fixed-step Jacobi master (LibcosimError if it fails), step
+    and stop time [s] by default the SSD's, a parameter set (``read_ssv`` or an .ssv path) laid over
+    its bindings: the Real "component.variable" names of `observe` at t0 + k·h, k = 1 … n (libcosim
+    initialises and takes the first step in one call), ``time`` first."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
@@ -145,8 +138,7 @@ def libcosim_run(ssp_path, step_size: float | None = None, stop_time: float | No
         rows, problem = _drive(execution, system, tuple(observe), parameter_set, n_steps, step_size)
     except Exception as exc:  # converted so no traceback keeps the execution alive
         rows, problem = None, f"{type(exc).__name__}: {exc}"
-    # docs/fmi.md: delete the execution explicitly (before any raise), or a
-    # model error leaves the interpreter to segfault at exit.
+    # docs/fmi.md: delete the execution before any raise, or a model error segfaults the exit
     del execution
     if problem:
         raise LibcosimError(problem)

@@ -1,9 +1,6 @@
-"""Pack LinkageDrive.ssp from the repository's ssp/ folder and the built FMUs.
-
-The archive holds ``SystemStructure.ssd``, under ``resources/`` every FMU a component references
-and every parameter set of ``ssp/parameters/``. Nothing is packed unless the sources validate
-against the SSP 1.0 schemas and the FMUs' modelDescriptions, and the archive is validated again
-(:mod:`harness.ssp.validate`):  python build/pack_ssp.py --fmu-dir build/fmus --out build/LinkageDrive.ssp
+"""Pack LinkageDrive.ssp (``SystemStructure.ssd``, under ``resources/`` its FMUs and ``ssp/parameters/``)
+from the repository's ssp/ folder and the built FMUs, only if the sources and then the archive
+validate (:mod:`harness.ssp.validate`):  python build/pack_ssp.py --fmu-dir build/fmus --out build/LinkageDrive.ssp
 """
 from __future__ import annotations
 
