@@ -357,12 +357,21 @@ class FmuParticipant:
             self._interpolates = names
         self._writers, self._readers, self._derivatives = {}, {}, {}
         self.time = None
-        # the state and the step are the instance's own
-        self.get_state, self.set_state, self.free_state = instance.get_state, instance.set_state, instance.free_state
-        self.do_step = instance.step
 
     def can_interpolate(self, input_name: str) -> bool:
         return input_name in self._interpolates
+
+    def get_state(self):
+        return self.instance.get_state()
+
+    def set_state(self, state):
+        self.instance.set_state(state)
+
+    def free_state(self, state):
+        self.instance.free_state(state)
+
+    def do_step(self, t, h):
+        self.instance.step(t, h)
 
     def set_inputs(self, values, derivatives):
         from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference

@@ -401,7 +401,7 @@ def test_bad_input_during_stepping_names_the_time(fmu_dir):
         m.set({"motor.voltage": float("nan")})
         with pytest.raises(FmiError) as info:
             m.do_step()
-        assert m.step_count == 5
+        assert m.time == pytest.approx(2.5e-3)  # the refused step did not advance the counter
         assert m.get("linkage.crank_angle") == pytest.approx(m.get("motor.angle"), abs=1e-2)
     e = info.value
     assert (e.component, e.call, e.status) == ("motor", "fmi2DoStep", 3)
