@@ -1,9 +1,6 @@
-"""Fig. 5: steady-state mid-length strains of the elastic four-bar (ElasticLinkage FMU, fmpy).
-
-For each rocker height and damping model the FMU runs at constant crank speed from its
-quasi-static start for a few revolutions; the last full revolution of the output ``crank_angle``
-gives the coupler and rocker mid strains against crank angle, nonlinear (Eq. (2)) against linear
-damping, checked for periodicity against the revolution before.
+"""Fig. 5: steady-state mid-length strains of the elastic four-bar (ElasticLinkage FMU at constant
+crank speed): the last full revolution, nonlinear (Eq. (2)) against linear damping, checked for
+periodicity against the revolution before.
 """
 from __future__ import annotations
 
@@ -26,8 +23,7 @@ LINKS = ("coupler", "rocker")
 
 def linkage_run(rocker_height, damping_model, stop_time, rpm=200.0, output_interval=DEFAULT_OUTPUT_INTERVAL,
                 start_values=None, fmu_dir=None):
-    """Constant-speed run of the ElasticLinkage FMU (rocker_height [m], stop_time [s], rpm [1/min]):
-    structured array, time first, every output."""
+    """Constant-speed run of the ElasticLinkage FMU (rocker_height [m], stop_time [s], rpm [1/min]): every output."""
     from .master import simulate
 
     sv = {"rocker_height": float(rocker_height), "damping_model": int(damping_model),
@@ -69,14 +65,9 @@ def _p2p(rev, name):
 def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
                 heights=None, damping_models=(1, 0), rpm=200.0, revolutions=None,
                 output_interval=DEFAULT_OUTPUT_INTERVAL, start_values=None):
-    """Fig. 5 for each rocker height: FMU runs to steady state, last revolution, tables and report section.
-
-    heights [m] (None: Table 4's, quick 2 mm); damping_models: nonlinear first; revolutions (>= 2;
-    None: 3, quick 2); start_values: further ElasticLinkage parameters. numbers: ``cases``
-    {(height, model): {p2p, amplitude, max_abs, periodicity, mean, elapsed_s}}, ``differences``
-    {height: {link: {abs, percent, max_pointwise_abs, max_pointwise_percent}}} (first model minus
-    second), ``explanation`` (numbers behind the report's reasoning), ``timings``.
-    """
+    """Fig. 5 for each rocker height (options: ``fourbar --help``); numbers: ``cases`` {(height,
+    model): {p2p, amplitude, max_abs, periodicity, mean, elapsed_s}}, ``differences`` (first model
+    minus second, per height and link), ``explanation`` (the numbers behind the report's reasoning)."""
     from . import plots
 
     t_all = time.perf_counter()

@@ -1,9 +1,5 @@
-"""Table 3: Padé degree q against its δ bound, and the error measured on the four-bar's own step matrices.
-
-For each q the bound (:func:`linkdamp.pade.pade_bound`) is set against Table 3's printed δ, and
-:func:`linkdamp.pade.expm_pade` with ``delta = pade_bound(q)`` (which selects exactly that q) is
-compared with ``scipy.linalg.expm`` on matrices the integrator exponentiates: F·dt of Eq. (12) at
-the 200 rpm run's quasi-static states, and the augmented Van Loan matrix of Eq. (14).
+"""Table 3: Padé degree q against its δ bound, and the error of ``expm_pade(delta=pade_bound(q))``
+against ``scipy.linalg.expm`` on the four-bar's own step matrices (F·dt of Eq. (12), Van Loan of Eq. (14)).
 """
 from __future__ import annotations
 
@@ -62,13 +58,8 @@ def step_matrices(crank_angles_deg=(0.0, 90.0, 180.0, 270.0), dts=(1e-4,), rocke
 
 def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
              crank_angles=None, dts=None, q_values=range(1, 9), rocker_height=0.002, internal_step=None):
-    """Table 3 and the measured Padé error on the four-bar's step matrices; CSV, PNG and report section.
-
-    crank_angles [deg] (None: 0 90 180 270, quick 0 180); dts [s] (None: the FMU's internal_step and
-    1e-5 1e-4 1e-3); internal_step [s] (None: read from ElasticLinkage.fmu). numbers: ``q``, ``bound``,
-    ``printed``, ``bound_matches_printed_magnitude``, ``max_error`` (per q, over all matrices),
-    ``max_error_by_kind``, ``q_of_delta_1e-16``, ``error_at_default_delta``, ``norms``, ...
-    """
+    """Table 3 and the measured Padé error (options: ``pade --help``); numbers: ``q``, ``bound``,
+    ``printed``, ``max_error`` (per q, over all matrices) and its breakdowns, ``error_at_default_delta``."""
     import scipy.linalg
     from linkdamp.pade import expm_pade, pade_bound, pade_order
 

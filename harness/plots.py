@@ -1,6 +1,5 @@
-"""Figures of the harness, every axis labelled with its unit: each function takes the numbers to
-draw, writes one PNG and returns its path. Figures sit on an Agg canvas: pyplot's global state is
-touched only when ``show=True`` asks for a window.
+"""Figures of the harness, every axis labelled with its unit: each function draws the numbers it is
+given into one PNG (on an Agg canvas; pyplot only for ``show=True``) and returns its path.
 """
 from __future__ import annotations
 
@@ -53,8 +52,7 @@ def save_figure(fig, path, show=False):
 
 
 def table1_figure(path, strain, average, trial_std, curves, residuals, show=False):
-    """Fig. 1: loss factor against root strain amplitude with fitted curves {label: (eps, v)}, and
-    the residuals {label: fit minus printed average} below (every array [1])."""
+    """Fig. 1: loss factor against strain with fitted curves {label: (eps, v)}, residuals below."""
     fig, ax = new_figure(2, 1, figsize=(7.0, 6.0), show=show, sharex=True,
                          gridspec_kw={"height_ratios": [3, 1.4]})
     a, r = ax[0, 0], ax[1, 0]
@@ -72,8 +70,7 @@ def table1_figure(path, strain, average, trial_std, curves, residuals, show=Fals
 
 
 def pade_figure(path, q, bound, printed, measured, show=False):
-    """Table 3: measured relative errors {label: per q} of expm_pade against q, with the bound and
-    the printed δ."""
+    """Table 3: measured relative errors {label: per q} against q, with the bound and the printed δ."""
     fig, ax = new_figure(show=show)
     a = ax[0, 0]
     a.semilogy(q, bound, "k-o", label="bound 2^(3-2q)(q!)²/((2q)!(2q+1)!)")
@@ -87,8 +84,8 @@ def pade_figure(path, q, bound, printed, measured, show=False):
 
 
 def cantilever_decay_figure(path, runs, load, show=False):
-    """Fig. 3: root strain against time, the decay envelopes of each damping model, and their ratios
-    to the first; runs {label: dict(time [s], strain, peak_time [s], envelope)}."""
+    """Fig. 3: root strain, the decay envelopes {label: dict(time, strain, peak_time, envelope)} and
+    their ratios to the first."""
     fig, ax = new_figure(3, 1, figsize=(8.0, 9.0), show=show,
                          gridspec_kw={"height_ratios": [1, 1.3, 1]})
     a, b, c = ax[0, 0], ax[1, 0], ax[2, 0]
@@ -108,8 +105,7 @@ def cantilever_decay_figure(path, runs, load, show=False):
 
 def loss_factor_figure(path, table_strain, table_average, table_std, eq2, simulated, predicted,
                        show=False):
-    """Loss factor re-identified from the simulated decays {label: (amplitude, eta)} over Table 1 and
-    Eq. (2) (eps, v), with each case's first-mode prediction {label: (eps, eta)}."""
+    """Re-identified loss factors {label: (amplitude, eta)} over Table 1 and Eq. (2), with predictions."""
     fig, ax = new_figure(figsize=(8.0, 5.5), show=show)
     a = ax[0, 0]
     a.errorbar(table_strain * 1e3, table_average * 100, yerr=table_std * 100, fmt="ko", capsize=4,
@@ -125,8 +121,7 @@ def loss_factor_figure(path, table_strain, table_average, table_std, eq2, simula
 
 
 def fourbar_figure(path, crank_deg, series, height, rpm, show=False):
-    """Fig. 5: mid-length surface strains {link: {label: strain}} of coupler (a) and rocker (b)
-    against crank angle {label: [deg]}."""
+    """Fig. 5: mid strains {link: {label: strain}} of coupler and rocker against crank angle {label: [deg]}."""
     fig, ax = new_figure(2, 1, figsize=(8.0, 7.0), show=show, sharex=True)
     titles = {"coupler": "(a) middle point of link 5 (coupler)",
               "rocker": "(b) middle point of rocker 6"}

@@ -16,7 +16,6 @@ __all__ = ["Section", "Result", "write_report"]
 @dataclass
 class Section:
     """One part of the report: a title and an ordered list of blocks."""
-
     title: str
     blocks: list = field(default_factory=list)
 
@@ -43,9 +42,8 @@ class Section:
 
 @dataclass
 class Result:
-    """What every scenario returns: its report section, its key figures as numbers (documented by
-    each scenario), the files it wrote, its wall time [s]."""
-
+    """What every scenario returns: its report section, its key figures as numbers, the files it
+    wrote, its wall time [s]."""
     section: Section
     numbers: dict
     files: list

@@ -1,9 +1,8 @@
 """Everything into one folder: every scenario of harness.scenarios.SCENARIOS, then the report.
 
-Each scenario runs with its own defaults (or its short form) and prints its progress. A scenario
-that fails is reported and the others still run; the command then exits with status 1. With
-``jobs`` > 1 the scenarios run in that many worker processes, the longest first (they are
-independent, each writes its own files); the report is the same, in SCENARIOS order.
+Each scenario runs with its defaults (or its short form); one that fails is reported and the others
+still run (exit status 1). With ``jobs`` > 1 they run in worker processes, the longest first; the
+report is the same, in SCENARIOS order.
 """
 from __future__ import annotations
 
@@ -23,8 +22,7 @@ INTRO = ("Strain-dependent nonlinear damping and application to dynamic analysis
 
 
 def _run_part(name, out_dir, quick, progress, show_plot, fmu_dir):
-    """One scenario: (Result or None, failure text or None, seconds). FileNotFoundError (FMUs not
-    built: nothing else would run either) propagates."""
+    """One scenario: (Result or None, failure text or None, seconds); FileNotFoundError (FMUs not built) propagates."""
     scenario = by_name(name)
     t0 = time.perf_counter()
     kw = {"fmu_dir": fmu_dir} if scenario.fmus else {}
@@ -41,12 +39,8 @@ def _run_part(name, out_dir, quick, progress, show_plot, fmu_dir):
 
 def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=False, fmu_dir=None,
                   parts=None, jobs=1) -> Result:
-    """Run the scenarios `parts` (default: all but sweep, whose default grid takes minutes) into
-    out_dir in `jobs` processes (with show_plot always 1); write the report.
-
-    numbers: {scenario: its numbers}, ``failed`` {scenario: message}, ``timings`` {scenario: s},
-    ``report`` (md, html).
-    """
+    """Run the scenarios `parts` (default: all but sweep) into out_dir in `jobs` processes (1 with
+    show_plot) and write the report; numbers: {scenario: its numbers}, ``failed``, ``timings``, ``report``."""
     names = [s.name for s in SCENARIOS]
     parts = list([n for n in names if n != "sweep"] if parts is None else parts)
     unknown = [p for p in parts if p not in names]

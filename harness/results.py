@@ -1,6 +1,5 @@
-"""Results as structured numpy arrays, fmpy's convention (``time`` [s] first, then the
-modelDescription's names), and CSV files in fmpy's format; tables that are not time series
-(fits, peak-to-peak strains) are structured arrays too.
+"""Results as structured numpy arrays (fmpy's convention: ``time`` [s] first, then the
+modelDescription's names; other tables too) and CSV files in fmpy's format.
 """
 from __future__ import annotations
 
@@ -13,11 +12,8 @@ __all__ = ["structured", "rows_table", "write_csv"]
 
 
 def structured(columns, first="time"):
-    """Structured array from ``{name: 1-D array}``; field ``first`` (if present) is put first.
-
-    columns : dict or sequence of (name, values)  Columns of equal length n.
-    Returns ndarray, shape (n,), one field per column (float, int or bool kept; other types as str).
-    """
+    """Structured array, shape (n,), from columns {name: 1-D array of length n} (or pairs), field
+    ``first`` first; float, int and bool kept, other types as str."""
     items = list(columns.items()) if isinstance(columns, dict) else list(columns)
     if not items:
         raise ValueError("columns must name at least one column, got none")
@@ -45,11 +41,8 @@ def rows_table(rows, first, keys=None, text=()):
 
 
 def write_csv(path, result):
-    """Write a structured array in fmpy's CSV format (``time`` first if present) and return its Path.
-
-    Numeric tables are written by ``fmpy.util.write_csv``; a table with text cells in the same
-    format, commas in cells written as ';' and newlines as spaces (the format does not quote).
-    """
+    """Write a structured array in fmpy's CSV format (``time`` first; ``fmpy.util.write_csv``, or for
+    text cells the same format with commas as ';' and newlines as spaces); returns its Path."""
     from fmpy.util import write_csv as fmpy_write_csv
 
     names = list(result.dtype.names or ())

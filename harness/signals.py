@@ -11,8 +11,7 @@ __all__ = ["last_revolutions", "steady_state", "strains_by_angle", "observed_ord
 
 
 def last_revolutions(angle: np.ndarray, revolutions: int = 1) -> slice:
-    """Rows of the last `revolutions` whole crank turns: from the last row with
-    angle ≤ angle[-1] − 2π·revolutions to the end."""
+    """Rows of the last `revolutions` whole crank turns (from the last row at angle[-1] − 2π·revolutions or before)."""
     target = angle[-1] - 2.0 * math.pi * revolutions
     if angle[0] > target:
         raise ValueError(f"the run covers {(angle[-1] - angle[0]) / (2 * math.pi):.2f} revolutions, "
@@ -22,11 +21,7 @@ def last_revolutions(angle: np.ndarray, revolutions: int = 1) -> slice:
 
 
 def steady_state(result: np.ndarray, motor: dict, voltage: float, revolutions: int = 1) -> dict:
-    """Mean speed, ripple, current and load of the last `revolutions` crank turns of a co-simulation.
-
-    The mean speed is Δθ/Δt of the motor's crank angle over those turns (exact for the
-    sampled grid); the ripple is max − min of the sampled speed there.
-    """
+    """Mean speed (Δθ/Δt), ripple (max − min), current and load of the last `revolutions` crank turns."""
     t = result["time"]
     th = result["motor.angle"]
     w = result["motor.speed"]
@@ -34,7 +29,6 @@ def steady_state(result: np.ndarray, motor: dict, voltage: float, revolutions: i
     tt, ww = t[sl], w[sl]
     mean_speed = (th[sl][-1] - th[sl][0]) / (tt[-1] - tt[0])
     torque = result["linkage.crank_torque"][sl]
-    # time averages by the trapezoidal rule over the window
     mean_torque = float(np.trapezoid(torque, tt) / (tt[-1] - tt[0]))
     mean_current = float(np.trapezoid(result["motor.current"][sl], tt) / (tt[-1] - tt[0]))
     expected = expected_mean_speed(motor, voltage, mean_torque)
@@ -59,11 +53,8 @@ def steady_state(result: np.ndarray, motor: dict, voltage: float, revolutions: i
 
 def strains_by_angle(result: np.ndarray, names, revolutions: int = 1, n_points: int = 360,
                      prefix: str = "linkage.") -> dict:
-    """The last revolution of `names` against crank angle: {"angle_deg": grid, name: values on it}.
-
-    The crank angle (linkage.crank_angle, unwrapped) is reduced modulo 2π; values are
-    interpolated linearly onto n_points angles in [0°, 360°).
-    """
+    """The last revolution of `names` against crank angle modulo 2π, linear on n_points angles in
+    [0°, 360°): {"angle_deg": grid, name: values}."""
     th = result[f"{prefix}crank_angle"]
     sl = last_revolutions(th, revolutions)
     a = np.mod(th[sl], 2.0 * math.pi)

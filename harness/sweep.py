@@ -1,18 +1,12 @@
 """Speed and design sweep of the elastic four-bar on Dask: periodic steady state, stability, where damping matters.
 
-Every point (crank speed, rocker height, damping model and reading, geometric stiffness on/off)
-gets its steady periodic response and Floquet multipliers from
-:func:`linkdamp.periodic.fourbar_steady_state` (shooting on the integrator's step maps), or, with
-engine ``fmu``, from a march of the ElasticLinkage FMU (|mu| from the decay of the change from
-revolution to revolution; a refusal is instability). An unstable point (largest |mu| >= 1) is a
-finding: its row names the multiplier, its kind and the mode, and carries no strains.
-
-The crank speeds of a coarse grid are refined in rounds between neighbours of different stability
-and around local maxima of a peak-to-peak strain. A speed added to a family (rocker height,
-stiffening) is computed for all of its models, so every nonlinear row has its linear partner.
-``sweep_rows.csv`` grows row by row, so an interrupted sweep resumes (the refinement, a function
-of the table, makes the same choices); ``sweep.csv`` is the sorted table with the linear-nonlinear
-differences, then the figures and ``sweep_findings.md``.
+Every point (crank speed, rocker height, damping model and reading, geometric stiffness on/off) gets
+its steady state and Floquet multipliers by shooting (:func:`linkdamp.periodic.fourbar_steady_state`),
+or with engine ``fmu`` from a march of the ElasticLinkage FMU; an unstable point is a finding (its
+multiplier, kind and mode, no strains). The coarse grid is refined in rounds at stability boundaries
+and strain peaks, each new speed for every model of its family. ``sweep_rows.csv`` grows row by row
+(an interrupted sweep resumes and makes the same choices); ``sweep.csv`` is the sorted table with the
+linear-nonlinear differences, then the figures and ``sweep_findings.md``.
 """
 from __future__ import annotations
 
@@ -102,7 +96,7 @@ _FMU_NAMES = {"linear_loss_factor", "coupler_loss_factor", "elements_per_link"}
 
 
 def _fmu_point(point, fmu_dir, revolutions):
-    """Time marching through the ElasticLinkage FMU (extracted once per worker process)."""
+    """Time marching through the ElasticLinkage FMU: |mu| from the decay of the change per revolution."""
     from linkdamp.periodic import FourBarSteadyState, link_limits
 
     from .master import simulate
@@ -113,9 +107,7 @@ def _fmu_point(point, fmu_dir, revolutions):
     sv = {"rocker_height": p.rocker_height, "damping_model": p.damping_model,
           "damping_reading": p.damping_reading, "axial_force_stiffening": bool(p.axial_force_stiffening),
           "crank_speed": rpm * 2.0 * math.pi / 60.0, "internal_step": period / n,
-          # the core engine's equations: not condensed (the FMU's default condensation is another model,
-          # whose step error differs: 400 rpm, 90 steps per revolution, torque_min -7.01 N.m against the
-          # full model's -6.91, which is -7.20 at 360 steps)
+          # the core engine's equations: not condensed (the FMU's default is another model)
           "condensation_frequency": 0.0}
     sv.update({k: v for k, v in (point.get("extra") or {}).items() if k in _FMU_NAMES})
     base = FourBarSteadyState(rpm=rpm, stable=False, max_multiplier=math.nan, kind="", mode_link="",
@@ -130,8 +122,7 @@ def _fmu_point(point, fmu_dir, revolutions):
     revs = [np.column_stack([res[name][k * n:(k + 1) * n] for name in ("coupler_mid_strain", "rocker_mid_strain")])
             for k in range(revolutions)]
     d = [float(np.max(np.abs(revs[k] - revs[k - 1]))) for k in range(1, revolutions)]
-    # Geometric mean of the decay over an even number of revolutions (a complex multiplier pair
-    # near a quarter turn makes consecutive ratios alternate); the first change is skipped.
+    # geometric mean over an even number of revolutions (a complex pair alternates), the first skipped
     m = 2 * ((len(d) - 2) // 2)
     mu = (d[-1] / d[-1 - m]) ** (1.0 / m) if m >= 2 and d[-1 - m] > 0 else math.nan
     last = revs[-1]
@@ -239,12 +230,9 @@ def grid_of(base="default", overrides=None) -> dict:
 def run_sweep(out="sweep", grid=None, quick=False, engine="core", scheduler=None, workers=None,
               fmu_dir=None, fmu_revolutions=12, max_points=None, figures=True, progress=True,
               base="default") -> dict:
-    """Run (or resume) a sweep into the folder out; returns {"table": path, "rows": n, "computed": n, ...}.
-
-    grid: dict overriding GRIDS[base] (base "quick" with quick); scheduler: address of an existing
-    Dask scheduler (default: a LocalCluster of `workers` processes, default the CPU count);
-    max_points: stop after computing that many new points (to test resuming).
-    """
+    """Run (or resume) a sweep into the folder out: {"table": path, "rows": n, "computed": n, ...}.
+    grid overrides GRIDS[base] ("quick" with quick); scheduler: an existing Dask scheduler's address
+    (default a LocalCluster of `workers`); max_points: stop after that many new points."""
     from dask.distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
@@ -338,11 +326,8 @@ def _write_table(path, rows, diffs):
 
 def run_sweep_scenario(out_dir, *, quick=False, progress=True, show_plot=False, fmu_dir=None, engine="core",
                        scheduler=None, workers=None, grid="default", start_values=None, **grid_entries):
-    """The harness scenario (harness.scenarios): run_sweep, then its report section and figures as a Result.
-
-    grid: the base grid's name (GRIDS); grid_entries: entries of it replaced (rpm_step=10, heights=(0.002,),
-    ...); start_values: FourBarParameters fields (and the FMU's parameters of those names) set at every point.
-    """
+    """The harness scenario: run_sweep on GRIDS[grid] with grid_entries replaced, start_values set at
+    every point (FourBarParameters fields, and the FMU's of those names); its section as a Result."""
     from .report import Result, Section
     t0 = time.perf_counter()
     entries = dict(grid_entries, **({"extra": dict(start_values)} if start_values else {}))

@@ -1,9 +1,6 @@
-"""Figures and the findings section of the speed and design sweep (harness/sweep.py).
-
-sweep_resonance.png (peak-to-peak strains against crank speed per model and height, the speeds
-where the linkage cannot run shaded), sweep_stability.png (largest |mu| over speed x height),
-sweep_difference.png (|p2p_parabolic / p2p_linear - 1| there) and sweep_findings.md (.html): where
-the linear-nonlinear difference exceeds 1, 5, 10 %, where the linkage cannot run, against Fig. 5(a).
+"""Figures and the findings of the speed and design sweep: sweep_resonance.png, sweep_stability.png,
+sweep_difference.png and sweep_findings.md (.html): where the damping model matters, where the
+linkage cannot run, against Fig. 5(a).
 """
 from __future__ import annotations
 
@@ -81,8 +78,7 @@ def _resonance_figure(out, rows, heights, models):
 
 
 def _map(rows, heights, value):
-    """Values over (height, speed) on the union of the families' speeds; a speed that a height's
-    family did not compute (refinement differs per family) takes that family's nearest speed."""
+    """Values over (height, speed) on the union of the speeds, each family at its nearest speed."""
     rpms = sorted({k[0] for k in rows if k[1] in heights and k[2]})
     Z = np.full((len(heights), len(rpms)), np.nan)
     for i, h in enumerate(heights):
@@ -123,8 +119,7 @@ def _maps(out, rows, diffs, heights):
 
 
 def write_figures_and_report(out, rows, diffs, grid, res):
-    """Write the figures and sweep_findings.md (.html); returns {"figures": [paths], "report": path,
-    "section": its harness.report.Section}."""
+    """Write the figures and sweep_findings.md (.html): {"figures", "report", "section"}."""
     out = Path(out)
     heights = sorted({round(float(h), 7) for h in grid["heights"]})
     models = [tuple(m) for m in grid["models"]]

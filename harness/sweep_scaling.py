@@ -1,11 +1,8 @@
 """Scaling of the sweep: wall time on 1 and 2 LocalCluster workers, cost per point, a grid on N workers.
 
-``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]`` runs one grid (rocker 2.0 mm,
-linear and parabolic damping, no refinement) once per worker count and prints the wall times, the
-speed-up against the first count in the same run, the mean cost of a point by class (linear or
-nonlinear, stable or unstable) and what the coarse pass of ``--grid`` (default full) would cost on
-N workers (``--table``: costs and refinement factor of a finished sweep). The figures are only as
-good as the machine is quiet: on a shared machine say so.
+``python -m harness.sweep_scaling [--grid-step 50] [--workers 1 2]`` runs one small grid per worker
+count: wall times, speed-up, the cost of a point by class and what the coarse pass of ``--grid``
+would cost on N workers (``--table``: those of a finished sweep). Only as good as the machine is quiet.
 """
 from __future__ import annotations
 

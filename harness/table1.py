@@ -1,9 +1,5 @@
-"""Table 1, Fig. 1, Table 2: the data, both fits with residuals, the δs, Eq. (2)/(3) against the printed numbers.
-
-Everything comes from :mod:`linkdamp.damping`: ``load_table1`` (the shipped
-data), ``fit_parabolic`` (ordinary least squares, Eq. (2)), ``fit_exponential``
-(nonlinear least squares on v, Eq. (3)), ``specimen_root_strain`` (the strain
-column from the loads). The fitted data are the printed "Average" column.
+"""Table 1, Fig. 1, Table 2: the data, both fits (:mod:`linkdamp.damping`, on the printed "Average"
+column) with residuals, the δs, Eq. (2)/(3) against the printed numbers.
 """
 from __future__ import annotations
 
@@ -36,13 +32,8 @@ def _pct(measured, printed):
 
 
 def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False):
-    """Reproduce Table 1, Fig. 1 and Table 2: CSVs, ``table1_fig1.png`` and a report section.
-
-    quick changes nothing (the fits take milliseconds). numbers: ``parabolic`` and ``exponential``
-    (coefficients, ``printed``, ``agrees_to_printed_digits``, per-row ``residuals`` [1], ``delta``,
-    ``delta_printed``, ``delta_diff_percent``, ``delta_of_printed_equation``), ``strain`` (computed
-    root strains, printed, max relative difference), ``row_mean`` (trial means vs printed averages).
-    """
+    """Table 1, Fig. 1 and Table 2 (quick changes nothing); numbers: ``parabolic`` and ``exponential``
+    (coefficients against the printed ones, residuals, δ), ``strain``, ``row_mean``."""
     from linkdamp import damping as dmp
 
     from . import plots

@@ -1,8 +1,6 @@
-"""Read the LinkageDrive SSP (SSP 1.0, lxml): ``read_system`` for a ``SystemStructure.ssd`` or a
-packed ``.ssp``, ``read_ssv`` for a parameter set, ``apply_parameter_set`` to lay a set over the
-SSD's bindings. Conventions (ssp/README.md): bindings in the SSD sit on the components and name
-FMU variables (``rocker_height``); parameter sets name them ``component.variable``, as a binding
-on the system does in SSP 1.0 and as ``fmpy.ssp.simulate_ssp`` expects, and take precedence.
+"""Read the LinkageDrive SSP (SSP 1.0, lxml): ``read_system`` (an .ssd or .ssp), ``read_ssv``,
+``apply_parameter_set``. Bindings in the SSD name FMU variables; parameter sets name them
+``component.variable`` and take precedence (ssp/README.md).
 """
 from __future__ import annotations
 
@@ -36,7 +34,6 @@ class SspFormatError(ValueError):
 @dataclass(frozen=True)
 class Parameter:
     """One parameter value: ``value`` is float, int, bool or str per ``type``."""
-
     name: str
     type: str
     value: float | int | bool | str
@@ -69,9 +66,7 @@ class Connection:
 
 @dataclass(frozen=True)
 class Component:
-    """``source`` relative to the SSD (``resources/X.fmu``); ``parameters``: FMU variable name →
-    Parameter, bindings applied in document order (a later one overrides an earlier one)."""
-
+    """``source`` relative to the SSD; ``parameters``: FMU variable name → Parameter (a later binding wins)."""
     name: str
     source: str
     connectors: tuple[Connector, ...] = ()
@@ -87,7 +82,6 @@ class Component:
 @dataclass(frozen=True)
 class MasterSettings:
     """The ``com.linkdamp.master`` annotation: step [s], "Jacobi" or "GaussSeidel", stepping order."""
-
     step_size: float
     algorithm: str
     order: tuple[str, ...]
@@ -97,7 +91,6 @@ class MasterSettings:
 class SystemModel:
     """What a master needs from the SSD; units: name → {base unit: exponent, "factor", "offset"},
     osp_step_size [s]: the OSP annotation's step (libcosim)."""
-
     name: str
     system_name: str
     components: dict[str, Component]
@@ -109,8 +102,7 @@ class SystemModel:
     osp_step_size: float | None = None
 
     def experiment(self, step_size: float | None = None, stop_time: float | None = None) -> tuple[float, float]:
-        """(step [s], stop time [s]): those given, else the master annotation's step and the
-        DefaultExperiment's stopTime (a ValueError says which one is missing)."""
+        """(step [s], stop time [s]): those given, else the master annotation's and DefaultExperiment's."""
         if step_size is None:
             if self.master is None:
                 raise ValueError("step_size: the SSD has no com.linkdamp.master annotation; pass the step [s]")
@@ -195,10 +187,8 @@ def _master_settings(annotations: list[etree._Element]) -> tuple[MasterSettings 
 
 
 def read_system(path: str | os.PathLike) -> SystemModel:
-    """Components, connections, bindings, default experiment and master settings of a
-    ``SystemStructure.ssd`` or of the SSD at the root of a ``.ssp`` (parsing only: validation is
-    ``source_problems`` / ``validate_ssp``). A binding's ``source`` is read from the .ssp or next
-    to the .ssd."""
+    """The SystemModel of a ``SystemStructure.ssd`` or of a ``.ssp`` (parsing only: validation is
+    :mod:`.validate`); a binding's ``source`` is read from the .ssp or next to the .ssd."""
     root = _load_root(path)
     if root.tag != _q("ssd", "SystemStructureDescription"):
         raise SspFormatError(f"{os.fspath(path)}: root must be ssd:SystemStructureDescription, got {root.tag}")
@@ -256,8 +246,7 @@ def read_system(path: str | os.PathLike) -> SystemModel:
 
 
 def read_ssv(path: str | os.PathLike, member: str | None = None) -> dict[str, Parameter]:
-    """Parameters (name → Parameter, in document order) of an ``.ssv`` file, or of the SSV ``member``
-    (``resources/rocker_h2p5.ssv``) of a .ssp; its units: ``read_ssv_units``."""
+    """Parameters (name → Parameter, in document order) of an ``.ssv`` file or of a .ssp's ``member``."""
     root = _load_root(path, member)
     if root.tag != _q("ssv", "ParameterSet"):
         raise SspFormatError(f"{os.fspath(path)}: root must be ssv:ParameterSet, got {root.tag}")
@@ -279,10 +268,8 @@ def split_name(qualified: str) -> tuple[str, str]:
 
 
 def apply_parameter_set(system: SystemModel, parameter_set: dict[str, Parameter]) -> SystemModel:
-    """A copy of ``system`` with ``parameter_set`` (``component.variable`` names, from ``read_ssv``)
-    laid over the components' bindings, as a set bound on the system takes precedence in SSP 1.0.
-    SspFormatError for a name whose component is not in the system (whether the variable exists
-    is for the master to check against the modelDescription)."""
+    """A copy of ``system`` with ``parameter_set`` (``component.variable`` names) laid over the
+    components' bindings; SspFormatError for a component not in the system."""
     updates: dict[str, dict[str, Parameter]] = {}
     for qualified, p in parameter_set.items():
         component, variable = split_name(qualified)

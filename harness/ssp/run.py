@@ -1,12 +1,6 @@
-"""Run the LinkageDrive .ssp with our master and with libcosim, and compare them.
-
-:func:`run_ssp` packs ``LinkageDrive.ssp`` if needed, lays the chosen SSV parameter set over the
-SSD's bindings and runs it with our master, applying every binding (``fmpy.ssp.simulate_ssp``
-applies neither the bindings nor a DefaultExperiment step), iteratively coupled by default
-(harness.coupling: the motor as specified). libcosim's fixed-step Jacobi master cannot iterate
-and explicit coupling of this motor diverges without a flywheel, so the comparison runs both
-masters in Jacobi ordering with the ``motor_flywheel`` set laid over (:data:`COMPARISON_SET`),
-our row k (t0 + k·h) against libcosim's row k − 1 (libcosim has no row at t0).
+"""Run the LinkageDrive .ssp with our master (every binding applied, iterative coupling by default)
+and with libcosim, and compare them: libcosim cannot iterate, so both run in Jacobi ordering with
+the ``motor_flywheel`` set laid over, our row k (t0 + k·h) against libcosim's row k − 1.
 """
 from __future__ import annotations
 
@@ -35,7 +29,7 @@ TOLERANCE = 1e-9  # agreement asked of the two masters in Jacobi ordering (relat
 COMPARISON_SET = "motor_flywheel"
 EXPLICIT = ("jacobi", "gauss-seidel")
 
-#: What both masters record: every output connector of the SSD.
+#: Every output connector of the SSD (what both masters record).
 OBSERVE = ("motor.speed", "motor.angle", "motor.current", "motor.motor_torque",
            "linkage.crank_torque_mean", "linkage.crank_torque", "linkage.crank_angle", "linkage.rocker_angle",
            "linkage.coupler_mid_strain", "linkage.rocker_mid_strain",
@@ -48,8 +42,7 @@ def default_ssp_path() -> Path:
 
 
 def resolve_parameter_set(ssp_path, parameter_set):
-    """(label, parameters) from None, a set name ("rocker_h2p5", looked up as
-    resources/<name>.ssv in the .ssp), a path to an .ssv, or a dict from read_ssv."""
+    """(label, parameters) from None, a set name (resources/<name>.ssv of the .ssp), an .ssv path or a dict."""
     if parameter_set is None:
         return None, {}
     if isinstance(parameter_set, dict):
@@ -79,10 +72,7 @@ def _extract_fmus(ssp_path, system, folder) -> dict[str, Path]:
 
 def run_with_master(ssp_path, system, algorithm: str, step: float, stop_time: float,
                     observe=OBSERVE, readback=None, time_resolution=None):
-    """Our master on the system (bindings as already laid over): (result, readback values).
-
-    readback : sequence of "component.variable" read after initialization (default: every binding).
-    """
+    """Our master on the system: (result, the `readback` names read after initialization, default every binding)."""
     with tempfile.TemporaryDirectory() as tmp:
         fmus = _extract_fmus(ssp_path, system, tmp)
         parameters = system.parameter_values()
@@ -99,14 +89,8 @@ def run_with_master(ssp_path, system, algorithm: str, step: float, stop_time: fl
 
 
 def compare_results(ours: np.ndarray, libcosim: np.ndarray, names=OBSERVE) -> dict:
-    """Align (our row k ↔ libcosim row k − 1) and measure the differences.
-
-    Returns {"rows": n, "time_mismatch": max |Δt| [s], "max_abs": {name: …},
-    "max_rel": {name: max_t |a − b| / max_t |b|}, "max_rel_overall": float,
-    "worst": name}. The relative difference is taken against each variable's
-    largest magnitude over the run (a pointwise ratio is meaningless at zero
-    crossings).
-    """
+    """Our row k against libcosim's row k − 1: rows, time_mismatch [s], max_abs and max_rel (against
+    each variable's largest magnitude) per name, max_rel_overall and the worst name."""
     ours = ours[1:]
     n = min(ours.shape[0], libcosim.shape[0])
     ours, libcosim = ours[:n], libcosim[:n]
@@ -167,18 +151,9 @@ def _explanation(cmp: dict, step: float, t0: float, algorithm: str, gs_vs_jacobi
 def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
             fmu_dir=None, ssp_path=None, parameter_set=None, algorithm: str = "iqn-ils",
             step: float | None = None, stop_time: float | None = None, libcosim: bool = True) -> Result:
-    """Run the .ssp with our master (and libcosim), write CSV and PNG to out_dir; return the numbers.
-
-    The options are those of ``python -m harness ssp --help`` (harness.scenarios). ssp_path None:
-    packed into out_dir from fmu_dir if fmu_dir is given, else build/LinkageDrive.ssp (packed from
-    build/fmus if missing); parameter_set: a set name of the .ssp, an .ssv path or a dict from
-    read_ssv; step and stop_time default to the SSD's (quick: 0.1 s).
-
-    numbers: ssp, parameter_set, step, stop_time, algorithm, bindings (name → value bound),
-    readback (name → value read from the running FMUs), bindings_ok, final values, comparison
-    (see compare_results), comparison_libcosim_time_arithmetic (the same with our master on
-    libcosim's integer-nanosecond time arithmetic), agree (bool), explanation (text).
-    """
+    """The .ssp with our master and libcosim (options: ``ssp --help``; ssp_path None: packed from
+    fmu_dir if given, else build/LinkageDrive.ssp). numbers: bindings and their readback, final
+    values, comparison and comparison_libcosim_time_arithmetic (compare_results), agree, explanation."""
     t_start = _time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -214,7 +189,6 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     result["files"].append(write_csv(out_dir / f"ssp{tag}_{algorithm}.csv", reported))
 
     if libcosim:
-        # the configuration libcosim can run: explicit Jacobi, so the motor needs the flywheel
         cparams = dict(params)
         if "motor.flywheel_inertia" not in cparams:
             cparams.update(resolve_parameter_set(ssp_path, COMPARISON_SET)[1])
@@ -229,7 +203,6 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
         lc = libcosim_run(ssp_path, step_size=step, stop_time=stop_time, observe=OBSERVE, parameter_set=cparams)
         result["files"].append(write_csv(out_dir / f"ssp{tag}_libcosim.csv", lc))
         cmp = compare_results(jacobi, lc)
-        # the same run with libcosim's time arithmetic (integer nanoseconds): isolates the cause
         ticks, _ = run_with_master(ssp_path, csystem, "jacobi", step, stop_time, readback=(),
                                    time_resolution=1e-9)
         cmp_ticks = compare_results(ticks, lc)
@@ -255,7 +228,6 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
 
 
 def _section(r: dict) -> Section:
-    """The report section: what ran, the bindings read back, the comparison with libcosim."""
     sec = Section("SSP system LinkageDrive.ssp (our master and libcosim)")
     sec.text(f"Parameter set: {r['parameter_set'] or 'the SSD bindings only'}; h = {r['step']:g} s, "
              f"{r['stop_time']:g} s, our master's reported run: {r['algorithm']}. Bindings "

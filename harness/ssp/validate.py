@@ -1,9 +1,6 @@
-"""Validation of the SSP sources and of a packed .ssp; each check returns a list of problems.
-
-The SSP 1.0 schemas are those fmpy ships (``fmpy/ssp/schema``); beyond them our rules
-(units defined where used, ``component.variable`` names in the SSVs, the master annotation,
-the namespace prefixes libcosim reads literally) and the interface against the FMUs'
-modelDescriptions (connector kinds, types and units, bound names and their ranges).
+"""Validation of the SSP sources and of a packed .ssp, each check a list of problems: the SSP 1.0
+schemas fmpy ships, our rules (units, names, the master annotation, the prefixes libcosim reads
+literally) and the interface against the FMUs' modelDescriptions.
 """
 from __future__ import annotations
 
@@ -31,8 +28,8 @@ _SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd", "ssv": "SystemStructur
 
 
 def schema_problems(root: etree._Element, kind: str, where: str = "") -> list[str]:
-    """Problems of an SSD (``kind="ssd"``) or SSV (``"ssv"``) element against the SSP 1.0 schemas;
-    an SSD's inline parameter sets (which its schema skips: ``processContents="lax"``) too."""
+    """Problems of an SSD or SSV element (kind "ssd" / "ssv") against the SSP 1.0 schemas, with an
+    SSD's inline parameter sets (which its schema skips)."""
     if kind not in _SCHEMA_FILES:
         raise ValueError(f"kind must be one of {sorted(_SCHEMA_FILES)}, got {kind!r}")
     if kind not in _SCHEMAS:
@@ -49,8 +46,7 @@ def schema_problems(root: etree._Element, kind: str, where: str = "") -> list[st
 
 
 def prefix_problems(root: etree._Element, where: str = "") -> list[str]:
-    """libcosim matches prefixed tag names literally: the SSP namespaces must use the prefixes
-    ssd, ssc, ssv (and osp for its annotation)."""
+    """The SSP namespaces must use the prefixes ssd, ssc, ssv, osp (libcosim reads them literally)."""
     expected = {uri: prefix for prefix, uri in NS.items()}
     return [f"{where}line {e.sourceline}: {etree.QName(e).localname} must use the prefix "
             f"{expected[etree.QName(e).namespace]!r} (libcosim reads prefixes literally), got {e.prefix!r}"
@@ -64,10 +60,8 @@ def _unit_problems(used: list[tuple[str, str | None]], defined, where: str) -> l
 
 
 def source_problems(ssd_path, ssv_paths=()) -> list[str]:
-    """Schema, prefix, unit and naming problems of the SSD and SSV sources: beyond the schemas,
-    every unit used is defined in its file, parameter set names are unique, SSV names are
-    ``component.variable`` of the system, the master annotation exists, its order lists the
-    components and the OSP step (if any) equals its step."""
+    """Schema, prefix, unit and naming problems of the SSD and SSV sources (units defined, set names
+    unique, SSV names of the system, the master annotation and its order, the OSP step equal)."""
     ssd_root = _load_root(ssd_path)
     problems = schema_problems(ssd_root, "ssd", "SSD ") + prefix_problems(ssd_root, "SSD ")
     if problems:
@@ -135,15 +129,13 @@ def _type_unit_problems(where, type_, unit, md, v, units) -> list[str]:
 
 
 def interface_problems(system: SystemModel, model_descriptions: dict, parameter_sets=None) -> list[str]:
-    """Problems of the SSD and parameter sets ({label: from ``read_ssv``}) against the FMUs'
-    modelDescriptions ({component: fmpy ModelDescription}): connectors exist with kind =
-    causality, the same type and unit (or SI base-unit exponents); connections go output → input;
-    bindings exist, bind a parameter or input that is not constant, with the same type and unit."""
+    """Problems of the SSD and parameter sets ({label: read_ssv}) against the modelDescriptions
+    ({component: fmpy ModelDescription}): connector kinds, types and units, connections output →
+    input, bindings of non-constant parameters or inputs."""
     problems = []
     variables = {name: {v.name: v for v in md.modelVariables} for name, md in model_descriptions.items()}
 
     def variable(where, component, name, type_, unit):
-        """The FMU variable of a connector or binding, its type and unit checked (None: listed as missing)."""
         v = variables[component].get(name)
         if v is None:
             problems.append(f"{where}: no such variable in {system.components[component].source}")
@@ -188,8 +180,7 @@ def interface_problems(system: SystemModel, model_descriptions: dict, parameter_
 
 
 def system_problems(ssd, ssvs, fmu_of) -> list[str]:
-    """Problems of an SSD and its SSVs: the sources first, then their interface against the FMUs
-    (fmu_of(component) -> the Path of its FMU, or a str saying why there is none)."""
+    """Problems of an SSD and its SSVs, then of their interface (fmu_of(component) -> FMU Path or why not)."""
     from fmpy import read_model_description
 
     problems = source_problems(ssd, ssvs)
@@ -226,8 +217,7 @@ def validate_ssp(ssp_path) -> list[str]:
 
 
 def range_problems(ssp_path, system: SystemModel) -> list[str]:
-    """Bound values outside the min/max the FMUs declare, one message each (libcosim aborts the
-    process when an FMU refuses a parameter, so libcosim_run checks the ranges first)."""
+    """Bound values outside the FMUs' min/max (checked before libcosim, which aborts on a refusal)."""
     from fmpy import read_model_description
 
     problems = []
