@@ -498,26 +498,16 @@ def section_elements(repeat: int, quick: bool, out_dir: Path) -> list[str]:
             res[it].append(med / sim)
             row.append(f"{med / sim:.3g} s [{lo / sim:.3g}..{hi / sim:.3g}]")
         lines.append(f"| {n} | {row[0]} | {row[1]} | {row[2]} |")
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        for it, label in (("exponential", "paper iteration"), ("forcing", "fast iteration"),
-                          ("reduced", f"reduced r = {r}, fast iteration")):
-            ax.loglog(counts, res[it], "o-", label=label)
-        ax.set_xlabel("elements per link")
-        ax.set_ylabel("wall time per simulated second [s]")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_dir / "bench_elements.png", dpi=120)
-        plt.close(fig)
-        lines.append(f"\n(plot: {out_dir.name}/bench_elements.png)")
-    except ImportError:
-        pass
-    return lines
+    from .plots import label_axes, new_figure, save_figure
+
+    fig, ax = new_figure(figsize=(5, 3.5))
+    for it, label in (("exponential", "paper iteration"), ("forcing", "fast iteration"),
+                      ("reduced", f"reduced r = {r}, fast iteration")):
+        ax[0, 0].loglog(counts, res[it], "o-", label=label)
+    label_axes(ax[0, 0], "elements per link", "wall time per simulated second [s]", grid="both")
+    ax[0, 0].legend()
+    save_figure(fig, out_dir / "bench_elements.png", dpi=120)
+    return lines + [f"\n(plot: {out_dir.name}/bench_elements.png)"]
 
 
 REVOLUTION = 2.0 * math.pi / TOP_SPEED  # [s]

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES, DAMPING_READINGS as READING_NAMES
 
-from .report import Result, Section
+from .report import Result, Section, start
 from .results import structured, write_csv
 
 __all__ = ["TABLE1_LOADS", "DEFAULT_OUTPUT_INTERVAL", "release_run", "first_mode_signal", "find_peaks",
@@ -168,9 +167,7 @@ def run_cantilever(out_dir="results", *, quick=False, progress=True, show_plot=F
 
     from . import plots
 
-    t_all = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t_all = start(out_dir)
     loads = ((0.8,) if quick else (1.6,)) if loads is None else loads
     stop_time = (0.3 if quick else 1.2) if stop_time is None else stop_time
     identify = (((1, 0),) if quick else ((1, 0), (1, 1), (3, 0), (3, 1))) if identify is None else identify

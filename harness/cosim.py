@@ -20,7 +20,7 @@ from .cosim_studies import (ALGORITHMS, DEFAULT_STEPS, STUDY_STEPS, coupling_err
 from .coupling import METHODS, CouplingMaster
 from .master import Progress
 from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
-from .report import Result, Section
+from .report import Result, Section, start
 from .results import rows_table, structured, write_csv
 from .signals import steady_state, strains_by_angle
 
@@ -39,9 +39,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     for an explicit one; iterative: the methods of the coupling study without flywheel; long_study:
     also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache.
     """
-    t_all = _time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t_all = start(out_dir)
     motor = motor_parameters(fmu_dir)
     v = float(voltage) if voltage is not None else float(motor["voltage"])
     if stop_time is None:

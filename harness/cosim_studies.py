@@ -331,12 +331,8 @@ def linkage_floor(ref, h: float, fmu_dir=None, parameters: dict | None = None) -
             part.set_inputs({"crank_speed": float(w[k])}, {"crank_speed": float((w[k + 1] - w[k]) / dt)})
             inst.step(t, dt)
             rows[k + 1] = read()
-    out = np.empty(n + 1, dtype=[("time", float), ("motor.speed", float)]
-                   + [(f"linkage.{o}", float) for o in LINKAGE_OUTPUTS])
-    out["time"], out["motor.speed"] = at["time"], w
-    for j, o in enumerate(LINKAGE_OUTPUTS):
-        out[f"linkage.{o}"] = rows[:, j]
-    return out
+    return structured({"time": at["time"], "motor.speed": w,
+                       **{f"linkage.{o}": rows[:, j] for j, o in enumerate(LINKAGE_OUTPUTS)}})
 
 
 def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 300, 240, 220, 200, 160, 150, 140, 130,

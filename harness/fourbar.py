@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 from linkdamp.damping import DAMPING_MODELS as MODEL_NAMES
 
-from .report import Result, Section
+from .report import Result, Section, start
 from .results import structured, write_csv
 
 __all__ = ["HEIGHTS", "DEFAULT_OUTPUT_INTERVAL", "linkage_run", "revolution", "run_fourbar"]
@@ -70,9 +69,7 @@ def run_fourbar(out_dir="results", *, quick=False, progress=True, show_plot=Fals
     minus second, per height and link), ``explanation`` (the numbers behind the report's reasoning)."""
     from . import plots
 
-    t_all = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t_all = start(out_dir)
     heights = (0.002,) if quick and heights is None else HEIGHTS if heights is None else heights
     revolutions = (2 if quick else 3) if revolutions is None else revolutions
     heights = [float(h) for h in (heights if np.ndim(heights) else [heights])]

@@ -16,6 +16,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from .fmi import Archive, FmiError, Instance, fmu_path
+from .results import structured
 
 __all__ = ["FmiError", "Connection", "CosimMaster", "Progress", "run", "simulate", "ALGORITHMS", "parse_connections"]
 
@@ -262,32 +263,18 @@ class CosimMaster:
         if n < 0 or not math.isclose(n, n_float, rel_tol=1e-9, abs_tol=1e-6):
             raise ValueError(f"stop_time - current time must be a whole number of steps of {self.step_size!r} s, "
                              f"got {stop_time - self.time!r} s")
-        record = list(record)
         by_comp = _by_component(record, self.instances)
-        readers = [(comp, self.instances[comp].real_reader(vars_)) for comp, vars_ in by_comp.items()]
+        readers = [self.instances[comp].real_reader(vars_) for comp, vars_ in by_comp.items()]
         columns = [f"{comp}.{v}" for comp, vars_ in by_comp.items() for v in vars_]
         data = np.empty((n + 1, len(columns)))
-        k0 = self._k
-        times = np.array([self.time_at(k0 + i) for i in range(n + 1)])
-
-        def sample(i):
-            j = 0
-            for _, read in readers:
-                vals = read(self.time)
-                data[i, j:j + len(vals)] = vals
-                j += len(vals)
-
-        sample(0)
-        for i in range(1, n + 1):
-            self.do_step()
-            sample(i)
-            if progress is not None:
+        times = np.array([self.time_at(self._k + i) for i in range(n + 1)])
+        for i in range(n + 1):
+            if i:
+                self.do_step()
+            data[i] = [x for read in readers for x in read(self.time)]
+            if i and progress is not None:
                 progress(i, n)
-        out = np.empty(n + 1, dtype=[("time", float)] + [(c, float) for c in record])
-        out["time"] = times
-        for j, c in enumerate(columns):
-            out[c] = data[:, j]
-        return out
+        return structured({"time": times, **{c: data[:, columns.index(c)] for c in record}})
 
 
 def run(components: Mapping[str, object], connections: Iterable, step_size: float, stop_time: float, *,

@@ -24,6 +24,8 @@ from linkdamp.fourbar import OUTPUT_NAMES, FourBarModel, FourBarParameters
 from linkdamp.kinematics import CrankMotion
 from linkdamp.motor import DcMotorParameters, motor_side_inertia
 
+from .results import structured
+
 __all__ = ["MotorLinkageSystem", "simulate_monolithic", "RECORD_NAMES"]
 
 #: Columns of :func:`simulate_monolithic`, named like the co-simulation record.
@@ -124,12 +126,8 @@ def simulate_monolithic(stop_time: float, times, *, voltage: float = 24.0, motor
                     atol=system.atol(atol_scale))
     if not sol.success:
         raise RuntimeError(f"monolithic reference: solve_ivp (Radau) failed: {sol.message}")
-    out = np.empty(times.size, dtype=[("time", float)] + [(n, float) for n in RECORD_NAMES])
-    out["time"] = times
-    for j in range(times.size):
-        rec = system.record(float(times[j]), sol.y[:, j])
-        for name in RECORD_NAMES:
-            out[name][j] = rec[name]
+    recs = [system.record(float(t), y) for t, y in zip(times, sol.y.T)]
+    out = structured({"time": times, **{name: np.array([float(r[name]) for r in recs]) for name in RECORD_NAMES}})
     simulate_monolithic.last_info = {"n_rhs": system.n_eval, "nfev": int(sol.nfev), "njev": int(sol.njev),
                                      "seconds": _time.perf_counter() - t_start, "method": "Radau",
                                      "rtol": rtol}

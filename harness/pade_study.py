@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .report import Result, Section
+from .report import Result, Section, start
 from .results import structured, write_csv
 
 __all__ = ["TABLE3_PRINTED", "DEFAULT_INTERNAL_STEP", "step_matrices", "run_pade"]
@@ -65,9 +64,7 @@ def run_pade(out_dir="results", *, quick=False, progress=True, show_plot=False, 
 
     from . import plots
 
-    t0 = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t0 = start(out_dir)
     crank_angles = ((0.0, 180.0) if quick else (0.0, 90.0, 180.0, 270.0)) if crank_angles is None else crank_angles
     internal_step, src = _linkage_internal_step(fmu_dir) if internal_step is None else (internal_step, "given")
     dts = sorted({float(internal_step), 1e-5, 1e-4, 1e-3}) if dts is None else dts

@@ -38,12 +38,12 @@ def label_axes(ax, xlabel=None, ylabel=None, title=None, legend=None, grid="majo
         ax.legend(fontsize=legend)
 
 
-def save_figure(fig, path, show=False):
+def save_figure(fig, path, show=False, dpi=DPI):
     """Write fig to path (PNG), show it if asked, and release it; returns the Path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=dpi)
     if show:
         import matplotlib.pyplot as plt
         plt.show()

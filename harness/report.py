@@ -7,10 +7,17 @@ import base64
 import html
 import os
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Section", "Result", "write_report"]
+__all__ = ["Section", "Result", "write_report", "start"]
+
+
+def start(out_dir) -> tuple[Path, float]:
+    """A run's output folder (created) and its start time (time.perf_counter) [s]."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return Path(out_dir), time.perf_counter()
 
 
 @dataclass

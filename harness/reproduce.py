@@ -9,9 +9,8 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from pathlib import Path
 
-from .report import Result, Section, write_report
+from .report import Result, Section, start, write_report
 from .scenarios import SCENARIOS, by_name
 
 __all__ = ["run_reproduce"]
@@ -48,9 +47,7 @@ def run_reproduce(out_dir="results", *, quick=False, progress=True, show_plot=Fa
         raise ValueError(f"parts must be among {names}, got {unknown}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    t_all = time.perf_counter()
+    out_dir, t_all = start(out_dir)
     order = [n for n in names if n in parts]
     args = (out_dir, quick, progress, show_plot, fmu_dir)
     outcomes = {}

@@ -4,11 +4,10 @@ column) with residuals, the δs, Eq. (2)/(3) against the printed numbers.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .report import Result, Section
+from .report import Result, Section, start
 from .results import structured, write_csv
 
 __all__ = ["PRINTED", "run_table1"]
@@ -38,9 +37,7 @@ def run_table1(out_dir="results", *, quick=False, progress=True, show_plot=False
 
     from . import plots
 
-    t0 = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t0 = start(out_dir)
     tab = dmp.load_table1()
     eps, v, mean, std = tab.strain, tab.average, tab.trial_mean, tab.trial_std
     (c2, c1, c0), delta_p = dmp.fit_parabolic(eps, v)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import plots
 from ..coupling import METHODS as ITERATIVE_METHODS, CouplingMaster
-from ..report import Result, Section
+from ..report import Result, Section, start
 from ..results import write_csv
 from .libcosim import libcosim_run
 from .pack import pack_ssp
@@ -154,9 +154,7 @@ def run_ssp(out_dir="results", *, quick: bool = False, progress: bool = True, sh
     """The .ssp with our master and libcosim (options: ``ssp --help``; ssp_path None: packed from
     fmu_dir if given, else build/LinkageDrive.ssp). numbers: bindings and their readback, final
     values, comparison and comparison_libcosim_time_arithmetic (compare_results), agree, explanation."""
-    t_start = _time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir, t_start = start(out_dir)
     if ssp_path is None:
         if fmu_dir is not None:  # the FMUs asked for, not a build/LinkageDrive.ssp of other FMUs
             ssp_path = pack_ssp(fmu_dir, out_dir / "LinkageDrive.ssp")
