@@ -36,7 +36,7 @@ def version() -> str:
 
 
 def linkage_exudyn(scenario_state, end_time: float, dt: float, elements: int = 10,
-                   after: float = 0.0, sparse: bool = True) -> np.ndarray:
+                   after: float = 0.0) -> np.ndarray:
     """Peak |mid-length surface strain| (coupler, rocker; axial strain − (h/2) curvature) after
     ``after`` [s] of an Exudyn run: scenario_state(t) -> (theta [rad], omega, alpha) of the crank,
     constant step dt [s], an even number of elements per link (a node at mid-length)."""
@@ -118,7 +118,7 @@ def linkage_exudyn(scenario_state, end_time: float, dt: float, elements: int = 1
     s.solutionSettings.sensorsWritePeriod = dt
     s.displayStatistics = False
     s.displayComputationTime = False
-    s.linearSolverType = exu.LinearSolverType.EigenSparse if sparse else exu.LinearSolverType.EXUdense
+    s.linearSolverType = exu.LinearSolverType.EigenSparse
     if not mbs.SolveDynamic(s, solverType=exu.DynamicSolverType.GeneralizedAlpha):
         raise RuntimeError("Exudyn's solver did not converge")
 

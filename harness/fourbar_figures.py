@@ -1,11 +1,9 @@
 """Figures of the KED four-bar model (linkdamp.fourbar), printed as tables.
 
-Every run starts from ``FourBarModel.quasi_static_state`` at 200 rpm and is evaluated over the
-second revolution: peak-to-peak mid strains for the Table 4 heights and damping models 0 and 1
-(``strains``); the same without the geometric stiffness and with elastic-state axial forces
-(``stiffening``); the change of the peaks when doubling the elements or halving dt
-(``refinement``); the first natural frequency over a revolution with and without the geometric
-stiffness (``frequency``); the wall time of 1 s simulated (``runtime``).
+Every run starts from the quasi-static state at 200 rpm and is evaluated over the second
+revolution: mid strains per height and damping model (``strains``), without the geometric
+stiffness and with elastic-state axial forces (``stiffening``), under refinement (``refinement``);
+the first natural frequency over a revolution (``frequency``); the wall time of 1 s (``runtime``).
 
 Run from the repository root:  .venv/bin/python harness/fourbar_figures.py [section ...]
 (sections: strains stiffening refinement frequency runtime; default all).
@@ -31,8 +29,8 @@ KEYS = ("coupler_mid_strain", "rocker_mid_strain")
 
 
 def steady_stats(params: FourBarParameters, dt: float = DT, axial_force: str = "kinetostatic") -> dict:
-    """Two revolutions at 200 rpm from the quasi-static state: peak-to-peak and peak |.| of the mid
-    strains over the second, passes per step, wall time [s]."""
+    """Two revolutions at 200 rpm: peak-to-peak and peak |.| of the mid strains over the second,
+    passes per step, wall time [s]."""
     model = FourBarModel(params, axial_force=axial_force)
     t0 = time.perf_counter()
     run = model.simulate(2 * REV, dt, DEFAULT_CRANK_SPEED)

@@ -1,9 +1,6 @@
-"""The scenarios of the harness, one entry each: adding a scenario is adding an entry to SCENARIOS.
-
-A scenario is ``run_x(out_dir, *, quick=False, progress=True, show_plot=False, [fmu_dir,] ...) ->
-harness.report.Result``. Its entry says what it reproduces, declares its options (plain argparse;
-``dest`` is the keyword, an option not given leaves the function's default) and the examples its
-``--help`` prints (the tests run every one).
+"""The scenarios of the harness, one entry each: ``run_x(out_dir, *, quick=False, progress=True,
+show_plot=False, [fmu_dir,] ...) -> harness.report.Result``, its options (plain argparse; an option
+not given leaves the function's default) and the examples its ``--help`` prints (the tests run each).
 """
 from __future__ import annotations
 
