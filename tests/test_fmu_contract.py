@@ -514,3 +514,55 @@ def test_a_strain_beyond_the_elastic_limit_is_named_with_its_limit():
     (cause, text), = slave.step_warnings()
     limit = 235e6 / ELASTIC_LINKAGE["coupler_youngs_modulus"].start
     assert cause == "elastic_coupler" and "coupler_mid_strain = 0.002 [1]" in text and f"{limit:.4g} [1]" in text
+
+
+# ---- the bridge's direct fmi2SetReal / fmi2GetReal (TableSlave.fmi_plain_names)
+_SLAVE_CALLS = b'''
+
+# set_real and get_real of the subclass itself: the FMU's binary always calls them (no direct path)
+ElasticLinkage.set_real = lambda self, vrs, values: TableSlave.set_real(self, vrs, values)
+ElasticLinkage.get_real = lambda self, vrs: TableSlave.get_real(self, vrs)
+'''
+
+
+def _slave_calls_only(src, dst):
+    """A copy of ElasticLinkage.fmu whose slave overrides set_real and get_real (module renamed, so that its
+    own code runs in this process)."""
+    from fmu_tools import patched_fmu
+    import zipfile
+
+    with zipfile.ZipFile(src) as z:
+        code = z.read("resources/ElasticLinkage.py")
+    return patched_fmu(src, dst, {"resources/ElasticLinkageSlaveCalls.py": code + _SLAVE_CALLS,
+                                  "resources/slavemodule.txt": b"ElasticLinkageSlaveCalls"})
+
+
+def test_the_binarys_direct_set_and_get_give_what_the_slaves_calls_give(linkage_fmu, tmp_path, open_fmu):
+    """fmi2SetReal of inputs and fmi2GetReal in step mode, which the bridge does directly on the slave's
+    attributes for the lists fmi_plain_names names, give bit for bit what set_real and get_real give (a
+    copy whose slave overrides them, which the bridge then always calls): every Real variable over a ramp
+    with a refused step (crank_speed NaN: fmi2Error naming it, the FMU usable after it); and what only
+    the slave's call checks stays checked: outputs read before initialization after fmi2Reset."""
+    names = [v.name for v in ELASTIC_LINKAGE.variables if v.type == "Real"]
+    runs, logs = [], []
+    for path in (linkage_fmu, _slave_calls_only(linkage_fmu, tmp_path / "ElasticLinkage.fmu")):
+        inst = open_fmu(path)
+        assert inst.initialize(0.0, crank_speed=0.0) == OK
+        write, read = inst.real_writer(["crank_speed"]), inst.real_reader(names)
+        rows = []
+        for k in range(120):
+            write([W * min(1.0, k / 100)])
+            if k == 60:
+                write([math.nan])
+                assert inst.step(k * 1e-3, 1e-3) == ERROR
+                logs.append([e for e in inst.errors() if "crank_speed" in e and "nan" in e])
+                write([W * min(1.0, k / 100)])
+            assert inst.step(k * 1e-3, 1e-3) == OK
+            rows.append(read())
+        runs.append(np.array(rows))
+        assert inst.reset() == OK
+        vr, out = inst._reals(list(LINKAGE_OUT), "fmi2GetReal")
+        assert inst.call("fmi2GetReal", vr, len(LINKAGE_OUT), out) == ERROR
+        assert any("can be read from fmi2EnterInitializationMode on" in e for e in inst.errors())
+    assert np.array_equal(runs[0], runs[1]) and np.all(np.isfinite(runs[0]))
+    assert all(len(found) == 1 for found in logs), logs

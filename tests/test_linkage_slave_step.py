@@ -282,3 +282,28 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
     slave.update_outputs = original
     for k in range(5):
         step_both(22.5 + 0.1 * k)
+
+
+def test_the_binary_is_offered_direct_access_only_where_the_slaves_call_does_no_check():
+    """fmi_plain_names: the names of a set_real list of Real inputs only, of any get_real list of Real
+    variables; None for a list with a parameter or output to set, an unknown reference, and for a slave
+    class with its own set_real or get_real (its call is what the binary must make)."""
+    module = _module()
+    slave = _slave(module)
+    by_name = {v.name: vr for vr, v in slave._by_vr.items()}
+    speed, strain, param = by_name["crank_speed"], by_name["coupler_mid_strain"], by_name["internal_step"]
+    assert slave.fmi_plain_names("set_real", (speed,)) == ("crank_speed",)
+    assert slave.fmi_plain_names("get_real", (strain, speed, param)) == ("coupler_mid_strain", "crank_speed",
+                                                                         "internal_step")
+    assert slave.fmi_plain_names("set_real", (speed, strain)) is None
+    assert slave.fmi_plain_names("set_real", (param,)) is None
+    assert slave.fmi_plain_names("get_real", (10 ** 6,)) is None
+    assert slave.fmi_plain_names("get_integer", (strain,)) is None
+
+    class Own(module.ElasticLinkage):
+        def set_real(self, vrs, values):
+            super().set_real(vrs, values)
+
+    own = Own(instance_name="own", resources=".", visible=False, logger=None)
+    assert own.fmi_plain_names("set_real", (speed,)) is None
+    assert own.fmi_plain_names("get_real", (strain,)) == ("coupler_mid_strain",)

@@ -74,6 +74,7 @@ typedef struct {
     size_t n;
     fmi2ValueReference *vr; /* a copy of the references of `tuple` */
     PyObject *tuple;        /* a tuple of n ints (NULL: none) */
+    PyObject *plain;        /* slave.fmi_plain_names for `tuple` (a tuple of n names, or None); NULL: not asked */
 } VrTuple;
 
 typedef struct {
@@ -396,6 +397,7 @@ static void clear_call_cache(Bridge *b)
     size_t i;
     for (i = 0; i < METHOD_COUNT; i++) Py_CLEAR(b->methods[i]);
     for (i = 0; i < 2; i++) {
+        Py_CLEAR(b->vr_tuples[i].plain);
         Py_CLEAR(b->vr_tuples[i].tuple);
         free(b->vr_tuples[i].vr);
         b->vr_tuples[i].vr = NULL;
@@ -553,6 +555,7 @@ static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], si
     copy = (fmi2ValueReference *)malloc(nvr * sizeof *vr);
     if (copy != NULL) { /* else: not kept, the call goes on */
         memcpy(copy, vr, nvr * sizeof *vr);
+        Py_CLEAR(cache->plain);
         Py_XDECREF(cache->tuple);
         free(cache->vr);
         cache->vr = copy;
@@ -566,6 +569,46 @@ static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], si
 typedef enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING } Kind;
 
 static const char *const GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_string"};
+
+/* The attribute names that fmi2SetReal (slot 0) or fmi2GetReal (slot 1) of the references `vrs` (the
+   tuple vr_tuple kept in that slot) may write or read directly: slave.fmi_plain_names(call, vrs), asked
+   once per list (TableSlave: set_real of Real inputs only, which accepts any float; get_real of Real
+   variables, which in step mode only reads them). Borrowed; NULL: call the slave's method (a slave
+   without fmi_plain_names, a list it declines, another list than the kept one). */
+static PyObject *plain_names(Bridge *b, int slot, const char *call, PyObject *vrs)
+{
+    VrTuple *cache = &b->vr_tuples[slot];
+    if (cache->tuple != vrs) return NULL;
+    if (cache->plain == NULL) {
+        PyObject *names = NULL;
+        PyObject *method = PyObject_GetAttrString(b->slave, "fmi_plain_names");
+        if (method != NULL) names = PyObject_CallFunction(method, "(sO)", call, vrs);
+        Py_XDECREF(method);
+        if (PyErr_Occurred()) PyErr_Clear();
+        if (names != NULL && PyTuple_Check(names) && PyTuple_Size(names) == (Py_ssize_t)cache->n) {
+            Py_ssize_t i;
+            for (i = 0; i < PyTuple_Size(names); i++)
+                if (!PyUnicode_Check(PyTuple_GetItem(names, i))) break;
+            if (i == PyTuple_Size(names)) cache->plain = names;
+        }
+        if (cache->plain == NULL) {
+            Py_XDECREF(names);
+            Py_INCREF(Py_None);
+            cache->plain = Py_None;
+        }
+    }
+    return cache->plain != Py_None ? cache->plain : NULL;
+}
+
+/* 1 if the slave is in step mode (its _mode is "step"), else 0 (GIL held; never fails). */
+static int slave_stepping(Bridge *b)
+{
+    PyObject *mode = PyObject_GetAttrString(b->slave, "_mode");
+    int stepping = mode != NULL && PyUnicode_Check(mode) && PyUnicode_CompareWithASCIIString(mode, "step") == 0;
+    Py_XDECREF(mode);
+    if (PyErr_Occurred()) PyErr_Clear();
+    return stepping;
+}
 
 static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, const fmi2ValueReference vr[],
                              size_t nvr, const void *values)
@@ -582,6 +625,24 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
     }
     if (!enter(b, where, &gil)) return fmi2Error;
     vrs = vr_tuple(b, 0, vr, nvr);
+    if (kind == KIND_REAL && vrs != NULL) {
+        PyObject *names = plain_names(b, 0, "set_real", vrs);
+        if (names != NULL) { /* Real inputs: every float accepted, written as set_real would */
+            PyObject **made = (PyObject **)calloc(nvr, sizeof *made);
+            for (i = 0; made != NULL && i < nvr; i++) {
+                made[i] = PyFloat_FromDouble(((const fmi2Real *)values)[i]);
+                if (made[i] == NULL) break;
+            }
+            for (i = 0; made != NULL && !PyErr_Occurred() && i < nvr; i++)
+                if (PyObject_SetAttr(b->slave, PyTuple_GetItem(names, (Py_ssize_t)i), made[i]) != 0) break;
+            if (made == NULL) PyErr_NoMemory();
+            for (i = 0; made != NULL && i < nvr; i++) Py_XDECREF(made[i]);
+            free(made);
+            if (PyErr_Occurred()) status = python_error(b, where);
+            Py_DECREF(vrs);
+            return leave(b, gil, status);
+        }
+    }
     vals = PyList_New((Py_ssize_t)nvr);
     for (i = 0; vrs != NULL && vals != NULL && i < nvr; i++) {
         PyObject *v = NULL;
@@ -625,6 +686,21 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
     }
     if (!enter(b, where, &gil)) return fmi2Error;
     vrs = vr_tuple(b, 1, vr, nvr);
+    if (kind == KIND_REAL && vrs != NULL) {
+        PyObject *names = plain_names(b, 1, "get_real", vrs);
+        if (names != NULL && slave_stepping(b)) { /* read as get_real reads them in step mode */
+            for (i = 0; i < nvr; i++) {
+                PyObject *item = PyObject_GetAttr(b->slave, PyTuple_GetItem(names, (Py_ssize_t)i));
+                double d = item != NULL ? PyFloat_AsDouble(item) : 0.0;
+                Py_XDECREF(item);
+                if (PyErr_Occurred()) break;
+                ((fmi2Real *)values)[i] = d;
+            }
+            if (PyErr_Occurred()) status = python_error(b, where);
+            Py_DECREF(vrs);
+            return leave(b, gil, status);
+        }
+    }
     if (vrs != NULL) {
         PyObject *getter = slave_method(b, (Method)(METHOD_GET_REAL + kind));
         PyObject *returned = getter != NULL ? PyObject_CallFunctionObjArgs(getter, vrs, NULL) : NULL;

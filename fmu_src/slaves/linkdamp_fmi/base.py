@@ -418,6 +418,24 @@ class TableSlave(Fmi2Slave):
             checked[v.name] = float(value)
         self._input_derivatives.update(checked)
 
+    def fmi_plain_names(self, call: str, vrs) -> tuple[str, ...] | None:
+        """For the FMU's binary (build/export/pyfmi2_bridge.c): the attribute names that `call` of these
+        valueReferences writes or reads without any check, which the binary may then set or read itself
+        (as floats), or None (it calls `call`). "set_real": a list of Real inputs only (set_real converts
+        each value with float and writes it, whatever the mode); "get_real": a list of Real variables, read
+        so only in step mode (get_real returns float of each; the binary checks _mode == "step")."""
+        if getattr(type(self), call, None) is not getattr(TableSlave, call, None):
+            return None   # a subclass's own set_real or get_real: always called
+        try:
+            variables = self._variables(vrs, "Real")
+        except SlaveError:
+            return None
+        if call == "set_real" and all(v.causality == "input" for v in variables):
+            return tuple(v.name for v in variables)
+        if call == "get_real":
+            return tuple(v.name for v in variables)
+        return None
+
     def get_real(self, vrs):
         found = self._get_lists.get(("Real", *vrs))
         if found is not None and self._mode == "step":   # what _get returns then, without its checks
