@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import zipfile
@@ -82,10 +83,20 @@ def real_outputs(md) -> list[int]:
     return [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
 
 
+def blas_settings() -> dict[str, str]:
+    """This process's OpenBLAS settings (OPENBLAS_CORETYPE, ...): an OpenBLAS that picks another core's
+    kernels rounds differently (1e-11 of the outputs' peaks), so a host compared with fmpy in this process
+    gets them too; nothing of Python's environment."""
+    return {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")}
+
+
 def run_host(c_host, tmp_path, lines, env=None, timeout=120):
+    """Run the C host on the config `lines` with the environment env (default: empty) and this process's
+    OpenBLAS settings (blas_settings)."""
     cfg = tmp_path / f"host{len(list(tmp_path.glob('host*.cfg')))}.cfg"
     cfg.write_text("\n".join(lines) + "\n")
-    return subprocess.run([str(c_host), str(cfg)], capture_output=True, text=True, env=env or {}, timeout=timeout)
+    return subprocess.run([str(c_host), str(cfg)], capture_output=True, text=True,
+                          env={**blas_settings(), **(env or {})}, timeout=timeout)
 
 
 def host_rows(run) -> np.ndarray:

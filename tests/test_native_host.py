@@ -1,7 +1,8 @@
 """The FMU binaries outside and inside Python (build/export: fmi2_loader.c, pyfmi2_bridge.c).
 
 - Inside Python (fmpy): input derivatives and directional derivatives are forwarded to the slave.
-- Outside Python: a C host (tests/fmi_host.c) started with an empty environment runs every FMU and
+- Outside Python: a C host (tests/fmi_host.c) started with an empty environment (but for the OpenBLAS
+  settings of the test process, fmu_tools.blas_settings) runs every FMU and
   the motor-linkage co-simulation, from one thread and from a thread per FMU, with the results of
   fmpy to 1e-12; every way fmi2Instantiate can fail is a message, NULL, and a host that goes on.
 """
