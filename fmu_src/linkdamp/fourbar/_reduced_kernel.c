@@ -7,12 +7,14 @@
  *
  * Two differences of association (rounding only): Gamma is applied to a vector as
  * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
- * (Gamma_2h = Gamma_h + Phi_h Gamma_h), and Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
- * factors; the rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank
- * state. With condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that
- * of the slow coordinates (ReducedIntegrator._python_step). ldk_advance is one call per internal step of
- * the FMU (the step, its step-mean crank torque, the outputs at its end); the crank angle's part of the
- * matrices is kept for the last few angles (the angle cache), which changes no bit.
+ * (Gamma_2h = Gamma_h + Phi_h Gamma_h), with Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
+ * factors and the last levels' Phi_k v as repeated products Phi_L (... (Phi_L v)) (phi_levels); the
+ * rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank state. With
+ * condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that of the slow
+ * coordinates (ReducedIntegrator._python_step). ldk_advance is one call per internal step of the FMU (the
+ * step, its step-mean crank torque, the outputs at its end), which hands the step's midpoint and end
+ * geometries on to the torque and the outputs; the crank angle's part of the matrices is kept for the
+ * last few angles (the angle cache), which changes no bit.
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -63,6 +65,8 @@ typedef struct {
     double *work;           /* workspace, ldk_workspace(r, N, ng, K) doubles */
     double *keep;           /* the crank state's matrices kept for the outputs, ldk_keep_size(r, N, ng) doubles,
                              * shared by the model's views (NULL: none) */
+    const int *cg_turns;    /* (N ng,): 0 where the Gauss point's TC_g rows of the rotating parts (ab != 00) are
+                             * all zero (the elements away from the joint B): its Cg is 0 + TC_g[(e, j, 00)] */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -339,9 +343,15 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
-    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
+    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] (0 + the 00 row where the others are zeros:
+                      * the bits of the full sum, whose zero terms add nothing) */
         const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) vecmat(9, np, np, a + 9, m->TC_g + (size_t)e * 9 * np, Cg + (size_t)e * np);
+        for (int e = 0; e < nej; e++) {
+            const double *T = m->TC_g + (size_t)e * 9 * np;
+            double *ce = Cg + (size_t)e * np;
+            if (m->cg_turns[e]) vecmat(9, np, np, a + 9, T, ce);
+            else for (int t = 0; t < np; t++) ce[t] = 0.0 + T[t];
+        }
     }
 }
 
@@ -406,6 +416,13 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     return 1;
 }
 
+/* a use of the geometry's angle slot (a geometry kept by the caller, not looked up again: the cache's
+ * least recently used slot stays the one the lookups would leave) */
+static void touch(const ldk_model *m, const geo_t *g)
+{
+    g->slot[1] = ++m->keep[0];
+}
+
 /* the LU factors of M at the geometry's crank angle (lu with partial pivoting, kept in its slot:
  * computed once per angle) into *a, *piv; 0 if M is singular */
 static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int **piv)
@@ -460,6 +477,9 @@ typedef struct {
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
      * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
     double *G_end, *h_end, *G_mid, *h_mid, *Mc, *Kc, *Cc, *W, *pc, *Kff, *rhs, *y0, *y;
+    double *acc;                        /* (r,) row sums */
+    double *u;                          /* (2 r,) gamma_apply's products */
+    double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
     int *piv_m, *piv_d, *piv_f;
 } ws_t;
 
@@ -481,7 +501,8 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
     size_t step = 4 * rr + 2 * rr + f_room(r, n_el) + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
-    return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
+    size_t extra = r + rr + r + 2 * (size_t)n_el + 8;     /* acc, K2, p2, axial2 */
+    return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
 static void layout(const ldk_model *m, ws_t *w, geo_t *g)
@@ -495,21 +516,31 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
-    w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; p += n2;
+    w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
     w->x = p; p += 3 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
     w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
     w->Mc = p; p += rr; w->Kc = p; p += rr; w->Cc = p; p += rr; w->W = p; p += rr; w->pc = p; p += r;
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
+    w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
 /* ------------------------------------------------------------------ exponential (ReducedIntegrator._gamma) */
 typedef struct { int j, nphi; double hs; } expo_t;
 
+/* Gamma v = (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v with Phi_k = Phi_h^(2^k): the last REPEATED levels
+ * apply Phi_L (L = phi_levels(j), formed by squarings) 2^(k - L) times instead of forming Phi_k by more
+ * squarings (a matrix product each, against a few matrix-vector products per pass) */
+#define REPEATED 2
+static int phi_levels(int j)
+{
+    return j > REPEATED ? j - 1 - REPEATED : 0;
+}
+
 /* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M^-1, C, K); the Pade approximant of the
- * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_(j-1) (at most 16 kept; j > 16 fails) */
+ * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
 static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, const double *C, double dt, expo_t *ex)
 {
     const int n2 = 2 * r, kc = m->kc;
@@ -563,8 +594,9 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, cons
     for (size_t i = 0; i < nn; i++) { D[i] = E[i] - O[i]; Phi[i] = E[i] + O[i]; }
     if (!lu(n2, D, w->piv_d)) return 0;
     lu_solve(n2, D, w->piv_d, Phi, n2);
-    for (int k = 1; k < j; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
-    const size_t kept = (size_t)(j > 0 ? j : 1) * nn;
+    const int L = phi_levels(j);
+    for (int k = 1; k <= L; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
+    const size_t kept = (size_t)(L + 1) * nn;
     for (size_t i = 0; i < kept; i++) if (!isfinite(Phi[i])) return 0;
     return 1;
 }
@@ -579,8 +611,16 @@ static void gamma_apply(const ldk_model *m, ws_t *w, int r, const expo_t *ex, do
     matvec(n2, n2, w->P, v, y);                     /* Gamma_h v = (E - O)^-1 2 h_s P v */
     for (int i = 0; i < n2; i++) y[i] *= 2.0 * ex->hs;
     lu_solve(n2, w->D, w->piv_d, y, 1);
+    const int L = phi_levels(ex->j);
+    double *u = w->u;                                /* Phi_k y by 2^(k - L) products with Phi_L */
     for (int k = 0; k < ex->j; k++) {               /* Gamma_2h = (I + Phi_h) Gamma_h */
-        matvec(n2, n2, w->Phi + k * nn, y, v);
+        const int level = k < L ? k : L;
+        const double *Pk = w->Phi + (size_t)level * nn;
+        matvec(n2, n2, Pk, y, v);
+        for (int rep = 1; rep < (1 << (k - level)); rep++) {
+            memcpy(u, v, sizeof(double) * n2);
+            matvec(n2, n2, Pk, u, v);
+        }
         for (int i = 0; i < n2; i++) y[i] += v[i];
     }
     for (int i = 0; i < n2; i++) y[i] *= s[i];
@@ -613,62 +653,86 @@ static int condense_static(const ldk_model *m, ws_t *w, const double *K, const d
     return 1;
 }
 
-/* out = T^T X T, T = (I, G): W = X_(:, s) + X_(:, f) G, out = W_s + G^T W_f (nd x nd) */
+/* out = T^T X T, T = (I, G): W = X_(:, s) + X_(:, f) G, out = W_s + G^T W_f (nd x nd); each sum over k in
+ * ascending order from 0, then added to the X_(:, s) or W_s term (rows at a time: the same bits as one entry
+ * at a time) */
 static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G, double *out)
 {
     const int r = m->r, nc = m->nc, nd = r - nc;
-    double *W = w->W;
-    for (int i = 0; i < r; i++)
-        for (int j = 0; j < nd; j++) {
-            double acc = 0.0;
-            for (int k = 0; k < nc; k++) acc += X[i * r + nd + k] * G[k * nd + j];
-            W[i * nd + j] = X[i * r + j] + acc;
+    double *W = w->W, *acc = w->acc;
+    for (int i = 0; i < r; i++) {
+        const double *xi = X + (size_t)i * r;
+        for (int j = 0; j < nd; j++) acc[j] = 0.0;
+        for (int k = 0; k < nc; k++) {
+            const double x = xi[nd + k];
+            const double *gk = G + (size_t)k * nd;
+            for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
         }
-    for (int i = 0; i < nd; i++)
-        for (int j = 0; j < nd; j++) {
-            double acc = 0.0;
-            for (int k = 0; k < nc; k++) acc += G[k * nd + i] * W[(nd + k) * nd + j];
-            out[i * nd + j] = W[i * nd + j] + acc;
+        for (int j = 0; j < nd; j++) W[i * nd + j] = xi[j] + acc[j];
+    }
+    for (int i = 0; i < nd; i++) {
+        for (int j = 0; j < nd; j++) acc[j] = 0.0;
+        for (int k = 0; k < nc; k++) {
+            const double g = G[k * nd + i];
+            const double *wk = W + (size_t)(nd + k) * nd;
+            for (int j = 0; j < nd; j++) acc[j] += g * wk[j];
         }
+        for (int j = 0; j < nd; j++) out[i * nd + j] = W[i * nd + j] + acc[j];
+    }
 }
 
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
-/* info: passes, last relative change, exponentials computed. With m->nc > 0 the step advances the slow
- * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
- * of the step's end (ReducedIntegrator._python_step) */
-int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
-             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
+/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
+static void crank_at(const double *motion, double t, double *theta, double *wv)
+{
+    const double s = t - motion[0];
+    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+    *wv = motion[2] + motion[3] * s;
+}
+
+/* g2: a copy of g's pointers with the crank state's own K, p and axial forces (w->K2, p2, axial2) */
+static void second_geometry(const ws_t *w, const geo_t *g, geo_t *g2)
+{
+    *g2 = *g;
+    g2->K = w->K2; g2->p = w->p2; g2->axial = w->axial2;
+}
+
+/* the step into z_out with the geometry of its midpoint into g (and, with condensation, of its end into
+ * g_end: *have_end = 1) */
+static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int *have_end, const double *z0,
+                     double t0, double dt, const double *motion, double *z_out, double *info)
 {
     const int r = m->r, n2 = 2 * r, nc = m->nc, nd = r - nc, d2 = 2 * nd, dd = nd * nd;
-    ws_t w; geo_t g; expo_t ex = {0, 0, 0.0};
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
-    layout(m, &w, &g);
+    ws_t w = *wp; geo_t g = *gp; expo_t ex = {0, 0, 0.0};
+    *have_end = 0;
     info[0] = 0.0; info[1] = NAN; info[2] = 0.0;
     double *change_out = info + 1;
     const double norm0 = max_abs(n2, z0);
     if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
     if (nc) {   /* (G, h) of the end's crank state (kept for the outputs there) */
-        const double s = (t0 + dt) - motion[0];
-        const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g)) return LDK_FAIL;
-        if (!condense_static(m, &w, g.K, g.p, w.G_end, w.h_end)) return LDK_FAIL;
+        double theta, wv;
+        crank_at(motion, t0 + dt, &theta, &wv);
+        if (!geometry(m, theta, wv, motion[3], g_end)) return LDK_FAIL;
+        *have_end = 1;
+        if (!condense_static(m, &w, g_end->K, g_end->p, w.G_end, w.h_end)) return LDK_FAIL;
     }
-    const double t_mid = t0 + 0.5 * dt;
-    const double s = t_mid - motion[0];
-    const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    const double wv = motion[2] + motion[3] * s;
+    double theta, wv;
+    crank_at(motion, t0 + 0.5 * dt, &theta, &wv);
     if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    *gp = g;
     const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
     if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
         if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
         const double *G = w.G_mid;
         guyan(m, &w, g.M, G, w.Mc);
         for (int i = 0; i < nd; i++) {
-            for (int j = 0; j < nd; j++) {
-                double acc = 0.0;
-                for (int k = 0; k < nc; k++) acc += g.K[i * r + nd + k] * G[k * nd + j];
-                w.Kc[i * nd + j] = g.K[i * r + j] + acc;
+            double *kacc = w.acc;
+            for (int j = 0; j < nd; j++) kacc[j] = 0.0;
+            for (int k = 0; k < nc; k++) {
+                const double x = g.K[i * r + nd + k];
+                for (int j = 0; j < nd; j++) kacc[j] += x * G[k * nd + j];
             }
+            for (int j = 0; j < nd; j++) w.Kc[i * nd + j] = g.K[i * r + j] + kacc[j];
             double acc = 0.0;
             for (int k = 0; k < nc; k++) acc += G[k * nd + i] * g.p[nd + k];
             w.pc[i] = g.p[i] + acc;
@@ -752,20 +816,28 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
     return LDK_NOT_CONVERGED;
 }
 
-/* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
-/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
-static void crank_at(const double *motion, double t, double *theta, double *wv)
+/* info: passes, last relative change, exponentials computed. With m->nc > 0 the step advances the slow
+ * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
+ * of the step's end (ReducedIntegrator._python_step) */
+int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
+             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
 {
-    const double s = t - motion[0];
-    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    *wv = motion[2] + motion[3] * s;
+    ws_t w; geo_t g, g_end;
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    int have_end;
+    layout(m, &w, &g);
+    second_geometry(&w, &g, &g_end);
+    return step_core(m, &w, &g, &g_end, &have_end, z0, t0, dt, motion, z_out, info);
 }
+
+/* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
 
 /* the 11 outputs of the state z at the crank state of the geometry g (at crank angle theta);
  * homogeneous: their part linear in z (the load p and the rigid accelerations left out: the
- * outputs of z less those of the zero state) */
+ * outputs of z less those of the zero state); torque_only: out[10] alone (the coupler's crank-pin force
+ * rows only: the same sums) */
 static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta, const double *z,
-                      int homogeneous, double *out)
+                      int homogeneous, int torque_only, double *out)
 {
     const int r = m->r, N = m->n_el;
     const double *q = z, *qd = z + r;
@@ -782,7 +854,7 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     double *f = w->F;      /* features, nf */
     double vals[2][5];
     const double inv_omega = 1.0 / g->omega;
-    for (int link = 0; link < 2; link++) {
+    for (int link = 0; link < (torque_only ? 1 : 2); link++) {
         const double *a = g->a + 9 * link;          /* (1, cos, sin) of the link */
         const double *ax = g->axial + N * link;
         const double *kk = link ? g->k_r : g->k_c;
@@ -796,11 +868,13 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
         for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = (a[i] * qd[j]) * inv_omega;
         fp += 3 * r;
         for (int i = 0; i < 4; i++) fp[i] = homogeneous ? 0.0 : kk[i];
-        matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
+        if (torque_only) matvec(2, nf, m->out_c + 3 * (size_t)nf, f, vals[0] + 3);
+        else matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
     }
     const double *c = vals[0], *rk = vals[1];
     const double c3 = g->a[1], s3 = g->a[2];
     const double fx = c3 * c[3] - s3 * c[4], fy = s3 * c[3] + c3 * c[4];
+    if (torque_only) { out[10] = g->kin.ax * fy - g->kin.ay * fx; return LDK_OK; }
     out[0] = c[0] + c[1]; out[1] = rk[0] + rk[1];
     out[2] = c[0]; out[3] = c[1]; out[4] = rk[0]; out[5] = rk[1];
     out[6] = c[2]; out[7] = rk[2];
@@ -832,7 +906,7 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
     double theta, wv;
     crank_at(motion, t, &theta, &wv);
     if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-    const int status = outputs_of(m, &w, &g, theta, z, 0, out);
+    const int status = outputs_of(m, &w, &g, theta, z, 0, 0, out);
     if (status == LDK_OK && amp) *amp = rocker_amplitude(m, &g, z, w.x);
     return status;
 }
@@ -849,14 +923,14 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
 /* Step-mean crank torque (linkdamp.fourbar.outputs.step_mean_crank_torque, the same arithmetic): the
  * mean of the crank torque over the step [t0, t0 + dt] from z0 to z1, from the moments of the step's
  * frozen solution (matrices at the midpoint and the mean end state) and the torque's coefficients
- * linear over the step. out[0]: the mean [N m]. */
-int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
-                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+ * linear over the step. g_mid, g_end: the geometries of the step's midpoint and end when known (NULL:
+ * computed here; g_mid's storage is then reused for the step's start); g: storage for those computed.
+ * *out: the mean [N m]. */
+static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mid, const geo_t *g_end,
+                       double t0, double dt, const double *z0, const double *z1, const double *motion, double *out)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
     const int r = m->r, n2 = 2 * r, rr = r * r;
-    ws_t w; geo_t g;
-    layout(m, &w, &g);
+    ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
     double *Klu = w.D;
@@ -865,18 +939,22 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
     crank_at(motion, tm, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-    if (!damping(m, &g, zm, zm + r, w.C, w.x)) return LDK_FAIL;
-    memcpy(Klu, g.K, sizeof(double) * rr);
+    if (!g_mid) {
+        if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+        g_mid = g;
+    } else touch(m, g_mid);
+    const geo_t *gm = g_mid;
+    if (!damping(m, gm, zm, zm + r, w.C, w.x)) return LDK_FAIL;
+    memcpy(Klu, gm->K, sizeof(double) * rr);
     if (!lu(r, Klu, piv)) return LDK_FAIL;
     /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
     for (int i = 0; i < r; i++) {
         double a = 0.0, b = 0.0;
         for (int j = 0; j < r; j++) {
-            a += g.M[i * r + j] * (z1[r + j] - z0[r + j]);
+            a += gm->M[i * r + j] * (z1[r + j] - z0[r + j]);
             b += w.C[i * r + j] * (z1[j] - z0[j]);
         }
-        mean[i] = g.p[i] * dt - a - b;
+        mean[i] = gm->p[i] * dt - a - b;
     }
     lu_solve(r, Klu, piv, mean, 1);
     for (int i = 0; i < r; i++) {
@@ -886,7 +964,7 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     /* K moment_q = -(M as + C vs) */
     for (int i = 0; i < r; i++) {
         double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) { a += g.M[i * r + j] * as[j]; b += w.C[i * r + j] * vs[j]; }
+        for (int j = 0; j < r; j++) { a += gm->M[i * r + j] * as[j]; b += w.C[i * r + j] * vs[j]; }
         moment[i] = -(a + b);
         moment[r + i] = vs[i];
     }
@@ -894,18 +972,33 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     const double dt2 = dt * dt;     /* the moment / dt^2: state-sized, its torque kept beside T_t(0) */
     for (int i = 0; i < n2; i++) moment[i] /= dt2;
     for (int i = 0; i < r; i++) { mean[r + i] = (z1[i] - z0[i]) / dt; mean[i] /= dt; }
-    if (outputs_of(m, &w, &g, theta, mean, 0, res) != LDK_OK) return LDK_FAIL;
+    if (outputs_of(m, &w, gm, theta, mean, 0, 1, res) != LDK_OK) return LDK_FAIL;
     const double tmean = res[10];
     double slope = 0.0;
     const double times[2] = {t1, t0}, sign[2] = {1.0, -1.0};
+    const geo_t *known[2] = {g_end, NULL};
     for (int k = 0; k < 2; k++) {     /* L_t1 - L_t0 of the moment: its outputs less the zero state's */
+        const geo_t *gk = known[k];
         crank_at(motion, times[k], &theta, &wv);
-        if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-        if (outputs_of(m, &w, &g, theta, moment, 1, res) != LDK_OK) return LDK_FAIL;
+        if (!gk) {
+            if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+            gk = g;
+        } else touch(m, gk);
+        if (outputs_of(m, &w, gk, theta, moment, 1, 1, res) != LDK_OK) return LDK_FAIL;
         slope += sign[k] * res[10];
     }
-    out[0] = tmean + slope;
-    return isfinite(out[0]) ? LDK_OK : LDK_FAIL;
+    *out = tmean + slope;
+    return isfinite(*out) ? LDK_OK : LDK_FAIL;
+}
+
+/* out[0]: the step-mean crank torque [N m] (mean_torque) */
+int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
+                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    return mean_torque(m, &w, &g, NULL, NULL, t0, dt, z0, z1, motion, out);
 }
 
 /* One internal step and what the FMU takes from it (ElasticLinkage.advance) in one call: ldk_step; if it
@@ -918,15 +1011,36 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
                 double *z_out, double *info, double *out)
 {
     const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    ws_t w; geo_t g, g_end;
+    int have_end;
+    layout(m, &w, &g);
+    second_geometry(&w, &g, &g_end);
     info[3] = 0.0; info[4] = 0.0;
-    const int status = ldk_step(m, z0, t0, dt, m_t0, m_theta0, m_omega0, m_alpha, z_out, info);
+    const int status = step_core(m, &w, &g, &g_end, &have_end, z0, t0, dt, motion, z_out, info);
     if (status != LDK_OK) return status;
-    if (ldk_step_mean_torque(m, t0, dt, z0, z_out, m_t0, m_theta0, m_omega0, m_alpha, out) == LDK_OK) info[3] = 1.0;
-    if (outputs && outputs_at(m, t_out, z_out, motion, out + 1, out + 12) == LDK_OK) {
-        double s = 0.0;
-        for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];
-        out[13] = sqrt(s);
-        info[4] = 1.0;
+    /* the step's end (its geometry: that of the step when condensed, else computed here) */
+    const double t1 = t0 + dt;
+    if (!have_end) {
+        double theta, wv;
+        crank_at(motion, t1, &theta, &wv);
+        have_end = geometry(m, theta, wv, motion[3], &g_end);
+    }
+    /* the midpoint's geometry g, then g's storage for the start */
+    if (have_end && mean_torque(m, &w, &g, &g, &g_end, t0, dt, z0, z_out, motion, out) == LDK_OK) info[3] = 1.0;
+    if (outputs) {
+        double theta, wv;
+        crank_at(motion, t_out, &theta, &wv);
+        const geo_t *go = &g_end;
+        int ok = have_end;
+        if (!(t_out == t1)) { ok = geometry(m, theta, wv, motion[3], &g); go = &g; }
+        else if (ok) touch(m, go);
+        if (ok && outputs_of(m, &w, go, theta, z_out, 0, 0, out + 1) == LDK_OK) {
+            out[12] = rocker_amplitude(m, go, z_out, w.x);
+            double s = 0.0;
+            for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];
+            out[13] = sqrt(s);
+            info[4] = 1.0;
+        }
     }
     return status;
 }

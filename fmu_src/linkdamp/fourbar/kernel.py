@@ -58,7 +58,8 @@ class _Model(ctypes.Structure):
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
                 + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
-                                                        "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep")])
+                                                        "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep",
+                                                        "cg_turns")])
 
 
 def library_name() -> str:
@@ -212,6 +213,8 @@ class ReducedKernel:
         arr("M_lumped", model._M_lumped)
         arr("Tp", model._Tp)
         arr("TC_g", packed(model._TC_g, 1))
+        # the Gauss points whose rotating parts (ab != 00) of TC_g are all zero (elements away from the joint B)
+        arr("cg_turns", np.any(model._TC_g.reshape(-1, 9, r * r)[:, 1:] != 0.0, axis=(1, 2)), np.intc)
         arr("SP", model._SP)
         arr("out_c", model._out[0])
         arr("out_r", model._out[1])
