@@ -5,16 +5,20 @@
  * parabolic or exponential loss factor). The Python code is the reference; tests/test_reduced_kernel.py
  * compares the two. Plain C99 with libm only: compiled at build time into the FMU, loaded by ctypes.
  *
- * Two differences of association (rounding only): Gamma is applied to a vector as
+ * Differences of association (rounding only): Gamma is applied to a vector as
  * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
  * (Gamma_2h = Gamma_h + Phi_h Gamma_h), with Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
  * factors and the last levels' Phi_k v as repeated products Phi_L (... (Phi_L v)) (phi_levels); the
- * rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank state. With
- * condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that of the slow
- * coordinates (ReducedIntegrator._python_step). ldk_advance is one call per internal step of the FMU (the
- * step, its step-mean crank torque, the outputs at its end), which hands the step's midpoint and end
- * geometries on to the torque and the outputs; the crank angle's part of the matrices is kept for the
- * last few angles (the angle cache), which changes no bit.
+ * damping C = C_lin + S^T diag(d) S / omega is applied to a vector as C_lin v + S^T (d S v) / omega where
+ * only C v is needed (the outputs, the step-mean torque). With condensed directions (nc > 0,
+ * ReducedFourBarModel(condense_above=...)) the step is that of the slow coordinates
+ * (ReducedIntegrator._python_step), its damping T^T C_lin T + (S T)^T diag(d) (S T) / omega. ldk_advance
+ * is one call per internal step of the FMU (the step, its step-mean crank torque, the outputs at its end),
+ * which hands the step's midpoint and end geometries on to the torque and the outputs; the crank angle's
+ * part of the matrices is kept for the last few angles (the angle cache), which changes no bit. The
+ * structure's zeros are skipped where that keeps the bits: the joint B is the only node whose
+ * translations turn with the links, so the other elements' rotating parts are zero (g_turns), and the
+ * top block row of the state matrix is diagonal (square_state, state_times).
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -50,13 +54,12 @@ typedef struct {
     double tol;
     double crank, coupler, rocker, frame;   /* link lengths [m] */
     const int *tri;         /* (2, np): flat index (i, j) of the upper triangle's entries, then of (j, i) */
-    const double *T_mkc;    /* (18, 3 np) */
-    const double *M_lumped; /* (r r) */
+    const double *T_mkc;    /* (10, 3 np): M, K_e, omega C_lin per distinct product of aa (ReducedFourBarModel._FOLD) */
     const double *Tp;       /* (26, r) */
-    const double *TKG;      /* (2K+1, 2 np) */
+    const double *TG;       /* (2 N 9, np): the elements' geometric stiffness per unit axial force, (link, e, ab) */
     const double *axial_f;  /* (2K+1, 4 N) */
     const double *SP;       /* (3, n_strain r) */
-    const double *TC_g;     /* (N ng 9, np) */
+    const double *cw;       /* (2, ng): the rocker's damping weights E A L_e w_j, E I L_e w_j (S^T diag(d) S) */
     const double *out_c;    /* (5, nf) */
     const double *out_r;    /* (3, nf) */
     const double *omega_nodes;  /* (omega_grid,) */
@@ -65,16 +68,17 @@ typedef struct {
     double *work;           /* workspace, ldk_workspace(r, N, ng, K) doubles */
     double *keep;           /* the crank state's matrices kept for the outputs, ldk_keep_size(r, N, ng) doubles,
                              * shared by the model's views (NULL: none) */
-    const int *cg_turns;    /* (N ng,): 0 where the Gauss point's TC_g rows of the rotating parts (ab != 00) are
-                             * all zero (the elements away from the joint B): its Cg is 0 + TC_g[(e, j, 00)] */
+    const int *g_turns;     /* (2 N,): 0 where the element's TG rows of the rotating parts (ab != 00) are all zero
+                             * (the elements away from the joint B): its G_e is 0 + TG[(link, e, 00)] */
+    const double *mkc0;     /* (3 np): the constant part of M (with the lumped mass), K_e, omega C_lin */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
-static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
-{   /* c = a b, n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two rows and four
-     * columns of c at a time in registers (the same bits as one element at a time) */
+static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
+{   /* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two
+     * rows and four columns of c at a time in registers (the same bits as one element at a time) */
     int i = 0;
-    for (; i + 2 <= n; i += 2) {
+    for (; i + 2 <= m; i += 2) {
         const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
         double *c0 = c + (size_t)i * n, *c1 = c0 + n;
         int j = 0;
@@ -95,12 +99,31 @@ static void matmul(int n, const double *restrict a, const double *restrict b, do
             c0[j] = s0; c1[j] = s1;
         }
     }
-    for (; i < n; i++)
+    for (; i < m; i++)
         for (int j = 0; j < n; j++) {
             double s = 0.0;
             for (int k = 0; k < n; k++) s += a[(size_t)i * n + k] * b[(size_t)k * n + j];
             c[(size_t)i * n + j] = s;
         }
+}
+
+static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
+{   /* c = a b, n x n */
+    matmul_rows(n, n, a, b, c);
+}
+
+/* O = A P of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal), P n2 x n2: the top rows D P_bottom, the bottom
+ * rows [X, Y] P (the same sums as the full product without its exact zeros) */
+static void state_times(int r, const double *restrict A, const double *restrict P, double *restrict O)
+{
+    const int n2 = 2 * r;
+    for (int i = 0; i < r; i++) {
+        const double d = A[(size_t)i * n2 + r + i];
+        const double *pi = P + (size_t)(r + i) * n2;
+        double *oi = O + (size_t)i * n2;
+        for (int j = 0; j < n2; j++) oi[j] = d * pi[j];
+    }
+    matmul_rows(r, n2, A + (size_t)r * n2, P, O + (size_t)r * n2);
 }
 
 /* A^2 of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal, the balanced identity block), by blocks:
@@ -200,6 +223,25 @@ static int lu(int n, double *a, int *piv)
 
 static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
 {   /* b (n, nrhs) overwritten by a^-1 b */
+    if (nrhs == 1) {      /* the same operations in the same order, without the loop over the columns */
+        for (int k = 0; k < n; k++) {
+            const int p = piv[k];
+            if (p != k) { const double t = b[k]; b[k] = b[p]; b[p] = t; }
+        }
+        for (int i = 1; i < n; i++) {
+            const double *ai = a + (size_t)i * n;
+            double bi = b[i];
+            for (int k = 0; k < i; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            b[i] = bi;
+        }
+        for (int i = n - 1; i >= 0; i--) {
+            const double *ai = a + (size_t)i * n;
+            double bi = b[i];
+            for (int k = i + 1; k < n; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            b[i] = bi * (1.0 / ai[i]);
+        }
+        return;
+    }
     for (int k = 0; k < n; k++) {
         int p = piv[k];
         if (p != k)
@@ -268,9 +310,10 @@ typedef struct {
     double a[18];         /* (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4) with a_c = a[0:3], a_r = a[9:12] */
     double omega;
     double k_c[4], k_r[4];
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r;
-                                                   * M, C_lin, S, Cg in the angle cache */
-    double *scratch;      /* for the angle cache's contractions */
+    double *M, *K, *C_lin, *p, *S, *axial;   /* M, C_lin, S in the angle cache */
+    const double *Ge;     /* (2 N, np): the elements' G_e of the angle, in the angle cache */
+    double *Mlu;          /* M's LU factors and pivots in the angle cache */
+    double *scratch;      /* for the angle cache's contractions and the packed sums */
     double *slot;         /* the angle's slot in the cache */
 } geo_t;
 
@@ -287,14 +330,14 @@ static double omega_at(const ldk_model *m, double theta)
 
 /* The angle cache (m->keep, shared by the model's views): what a crank state's matrices take from the
  * crank angle alone -- a = (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4), omega, M, C_lin, the
- * packed K_e, the interpolants' G_1, G_2 and axial forces per unit (omega^2, alpha), S and Cg -- for the
+ * packed K_e, the elements' G_e, the interpolant's axial forces per unit (omega^2, alpha) and S -- for the
  * last ANGLE_SLOTS angles (keyed by the bits of theta, the least recently used replaced). These are the
  * expensive contractions; the parts of the crank speed and acceleration (kinematics, p, K, the axial
  * forces) are formed per call. A step takes its midpoint and its end, its step-mean torque those and its
  * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
  * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
  * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), 2 spare, M (r r),
- * C_lin (r r), K_e (np), G (2 np), hA (4 N), S (ns r), Cg (N ng np), the LU factors of M (r r) and their
+ * C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), the LU factors of M (r r) and their
  * pivots (r ints in r doubles' room)]; M's LU is computed when first needed. */
 #define ANGLE_SLOTS 3
 #define SLOT_HEAD 24
@@ -302,7 +345,8 @@ static double omega_at(const ldk_model *m, double theta)
 static size_t slot_size(int r, int n_el, int ng)
 {
     const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
-    return SLOT_HEAD + 2 * rr + 3 * np + 4 * (size_t)n_el + ns * r + (size_t)n_el * ng * np + rr + r;
+    (void)ng;
+    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + ns * r + rr + r;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
@@ -319,40 +363,37 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
     const double a[18] = {1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
                           1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4};
     memcpy(s + 2, a, sizeof a);
-    double *M = s + SLOT_HEAD, *C_lin = M + rr, *Ke = C_lin + rr, *G = Ke + np, *hA = G + 2 * np;
-    double *S = hA + 4 * N, *Cg = S + (size_t)ns * r;
-    /* mkc = a @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
+    double *M = s + SLOT_HEAD, *C_lin = M + rr, *Ke = C_lin + rr, *Ge = Ke + np, *hA = Ge + 2 * (size_t)N * np;
+    double *S = hA + 4 * N;
+    /* mkc = mkc0 + products @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
+    const double pr[10] = {c3, s3, c3 * c3, c3 * s3, s3 * s3, c4, s4, c4 * c4, c4 * s4, s4 * s4};
     double *mkc = scratch;
-    vecmat(18, 3 * np, 3 * np, a, m->T_mkc, mkc);
+    vecmat(10, 3 * np, 3 * np, pr, m->T_mkc, mkc);
+    for (int t = 0; t < 3 * np; t++) mkc[t] = m->mkc0[t] + mkc[t];
     const double omega = s[20] = omega_at(m, theta);
     const double inv_omega = 1.0 / omega;
     for (int t = 0; t < np; t++) {
         const int u = tu[t], l = tl[t];
-        M[u] = M[l] = mkc[t] + m->M_lumped[u];
+        M[u] = M[l] = mkc[t];
         C_lin[u] = C_lin[l] = mkc[2 * np + t] * inv_omega;
         Ke[t] = mkc[np + t];
     }
-    if (m->stiffness == 1) {   /* the trigonometric interpolants at theta */
+    if (m->stiffness == 1) {   /* the axial forces' trigonometric interpolant at theta; G_e = aa @ TG_e */
         const int H = m->harmonics, nh = 2 * H + 1;
         double *h = mkc + 3 * np;
         h[0] = 1.0;
         for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
         vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
-        vecmat(nh, 2 * np, 2 * np, h, m->TKG, G);
+        for (int e = 0; e < 2 * N; e++) {     /* 0 + the 00 row where the others are zeros: the full sum's bits */
+            const double *T = m->TG + (size_t)e * 9 * np;
+            double *ge = Ge + (size_t)e * np;
+            if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), T, ge);
+            else for (int t = 0; t < np; t++) ge[t] = 0.0 + T[t];
+        }
     }
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
-    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] (0 + the 00 row where the others are zeros:
-                      * the bits of the full sum, whose zero terms add nothing) */
-        const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) {
-            const double *T = m->TC_g + (size_t)e * 9 * np;
-            double *ce = Cg + (size_t)e * np;
-            if (m->cg_turns[e]) vecmat(9, np, np, a + 9, T, ce);
-            else for (int t = 0; t < np; t++) ce[t] = 0.0 + T[t];
-        }
-    }
 }
 
 /* the slot of theta (computed into the least recently used one if absent) */
@@ -376,7 +417,7 @@ static const double *angle_slot(const ldk_model *m, double theta, const kin_t *k
     return oldest;
 }
 
-/* the crank state's matrices: those of the angle from its slot (M, C_lin, S, Cg point there), p, K and the
+/* the crank state's matrices: those of the angle from its slot (M, C_lin, G_e, S point there), p, K and the
  * axial forces of (theta, w, al) into the workspace */
 static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g)
 {
@@ -388,11 +429,12 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     memcpy(g->a, s + 2, sizeof g->a);
     g->omega = s[20];
     const size_t rr = (size_t)r * r, ns = (size_t)N * (1 + m->ng);
-    const double *Ke = s + SLOT_HEAD + 2 * rr, *G = Ke + np, *hA = G + 2 * np;
+    const double *Ke = s + SLOT_HEAD + 2 * rr, *Ge = Ke + np, *hA = Ge + 2 * (size_t)N * np;
     g->M = (double *)(s + SLOT_HEAD);
     g->C_lin = g->M + rr;
+    g->Ge = Ge;
     g->S = (double *)(hA + 4 * N);
-    g->Cg = g->S + ns * r;
+    g->Mlu = g->S + ns * r;
     g->slot = (double *)s;
     const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
@@ -406,9 +448,16 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int y = 0; y < 4; y++) { pv[4 * x + y] = ac[x] * g->k_c[y]; pv[12 + 4 * x + y] = ar[x] * g->k_r[y]; }
     pv[24] = k->aBx; pv[25] = k->aBy;
     vecmat(26, r, r, pv, m->Tp, g->p);
-    if (m->stiffness == 1) {
+    if (m->stiffness == 1) {   /* K = K_e + sum_e N_e G_e (the sum in the order of the elements) */
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
-        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + (w * w * G[t] + al * G[np + t]);
+        double *acc = g->scratch;
+        for (int t = 0; t < np; t++) acc[t] = 0.0;
+        for (int e = 0; e < 2 * N; e++) {
+            const double ne = g->axial[e];
+            const double *ge = Ge + (size_t)e * np;
+            for (int t = 0; t < np; t++) acc[t] += ne * ge[t];
+        }
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + acc[t];
     } else {
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
@@ -427,9 +476,9 @@ static void touch(const ldk_model *m, const geo_t *g)
  * computed once per angle) into *a, *piv; 0 if M is singular */
 static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int **piv)
 {
-    const int r = m->r, N = m->n_el, ng = m->ng, np = m->np;
+    const int r = m->r;
     double *s = g->slot;
-    double *f = g->Cg + (size_t)N * ng * np;
+    double *f = g->Mlu;
     int *pv = (int *)(f + (size_t)r * r);
     if (isnan(s[21])) {
         memcpy(f, g->M, sizeof(double) * r * r);
@@ -439,44 +488,98 @@ static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int 
     return s[21] == 1.0;
 }
 
-/* C_r(q, q') of Eq. (11) into C; 0 if the loss factor is not > 0 (or not finite) somewhere */
-static int damping(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *C, double *x)
+/* d of the rocker's damping S^T diag(d) S / omega (ReducedFourBarModel._damping_diagonal) of the state
+ * (q, q') into x[2 ns ..]: x (4 ns) holds S q, S q' / omega, d and room; 0 if the loss factor is not > 0 (or
+ * not finite) somewhere */
+static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *x)
 {
-    const int r = m->r, rr = r * r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
-    if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
-    double *v = x + ns, *gl = v + ns;
+    const int r = m->r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
+    double *v = x + ns, *d = v + ns;
+    const double *wa = m->cw, *wb = m->cw + ng;
     matvec(ns, r, g->S, q, x);
-    const double inv_omega = 1.0 / g->omega;
     if (m->reading == 0) { matvec(ns, r, g->S, qd, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
-    for (int e = 0; e < N; e++)
+    for (int e = 0; e < N; e++) {
+        double de = 0.0;
+        const double ae = m->reading == 1 ? fabs(x[e]) : hypot(x[e], v[e]);   /* the element's axial part */
         for (int j = 0; j < ng; j++) {
             const int i = N + e * ng + j;
-            const double amp = m->reading == 1 ? fabs(x[e]) + m->half_h * fabs(x[i])
-                                               : hypot(x[e], v[e]) + m->half_h * hypot(x[i], v[i]);
+            const double amp = ae + m->half_h * (m->reading == 1 ? fabs(x[i]) : hypot(x[i], v[i]));
             double gv;
             if (m->law == 1) gv = (m->law_c[0] * amp + m->law_c[1]) * amp + m->law_c[2];
             else gv = m->law_c[0] * exp(m->law_c[1] * amp);
             if (!(gv > 0.0) || !isfinite(gv) || !isfinite(amp)) return 0;
-            gl[e * ng + j] = gv;
+            de += gv * wa[j];
+            d[i] = gv * wb[j];
         }
-    const int np = m->np;
-    double *cp = gl + N * ng;          /* packed sum, np */
-    vecmat(N * ng, np, np, gl, g->Cg, cp);
-    for (int t = 0; t < np; t++) {
-        const int u = m->tri[t], l = m->tri[np + t];
-        C[u] = C[l] = g->C_lin[u] + cp[t] * inv_omega;
+        d[e] = de;
     }
+    return 1;
+}
+
+/* out (n x n) = Y^T diag(d) Y, Y (k, n) of row stride ldy: out_ij = sum over the rows of (Y_ri d_r) Y_rj in
+ * their order (rows at a time) */
+static void gram(int k, int n, int ldy, const double *restrict Y, const double *restrict d, double *restrict out)
+{
+    for (int t = 0; t < n * n; t++) out[t] = 0.0;
+    for (int row = 0; row < k; row++) {
+        const double *y = Y + (size_t)row * ldy;
+        const double dk = d[row];
+        for (int i = 0; i < n; i++) {
+            const double a = y[i] * dk;
+            double *o = out + (size_t)i * n;
+            for (int j = 0; j < n; j++) o[j] += a * y[j];
+        }
+    }
+}
+
+/* C_r(q, q') of Eq. (11) into C: C_lin + S^T diag(d) S / omega; 0 if the loss factor is not > 0 (or not
+ * finite) somewhere */
+static int damping(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *C, double *x)
+{
+    const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
+    if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
+    if (!damping_diagonal(m, g, q, qd, x)) return 0;
+    double *sds = g->scratch;
+    gram(ns, r, r, g->S, x + 2 * ns, sds);
+    const double inv_omega = 1.0 / g->omega;
+    for (int t = 0; t < rr; t++) C[t] = g->C_lin[t] + sds[t] * inv_omega;
+    return 1;
+}
+
+/* C v into cv (r,) of the damping C = C_lin + S^T diag(d) S / omega with d = x[2 ns ..] of damping_diagonal:
+ * C_lin v + S^T (d S v) / omega (x[3 ns ..] room) */
+static void damping_apply(const ldk_model *m, const geo_t *g, const double *v, double *cv, double *x)
+{
+    const int r = m->r, ns = m->n_el * (1 + m->ng);
+    matvec(r, r, g->C_lin, v, cv);
+    if (!m->law) return;
+    double *y = x + 3 * ns, *sy = g->scratch;
+    const double *d = x + 2 * ns;
+    matvec(ns, r, g->S, v, y);
+    for (int i = 0; i < ns; i++) y[i] = d[i] * y[i];
+    vecmat(ns, r, r, y, g->S, sy);
+    const double inv_omega = 1.0 / g->omega;
+    for (int i = 0; i < r; i++) cv[i] += sy[i] * inv_omega;
+}
+
+/* C_r(q, q') q' of Eq. (11) into cqd (r,): C_lin q' + S^T (d S q') / omega; 0 as damping */
+static int damping_force(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *cqd,
+                         double *x)
+{
+    if (m->law && !damping_diagonal(m, g, q, qd, x)) return 0;
+    damping_apply(m, g, qd, cqd, x);
     return 1;
 }
 
 /* ------------------------------------------------------------------ workspace layout */
 typedef struct {
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg, *scratch;   /* geometry */
+    double *M, *K, *C_lin, *p, *S, *axial, *scratch;   /* geometry */
     double *C, *C1, *m_inv, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
      * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
     double *G_end, *h_end, *G_mid, *h_mid, *Mc, *Kc, *Cc, *W, *pc, *Kff, *rhs, *y0, *y;
+    double *ST, *Clc;                   /* condensation: S T (ns x nd), T^T C_lin T (nd x nd) of the midpoint */
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
@@ -501,7 +604,8 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
     size_t step = 4 * rr + 2 * rr + f_room(r, n_el) + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
-    size_t extra = r + rr + r + 2 * (size_t)n_el + 8;     /* acc, K2, p2, axial2 */
+    size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
+                   + ns * r + rr + ns;                    /* ST, Clc, x's fourth part */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -512,17 +616,18 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     double *p = m->work;
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->axial = p; p += 2 * N;
-    g->Cg = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
+    g->Ge = NULL; g->Mlu = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
-    w->x = p; p += 3 * ns + rr + 64;
+    w->x = p; p += 4 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
     w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
     w->Mc = p; p += rr; w->Kc = p; p += rr; w->Cc = p; p += rr; w->W = p; p += rr; w->pc = p; p += r;
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
+    w->ST = p; p += ns * r; w->Clc = p; p += rr;
     w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
@@ -573,7 +678,10 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, cons
     frexp(norm, &j);
     if (j < 0) j = 0;
     if (j > 16) return 0;
-    if (j) for (size_t i = 0; i < nn; i++) A[i] = ldexp(A[i], -j);
+    if (j) {      /* ldexp(A, -j): the product with the power of two, rounded once as ldexp's */
+        const double f = ldexp(1.0, -j);
+        for (size_t i = 0; i < nn; i++) A[i] = A[i] * f;
+    }
     ex->j = j;
     ex->hs = ldexp(dt, -j);
     /* powers I, A^2, A^4, ... */
@@ -583,13 +691,14 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, cons
     if (kc > 1) square_state(r, A, pw + nn);
     for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
     double *E = w->E, *P = w->P;
-    for (size_t i = 0; i < nn; i++) {
-        double e = 0.0, p = 0.0;
-        for (int k = 0; k < kc; k++) { e += m->coef[k] * pw[k * nn + i]; p += m->coef[kc + k] * pw[k * nn + i]; }
-        E[i] = e; P[i] = p;
+    for (size_t i = 0; i < nn; i++) { E[i] = 0.0; P[i] = 0.0; }
+    for (int k = 0; k < kc; k++) {   /* each entry's sum over the powers in their order */
+        const double ce = m->coef[k], cp = m->coef[kc + k];
+        const double *pk = pw + k * nn;
+        for (size_t i = 0; i < nn; i++) { E[i] += ce * pk[i]; P[i] += cp * pk[i]; }
     }
     double *O = w->pw;          /* odd = A P (the powers are no longer needed) */
-    matmul(n2, A, P, O);
+    state_times(r, A, P, O);
     double *D = w->D, *Phi = w->Phi;
     for (size_t i = 0; i < nn; i++) { D[i] = E[i] - O[i]; Phi[i] = E[i] + O[i]; }
     if (!lu(n2, D, w->piv_d)) return 0;
@@ -725,6 +834,20 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
         const double *G = w.G_mid;
         guyan(m, &w, g.M, G, w.Mc);
+        guyan(m, &w, g.C_lin, G, w.Clc);
+        /* S T = S_s + S_f G (ns x nd), each sum over k from 0, then added to S_s */
+        const int ns = m->n_el * (1 + m->ng);
+        for (int i = 0; i < ns; i++) {
+            const double *si = g.S + (size_t)i * r;
+            double *acc = w.acc;
+            for (int j = 0; j < nd; j++) acc[j] = 0.0;
+            for (int k = 0; k < nc; k++) {
+                const double x = si[nd + k];
+                const double *gk = G + (size_t)k * nd;
+                for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
+            }
+            for (int j = 0; j < nd; j++) w.ST[i * nd + j] = si[j] + acc[j];
+        }
         for (int i = 0; i < nd; i++) {
             double *kacc = w.acc;
             for (int j = 0; j < nd; j++) kacc[j] = 0.0;
@@ -756,9 +879,19 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
     double change = NAN;
     for (int k = 1; k <= m->max_passes; k++) {
         double *fv = w.tmp;         /* the load f (nd,) */
-        if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
         const double *Cd = w.C;
-        if (nc) { guyan(m, &w, w.C, w.G_mid, w.Cc); Cd = w.Cc; }
+        if (!nc) {
+            if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
+        } else if (!m->law) Cd = w.Clc;
+        else {      /* C_c = T^T C_lin T + (S T)^T diag(d) (S T) / omega */
+            const int ns = m->n_el * (1 + m->ng);
+            if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
+            double *sds = g.scratch;
+            gram(ns, nd, nd, w.ST, w.x + 2 * ns, sds);
+            const double inv_omega = 1.0 / g.omega;
+            for (int t = 0; t < dd; t++) w.Cc[t] = w.Clc[t] + sds[t] * inv_omega;
+            Cd = w.Cc;
+        }
         if (forcing && have_ex) {
             /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
             for (int i = 0; i < nd; i++) {
@@ -841,10 +974,9 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
 {
     const int r = m->r, N = m->n_el;
     const double *q = z, *qd = z + r;
-    if (!damping(m, g, q, qd, w->C, w->x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */
     double *qdd = w->rate, *cqd = w->tmp, *kq = w->base;
-    matvec(r, r, w->C, qd, cqd);
+    if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
     matvec(r, r, g->K, q, kq);
     for (int i = 0; i < r; i++) qdd[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
     const double *Mlu; const int *piv;
@@ -944,17 +1076,18 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
         g_mid = g;
     } else touch(m, g_mid);
     const geo_t *gm = g_mid;
-    if (!damping(m, gm, zm, zm + r, w.C, w.x)) return LDK_FAIL;
+    /* C of the mean state (its d kept in w.x), applied to vectors (C_lin v + S^T (d S v) / omega) */
+    if (m->law && !damping_diagonal(m, gm, zm, zm + r, w.x)) return LDK_FAIL;
     memcpy(Klu, gm->K, sizeof(double) * rr);
     if (!lu(r, Klu, piv)) return LDK_FAIL;
     /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
+    double *dq = w.base, *cv = w.tmp;
+    for (int i = 0; i < r; i++) dq[i] = z1[i] - z0[i];
+    damping_apply(m, gm, dq, cv, w.x);
     for (int i = 0; i < r; i++) {
-        double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) {
-            a += gm->M[i * r + j] * (z1[r + j] - z0[r + j]);
-            b += w.C[i * r + j] * (z1[j] - z0[j]);
-        }
-        mean[i] = gm->p[i] * dt - a - b;
+        double a = 0.0;
+        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * (z1[r + j] - z0[r + j]);
+        mean[i] = gm->p[i] * dt - a - cv[i];
     }
     lu_solve(r, Klu, piv, mean, 1);
     for (int i = 0; i < r; i++) {
@@ -962,10 +1095,11 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
         as[i] = 0.5 * dt * (z0[r + i] + z1[r + i]) - (z1[i] - z0[i]);
     }
     /* K moment_q = -(M as + C vs) */
+    damping_apply(m, gm, vs, cv, w.x);
     for (int i = 0; i < r; i++) {
-        double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) { a += gm->M[i * r + j] * as[j]; b += w.C[i * r + j] * vs[j]; }
-        moment[i] = -(a + b);
+        double a = 0.0;
+        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * as[j];
+        moment[i] = -(a + cv[i]);
         moment[r + i] = vs[i];
     }
     lu_solve(r, Klu, piv, moment, 1);

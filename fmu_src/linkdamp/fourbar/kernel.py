@@ -57,9 +57,9 @@ class _Model(ctypes.Structure):
                 + [("law_c", ctypes.c_double * 3)]
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
-                + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "M_lumped", "Tp", "TKG", "axial_f", "SP", "TC_g",
+                + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "Tp", "TG", "axial_f", "SP", "cw",
                                                         "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep",
-                                                        "cg_turns")])
+                                                        "g_turns", "mkc0")])
 
 
 def library_name() -> str:
@@ -182,7 +182,7 @@ class ReducedKernel:
         else:
             m.law, m.law_c[0], m.law_c[1] = 2, law.a, law.b
         m.reading = 1 if model.reading == "instantaneous" else 0
-        m.stiffness = 1 if model._TKG is not None else 0
+        m.stiffness = 1 if model._kinetostatic else 0
         m.harmonics = len(model._harmonics) if m.stiffness else 0
         m.half_h = 0.5 * model.rocker.height
         geo = model.geometry
@@ -210,16 +210,16 @@ class ReducedKernel:
             return T.reshape(T.shape[0], blocks, r * r)[:, :, upper].reshape(T.shape[0], -1)
 
         arr("T_mkc", packed(model._T_mkc, 3))
-        arr("M_lumped", model._M_lumped)
+        arr("mkc0", packed(model._mkc0[None], 3)[0])
         arr("Tp", model._Tp)
-        arr("TC_g", packed(model._TC_g, 1))
-        # the Gauss points whose rotating parts (ab != 00) of TC_g are all zero (elements away from the joint B)
-        arr("cg_turns", np.any(model._TC_g.reshape(-1, 9, r * r)[:, 1:] != 0.0, axis=(1, 2)), np.intc)
+        arr("cw", model._damping_weights)
         arr("SP", model._SP)
         arr("out_c", model._out[0])
         arr("out_r", model._out[1])
         if m.stiffness:
-            arr("TKG", packed(model._TKG, 2))
+            arr("TG", packed(model._TG, 1))
+            # the elements whose rotating parts (ab != 00) of TG are all zero (those away from the joint B)
+            arr("g_turns", np.any(model._TG.reshape(-1, 9, r * r)[:, 1:] != 0.0, axis=(1, 2)), np.intc)
             arr("axial_f", model._axial_fourier)
         if m.omega_grid:
             arr("omega_nodes", model._omega_nodes)

@@ -45,9 +45,18 @@ The kinetostatic axial forces N(theta, omega, alpha) = omega^2 N_1(theta) +
 alpha N_2(theta) of the geometric stiffness (the full model solves K_e U = P
 for them) are smooth 2 pi-periodic functions of the crank angle: they are
 sampled at AXIAL_SAMPLES angles of the full model and evaluated as their
-trigonometric interpolant (tested against the full model's); so is the
-reduced K_G = omega^2 G_1(theta) + alpha G_2(theta) built from them. omega of
-Eq. (9) is the full model's (the same grid and interpolation).
+trigonometric interpolant (tested against the full model's); the reduced
+K_G = sum_e N_e G_e(phi) is that of these forces, with the elements'
+G_e = sum_ab a_a a_b (B_a Phi)^T g_unit_e (B_b Phi) contracted once per crank
+angle (only the element at the joint B turns: the others' G_e are constant).
+omega of Eq. (9) is the full model's (the same grid and interpolation).
+
+The rocker's damping per Gauss point is of rank two (Eq. (10): c1 + c2 of the
+axial strain and of the curvature there), so with the strains S = strain_map
+B Phi of the angle the state-dependent damping is
+sum_(e,j) g_ej c_unit_ej / omega = S^T diag(d) S / omega, d the loss factors
+times the Gauss weights' E A L_e w_j (axial, summed over the element) and
+E I L_e w_j (curvature): no per-Gauss-point r x r matrices.
 
 Why statics first: they carry the strains, including the axial ones of
 modes far above the load's harmonics that respond quasi-statically; the
@@ -65,6 +74,7 @@ import numpy as np
 import scipy.linalg
 
 from ..damping import ConstantLoss
+from ..element import GAUSS_W
 from ..integrator import ExponentialIntegrator, StepResult, iterate_passes, not_converged, step_arguments
 from ..kinematics import CrankMotion
 from . import kernel as _kernel
@@ -150,6 +160,16 @@ class _Geometry:
                  "axial", "K", "S", "cond")
 
 
+#: The products of a = (1, cos, sin) in aa = a (x) a (flat indices) that _T_mkc's rows sum, by
+#: _products(a): cos, sin, cos^2, cos sin, sin^2 (the constant a_0 a_0 in _mkc0).
+_FOLD = ((1, 3), (2, 6), (4,), (5, 7), (8,))
+
+
+def _products(c3: float, s3: float, c4: float, s4: float) -> np.ndarray:
+    """The distinct non-constant products of a_c (x) a_c, a_r (x) a_r in the order of _FOLD, shape (10,)."""
+    return np.array((c3, s3, c3 * c3, c3 * s3, s3 * s3, c4, s4, c4 * c4, c4 * s4, s4 * s4))
+
+
 def _rotation_parts(link) -> np.ndarray:
     """(B_0, B_1, B_2), shape (3, 3 (N+1), n_dof): B(phi) = B_0 + cos(phi) B_1 + sin(phi) B_2."""
     parts = np.zeros((3, link.n, link.n_dof))
@@ -226,7 +246,8 @@ class ReducedFourBarModel:
             self._TC_c = np.vstack([self._TC_c, self.law.eta * _sandwich(P[1], self.rocker.c_unit_sum)])
         lk = self.rocker
         ng = lk.c_unit.shape[1]
-        self._TC_g = np.vstack([_sandwich(P[1], lk.c_unit[e, j]) for e in range(lk.n_el) for j in range(ng)])
+        # the rocker's damping S^T diag(d) S: d = [sum_j g_ej wa_j (N,); g_ej wb_j (N ng,)] (module docstring)
+        self._damping_weights = np.array([lk.E * lk.area * lk.le * GAUSS_W, lk.E * lk.inertia * lk.le * GAUSS_W])
         # geometric stiffness per unit axial force of each element: [kron(Nc, aa_c), kron(Nr, aa_r)] @ TG
         self._TG = np.vstack([_sandwich(Pl, lk_.g_unit[e]) for Pl, lk_ in zip(P, links)
                               for e in range(lk_.n_el)])
@@ -242,15 +263,19 @@ class ReducedFourBarModel:
         self._omega_nodes = (None if p.omega is not None else
                              np.array([full._omega_node(i) for i in range(OMEGA_GRID)]))
         self._axial_fourier = self._axial_interpolant() if (self._stiffening and not self._elastic_axial) else None
-        # one product per crank state: [aa_c, aa_r] @ [TM | TK | TC] -> M_r, K_e,r, omega C_lin
+        # one product per crank state: [aa_c, aa_r] @ [TM | TK | TC] -> M_r, K_e,r, omega C_lin, with the
+        # equal products of aa (a_i a_j = a_j a_i) summed and the constant ones (a_0 a_0 = 1) of both links
+        # and the lumped mass in _mkc0: _mkc0 + _products(a) @ _T_mkc (_FOLD: the rows of aa summed)
         rr = r_ * r_
         TC = np.zeros((18, rr))
         TC[:self._TC_c.shape[0]] = self._TC_c
-        self._T_mkc = np.hstack((self._TM, self._TK, TC))
+        T = np.hstack((self._TM, self._TK, TC))
+        self._mkc0 = T[0] + T[9]
+        self._mkc0[:rr] += self._M_lumped.ravel()
+        self._T_mkc = np.array([sum(T[9 * link + k] for k in rows) for link in (0, 1) for rows in _FOLD])
         self._rr = rr
-        # the kinetostatic K_G = omega^2 G_1(theta) + alpha G_2(theta): trigonometric coefficients
-        # of G_1, G_2 from the exact K_G of the interpolated axial forces at the sampling angles
-        self._TKG = self._geometric_interpolant() if self._axial_fourier is not None else None
+        # the kinetostatic K_G of the interpolated axial forces (else state dependent or none)
+        self._kinetostatic = self._axial_fourier is not None
         self._out = [self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)) for Pl, lk_ in zip(P, links)]
         self._key = None
         self._geo = None
@@ -307,24 +332,6 @@ class ReducedFourBarModel:
         coef[K + 1:] = -2.0 * c[1:K + 1].imag                        # sin k theta
         self._harmonics = np.arange(1, K + 1, dtype=float)
         return coef.reshape(2 * K + 1, -1)
-
-    def _geometric_interpolant(self) -> np.ndarray:
-        """Coefficients (2K+1, 2 r^2) of the trigonometric interpolants of G_1, G_2 (K_G = omega^2 G_1
-        + alpha G_2), from K_G of the axial forces' interpolant at AXIAL_SAMPLES angles."""
-        th = 2.0 * math.pi * np.arange(AXIAL_SAMPLES) / AXIAL_SAMPLES
-        rr = self.n_dof ** 2
-        samples = np.empty((AXIAL_SAMPLES, 2 * rr))
-        for j, t in enumerate(th):
-            kin = self.geometry._state_scalar(float(t), 0.0, 0.0)
-            a_c = np.array([1.0, math.cos(kin["phi3"]), math.sin(kin["phi3"])])
-            a_r = np.array([1.0, math.cos(kin["phi4"]), math.sin(kin["phi4"])])
-            aa_c, aa_r = np.outer(a_c, a_c).ravel(), np.outer(a_r, a_r).ravel()
-            for k, (w, al) in enumerate(((1.0, 0.0), (0.0, 1.0))):
-                samples[j, k * rr:(k + 1) * rr] = self._geometric(
-                    self._kinetostatic_axial_exact(float(t), w, al), aa_c, aa_r).ravel()
-        K = AXIAL_SAMPLES // 2 - 1
-        c = np.fft.rfft(samples, axis=0) / AXIAL_SAMPLES
-        return np.vstack((c[0].real, 2.0 * c[1:K + 1].real, -2.0 * c[1:K + 1].imag))
 
     def _output_tensor(self, Pl, lk, torque: bool) -> np.ndarray:
         """Rows (axial, bending, deflection[, crank-pin force x, y in the link frame]) as a map of the
@@ -385,8 +392,8 @@ class ReducedFourBarModel:
                       1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4))
         a_c, a_r, aa_c, aa_r = a[:3], a[9:12], a[:9], a[9:]
         r, rr = self.n_dof, self._rr
-        mkc = a @ self._T_mkc
-        M = mkc[:rr].reshape(r, r) + self._M_lumped
+        mkc = self._mkc0 + _products(c3, s3, c4, s4) @ self._T_mkc
+        M = mkc[:rr].reshape(r, r)
         Ke = mkc[rr:2 * rr].reshape(r, r)
         omega = self._omega_at(theta)
         C_lin = mkc[2 * rr:].reshape(r, r) * (1.0 / omega)
@@ -396,12 +403,11 @@ class ReducedFourBarModel:
         p = np.array([x * y for x in (1.0, c3, s3) for y in k_c] + [x * y for x in (1.0, c4, s4) for y in k_r]
                      + [aB[0], aB[1]]) @ self._Tp
         axial = K = None
-        if self._TKG is not None:
+        if self._kinetostatic:
             x = theta * self._harmonics
             h = np.concatenate(((1.0,), np.cos(x), np.sin(x)))
             axial = (h @ self._axial_fourier).reshape(2, -1).T @ np.array([w * w, al])
-            G = h @ self._TKG
-            K = Ke + (w * w * G[:rr] + al * G[rr:]).reshape(r, r)
+            K = Ke + (axial @ self._element_geometric(aa_c, aa_r)).reshape(r, r)
         elif not self._stiffening:
             K = Ke
         g = _Geometry()
@@ -411,6 +417,13 @@ class ReducedFourBarModel:
         g.cond = None
         self._key, self._geo = key, g
         return g
+
+    def _element_geometric(self, aa_c, aa_r) -> np.ndarray:
+        """G_e = sum_ab aa[ab] (B_a Phi)^T g_unit_e (B_b Phi) of each element (coupler, rocker), shape (2 N, r r):
+        K_G = axial @ G_e."""
+        N = self.n_el
+        T = self._TG.reshape(2, N, 9, -1)
+        return np.concatenate((np.einsum("b,ebk->ek", aa_c, T[0]), np.einsum("b,ebk->ek", aa_r, T[1])))
 
     def _geometric(self, axial, aa_c, aa_r) -> np.ndarray:
         N = self.n_el
@@ -430,10 +443,23 @@ class ReducedFourBarModel:
         return axial, g.Ke + self._geometric(axial, g.aa_c, g.aa_r)
 
     def _damping_of(self, g, q, qd) -> np.ndarray:
-        """C_r(q, q') of Eq. (11), shape (r, r)."""
-        C_lin, omega, S, aa_r = g.C_lin, g.omega, g.S, g.aa_r
+        """C_r(q, q') of Eq. (11), shape (r, r): C_lin + S^T diag(d) S / omega."""
         if self._rocker_linear:
-            return C_lin
+            return g.C_lin
+        S, d = g.S, self._damping_diagonal(g, q, qd)
+        return g.C_lin + ((S.T * d) @ S) * (1.0 / g.omega)
+
+    def _damping_force(self, g, q, qd) -> np.ndarray:
+        """C_r(q, q') q' of Eq. (11), shape (r,): C_lin q' + S^T (d S q') / omega."""
+        if self._rocker_linear:
+            return g.C_lin @ qd
+        S, d = g.S, self._damping_diagonal(g, q, qd)
+        return g.C_lin @ qd + (S.T @ (d * (S @ qd))) * (1.0 / g.omega)
+
+    def _damping_diagonal(self, g, q, qd) -> np.ndarray:
+        """d of the rocker's damping S^T diag(d) S / omega (module docstring), shape (N (1 + n_gauss),): the
+        loss factors of the state's strain amplitudes at the Gauss points times the damping weights."""
+        omega, S = g.omega, g.S
         N = self.n_el
         x = S @ q
         eps_n, kappa = x[:N, None], x[N:].reshape(N, -1)
@@ -444,8 +470,8 @@ class ReducedFourBarModel:
             v = (S @ qd) / omega
             amp = np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))
         g = self.law.of_valid_amplitudes(amp)     # amp >= 0 or NaN by construction (NaN: checked path raises)
-        r = self.n_dof
-        return C_lin + ((g.reshape(-1, 1) * aa_r).ravel() @ self._TC_g).reshape(r, r) * (1.0 / omega)
+        wa, wb = self._damping_weights
+        return np.concatenate(((g * wa).sum(axis=1), (g * wb).ravel()))
 
     # ------------------------------------------------------- SecondOrderSystem
     def matrices(self, t: float, q: np.ndarray, qd: np.ndarray, motion):
@@ -465,14 +491,15 @@ class ReducedFourBarModel:
     # (T^T K (0, h) = 0). The step (ReducedIntegrator) advances [s; s'] with the exponential of these
     # 2 (r - c) x 2 (r - c) matrices and sets f = G s + h, f' = G s' with (G, h) of the step's end.
     def _condensation(self, g):
-        """(G, h, M_c, K_c, p_c) of the crank state's geometry g (kept on it)."""
+        """(G, h, M_c, K_c, p_c, T^T C_lin T, S T) of the crank state's geometry g (kept on it)."""
         c = g.cond
         if c is None:
             ns = self.n_dof - self.condensed
             K, p = g.K, g.p
             sol = np.linalg.solve(K[ns:, ns:], np.column_stack((K[ns:, :ns], p[ns:])))
             G, h = -sol[:, :ns], sol[:, ns]
-            c = g.cond = (G, h, self._guyan(g.M, G), K[:ns, :ns] + K[:ns, ns:] @ G, p[:ns] + G.T @ p[ns:])
+            c = g.cond = (G, h, self._guyan(g.M, G), K[:ns, :ns] + K[:ns, ns:] @ G, p[:ns] + G.T @ p[ns:],
+                          self._guyan(g.C_lin, G), g.S[:, :ns] + g.S[:, ns:] @ G)
         return c
 
     def _guyan(self, X: np.ndarray, G: np.ndarray) -> np.ndarray:
@@ -485,8 +512,10 @@ class ReducedFourBarModel:
         """(M_c, C_c, K_c, p_c) of the slow coordinates s = q[:r - condensed] at time t [s], state (q, q')
         (the damping's strains of the whole q); M_c, K_c, p_c are the same arrays for the same crank state."""
         g = self._geometry_at(*_motion(motion).state(t))
-        _, _, Mc, Kc, pc = self._condensation(g)
-        return Mc, self._guyan(self._damping_of(g, q, qd), g.cond[0]), Kc, pc
+        _, _, Mc, Kc, pc, Cc, ST = self._condensation(g)
+        if not self._rocker_linear:     # T^T (C_lin + S^T diag(d) S / omega) T
+            Cc = Cc + ((ST.T * self._damping_diagonal(g, q, qd)) @ ST) * (1.0 / g.omega)
+        return Mc, Cc, Kc, pc
 
     def static_part(self, t: float, motion):
         """(G, h) with f = G s + h of the condensed directions at the crank state of time t [s]."""
@@ -508,9 +537,9 @@ class ReducedFourBarModel:
         theta, w, al = motion.state(t)
         g = self._geometry_at(theta, w, al)
         kin, a_c, omega = g.kin, g.a_c, g.omega
-        C = self._damping_of(g, q, qd)
+        cqd = self._damping_force(g, q, qd)
         axial, K = self._axial_and_stiffness(g, q)
-        qdd = np.linalg.solve(g.M, g.p - C @ qd - K @ q)
+        qdd = np.linalg.solve(g.M, g.p - cqd - K @ q)
         N = self.n_el
         if axial is None:
             axial = np.zeros(2 * N)
