@@ -644,22 +644,21 @@ static int phi_levels(int j)
     return j > REPEATED ? j - 1 - REPEATED : 0;
 }
 
-/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M^-1, C, K); the Pade approximant of the
+/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
+ * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix); the Pade approximant of the
  * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
-static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, const double *C, double dt, expo_t *ex)
+static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
+                       const double *C, double dt, expo_t *ex)
 {
     const int n2 = 2 * r, kc = m->kc;
     const size_t nn = (size_t)n2 * n2;
-    double *F = w->F;
-    for (size_t i = 0; i < nn; i++) F[i] = 0.0;
-    for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
+    double *F = w->F, *kcs = w->P;      /* [K, C] (r x n2), then M^-1 [K, C] (P is formed later) */
     for (int i = 0; i < r; i++)
-        for (int jj = 0; jj < r; jj++) {
-            double sk = 0.0, sc = 0.0;
-            for (int k = 0; k < r; k++) { sk += w->m_inv[i * r + k] * K[k * r + jj]; sc += w->m_inv[i * r + k] * C[k * r + jj]; }
-            F[(size_t)(r + i) * n2 + jj] = -sk;
-            F[(size_t)(r + i) * n2 + r + jj] = -sc;
-        }
+        for (int jj = 0; jj < r; jj++) { kcs[i * n2 + jj] = K[i * r + jj]; kcs[i * n2 + r + jj] = C[i * r + jj]; }
+    lu_solve(r, Mlu, piv, kcs, n2);
+    for (size_t i = 0; i < nn / 2; i++) F[i] = 0.0;
+    for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
+    for (size_t i = 0; i < nn / 2; i++) F[nn / 2 + i] = -kcs[i];
     const double *s = m->scale;
     double norm = 0.0;
     double *A = w->A;
@@ -864,15 +863,12 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         }
         Md = w.Mc; Kd = w.Kc; pd = w.pc; y0 = w.y0;
     }
-    /* M^-1 (numpy.linalg.inv: LU, then solve for I) */
+    /* M's LU factors (scipy.linalg.lu_factor: partial pivoting) for M^-1 [K, C] and M^-1 f */
     const double *Mlu = w.Mlu; const int *piv_m = w.piv_m;
     if (nc) {
         memcpy(w.Mlu, Md, sizeof(double) * dd);
         if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
     } else if (!m_lu(m, &g, &Mlu, &piv_m)) return LDK_FAIL;     /* M of the midpoint's angle */
-    for (int i = 0; i < dd; i++) w.m_inv[i] = 0.0;
-    for (int i = 0; i < nd; i++) w.m_inv[i * nd + i] = 1.0;
-    lu_solve(nd, Mlu, piv_m, w.m_inv, nd);
     const int forcing = m->iteration == 1, lti = !m->law;
     const double *z_est = z0;
     int have_ex = 0, have_prev = 0;
@@ -900,7 +896,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
                 fv[i] = pd[i] - sacc;
             }
         } else {
-            if (!exponential(m, &w, nd, Kd, Cd, dt, &ex)) return LDK_FAIL;
+            if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
             info[2] += 1.0;
             have_ex = 1;
             memcpy(w.C1, Cd, sizeof(double) * dd);
@@ -908,11 +904,8 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             memcpy(fv, pd, sizeof(double) * nd);
         }
         memcpy(w.rate, w.base, sizeof(double) * d2);
-        for (int i = 0; i < nd; i++) {
-            double sacc = 0.0;
-            for (int jj = 0; jj < nd; jj++) sacc += w.m_inv[i * nd + jj] * fv[jj];
-            w.rate[nd + i] += sacc;
-        }
+        lu_solve(nd, Mlu, piv_m, fv, 1);            /* M^-1 f */
+        for (int i = 0; i < nd; i++) w.rate[nd + i] += fv[i];
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
         double *yk = nc ? w.y : zk;

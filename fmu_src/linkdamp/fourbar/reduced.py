@@ -696,12 +696,12 @@ class ReducedIntegrator:
 
     def _state_matrix(self, M, C, K):
         n = M.shape[0]
-        m_inv = np.linalg.inv(M)
+        sol = np.linalg.solve(M, np.hstack((K, C)))     # M^-1 [K, C], solved (no M^-1 formed)
         F = np.zeros((2 * n, 2 * n))
         F[:n, n:] = self._eye2[:n, :n]
-        F[n:, :n] = -(m_inv @ K)
-        F[n:, n:] = -(m_inv @ C)
-        return F, m_inv
+        F[n:, :n] = -sol[:, :n]
+        F[n:, n:] = -sol[:, n:]
+        return F, M
 
     def _gamma(self, F, dt: float) -> np.ndarray:
         """Gamma = int_0^dt e^(F t) dt by Sec. 5 on Van Loan's block matrix (pade._scaled_phi_gamma)."""
@@ -729,12 +729,12 @@ class ReducedIntegrator:
         return gam / ratio      # Gamma = D Gamma_B D^-1
 
     def exponential(self, M, C, K, dt: float):
-        """(F, Gamma, M^-1) of (M, C, K, dt) (kept for the same arrays)."""
+        """(F, Gamma, M) of (M, C, K, dt) (kept for the same arrays; M for the solves M^-1 f)."""
         key = self._key
         if key is not None and key[0] == dt and key[1] is M and key[2] is C and key[3] is K:
             return self._ex
-        F, m_inv = self._state_matrix(M, C, K)
-        ex = (F, self._gamma(F, dt), m_inv)
+        F, _ = self._state_matrix(M, C, K)
+        ex = (F, self._gamma(F, dt), M)
         self._key, self._ex = (dt, M, C, K), ex
         return ex
 
@@ -844,9 +844,9 @@ class ReducedIntegrator:
                 ex = self.exponential(M, C, K, dt)
                 kept = (M, C, K, ex, ex[0] @ y0)
                 f = p
-            _, gam, m_inv = kept[3]
+            _, gam, M_ = kept[3]
             rate = kept[4].copy()
-            rate[ns:] += m_inv @ f
+            rate[ns:] += np.linalg.solve(M_, f)
             y = y0 + gam @ rate
             if not self._nc:
                 return y
