@@ -88,6 +88,40 @@ def test_compiled_step_equals_the_python_step_for_each_option(settings):
         assert set(pc) == {1}     # constant loss factor: a linear system, one pass
 
 
+@pytest.mark.parametrize("iteration", ["forcing", "exponential"])
+def test_compiled_step_equals_the_python_step_with_several_squarings(iteration):
+    """dt 8 ms: more squarings (j = 6) than the compiled Gamma applies as repeated products, so it forms
+    some Phi_k by squarings and repeats the last one (_reduced_kernel.c: phi_levels), against Python's
+    Gamma formed by all the squarings."""
+    model = ReducedFourBarModel(FourBarParameters(), 16)
+    integ = ReducedIntegrator(model)
+    M, C, K, _ = integ._matrices(4e-3, np.zeros(32), CrankMotion(0.0, 0.0, ramp(0.3), 0.0))
+    A = (integ._state_matrix(M, C, K)[0] * integ._scale(integ._state_matrix(M, C, K)[0])) * 8e-3
+    assert math.frexp(float(np.abs(A).sum(axis=1).max()) + 8e-3)[1] >= 5
+    dz, dout, pc, pp, ec, ep = run_pair(FourBarParameters(), 40, 8e-3, iteration)
+    assert dz <= 2e-12 and dout <= 1e-13, (dz, dout)
+    assert pc == pp and ec == ep
+
+
+def test_only_the_elements_at_the_joint_b_turn():
+    """The structure the compiled geometry skips: only the joint B's translations turn with the links
+    (ElasticLink's global node), so the elements' geometric stiffness has rotating parts (ab != 00) at the
+    element next to B alone, and the rocker's damping is S^T diag(d) S / omega, the per-Gauss-point
+    matrices of Eq. (10) in the strains S of the angle."""
+    model = ReducedFourBarModel(FourBarParameters(), 16)
+    N, r = model.n_el, model.n_dof
+    turns = np.any(model._TG.reshape(2, N, 9, r * r)[:, :, 1:] != 0.0, axis=(2, 3))
+    assert turns.tolist() == [[False] * (N - 1) + [True]] * 2
+    lk, g = model.rocker, model._geometry_at(1.3, 20.0, 10.0)
+    B = np.einsum("i,ian->an", g.a_r, model._P[1])                # B(phi4) Phi of the rocker
+    gl = np.random.default_rng(5).uniform(0.01, 0.05, (N, lk.c_unit.shape[1]))
+    per_point = np.einsum("ej,ejmn->mn", gl, lk.c_unit)
+    wa, wb = model._damping_weights
+    d = np.concatenate(((gl * wa).sum(axis=1), (gl * wb).ravel()))
+    exact = B.T @ per_point @ B
+    assert np.abs((g.S.T * d) @ g.S - exact).max() <= 1e-12 * np.abs(exact).max()
+
+
 @pytest.mark.parametrize("elements, r", [(4, 1), (4, 3), (4, 4), (8, 6), (8, 8)])
 def test_small_bases_run_compiled_as_in_python(elements, r):
     """Small bases (reduced_basis_size 1 ... 8 is an FMU parameter): the outputs' 3 r (3 + N) + 4 features
