@@ -7,16 +7,22 @@ import base64
 import html
 import os
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Section", "Result", "write_report"]
+__all__ = ["Section", "Result", "write_report", "start"]
+
+
+def start(out_dir) -> tuple[Path, float]:
+    """A run's output folder (created) and its start time (time.perf_counter) [s]."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return Path(out_dir), time.perf_counter()
 
 
 @dataclass
 class Section:
     """One part of the report: a title and an ordered list of blocks."""
-
     title: str
     blocks: list = field(default_factory=list)
 
@@ -43,9 +49,8 @@ class Section:
 
 @dataclass
 class Result:
-    """What every scenario returns: its report section, its key figures as numbers (documented by
-    each scenario), the files it wrote, its wall time [s]."""
-
+    """What every scenario returns: its report section, its key figures as numbers, the files it
+    wrote, its wall time [s]."""
     section: Section
     numbers: dict
     files: list
