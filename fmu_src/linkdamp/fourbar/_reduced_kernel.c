@@ -5,14 +5,20 @@
  * parabolic or exponential loss factor). The Python code is the reference; tests/test_reduced_kernel.py
  * compares the two. Plain C99 with libm only: compiled at build time into the FMU, loaded by ctypes.
  *
- * Two differences of association (rounding only): Gamma is applied to a vector as
+ * Differences of association (rounding only): Gamma is applied to a vector as
  * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
- * (Gamma_2h = Gamma_h + Phi_h Gamma_h), and Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
- * factors; the rocker's damping per Gauss point is contracted with (1, cos, sin)^2 once per crank
- * state. With condensed directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that
- * of the slow coordinates (ReducedIntegrator._python_step). ldk_advance is one call per internal step of
- * the FMU (the step, its step-mean crank torque, the outputs at its end); the crank angle's part of the
- * matrices is kept for the last few angles (the angle cache), which changes no bit.
+ * (Gamma_2h = Gamma_h + Phi_h Gamma_h), with Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
+ * factors and the last levels' Phi_k v as repeated products Phi_L (... (Phi_L v)) (phi_levels); the
+ * damping C = C_lin + S^T diag(d) S / omega is applied to a vector as C_lin v + S^T (d S v) / omega where
+ * only C v is needed (the outputs, the step-mean torque). With condensed directions (nc > 0,
+ * ReducedFourBarModel(condense_above=...)) the step is that of the slow coordinates
+ * (ReducedIntegrator._python_step), its damping T^T C_lin T + (S T)^T diag(d) (S T) / omega. ldk_advance
+ * is one call per internal step of the FMU (the step, its step-mean crank torque, the outputs at its end),
+ * which hands the step's midpoint and end geometries on to the torque and the outputs; the crank angle's
+ * part of the matrices is kept for the last few angles (the angle cache), which changes no bit. The
+ * structure's zeros are skipped where that keeps the bits: the joint B is the only node whose
+ * translations turn with the links, so the other elements' rotating parts are zero (g_turns), and the
+ * top block row of the state matrix is diagonal (square_state, state_times).
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -48,13 +54,12 @@ typedef struct {
     double tol;
     double crank, coupler, rocker, frame;   /* link lengths [m] */
     const int *tri;         /* (2, np): flat index (i, j) of the upper triangle's entries, then of (j, i) */
-    const double *T_mkc;    /* (18, 3 np) */
-    const double *M_lumped; /* (r r) */
+    const double *T_mkc;    /* (10, 3 np): M, K_e, omega C_lin per distinct product of aa (ReducedFourBarModel._FOLD) */
     const double *Tp;       /* (26, r) */
-    const double *TKG;      /* (2K+1, 2 np) */
+    const double *TG;       /* (2 N 9, np): the elements' geometric stiffness per unit axial force, (link, e, ab) */
     const double *axial_f;  /* (2K+1, 4 N) */
     const double *SP;       /* (3, n_strain r) */
-    const double *TC_g;     /* (N ng 9, np) */
+    const double *cw;       /* (2, ng): the rocker's damping weights E A L_e w_j, E I L_e w_j (S^T diag(d) S) */
     const double *out_c;    /* (5, nf) */
     const double *out_r;    /* (3, nf) */
     const double *omega_nodes;  /* (omega_grid,) */
@@ -63,14 +68,17 @@ typedef struct {
     double *work;           /* workspace, ldk_workspace(r, N, ng, K) doubles */
     double *keep;           /* the crank state's matrices kept for the outputs, ldk_keep_size(r, N, ng) doubles,
                              * shared by the model's views (NULL: none) */
+    const int *g_turns;     /* (2 N,): 0 where the element's TG rows of the rotating parts (ab != 00) are all zero
+                             * (the elements away from the joint B): its G_e is 0 + TG[(link, e, 00)] */
+    const double *mkc0;     /* (3 np): the constant part of M (with the lumped mass), K_e, omega C_lin */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
-static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
-{   /* c = a b, n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two rows and four
-     * columns of c at a time in registers (the same bits as one element at a time) */
+static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
+{   /* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two
+     * rows and four columns of c at a time in registers (the same bits as one element at a time) */
     int i = 0;
-    for (; i + 2 <= n; i += 2) {
+    for (; i + 2 <= m; i += 2) {
         const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
         double *c0 = c + (size_t)i * n, *c1 = c0 + n;
         int j = 0;
@@ -91,12 +99,31 @@ static void matmul(int n, const double *restrict a, const double *restrict b, do
             c0[j] = s0; c1[j] = s1;
         }
     }
-    for (; i < n; i++)
+    for (; i < m; i++)
         for (int j = 0; j < n; j++) {
             double s = 0.0;
             for (int k = 0; k < n; k++) s += a[(size_t)i * n + k] * b[(size_t)k * n + j];
             c[(size_t)i * n + j] = s;
         }
+}
+
+static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
+{   /* c = a b, n x n */
+    matmul_rows(n, n, a, b, c);
+}
+
+/* O = A P of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal), P n2 x n2: the top rows D P_bottom, the bottom
+ * rows [X, Y] P (the same sums as the full product without its exact zeros) */
+static void state_times(int r, const double *restrict A, const double *restrict P, double *restrict O)
+{
+    const int n2 = 2 * r;
+    for (int i = 0; i < r; i++) {
+        const double d = A[(size_t)i * n2 + r + i];
+        const double *pi = P + (size_t)(r + i) * n2;
+        double *oi = O + (size_t)i * n2;
+        for (int j = 0; j < n2; j++) oi[j] = d * pi[j];
+    }
+    matmul_rows(r, n2, A + (size_t)r * n2, P, O + (size_t)r * n2);
 }
 
 /* A^2 of A = [[0, D], [X, Y]] (n2 = 2 r; D diagonal, the balanced identity block), by blocks:
@@ -196,6 +223,25 @@ static int lu(int n, double *a, int *piv)
 
 static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
 {   /* b (n, nrhs) overwritten by a^-1 b */
+    if (nrhs == 1) {      /* the same operations in the same order, without the loop over the columns */
+        for (int k = 0; k < n; k++) {
+            const int p = piv[k];
+            if (p != k) { const double t = b[k]; b[k] = b[p]; b[p] = t; }
+        }
+        for (int i = 1; i < n; i++) {
+            const double *ai = a + (size_t)i * n;
+            double bi = b[i];
+            for (int k = 0; k < i; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            b[i] = bi;
+        }
+        for (int i = n - 1; i >= 0; i--) {
+            const double *ai = a + (size_t)i * n;
+            double bi = b[i];
+            for (int k = i + 1; k < n; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            b[i] = bi * (1.0 / ai[i]);
+        }
+        return;
+    }
     for (int k = 0; k < n; k++) {
         int p = piv[k];
         if (p != k)
@@ -264,9 +310,10 @@ typedef struct {
     double a[18];         /* (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4) with a_c = a[0:3], a_r = a[9:12] */
     double omega;
     double k_c[4], k_r[4];
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg;   /* Cg: (N ng, np) rocker damping per Gauss point with aa_r;
-                                                   * M, C_lin, S, Cg in the angle cache */
-    double *scratch;      /* for the angle cache's contractions */
+    double *M, *K, *C_lin, *p, *S, *axial;   /* M, C_lin, S in the angle cache */
+    const double *Ge;     /* (2 N, np): the elements' G_e of the angle, in the angle cache */
+    double *Mlu;          /* M's LU factors and pivots in the angle cache */
+    double *scratch;      /* for the angle cache's contractions and the packed sums */
     double *slot;         /* the angle's slot in the cache */
 } geo_t;
 
@@ -283,14 +330,14 @@ static double omega_at(const ldk_model *m, double theta)
 
 /* The angle cache (m->keep, shared by the model's views): what a crank state's matrices take from the
  * crank angle alone -- a = (1, c3, s3) x (1, c3, s3), (1, c4, s4) x (1, c4, s4), omega, M, C_lin, the
- * packed K_e, the interpolants' G_1, G_2 and axial forces per unit (omega^2, alpha), S and Cg -- for the
+ * packed K_e, the elements' G_e, the interpolant's axial forces per unit (omega^2, alpha) and S -- for the
  * last ANGLE_SLOTS angles (keyed by the bits of theta, the least recently used replaced). These are the
  * expensive contractions; the parts of the crank speed and acceleration (kinematics, p, K, the axial
  * forces) are formed per call. A step takes its midpoint and its end, its step-mean torque those and its
  * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
  * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
  * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), 2 spare, M (r r),
- * C_lin (r r), K_e (np), G (2 np), hA (4 N), S (ns r), Cg (N ng np), the LU factors of M (r r) and their
+ * C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), the LU factors of M (r r) and their
  * pivots (r ints in r doubles' room)]; M's LU is computed when first needed. */
 #define ANGLE_SLOTS 3
 #define SLOT_HEAD 24
@@ -298,7 +345,8 @@ static double omega_at(const ldk_model *m, double theta)
 static size_t slot_size(int r, int n_el, int ng)
 {
     const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
-    return SLOT_HEAD + 2 * rr + 3 * np + 4 * (size_t)n_el + ns * r + (size_t)n_el * ng * np + rr + r;
+    (void)ng;
+    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + ns * r + rr + r;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
@@ -315,34 +363,37 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
     const double a[18] = {1.0, c3, s3, c3, c3 * c3, c3 * s3, s3, s3 * c3, s3 * s3,
                           1.0, c4, s4, c4, c4 * c4, c4 * s4, s4, s4 * c4, s4 * s4};
     memcpy(s + 2, a, sizeof a);
-    double *M = s + SLOT_HEAD, *C_lin = M + rr, *Ke = C_lin + rr, *G = Ke + np, *hA = G + 2 * np;
-    double *S = hA + 4 * N, *Cg = S + (size_t)ns * r;
-    /* mkc = a @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
+    double *M = s + SLOT_HEAD, *C_lin = M + rr, *Ke = C_lin + rr, *Ge = Ke + np, *hA = Ge + 2 * (size_t)N * np;
+    double *S = hA + 4 * N;
+    /* mkc = mkc0 + products @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
+    const double pr[10] = {c3, s3, c3 * c3, c3 * s3, s3 * s3, c4, s4, c4 * c4, c4 * s4, s4 * s4};
     double *mkc = scratch;
-    vecmat(18, 3 * np, 3 * np, a, m->T_mkc, mkc);
+    vecmat(10, 3 * np, 3 * np, pr, m->T_mkc, mkc);
+    for (int t = 0; t < 3 * np; t++) mkc[t] = m->mkc0[t] + mkc[t];
     const double omega = s[20] = omega_at(m, theta);
     const double inv_omega = 1.0 / omega;
     for (int t = 0; t < np; t++) {
         const int u = tu[t], l = tl[t];
-        M[u] = M[l] = mkc[t] + m->M_lumped[u];
+        M[u] = M[l] = mkc[t];
         C_lin[u] = C_lin[l] = mkc[2 * np + t] * inv_omega;
         Ke[t] = mkc[np + t];
     }
-    if (m->stiffness == 1) {   /* the trigonometric interpolants at theta */
+    if (m->stiffness == 1) {   /* the axial forces' trigonometric interpolant at theta; G_e = aa @ TG_e */
         const int H = m->harmonics, nh = 2 * H + 1;
         double *h = mkc + 3 * np;
         h[0] = 1.0;
         for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
         vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
-        vecmat(nh, 2 * np, 2 * np, h, m->TKG, G);
+        for (int e = 0; e < 2 * N; e++) {     /* 0 + the 00 row where the others are zeros: the full sum's bits */
+            const double *T = m->TG + (size_t)e * 9 * np;
+            double *ge = Ge + (size_t)e * np;
+            if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), T, ge);
+            else for (int t = 0; t < np; t++) ge[t] = 0.0 + T[t];
+        }
     }
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
-    if (m->law) {    /* Cg[e, j] = sum_ab aa_r[ab] TC_g[(e, j, ab)] */
-        const int nej = N * m->ng;
-        for (int e = 0; e < nej; e++) vecmat(9, np, np, a + 9, m->TC_g + (size_t)e * 9 * np, Cg + (size_t)e * np);
-    }
 }
 
 /* the slot of theta (computed into the least recently used one if absent) */
@@ -366,7 +417,7 @@ static const double *angle_slot(const ldk_model *m, double theta, const kin_t *k
     return oldest;
 }
 
-/* the crank state's matrices: those of the angle from its slot (M, C_lin, S, Cg point there), p, K and the
+/* the crank state's matrices: those of the angle from its slot (M, C_lin, G_e, S point there), p, K and the
  * axial forces of (theta, w, al) into the workspace */
 static int geometry(const ldk_model *m, double theta, double w, double al, geo_t *g)
 {
@@ -378,11 +429,12 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     memcpy(g->a, s + 2, sizeof g->a);
     g->omega = s[20];
     const size_t rr = (size_t)r * r, ns = (size_t)N * (1 + m->ng);
-    const double *Ke = s + SLOT_HEAD + 2 * rr, *G = Ke + np, *hA = G + 2 * np;
+    const double *Ke = s + SLOT_HEAD + 2 * rr, *Ge = Ke + np, *hA = Ge + 2 * (size_t)N * np;
     g->M = (double *)(s + SLOT_HEAD);
     g->C_lin = g->M + rr;
+    g->Ge = Ge;
     g->S = (double *)(hA + 4 * N);
-    g->Cg = g->S + ns * r;
+    g->Mlu = g->S + ns * r;
     g->slot = (double *)s;
     const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
@@ -396,9 +448,16 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int y = 0; y < 4; y++) { pv[4 * x + y] = ac[x] * g->k_c[y]; pv[12 + 4 * x + y] = ar[x] * g->k_r[y]; }
     pv[24] = k->aBx; pv[25] = k->aBy;
     vecmat(26, r, r, pv, m->Tp, g->p);
-    if (m->stiffness == 1) {
+    if (m->stiffness == 1) {   /* K = K_e + sum_e N_e G_e (the sum in the order of the elements) */
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
-        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + (w * w * G[t] + al * G[np + t]);
+        double *acc = g->scratch;
+        for (int t = 0; t < np; t++) acc[t] = 0.0;
+        for (int e = 0; e < 2 * N; e++) {
+            const double ne = g->axial[e];
+            const double *ge = Ge + (size_t)e * np;
+            for (int t = 0; t < np; t++) acc[t] += ne * ge[t];
+        }
+        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + acc[t];
     } else {
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
@@ -406,13 +465,20 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     return 1;
 }
 
+/* a use of the geometry's angle slot (a geometry kept by the caller, not looked up again: the cache's
+ * least recently used slot stays the one the lookups would leave) */
+static void touch(const ldk_model *m, const geo_t *g)
+{
+    g->slot[1] = ++m->keep[0];
+}
+
 /* the LU factors of M at the geometry's crank angle (lu with partial pivoting, kept in its slot:
  * computed once per angle) into *a, *piv; 0 if M is singular */
 static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int **piv)
 {
-    const int r = m->r, N = m->n_el, ng = m->ng, np = m->np;
+    const int r = m->r;
     double *s = g->slot;
-    double *f = g->Cg + (size_t)N * ng * np;
+    double *f = g->Mlu;
     int *pv = (int *)(f + (size_t)r * r);
     if (isnan(s[21])) {
         memcpy(f, g->M, sizeof(double) * r * r);
@@ -422,44 +488,101 @@ static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int 
     return s[21] == 1.0;
 }
 
-/* C_r(q, q') of Eq. (11) into C; 0 if the loss factor is not > 0 (or not finite) somewhere */
-static int damping(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *C, double *x)
+/* d of the rocker's damping S^T diag(d) S / omega (ReducedFourBarModel._damping_diagonal) of the state
+ * (q, q') into x[2 ns ..]: x (4 ns) holds S q, S q' / omega, d and room; 0 if the loss factor is not > 0 (or
+ * not finite) somewhere */
+static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *x)
 {
-    const int r = m->r, rr = r * r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
-    if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
-    double *v = x + ns, *gl = v + ns;
+    const int r = m->r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
+    double *v = x + ns, *d = v + ns;
+    const double *wa = m->cw, *wb = m->cw + ng;
     matvec(ns, r, g->S, q, x);
-    const double inv_omega = 1.0 / g->omega;
     if (m->reading == 0) { matvec(ns, r, g->S, qd, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
-    for (int e = 0; e < N; e++)
+    for (int e = 0; e < N; e++) {
+        double de = 0.0;
+        const double ae = m->reading == 1 ? fabs(x[e]) : hypot(x[e], v[e]);   /* the element's axial part */
         for (int j = 0; j < ng; j++) {
             const int i = N + e * ng + j;
-            const double amp = m->reading == 1 ? fabs(x[e]) + m->half_h * fabs(x[i])
-                                               : hypot(x[e], v[e]) + m->half_h * hypot(x[i], v[i]);
+            const double amp = ae + m->half_h * (m->reading == 1 ? fabs(x[i]) : hypot(x[i], v[i]));
             double gv;
             if (m->law == 1) gv = (m->law_c[0] * amp + m->law_c[1]) * amp + m->law_c[2];
             else gv = m->law_c[0] * exp(m->law_c[1] * amp);
             if (!(gv > 0.0) || !isfinite(gv) || !isfinite(amp)) return 0;
-            gl[e * ng + j] = gv;
+            de += gv * wa[j];
+            d[i] = gv * wb[j];
         }
-    const int np = m->np;
-    double *cp = gl + N * ng;          /* packed sum, np */
-    vecmat(N * ng, np, np, gl, g->Cg, cp);
-    for (int t = 0; t < np; t++) {
-        const int u = m->tri[t], l = m->tri[np + t];
-        C[u] = C[l] = g->C_lin[u] + cp[t] * inv_omega;
+        d[e] = de;
     }
+    return 1;
+}
+
+/* out (n x n) = Y^T diag(d) Y, Y (k, n) of row stride ldy: out_ij = sum over the rows of (Y_ri d_r) Y_rj in
+ * their order (rows at a time) */
+static void gram(int k, int n, int ldy, const double *restrict Y, const double *restrict d, double *restrict out)
+{
+    for (int t = 0; t < n * n; t++) out[t] = 0.0;
+    for (int row = 0; row < k; row++) {
+        const double *y = Y + (size_t)row * ldy;
+        const double dk = d[row];
+        for (int i = 0; i < n; i++) {
+            const double a = y[i] * dk;
+            double *o = out + (size_t)i * n;
+            for (int j = 0; j < n; j++) o[j] += a * y[j];
+        }
+    }
+}
+
+/* C_r(q, q') of Eq. (11) into C: C_lin + S^T diag(d) S / omega; 0 if the loss factor is not > 0 (or not
+ * finite) somewhere */
+static int damping(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *C, double *x)
+{
+    const int r = m->r, rr = r * r, N = m->n_el, ns = N * (1 + m->ng);
+    if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
+    if (!damping_diagonal(m, g, q, qd, x)) return 0;
+    double *sds = g->scratch;
+    gram(ns, r, r, g->S, x + 2 * ns, sds);
+    const double inv_omega = 1.0 / g->omega;
+    for (int t = 0; t < rr; t++) C[t] = g->C_lin[t] + sds[t] * inv_omega;
+    return 1;
+}
+
+/* C v into cv (r,) of the damping C = C_lin + S^T diag(d) S / omega with d = x[2 ns ..] of damping_diagonal:
+ * C_lin v + S^T (d S v) / omega (x[3 ns ..] room) */
+static void damping_apply(const ldk_model *m, const geo_t *g, const double *v, double *cv, double *x)
+{
+    const int r = m->r, ns = m->n_el * (1 + m->ng);
+    matvec(r, r, g->C_lin, v, cv);
+    if (!m->law) return;
+    double *y = x + 3 * ns, *sy = g->scratch;
+    const double *d = x + 2 * ns;
+    matvec(ns, r, g->S, v, y);
+    for (int i = 0; i < ns; i++) y[i] = d[i] * y[i];
+    vecmat(ns, r, r, y, g->S, sy);
+    const double inv_omega = 1.0 / g->omega;
+    for (int i = 0; i < r; i++) cv[i] += sy[i] * inv_omega;
+}
+
+/* C_r(q, q') q' of Eq. (11) into cqd (r,): C_lin q' + S^T (d S q') / omega; 0 as damping */
+static int damping_force(const ldk_model *m, const geo_t *g, const double *q, const double *qd, double *cqd,
+                         double *x)
+{
+    if (m->law && !damping_diagonal(m, g, q, qd, x)) return 0;
+    damping_apply(m, g, qd, cqd, x);
     return 1;
 }
 
 /* ------------------------------------------------------------------ workspace layout */
 typedef struct {
-    double *M, *K, *C_lin, *p, *S, *axial, *Cg, *scratch;   /* geometry */
+    double *M, *K, *C_lin, *p, *S, *axial, *scratch;   /* geometry */
     double *C, *C1, *m_inv, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
      * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
     double *G_end, *h_end, *G_mid, *h_mid, *Mc, *Kc, *Cc, *W, *pc, *Kff, *rhs, *y0, *y;
+    double *ST, *Clc;                   /* condensation: S T (ns x nd), T^T C_lin T (nd x nd) of the midpoint */
+    double *acc;                        /* (r,) row sums */
+    double *u;                          /* (2 r,) gamma_apply's products */
+    double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
     int *piv_m, *piv_d, *piv_f;
 } ws_t;
 
@@ -481,7 +604,9 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
     size_t step = 4 * rr + 2 * rr + f_room(r, n_el) + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
-    return geo + step + 2 * (size_t)n2 + 64;          /* pivots as doubles */
+    size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
+                   + ns * r + rr + ns;                    /* ST, Clc, x's fourth part */
+    return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
 static void layout(const ldk_model *m, ws_t *w, geo_t *g)
@@ -491,39 +616,49 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     double *p = m->work;
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->axial = p; p += 2 * N;
-    g->Cg = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
+    g->Ge = NULL; g->Mlu = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
-    w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; p += n2;
-    w->x = p; p += 3 * ns + rr + 64;
+    w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
+    w->x = p; p += 4 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
     w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
     w->Mc = p; p += rr; w->Kc = p; p += rr; w->Cc = p; p += rr; w->W = p; p += rr; w->pc = p; p += r;
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
+    w->ST = p; p += ns * r; w->Clc = p; p += rr;
+    w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
 /* ------------------------------------------------------------------ exponential (ReducedIntegrator._gamma) */
 typedef struct { int j, nphi; double hs; } expo_t;
 
-/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M^-1, C, K); the Pade approximant of the
- * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_(j-1) (at most 16 kept; j > 16 fails) */
-static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, const double *C, double dt, expo_t *ex)
+/* Gamma v = (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v with Phi_k = Phi_h^(2^k): the last REPEATED levels
+ * apply Phi_L (L = phi_levels(j), formed by squarings) 2^(k - L) times instead of forming Phi_k by more
+ * squarings (a matrix product each, against a few matrix-vector products per pass) */
+#define REPEATED 2
+static int phi_levels(int j)
+{
+    return j > REPEATED ? j - 1 - REPEATED : 0;
+}
+
+/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
+ * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix); the Pade approximant of the
+ * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
+static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
+                       const double *C, double dt, expo_t *ex)
 {
     const int n2 = 2 * r, kc = m->kc;
     const size_t nn = (size_t)n2 * n2;
-    double *F = w->F;
-    for (size_t i = 0; i < nn; i++) F[i] = 0.0;
-    for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
+    double *F = w->F, *kcs = w->P;      /* [K, C] (r x n2), then M^-1 [K, C] (P is formed later) */
     for (int i = 0; i < r; i++)
-        for (int jj = 0; jj < r; jj++) {
-            double sk = 0.0, sc = 0.0;
-            for (int k = 0; k < r; k++) { sk += w->m_inv[i * r + k] * K[k * r + jj]; sc += w->m_inv[i * r + k] * C[k * r + jj]; }
-            F[(size_t)(r + i) * n2 + jj] = -sk;
-            F[(size_t)(r + i) * n2 + r + jj] = -sc;
-        }
+        for (int jj = 0; jj < r; jj++) { kcs[i * n2 + jj] = K[i * r + jj]; kcs[i * n2 + r + jj] = C[i * r + jj]; }
+    lu_solve(r, Mlu, piv, kcs, n2);
+    for (size_t i = 0; i < nn / 2; i++) F[i] = 0.0;
+    for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
+    for (size_t i = 0; i < nn / 2; i++) F[nn / 2 + i] = -kcs[i];
     const double *s = m->scale;
     double norm = 0.0;
     double *A = w->A;
@@ -542,7 +677,10 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, cons
     frexp(norm, &j);
     if (j < 0) j = 0;
     if (j > 16) return 0;
-    if (j) for (size_t i = 0; i < nn; i++) A[i] = ldexp(A[i], -j);
+    if (j) {      /* ldexp(A, -j): the product with the power of two, rounded once as ldexp's */
+        const double f = ldexp(1.0, -j);
+        for (size_t i = 0; i < nn; i++) A[i] = A[i] * f;
+    }
     ex->j = j;
     ex->hs = ldexp(dt, -j);
     /* powers I, A^2, A^4, ... */
@@ -552,19 +690,21 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *K, cons
     if (kc > 1) square_state(r, A, pw + nn);
     for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
     double *E = w->E, *P = w->P;
-    for (size_t i = 0; i < nn; i++) {
-        double e = 0.0, p = 0.0;
-        for (int k = 0; k < kc; k++) { e += m->coef[k] * pw[k * nn + i]; p += m->coef[kc + k] * pw[k * nn + i]; }
-        E[i] = e; P[i] = p;
+    for (size_t i = 0; i < nn; i++) { E[i] = 0.0; P[i] = 0.0; }
+    for (int k = 0; k < kc; k++) {   /* each entry's sum over the powers in their order */
+        const double ce = m->coef[k], cp = m->coef[kc + k];
+        const double *pk = pw + k * nn;
+        for (size_t i = 0; i < nn; i++) { E[i] += ce * pk[i]; P[i] += cp * pk[i]; }
     }
     double *O = w->pw;          /* odd = A P (the powers are no longer needed) */
-    matmul(n2, A, P, O);
+    state_times(r, A, P, O);
     double *D = w->D, *Phi = w->Phi;
     for (size_t i = 0; i < nn; i++) { D[i] = E[i] - O[i]; Phi[i] = E[i] + O[i]; }
     if (!lu(n2, D, w->piv_d)) return 0;
     lu_solve(n2, D, w->piv_d, Phi, n2);
-    for (int k = 1; k < j; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
-    const size_t kept = (size_t)(j > 0 ? j : 1) * nn;
+    const int L = phi_levels(j);
+    for (int k = 1; k <= L; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
+    const size_t kept = (size_t)(L + 1) * nn;
     for (size_t i = 0; i < kept; i++) if (!isfinite(Phi[i])) return 0;
     return 1;
 }
@@ -579,8 +719,16 @@ static void gamma_apply(const ldk_model *m, ws_t *w, int r, const expo_t *ex, do
     matvec(n2, n2, w->P, v, y);                     /* Gamma_h v = (E - O)^-1 2 h_s P v */
     for (int i = 0; i < n2; i++) y[i] *= 2.0 * ex->hs;
     lu_solve(n2, w->D, w->piv_d, y, 1);
+    const int L = phi_levels(ex->j);
+    double *u = w->u;                                /* Phi_k y by 2^(k - L) products with Phi_L */
     for (int k = 0; k < ex->j; k++) {               /* Gamma_2h = (I + Phi_h) Gamma_h */
-        matvec(n2, n2, w->Phi + k * nn, y, v);
+        const int level = k < L ? k : L;
+        const double *Pk = w->Phi + (size_t)level * nn;
+        matvec(n2, n2, Pk, y, v);
+        for (int rep = 1; rep < (1 << (k - level)); rep++) {
+            memcpy(u, v, sizeof(double) * n2);
+            matvec(n2, n2, Pk, u, v);
+        }
         for (int i = 0; i < n2; i++) y[i] += v[i];
     }
     for (int i = 0; i < n2; i++) y[i] *= s[i];
@@ -613,62 +761,100 @@ static int condense_static(const ldk_model *m, ws_t *w, const double *K, const d
     return 1;
 }
 
-/* out = T^T X T, T = (I, G): W = X_(:, s) + X_(:, f) G, out = W_s + G^T W_f (nd x nd) */
+/* out = T^T X T, T = (I, G): W = X_(:, s) + X_(:, f) G, out = W_s + G^T W_f (nd x nd); each sum over k in
+ * ascending order from 0, then added to the X_(:, s) or W_s term (rows at a time: the same bits as one entry
+ * at a time) */
 static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G, double *out)
 {
     const int r = m->r, nc = m->nc, nd = r - nc;
-    double *W = w->W;
-    for (int i = 0; i < r; i++)
-        for (int j = 0; j < nd; j++) {
-            double acc = 0.0;
-            for (int k = 0; k < nc; k++) acc += X[i * r + nd + k] * G[k * nd + j];
-            W[i * nd + j] = X[i * r + j] + acc;
+    double *W = w->W, *acc = w->acc;
+    for (int i = 0; i < r; i++) {
+        const double *xi = X + (size_t)i * r;
+        for (int j = 0; j < nd; j++) acc[j] = 0.0;
+        for (int k = 0; k < nc; k++) {
+            const double x = xi[nd + k];
+            const double *gk = G + (size_t)k * nd;
+            for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
         }
-    for (int i = 0; i < nd; i++)
-        for (int j = 0; j < nd; j++) {
-            double acc = 0.0;
-            for (int k = 0; k < nc; k++) acc += G[k * nd + i] * W[(nd + k) * nd + j];
-            out[i * nd + j] = W[i * nd + j] + acc;
+        for (int j = 0; j < nd; j++) W[i * nd + j] = xi[j] + acc[j];
+    }
+    for (int i = 0; i < nd; i++) {
+        for (int j = 0; j < nd; j++) acc[j] = 0.0;
+        for (int k = 0; k < nc; k++) {
+            const double g = G[k * nd + i];
+            const double *wk = W + (size_t)(nd + k) * nd;
+            for (int j = 0; j < nd; j++) acc[j] += g * wk[j];
         }
+        for (int j = 0; j < nd; j++) out[i * nd + j] = W[i * nd + j] + acc[j];
+    }
 }
 
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
-/* info: passes, last relative change, exponentials computed. With m->nc > 0 the step advances the slow
- * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
- * of the step's end (ReducedIntegrator._python_step) */
-int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
-             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
+/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
+static void crank_at(const double *motion, double t, double *theta, double *wv)
+{
+    const double s = t - motion[0];
+    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
+    *wv = motion[2] + motion[3] * s;
+}
+
+/* g2: a copy of g's pointers with the crank state's own K, p and axial forces (w->K2, p2, axial2) */
+static void second_geometry(const ws_t *w, const geo_t *g, geo_t *g2)
+{
+    *g2 = *g;
+    g2->K = w->K2; g2->p = w->p2; g2->axial = w->axial2;
+}
+
+/* the step into z_out with the geometry of its midpoint into g (and, with condensation, of its end into
+ * g_end: *have_end = 1) */
+static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int *have_end, const double *z0,
+                     double t0, double dt, const double *motion, double *z_out, double *info)
 {
     const int r = m->r, n2 = 2 * r, nc = m->nc, nd = r - nc, d2 = 2 * nd, dd = nd * nd;
-    ws_t w; geo_t g; expo_t ex = {0, 0, 0.0};
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
-    layout(m, &w, &g);
+    ws_t w = *wp; geo_t g = *gp; expo_t ex = {0, 0, 0.0};
+    *have_end = 0;
     info[0] = 0.0; info[1] = NAN; info[2] = 0.0;
     double *change_out = info + 1;
     const double norm0 = max_abs(n2, z0);
     if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
     if (nc) {   /* (G, h) of the end's crank state (kept for the outputs there) */
-        const double s = (t0 + dt) - motion[0];
-        const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-        if (!geometry(m, theta, motion[2] + motion[3] * s, motion[3], &g)) return LDK_FAIL;
-        if (!condense_static(m, &w, g.K, g.p, w.G_end, w.h_end)) return LDK_FAIL;
+        double theta, wv;
+        crank_at(motion, t0 + dt, &theta, &wv);
+        if (!geometry(m, theta, wv, motion[3], g_end)) return LDK_FAIL;
+        *have_end = 1;
+        if (!condense_static(m, &w, g_end->K, g_end->p, w.G_end, w.h_end)) return LDK_FAIL;
     }
-    const double t_mid = t0 + 0.5 * dt;
-    const double s = t_mid - motion[0];
-    const double theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    const double wv = motion[2] + motion[3] * s;
+    double theta, wv;
+    crank_at(motion, t0 + 0.5 * dt, &theta, &wv);
     if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    *gp = g;
     const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
     if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
         if (!condense_static(m, &w, g.K, g.p, w.G_mid, w.h_mid)) return LDK_FAIL;
         const double *G = w.G_mid;
         guyan(m, &w, g.M, G, w.Mc);
-        for (int i = 0; i < nd; i++) {
-            for (int j = 0; j < nd; j++) {
-                double acc = 0.0;
-                for (int k = 0; k < nc; k++) acc += g.K[i * r + nd + k] * G[k * nd + j];
-                w.Kc[i * nd + j] = g.K[i * r + j] + acc;
+        guyan(m, &w, g.C_lin, G, w.Clc);
+        /* S T = S_s + S_f G (ns x nd), each sum over k from 0, then added to S_s */
+        const int ns = m->n_el * (1 + m->ng);
+        for (int i = 0; i < ns; i++) {
+            const double *si = g.S + (size_t)i * r;
+            double *acc = w.acc;
+            for (int j = 0; j < nd; j++) acc[j] = 0.0;
+            for (int k = 0; k < nc; k++) {
+                const double x = si[nd + k];
+                const double *gk = G + (size_t)k * nd;
+                for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
             }
+            for (int j = 0; j < nd; j++) w.ST[i * nd + j] = si[j] + acc[j];
+        }
+        for (int i = 0; i < nd; i++) {
+            double *kacc = w.acc;
+            for (int j = 0; j < nd; j++) kacc[j] = 0.0;
+            for (int k = 0; k < nc; k++) {
+                const double x = g.K[i * r + nd + k];
+                for (int j = 0; j < nd; j++) kacc[j] += x * G[k * nd + j];
+            }
+            for (int j = 0; j < nd; j++) w.Kc[i * nd + j] = g.K[i * r + j] + kacc[j];
             double acc = 0.0;
             for (int k = 0; k < nc; k++) acc += G[k * nd + i] * g.p[nd + k];
             w.pc[i] = g.p[i] + acc;
@@ -677,24 +863,31 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
         }
         Md = w.Mc; Kd = w.Kc; pd = w.pc; y0 = w.y0;
     }
-    /* M^-1 (numpy.linalg.inv: LU, then solve for I) */
+    /* M's LU factors (scipy.linalg.lu_factor: partial pivoting) for M^-1 [K, C] and M^-1 f */
     const double *Mlu = w.Mlu; const int *piv_m = w.piv_m;
     if (nc) {
         memcpy(w.Mlu, Md, sizeof(double) * dd);
         if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
     } else if (!m_lu(m, &g, &Mlu, &piv_m)) return LDK_FAIL;     /* M of the midpoint's angle */
-    for (int i = 0; i < dd; i++) w.m_inv[i] = 0.0;
-    for (int i = 0; i < nd; i++) w.m_inv[i * nd + i] = 1.0;
-    lu_solve(nd, Mlu, piv_m, w.m_inv, nd);
     const int forcing = m->iteration == 1, lti = !m->law;
     const double *z_est = z0;
     int have_ex = 0, have_prev = 0;
     double change = NAN;
     for (int k = 1; k <= m->max_passes; k++) {
         double *fv = w.tmp;         /* the load f (nd,) */
-        if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
         const double *Cd = w.C;
-        if (nc) { guyan(m, &w, w.C, w.G_mid, w.Cc); Cd = w.Cc; }
+        if (!nc) {
+            if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
+        } else if (!m->law) Cd = w.Clc;
+        else {      /* C_c = T^T C_lin T + (S T)^T diag(d) (S T) / omega */
+            const int ns = m->n_el * (1 + m->ng);
+            if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
+            double *sds = g.scratch;
+            gram(ns, nd, nd, w.ST, w.x + 2 * ns, sds);
+            const double inv_omega = 1.0 / g.omega;
+            for (int t = 0; t < dd; t++) w.Cc[t] = w.Clc[t] + sds[t] * inv_omega;
+            Cd = w.Cc;
+        }
         if (forcing && have_ex) {
             /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
             for (int i = 0; i < nd; i++) {
@@ -703,7 +896,7 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
                 fv[i] = pd[i] - sacc;
             }
         } else {
-            if (!exponential(m, &w, nd, Kd, Cd, dt, &ex)) return LDK_FAIL;
+            if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
             info[2] += 1.0;
             have_ex = 1;
             memcpy(w.C1, Cd, sizeof(double) * dd);
@@ -711,11 +904,8 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
             memcpy(fv, pd, sizeof(double) * nd);
         }
         memcpy(w.rate, w.base, sizeof(double) * d2);
-        for (int i = 0; i < nd; i++) {
-            double sacc = 0.0;
-            for (int jj = 0; jj < nd; jj++) sacc += w.m_inv[i * nd + jj] * fv[jj];
-            w.rate[nd + i] += sacc;
-        }
+        lu_solve(nd, Mlu, piv_m, fv, 1);            /* M^-1 f */
+        for (int i = 0; i < nd; i++) w.rate[nd + i] += fv[i];
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
         double *yk = nc ? w.y : zk;
@@ -752,27 +942,34 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
     return LDK_NOT_CONVERGED;
 }
 
-/* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
-/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
-static void crank_at(const double *motion, double t, double *theta, double *wv)
+/* info: passes, last relative change, exponentials computed. With m->nc > 0 the step advances the slow
+ * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
+ * of the step's end (ReducedIntegrator._python_step) */
+int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
+             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
 {
-    const double s = t - motion[0];
-    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    *wv = motion[2] + motion[3] * s;
+    ws_t w; geo_t g, g_end;
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    int have_end;
+    layout(m, &w, &g);
+    second_geometry(&w, &g, &g_end);
+    return step_core(m, &w, &g, &g_end, &have_end, z0, t0, dt, motion, z_out, info);
 }
+
+/* ------------------------------------------------------------------ outputs (ReducedFourBarModel.outputs) */
 
 /* the 11 outputs of the state z at the crank state of the geometry g (at crank angle theta);
  * homogeneous: their part linear in z (the load p and the rigid accelerations left out: the
- * outputs of z less those of the zero state) */
+ * outputs of z less those of the zero state); torque_only: out[10] alone (the coupler's crank-pin force
+ * rows only: the same sums) */
 static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta, const double *z,
-                      int homogeneous, double *out)
+                      int homogeneous, int torque_only, double *out)
 {
     const int r = m->r, N = m->n_el;
     const double *q = z, *qd = z + r;
-    if (!damping(m, g, q, qd, w->C, w->x)) return LDK_FAIL;
     /* qdd = M^-1 (p - C qd - K q) */
     double *qdd = w->rate, *cqd = w->tmp, *kq = w->base;
-    matvec(r, r, w->C, qd, cqd);
+    if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
     matvec(r, r, g->K, q, kq);
     for (int i = 0; i < r; i++) qdd[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
     const double *Mlu; const int *piv;
@@ -782,7 +979,7 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     double *f = w->F;      /* features, nf */
     double vals[2][5];
     const double inv_omega = 1.0 / g->omega;
-    for (int link = 0; link < 2; link++) {
+    for (int link = 0; link < (torque_only ? 1 : 2); link++) {
         const double *a = g->a + 9 * link;          /* (1, cos, sin) of the link */
         const double *ax = g->axial + N * link;
         const double *kk = link ? g->k_r : g->k_c;
@@ -796,11 +993,13 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
         for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = (a[i] * qd[j]) * inv_omega;
         fp += 3 * r;
         for (int i = 0; i < 4; i++) fp[i] = homogeneous ? 0.0 : kk[i];
-        matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
+        if (torque_only) matvec(2, nf, m->out_c + 3 * (size_t)nf, f, vals[0] + 3);
+        else matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
     }
     const double *c = vals[0], *rk = vals[1];
     const double c3 = g->a[1], s3 = g->a[2];
     const double fx = c3 * c[3] - s3 * c[4], fy = s3 * c[3] + c3 * c[4];
+    if (torque_only) { out[10] = g->kin.ax * fy - g->kin.ay * fx; return LDK_OK; }
     out[0] = c[0] + c[1]; out[1] = rk[0] + rk[1];
     out[2] = c[0]; out[3] = c[1]; out[4] = rk[0]; out[5] = rk[1];
     out[6] = c[2]; out[7] = rk[2];
@@ -832,7 +1031,7 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
     double theta, wv;
     crank_at(motion, t, &theta, &wv);
     if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-    const int status = outputs_of(m, &w, &g, theta, z, 0, out);
+    const int status = outputs_of(m, &w, &g, theta, z, 0, 0, out);
     if (status == LDK_OK && amp) *amp = rocker_amplitude(m, &g, z, w.x);
     return status;
 }
@@ -849,14 +1048,14 @@ int ldk_outputs(const ldk_model *m, double t, const double *z,
 /* Step-mean crank torque (linkdamp.fourbar.outputs.step_mean_crank_torque, the same arithmetic): the
  * mean of the crank torque over the step [t0, t0 + dt] from z0 to z1, from the moments of the step's
  * frozen solution (matrices at the midpoint and the mean end state) and the torque's coefficients
- * linear over the step. out[0]: the mean [N m]. */
-int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
-                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+ * linear over the step. g_mid, g_end: the geometries of the step's midpoint and end when known (NULL:
+ * computed here; g_mid's storage is then reused for the step's start); g: storage for those computed.
+ * *out: the mean [N m]. */
+static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mid, const geo_t *g_end,
+                       double t0, double dt, const double *z0, const double *z1, const double *motion, double *out)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
     const int r = m->r, n2 = 2 * r, rr = r * r;
-    ws_t w; geo_t g;
-    layout(m, &w, &g);
+    ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
     double *Klu = w.D;
@@ -865,18 +1064,23 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
     crank_at(motion, tm, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-    if (!damping(m, &g, zm, zm + r, w.C, w.x)) return LDK_FAIL;
-    memcpy(Klu, g.K, sizeof(double) * rr);
+    if (!g_mid) {
+        if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+        g_mid = g;
+    } else touch(m, g_mid);
+    const geo_t *gm = g_mid;
+    /* C of the mean state (its d kept in w.x), applied to vectors (C_lin v + S^T (d S v) / omega) */
+    if (m->law && !damping_diagonal(m, gm, zm, zm + r, w.x)) return LDK_FAIL;
+    memcpy(Klu, gm->K, sizeof(double) * rr);
     if (!lu(r, Klu, piv)) return LDK_FAIL;
     /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
+    double *dq = w.base, *cv = w.tmp;
+    for (int i = 0; i < r; i++) dq[i] = z1[i] - z0[i];
+    damping_apply(m, gm, dq, cv, w.x);
     for (int i = 0; i < r; i++) {
-        double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) {
-            a += g.M[i * r + j] * (z1[r + j] - z0[r + j]);
-            b += w.C[i * r + j] * (z1[j] - z0[j]);
-        }
-        mean[i] = g.p[i] * dt - a - b;
+        double a = 0.0;
+        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * (z1[r + j] - z0[r + j]);
+        mean[i] = gm->p[i] * dt - a - cv[i];
     }
     lu_solve(r, Klu, piv, mean, 1);
     for (int i = 0; i < r; i++) {
@@ -884,28 +1088,44 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
         as[i] = 0.5 * dt * (z0[r + i] + z1[r + i]) - (z1[i] - z0[i]);
     }
     /* K moment_q = -(M as + C vs) */
+    damping_apply(m, gm, vs, cv, w.x);
     for (int i = 0; i < r; i++) {
-        double a = 0.0, b = 0.0;
-        for (int j = 0; j < r; j++) { a += g.M[i * r + j] * as[j]; b += w.C[i * r + j] * vs[j]; }
-        moment[i] = -(a + b);
+        double a = 0.0;
+        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * as[j];
+        moment[i] = -(a + cv[i]);
         moment[r + i] = vs[i];
     }
     lu_solve(r, Klu, piv, moment, 1);
     const double dt2 = dt * dt;     /* the moment / dt^2: state-sized, its torque kept beside T_t(0) */
     for (int i = 0; i < n2; i++) moment[i] /= dt2;
     for (int i = 0; i < r; i++) { mean[r + i] = (z1[i] - z0[i]) / dt; mean[i] /= dt; }
-    if (outputs_of(m, &w, &g, theta, mean, 0, res) != LDK_OK) return LDK_FAIL;
+    if (outputs_of(m, &w, gm, theta, mean, 0, 1, res) != LDK_OK) return LDK_FAIL;
     const double tmean = res[10];
     double slope = 0.0;
     const double times[2] = {t1, t0}, sign[2] = {1.0, -1.0};
+    const geo_t *known[2] = {g_end, NULL};
     for (int k = 0; k < 2; k++) {     /* L_t1 - L_t0 of the moment: its outputs less the zero state's */
+        const geo_t *gk = known[k];
         crank_at(motion, times[k], &theta, &wv);
-        if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-        if (outputs_of(m, &w, &g, theta, moment, 1, res) != LDK_OK) return LDK_FAIL;
+        if (!gk) {
+            if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+            gk = g;
+        } else touch(m, gk);
+        if (outputs_of(m, &w, gk, theta, moment, 1, 1, res) != LDK_OK) return LDK_FAIL;
         slope += sign[k] * res[10];
     }
-    out[0] = tmean + slope;
-    return isfinite(out[0]) ? LDK_OK : LDK_FAIL;
+    *out = tmean + slope;
+    return isfinite(*out) ? LDK_OK : LDK_FAIL;
+}
+
+/* out[0]: the step-mean crank torque [N m] (mean_torque) */
+int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
+                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+{
+    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    ws_t w; geo_t g;
+    layout(m, &w, &g);
+    return mean_torque(m, &w, &g, NULL, NULL, t0, dt, z0, z1, motion, out);
 }
 
 /* One internal step and what the FMU takes from it (ElasticLinkage.advance) in one call: ldk_step; if it
@@ -918,15 +1138,36 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
                 double *z_out, double *info, double *out)
 {
     const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    ws_t w; geo_t g, g_end;
+    int have_end;
+    layout(m, &w, &g);
+    second_geometry(&w, &g, &g_end);
     info[3] = 0.0; info[4] = 0.0;
-    const int status = ldk_step(m, z0, t0, dt, m_t0, m_theta0, m_omega0, m_alpha, z_out, info);
+    const int status = step_core(m, &w, &g, &g_end, &have_end, z0, t0, dt, motion, z_out, info);
     if (status != LDK_OK) return status;
-    if (ldk_step_mean_torque(m, t0, dt, z0, z_out, m_t0, m_theta0, m_omega0, m_alpha, out) == LDK_OK) info[3] = 1.0;
-    if (outputs && outputs_at(m, t_out, z_out, motion, out + 1, out + 12) == LDK_OK) {
-        double s = 0.0;
-        for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];
-        out[13] = sqrt(s);
-        info[4] = 1.0;
+    /* the step's end (its geometry: that of the step when condensed, else computed here) */
+    const double t1 = t0 + dt;
+    if (!have_end) {
+        double theta, wv;
+        crank_at(motion, t1, &theta, &wv);
+        have_end = geometry(m, theta, wv, motion[3], &g_end);
+    }
+    /* the midpoint's geometry g, then g's storage for the start */
+    if (have_end && mean_torque(m, &w, &g, &g, &g_end, t0, dt, z0, z_out, motion, out) == LDK_OK) info[3] = 1.0;
+    if (outputs) {
+        double theta, wv;
+        crank_at(motion, t_out, &theta, &wv);
+        const geo_t *go = &g_end;
+        int ok = have_end;
+        if (!(t_out == t1)) { ok = geometry(m, theta, wv, motion[3], &g); go = &g; }
+        else if (ok) touch(m, go);
+        if (ok && outputs_of(m, &w, go, theta, z_out, 0, 0, out + 1) == LDK_OK) {
+            out[12] = rocker_amplitude(m, go, z_out, w.x);
+            double s = 0.0;
+            for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];
+            out[13] = sqrt(s);
+            info[4] = 1.0;
+        }
     }
     return status;
 }
