@@ -311,7 +311,7 @@ typedef struct {
     double omega;
     double k_c[4], k_r[4];
     double *M, *K, *C_lin, *p, *S, *axial;   /* M, C_lin, S in the angle cache */
-    const double *Ge;     /* (2 N, np): the elements' G_e of the angle, in the angle cache */
+    const double *Ge;     /* (2 N, np): the turning elements' G_e of the angle (g_turns), in the angle cache */
     double *Mlu;          /* M's LU factors and pivots in the angle cache */
     double *scratch;      /* for the angle cache's contractions and the packed sums */
     double *slot;         /* the angle's slot in the cache */
@@ -384,12 +384,8 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
         h[0] = 1.0;
         for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
         vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
-        for (int e = 0; e < 2 * N; e++) {     /* 0 + the 00 row where the others are zeros: the full sum's bits */
-            const double *T = m->TG + (size_t)e * 9 * np;
-            double *ge = Ge + (size_t)e * np;
-            if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), T, ge);
-            else for (int t = 0; t < np; t++) ge[t] = 0.0 + T[t];
-        }
+        for (int e = 0; e < 2 * N; e++)       /* the others' G_e is their 00 row (geometry reads it there) */
+            if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), m->TG + (size_t)e * 9 * np, Ge + (size_t)e * np);
     }
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
@@ -448,13 +444,15 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int y = 0; y < 4; y++) { pv[4 * x + y] = ac[x] * g->k_c[y]; pv[12 + 4 * x + y] = ar[x] * g->k_r[y]; }
     pv[24] = k->aBx; pv[25] = k->aBy;
     vecmat(26, r, r, pv, m->Tp, g->p);
-    if (m->stiffness == 1) {   /* K = K_e + sum_e N_e G_e (the sum in the order of the elements) */
+    if (m->stiffness == 1) {   /* K = K_e + sum_e N_e G_e (the sum in the order of the elements; G_e of an
+                                * element that does not turn: its 00 row of TG, the full sum's value, whose
+                                * zero terms add nothing) */
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
         double *acc = g->scratch;
         for (int t = 0; t < np; t++) acc[t] = 0.0;
         for (int e = 0; e < 2 * N; e++) {
             const double ne = g->axial[e];
-            const double *ge = Ge + (size_t)e * np;
+            const double *ge = m->g_turns[e] ? Ge + (size_t)e * np : m->TG + (size_t)e * 9 * np;
             for (int t = 0; t < np; t++) acc[t] += ne * ge[t];
         }
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + acc[t];
@@ -574,7 +572,7 @@ static int damping_force(const ldk_model *m, const geo_t *g, const double *q, co
 /* ------------------------------------------------------------------ workspace layout */
 typedef struct {
     double *M, *K, *C_lin, *p, *S, *axial, *scratch;   /* geometry */
-    double *C, *C1, *m_inv, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
+    double *C, *C1, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
      * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
@@ -617,7 +615,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->axial = p; p += 2 * N;
     g->Ge = NULL; g->Mlu = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
-    w->C = p; p += rr; w->C1 = p; p += rr; w->m_inv = p; p += rr; w->Mlu = p; p += rr;
+    w->C = p; p += rr; w->C1 = p; p += rr; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
@@ -863,7 +861,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         }
         Md = w.Mc; Kd = w.Kc; pd = w.pc; y0 = w.y0;
     }
-    /* M's LU factors (scipy.linalg.lu_factor: partial pivoting) for M^-1 [K, C] and M^-1 f */
+    /* M's LU factors (partial pivoting, as numpy.linalg.solve's) for M^-1 [K, C] and M^-1 f */
     const double *Mlu = w.Mlu; const int *piv_m = w.piv_m;
     if (nc) {
         memcpy(w.Mlu, Md, sizeof(double) * dd);
