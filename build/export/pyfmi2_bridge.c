@@ -58,6 +58,25 @@
 
 #define BRIDGE_STATE_MAGIC 0x4C4B4446u /* "LKDF" */
 
+typedef enum {
+    METHOD_DO_STEP,
+    METHOD_SET_REAL, METHOD_SET_INTEGER, METHOD_SET_BOOLEAN, METHOD_SET_STRING,
+    METHOD_GET_REAL, METHOD_GET_INTEGER, METHOD_GET_BOOLEAN, METHOD_GET_STRING,
+    METHOD_COUNT
+} Method;
+
+static const char *const METHOD_NAMES[METHOD_COUNT] = {
+    "do_step", "set_real", "set_integer", "set_boolean", "set_string",
+    "get_real", "get_integer", "get_boolean", "get_string",
+};
+
+typedef struct {
+    size_t n;
+    fmi2ValueReference *vr; /* a copy of the references of `tuple` */
+    PyObject *tuple;        /* a tuple of n ints (NULL: none) */
+    PyObject *plain;        /* slave.fmi_plain_names for `tuple` (a tuple of n names, or None); NULL: not asked */
+} VrTuple;
+
 typedef struct {
     fmi2CallbackFunctions cb; /* a copy: the importer's struct may not outlive the call */
     char *instance_name;
@@ -71,6 +90,11 @@ typedef struct {
     PyObject *slave;
     PyObject *log_queue;
     PyObject *strings; /* keeps the last fmi2GetString results alive */
+    /* the slave's bound methods of the calls a master makes at every step, looked up at their first
+       call (NULL: not yet), and the tuple of the last valueReference list set and got: a master sets
+       and gets the same lists at every step. Cleared whenever the slave object is replaced. */
+    PyObject *methods[METHOD_COUNT];
+    VrTuple vr_tuples[2]; /* 0: the last set, 1: the last get */
     double last_successful_time;
     int terminated;
 } Bridge;
@@ -367,6 +391,27 @@ static int load_slave_class(Bridge *b)
     return b->slave_class != NULL;
 }
 
+/* Drop the cached bound methods and valueReference tuples (GIL held). */
+static void clear_call_cache(Bridge *b)
+{
+    size_t i;
+    for (i = 0; i < METHOD_COUNT; i++) Py_CLEAR(b->methods[i]);
+    for (i = 0; i < 2; i++) {
+        Py_CLEAR(b->vr_tuples[i].plain);
+        Py_CLEAR(b->vr_tuples[i].tuple);
+        free(b->vr_tuples[i].vr);
+        b->vr_tuples[i].vr = NULL;
+        b->vr_tuples[i].n = 0;
+    }
+}
+
+/* The slave's bound method `which` (borrowed; NULL with an exception set if it has none). */
+static PyObject *slave_method(Bridge *b, Method which)
+{
+    if (b->methods[which] == NULL) b->methods[which] = PyObject_GetAttrString(b->slave, METHOD_NAMES[which]);
+    return b->methods[which];
+}
+
 /* Construct a fresh slave object (instantiate and reset). */
 static int create_slave(Bridge *b)
 {
@@ -385,6 +430,7 @@ static int create_slave(Bridge *b)
         Py_DECREF(slave);
         return 0;
     }
+    clear_call_cache(b); /* the old object's methods */
     Py_XDECREF(b->slave);
     Py_XDECREF(b->log_queue);
     b->slave = slave;
@@ -400,12 +446,15 @@ static void free_bridge(Bridge *b)
     if (b == NULL) return;
     if (python_running()) { /* rule 7: no Python object is touched once finalizing */
         PyGILState_STATE gil = PyGILState_Ensure();
+        clear_call_cache(b);
         Py_XDECREF(b->strings);
         Py_XDECREF(b->log_queue);
         Py_XDECREF(b->slave);
         Py_XDECREF(b->slave_class);
         PyGILState_Release(gil);
     }
+    free(b->vr_tuples[0].vr); /* NULL once cleared above */
+    free(b->vr_tuples[1].vr);
     for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
     free(b->categories);
     free(b->instance_name);
@@ -481,10 +530,85 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr)
     return list;
 }
 
+/* The valueReferences as a tuple of ints (new reference): the one of the last call of this
+   direction (slot 0 set, 1 get) if the references are the same, else a new one, kept for the next. */
+static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], size_t nvr)
+{
+    VrTuple *cache = &b->vr_tuples[slot];
+    fmi2ValueReference *copy;
+    PyObject *tuple;
+    size_t i;
+    if (cache->tuple != NULL && cache->n == nvr && memcmp(cache->vr, vr, nvr * sizeof *vr) == 0) {
+        Py_INCREF(cache->tuple);
+        return cache->tuple;
+    }
+    tuple = PyTuple_New((Py_ssize_t)nvr);
+    if (tuple == NULL) return NULL;
+    for (i = 0; i < nvr; i++) {
+        PyObject *v = PyLong_FromUnsignedLong(vr[i]);
+        if (v == NULL) {
+            Py_DECREF(tuple);
+            return NULL;
+        }
+        PyTuple_SetItem(tuple, (Py_ssize_t)i, v); /* steals v */
+    }
+    copy = (fmi2ValueReference *)malloc(nvr * sizeof *vr);
+    if (copy != NULL) { /* else: not kept, the call goes on */
+        memcpy(copy, vr, nvr * sizeof *vr);
+        Py_CLEAR(cache->plain);
+        Py_XDECREF(cache->tuple);
+        free(cache->vr);
+        cache->vr = copy;
+        cache->n = nvr;
+        cache->tuple = tuple;
+        Py_INCREF(tuple);
+    }
+    return tuple;
+}
+
 typedef enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING } Kind;
 
-static const char *const SETTERS[] = {"set_real", "set_integer", "set_boolean", "set_string"};
 static const char *const GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_string"};
+
+/* The attribute names that fmi2SetReal (slot 0) or fmi2GetReal (slot 1) of the references `vrs` (the
+   tuple vr_tuple kept in that slot) may write or read directly: slave.fmi_plain_names(call, vrs), asked
+   once per list (TableSlave: set_real of Real inputs only, which accepts any float; get_real of Real
+   variables, which in step mode only reads them). Borrowed; NULL: call the slave's method (a slave
+   without fmi_plain_names, a list it declines, another list than the kept one). */
+static PyObject *plain_names(Bridge *b, int slot, const char *call, PyObject *vrs)
+{
+    VrTuple *cache = &b->vr_tuples[slot];
+    if (cache->tuple != vrs) return NULL;
+    if (cache->plain == NULL) {
+        PyObject *names = NULL;
+        PyObject *method = PyObject_GetAttrString(b->slave, "fmi_plain_names");
+        if (method != NULL) names = PyObject_CallFunction(method, "(sO)", call, vrs);
+        Py_XDECREF(method);
+        if (PyErr_Occurred()) PyErr_Clear();
+        if (names != NULL && PyTuple_Check(names) && PyTuple_Size(names) == (Py_ssize_t)cache->n) {
+            Py_ssize_t i;
+            for (i = 0; i < PyTuple_Size(names); i++)
+                if (!PyUnicode_Check(PyTuple_GetItem(names, i))) break;
+            if (i == PyTuple_Size(names)) cache->plain = names;
+        }
+        if (cache->plain == NULL) {
+            Py_XDECREF(names);
+            Py_INCREF(Py_None);
+            cache->plain = Py_None;
+        }
+    }
+    return cache->plain != Py_None ? cache->plain : NULL;
+}
+
+/* 1 if the slave is in step mode (its _mode is "step"), else 0 (GIL held; never fails). */
+static int slave_stepping(Bridge *b)
+{
+    PyObject *mode = PyObject_GetAttrString(b->slave, "_mode");
+    int stepping = mode != NULL && PyUnicode_Check(mode) && PyUnicode_CompareWithASCIIString(mode, "step") == 0;
+    Py_XDECREF(mode);
+    if (PyErr_Occurred()) PyErr_Clear();
+    return stepping;
+}
 
 static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, const fmi2ValueReference vr[],
                              size_t nvr, const void *values)
@@ -500,7 +624,25 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
         return fmi2Error;
     }
     if (!enter(b, where, &gil)) return fmi2Error;
-    vrs = vr_list(vr, nvr);
+    vrs = vr_tuple(b, 0, vr, nvr);
+    if (kind == KIND_REAL && vrs != NULL) {
+        PyObject *names = plain_names(b, 0, "set_real", vrs);
+        if (names != NULL) { /* Real inputs: every float accepted, written as set_real would */
+            PyObject **made = (PyObject **)calloc(nvr, sizeof *made);
+            for (i = 0; made != NULL && i < nvr; i++) {
+                made[i] = PyFloat_FromDouble(((const fmi2Real *)values)[i]);
+                if (made[i] == NULL) break;
+            }
+            for (i = 0; made != NULL && !PyErr_Occurred() && i < nvr; i++)
+                if (PyObject_SetAttr(b->slave, PyTuple_GetItem(names, (Py_ssize_t)i), made[i]) != 0) break;
+            if (made == NULL) PyErr_NoMemory();
+            for (i = 0; made != NULL && i < nvr; i++) Py_XDECREF(made[i]);
+            free(made);
+            if (PyErr_Occurred()) status = python_error(b, where);
+            Py_DECREF(vrs);
+            return leave(b, gil, status);
+        }
+    }
     vals = PyList_New((Py_ssize_t)nvr);
     for (i = 0; vrs != NULL && vals != NULL && i < nvr; i++) {
         PyObject *v = NULL;
@@ -518,8 +660,10 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
         if (v == NULL) break;
         PyList_SetItem(vals, (Py_ssize_t)i, v);
     }
-    if (!PyErr_Occurred() && vrs != NULL && vals != NULL)
-        res = PyObject_CallMethod(b->slave, SETTERS[kind], "(OO)", vrs, vals);
+    if (!PyErr_Occurred() && vrs != NULL && vals != NULL) {
+        PyObject *setter = slave_method(b, (Method)(METHOD_SET_REAL + kind));
+        if (setter != NULL) res = PyObject_CallFunctionObjArgs(setter, vrs, vals, NULL);
+    }
     if (res == NULL) status = python_error(b, where);
     Py_XDECREF(res);
     Py_XDECREF(vals);
@@ -541,11 +685,31 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
         return fmi2Error;
     }
     if (!enter(b, where, &gil)) return fmi2Error;
-    vrs = vr_list(vr, nvr);
+    vrs = vr_tuple(b, 1, vr, nvr);
+    if (kind == KIND_REAL && vrs != NULL) {
+        PyObject *names = plain_names(b, 1, "get_real", vrs);
+        if (names != NULL && slave_stepping(b)) { /* read as get_real reads them in step mode */
+            for (i = 0; i < nvr; i++) {
+                PyObject *item = PyObject_GetAttr(b->slave, PyTuple_GetItem(names, (Py_ssize_t)i));
+                double d = item != NULL ? PyFloat_AsDouble(item) : 0.0;
+                Py_XDECREF(item);
+                if (PyErr_Occurred()) break;
+                ((fmi2Real *)values)[i] = d;
+            }
+            if (PyErr_Occurred()) status = python_error(b, where);
+            Py_DECREF(vrs);
+            return leave(b, gil, status);
+        }
+    }
     if (vrs != NULL) {
-        PyObject *returned = PyObject_CallMethod(b->slave, GETTERS[kind], "(O)", vrs);
-        if (returned != NULL) res = PySequence_List(returned); /* a list owns the items we point into */
-        Py_XDECREF(returned);
+        PyObject *getter = slave_method(b, (Method)(METHOD_GET_REAL + kind));
+        PyObject *returned = getter != NULL ? PyObject_CallFunctionObjArgs(getter, vrs, NULL) : NULL;
+        if (returned != NULL && kind != KIND_STRING && PyList_CheckExact(returned)) {
+            res = returned; /* read here and released: no copy needed */
+        } else {
+            if (returned != NULL) res = PySequence_List(returned); /* a list of ours owns the strings we point into */
+            Py_XDECREF(returned);
+        }
     }
     Py_XDECREF(vrs);
     if (res != NULL && PyList_Size(res) != (Py_ssize_t)nvr) {
@@ -555,7 +719,7 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
         Py_CLEAR(res);
     }
     for (i = 0; res != NULL && i < nvr; i++) {
-        PyObject *item = PySequence_GetItem(res, (Py_ssize_t)i);
+        PyObject *item = PyList_GetItem(res, (Py_ssize_t)i); /* borrowed: res is a list of nvr items */
         if (item == NULL) {
             Py_CLEAR(res);
             break;
@@ -578,7 +742,6 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
                 ((fmi2String *)values)[i] = PyUnicode_AsUTF8AndSize(item, NULL);
                 break;
         }
-        Py_DECREF(item);
         if (PyErr_Occurred()) Py_CLEAR(res);
     }
     if (res == NULL) {
@@ -1094,7 +1257,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     int ok;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enter(b, "fmi2DoStep", &gil)) return fmi2Error;
-    res = PyObject_CallMethod(b->slave, "do_step", "(dd)", currentCommunicationPoint, communicationStepSize);
+    res = NULL;
+    {
+        PyObject *do_step = slave_method(b, METHOD_DO_STEP);
+        PyObject *t = do_step != NULL ? PyFloat_FromDouble(currentCommunicationPoint) : NULL;
+        PyObject *h = t != NULL ? PyFloat_FromDouble(communicationStepSize) : NULL;
+        if (h != NULL) res = PyObject_CallFunctionObjArgs(do_step, t, h, NULL);
+        Py_XDECREF(t);
+        Py_XDECREF(h);
+    }
     if (res == NULL) {
         b->last_successful_time = currentCommunicationPoint;
         return leave(b, gil, python_error(b, "fmi2DoStep"));
