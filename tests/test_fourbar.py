@@ -59,6 +59,22 @@ def test_crank_motion_polynomial():
         FourBarModel().matrices(0.0, np.zeros(24), np.zeros(24), None)
 
 
+@pytest.mark.parametrize("values", [(math.nan, 0.0, 0.0, 0.0), (0.0, math.inf, 0.0, 0.0), (0.0, 0.0, 0.0, -math.inf),
+                                    (0.0, 0.0, True, 0.0), (0.0, "1", 0.0, 0.0)])
+def test_crank_motion_refuses_whatever_is_not_a_finite_number(values):
+    name = ("t0", "theta0", "omega0", "alpha")[next(i for i, v in enumerate(values) if v != 0.0)]
+    with pytest.raises(ValueError, match=f"crank motion {name} must be a finite number"):
+        CrankMotion(*values)
+
+
+def test_crank_motion_holds_floats_whatever_numbers_it_gets():
+    # large finite values whose sum overflows, integers, numpy scalars: all kept, as floats
+    for values in [(1e308, 1e308, 0.0, 0.0), (1, 2, 3, 4), (np.float64(0.5), np.int64(2), 3.0, np.float32(0.25))]:
+        m = CrankMotion(*values)
+        assert [type(x) for x in (m.t0, m.theta0, m.omega0, m.alpha)] == [float] * 4
+        assert (m.t0, m.theta0, m.omega0, m.alpha) == tuple(float(v) for v in values)
+
+
 @pytest.mark.parametrize("field, value, message", [
     ("rocker_height", -0.002, r"rocker_height must be > 0 \[m\], got -0.002"),
     ("coupler_length", 0.0, r"coupler_length must be > 0 \[m\], got 0.0"),

@@ -51,6 +51,10 @@ class CrankMotion:
     alpha: float = 0.0
 
     def __post_init__(self):
+        t0, theta0, omega0, alpha = self.t0, self.theta0, self.omega0, self.alpha
+        if (type(t0) is float and type(theta0) is float and type(omega0) is float and type(alpha) is float
+                and math.isfinite(t0 + theta0 + omega0 + alpha)):
+            return   # four finite floats (the FMU's case, once per step): nothing to convert
         for name in ("t0", "theta0", "omega0", "alpha"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
