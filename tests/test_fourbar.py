@@ -69,10 +69,13 @@ def test_crank_motion_refuses_whatever_is_not_a_finite_number(values):
 
 def test_crank_motion_holds_floats_whatever_numbers_it_gets():
     # large finite values whose sum overflows, integers, numpy scalars: all kept, as floats
-    for values in [(1e308, 1e308, 0.0, 0.0), (1, 2, 3, 4), (np.float64(0.5), np.int64(2), 3.0, np.float32(0.25))]:
+    for values in [(1e308, 1e308, 0.0, 0.0), (1, 2, 3, 4), (np.float64(0.5), np.int64(2), 3.0, np.float32(0.25)),
+                   (0.0, 1.5, 20.0, -3.0), (1e-3, -0.0, 0.0, 1e6), (-2.0, 1e300, -1e300, 5e-324)]:
         m = CrankMotion(*values)
         assert [type(x) for x in (m.t0, m.theta0, m.omega0, m.alpha)] == [float] * 4
         assert (m.t0, m.theta0, m.omega0, m.alpha) == tuple(float(v) for v in values)
+        assert [math.copysign(1.0, x) for x in (m.t0, m.theta0, m.omega0, m.alpha)] == \
+            [math.copysign(1.0, float(v)) for v in values]   # -0.0 kept
 
 
 @pytest.mark.parametrize("field, value, message", [

@@ -157,24 +157,6 @@ def test_record_kept_keeps_the_samples_of_record_and_the_gaps_of_the_history():
         assert len(kept) == module.HISTORY_MAX
 
 
-def test_crank_motion_is_the_checked_crank_motion():
-    """crank_motion (no checks for finite floats) gives a CrankMotion equal, field by field and in type, to
-    the checked constructor's; anything else goes to that constructor (its ValueError naming the field)."""
-    module = _module()
-    for args in ((0.0, 1.5, 20.0, -3.0), (1e-3, -0.0, 0.0, 1e6), (-2.0, 1e300, -1e300, 5e-324)):
-        fast, checked = module.crank_motion(*args), module.CrankMotion(*args)
-        assert type(fast) is module.CrankMotion and fast == checked and vars(fast) == vars(checked)
-        assert [math.copysign(1.0, a) for a in vars(fast).values()] == [math.copysign(1.0, a) for a in args]
-    assert module.crank_motion(0, 1, 2.0, 3.0) == module.CrankMotion(0.0, 1.0, 2.0, 3.0)   # ints: converted
-    for bad in (math.nan, math.inf, -math.inf):
-        try:
-            module.crank_motion(0.0, 0.0, 1.0, bad)
-        except ValueError as e:
-            assert "crank motion alpha must be a finite number" in str(e)
-        else:
-            raise AssertionError(f"alpha = {bad} accepted")
-
-
 def _vr(slave, name):
     return next(vr for vr, v in slave._by_vr.items() if v.name == name)
 

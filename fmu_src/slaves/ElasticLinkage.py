@@ -146,17 +146,6 @@ def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: 
             gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
 
 
-def crank_motion(t0: float, theta0: float, omega0: float, alpha: float) -> CrankMotion:
-    """CrankMotion(t0, theta0, omega0, alpha), made without its checks when all four are finite floats
-    (what its __post_init__ checks and makes of them, the same fields); otherwise the checked constructor
-    (its ValueError for a non-finite value)."""
-    if type(t0) is type(theta0) is type(omega0) is type(alpha) is float and math.isfinite(t0 + theta0 + omega0 + alpha):
-        motion = object.__new__(CrankMotion)
-        vars(motion).update(t0=t0, theta0=theta0, omega0=omega0, alpha=alpha)
-        return motion
-    return CrankMotion(t0, theta0, omega0, alpha)
-
-
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
     and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring).
@@ -261,12 +250,10 @@ class ElasticLinkage(TableSlave):
 
     def advance(self, t, h):
         run, speed = self._model, float(self.crank_speed)
-        given = self._input_derivatives.get("crank_speed")   # crank_acceleration, inline
-        alpha = given if given is not None else history_slope(run.history, t, speed, h)
-        motion = run.motion = crank_motion(t, run.theta, speed, alpha)
+        alpha = self.crank_acceleration(t, h)
+        motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
         run.extra = None
-        if run.step_with_torque is not None and h / self.internal_step * (1.0 - 1e-12) <= 1.0 and self.fast_path:
-            # one internal step: substeps would give ceil(h / internal_step (1 - 1e-12)) = 1 step
+        if run.step_with_torque is not None and self.substep_count(h, self.internal_step) == 1 and self.fast_path:
             z, work, extra = self.fused_step(run, t, h, motion)
         else:
             z, work, extra = self.internal_steps(run, t, h, motion)

@@ -273,9 +273,14 @@ class TableSlave(Fmi2Slave):
         return self._input_derivatives.get(name)
 
     @staticmethod
+    def substep_count(h: float, max_step: float) -> int:
+        """ceil(h / max_step), at least 1 (a step within 1e-12 of a whole number of max_step: that number)."""
+        return max(1, math.ceil(h / max_step * (1.0 - 1e-12)))
+
+    @staticmethod
     def substeps(t: float, h: float, max_step: float) -> list[tuple[float, float]]:
-        """[(t_j, dt)]: ceil(h / max_step) equal internal steps of [t, t + h], t_j = t + j dt (not summed)."""
-        n = max(1, math.ceil(h / max_step * (1.0 - 1e-12)))
+        """[(t_j, dt)]: substep_count(h, max_step) equal internal steps of [t, t + h], t_j = t + j dt (not summed)."""
+        n = TableSlave.substep_count(h, max_step)
         dt = h / n
         return [(t + j * dt, dt) for j in range(n)]
 
@@ -437,9 +442,6 @@ class TableSlave(Fmi2Slave):
         return None
 
     def get_real(self, vrs):
-        found = self._get_lists.get(("Real", *vrs))
-        if found is not None and self._mode == "step":   # what _get returns then, without its checks
-            return list(map(float, found[0](self)))
         return self._get(vrs, "Real")
 
     def get_integer(self, vrs):
