@@ -148,7 +148,6 @@ class _HotCalls:
             f.restype = fmi2Status
             return f
 
-        self.component = component
         self._component = fmi2Component(component)
         self.do_step = function("fmi2DoStep", fmi2Component, fmi2Real, fmi2Real, fmi2Boolean)
         self.set_real = function("fmi2SetReal")
@@ -209,7 +208,6 @@ class Instance:
             raise self.error("fmi2Instantiate", None, messages, detail="returned NULL (no instance)")
         self.fmu.component = component
         self._hot = _HotCalls(self.fmu.dll, component)
-        self._do_step, self._component = self._hot.do_step, self._hot._component
         self.state = "instantiated"
         if logging_on:
             self.call("fmi2SetDebugLogging", 1, 0, None)
@@ -257,6 +255,15 @@ class Instance:
             status = int(exc.status)
         return self._checked(name, status, mark, time, detail)
 
+    def _hot_call(self, name: str, function, args: tuple, time: float | None, detail: str = "") -> int:
+        """`name` through the library's own ctypes `function` on C arguments `args` (_HotCalls), its status
+        checked as :meth:`call` checks it; after fmi2Fatal :meth:`call` refuses it, with the reason."""
+        if self.state == "fatal":
+            return self.call(name, time=time)
+        mark = self._n_logged
+        status = function(*args)
+        return OK if status == OK else self._checked(name, status, mark, time, detail)
+
     def _checked(self, name: str, status: int, mark: int, time: float | None, detail: str) -> int:
         """The status of the call `name` made after the log count `mark`: returned, or FmiError (with
         the messages logged since mark) if strict and not fmi2OK (nor a tolerated warning)."""
@@ -292,11 +299,8 @@ class Instance:
 
     def step(self, t: float, h: float) -> int:
         """fmi2DoStep from t over h [s] (noSetFMUStatePriorToCurrentPoint = true)."""
-        if self.state == "fatal":
-            return self.call("fmi2DoStep", float(t), float(h), 1, time=t)   # refused, with the reason
-        mark = self._n_logged
-        status = self._do_step(self._component, float(t), float(h), 1)
-        return OK if status == OK else self._checked("fmi2DoStep", status, mark, t, "")
+        t, h = float(t), float(h)
+        return self._hot_call("fmi2DoStep", self._hot.do_step, (self._hot._component, t, h, 1), t)
 
     def reset(self) -> int:
         return self._transition("fmi2Reset", "instantiated")
@@ -385,15 +389,10 @@ class Instance:
         """A function(time=None) returning the Real variables `names` as a list (one fmi2GetReal)."""
         vr, out = self._reals(names, "fmi2GetReal")
         detail = "reading " + ", ".join(names)
-        n, get_real, args = len(names), self._hot.get_real, self._hot.reals(vr, out)
+        get_real, args = self._hot.get_real, self._hot.reals(vr, out)
 
         def read(time=None):
-            if self.state == "fatal":
-                self.call("fmi2GetReal", vr, n, out, time=time, detail=detail)   # refused, with the reason
-            mark = self._n_logged
-            status = get_real(*args)
-            if status != OK:
-                self._checked("fmi2GetReal", status, mark, time, detail)
+            self._hot_call("fmi2GetReal", get_real, args, time, detail)
             return out[:]
         return read
 
@@ -401,15 +400,11 @@ class Instance:
         """A function(values, time=None) setting the Real variables `names` (one fmi2SetReal)."""
         vr, buf = self._reals(names, "fmi2SetReal")
         detail = "setting " + ", ".join(names)
-        n, set_real, args = len(names), self._hot.set_real, self._hot.reals(vr, buf)
+        set_real, args = self._hot.set_real, self._hot.reals(vr, buf)
 
         def write(values, time=None):
             buf[:] = list(map(float, values))
-            if self.state == "fatal":
-                return self.call("fmi2SetReal", vr, n, buf, time=time, detail=detail)   # refused, with the reason
-            mark = self._n_logged
-            status = set_real(*args)
-            return OK if status == OK else self._checked("fmi2SetReal", status, mark, time, detail)
+            return self._hot_call("fmi2SetReal", set_real, args, time, detail)
         return write
 
     # -- FMU state
