@@ -537,21 +537,16 @@ static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], si
     VrTuple *cache = &b->vr_tuples[slot];
     fmi2ValueReference *copy;
     PyObject *tuple;
-    size_t i;
     if (cache->tuple != NULL && cache->n == nvr && memcmp(cache->vr, vr, nvr * sizeof *vr) == 0) {
         Py_INCREF(cache->tuple);
         return cache->tuple;
     }
-    tuple = PyTuple_New((Py_ssize_t)nvr);
-    if (tuple == NULL) return NULL;
-    for (i = 0; i < nvr; i++) {
-        PyObject *v = PyLong_FromUnsignedLong(vr[i]);
-        if (v == NULL) {
-            Py_DECREF(tuple);
-            return NULL;
-        }
-        PyTuple_SetItem(tuple, (Py_ssize_t)i, v); /* steals v */
+    {
+        PyObject *list = vr_list(vr, nvr); /* a new list only when the references change */
+        tuple = list != NULL ? PyList_AsTuple(list) : NULL;
+        Py_XDECREF(list);
     }
+    if (tuple == NULL) return NULL;
     copy = (fmi2ValueReference *)malloc(nvr * sizeof *vr);
     if (copy != NULL) { /* else: not kept, the call goes on */
         memcpy(copy, vr, nvr * sizeof *vr);
@@ -568,7 +563,6 @@ static PyObject *vr_tuple(Bridge *b, int slot, const fmi2ValueReference vr[], si
 
 typedef enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING } Kind;
 
-static const char *const GETTERS[] = {"get_real", "get_integer", "get_boolean", "get_string"};
 
 /* The attribute names that fmi2SetReal (slot 0) or fmi2GetReal (slot 1) of the references `vrs` (the
    tuple vr_tuple kept in that slot) may write or read directly: slave.fmi_plain_names(call, vrs), asked
@@ -714,8 +708,8 @@ static fmi2Status get_values(fmi2Component c, const char *where, Kind kind, cons
     Py_XDECREF(vrs);
     if (res != NULL && PyList_Size(res) != (Py_ssize_t)nvr) {
         if (!PyErr_Occurred())
-            PyErr_Format(PyExc_ValueError, "%s returned %zd values for %zu references", GETTERS[kind],
-                         PyList_Size(res), nvr);
+            PyErr_Format(PyExc_ValueError, "%s returned %zd values for %zu references",
+                         METHOD_NAMES[METHOD_GET_REAL + kind], PyList_Size(res), nvr);
         Py_CLEAR(res);
     }
     for (i = 0; res != NULL && i < nvr; i++) {
