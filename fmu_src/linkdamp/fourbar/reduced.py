@@ -425,11 +425,6 @@ class ReducedFourBarModel:
         T = self._TG.reshape(2, N, 9, -1)
         return np.concatenate((np.einsum("b,ebk->ek", aa_c, T[0]), np.einsum("b,ebk->ek", aa_r, T[1])))
 
-    def _geometric(self, axial, aa_c, aa_r) -> np.ndarray:
-        N = self.n_el
-        v = np.concatenate(((axial[:N, None] * aa_c).ravel(), (axial[N:, None] * aa_r).ravel()))  # np.outer
-        return (v @ self._TG).reshape(self.n_dof, self.n_dof)
-
     def _state_axial(self, g, q) -> np.ndarray:
         """Element axial forces (coupler, rocker) [N] of the state q, shape (2 N,)."""
         return np.concatenate(((g.a_c @ self._DP[0]).reshape(self.n_el, -1) @ q,
@@ -440,7 +435,7 @@ class ReducedFourBarModel:
         if g.K is not None:
             return g.axial, g.K
         axial = self._state_axial(g, q)
-        return axial, g.Ke + self._geometric(axial, g.aa_c, g.aa_r)
+        return axial, g.Ke + (axial @ self._element_geometric(g.aa_c, g.aa_r)).reshape(self.n_dof, self.n_dof)
 
     def _damping_of(self, g, q, qd) -> np.ndarray:
         """C_r(q, q') of Eq. (11), shape (r, r): C_lin + S^T diag(d) S / omega."""
