@@ -272,14 +272,14 @@ def test_the_step_with_its_torque_and_outputs_in_one_call_equals_the_separate_ca
 
 
 def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
-    """The library beside the bundled package, named by the hash of the bundled C source: an FMU needs
-    no compiler at run time, and the package stays identical in every FMU."""
+    """The library beside the bundled package, named by the hash of the bundled C source and the compiler's
+    options: an FMU needs no compiler at run time, and the package stays identical in every FMU."""
     import hashlib
     import zipfile
 
     for path in fmu_paths.values():
         with zipfile.ZipFile(path) as z:
             source = z.read("resources/linkdamp/fourbar/_reduced_kernel.c")
-            name = f"_reduced_kernel-{hashlib.sha256(source).hexdigest()[:16]}.so"
+            name = f"_reduced_kernel-{hashlib.sha256(source + ' '.join(K.CFLAGS).encode()).hexdigest()[:16]}.so"
             assert f"resources/linkdamp/fourbar/{name}" in z.namelist(), path.name
             assert source == K.SOURCE.read_bytes()

@@ -10,8 +10,9 @@
  * (Gamma_2h = Gamma_h + Phi_h Gamma_h), with Gamma_h v = (E - O)^-1 (2 h_s P v) from the kept LU
  * factors and the last levels' Phi_k v as repeated products Phi_L (... (Phi_L v)) (phi_levels); the
  * damping C = C_lin + S^T diag(d) S / omega is applied to a vector as C_lin v + S^T (d S v) / omega where
- * only C v is needed (the outputs, the step-mean torque). With condensed directions (nc > 0,
- * ReducedFourBarModel(condense_above=...)) the step is that of the slow coordinates
+ * only C v is needed (the outputs, the step-mean torque), and in the later passes of the forcing iteration
+ * (C - C1) qd as (S T)^T ((d - d1) (S T qd)) / omega instead of (C - C1) formed. With condensed
+ * directions (nc > 0, ReducedFourBarModel(condense_above=...)) the step is that of the slow coordinates
  * (ReducedIntegrator._python_step), its damping T^T C_lin T + (S T)^T diag(d) (S T) / omega. ldk_advance
  * is one call per internal step of the FMU (the step, its step-mean crank torque, the outputs at its end),
  * which hands the step's midpoint and end geometries on to the torque and the outputs; the crank angle's
@@ -76,7 +77,8 @@ typedef struct {
 /* ------------------------------------------------------------------ small dense algebra */
 static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
 {   /* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two
-     * rows and four columns of c at a time in registers (the same bits as one element at a time) */
+     * rows and four (then two, then one) columns of c at a time in registers (the same bits as one element
+     * at a time) */
     int i = 0;
     for (; i + 2 <= m; i += 2) {
         const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
@@ -92,6 +94,17 @@ static void matmul_rows(int m, int n, const double *restrict a, const double *re
             }
             c0[j] = s00; c0[j + 1] = s01; c0[j + 2] = s02; c0[j + 3] = s03;
             c1[j] = s10; c1[j + 1] = s11; c1[j + 2] = s12; c1[j + 3] = s13;
+        }
+        for (; j + 2 <= n; j += 2) {
+            double s00 = 0.0, s01 = 0.0, s10 = 0.0, s11 = 0.0;
+            for (int k = 0; k < n; k++) {
+                const double *bk = b + (size_t)k * n + j;
+                const double x0 = a0[k], x1 = a1[k];
+                s00 += x0 * bk[0]; s01 += x0 * bk[1];
+                s10 += x1 * bk[0]; s11 += x1 * bk[1];
+            }
+            c0[j] = s00; c0[j + 1] = s01;
+            c1[j] = s10; c1[j + 1] = s11;
         }
         for (; j < n; j++) {
             double s0 = 0.0, s1 = 0.0;
@@ -208,14 +221,13 @@ static int lu(int n, double *a, int *piv)
                 double t = a[(size_t)k * n + j]; a[(size_t)k * n + j] = a[(size_t)p * n + j]; a[(size_t)p * n + j] = t;
             }
         const double inv = 1.0 / a[(size_t)k * n + k];
+        const double *restrict ak = a + (size_t)k * n;
         for (int i = k + 1; i < n; i++) {
-            double *ai = a + (size_t)i * n;
+            double *restrict ai = a + (size_t)i * n;
             const double f = ai[k] * inv;
             ai[k] = f;
-            if (f != 0.0) {
-                const double *ak = a + (size_t)k * n;
+            if (f != 0.0)
                 for (int j = k + 1; j < n; j++) ai[j] -= f * ak[j];
-            }
         }
     }
     return 1;
@@ -603,7 +615,7 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
-                   + ns * r + rr + ns;                    /* ST, Clc, x's fourth part */
+                   + ns * r + rr + 2 * ns;                /* ST, Clc, x's fourth and fifth parts */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -619,7 +631,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
-    w->x = p; p += 4 * ns + rr + 64;
+    w->x = p; p += 5 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
     w->Phi = p; p += 16 * nn;
     w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
@@ -874,7 +886,12 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
     for (int k = 1; k <= m->max_passes; k++) {
         double *fv = w.tmp;         /* the load f (nd,) */
         const double *Cd = w.C;
-        if (!nc) {
+        /* a later pass of the forcing iteration needs only (C - C1) qd_est of the damping, not C: d of the
+         * pass (w.x + 2 ns) against d of pass 1 (w.x + 4 ns) */
+        const int delta = forcing && have_ex && m->law;
+        if (delta) {
+            if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
+        } else if (!nc) {
             if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
         } else if (!m->law) Cd = w.Clc;
         else {      /* C_c = T^T C_lin T + (S T)^T diag(d) (S T) / omega */
@@ -886,7 +903,18 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             for (int t = 0; t < dd; t++) w.Cc[t] = w.Clc[t] + sds[t] * inv_omega;
             Cd = w.Cc;
         }
-        if (forcing && have_ex) {
+        if (delta) {
+            /* f = p - (C - C1) qd_est = p - (S T)^T ((d - d1) (S T qd_est)) / omega   ((K - K1) is zero: K is of
+             * the crank state only; S T = S without condensation) */
+            const int ns = m->n_el * (1 + m->ng);
+            const double *ST = nc ? w.ST : g.S, *d = w.x + 2 * ns, *d1 = w.x + 4 * ns;
+            double *y = w.x + 3 * ns, *cv = w.acc;
+            matvec(ns, nd, ST, z_est + r, y);
+            for (int i = 0; i < ns; i++) y[i] = (d[i] - d1[i]) * y[i];
+            vecmat(ns, nd, nd, y, ST, cv);
+            const double inv_omega = 1.0 / g.omega;
+            for (int i = 0; i < nd; i++) fv[i] = pd[i] - cv[i] * inv_omega;
+        } else if (forcing && have_ex) {
             /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
             for (int i = 0; i < nd; i++) {
                 double sacc = 0.0;
@@ -898,6 +926,10 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             info[2] += 1.0;
             have_ex = 1;
             memcpy(w.C1, Cd, sizeof(double) * dd);
+            if (forcing && m->law) {       /* d of pass 1 */
+                const int ns = m->n_el * (1 + m->ng);
+                memcpy(w.x + 4 * ns, w.x + 2 * ns, sizeof(double) * ns);
+            }
             matvec(d2, d2, w.F, y0, w.base);
             memcpy(fv, pd, sizeof(double) * nd);
         }
@@ -1168,4 +1200,13 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
         }
     }
     return status;
+}
+
+/* ldk_advance with its scalar arguments in one block (one foreign call with four pointers from Python:
+ * kernel.py's ReducedKernel.advance): args = [t0, dt, outputs (0 or 1), t_out, the crank motion (t0, theta0,
+ * omega0, alpha)]; res = [info (5), out (14)] */
+int ldk_advance_block(const ldk_model *m, const double *args, const double *z0, double *z_out, double *res)
+{
+    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[2] != 0.0, args[3],
+                       z_out, res, res + 5);
 }

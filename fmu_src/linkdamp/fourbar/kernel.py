@@ -3,7 +3,7 @@
 :class:`ReducedKernel` holds, for one ReducedFourBarModel, the C view of its tensors
 (``ldk_model`` of _reduced_kernel.c) and runs there what ReducedIntegrator.step and
 ReducedFourBarModel.outputs do in Python, with the same arithmetic up to the order of
-summation (tests/test_reduced_kernel.py: ~1e-13 relative); ``advance`` (ldk_advance) takes an internal
+summation (tests/test_reduced_kernel.py: ~1e-13 relative); ``advancer`` (ldk_advance) takes an internal
 step, its step-mean crank torque and the outputs at its end in one call, sharing the crank states'
 matrices (an angle cache of the last few crank angles' parts: the same bits). The Python code stays the
 reference and the fallback: the kernel covers the FMU's configurations (kinetostatic or no
@@ -15,9 +15,10 @@ gives the exact messages and exceptions.
 The library: ``_reduced_kernel-<hash>.so`` beside this module (the FMU ships it, built by
 build/build.py), else compiled once from the C source with the system's C compiler ($CC, cc,
 gcc or clang) into a cache folder ($LINKDAMP_KERNEL_CACHE, else the user's cache folder or the
-temporary folder); <hash> is that of the source, so a stale library is never loaded. If neither
-works, or the environment variable LINKDAMP_KERNEL is "python", the models run the Python code
-and say why once on the "linkdamp" logger (warning; info for the explicit choice).
+temporary folder); <hash> is that of the source and the compiler's options (CFLAGS), so a stale
+library is never loaded. If neither works, or the environment variable LINKDAMP_KERNEL is "python",
+the models run the Python code and say why once on the "linkdamp" logger (warning; info for the
+explicit choice).
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ import hashlib
 import logging
 import os
 import shutil
+import struct
 import subprocess
 import tempfile
 from pathlib import Path
@@ -35,7 +37,7 @@ import numpy as np
 from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
 
 __all__ = ["ReducedKernel", "load_library", "library_name", "compile_library", "unsupported", "ENV_VAR",
-           "CACHE_VAR", "SOURCE"]
+           "CACHE_VAR", "SOURCE", "CFLAGS"]
 
 log = logging.getLogger("linkdamp")
 
@@ -62,9 +64,16 @@ class _Model(ctypes.Structure):
                                                         "g_turns", "mkc0")])
 
 
+# the compiler's options: ISO C99 (no contraction into fused multiply-adds: the same bits as the separate
+# operations), unrolled loops (fewer instructions in the short loops of the small matrices; the same
+# operations in the same order)
+CFLAGS = ("-O3", "-funroll-loops", "-std=c99", "-fPIC", "-shared")
+
+
 def library_name() -> str:
-    """_reduced_kernel-<first 16 hex digits of the source's sha256>.so."""
-    return f"_reduced_kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
+    """_reduced_kernel-<first 16 hex digits of the sha256 of the source and CFLAGS>.so."""
+    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()
+    return f"_reduced_kernel-{digest[:16]}.so"
 
 
 def _compiler() -> str | None:
@@ -85,7 +94,7 @@ def compile_library(out_dir: Path) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
     try:
-        run = subprocess.run([cc, "-O3", "-std=c99", "-fPIC", "-shared", "-o", tmp, str(SOURCE), "-lm"],
+        run = subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"],
                              capture_output=True, text=True)
         if run.returncode != 0:
             raise RuntimeError(f"{cc} failed on {SOURCE.name}: {run.stderr.strip()[:500]}")
@@ -136,6 +145,8 @@ def load_library():
             lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
                                         c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
             lib.ldk_advance.restype = ctypes.c_int
+            lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
+            lib.ldk_advance_block.restype = ctypes.c_int
             lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
             lib.ldk_workspace.restype = ctypes.c_size_t
             lib.ldk_keep_size.argtypes = [ctypes.c_int] * 3
@@ -231,10 +242,8 @@ class ReducedKernel:
         self._work_size = None
         self._out = np.empty(len(OUTPUT_KEYS))
         self._info = np.empty(3)
-        # ldk_advance's arrays: z0, z, info, out (their addresses once)
+        # ldk_advance's state arrays z0, z (their addresses once; shared by the integrators' advancers)
         self._z_in, self._z_out = np.empty(2 * r), np.empty(2 * r)
-        self._advance_info, self._advance_out = np.empty(5), np.empty(3 + len(OUTPUT_KEYS))
-        self._advance_ptr = tuple(_ptr(a) for a in (self._z_in, self._z_out, self._advance_info, self._advance_out))
 
     def _workspace(self, m: _Model, kc: int) -> np.ndarray:
         size = self.lib.ldk_workspace(m.r, m.n_el, m.ng, m.harmonics, kc)
@@ -252,20 +261,36 @@ class ReducedKernel:
         m.coef, m.scale, m.work = _ptr(coef), _ptr(scale), _ptr(work)
         return m, (coef, scale, work)
 
-    def advance(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion, t_out: float | None):
-        """ldk_advance, the step of ``step`` with its step-mean crank torque and, at the last internal step
-        (t_out [s]: the time of the outputs; None: not), the outputs there: (status, z, passes, change,
-        exponentials, mean torque [N m] or None, extra or None), extra = a list of 13 floats: the 11 outputs
-        (OUTPUT_KEYS), the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of
-        z. None where the part failed (the caller computes it in Python). z0: float64 of shape (2 r,)."""
-        info, out, z_in, z_out, ptr = self._advance_info, self._advance_out, self._z_in, self._z_out, self._advance_ptr
-        z_in[:] = z0      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
-        status = self.lib.ldk_advance(ctypes.addressof(m), ptr[0], t0, dt, motion.t0, motion.theta0,
-                                      motion.omega0, motion.alpha, t_out is not None,
-                                      0.0 if t_out is None else t_out, ptr[1], ptr[2], ptr[3])
-        mean = float(out[0]) if info[3] else None
-        extra = out[1:].tolist() if (t_out is not None and info[4]) else None
-        return status, z_out.copy(), int(info[0]), float(info[1]), int(info[2]), mean, extra
+    def advancer(self, m: _Model):
+        """ldk_advance for the integrator's view m (for_integrator) as a function advance(z0, t0, dt, motion,
+        t_out): the step of ``step`` with its step-mean crank torque and, at the last internal step (t_out [s]:
+        the time of the outputs; None: not), the outputs there: (status, z, passes, change, exponentials,
+        mean torque [N m] or None, extra or None), extra = a list of 13 floats: the 11 outputs (OUTPUT_KEYS),
+        the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of z. None where the
+        part failed (the caller computes it in Python). z0: float64 of shape (2 r,); t0, dt, t_out and the
+        motion's fields: floats.
+
+        One foreign call per step (ldk_advance_block): the scalars packed into one block, the results in one
+        array read by one tolist, the pointers prepared once (ctypes converts no argument per call)."""
+        z_in, z_out = self._z_in, self._z_out
+        args = (ctypes.c_double * 8)()
+        res = np.empty(5 + 3 + len(OUTPUT_KEYS))
+        pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
+                                                      _ptr(z_out), _ptr(res)))
+        call, pack = self.lib.ldk_advance_block, struct.Struct("8d").pack_into
+
+        def advance(z0, t0, dt, motion, t_out):
+            z_in[:] = z0      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
+            if t_out is None:
+                pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+            else:
+                pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+            status = call(*pointers)
+            v = res.tolist()    # info (5), out (14)
+            extra = v[6:] if (t_out is not None and v[4]) else None
+            return status, z_out.copy(), int(v[0]), v[1], int(v[2]), (v[5] if v[3] else None), extra
+
+        return advance
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
         """(status, z, passes, change, exponentials) of ldk_step; status STATUS_OK, STATUS_NOT_CONVERGED or a

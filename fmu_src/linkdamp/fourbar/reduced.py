@@ -678,6 +678,8 @@ class ReducedIntegrator:
         self._key = None
         self.exponentials = 0
         self._compiled = None      # the kernel's view with this integrator's settings (after the first step)
+        self._advance = None       # its ldk_advance (ReducedKernel.advancer)
+        self._z_shape = (2 * self.n_dof,)
 
     def _scale(self, F) -> np.ndarray:
         """F_B = F * ratio = D^-1 F D (D = diag(s), powers of two, from the undamped part of the first F)."""
@@ -755,6 +757,7 @@ class ReducedIntegrator:
                 k = self.system._kernel
                 compiled = self._compiled = (k,) + k.for_integrator(self.iteration, self.tol, self.max_passes,
                                                                     self._coef, self._balance)
+                self._advance = k.advancer(compiled[1])
             if z0a.shape == (2 * n,) and compiled is not None:
                 status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
                 self.exponentials += exps
@@ -783,11 +786,10 @@ class ReducedIntegrator:
 
         With the compiled kernel, one call (linkdamp.fourbar.kernel: ldk_advance) whose crank states'
         matrices are shared: the same numbers as ``step`` and the separate calls."""
-        compiled = self._compiled
-        if (compiled is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
-                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == (2 * self.n_dof,)):
-            status, z, passes, change, exps, mean, extra = compiled[0].advance(compiled[1], z0, t0, dt, motion,
-                                                                               t_out)
+        advance = self._advance
+        if (advance is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
+                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == self._z_shape):
+            status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)
             self.exponentials += exps
             step = self._compiled_result(status, z, passes, change)
             if step is not None and not step.converged:
