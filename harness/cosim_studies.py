@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.ticker import NullFormatter
 
 from linkdamp.fourbar import FourBarModel
+from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA
 
 from .coupling import CouplingError, CouplingMaster, CouplingOptions
@@ -28,13 +29,15 @@ from .signals import observed_order
 __all__ = ["ALGORITHMS", "DEFAULT_STEPS", "REFERENCES", "STUDY_STEPS", "coupling_study", "merge_studies",
            "flywheel_stability", "predicted_drift", "coupling_error_figure", "iterations_figure", "step_study",
            "window_errors", "interface_work", "interface_floor", "linkage_floor", "internal_step_dissipation",
-           "internal_step_figure"]
+           "internal_step_figure", "CRANK_HOLDS", "crank_hold_study"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 DEFAULT_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
 STUDY_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)
 REFERENCES = ("physical", "zero_order_hold")
 METRICS = ("speed_end", "speed_rms", "torque_rms", "strain_rms")
+#: The crank motions of :func:`crank_hold_study`.
+CRANK_HOLDS = ("linear", "hermite", "hermite_motor", "exact")
 
 
 def _on_step(reference, h: float) -> np.ndarray:
@@ -333,6 +336,141 @@ def linkage_floor(ref, h: float, fmu_dir=None, parameters: dict | None = None) -
             rows[k + 1] = read()
     return structured({"time": at["time"], "motor.speed": w,
                        **{f"linkage.{o}": rows[:, j] for j, o in enumerate(LINKAGE_OUTPUTS)}})
+
+
+def _linkage_model(fmu_dir=None):
+    """(ReducedFourBarModel, ReducedIntegrator, internal_step [s]) with the ElasticLinkage FMU's parameter
+    start values (its modelDescription): the model and integrator its doStep runs."""
+    from dataclasses import fields
+
+    from linkdamp.fourbar import FourBarParameters
+    from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
+
+    from .fmi import Archive
+    from .motor_linkage import fmu_paths
+
+    v = Archive.load(fmu_paths(fmu_dir)["linkage"]).start_values()
+    params = FourBarParameters(**{f.name: v[f.name] for f in fields(FourBarParameters) if f.name in v})
+    if not v["reduced_basis_size"]:
+        raise ValueError("the ElasticLinkage FMU's default model is the full one (reduced_basis_size 0)")
+    model = ReducedFourBarModel(params, int(v["reduced_basis_size"]), condense_above=v["condensation_frequency"] or None)
+    scheme = ("exponential", "forcing")[int(v["iteration_scheme"])]
+    integrator = ReducedIntegrator(model, tol=float(v["iteration_tolerance"]), pade_delta=float(v["pade_tolerance"]),
+                                   iteration=scheme)
+    return model, integrator, float(v["internal_step"])
+
+
+def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_steps=(None,), windows=None,
+                     fmu_dir=None, motor=None) -> dict:
+    """What the linkage's side of the exchange can reach with a better crank motion than a speed linear
+    over each communication step, at model level (no master, no FMI): the linkage model of the
+    ElasticLinkage FMU (its parameter start values, :func:`_linkage_model`) stepped over each
+    communication step h [s] of `steps`, in equal internal steps of at most internal_step [s] (None: the
+    FMU's own), on the monolithic reference's crank motion in one of CRANK_HOLDS:
+
+    - "linear": the speed linear over the step through the reference's ω_k, ω_(k+1) (the first-order hold
+      the FMU is handed, fmi2SetRealInputDerivatives order 1; α the secant over the step);
+    - "hermite": the cubic Hermite speed through (ω_k, α_k) and (ω_(k+1), α_(k+1)), the reference's crank
+      acceleration at the points (linkdamp.kinematics.PolynomialCrankMotion.hermite; C¹ at the points);
+    - "hermite_motor": the same with α_k from the motor's equation J_c α = n k i − b n² ω − T at the
+      reference's current and speed, T the reference torque averaged over the step ending at t_k (the
+      held load crank_torque_mean a motor FMU sees): the slope a motor FMU could report itself;
+    - "exact": the reference's own motion (its cubic Hermite on its own grid): no interface error, the
+      linkage's own step and model error alone.
+
+    ref: a :func:`harness.monolithic.simulate_monolithic` record from rest on a grid that every step
+    divides. windows: {name: (lo, hi)} [s] (default run-up [0, 0.1] and steady [0.3, end] as far as ref
+    reaches). motor: linkdamp.motor.DcMotorParameters of the reference (default the DcMotor FMU's with
+    no flywheel). Returns {"rows": [{hold, step, internal_step, substeps, cpu_seconds, "<window>.<error>"
+    of :func:`window_errors`}], "windows"}; the linkage starts at rest undeformed (quasi-static at ω = 0)
+    as the FMU and the reference do.
+    """
+    from linkdamp.motor import crank_side_inertia
+
+    unknown = [h for h in holds if h not in CRANK_HOLDS]
+    if unknown:
+        raise ValueError(f"holds must be among {CRANK_HOLDS}, got {unknown}")
+    t_ref = ref["time"]
+    end = float(t_ref[-1])
+    windows = dict(windows) if windows is not None else \
+        {"runup": (0.0, min(0.1, end)), **({"steady": (0.3, end)} if end > 0.3 else {})}
+    if motor is None:
+        motor = replace(motor_physics(fmu_dir), flywheel_inertia=0.0)
+    grid = float(t_ref[1] - t_ref[0])
+    W, A, TH, T = ref["motor.speed"], ref["crank_acceleration"], ref["motor.angle"], ref["motor.load_torque"]
+    dense = _ReferenceMotion(t_ref, TH, W, A)
+    rows = []
+    for h in steps:
+        idx = _on_step(ref, h)
+        at = ref[idx]
+        tk, wk, ak = at["time"], at["motor.speed"], at["crank_acceleration"]
+        if "hermite_motor" in holds:
+            work = np.concatenate(([0.0], np.cumsum(0.5 * (T[1:] + T[:-1]) * np.diff(t_ref))))[idx]
+            mean = np.concatenate(([T[0]], np.diff(work) / np.diff(tk)))
+            n = motor.gear_ratio
+            a_motor = (n * motor.torque_constant * at["motor.current"] - motor.viscous_friction * n * n * wk
+                       - mean) / crank_side_inertia(motor)
+        for hold in holds:
+            for internal in internal_steps:
+                model, integrator, default_internal = _linkage_model(fmu_dir)
+                m_sub = max(1, math.ceil(h / (internal or default_internal) * (1.0 - 1e-12)))
+                c0 = _time.process_time()
+                z = model.quasi_static_state(0.0, CrankMotion(0.0, float(TH[0]), float(W[0]), 0.0))
+                theta = float(at["motor.angle"][0])
+                out = {k: np.empty(len(tk)) for k in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain",
+                                                       "crank_torque_mean")}
+                first = model.outputs(0.0, z, CrankMotion(0.0, theta, float(wk[0]), 0.0))
+                for k in out:
+                    out[k][0] = first.get(k, first["crank_torque"])
+                for k in range(len(tk) - 1):
+                    t0, dt = float(tk[k]), float(tk[k + 1] - tk[k])
+                    w0, w1 = float(wk[k]), float(wk[k + 1])
+                    if hold == "linear":
+                        motion = CrankMotion(t0, theta, w0, (w1 - w0) / dt)
+                    elif hold == "exact":
+                        motion = dense
+                    else:
+                        a = ak if hold == "hermite" else a_motor
+                        motion = PolynomialCrankMotion.hermite(t0, theta, dt, w0, w1, float(a[k]), float(a[k + 1]))
+                    work_k = 0.0
+                    for j in range(m_sub):
+                        step, mean_j, _ = integrator.step_with_torque(z, t0 + j * dt / m_sub, dt / m_sub, motion)
+                        if not step.converged:
+                            raise RuntimeError(f"crank_hold_study: {hold}, h = {h!r} s: the linkage step from "
+                                               f"t = {t0 + j * dt / m_sub!r} s did not converge ({step.message})")
+                        z = step.z
+                        work_k += mean_j * dt / m_sub
+                    theta = motion.state(t0 + dt)[0]
+                    o = model.outputs(t0 + dt, z, motion)
+                    for name in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain"):
+                        out[name][k + 1] = o[name]
+                    out["crank_torque_mean"][k + 1] = work_k / dt
+                run = structured({"time": tk, "motor.speed": wk, **{f"linkage.{k}": v for k, v in out.items()}})
+                row = {"hold": hold, "step": float(h), "internal_step": float(dt / m_sub), "substeps": m_sub,
+                       "cpu_seconds": _time.process_time() - c0}
+                for w, (lo, hi) in windows.items():
+                    e = window_errors(run, at, lo, hi)
+                    row.update({f"{w}.{q}": e[q] for q in ("torque_rms", "coupler_strain_rms", "rocker_strain_rms")})
+                rows.append(row)
+    return {"rows": rows, "windows": windows, "reference_grid": grid}
+
+
+class _ReferenceMotion(CrankMotion):
+    """The monolithic reference's crank motion at any t [s]: the cubic Hermite of its speed and crank
+    acceleration on its own grid (times, angles [rad], speeds [rad/s], accelerations [rad/s²]; shapes
+    (n,)), the angle its exact integral from the grid point before. A CrankMotion subclass, so the
+    model takes its Python step, which evaluates ``state``."""
+
+    def __init__(self, times, angles, speeds, accelerations):
+        super().__init__(0.0, float(angles[0]), float(speeds[0]), float(accelerations[0]))
+        for name, x in zip(("t", "th", "w", "a"), (times, angles, speeds, accelerations)):
+            object.__setattr__(self, name, np.asarray(x, dtype=float))
+        object.__setattr__(self, "h", float(self.t[1] - self.t[0]))
+
+    def state(self, t: float):
+        k = min(max(int(math.floor(t / self.h + 1e-9)), 0), len(self.t) - 2)
+        return PolynomialCrankMotion.hermite(float(self.t[k]), float(self.th[k]), self.h, float(self.w[k]),
+                                             float(self.w[k + 1]), float(self.a[k]), float(self.a[k + 1])).state(t)
 
 
 def internal_step_dissipation(fmu_dir=None, periods_per_revolution=(1200, 600, 300, 240, 220, 200, 160, 150, 140, 130,

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FourBarGeometry", "CrankMotion"]
+__all__ = ["FourBarGeometry", "CrankMotion", "PolynomialCrankMotion"]
 
 
 def _length(value, name: str) -> float:
@@ -66,6 +66,51 @@ class CrankMotion:
         """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
         s = t - self.t0
         return self.theta0 + self.omega0 * s + 0.5 * self.alpha * s * s, self.omega0 + self.alpha * s, self.alpha
+
+
+
+@dataclass(frozen=True)
+class PolynomialCrankMotion(CrankMotion):
+    """theta(t) = theta0 + omega0 s + alpha s^2 / 2 + jerk s^3 / 6 + jerk_rate s^4 / 24, s = t - t0: a crank
+    speed cubic in time (alpha [rad/s^2] at t0, jerk [rad/s^3] at t0, jerk_rate [rad/s^4]; finite numbers).
+
+    A subclass, not two more fields of CrankMotion: the compiled reduced-model kernel
+    (linkdamp.fourbar.kernel) takes the motion as (t0, theta0, omega0, alpha) and is used only for an
+    exact CrankMotion, so this motion always takes the Python step, which evaluates ``state``. With
+    jerk = jerk_rate = 0 it is the CrankMotion of the same four numbers.
+    """
+
+    jerk: float = 0.0
+    jerk_rate: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name in ("jerk", "jerk_rate"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(v):
+                raise ValueError(f"crank motion {name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    @classmethod
+    def hermite(cls, t0: float, theta0: float, h: float, omega0: float, omega1: float, alpha0: float,
+                alpha1: float) -> "PolynomialCrankMotion":
+        """The cubic Hermite crank speed over [t0, t0 + h] [s]: omega0, alpha0 at t0 and omega1, alpha1 at
+        t0 + h [rad/s, rad/s^2]; theta0 [rad] at t0. Its angle advance over the step is
+        h (omega0 + omega1) / 2 + h^2 (alpha0 - alpha1) / 12 (the corrected trapezoidal rule, exact for it)."""
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"the Hermite step h must be > 0 [s], got {h!r}")
+        d = (omega1 - omega0) / h
+        c2 = (3.0 * d - 2.0 * alpha0 - alpha1) / h          # omega = omega0 + alpha0 s + c2 s^2 + c3 s^3
+        c3 = (alpha0 + alpha1 - 2.0 * d) / (h * h)
+        return cls(t0, theta0, omega0, alpha0, 2.0 * c2, 6.0 * c3)
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
+        s = t - self.t0
+        a, j, q = self.alpha, self.jerk, self.jerk_rate
+        return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0))),
+                self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)), a + s * (j + 0.5 * s * q))
 
 
 @dataclass(frozen=True)
