@@ -37,7 +37,7 @@ STUDY_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)
 REFERENCES = ("physical", "zero_order_hold")
 METRICS = ("speed_end", "speed_rms", "torque_rms", "strain_rms")
 #: The crank motions of :func:`crank_hold_study`.
-CRANK_HOLDS = ("linear", "hermite", "hermite_motor", "exact")
+CRANK_HOLDS = ("linear", "hermite", "hermite_motor", "quintic", "exact")
 
 
 def _on_step(reference, h: float) -> np.ndarray:
@@ -375,8 +375,14 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
     - "hermite_motor": the same with α_k from the motor's equation J_c α = n k i − b n² ω − T at the
       reference's current and speed, T the reference torque averaged over the step ending at t_k (the
       held load crank_torque_mean a motor FMU sees): the slope a motor FMU could report itself;
+    - "quintic": the quintic Hermite speed through (ω, α, dα/dt) at both points, dα/dt of the reference
+      by five-point differences on its grid (what a C² exchange would carry: it needs the rate of the
+      crank torque, which neither FMU reports);
     - "exact": the reference's own motion (its cubic Hermite on its own grid): no interface error, the
       linkage's own step and model error alone.
+
+    "hermite" is also what a motor FMU would report if it had the linkage's instantaneous torque at the
+    point: the reference's α solves the motor's equation with it, exactly.
 
     ref: a :func:`harness.monolithic.simulate_monolithic` record from rest on a grid that every step
     divides. windows: {name: (lo, hi)} [s] (default run-up [0, 0.1] and steady [0.3, end] as far as ref
@@ -410,6 +416,10 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
             n = motor.gear_ratio
             a_motor = (n * motor.torque_constant * at["motor.current"] - motor.viscous_friction * n * n * wk
                        - mean) / crank_side_inertia(motor)
+        if "quintic" in holds:
+            jerk = np.gradient(A, grid, edge_order=2)
+            jerk[2:-2] = (A[:-4] - 8.0 * A[1:-3] + 8.0 * A[3:-1] - A[4:]) / (12.0 * grid)
+            jk = jerk[idx]
         for hold in holds:
             for internal in internal_steps:
                 model, integrator, default_internal = _linkage_model(fmu_dir)
@@ -429,6 +439,9 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
                         motion = CrankMotion(t0, theta, w0, (w1 - w0) / dt)
                     elif hold == "exact":
                         motion = dense
+                    elif hold == "quintic":
+                        motion = _SpeedPolynomial.quintic_hermite(t0, theta, dt, (w0, float(ak[k]), float(jk[k])),
+                                                                  (w1, float(ak[k + 1]), float(jk[k + 1])))
                     else:
                         a = ak if hold == "hermite" else a_motor
                         motion = PolynomialCrankMotion.hermite(t0, theta, dt, w0, w1, float(a[k]), float(a[k + 1]))
@@ -453,6 +466,32 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
                     row.update({f"{w}.{q}": e[q] for q in ("torque_rms", "coupler_strain_rms", "rocker_strain_rms")})
                 rows.append(row)
     return {"rows": rows, "windows": windows, "reference_grid": grid}
+
+
+class _SpeedPolynomial(CrankMotion):
+    """A crank speed polynomial in s = t − t0: ω = Σ c_i s^i (coefficients c, shape (m,)), the angle its
+    integral from theta0 [rad] (a CrankMotion subclass: the model's Python step, which evaluates ``state``)."""
+
+    def __init__(self, t0: float, theta0: float, coefficients):
+        c = np.asarray(coefficients, dtype=float)
+        super().__init__(float(t0), float(theta0), float(c[0]), float(c[1]) if c.size > 1 else 0.0)
+        object.__setattr__(self, "c", c)
+        object.__setattr__(self, "c_angle", np.concatenate(([theta0], c / np.arange(1, c.size + 1))))
+        object.__setattr__(self, "c_rate", c[1:] * np.arange(1, c.size))
+
+    @classmethod
+    def quintic_hermite(cls, t0: float, theta0: float, h: float, start, end) -> "_SpeedPolynomial":
+        """Through (ω, α, dα/dt) = start at t0 and end at t0 + h [s]."""
+        rows = [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0],
+                [1, h, h ** 2, h ** 3, h ** 4, h ** 5], [0, 1, 2 * h, 3 * h ** 2, 4 * h ** 3, 5 * h ** 4],
+                [0, 0, 2, 6 * h, 12 * h ** 2, 20 * h ** 3]]
+        return cls(t0, theta0, np.linalg.solve(np.array(rows, dtype=float), np.array([*start, *end], dtype=float)))
+
+    def state(self, t: float):
+        s = t - self.t0
+        return (float(np.polynomial.polynomial.polyval(s, self.c_angle)),
+                float(np.polynomial.polynomial.polyval(s, self.c)),
+                float(np.polynomial.polynomial.polyval(s, self.c_rate)))
 
 
 class _ReferenceMotion(CrankMotion):

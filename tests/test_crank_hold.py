@@ -149,3 +149,32 @@ def test_cubic_hermite_speed_helps_only_with_internal_substeps_and_the_true_acce
         assert e[("hermite", h, n4)] < 0.5 * e[("linear", h, n4)], h
         assert abs(e[("linear", h, n4)] - e[("linear", h, 1)]) < 0.05 * e[("linear", h, 1)], h
     assert e[("hermite_motor", 1e-3, 4)] > 0.9 * e[("linear", 1e-3, 4)]
+
+
+def test_quintic_speed_through_two_derivatives_is_closer_still(hold_study):
+    """The quintic Hermite speed through (ω, α, dα/dt) of the reference at both points, in substeps of
+    h/4: at 1 ms at least three times closer than the cubic (measured 2.14 % against 10.6 %), still
+    above the exact motion's 1.73 % (the same substeps) and far above 0.1 %."""
+    e = hold_study
+    assert e[("quintic", 1e-3, 4)] < e[("hermite", 1e-3, 4)] / 3
+    assert e[("exact", 1e-3, 4)] < e[("quintic", 1e-3, 4)]
+    assert e[("quintic", 1e-3, 4)] > 0.01
+
+
+def test_quintic_hermite_reproduces_a_quintic_speed():
+    """harness.cosim_studies' quintic Hermite speed from the value and two derivatives at both ends of a
+    speed that is itself quintic in time is that speed; the angle is its integral."""
+    from harness.cosim_studies import _SpeedPolynomial
+
+    c = np.array([20.0, 300.0, -2e5, 4e7, 3e10, -2e13])
+    h, t0 = 1e-3, 0.2
+
+    def at(s):
+        return (np.polynomial.polynomial.polyval(s, c), np.polynomial.polynomial.polyval(s, c[1:] * np.arange(1, 6)),
+                np.polynomial.polynomial.polyval(s, c[2:] * np.arange(2, 6) * np.arange(1, 5)))
+    m = _SpeedPolynomial.quintic_hermite(t0, 0.5, h, at(0.0), at(h))
+    for s in (0.0, 0.3e-3, 0.7e-3, h):
+        _, w, al = m.state(t0 + s)
+        assert (w, al) == (pytest.approx(at(s)[0], rel=1e-12), pytest.approx(at(s)[1], rel=1e-8, abs=1e-6))
+    angle = 0.5 + np.polynomial.polynomial.polyval(h, np.concatenate(([0.0], c / np.arange(1, 7))))
+    assert m.state(t0 + h)[0] == pytest.approx(angle, rel=1e-14)
