@@ -298,6 +298,29 @@ def exudyn_settings(elements: int, dt: float) -> str:
     return f"ANCF {elements} el./link, dt {dt * 1e3:g} ms, generalized-alpha, sparse"
 
 
+COARSE_STEPS = (4e-3, 5e-3, 6e-3, 8e-3, 10e-3, 12e-3)  # [s], tried finest first
+COARSE_CONDENSATION = 400.0  # [Hz]: no dynamic direction near these steps' frequencies
+
+
+def coarsest_condensed_step(ref: np.ndarray, quick: bool) -> tuple[float, str]:
+    """The coarsest of COARSE_STEPS up to which the reduced model condensed above COARSE_CONDENSATION keeps
+    the scenario's peak mid strains within 1 % of `ref` (the full model refined) at every step tried:
+    (step [ms], a note with each step tried and its errors). The exponential step is exact for the
+    homogeneous part, so with the directions above 400 Hz condensed the step is bounded by the load's
+    harmonics and the crank speed's sampling, not by the stiffest mode."""
+    tried, best = [], 2e-3   # none within 1 %: the 2 ms of the rows above
+    for dt in COARSE_STEPS[:3] if quick else COARSE_STEPS:
+        peaks = linkage_model_run(dt, "forcing", reduced=DEFAULT_BASIS_SIZE, condense_above=COARSE_CONDENSATION)
+        e = np.abs(peaks / ref - 1.0) * 100.0
+        tried.append(f"{dt * 1e3:g} ms {e[0]:.2f} % / {e[1]:.2f} %")
+        if not np.all(e <= 1.0):
+            break
+        best = dt
+    return best * 1e3, (f"Coarsest step of the reduced model condensed above {COARSE_CONDENSATION:g} Hz with "
+                        f"every finer step tried within 1 % (peak mid strains, coupler / rocker): "
+                        f"{'; '.join(tried)}.")
+
+
 def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
     from . import bench_exudyn
     from .fmi import fmu_path
@@ -327,9 +350,15 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
                   *[(red + ", Python step", ms, "forcing", {"reduced": r, "kernel": False}) for ms in (1, 2)]]
     modes = FMU_MODES + (("reduced_basis_size 0 (full model)", {"reduced_basis_size": 0}),
                          ("iteration_scheme 0 (paper)", {"iteration_scheme": 0}))
-    runs = [(label, f"{kw.get('elements', 4)} el./link, dt {ms} ms, {('fast', 'paper')[it == 'exponential']} "
-             "iteration", lambda ms=ms, it=it, kw=kw: linkage_model_run(ms * 1e-3, it, **kw))
-            for label, ms, it, kw in model_rows]
+    coarse = coarsest_condensed_step(ref, quick)
+    notes.append(coarse[1])
+    model_rows.append((f"reduced model (r = {r} of 24, condensed above {COARSE_CONDENSATION:g} Hz), coarsest step",
+                       coarse[0], "forcing", dict(reduced=r, condense_above=COARSE_CONDENSATION)))
+    runs, steps = [], {}   # steps: the model rows' integrator step [s] (the FMU rows': 1 ms)
+    for label, ms, it, kw in model_rows:
+        settings = f"{kw.get('elements', 4)} el./link, dt {ms:g} ms, {('fast', 'paper')[it == 'exponential']} iteration"
+        runs.append((label, settings, lambda ms=ms, it=it, kw=kw: linkage_model_run(ms * 1e-3, it, **kw)))
+        steps[(label, settings)] = ms * 1e-3
     runs += [("ElasticLinkage.fmu, FMU2Slave loop", f"{mode}, 1 ms", lambda p=p: linkage_fmu(fmu, **p))
              for mode, p in modes]
     runs += [("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
@@ -339,8 +368,7 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
         timing = timed(fn, repeat)
         walls[(label, settings)] = timing[1]
         lines.append(_row(label, settings, SCENARIO_END, timing, err(timing[0])))
-    per_step = {key: wall / round(SCENARIO_END / (2e-3 if "dt 2 ms" in key[1] else 1e-3)) * 1e6
-                for key, wall in walls.items()}
+    per_step = {key: wall / round(SCENARIO_END / steps.get(key, 1e-3)) * 1e6 for key, wall in walls.items()}
     notes.append("Wall time per step (model rows: per integrator step with its outputs; FMU rows: per 1 ms "
                  "communication step, everything included): " + "; ".join(
                      f"{label} ({settings}): {us:.0f} µs" for (label, settings), us in per_step.items()) + ".")
@@ -589,8 +617,9 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
 
 
 def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
-    """Section 1's linkage FMU speed rows (FMU_MODES), the FMI floor and Exudyn at `exudyn` (elements per
-    link, dt [s]) in one run; times only (the peaks are printed, the errors are section 1's)."""
+    """Section 1's linkage FMU speed rows (FMU_MODES), the model alone at the FMU's defaults (1 and 2 ms) and
+    at its coarsest step, the FMI floor and Exudyn at `exudyn` (elements per link, dt [s]) in one run; times
+    only (the peaks are printed, the errors are section 1's)."""
     from . import bench_exudyn
     from .fmi import fmu_path
 
@@ -599,6 +628,11 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
+    for cond, dt in ((DEFAULT_CONDENSATION, 1e-3), (DEFAULT_CONDENSATION, 2e-3), (COARSE_CONDENSATION, 8e-3)):
+        runs.append((f"model alone (reduced r = {DEFAULT_BASIS_SIZE}, condensed above {cond:g} Hz)",
+                     f"dt {dt * 1e3:g} ms, fast iteration, construction included",
+                     lambda cond=cond, dt=dt: linkage_model_run(dt, "forcing", reduced=DEFAULT_BASIS_SIZE,
+                                                                condense_above=cond)))
     if bench_exudyn.available():
         el, dt = exudyn
         runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
@@ -609,7 +643,9 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     for label, settings, fn in runs:
         peaks, med, lo, hi = timed(fn, repeat)
         walls[label, settings] = med
-        per = f"{med / n * 1e6:.0f} µs" if label.startswith("ElasticLinkage") else ""
+        per = (f"{med / n * 1e6:.0f} µs" if label.startswith("ElasticLinkage") else
+               f"{med / round(SCENARIO_END / float(settings.split()[1]) * 1e3) * 1e6:.0f} µs" if label.startswith("model")
+               else "")
         lines.append(f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {SCENARIO_END / med:.3g}x | {per} | "
                      f"{peaks[0]:.5g} / {peaks[1]:.5g} |")
     floor = statistics.median(_dc_motor_step_time(fmu_path("DcMotor", fmu_dir)) for _ in range(repeat))
@@ -656,7 +692,8 @@ def main(argv=None):
                          "one against the step-converged full model (accuracy, not time; a few minutes)")
     ap.add_argument("--fmu-speed", action="store_true",
                     help="instead: section 1's linkage FMU speed rows alone (defaults, condensation_frequency 0 / "
-                         "400 Hz), the FMI floor and Exudyn, in one run (times only; about a minute idle)")
+                         "400 Hz), the model alone, the FMI floor and Exudyn, in one run (times only; about a "
+                         "minute idle)")
     args = ap.parse_args(argv)
     instead = (args.fmu_speed and (lambda: linkage_fmu_speed(args.repeat))
                or args.reduced_accuracy and reduced_accuracy or args.condensation and condensation_accuracy)
