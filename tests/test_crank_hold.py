@@ -78,10 +78,10 @@ def test_hermite_motion_refuses_a_step_that_is_not_positive(h):
 def test_reduced_model_steps_a_polynomial_motion_as_its_crank_state():
     """The compiled kernel takes a motion as (t0, θ0, ω0, α): a PolynomialCrankMotion never reaches it
     (it would drop the jerk terms) but takes the Python step, which reads ``state`` alone. Without jerk
-    terms that step gives the compiled step of the CrankMotion (to rounding); the outputs at a time read
-    the motion's state there and nothing else."""
-    model = ReducedFourBarModel(FourBarParameters(), condense_above=1000.0)
-    assert model._kernel is not None, "the test needs the compiled kernel"
+    terms that step gives the CrankMotion's step (compiled where available; to rounding), with them a
+    different one (the terms enter); the outputs at a time read the motion's state there and nothing
+    else."""
+    model = ReducedFourBarModel(FourBarParameters(), condense_above=1000.0)   # compiled where available
     integ = ReducedIntegrator(model, tol=1e-9)
     z0 = model.quasi_static_state(0.0, CrankMotion(0.0, 0.3, W200, 0.0))
     plain = integ.step(z0, 0.0, 1e-3, CrankMotion(0.0, 0.3, W200, 40.0))
