@@ -283,3 +283,35 @@ def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
             name = f"_reduced_kernel-{hashlib.sha256(source + ' '.join(K.CFLAGS).encode()).hexdigest()[:16]}.so"
             assert f"resources/linkdamp/fourbar/{name}" in z.namelist(), path.name
             assert source == K.SOURCE.read_bytes()
+
+
+def test_the_build_without_vector_extensions_gives_the_same_bits(tmp_path):
+    """The kernel's pairs of doubles (the GNU C vector extensions, one register for two lanes) and the
+    portable pairs of scalars (LDK_SCALAR_PAIRS, the compilers without them) are each element's own
+    multiply and add in the same order: the steps, step-mean torques and outputs of both builds are the
+    same bits along the ramp at 1 ms, condensed and not (the vectorized products, solves and
+    factorizations all run there)."""
+    import ctypes
+
+    try:
+        scalar = K.declare(ctypes.CDLL(str(K.compile_library(tmp_path, ("LDK_SCALAR_PAIRS",)))))
+    except RuntimeError as exc:      # no compiler: the FMUs' library is the only build
+        pytest.skip(str(exc))
+    for condense_above in (None, 1000.0):
+        vector_model, scalar_model = (ReducedFourBarModel(kernel=True, condense_above=condense_above)
+                                      for _ in range(2))
+        scalar_model._kernel = K.ReducedKernel(scalar_model, scalar)
+        iv, isc = ReducedIntegrator(vector_model, iteration="forcing"), ReducedIntegrator(scalar_model,
+                                                                                          iteration="forcing")
+        z = vector_model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+        theta, prev, dt = 0.0, None, 1e-3
+        for k in range(150):
+            t = k * dt
+            w = ramp(t)
+            al = 0.0 if prev is None else (w - prev) / dt
+            motion = CrankMotion(t, theta, w, al)
+            a, b = (i.step_with_torque(z, t, dt, motion, t + dt) for i in (iv, isc))
+            assert np.array_equal(a[0].z, b[0].z) and a[0].passes == b[0].passes
+            assert a[1] == b[1] and a[2] == b[2]
+            z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
+        assert isc._compiled[0].lib is scalar and a[2] is not None

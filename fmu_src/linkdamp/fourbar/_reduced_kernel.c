@@ -3,7 +3,8 @@
  * Eq. (14), the iteration of Eq. (15)/(16), the Pade exponential with scaling and squaring), written
  * once in C for the FMU's default configuration (kinetostatic or no geometric stiffness; constant,
  * parabolic or exponential loss factor). The Python code is the reference; tests/test_reduced_kernel.py
- * compares the two. Plain C99 with libm only: compiled at build time into the FMU, loaded by ctypes.
+ * compares the two. C99 with libm only (and the GNU C vector extensions where the compiler has them: the
+ * same bits without): compiled at build time into the FMU, loaded by ctypes.
  *
  * Differences of association (rounding only): Gamma is applied to a vector as
  * (I + Phi_(j-1)) ... (I + Phi_0) Gamma_h v instead of forming Gamma by the squarings
@@ -75,36 +76,55 @@ typedef struct {
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
+/* Two doubles operated on together (one SSE2 / NEON register with the GNU C vector extensions of gcc and
+ * clang, else -- or with LDK_SCALAR_PAIRS defined -- a pair of scalars): each lane is one element's own
+ * multiply and add, separately rounded (ISO C: no contraction), so the bits are those of the scalar loops
+ * in the same order (tests/test_reduced_kernel.py compares the two builds). */
+#if defined(__GNUC__) && !defined(LDK_SCALAR_PAIRS)
+typedef double v2 __attribute__((vector_size(16)));
+static inline v2 v2_splat(double x) { v2 v = {x, x}; return v; }
+static inline v2 v2_load(const double *p) { v2 v; memcpy(&v, p, sizeof v); return v; }
+static inline void v2_store(double *p, v2 v) { memcpy(p, &v, sizeof v); }
+static inline v2 v2_madd(v2 s, v2 a, v2 b) { return s + a * b; }      /* s + a b per lane */
+static inline v2 v2_msub(v2 s, v2 a, v2 b) { return s - a * b; }      /* s - a b per lane */
+#else
+typedef struct { double x0, x1; } v2;
+static inline v2 v2_splat(double x) { v2 v = {x, x}; return v; }
+static inline v2 v2_load(const double *p) { v2 v = {p[0], p[1]}; return v; }
+static inline void v2_store(double *p, v2 v) { p[0] = v.x0; p[1] = v.x1; }
+static inline v2 v2_madd(v2 s, v2 a, v2 b) { v2 v = {s.x0 + a.x0 * b.x0, s.x1 + a.x1 * b.x1}; return v; }
+static inline v2 v2_msub(v2 s, v2 a, v2 b) { v2 v = {s.x0 - a.x0 * b.x0, s.x1 - a.x1 * b.x1}; return v; }
+#endif
+
 static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
 {   /* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two
-     * rows and four (then two, then one) columns of c at a time in registers (the same bits as one element
-     * at a time) */
+     * rows and eight (then four, two, one) columns of c at a time in registers (the same bits as one
+     * element at a time) */
     int i = 0;
     for (; i + 2 <= m; i += 2) {
         const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
         double *c0 = c + (size_t)i * n, *c1 = c0 + n;
         int j = 0;
-        for (; j + 4 <= n; j += 4) {
-            double s00 = 0.0, s01 = 0.0, s02 = 0.0, s03 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0, s13 = 0.0;
+        for (; j + 8 <= n; j += 8) {
+            const v2 z = v2_splat(0.0);
+            v2 s00 = z, s01 = z, s02 = z, s03 = z, s10 = z, s11 = z, s12 = z, s13 = z;
             for (int k = 0; k < n; k++) {
                 const double *bk = b + (size_t)k * n + j;
-                const double x0 = a0[k], x1 = a1[k];
-                s00 += x0 * bk[0]; s01 += x0 * bk[1]; s02 += x0 * bk[2]; s03 += x0 * bk[3];
-                s10 += x1 * bk[0]; s11 += x1 * bk[1]; s12 += x1 * bk[2]; s13 += x1 * bk[3];
+                const v2 x0 = v2_splat(a0[k]), x1 = v2_splat(a1[k]);
+                const v2 b0 = v2_load(bk), b1 = v2_load(bk + 2), b2 = v2_load(bk + 4), b3 = v2_load(bk + 6);
+                s00 = v2_madd(s00, x0, b0); s01 = v2_madd(s01, x0, b1); s02 = v2_madd(s02, x0, b2); s03 = v2_madd(s03, x0, b3);
+                s10 = v2_madd(s10, x1, b0); s11 = v2_madd(s11, x1, b1); s12 = v2_madd(s12, x1, b2); s13 = v2_madd(s13, x1, b3);
             }
-            c0[j] = s00; c0[j + 1] = s01; c0[j + 2] = s02; c0[j + 3] = s03;
-            c1[j] = s10; c1[j + 1] = s11; c1[j + 2] = s12; c1[j + 3] = s13;
+            v2_store(c0 + j, s00); v2_store(c0 + j + 2, s01); v2_store(c0 + j + 4, s02); v2_store(c0 + j + 6, s03);
+            v2_store(c1 + j, s10); v2_store(c1 + j + 2, s11); v2_store(c1 + j + 4, s12); v2_store(c1 + j + 6, s13);
         }
         for (; j + 2 <= n; j += 2) {
-            double s00 = 0.0, s01 = 0.0, s10 = 0.0, s11 = 0.0;
+            v2 s0 = v2_splat(0.0), s1 = s0;
             for (int k = 0; k < n; k++) {
-                const double *bk = b + (size_t)k * n + j;
-                const double x0 = a0[k], x1 = a1[k];
-                s00 += x0 * bk[0]; s01 += x0 * bk[1];
-                s10 += x1 * bk[0]; s11 += x1 * bk[1];
+                const v2 bk = v2_load(b + (size_t)k * n + j);
+                s0 = v2_madd(s0, v2_splat(a0[k]), bk); s1 = v2_madd(s1, v2_splat(a1[k]), bk);
             }
-            c0[j] = s00; c0[j + 1] = s01;
-            c1[j] = s10; c1[j + 1] = s11;
+            v2_store(c0 + j, s0); v2_store(c1 + j, s1);
         }
         for (; j < n; j++) {
             double s0 = 0.0, s1 = 0.0;
@@ -118,6 +138,42 @@ static void matmul_rows(int m, int n, const double *restrict a, const double *re
             for (int k = 0; k < n; k++) s += a[(size_t)i * n + k] * b[(size_t)k * n + j];
             c[(size_t)i * n + j] = s;
         }
+}
+
+/* y = x a (y (n,), a k x n of row stride lda, x[i incx] the i-th of x): each y_j = x_0 a_0j + x_1 a_1j + ...
+ * summed in the order of the rows from 0.0, eight (then two, one) columns in registers; for a symmetric a
+ * (its mirrored entries equal, as the assembled M, K, C_lin) the same bits as matvec(n, n, a, x, y) */
+static void rows_sum(int n, int k, int lda, const double *restrict x, int incx, const double *restrict a,
+                     double *restrict y)
+{
+    int j = 0;
+    for (; j + 8 <= n; j += 8) {
+        const v2 z = v2_splat(0.0);
+        v2 s0 = z, s1 = z, s2 = z, s3 = z;
+        for (int i = 0; i < k; i++) {
+            const double *ai = a + (size_t)i * lda + j;
+            const v2 xi = v2_splat(x[(size_t)i * incx]);
+            s0 = v2_madd(s0, xi, v2_load(ai)); s1 = v2_madd(s1, xi, v2_load(ai + 2));
+            s2 = v2_madd(s2, xi, v2_load(ai + 4)); s3 = v2_madd(s3, xi, v2_load(ai + 6));
+        }
+        v2_store(y + j, s0); v2_store(y + j + 2, s1); v2_store(y + j + 4, s2); v2_store(y + j + 6, s3);
+    }
+    for (; j + 2 <= n; j += 2) {
+        v2 s0 = v2_splat(0.0);
+        for (int i = 0; i < k; i++) s0 = v2_madd(s0, v2_splat(x[(size_t)i * incx]), v2_load(a + (size_t)i * lda + j));
+        v2_store(y + j, s0);
+    }
+    for (; j < n; j++) {
+        double s0 = 0.0;
+        for (int i = 0; i < k; i++) s0 += x[(size_t)i * incx] * a[(size_t)i * lda + j];
+        y[j] = s0;
+    }
+}
+
+static void transpose(int m, int n, const double *restrict a, double *restrict t)
+{   /* t (n x m) = a^T, a m x n */
+    for (int i = 0; i < m; i++)
+        for (int j = 0; j < n; j++) t[(size_t)j * m + i] = a[(size_t)i * n + j];
 }
 
 static void matmul(int n, const double *restrict a, const double *restrict b, double *restrict c)
@@ -175,17 +231,25 @@ static void matvec(int m, int n, const double *restrict a, const double *restric
         }
         y[i] = s0; y[i + 1] = s1; y[i + 2] = s2; y[i + 3] = s3;
     }
-    const int rest = m - i;         /* the last 1 to 3 rows in one sweep too (a missing one repeats the first) */
-    if (rest > 0) {
-        const double *a0 = a + (size_t)i * n, *a1 = rest > 1 ? a0 + n : a0, *a2 = rest > 2 ? a0 + 2 * (size_t)n : a0;
+    const int rest = m - i;         /* the last 1 to 3 rows in one sweep too */
+    if (rest == 3) {
+        const double *a0 = a + (size_t)i * n, *a1 = a0 + n, *a2 = a1 + n;
         double s0 = 0.0, s1 = 0.0, s2 = 0.0;
         for (int j = 0; j < n; j++) {
             const double xj = x[j];
             s0 += a0[j] * xj; s1 += a1[j] * xj; s2 += a2[j] * xj;
         }
+        y[i] = s0; y[i + 1] = s1; y[i + 2] = s2;
+    } else if (rest == 2) {
+        const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
+        double s0 = 0.0, s1 = 0.0;
+        for (int j = 0; j < n; j++) { const double xj = x[j]; s0 += a0[j] * xj; s1 += a1[j] * xj; }
+        y[i] = s0; y[i + 1] = s1;
+    } else if (rest == 1) {
+        const double *a0 = a + (size_t)i * n;
+        double s0 = 0.0;
+        for (int j = 0; j < n; j++) s0 += a0[j] * x[j];
         y[i] = s0;
-        if (rest > 1) y[i + 1] = s1;
-        if (rest > 2) y[i + 2] = s2;
     }
 }
 
@@ -222,12 +286,34 @@ static int lu(int n, double *a, int *piv)
             }
         const double inv = 1.0 / a[(size_t)k * n + k];
         const double *restrict ak = a + (size_t)k * n;
-        for (int i = k + 1; i < n; i++) {
+        const int j0 = k + 1 + ((n - k - 1) & 1);     /* the first entry alone if their count is odd, then pairs */
+        int i = k + 1;
+        for (; i + 2 <= n; i += 2) {      /* two rows per sweep of row k where both multipliers are not 0 */
+            double *restrict a0 = a + (size_t)i * n, *restrict a1 = a0 + n;
+            const double f0 = a0[k] * inv, f1 = a1[k] * inv;
+            a0[k] = f0; a1[k] = f1;
+            if (f0 != 0.0 && f1 != 0.0) {
+                if (j0 > k + 1) { const double u = ak[k + 1]; a0[k + 1] -= f0 * u; a1[k + 1] -= f1 * u; }
+                const v2 g0 = v2_splat(f0), g1 = v2_splat(f1);
+                for (int j = j0; j < n; j += 2) {
+                    const v2 u = v2_load(ak + j);
+                    v2_store(a0 + j, v2_msub(v2_load(a0 + j), g0, u));
+                    v2_store(a1 + j, v2_msub(v2_load(a1 + j), g1, u));
+                }
+            } else {
+                if (f0 != 0.0) for (int j = k + 1; j < n; j++) a0[j] -= f0 * ak[j];
+                if (f1 != 0.0) for (int j = k + 1; j < n; j++) a1[j] -= f1 * ak[j];
+            }
+        }
+        for (; i < n; i++) {
             double *restrict ai = a + (size_t)i * n;
             const double f = ai[k] * inv;
             ai[k] = f;
-            if (f != 0.0)
-                for (int j = k + 1; j < n; j++) ai[j] -= f * ak[j];
+            if (f != 0.0) {
+                if (j0 > k + 1) ai[k + 1] -= f * ak[k + 1];
+                const v2 fv = v2_splat(f);
+                for (int j = j0; j < n; j += 2) v2_store(ai + j, v2_msub(v2_load(ai + j), fv, v2_load(ak + j)));
+            }
         }
     }
     return 1;
@@ -261,21 +347,47 @@ static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs
                 double t = b[(size_t)k * nrhs + j]; b[(size_t)k * nrhs + j] = b[(size_t)p * nrhs + j]; b[(size_t)p * nrhs + j] = t;
             }
     }
-    for (int i = 1; i < n; i++)
-        for (int k = 0; k < i; k++) {
-            const double f = a[(size_t)i * n + k];
-            if (f != 0.0)
-                for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] -= f * b[(size_t)k * nrhs + j];
+    /* forward (rows i ascending: b_i -= a_ik b_k, k < i ascending), then back (rows i descending: b_i -=
+     * a_ik b_k, k > i ascending, then times 1 / a_ii); eight (then two, one) columns at a time in registers: each entry's operations in
+     * the same order as one column at a time */
+    for (int pass = 0; pass < 2; pass++)
+        for (int step = 0; step < n; step++) {
+            const int i = pass ? n - 1 - step : step;
+            const int k0 = pass ? i + 1 : 0, k1 = pass ? n : i;
+            const double *ai = a + (size_t)i * n;
+            double *bi = b + (size_t)i * nrhs;
+            int j = 0;
+            for (; j + 8 <= nrhs; j += 8) {
+                v2 s0 = v2_load(bi + j), s1 = v2_load(bi + j + 2), s2 = v2_load(bi + j + 4), s3 = v2_load(bi + j + 6);
+                for (int k = k0; k < k1; k++) {
+                    const double f = ai[k];
+                    if (f != 0.0) {
+                        const double *bk = b + (size_t)k * nrhs + j;
+                        const v2 fv = v2_splat(f);
+                        s0 = v2_msub(s0, fv, v2_load(bk)); s1 = v2_msub(s1, fv, v2_load(bk + 2));
+                        s2 = v2_msub(s2, fv, v2_load(bk + 4)); s3 = v2_msub(s3, fv, v2_load(bk + 6));
+                    }
+                }
+                v2_store(bi + j, s0); v2_store(bi + j + 2, s1); v2_store(bi + j + 4, s2); v2_store(bi + j + 6, s3);
+            }
+            for (; j + 2 <= nrhs; j += 2) {
+                v2 s0 = v2_load(bi + j);
+                for (int k = k0; k < k1; k++) {
+                    const double f = ai[k];
+                    if (f != 0.0) s0 = v2_msub(s0, v2_splat(f), v2_load(b + (size_t)k * nrhs + j));
+                }
+                v2_store(bi + j, s0);
+            }
+            for (; j < nrhs; j++) {
+                double s0 = bi[j];
+                for (int k = k0; k < k1; k++) { const double f = ai[k]; if (f != 0.0) s0 -= f * b[(size_t)k * nrhs + j]; }
+                bi[j] = s0;
+            }
+            if (pass) {
+                const double inv = 1.0 / ai[i];
+                for (j = 0; j < nrhs; j++) bi[j] *= inv;
+            }
         }
-    for (int i = n - 1; i >= 0; i--) {
-        for (int k = i + 1; k < n; k++) {
-            const double f = a[(size_t)i * n + k];
-            if (f != 0.0)
-                for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] -= f * b[(size_t)k * nrhs + j];
-        }
-        const double inv = 1.0 / a[(size_t)i * n + i];
-        for (int j = 0; j < nrhs; j++) b[(size_t)i * nrhs + j] *= inv;
-    }
 }
 
 static double py_mod(double x, double m)
@@ -323,6 +435,7 @@ typedef struct {
     double omega;
     double k_c[4], k_r[4];
     double *M, *K, *C_lin, *p, *S, *axial;   /* M, C_lin, S in the angle cache */
+    const double *St;     /* S^T (r x ns), in the angle cache */
     const double *Ge;     /* (2 N, np): the turning elements' G_e of the angle (g_turns), in the angle cache */
     double *Mlu;          /* M's LU factors and pivots in the angle cache */
     double *scratch;      /* for the angle cache's contractions and the packed sums */
@@ -349,7 +462,7 @@ static double omega_at(const ldk_model *m, double theta)
  * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
  * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
  * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), 2 spare, M (r r),
- * C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), the LU factors of M (r r) and their
+ * C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), S^T (r ns), the LU factors of M (r r) and their
  * pivots (r ints in r doubles' room)]; M's LU is computed when first needed. */
 #define ANGLE_SLOTS 3
 #define SLOT_HEAD 24
@@ -358,7 +471,7 @@ static size_t slot_size(int r, int n_el, int ng)
 {
     const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
     (void)ng;
-    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + ns * r + rr + r;
+    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + 2 * ns * r + rr + r;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
@@ -402,6 +515,7 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
     /* S = a_r @ SP */
     for (int i = 0; i < ns * r; i++)
         S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
+    transpose(ns, r, S, S + (size_t)ns * r);
 }
 
 /* the slot of theta (computed into the least recently used one if absent) */
@@ -442,7 +556,8 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     g->C_lin = g->M + rr;
     g->Ge = Ge;
     g->S = (double *)(hA + 4 * N);
-    g->Mlu = g->S + ns * r;
+    g->St = g->S + ns * r;
+    g->Mlu = g->S + 2 * ns * r;
     g->slot = (double *)s;
     const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
@@ -506,8 +621,8 @@ static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q,
     const int r = m->r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
     double *v = x + ns, *d = v + ns;
     const double *wa = m->cw, *wb = m->cw + ng;
-    matvec(ns, r, g->S, q, x);
-    if (m->reading == 0) { matvec(ns, r, g->S, qd, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
+    rows_sum(ns, r, ns, q, 1, g->St, x);        /* S q */
+    if (m->reading == 0) { rows_sum(ns, r, ns, qd, 1, g->St, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
     for (int e = 0; e < N; e++) {
         double de = 0.0;
         const double ae = m->reading == 1 ? fabs(x[e]) : hypot(x[e], v[e]);   /* the element's axial part */
@@ -561,11 +676,11 @@ static int damping(const ldk_model *m, const geo_t *g, const double *q, const do
 static void damping_apply(const ldk_model *m, const geo_t *g, const double *v, double *cv, double *x)
 {
     const int r = m->r, ns = m->n_el * (1 + m->ng);
-    matvec(r, r, g->C_lin, v, cv);
+    rows_sum(r, r, r, v, 1, g->C_lin, cv);      /* C_lin v (C_lin symmetric) */
     if (!m->law) return;
     double *y = x + 3 * ns, *sy = g->scratch;
     const double *d = x + 2 * ns;
-    matvec(ns, r, g->S, v, y);
+    rows_sum(ns, r, ns, v, 1, g->St, y);
     for (int i = 0; i < ns; i++) y[i] = d[i] * y[i];
     vecmat(ns, r, r, y, g->S, sy);
     const double inv_omega = 1.0 / g->omega;
@@ -586,6 +701,7 @@ typedef struct {
     double *M, *K, *C_lin, *p, *S, *axial, *scratch;   /* geometry */
     double *C, *C1, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
+    double *Pt, *Phit;                  /* P^T and Phi_L^T (gamma_apply's products with them: rows_sum) */
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
      * the LU of K_ff and its right-hand sides (nc x (nd + 1)), the slow state y0, y */
     double *G_end, *h_end, *G_mid, *h_mid, *Mc, *Kc, *Cc, *W, *pc, *Kff, *rhs, *y0, *y;
@@ -613,6 +729,7 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                  + 3 * rr + (2 * harmonics + 1) + 4 * n_el + 2 * rr;
     size_t step = 4 * rr + 2 * rr + f_room(r, n_el) + 3 * n2 + 4 * n2 + 3 * ns + rr + 64
                   + nn + kc * nn + 3 * nn + 16 * nn     /* Phi: 16 squarings kept in place; more: recomputed */
+                  + 2 * nn                              /* Pt, Phit */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
                    + ns * r + rr + 2 * ns;                /* ST, Clc, x's fourth and fifth parts */
@@ -625,7 +742,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     const size_t rr = (size_t)r * r, n2 = 2 * (size_t)r, nn = n2 * n2, ns = (size_t)N * (1 + ng);
     double *p = m->work;
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
-    g->S = p; p += ns * r; g->axial = p; p += 2 * N;
+    g->S = p; p += ns * r; g->St = NULL; g->axial = p; p += 2 * N;
     g->Ge = NULL; g->Mlu = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
@@ -633,7 +750,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
     w->x = p; p += 5 * ns + rr + 64;
     w->A = p; p += nn; w->pw = p; p += kc * nn; w->E = p; p += nn; w->P = p; p += nn; w->D = p; p += nn;
-    w->Phi = p; p += 16 * nn;
+    w->Phi = p; p += 16 * nn; w->Pt = p; p += nn; w->Phit = p; p += nn;
     w->G_end = p; p += rr; w->h_end = p; p += r; w->G_mid = p; p += rr; w->h_mid = p; p += r;
     w->Mc = p; p += rr; w->Kc = p; p += rr; w->Cc = p; p += rr; w->W = p; p += rr; w->pc = p; p += r;
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
@@ -693,15 +810,14 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     }
     ex->j = j;
     ex->hs = ldexp(dt, -j);
-    /* powers I, A^2, A^4, ... */
+    /* powers (I), A^2, A^4, ... (pw + k nn: the k-th; the identity's term is 0 + c_0 I) */
     double *pw = w->pw;
-    for (size_t i = 0; i < nn; i++) pw[i] = 0.0;
-    for (int i = 0; i < n2; i++) pw[(size_t)i * n2 + i] = 1.0;
     if (kc > 1) square_state(r, A, pw + nn);
     for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
     double *E = w->E, *P = w->P;
     for (size_t i = 0; i < nn; i++) { E[i] = 0.0; P[i] = 0.0; }
-    for (int k = 0; k < kc; k++) {   /* each entry's sum over the powers in their order */
+    for (int i = 0; i < n2; i++) { E[(size_t)i * n2 + i] = 0.0 + m->coef[0]; P[(size_t)i * n2 + i] = 0.0 + m->coef[kc]; }
+    for (int k = 1; k < kc; k++) {   /* each entry's sum over the powers in their order */
         const double ce = m->coef[k], cp = m->coef[kc + k];
         const double *pk = pw + k * nn;
         for (size_t i = 0; i < nn; i++) { E[i] += ce * pk[i]; P[i] += cp * pk[i]; }
@@ -716,6 +832,8 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     for (int k = 1; k <= L; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
     const size_t kept = (size_t)(L + 1) * nn;
     for (size_t i = 0; i < kept; i++) if (!isfinite(Phi[i])) return 0;
+    transpose(n2, n2, P, w->Pt);
+    transpose(n2, n2, Phi + (size_t)L * nn, w->Phit);
     return 1;
 }
 
@@ -726,18 +844,18 @@ static void gamma_apply(const ldk_model *m, ws_t *w, int r, const expo_t *ex, do
     const size_t nn = (size_t)n2 * n2;
     const double *s = m->scale;
     for (int i = 0; i < n2; i++) v[i] /= s[i];
-    matvec(n2, n2, w->P, v, y);                     /* Gamma_h v = (E - O)^-1 2 h_s P v */
+    rows_sum(n2, n2, n2, v, 1, w->Pt, y);           /* Gamma_h v = (E - O)^-1 2 h_s P v */
     for (int i = 0; i < n2; i++) y[i] *= 2.0 * ex->hs;
     lu_solve(n2, w->D, w->piv_d, y, 1);
     const int L = phi_levels(ex->j);
     double *u = w->u;                                /* Phi_k y by 2^(k - L) products with Phi_L */
     for (int k = 0; k < ex->j; k++) {               /* Gamma_2h = (I + Phi_h) Gamma_h */
         const int level = k < L ? k : L;
-        const double *Pk = w->Phi + (size_t)level * nn;
-        matvec(n2, n2, Pk, y, v);
+        if (level < L) matvec(n2, n2, w->Phi + (size_t)level * nn, y, v);
+        else rows_sum(n2, n2, n2, y, 1, w->Phit, v);        /* Phi_L y */
         for (int rep = 1; rep < (1 << (k - level)); rep++) {
             memcpy(u, v, sizeof(double) * n2);
-            matvec(n2, n2, Pk, u, v);
+            rows_sum(n2, n2, n2, u, 1, w->Phit, v);
         }
         for (int i = 0; i < n2; i++) y[i] += v[i];
     }
@@ -780,21 +898,11 @@ static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G,
     double *W = w->W, *acc = w->acc;
     for (int i = 0; i < r; i++) {
         const double *xi = X + (size_t)i * r;
-        for (int j = 0; j < nd; j++) acc[j] = 0.0;
-        for (int k = 0; k < nc; k++) {
-            const double x = xi[nd + k];
-            const double *gk = G + (size_t)k * nd;
-            for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
-        }
+        rows_sum(nd, nc, nd, xi + nd, 1, G, acc);             /* X_if G */
         for (int j = 0; j < nd; j++) W[i * nd + j] = xi[j] + acc[j];
     }
     for (int i = 0; i < nd; i++) {
-        for (int j = 0; j < nd; j++) acc[j] = 0.0;
-        for (int k = 0; k < nc; k++) {
-            const double g = G[k * nd + i];
-            const double *wk = W + (size_t)(nd + k) * nd;
-            for (int j = 0; j < nd; j++) acc[j] += g * wk[j];
-        }
+        rows_sum(nd, nc, nd, G + i, nd, W + (size_t)nd * nd, acc);      /* (G^T)_i W_f */
         for (int j = 0; j < nd; j++) out[i * nd + j] = W[i * nd + j] + acc[j];
     }
 }
@@ -849,21 +957,12 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         for (int i = 0; i < ns; i++) {
             const double *si = g.S + (size_t)i * r;
             double *acc = w.acc;
-            for (int j = 0; j < nd; j++) acc[j] = 0.0;
-            for (int k = 0; k < nc; k++) {
-                const double x = si[nd + k];
-                const double *gk = G + (size_t)k * nd;
-                for (int j = 0; j < nd; j++) acc[j] += x * gk[j];
-            }
+            rows_sum(nd, nc, nd, si + nd, 1, G, acc);
             for (int j = 0; j < nd; j++) w.ST[i * nd + j] = si[j] + acc[j];
         }
         for (int i = 0; i < nd; i++) {
             double *kacc = w.acc;
-            for (int j = 0; j < nd; j++) kacc[j] = 0.0;
-            for (int k = 0; k < nc; k++) {
-                const double x = g.K[i * r + nd + k];
-                for (int j = 0; j < nd; j++) kacc[j] += x * G[k * nd + j];
-            }
+            rows_sum(nd, nc, nd, g.K + (size_t)i * r + nd, 1, G, kacc);
             for (int j = 0; j < nd; j++) w.Kc[i * nd + j] = g.K[i * r + j] + kacc[j];
             double acc = 0.0;
             for (int k = 0; k < nc; k++) acc += G[k * nd + i] * g.p[nd + k];
@@ -909,7 +1008,8 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             const int ns = m->n_el * (1 + m->ng);
             const double *ST = nc ? w.ST : g.S, *d = w.x + 2 * ns, *d1 = w.x + 4 * ns;
             double *y = w.x + 3 * ns, *cv = w.acc;
-            matvec(ns, nd, ST, z_est + r, y);
+            if (nc) matvec(ns, nd, ST, z_est + r, y);
+            else rows_sum(ns, r, ns, z_est + r, 1, g.St, y);
             for (int i = 0; i < ns; i++) y[i] = (d[i] - d1[i]) * y[i];
             vecmat(ns, nd, nd, y, ST, cv);
             const double inv_omega = 1.0 / g.omega;
@@ -1000,7 +1100,7 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     /* qdd = M^-1 (p - C qd - K q) */
     double *qdd = w->rate, *cqd = w->tmp, *kq = w->base;
     if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
-    matvec(r, r, g->K, q, kq);
+    rows_sum(r, r, r, q, 1, g->K, kq);          /* K q (K symmetric) */
     for (int i = 0; i < r; i++) qdd[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
     const double *Mlu; const int *piv;
     if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
@@ -1043,7 +1143,7 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
 static double rocker_amplitude(const ldk_model *m, const geo_t *g, const double *q, double *x)
 {
     const int r = m->r, N = m->n_el, ng = m->ng;
-    matvec(N * (1 + ng), r, g->S, q, x);
+    rows_sum(N * (1 + ng), r, N * (1 + ng), q, 1, g->St, x);
     double amp = 0.0;
     for (int e = 0; e < N; e++)
         for (int j = 0; j < ng; j++) {
@@ -1104,14 +1204,11 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     memcpy(Klu, gm->K, sizeof(double) * rr);
     if (!lu(r, Klu, piv)) return LDK_FAIL;
     /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
-    double *dq = w.base, *cv = w.tmp;
-    for (int i = 0; i < r; i++) dq[i] = z1[i] - z0[i];
+    double *dq = w.base, *cv = w.tmp, *dv = w.u, *mv = w.u + r;
+    for (int i = 0; i < r; i++) { dq[i] = z1[i] - z0[i]; dv[i] = z1[r + i] - z0[r + i]; }
     damping_apply(m, gm, dq, cv, w.x);
-    for (int i = 0; i < r; i++) {
-        double a = 0.0;
-        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * (z1[r + j] - z0[r + j]);
-        mean[i] = gm->p[i] * dt - a - cv[i];
-    }
+    rows_sum(r, r, r, dv, 1, gm->M, mv);        /* M dv (M symmetric) */
+    for (int i = 0; i < r; i++) mean[i] = gm->p[i] * dt - mv[i] - cv[i];
     lu_solve(r, Klu, piv, mean, 1);
     for (int i = 0; i < r; i++) {
         vs[i] = 0.5 * dt * (z0[i] + z1[i]) - mean[i];
@@ -1119,10 +1216,9 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     }
     /* K moment_q = -(M as + C vs) */
     damping_apply(m, gm, vs, cv, w.x);
+    rows_sum(r, r, r, as, 1, gm->M, mv);
     for (int i = 0; i < r; i++) {
-        double a = 0.0;
-        for (int j = 0; j < r; j++) a += gm->M[i * r + j] * as[j];
-        moment[i] = -(a + cv[i]);
+        moment[i] = -(mv[i] + cv[i]);
         moment[r + i] = vs[i];
     }
     lu_solve(r, Klu, piv, moment, 1);

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
 
-__all__ = ["ReducedKernel", "load_library", "library_name", "compile_library", "unsupported", "ENV_VAR",
+__all__ = ["ReducedKernel", "load_library", "declare", "library_name", "compile_library", "unsupported", "ENV_VAR",
            "CACHE_VAR", "SOURCE", "CFLAGS"]
 
 log = logging.getLogger("linkdamp")
@@ -83,18 +83,19 @@ def _compiler() -> str | None:
     return None
 
 
-def compile_library(out_dir: Path) -> Path:
-    """Compile SOURCE into out_dir/library_name() (atomically); returns the path. RuntimeError if it fails."""
+def compile_library(out_dir: Path, defines: tuple = ()) -> Path:
+    """Compile SOURCE into out_dir/library_name() (atomically); returns the path. RuntimeError if it fails.
+    defines: further -D options (the tests' variants of the build; the name is then not the hash's)."""
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / library_name()
+    target = out_dir / (library_name() if not defines else f"_reduced_kernel-{'-'.join(defines)}.so")
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
     try:
-        run = subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"],
+        run = subprocess.run([cc, *CFLAGS, *(f"-D{d}" for d in defines), "-o", tmp, str(SOURCE), "-lm"],
                              capture_output=True, text=True)
         if run.returncode != 0:
             raise RuntimeError(f"{cc} failed on {SOURCE.name}: {run.stderr.strip()[:500]}")
@@ -116,6 +117,31 @@ def _cache_dir() -> Path:
 _LIBRARY: list = []      # [CDLL or None, reason]
 
 
+def declare(lib):
+    """The ctypes declarations of the kernel's functions on lib (a ctypes.CDLL of the kernel); returns lib.
+    AttributeError if a function is missing."""
+    double_p, c_double = ctypes.c_void_p, ctypes.c_double
+    lib.ldk_step.argtypes = [ctypes.POINTER(_Model), double_p, c_double, c_double, c_double, c_double,
+                             c_double, c_double, double_p, double_p]
+    lib.ldk_step.restype = ctypes.c_int
+    lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
+                                c_double, double_p]
+    lib.ldk_outputs.restype = ctypes.c_int
+    lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
+                                         c_double, c_double, c_double, c_double, double_p]
+    lib.ldk_step_mean_torque.restype = ctypes.c_int
+    lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
+                                c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
+    lib.ldk_advance.restype = ctypes.c_int
+    lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
+    lib.ldk_advance_block.restype = ctypes.c_int
+    lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
+    lib.ldk_workspace.restype = ctypes.c_size_t
+    lib.ldk_keep_size.argtypes = [ctypes.c_int] * 3
+    lib.ldk_keep_size.restype = ctypes.c_size_t
+    return lib
+
+
 def load_library():
     """The kernel's ctypes.CDLL, or None (the reason logged once on the "linkdamp" logger)."""
     if _LIBRARY:
@@ -131,26 +157,7 @@ def load_library():
                 path = _cache_dir() / name
                 if not path.is_file():
                     path = compile_library(path.parent)
-            lib = ctypes.CDLL(str(path))
-            double_p, c_double = ctypes.c_void_p, ctypes.c_double
-            lib.ldk_step.argtypes = [ctypes.POINTER(_Model), double_p, c_double, c_double, c_double, c_double,
-                                     c_double, c_double, double_p, double_p]
-            lib.ldk_step.restype = ctypes.c_int
-            lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
-                                        c_double, double_p]
-            lib.ldk_outputs.restype = ctypes.c_int
-            lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
-                                                 c_double, c_double, c_double, c_double, double_p]
-            lib.ldk_step_mean_torque.restype = ctypes.c_int
-            lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
-                                        c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
-            lib.ldk_advance.restype = ctypes.c_int
-            lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
-            lib.ldk_advance_block.restype = ctypes.c_int
-            lib.ldk_workspace.argtypes = [ctypes.c_int] * 5
-            lib.ldk_workspace.restype = ctypes.c_size_t
-            lib.ldk_keep_size.argtypes = [ctypes.c_int] * 3
-            lib.ldk_keep_size.restype = ctypes.c_size_t
+            lib = declare(ctypes.CDLL(str(path)))
         except (OSError, RuntimeError, AttributeError) as exc:
             lib, reason = None, str(exc)
     if lib is None:
@@ -277,10 +284,10 @@ class ReducedKernel:
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
-        call, pack = self.lib.ldk_advance_block, struct.Struct("8d").pack_into
+        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("8d").pack_into, np.copyto
 
         def advance(z0, t0, dt, motion, t_out):
-            z_in[:] = z0      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
+            copyto(z_in, z0)      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
             if t_out is None:
                 pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             else:

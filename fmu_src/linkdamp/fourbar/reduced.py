@@ -160,6 +160,8 @@ class _Geometry:
                  "axial", "K", "S", "cond")
 
 
+_F64 = np.dtype(np.float64)   # the states' dtype (step_with_torque tests identity first: cheaper than ==)
+
 #: The products of a = (1, cos, sin) in aa = a (x) a (flat indices) that _T_mkc's rows sum, by
 #: _products(a): cos, sin, cos^2, cos sin, sin^2 (the constant a_0 a_0 in _mkc0).
 _FOLD = ((1, 3), (2, 6), (4,), (5, 7), (8,))
@@ -788,7 +790,7 @@ class ReducedIntegrator:
         matrices are shared: the same numbers as ``step`` and the separate calls."""
         advance = self._advance
         if (advance is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
-                and type(z0) is np.ndarray and z0.dtype == np.float64 and z0.shape == self._z_shape):
+                and type(z0) is np.ndarray and (z0.dtype is _F64 or z0.dtype == _F64) and z0.shape == self._z_shape):
             status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)
             self.exponentials += exps
             step = self._compiled_result(status, z, passes, change)
