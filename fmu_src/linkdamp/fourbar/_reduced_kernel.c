@@ -85,6 +85,8 @@ typedef double v2 __attribute__((vector_size(16)));
 static inline v2 v2_splat(double x) { v2 v = {x, x}; return v; }
 static inline v2 v2_load(const double *p) { v2 v; memcpy(&v, p, sizeof v); return v; }
 static inline void v2_store(double *p, v2 v) { memcpy(p, &v, sizeof v); }
+static inline v2 v2_add(v2 a, v2 b) { return a + b; }
+static inline v2 v2_mul(v2 a, v2 b) { return a * b; }
 static inline v2 v2_madd(v2 s, v2 a, v2 b) { return s + a * b; }      /* s + a b per lane */
 static inline v2 v2_msub(v2 s, v2 a, v2 b) { return s - a * b; }      /* s - a b per lane */
 #else
@@ -92,6 +94,8 @@ typedef struct { double x0, x1; } v2;
 static inline v2 v2_splat(double x) { v2 v = {x, x}; return v; }
 static inline v2 v2_load(const double *p) { v2 v = {p[0], p[1]}; return v; }
 static inline void v2_store(double *p, v2 v) { p[0] = v.x0; p[1] = v.x1; }
+static inline v2 v2_add(v2 a, v2 b) { v2 v = {a.x0 + b.x0, a.x1 + b.x1}; return v; }
+static inline v2 v2_mul(v2 a, v2 b) { v2 v = {a.x0 * b.x0, a.x1 * b.x1}; return v; }
 static inline v2 v2_madd(v2 s, v2 a, v2 b) { v2 v = {s.x0 + a.x0 * b.x0, s.x1 + a.x1 * b.x1}; return v; }
 static inline v2 v2_msub(v2 s, v2 a, v2 b) { v2 v = {s.x0 - a.x0 * b.x0, s.x1 - a.x1 * b.x1}; return v; }
 #endif
@@ -254,18 +258,40 @@ static void matvec(int m, int n, const double *restrict a, const double *restric
 }
 
 static void vecmat(int m, int n, int lda, const double *restrict x, const double *restrict a, double *restrict y)
-{   /* y = x a, a m x n (row stride lda), y (n,); four rows per sweep of y (a quarter of y's loads and stores) */
-    for (int j = 0; j < n; j++) y[j] = 0.0;
-    int i = 0;
-    for (; i + 4 <= m; i += 4) {
-        const double x0 = x[i], x1 = x[i + 1], x2 = x[i + 2], x3 = x[i + 3];
-        const double *a0 = a + (size_t)i * lda, *a1 = a0 + lda, *a2 = a1 + lda, *a3 = a2 + lda;
-        for (int j = 0; j < n; j++) y[j] += (x0 * a0[j] + x1 * a1[j]) + (x2 * a2[j] + x3 * a3[j]);
+{   /* y = x a, a m x n (row stride lda), y (n,): y_j = 0 + ((x_0 a_0j + x_1 a_1j) + (x_2 a_2j + x_3 a_3j)) + ...
+     * over groups of four rows, then + x_i a_ij for the last rows; eight (then two, one) columns of y at a
+     * time in registers */
+    int j = 0;
+    for (; j + 8 <= n; j += 8) {
+        const v2 z = v2_splat(0.0);
+        v2 s0 = z, s1 = z, s2 = z, s3 = z;
+        int i = 0;
+        for (; i + 4 <= m; i += 4) {
+            const double *a0 = a + (size_t)i * lda + j, *a1 = a0 + lda, *a2 = a1 + lda, *a3 = a2 + lda;
+            const v2 x0 = v2_splat(x[i]), x1 = v2_splat(x[i + 1]), x2 = v2_splat(x[i + 2]), x3 = v2_splat(x[i + 3]);
+#define LDK_GROUP(c) v2_add(v2_add(v2_mul(x0, v2_load(a0 + (c))), v2_mul(x1, v2_load(a1 + (c)))), \
+                             v2_add(v2_mul(x2, v2_load(a2 + (c))), v2_mul(x3, v2_load(a3 + (c)))))
+            s0 = v2_add(s0, LDK_GROUP(0)); s1 = v2_add(s1, LDK_GROUP(2));
+            s2 = v2_add(s2, LDK_GROUP(4)); s3 = v2_add(s3, LDK_GROUP(6));
+#undef LDK_GROUP
+        }
+        for (; i < m; i++) {
+            const double *ai = a + (size_t)i * lda + j;
+            const v2 xi = v2_splat(x[i]);
+            s0 = v2_madd(s0, xi, v2_load(ai)); s1 = v2_madd(s1, xi, v2_load(ai + 2));
+            s2 = v2_madd(s2, xi, v2_load(ai + 4)); s3 = v2_madd(s3, xi, v2_load(ai + 6));
+        }
+        v2_store(y + j, s0); v2_store(y + j + 2, s1); v2_store(y + j + 4, s2); v2_store(y + j + 6, s3);
     }
-    for (; i < m; i++) {
-        const double xi = x[i];
-        const double *ai = a + (size_t)i * lda;
-        for (int j = 0; j < n; j++) y[j] += xi * ai[j];
+    for (; j < n; j++) {
+        double s0 = 0.0;
+        int i = 0;
+        for (; i + 4 <= m; i += 4) {
+            const double *a0 = a + (size_t)i * lda + j;
+            s0 += (x[i] * a0[0] + x[i + 1] * a0[lda]) + (x[i + 2] * a0[2 * (size_t)lda] + x[i + 3] * a0[3 * (size_t)lda]);
+        }
+        for (; i < m; i++) s0 += x[i] * a[(size_t)i * lda + j];
+        y[j] = s0;
     }
 }
 
@@ -329,13 +355,13 @@ static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs
         for (int i = 1; i < n; i++) {
             const double *ai = a + (size_t)i * n;
             double bi = b[i];
-            for (int k = 0; k < i; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            for (int k = 0; k < i; k++) bi -= ai[k] * b[k];
             b[i] = bi;
         }
         for (int i = n - 1; i >= 0; i--) {
             const double *ai = a + (size_t)i * n;
             double bi = b[i];
-            for (int k = i + 1; k < n; k++) { const double f = ai[k]; if (f != 0.0) bi -= f * b[k]; }
+            for (int k = i + 1; k < n; k++) bi -= ai[k] * b[k];
             b[i] = bi * (1.0 / ai[i]);
         }
         return;
@@ -358,6 +384,24 @@ static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs
             double *bi = b + (size_t)i * nrhs;
             int j = 0;
             for (; j + 8 <= nrhs; j += 8) {
+                if (nrhs - j == 10) {       /* the last ten at once (18, 10 columns: no block of two) */
+                    v2 s0 = v2_load(bi + j), s1 = v2_load(bi + j + 2), s2 = v2_load(bi + j + 4), s3 = v2_load(bi + j + 6);
+                    v2 s4 = v2_load(bi + j + 8);
+                    for (int k = k0; k < k1; k++) {
+                        const double f = ai[k];
+                        if (f != 0.0) {
+                            const double *bk = b + (size_t)k * nrhs + j;
+                            const v2 fv = v2_splat(f);
+                            s0 = v2_msub(s0, fv, v2_load(bk)); s1 = v2_msub(s1, fv, v2_load(bk + 2));
+                            s2 = v2_msub(s2, fv, v2_load(bk + 4)); s3 = v2_msub(s3, fv, v2_load(bk + 6));
+                            s4 = v2_msub(s4, fv, v2_load(bk + 8));
+                        }
+                    }
+                    v2_store(bi + j, s0); v2_store(bi + j + 2, s1); v2_store(bi + j + 4, s2); v2_store(bi + j + 6, s3);
+                    v2_store(bi + j + 8, s4);
+                    j += 2;
+                    continue;
+                }
                 v2 s0 = v2_load(bi + j), s1 = v2_load(bi + j + 2), s2 = v2_load(bi + j + 4), s3 = v2_load(bi + j + 6);
                 for (int k = k0; k < k1; k++) {
                     const double f = ai[k];
@@ -576,13 +620,26 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
                                 * zero terms add nothing) */
         for (int i = 0; i < 2 * N; i++) g->axial[i] = hA[i] * (w * w) + hA[2 * N + i] * al;
         double *acc = g->scratch;
-        for (int t = 0; t < np; t++) acc[t] = 0.0;
-        for (int e = 0; e < 2 * N; e++) {
-            const double ne = g->axial[e];
-            const double *ge = m->g_turns[e] ? Ge + (size_t)e * np : m->TG + (size_t)e * 9 * np;
-            for (int t = 0; t < np; t++) acc[t] += ne * ge[t];
+        const double *ge[2 * N];
+        for (int e = 0; e < 2 * N; e++) ge[e] = m->g_turns[e] ? Ge + (size_t)e * np : m->TG + (size_t)e * 9 * np;
+        int t = 0;          /* acc_t = 0 + N_0 G_0,t + N_1 G_1,t + ..., eight (then one) entries in registers */
+        for (; t + 8 <= np; t += 8) {
+            const v2 z = v2_splat(0.0);
+            v2 s0 = z, s1 = z, s2 = z, s3 = z;
+            for (int e = 0; e < 2 * N; e++) {
+                const v2 ne = v2_splat(g->axial[e]);
+                const double *gt = ge[e] + t;
+                s0 = v2_madd(s0, ne, v2_load(gt)); s1 = v2_madd(s1, ne, v2_load(gt + 2));
+                s2 = v2_madd(s2, ne, v2_load(gt + 4)); s3 = v2_madd(s3, ne, v2_load(gt + 6));
+            }
+            v2_store(acc + t, s0); v2_store(acc + t + 2, s1); v2_store(acc + t + 4, s2); v2_store(acc + t + 6, s3);
         }
-        for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + acc[t];
+        for (; t < np; t++) {
+            double s0 = 0.0;
+            for (int e = 0; e < 2 * N; e++) s0 += g->axial[e] * ge[e][t];
+            acc[t] = s0;
+        }
+        for (t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t] + acc[t];
     } else {
         for (int t = 0; t < np; t++) g->K[tu[t]] = g->K[tl[t]] = Ke[t];
         for (int i = 0; i < 2 * N; i++) g->axial[i] = 0.0;
