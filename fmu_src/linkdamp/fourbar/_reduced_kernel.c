@@ -116,8 +116,10 @@ static void matmul_rows(int m, int n, const double *restrict a, const double *re
                 const double *bk = b + (size_t)k * n + j;
                 const v2 x0 = v2_splat(a0[k]), x1 = v2_splat(a1[k]);
                 const v2 b0 = v2_load(bk), b1 = v2_load(bk + 2), b2 = v2_load(bk + 4), b3 = v2_load(bk + 6);
-                s00 = v2_madd(s00, x0, b0); s01 = v2_madd(s01, x0, b1); s02 = v2_madd(s02, x0, b2); s03 = v2_madd(s03, x0, b3);
-                s10 = v2_madd(s10, x1, b0); s11 = v2_madd(s11, x1, b1); s12 = v2_madd(s12, x1, b2); s13 = v2_madd(s13, x1, b3);
+                s00 = v2_madd(s00, x0, b0); s01 = v2_madd(s01, x0, b1);
+                s02 = v2_madd(s02, x0, b2); s03 = v2_madd(s03, x0, b3);
+                s10 = v2_madd(s10, x1, b0); s11 = v2_madd(s11, x1, b1);
+                s12 = v2_madd(s12, x1, b2); s13 = v2_madd(s13, x1, b3);
             }
             v2_store(c0 + j, s00); v2_store(c0 + j + 2, s01); v2_store(c0 + j + 4, s02); v2_store(c0 + j + 6, s03);
             v2_store(c1 + j, s10); v2_store(c1 + j + 2, s11); v2_store(c1 + j + 4, s12); v2_store(c1 + j + 6, s13);
@@ -288,7 +290,8 @@ static void vecmat(int m, int n, int lda, const double *restrict x, const double
         int i = 0;
         for (; i + 4 <= m; i += 4) {
             const double *a0 = a + (size_t)i * lda + j;
-            s0 += (x[i] * a0[0] + x[i + 1] * a0[lda]) + (x[i + 2] * a0[2 * (size_t)lda] + x[i + 3] * a0[3 * (size_t)lda]);
+            const double *a2 = a0 + 2 * (size_t)lda;
+            s0 += (x[i] * a0[0] + x[i + 1] * a0[lda]) + (x[i + 2] * a2[0] + x[i + 3] * a2[lda]);
         }
         for (; i < m; i++) s0 += x[i] * a[(size_t)i * lda + j];
         y[j] = s0;

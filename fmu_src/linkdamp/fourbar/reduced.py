@@ -790,7 +790,8 @@ class ReducedIntegrator:
         matrices are shared: the same numbers as ``step`` and the separate calls."""
         advance = self._advance
         if (advance is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
-                and type(z0) is np.ndarray and (z0.dtype is _F64 or z0.dtype == _F64) and z0.shape == self._z_shape):
+                and type(z0) is np.ndarray and (z0.dtype is _F64 or z0.dtype == _F64)
+                and z0.shape == self._z_shape):
             status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)
             self.exponentials += exps
             step = self._compiled_result(status, z, passes, change)
