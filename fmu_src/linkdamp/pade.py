@@ -137,31 +137,40 @@ def _pade_coefficients(q: int) -> tuple[float, ...]:
     )
 
 
-def _check_square(A, name: str) -> np.ndarray:
-    """Validate a finite square 2-D numeric array; return it as float (or complex)."""
+def _check_square(A, name: str, finite: bool = True) -> np.ndarray:
+    """Validate a square 2-D numeric array (finite unless ``finite`` is False: the caller then
+    checks through its norm, :func:`_check_finite`); return it as float (or complex)."""
     arr = np.asarray(A)
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
         raise ValueError(
             f"{name} must be a square 2-D array, shape (n, n), got shape {arr.shape}"
         )
-    if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
-        raise ValueError(f"{name} must be a numeric array, got dtype {arr.dtype}")
-    if not np.issubdtype(arr.dtype, np.inexact):
+    if arr.dtype.kind not in "fc":  # float and complex pass as they are
+        if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
+            raise ValueError(f"{name} must be a numeric array, got dtype {arr.dtype}")
         arr = arr.astype(float)
+    if finite:
+        _check_finite(arr, name)
+    return arr
+
+
+def _check_finite(arr: np.ndarray, name: str) -> None:
+    """Raise ValueError naming ``name`` and the count of NaN or infinite entries, if any."""
     if not np.isfinite(arr).all():
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise ValueError(
             f"{name} must be finite, got {bad} NaN or infinite entr"
             f"{'y' if bad == 1 else 'ies'} in shape {arr.shape}"
         )
-    return arr
 
 
 def _times_pow2(X: np.ndarray, e: int) -> np.ndarray:
-    """``X 2^e`` exactly (barring under/overflow), for real or complex ``X``."""
-    if np.iscomplexobj(X):
-        return X * math.ldexp(1.0, e)
-    return np.ldexp(X, e)
+    """``X 2^e`` exactly (barring under/overflow), for real or complex ``X``.
+
+    A product by a power of two is correctly rounded, so this equals
+    ``np.ldexp(X, e)`` (``-1074 <= e <= 1023``).
+    """
+    return X * math.ldexp(1.0, e)
 
 
 def _scaling_exponent(norm: float) -> int:
@@ -180,21 +189,94 @@ def _even_odd(As: np.ndarray, q: int):
     polynomials in ``As^2``: the same approximant as the term-by-term sums of
     Sec. 5, step 3, from ``floor(q/2)`` products for the powers of ``As^2``
     instead of ``q - 1`` (scipy's ``expm`` evaluates its Padé approximants
-    this way).
+    this way). Returns the transposes ``(E^T, P^T)`` when given ``As^T``
+    (every matrix here is a polynomial in ``As``); see :func:`_even_odd_t`.
     """
-    n = As.shape[0]
+    Et, Pt = _even_odd_t(np.asarray(As).T, q)
+    return Et.T, Pt.T
+
+
+def _even_odd_t(At: np.ndarray, q: int):
+    """:func:`_even_odd` on the transpose: ``(E^T, P^T)`` from ``At = As^T``, as C-ordered arrays.
+
+    LAPACK reads C-ordered ``E^T`` as ``E`` (column-major), so working on
+    the transposes hands the solve of step 4 its matrices without copies.
+    ``(X Y)^T = Y^T X^T`` keeps every product's sums term by term those of
+    :func:`_even_odd` on ``As``. The sums of step 3 are taken in the same
+    order, ``E = ((I + c_2 As^2) + c_4 As^4) + ...``, in preallocated
+    buffers.
+    """
+    n = At.shape[0]
+    h = q // 2
+    if h == 0:
+        eye = np.eye(n, dtype=At.dtype)
+        return eye, (_pade_coefficients(q)[0] * eye if q >= 1 else np.zeros_like(eye))
+    powers = np.empty((h, n, n), dtype=At.dtype)  # (As^2)^T, (As^4)^T, ...
+    np.matmul(At, At, out=powers[0])
+    for i in range(1, h):
+        np.matmul(powers[0], powers[i - 1], out=powers[i])  # (As^(2i) As^2)^T
+    return _combine(powers, q)
+
+
+@functools.lru_cache(maxsize=None)
+def _split_coefficients(q: int) -> tuple[np.ndarray, np.ndarray]:
+    """``[[c_2, c_4, ...], [c_3, c_5, ...]]`` (shape (2, h, 1, 1), 0 where P has no term) and ``[[1], [c_1]]``."""
     c = (1.0,) + _pade_coefficients(q)
-    eye = np.eye(n, dtype=As.dtype)
-    E = eye.copy()
-    P = c[1] * eye if q >= 1 else np.zeros_like(eye)
-    power = eye
-    A2 = As @ As if q >= 2 else None
-    for i in range(1, q // 2 + 1):
-        power = A2 if i == 1 else power @ A2
-        E += c[2 * i] * power
-        if 2 * i + 1 <= q:
-            P += c[2 * i + 1] * power
-    return E, P
+    h = q // 2
+    coef = np.zeros((2, h, 1, 1))
+    coef[0, :, 0, 0] = c[2:2 * h + 1:2]
+    odd = c[3:q + 1:2]
+    coef[1, :len(odd), 0, 0] = odd
+    diag = np.array([[1.0], [c[1]]])
+    coef.flags.writeable = diag.flags.writeable = False
+    return coef, diag
+
+
+def _combine(powers: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3's sums ``(E, P)`` from the powers ``As^2, As^4, ...`` (shape (h, n, n), h = q // 2), in order."""
+    coef, diag = _split_coefficients(q)
+    h = coef.shape[1]
+    terms = np.multiply(powers[None], coef)  # [c_2k As^2k; c_(2k+1) As^2k]
+    if q % 2 == 0:
+        terms[1, h - 1] = 0.0  # q even: no As^q term in P (exact zeros, no 0 * x)
+    np.einsum("kii->ki", terms[:, 0])[...] += diag  # + I, + c_1 I
+    sums = terms[:, 0]
+    for i in range(1, h):
+        sums += terms[:, i]
+    return sums[0], sums[1]
+
+
+_GESV = {"d": scipy.linalg.lapack.dgesv, "D": scipy.linalg.lapack.zgesv}
+
+
+def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
+    """Sec. 5, step 4: ``D X = R`` by Gaussian elimination (LAPACK gesv), given ``D^T`` and ``R^T``.
+
+    ``Dt`` (n, n) and ``Rt`` (k, n) are C-ordered, so ``Dt.T`` and ``Rt.T``
+    are column-major and LAPACK works in place (both are overwritten).
+    Returns ``X``, shape (n, k), column-major.
+    """
+    gesv = _GESV.get(Dt.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (Dt, Rt))
+    _, _, x, info = gesv(Dt.T, Rt.T, overwrite_a=True, overwrite_b=True)
+    if info > 0:
+        raise np.linalg.LinAlgError(
+            f"Padé denominator D is singular (zero pivot U[{info - 1}, {info - 1}] in gesv)"
+        )
+    if info < 0:
+        raise ValueError(f"LAPACK gesv: argument {-info} is invalid")
+    return x
+
+
+def _square_t(Ft: np.ndarray, j: int) -> np.ndarray:
+    """Sec. 5, step 5 on the transpose: ``(F^T)^(2^j)`` = ``(F^(2^j))^T``, two buffers, no temporaries."""
+    if j == 0:
+        return Ft
+    Ft = np.array(Ft, order="C", copy=True) if not Ft.flags.c_contiguous else Ft
+    out = np.empty_like(Ft)
+    for _ in range(j):
+        np.matmul(Ft, Ft, out=out)
+        Ft, out = out, Ft
+    return Ft
 
 
 def _pade_sums(As: np.ndarray, q: int):
@@ -204,34 +286,262 @@ def _pade_sums(As: np.ndarray, q: int):
     return E + odd, E - odd
 
 
+def _inf_norm(A: np.ndarray) -> float:
+    """``||A||_inf`` (0 for an empty matrix; NaN or inf for non-finite entries)."""
+    n = A.shape[0]
+    return float((np.abs(A) @ _ones(n)).max()) if n else 0.0
+
+
+@functools.lru_cache(maxsize=16)
+def _ones(n: int) -> np.ndarray:
+    """A read-only vector of n ones (row and column sums as matrix-vector products)."""
+    v = np.ones(n)
+    v.flags.writeable = False
+    return v
+
+
 def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray, int]:
     """Sec. 5, steps (1)-(5) on a validated square array; returns ``(e^A, j)``.
 
     With ``balance``, first ``A = T B T^-1`` with ``T`` a diagonal of powers of
     two (LAPACK gebal, no permutation, exact in floating point), then
     ``e^A = T e^B T^-1``; steps (1)-(5) are applied to ``B`` unchanged.
+
+    The steps run on ``A^T`` (:func:`_even_odd_t`, :func:`_gesv`,
+    :func:`_square_t`): the same sums and products, without the copies a
+    row-major solve needs.
     """
     n = A.shape[0]
     scale = None
     if balance and n > 1:
+        _check_finite(A, "A")
         A, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
-    norm = float(np.abs(A).sum(axis=1).max()) if n else 0.0  # ||A||_inf
+    norm = _inf_norm(A)
     if not math.isfinite(norm):
+        _check_finite(A, "A")
         raise ValueError(f"A has an infinite norm ||A||_inf (entries too large), got {norm}")
     j = _scaling_exponent(norm)
+    if not n:
+        return np.zeros((0, 0), dtype=A.dtype), j
     As = _times_pow2(A, -j) if j else A  # exact division by 2^j
-    N, D = _pade_sums(As, q)
+    At = As.T
+    Et, Pt = _even_odd_t(At, q)
+    # N = E + As P, D = E - As P, transposed: (As P)^T = P^T As^T.
+    odd = np.matmul(Pt, At)
+    Nt = np.add(Et, odd, out=Pt)
+    Dt = np.subtract(Et, odd, out=Et)
     # Step 4: Gaussian elimination with partial pivoting (LAPACK gesv).
-    F = np.linalg.solve(D, N) if n else N
-    for _ in range(j):
-        F = F @ F
+    F = _gesv(Dt, Nt)
+    F = _square_t(F.T, j).T
     if scale is not None:
         F = (scale[:, None] * F) / scale[None, :]
     return F, j
 
 
+#: Degrees the cost selection considers and the matrix products each takes
+#: before the squarings (powers of ``X^2``, Paterson-Stockmeyer for 13, and ``X P``).
+_COST_DEGREES = {3: 2, 5: 3, 7: 4, 9: 5, 13: 6}
+
+#: Identity terms of (E, P): 1 and ``c_1 = 1/2`` (every diagonal degree).
+_IDENTITY_TERMS = np.array([[1.0], [0.5]])
+_IDENTITY_TERMS.flags.writeable = False
+
+#: Terms of the backward-error series summed exactly (beyond them, a bound on the tail).
+_SERIES_TERMS = 200
+
+
+@functools.lru_cache(maxsize=None)
+def _backward_series(q: int) -> tuple[tuple[tuple[int, float], ...], float]:
+    """Backward error of the (q, q) approximant: ``r_q(x) = e^(x + h(x))``, ``h(x) = sum_k b_k x^k``.
+
+    ``N(x) = prod_i (1 - x / rho_i)`` over the roots of the numerator and
+    ``D(x) = N(-x)``, so ``h(x) = log(e^-x N(x) / D(x)) = -x - 2 sum_(k odd)
+    s_k x^k / k`` with the power sums ``s_k = sum_i rho_i^-k``, exact
+    rationals from Newton's identities on the coefficients of step 3
+    (``b_k = 0`` for ``k <= 2q``, checked; ``b_(2q+1) = (q!)^2 / ((2q)!
+    (2q+1)!)``). Returns ``((k, log|b_k|), ...)`` for the first
+    ``_SERIES_TERMS`` nonzero odd ``k`` and the radius of convergence
+    ``nu = min |rho_i|``.
+    """
+    f = math.factorial
+    a = [Fraction(f(2 * q - k) * f(q), f(2 * q) * f(k) * f(q - k)) for k in range(q + 1)]
+    top = 2 * q + 1 + 2 * _SERIES_TERMS
+    s = [Fraction(0)]
+    for k in range(1, top + 1):
+        acc = sum(a[i] * s[k - i] for i in range(1, min(k - 1, q) + 1))
+        s.append(-(acc + k * a[k]) if k <= q else -acc)
+    b = {k: -2 * s[k] / k - (1 if k == 1 else 0) for k in range(1, top + 1, 2)}
+    if any(b[k] for k in range(1, 2 * q, 2)) or b[2 * q + 1] != Fraction(f(q) ** 2, f(2 * q) * f(2 * q + 1)):
+        raise ArithmeticError(f"backward-error series of degree {q} is not O(x^{2 * q + 1})")
+    logs = tuple((k, math.log(abs(v.numerator)) - math.log(v.denominator))
+                 for k, v in b.items() if k > 2 * q and v)
+    nu = float(np.abs(np.roots([float(x) for x in reversed(a)])).min())
+    return logs, nu
+
+
+def _backward_bound(q: int, theta: float) -> float:
+    """``sum_k |b_k| theta^(k-1)`` (:func:`_backward_series`), with a bound on the omitted tail.
+
+    This bounds ``||h(X)|| / ||X||`` when ``max(||X^4||^(1/4), ||X^6||^(1/6))
+    <= theta`` (Al-Mohy & Higham 2009, Thm. 4.2, ``h`` being odd); infinite
+    at or beyond ``0.999999 nu``. Beyond the series terms, ``|s_k| <= q
+    nu^-k``.
+    """
+    logs, nu = _backward_series(q)
+    if theta <= 0.0:
+        return 0.0
+    nu *= 1.0 - 1e-6
+    if theta >= nu:
+        return math.inf
+    lt = math.log(theta)
+    total = math.fsum(math.exp(lb + (k - 1) * lt) for k, lb in logs)
+    last = logs[-1][0]
+    r = theta / nu
+    return total + 2.0 * q / (last * theta) * r ** (last + 1) / (1.0 - r)
+
+
+@functools.lru_cache(maxsize=256)
+def _theta(q: int, delta: float) -> float:
+    """Largest ``theta`` (to 1e-12 relative, from below) with ``_backward_bound(q, theta) <= delta``."""
+    lo, hi = 0.0, _backward_series(q)[1]
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        if _backward_bound(q, mid) <= delta:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def _steps(eta: float, theta: float) -> int:
+    """Smallest ``j >= 0`` with ``eta / 2^j <= theta``."""
+    if eta <= theta:
+        return 0
+    m, e = math.frexp(eta / theta)  # eta / theta = m 2^e, m in [1/2, 1)
+    j = e - 1 if m == 0.5 else e
+    while math.ldexp(eta, -j) > theta:  # guard the rounding of eta / theta
+        j += 1
+    return j
+
+
+def _one_norm(A: np.ndarray) -> float:
+    """``||A||_1`` (0 for an empty matrix; NaN or inf for non-finite entries)."""
+    n = A.shape[0]
+    return float((_ones(n) @ np.abs(A)).max()) if n else 0.0
+
+
+@functools.lru_cache(maxsize=256)
+def _cost_coefficients(q: int, shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3's sums for the cost selection as rows on the powers ``B^2, B^4, ...`` of ``B = X 2^shift``.
+
+    Degrees 7 and 9: rows ``[c_2, c_4, ...]`` and ``[c_3, c_5, ...]`` (E and
+    P less their identity terms). Degree 13 (Paterson-Stockmeyer on ``X^2,
+    X^4, X^6``): ``E = L_E + X^6 T_E``, ``P = L_P + X^6 T_P`` with rows
+    ``T_E = (c_8, c_10, c_12)``, ``L_E = (c_2, c_4, c_6)``, ``T_P = (c_9,
+    c_11, c_13)``, ``L_P = (c_3, c_5, c_7)``. Each coefficient of ``X^k``
+    is multiplied by ``2^(k shift)``, and those of P by ``2^shift`` more, so
+    that the powers of ``B`` serve for those of ``X`` and ``P B = X P``;
+    powers of two, so every product is the same as on ``X``. Returns the
+    rows and the identity terms ``[[1], [c_1 2^shift]]``.
+    """
+    c = (1.0,) + _pade_coefficients(q)
+    if q == 13:
+        rows = [c[8:13:2], c[2:7:2], c[9:14:2], c[3:8:2]]
+        exps = [(8, 10, 12), (2, 4, 6), (9, 11, 13), (3, 5, 7)]
+    else:
+        rows = [c[2:q:2], c[3:q + 1:2]]
+        exps = [range(2, q, 2), range(3, q + 1, 2)]
+    out = np.array([[math.ldexp(x, k * shift) for x, k in zip(row, ks)] for row, ks in zip(rows, exps)])
+    eye = np.array([[1.0], [math.ldexp(c[1], shift)]])
+    out.flags.writeable = eye.flags.writeable = False
+    return out, eye
+
+
+#: The powers of the cost selection are those of A itself below this ||A||_1 (no overflow of
+#: A^12, no underflow of the coefficients 2^(-13 j) c_k); above it, those of A / 2^j0, ||.|| < 1.
+_DIRECT_NORM = 2.0**40
+
+#: Largest shift between the scalings of the powers and of X for which the powers are reused.
+_MAX_SHIFT = 8
+
+
+@functools.lru_cache(maxsize=64)
+def _thetas(delta: float) -> tuple[float, ...]:
+    """``_theta(q, delta)`` for q = 3, 5, 7, 9, 13."""
+    return tuple(_theta(q, delta) for q in (3, 5, 7, 9, 13))
+
+
+def _expm_cost(A: np.ndarray, delta: float) -> tuple[np.ndarray, int, int, int]:
+    """``(e^A, j, q, products)`` with ``(q, j)`` chosen by cost; steps 3-5 as in :func:`_expm_pade`.
+
+    Degrees 3 and 5 are tried on ``||A||_1`` alone and taken when they cost
+    fewer products than the 4 of degree 7. Otherwise ``A^2, A^4, A^6`` are
+    formed (of ``B = A`` or, for large norms, ``B = A / 2^j0`` with
+    ``||B||_1 < 1``), ``eta = max(||A^4||^(1/4), ||A^6||^(1/6))`` (1-norm),
+    and degree 7, 9 or 13 (:data:`_COST_DEGREES`) with its ``j``, whichever
+    has the fewest products, ties going to fewer squarings. The powers of
+    ``B`` serve for those of ``X = A / 2^j`` through the coefficients
+    (:func:`_cost_coefficients`), and are formed again from ``X`` if the two
+    scalings differ by more than ``2^_MAX_SHIFT``.
+    """
+    n = A.shape[0]
+    norm = _one_norm(A)
+    if not math.isfinite(norm):
+        _check_finite(A, "A")
+        raise ValueError(f"A has an infinite norm ||A||_1 (entries too large), got {norm}")
+    if not n:
+        return np.zeros((0, 0), dtype=A.dtype), 0, 7, 0
+    th3, th5, th7, th9, th13 = _thetas(delta)
+    low = [(_COST_DEGREES[q] + j, j, q) for q, th in ((3, th3), (5, th5)) for j in (_steps(norm, th),)]
+    low = [c for c in low if c[0] < _COST_DEGREES[7]]
+    if low:
+        products, j, q = min(low)
+        Xt = (_times_pow2(A, -j) if j else A).T
+        Et, Pt = _even_odd_t(Xt, q)
+        odd = np.matmul(Pt, Xt)
+    else:
+        j0 = 0 if norm < _DIRECT_NORM else _scaling_exponent(norm)
+        Bt = (_times_pow2(A, -j0) if j0 else A).T
+        powers = np.empty((4, n, n), dtype=A.dtype)  # transposes of B^2, B^4, B^6 (and B^8)
+        np.matmul(Bt, Bt, out=powers[0])
+        np.matmul(powers[0], powers[0], out=powers[1])
+        np.matmul(powers[0], powers[1], out=powers[2])
+        # ||B^k||_1 = max row sum of (B^k)^T; ||A^k||^(1/k) = 2^j0 ||B^k||^(1/k).
+        n4, n6 = (np.abs(powers[1:3]) @ _ones(n)).max(axis=1).tolist()
+        eta = math.ldexp(max(n4 ** 0.25, n6 ** (1.0 / 6.0)), j0)
+        products, j, q = min((_COST_DEGREES[q] + j, j, q) for q, th in ((7, th7), (9, th9), (13, th13))
+                             for j in (_steps(eta, th),))
+        shift = j0 - j
+        if not (j0 == 0 or -_MAX_SHIFT <= shift <= _MAX_SHIFT):
+            Bt = _times_pow2(A, -j).T
+            np.matmul(Bt, Bt, out=powers[0])
+            np.matmul(powers[0], powers[0], out=powers[1])
+            np.matmul(powers[0], powers[1], out=powers[2])
+            products += 3
+            shift = 0
+        h = 3
+        if q == 9:
+            np.matmul(powers[1], powers[1], out=powers[3])
+            h = 4
+        coef, eye = _cost_coefficients(q, shift)
+        sums = np.dot(coef, powers[:h].reshape(h, n * n)).reshape(-1, n, n)
+        if q == 13:
+            ep = np.matmul(sums[0::2], powers[2])  # (B^6 T)^T = T^T (B^6)^T
+            ep += sums[1::2]
+        else:
+            ep = sums
+        np.einsum("kii->ki", ep)[...] += eye
+        Et = ep[0]
+        odd = np.matmul(ep[1], Bt)  # (X P)^T = (P 2^shift)^T B^T
+    Nt = np.add(Et, odd)
+    Dt = np.subtract(Et, odd, out=odd)
+    F = _gesv(Dt, Nt)
+    return _square_t(F.T, j).T, j, q, products
+
+
 def expm_pade(
-    A, delta: float = DEFAULT_PADE_DELTA, return_info: bool = False, *, balance: bool = False
+    A, delta: float = DEFAULT_PADE_DELTA, return_info: bool = False, *, balance: bool = False,
+    selection: str = "paper",
 ):
     """Sec. 5: ``e^A`` by the diagonal Padé approximant with scaling and squaring.
 
@@ -254,24 +564,56 @@ def expm_pade(
         ``~ omega_max dt``, this removes most squarings and their rounding
         error (``~ 2^j`` unit roundoffs). ``j`` in ``info`` is then that of
         the balanced matrix.
+    selection : {"paper", "cost"}
+        How ``(q, j)`` are chosen. ``"paper"`` (default, the accuracy
+        reference): Sec. 5, steps 1 and 2. ``"cost"`` (beyond the paper): at
+        the same ``delta``, the pair with the fewest matrix products whose
+        Padé backward-error bound is ``<= delta``, as scipy's ``expm`` does
+        for the unit roundoff (Higham 2005; Al-Mohy & Higham 2009). The
+        bound is that of step 2, ``r_q(X)^(2^j) = e^(A + E)``, ``||E|| <=
+        delta ||A||``, from the series of the backward error
+        (:func:`_backward_series`) evaluated at ``max(||X^4||^(1/4),
+        ||X^6||^(1/6))`` of ``X = A / 2^j`` (1-norm) instead of
+        Moler-Van Loan's majorant at ``||X|| <= 1/2``, which never lets a
+        larger ``q`` save squarings. The powers ``A^2, A^4, A^6`` are formed
+        first (unless degree 3 or 5 at ``||A||_1`` already costs less),
+        then degree 7, 9 or 13 (4, 5 or 6 products) with ``j`` squarings,
+        whichever totals fewest. Like the paper's bound it covers the
+        truncation, not the rounding.
 
     Returns
     -------
     F : ndarray, shape (n, n)
         Approximation of ``e^A``.
     info : dict
-        Only if ``return_info``: ``{"j": int, "q": int}``.
+        Only if ``return_info``: ``{"j": int, "q": int, "products": int}``:
+        squarings, Padé degree, and all matrix products (powers, ``As P``,
+        squarings; the solve of step 4 not counted).
 
     Raises
     ------
     ValueError
-        ``A`` not square 2-D, not finite, or ``delta`` outside (0, 1).
+        ``A`` not square 2-D, not finite, ``delta`` outside (0, 1), or
+        ``selection`` neither "paper" nor "cost".
     """
-    A = _check_square(A, "A")
-    q = pade_order(delta)
-    F, j = _expm_pade(A, q, balance=bool(balance))
+    A = _check_square(A, "A", finite=False)  # checked through its norm (or before balancing)
+    if selection == "paper":
+        q = pade_order(delta)
+        F, j = _expm_pade(A, q, balance=bool(balance))
+        products = q // 2 + 1 + j
+    elif selection == "cost":
+        delta = _check_delta(delta)
+        scale = None
+        if balance and A.shape[0] > 1:
+            _check_finite(A, "A")
+            A, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        F, j, q, products = _expm_cost(A, delta)
+        if scale is not None:
+            F = (scale[:, None] * F) / scale[None, :]
+    else:
+        raise ValueError(f"selection must be 'paper' or 'cost', got {selection!r}")
     if return_info:
-        return F, {"j": j, "q": q}
+        return F, {"j": j, "q": q, "products": products}
     return F
 
 
@@ -373,18 +715,30 @@ def _scaled_phi_gamma(A: np.ndarray, h: float, q: int):
     :func:`_even_odd`), so ``r(X)`` has top-right block ``D(A)^-1 2 h P``: no
     products beyond those of ``e^A``. Steps 1 and 2 use
     ``||X||_inf = ||A||_inf + h``. Returns ``(Phi, Gamma, j)`` of the scaled
-    matrix ``X / 2^j`` (before the squarings).
+    matrix ``X / 2^j`` (before the squarings), as views of one row-major
+    (n, 2n) array. The sums and the solve run on the transposes, as in
+    :func:`_expm_pade`.
     """
     n = A.shape[0]
-    norm = (float(np.abs(A).sum(axis=1).max()) if n else 0.0) + abs(h)
+    norm = _inf_norm(A) + abs(h)
     if not math.isfinite(norm):
         raise ValueError(f"A has an infinite norm ||A||_inf (entries too large), got {norm}")
     j = _scaling_exponent(norm)
+    if not n:
+        sol = np.zeros((0, 0), dtype=A.dtype)
+        return sol, sol, j
     As = _times_pow2(A, -j) if j else A
     hs = math.ldexp(h, -j)
-    E, P = _even_odd(As, q)
-    odd = As @ P
-    sol = np.linalg.solve(E - odd, np.hstack((E + odd, (2.0 * hs) * P))) if n else np.zeros((0, 0))
+    At = As.T
+    Et, Pt = _even_odd_t(At, q)
+    # Right-hand side [E + As P, 2 hs P] and D = E - As P, transposed.
+    Rt = np.empty((2 * n, n), dtype=np.result_type(Et.dtype, hs))
+    odd = Rt[:n]
+    np.matmul(Pt, At, out=odd)
+    Dt = np.subtract(Et, odd)
+    np.add(Et, odd, out=odd)
+    np.multiply(Pt, 2.0 * hs, out=Rt[n:])
+    sol = np.ascontiguousarray(_gesv(Dt, Rt))  # row-major, as the callers' products expect
     return sol[:, :n], sol[:, n:], j
 
 
@@ -412,11 +766,12 @@ class StepIntegral:
 
     def __init__(self, A: np.ndarray, h: float, q: int):
         phi, self.gamma0, j = _scaled_phi_gamma(A, h, q)
-        self.powers = [phi]
-        for _ in range(j - 1):
-            self.powers.append(self.powers[-1] @ self.powers[-1])
-        if j == 0:
-            self.powers = []
+        powers = []
+        if j:
+            powers.append(phi)
+            for _ in range(j - 1):
+                powers.append(np.matmul(powers[-1], powers[-1]))
+        self.powers = powers
 
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
         y = self.gamma0 @ x
