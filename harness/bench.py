@@ -466,16 +466,50 @@ def step_matrices():
     return [(name, scipy.linalg.matrix_balance(A, permute=False)[0]) for name, A in out]
 
 
+def _cpu_per_call(fn, calls: int) -> float:
+    """CPU time (time.process_time) per call of fn over `calls` calls [s]."""
+    t0 = time.process_time()
+    for _ in range(calls):
+        fn()
+    return (time.process_time() - t0) / calls
+
+
 def section_pade(repeat: int) -> list[str]:
+    """Our Padé (the paper's (q, j) and the cost selection) against scipy.linalg.expm, in CPU time.
+
+    Each repeat times the three in turn on the same matrix (so that a change of load hits all three),
+    `calls` calls each; the ratio is the median over the repeats of the ratios within one repeat.
+    """
+    reps = max(repeat, 5)
     lines = ["", "### 3. Padé (delta = 1e-16) against scipy.linalg.expm on the models' step matrices", "",
-             "| matrix | ours | scipy | ours / scipy | rel. difference |", "|---|---|---|---|---|"]
+             f"CPU time (time.process_time) per call, median over {reps} repeats [min..max], the three "
+             "timed in turn within each repeat; ours / scipy: median of the per-repeat ratios [min..max]; "
+             "rel. difference ||ours - scipy||_F / ||scipy||_F; products: matrix products of ours (q, j: "
+             "Padé degree, squarings; the solve not counted).", "",
+             "| matrix | selection (q, j, products) | ours | scipy | ours / scipy | rel. difference |",
+             "|---|---|---|---|---|---|"]
     for name, A in step_matrices():
-        n = max(20, 200 // repeat)
-        ours = [timed(lambda: expm_pade(A), n)[1] for _ in range(repeat)]
-        ref = [timed(lambda: scipy.linalg.expm(A), n)[1] for _ in range(repeat)]
-        a, b = statistics.median(ours), statistics.median(ref)
-        diff = np.linalg.norm(expm_pade(A) - scipy.linalg.expm(A)) / np.linalg.norm(scipy.linalg.expm(A))
-        lines.append(f"| {name} | {a * 1e6:.0f} µs | {b * 1e6:.0f} µs | {a / b:.2f} | {diff:.1e} |")
+        calls = max(50, 1000 // reps)
+        runs = {"paper": lambda: expm_pade(A), "cost": lambda: expm_pade(A, selection="cost"),
+                "scipy": lambda: scipy.linalg.expm(A)}
+        times = {key: [] for key in runs}
+        for fn in runs.values():
+            fn()  # first call: the cost selection's theta table, caches
+        for _ in range(reps):
+            for key, fn in runs.items():
+                times[key].append(_cpu_per_call(fn, calls))
+        ref = scipy.linalg.expm(A)
+        b = times["scipy"]
+        for key in ("paper", "cost"):
+            F, info = expm_pade(A, return_info=True, selection=key)
+            diff = np.linalg.norm(F - ref) / np.linalg.norm(ref)
+            a = times[key]
+            ratios = [x / y for x, y in zip(a, b)]
+            lines.append(
+                f"| {name} | {key} ({info['q']}, {info['j']}, {info['products']}) | "
+                f"{statistics.median(a) * 1e6:.0f} µs [{min(a) * 1e6:.0f}..{max(a) * 1e6:.0f}] | "
+                f"{statistics.median(b) * 1e6:.0f} µs [{min(b) * 1e6:.0f}..{max(b) * 1e6:.0f}] | "
+                f"{statistics.median(ratios):.2f} [{min(ratios):.2f}..{max(ratios):.2f}] | {diff:.1e} |")
     return lines
 
 

@@ -550,3 +550,163 @@ def test_step_integral_applies_the_same_gamma():
     lam, dt = -3.0, 0.7                                  # int_0^dt e^(lam t) dt = (e^(lam dt) - 1) / lam
     g = StepIntegral(np.array([[lam * dt]]), dt, 7) @ np.ones(1)
     assert g[0] == pytest.approx(math.expm1(lam * dt) / lam, rel=1e-15)
+
+
+# --------------------------------------------------------------------------- #
+# selection="cost": (q, j) by fewest products under the Padé backward-error bound
+# --------------------------------------------------------------------------- #
+#: Higham (2005), "The scaling and squaring method for the matrix exponential
+#: revisited", SIAM J. Matrix Anal. Appl. 26, Table 2.3: theta_m, the largest
+#: ||X|| with backward-error bound h~(theta)/theta <= u = 2^-53 (also the
+#: constants of scipy.linalg.expm).
+HIGHAM_THETA = {3: 1.495585217958292e-2, 5: 2.539398330063230e-1, 7: 9.504178996162932e-1,
+                9: 2.097847961257068e0, 13: 5.371920351148152e0}
+
+
+def _backward_error_scalar(q: int, x: float):
+    """|h(x)| / |x| with e^(x + h(x)) = r_q(x), for real x: r_q exact (fractions), log and exp in 80 digits."""
+    from decimal import Decimal, localcontext
+
+    f = math.factorial
+    c = [Fraction(f(2 * q - k) * f(q), f(2 * q) * f(k) * f(q - k)) for k in range(q + 1)]
+    X = Fraction(x)
+    r = sum(ck * X**k for k, ck in enumerate(c)) / sum(ck * (-X) ** k for k, ck in enumerate(c))
+    with localcontext() as ctx:
+        ctx.prec = 80
+        xd = Decimal(X.numerator) / Decimal(X.denominator)
+        h = ((Decimal(r.numerator) / Decimal(r.denominator)) * (-xd).exp()).ln()
+        return float(abs(h) / abs(xd))
+
+
+@pytest.mark.parametrize("q", sorted(HIGHAM_THETA))
+def test_cost_theta_is_highams(q):
+    """The series of the backward error (exact coefficients) gives Higham's theta_m at u = 2^-53."""
+    from linkdamp.pade import _theta
+
+    assert _theta(q, U) == pytest.approx(HIGHAM_THETA[q], rel=1e-11)
+
+
+@pytest.mark.parametrize("q", [7, 9, 13])
+@pytest.mark.parametrize("delta", [1e-16, 1e-10, 1e-4])
+def test_cost_bound_holds_and_is_tight_on_scalars(q, delta):
+    """At x = +-theta_q(delta) the true backward error |h(x)|/|x| (high precision) is delta.
+
+    The bound is sum |b_k| theta^(k-1); for real x it is attained (the b_k
+    share one sign), so the true error there must be <= delta and close to
+    it, and far below it at theta / 2 (terms of order 2q and up).
+    """
+    from linkdamp.pade import _theta
+
+    theta = _theta(q, delta)
+    for x in (theta, -theta):
+        err = _backward_error_scalar(q, x)
+        assert 0.999 * delta <= err <= delta * (1 + 1e-9), (x, err)
+    assert _backward_error_scalar(q, theta / 2) <= delta * 2.0 ** (-2 * q + 1)
+
+
+def _cost_choice_independent(A, delta):
+    """(products, j, q) by the rule, from independent powers: min over q of cost(q) + j_q, ties to fewer j."""
+    from linkdamp.pade import _theta
+
+    d4 = np.linalg.norm(np.linalg.matrix_power(A, 4), 1) ** 0.25
+    d6 = np.linalg.norm(np.linalg.matrix_power(A, 6), 1) ** (1 / 6)
+    eta = max(d4, d6)
+    best = None
+    for q, cost in ((7, 4), (9, 5), (13, 6)):
+        j = 0
+        while eta / 2.0**j > _theta(q, delta):
+            j += 1
+        best = min(best or (math.inf,), (cost + j, j, q))
+    return best, eta
+
+
+def _model_matrices():
+    from harness.bench import step_matrices
+
+    return step_matrices()
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["four-bar", "cantilever"])
+def test_cost_on_the_models_matrices(index):
+    """The models' step matrices (harness.bench.step_matrices): cost selection against scipy and the
+    paper's selection to 1e-12, the bound holding at the chosen (q, j), fewer products than the paper."""
+    name, A = _model_matrices()[index]
+    F, info = expm_pade(A, return_info=True, selection="cost")
+    F0, info0 = expm_pade(A, return_info=True)
+    S = scipy.linalg.expm(A)
+    assert rel_err(F, S) <= TOL and rel_err(F, F0) <= TOL and rel_err(F0, S) <= TOL
+    (products, j, q), eta = _cost_choice_independent(A, 1e-16)
+    assert (info["products"], info["j"], info["q"]) == (products, j, q)
+    from linkdamp.pade import _backward_bound
+
+    assert _backward_bound(q, eta / 2.0**j) <= 1e-16
+    assert info["products"] < info0["products"] == info0["q"] // 2 + 1 + info0["j"]
+
+
+@pytest.mark.parametrize("name, build, tol, reason", HARD_CASES, ids=_IDS)
+def test_cost_hard_cases_against_exact(name, build, tol, reason):
+    """Matrices with known exponentials: the cost selection meets each case's tolerance of the paper's
+    selection (and the bound holds at its (q, j)); never more products than the paper."""
+    A, exact = build()
+    F, info = expm_pade(A, return_info=True, selection="cost")
+    err = rel_err(F, exact)
+    assert err <= tol, f"{name}: relative error {err:.3e} > {tol:.1e}"
+    _, info0 = expm_pade(A, return_info=True)
+    assert info["products"] <= info0["products"]
+    from linkdamp.pade import _backward_bound
+
+    X = A / 2.0 ** info["j"]
+    eta = max(np.linalg.norm(np.linalg.matrix_power(X, 4), 1) ** 0.25,
+              np.linalg.norm(np.linalg.matrix_power(X, 6), 1) ** (1 / 6))
+    assert _backward_bound(info["q"], eta) <= 1e-16 * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("n", [5, 13, 30])
+@pytest.mark.parametrize("scale", [0.01, 1.0, 30.0])
+def test_cost_random_against_scipy(n, scale):
+    rng = np.random.default_rng(100 * n + int(scale * 10))
+    A = rng.standard_normal((n, n)) * scale / math.sqrt(n)
+    assert rel_err(expm_pade(A, selection="cost"), scipy.linalg.expm(A)) <= TOL
+    assert rel_err(expm_pade(A, selection="cost", balance=True), scipy.linalg.expm(A)) <= TOL
+
+
+@pytest.mark.parametrize("delta", [1e-4, 1e-9, 1e-16])
+def test_cost_error_follows_delta(delta):
+    """Normal matrices (condition of e^A ~ ||A||): forward error <= delta ||A|| + rounding."""
+    for A, exact in (rotation(3.0), rotation(40.0), (np.diag([-3.0, -1.0, 0.5, 2.0]),
+                                                     np.diag(np.exp([-3.0, -1.0, 0.5, 2.0])))):
+        F, info = expm_pade(A, delta, return_info=True, selection="cost")
+        err = float(np.linalg.norm(F - exact, 1) / np.linalg.norm(exact, 1))
+        assert err <= delta * np.linalg.norm(A, 1) + 100 * 2.0 ** info["j"] * U, (delta, info, err)
+
+
+def test_cost_zero_empty_complex_and_overflowing_powers():
+    F, info = expm_pade(np.zeros((4, 4)), return_info=True, selection="cost")
+    np.testing.assert_array_equal(F, np.eye(4))
+    assert info["j"] == 0
+    assert expm_pade(np.zeros((0, 0)), selection="cost").shape == (0, 0)
+    np.testing.assert_allclose(expm_pade([[2.0]], selection="cost"), [[math.e**2]], rtol=1e-15)
+    A = np.array([[0.0, 1.0], [-1.0, 0.0]]) * 1j
+    assert rel_err(expm_pade(A, selection="cost"), scipy.linalg.expm(A)) <= TOL
+    # ||A|| = 2^180: A^6 overflows, the powers are formed of A / 2^j instead; e^A underflows to 0.
+    F, info = expm_pade(np.diag([-(2.0**180), -(2.0**179)]), return_info=True, selection="cost")
+    np.testing.assert_array_equal(F, np.zeros((2, 2)))
+    assert info["products"] == 6 + info["j"] + 3
+
+
+def test_cost_rejects_bad_input():
+    with pytest.raises(ValueError, match=r"selection must be 'paper' or 'cost', got 'fast'"):
+        expm_pade(np.eye(2), selection="fast")
+    with pytest.raises(ValueError, match=r"pade_delta must be in \(0, 1\), got 0.0"):
+        expm_pade(np.eye(2), 0.0, selection="cost")
+    for value in (np.nan, np.inf):
+        A = np.eye(3)
+        A[0, 1] = value
+        with pytest.raises(ValueError, match="A must be finite, got 1 NaN or infinite entry"):
+            expm_pade(A, selection="cost")
+        with pytest.raises(ValueError, match="A must be finite, got 1 NaN or infinite entry"):
+            expm_pade(A, selection="cost", balance=True)
+    with pytest.raises(ValueError, match="A must be a square 2-D array"):
+        expm_pade(np.ones((2, 3)), selection="cost")
+    with pytest.raises(ValueError, match="A has an infinite norm"):
+        expm_pade(np.full((2, 2), 1e308), selection="cost")

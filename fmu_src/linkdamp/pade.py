@@ -38,6 +38,20 @@ By default nothing here balances the matrix, as the paper does not;
 similarity first, which removes most of that error for badly scaled
 matrices such as the state matrices of Eq. (12).
 
+``expm_pade(..., selection="cost")`` (beyond the paper) keeps ``delta`` and
+the meaning of step 2's bound (``r_q(X)^(2^j) = e^(A + E)`` with
+``||E|| <= delta ||A||``) but chooses ``(q, j)`` by the number of matrix
+products: the bound is taken from the exact series of the backward error
+(Higham 2005) at ``max(||X^4||^(1/4), ||X^6||^(1/6))`` (Al-Mohy & Higham
+2009) instead of Moler-Van Loan's majorant, which holds only for
+``||X|| <= 1/2`` and so never lets a larger ``q`` save squarings; degree 13
+is evaluated with 6 products (Paterson-Stockmeyer), as in scipy's ``expm``.
+The paper's selection stays the default and the accuracy reference.
+
+All steps run on the transposes (``A^T``, ``E^T``, ...), which a row-major
+array stores as LAPACK's column-major ``A``: the solve of step 4 then works
+in place, with the same sums and products as on ``A``.
+
 :func:`expm_with_forcing` gives both terms of Eq. (14) from one exponential
 of an augmented matrix (C. Van Loan, "Computing integrals involving the
 matrix exponential", IEEE Trans. Automat. Control 23 (1978) 395-404).
@@ -189,8 +203,8 @@ def _even_odd(As: np.ndarray, q: int):
     polynomials in ``As^2``: the same approximant as the term-by-term sums of
     Sec. 5, step 3, from ``floor(q/2)`` products for the powers of ``As^2``
     instead of ``q - 1`` (scipy's ``expm`` evaluates its Padé approximants
-    this way). Returns the transposes ``(E^T, P^T)`` when given ``As^T``
-    (every matrix here is a polynomial in ``As``); see :func:`_even_odd_t`.
+    this way). Evaluated by :func:`_even_odd_t` on ``As^T``: every matrix
+    here is a polynomial in ``As``, so the transposes are the same sums.
     """
     Et, Pt = _even_odd_t(np.asarray(As).T, q)
     return Et.T, Pt.T
@@ -257,7 +271,7 @@ def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
     Returns ``X``, shape (n, k), column-major.
     """
     gesv = _GESV.get(Dt.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (Dt, Rt))
-    _, _, x, info = gesv(Dt.T, Rt.T, overwrite_a=True, overwrite_b=True)
+    _, _, x, info = gesv(Dt.T, Rt.T, 1, 1)  # overwrite_a, overwrite_b
     if info > 0:
         raise np.linalg.LinAlgError(
             f"Padé denominator D is singular (zero pivot U[{info - 1}, {info - 1}] in gesv)"
@@ -338,13 +352,11 @@ def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray
     return F, j
 
 
-#: Degrees the cost selection considers and the matrix products each takes
-#: before the squarings (powers of ``X^2``, Paterson-Stockmeyer for 13, and ``X P``).
-_COST_DEGREES = {3: 2, 5: 3, 7: 4, 9: 5, 13: 6}
-
-#: Identity terms of (E, P): 1 and ``c_1 = 1/2`` (every diagonal degree).
-_IDENTITY_TERMS = np.array([[1.0], [0.5]])
-_IDENTITY_TERMS.flags.writeable = False
+#: Degrees the cost selection considers and the matrix products each takes before the
+#: squarings: ``X^2, X^4, X^6`` (and ``X^8`` for 9), the two of Paterson-Stockmeyer for 13,
+#: and ``X P``. Below 7 no degree saves a product once ``X^4, X^6`` are formed for the bound;
+#: 8, 10-12 cost as much as 9 and 13 at a smaller ``theta``.
+_COST_DEGREES = {7: 4, 9: 5, 13: 6}
 
 #: Terms of the backward-error series summed exactly (beyond them, a bound on the tail).
 _SERIES_TERMS = 200
@@ -457,82 +469,90 @@ def _cost_coefficients(q: int, shift: int) -> tuple[np.ndarray, np.ndarray]:
     return out, eye
 
 
-#: The powers of the cost selection are those of A itself below this ||A||_1 (no overflow of
-#: A^12, no underflow of the coefficients 2^(-13 j) c_k); above it, those of A / 2^j0, ||.|| < 1.
-_DIRECT_NORM = 2.0**40
-
-#: Largest shift between the scalings of the powers and of X for which the powers are reused.
-_MAX_SHIFT = 8
+#: Beyond this many squarings the cost selection forms the powers again from ``X = A / 2^j``
+#: (else the coefficients ``2^(-13 j) c_k`` of :func:`_cost_coefficients` could underflow).
+_MAX_DIRECT_STEPS = 60
 
 
 @functools.lru_cache(maxsize=64)
-def _thetas(delta: float) -> tuple[float, ...]:
-    """``_theta(q, delta)`` for q = 3, 5, 7, 9, 13."""
-    return tuple(_theta(q, delta) for q in (3, 5, 7, 9, 13))
+def _thetas(delta: float) -> tuple[float, float, float]:
+    """``_theta(q, delta)`` for q = 7, 9, 13."""
+    return tuple(_theta(q, delta) for q in (7, 9, 13))
+
+
+def _powers_t(Bt: np.ndarray, powers: np.ndarray) -> None:
+    """Transposes of ``B^2, B^4, B^6`` into ``powers[:3]`` from ``Bt = B^T``: 3 products."""
+    np.matmul(Bt, Bt, out=powers[0])
+    np.matmul(powers[0], powers[0], out=powers[1])
+    np.matmul(powers[0], powers[1], out=powers[2])
+
+
+def _eta(powers: np.ndarray, ones: np.ndarray) -> float:
+    """``max(||B^4||_1^(1/4), ||B^6||_1^(1/6))`` from the transposes (1-norm = largest row sum)."""
+    n4, n6 = (np.abs(powers[1:3]) @ ones).max(axis=1).tolist()
+    return max(n4 ** 0.25, n6 ** (1.0 / 6.0))
 
 
 def _expm_cost(A: np.ndarray, delta: float) -> tuple[np.ndarray, int, int, int]:
     """``(e^A, j, q, products)`` with ``(q, j)`` chosen by cost; steps 3-5 as in :func:`_expm_pade`.
 
-    Degrees 3 and 5 are tried on ``||A||_1`` alone and taken when they cost
-    fewer products than the 4 of degree 7. Otherwise ``A^2, A^4, A^6`` are
-    formed (of ``B = A`` or, for large norms, ``B = A / 2^j0`` with
-    ``||B||_1 < 1``), ``eta = max(||A^4||^(1/4), ||A^6||^(1/6))`` (1-norm),
-    and degree 7, 9 or 13 (:data:`_COST_DEGREES`) with its ``j``, whichever
-    has the fewest products, ties going to fewer squarings. The powers of
-    ``B`` serve for those of ``X = A / 2^j`` through the coefficients
-    (:func:`_cost_coefficients`), and are formed again from ``X`` if the two
-    scalings differ by more than ``2^_MAX_SHIFT``.
+    ``A^2, A^4, A^6`` are formed first, ``eta = max(||A^4||^(1/4),
+    ||A^6||^(1/6))`` (1-norm), then degree 7, 9 or 13 (:data:`_COST_DEGREES`)
+    with its ``j``, whichever has the fewest products, ties going to fewer
+    squarings. The powers of ``A`` serve for those of ``X = A / 2^j``
+    through the coefficients (:func:`_cost_coefficients`). If they overflow
+    (``||A||`` beyond about ``1e50``), they are formed of ``A / 2^j0``,
+    ``||A / 2^j0||_1 < 1``, instead, and from ``X`` itself if the two
+    scalings differ by more than ``2^8``; also from ``X`` beyond
+    :data:`_MAX_DIRECT_STEPS` squarings.
     """
     n = A.shape[0]
-    norm = _one_norm(A)
-    if not math.isfinite(norm):
-        _check_finite(A, "A")
-        raise ValueError(f"A has an infinite norm ||A||_1 (entries too large), got {norm}")
     if not n:
         return np.zeros((0, 0), dtype=A.dtype), 0, 7, 0
-    th3, th5, th7, th9, th13 = _thetas(delta)
-    low = [(_COST_DEGREES[q] + j, j, q) for q, th in ((3, th3), (5, th5)) for j in (_steps(norm, th),)]
-    low = [c for c in low if c[0] < _COST_DEGREES[7]]
-    if low:
-        products, j, q = min(low)
-        Xt = (_times_pow2(A, -j) if j else A).T
-        Et, Pt = _even_odd_t(Xt, q)
-        odd = np.matmul(Pt, Xt)
+    ones = _ones(n)
+    powers = np.empty((4, n, n), dtype=A.dtype)  # transposes of B^2, B^4, B^6 (and B^8)
+    Bt = A.T
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow: handled below
+        _powers_t(Bt, powers)
+        eta = _eta(powers, ones)
+    j0 = 0  # B = A / 2^j0
+    if not math.isfinite(eta):
+        with np.errstate(over="ignore", invalid="ignore"):
+            norm = _one_norm(A)
+        if not math.isfinite(norm):
+            _check_finite(A, "A")
+            raise ValueError(f"A has an infinite norm ||A||_1 (entries too large), got {norm}")
+        j0 = _scaling_exponent(norm)
+        Bt = _times_pow2(A, -j0).T
+        _powers_t(Bt, powers)
+        eta = math.ldexp(_eta(powers, ones), j0)
+    best = None
+    for q, theta in zip((7, 9, 13), _thetas(delta)):
+        j = _steps(eta, theta)
+        key = (_COST_DEGREES[q] + j, j, q)
+        if best is None or key < best:
+            best = key
+    products, j, q = best
+    shift = j0 - j  # X = B 2^shift
+    if (j0 and not -8 <= shift <= 8) or j > _MAX_DIRECT_STEPS:
+        Bt = _times_pow2(A, -j).T
+        _powers_t(Bt, powers)
+        products += 3
+        shift = 0
+    h = 3
+    if q == 9:
+        np.matmul(powers[1], powers[1], out=powers[3])
+        h = 4
+    coef, eye = _cost_coefficients(q, shift)
+    sums = np.matmul(coef, powers[:h].reshape(h, n * n)).reshape(-1, n, n)
+    if q == 13:
+        ep = np.matmul(sums[0::2], powers[2])  # (B^6 T)^T = T^T (B^6)^T
+        ep += sums[1::2]
     else:
-        j0 = 0 if norm < _DIRECT_NORM else _scaling_exponent(norm)
-        Bt = (_times_pow2(A, -j0) if j0 else A).T
-        powers = np.empty((4, n, n), dtype=A.dtype)  # transposes of B^2, B^4, B^6 (and B^8)
-        np.matmul(Bt, Bt, out=powers[0])
-        np.matmul(powers[0], powers[0], out=powers[1])
-        np.matmul(powers[0], powers[1], out=powers[2])
-        # ||B^k||_1 = max row sum of (B^k)^T; ||A^k||^(1/k) = 2^j0 ||B^k||^(1/k).
-        n4, n6 = (np.abs(powers[1:3]) @ _ones(n)).max(axis=1).tolist()
-        eta = math.ldexp(max(n4 ** 0.25, n6 ** (1.0 / 6.0)), j0)
-        products, j, q = min((_COST_DEGREES[q] + j, j, q) for q, th in ((7, th7), (9, th9), (13, th13))
-                             for j in (_steps(eta, th),))
-        shift = j0 - j
-        if not (j0 == 0 or -_MAX_SHIFT <= shift <= _MAX_SHIFT):
-            Bt = _times_pow2(A, -j).T
-            np.matmul(Bt, Bt, out=powers[0])
-            np.matmul(powers[0], powers[0], out=powers[1])
-            np.matmul(powers[0], powers[1], out=powers[2])
-            products += 3
-            shift = 0
-        h = 3
-        if q == 9:
-            np.matmul(powers[1], powers[1], out=powers[3])
-            h = 4
-        coef, eye = _cost_coefficients(q, shift)
-        sums = np.dot(coef, powers[:h].reshape(h, n * n)).reshape(-1, n, n)
-        if q == 13:
-            ep = np.matmul(sums[0::2], powers[2])  # (B^6 T)^T = T^T (B^6)^T
-            ep += sums[1::2]
-        else:
-            ep = sums
-        np.einsum("kii->ki", ep)[...] += eye
-        Et = ep[0]
-        odd = np.matmul(ep[1], Bt)  # (X P)^T = (P 2^shift)^T B^T
+        ep = sums
+    ep.reshape(2, n * n)[:, :: n + 1] += eye  # + I, + c_1 2^shift I
+    Et = ep[0]
+    odd = np.matmul(ep[1], Bt)  # (X P)^T = (P 2^shift)^T B^T
     Nt = np.add(Et, odd)
     Dt = np.subtract(Et, odd, out=odd)
     F = _gesv(Dt, Nt)
@@ -576,10 +596,9 @@ def expm_pade(
         ||X^6||^(1/6))`` of ``X = A / 2^j`` (1-norm) instead of
         Moler-Van Loan's majorant at ``||X|| <= 1/2``, which never lets a
         larger ``q`` save squarings. The powers ``A^2, A^4, A^6`` are formed
-        first (unless degree 3 or 5 at ``||A||_1`` already costs less),
-        then degree 7, 9 or 13 (4, 5 or 6 products) with ``j`` squarings,
-        whichever totals fewest. Like the paper's bound it covers the
-        truncation, not the rounding.
+        first, then degree 7, 9 or 13 (4, 5 or 6 products) with ``j``
+        squarings, whichever totals fewest (:func:`_expm_cost`). Like the
+        paper's bound it covers the truncation, not the rounding.
 
     Returns
     -------
