@@ -48,9 +48,9 @@ products: the bound is taken from the exact series of the backward error
 is evaluated with 6 products (Paterson-Stockmeyer), as in scipy's ``expm``.
 The paper's selection stays the default and the accuracy reference.
 
-All steps run on the transposes (``A^T``, ``E^T``, ...), which a row-major
-array stores as LAPACK's column-major ``A``: the solve of step 4 then works
-in place, with the same sums and products as on ``A``.
+The cost selection runs its steps on the transposes (``A^T``, ``E^T``,
+...), which a row-major array stores as LAPACK's column-major ``A``: the
+solve of step 4 then works in place, without copies.
 
 :func:`expm_with_forcing` gives both terms of Eq. (14) from one exponential
 of an augmented matrix (C. Van Loan, "Computing integrals involving the
@@ -203,32 +203,18 @@ def _even_odd(As: np.ndarray, q: int):
     polynomials in ``As^2``: the same approximant as the term-by-term sums of
     Sec. 5, step 3, from ``floor(q/2)`` products for the powers of ``As^2``
     instead of ``q - 1`` (scipy's ``expm`` evaluates its Padé approximants
-    this way). Evaluated by :func:`_even_odd_t` on ``As^T``: every matrix
-    here is a polynomial in ``As``, so the transposes are the same sums.
+    this way). The sums are taken in the order ``E = ((I + c_2 As^2) + c_4
+    As^4) + ...``, in preallocated buffers (:func:`_combine`).
     """
-    Et, Pt = _even_odd_t(np.asarray(As).T, q)
-    return Et.T, Pt.T
-
-
-def _even_odd_t(At: np.ndarray, q: int):
-    """:func:`_even_odd` on the transpose: ``(E^T, P^T)`` from ``At = As^T``, as C-ordered arrays.
-
-    LAPACK reads C-ordered ``E^T`` as ``E`` (column-major), so working on
-    the transposes hands the solve of step 4 its matrices without copies.
-    ``(X Y)^T = Y^T X^T`` keeps every product's sums term by term those of
-    :func:`_even_odd` on ``As``. The sums of step 3 are taken in the same
-    order, ``E = ((I + c_2 As^2) + c_4 As^4) + ...``, in preallocated
-    buffers.
-    """
-    n = At.shape[0]
+    n = As.shape[0]
     h = q // 2
     if h == 0:
-        eye = np.eye(n, dtype=At.dtype)
+        eye = np.eye(n, dtype=As.dtype)
         return eye, (_pade_coefficients(q)[0] * eye if q >= 1 else np.zeros_like(eye))
-    powers = np.empty((h, n, n), dtype=At.dtype)  # (As^2)^T, (As^4)^T, ...
-    np.matmul(At, At, out=powers[0])
+    powers = np.empty((h, n, n), dtype=As.dtype)  # As^2, As^4, ...
+    np.matmul(As, As, out=powers[0])
     for i in range(1, h):
-        np.matmul(powers[0], powers[i - 1], out=powers[i])  # (As^(2i) As^2)^T
+        np.matmul(powers[i - 1], powers[0], out=powers[i])
     return _combine(powers, q)
 
 
@@ -281,6 +267,36 @@ def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
     return x
 
 
+def _solve(D: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Sec. 5, step 4: ``D^-1 R`` (LAPACK gesv) for row-major ``D`` (n, n), ``R`` (n, k), row-major.
+
+    The column-major copies LAPACK needs, as ``numpy.linalg.solve`` makes
+    them, and the same LAPACK routine: the same result, without its
+    per-call overhead.
+    """
+    gesv = _GESV.get(D.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (D, R))
+    _, _, x, info = gesv(D, R, 1, 1)  # copies to column-major (then overwritten)
+    if info > 0:
+        raise np.linalg.LinAlgError(
+            f"Padé denominator D is singular (zero pivot U[{info - 1}, {info - 1}] in gesv)"
+        )
+    if info < 0:
+        raise ValueError(f"LAPACK gesv: argument {-info} is invalid")
+    return np.ascontiguousarray(x)
+
+
+def _square(F: np.ndarray, j: int) -> np.ndarray:
+    """Sec. 5, step 5: ``F^(2^j)`` by j squarings in two row-major buffers, no temporaries."""
+    if j == 0:
+        return F
+    F = np.ascontiguousarray(F)
+    out = np.empty_like(F)
+    for _ in range(j):
+        np.matmul(F, F, out=out)
+        F, out = out, F
+    return F
+
+
 def _square_t(Ft: np.ndarray, j: int) -> np.ndarray:
     """Sec. 5, step 5 on the transpose: ``(F^T)^(2^j)`` = ``(F^(2^j))^T``, two buffers, no temporaries."""
     if j == 0:
@@ -321,9 +337,9 @@ def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray
     two (LAPACK gebal, no permutation, exact in floating point), then
     ``e^A = T e^B T^-1``; steps (1)-(5) are applied to ``B`` unchanged.
 
-    The steps run on ``A^T`` (:func:`_even_odd_t`, :func:`_gesv`,
-    :func:`_square_t`): the same sums and products, without the copies a
-    row-major solve needs.
+    The sums of step 3 and the squarings in preallocated buffers, the solve
+    by LAPACK gesv directly (:func:`_solve`): the same operations as
+    ``numpy.linalg.solve`` and fresh arrays, bit for bit.
     """
     n = A.shape[0]
     scale = None
@@ -338,15 +354,12 @@ def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray
     if not n:
         return np.zeros((0, 0), dtype=A.dtype), j
     As = _times_pow2(A, -j) if j else A  # exact division by 2^j
-    At = As.T
-    Et, Pt = _even_odd_t(At, q)
-    # N = E + As P, D = E - As P, transposed: (As P)^T = P^T As^T.
-    odd = np.matmul(Pt, At)
-    Nt = np.add(Et, odd, out=Pt)
-    Dt = np.subtract(Et, odd, out=Et)
+    E, P = _even_odd(As, q)
+    odd = np.matmul(As, P)
+    N = np.add(E, odd)
+    D = np.subtract(E, odd, out=odd)
     # Step 4: Gaussian elimination with partial pivoting (LAPACK gesv).
-    F = _gesv(Dt, Nt)
-    F = _square_t(F.T, j).T
+    F = _square(_solve(D, N), j)
     if scale is not None:
         F = (scale[:, None] * F) / scale[None, :]
     return F, j
@@ -735,8 +748,7 @@ def _scaled_phi_gamma(A: np.ndarray, h: float, q: int):
     products beyond those of ``e^A``. Steps 1 and 2 use
     ``||X||_inf = ||A||_inf + h``. Returns ``(Phi, Gamma, j)`` of the scaled
     matrix ``X / 2^j`` (before the squarings), as views of one row-major
-    (n, 2n) array. The sums and the solve run on the transposes, as in
-    :func:`_expm_pade`.
+    (n, 2n) array.
     """
     n = A.shape[0]
     norm = _inf_norm(A) + abs(h)
@@ -748,16 +760,12 @@ def _scaled_phi_gamma(A: np.ndarray, h: float, q: int):
         return sol, sol, j
     As = _times_pow2(A, -j) if j else A
     hs = math.ldexp(h, -j)
-    At = As.T
-    Et, Pt = _even_odd_t(At, q)
-    # Right-hand side [E + As P, 2 hs P] and D = E - As P, transposed.
-    Rt = np.empty((2 * n, n), dtype=np.result_type(Et.dtype, hs))
-    odd = Rt[:n]
-    np.matmul(Pt, At, out=odd)
-    Dt = np.subtract(Et, odd)
-    np.add(Et, odd, out=odd)
-    np.multiply(Pt, 2.0 * hs, out=Rt[n:])
-    sol = np.ascontiguousarray(_gesv(Dt, Rt))  # row-major, as the callers' products expect
+    E, P = _even_odd(As, q)
+    odd = np.matmul(As, P)
+    rhs = np.empty((n, 2 * n), dtype=np.result_type(E.dtype, hs))  # [E + As P, 2 hs P]
+    np.add(E, odd, out=rhs[:, :n])
+    np.multiply(P, 2.0 * hs, out=rhs[:, n:])
+    sol = _solve(np.subtract(E, odd, out=odd), rhs)
     return sol[:, :n], sol[:, n:], j
 
 
