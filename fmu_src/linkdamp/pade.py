@@ -297,18 +297,6 @@ def _square(F: np.ndarray, j: int) -> np.ndarray:
     return F
 
 
-def _square_t(Ft: np.ndarray, j: int) -> np.ndarray:
-    """Sec. 5, step 5 on the transpose: ``(F^T)^(2^j)`` = ``(F^(2^j))^T``, two buffers, no temporaries."""
-    if j == 0:
-        return Ft
-    Ft = np.array(Ft, order="C", copy=True) if not Ft.flags.c_contiguous else Ft
-    out = np.empty_like(Ft)
-    for _ in range(j):
-        np.matmul(Ft, Ft, out=out)
-        Ft, out = out, Ft
-    return Ft
-
-
 def _pade_sums(As: np.ndarray, q: int):
     """Sec. 5, step 3: numerator N and denominator D of the (q, q) approximant at As."""
     E, P = _even_odd(As, q)
@@ -557,19 +545,33 @@ def _expm_cost(A: np.ndarray, delta: float) -> tuple[np.ndarray, int, int, int]:
         np.matmul(powers[1], powers[1], out=powers[3])
         h = 4
     coef, eye = _cost_coefficients(q, shift)
-    sums = np.matmul(coef, powers[:h].reshape(h, n * n)).reshape(-1, n, n)
+    rows = coef.shape[0]
+    # Each array is reused once its content is spent (a small working set, no temporaries).
+    sums = np.empty((4, n, n), dtype=np.result_type(coef, powers))
+    np.matmul(coef, powers[:h].reshape(h, n * n), out=sums[:rows].reshape(rows, n * n))
     if q == 13:
-        ep = np.matmul(sums[0::2], powers[2])  # (B^6 T)^T = T^T (B^6)^T
+        ep = powers[:2]  # B^2, B^4 are spent
+        np.matmul(sums[0::2], powers[2], out=ep)  # (B^6 T)^T = T^T (B^6)^T
         ep += sums[1::2]
     else:
-        ep = sums
+        ep = sums[:2]
     ep.reshape(2, n * n)[:, :: n + 1] += eye  # + I, + c_1 2^shift I
     Et = ep[0]
-    odd = np.matmul(ep[1], Bt)  # (X P)^T = (P 2^shift)^T B^T
-    Nt = np.add(Et, odd)
+    odd = np.matmul(ep[1], Bt, out=sums[3 if q == 13 else 2])  # (X P)^T = (P 2^shift)^T B^T
+    Nt = np.add(Et, odd, out=ep[1])
     Dt = np.subtract(Et, odd, out=odd)
-    F = _gesv(Dt, Nt)
-    return _square_t(F.T, j).T, j, q, products
+    F = _gesv(Dt, Nt).T  # in ep[1]
+    out = np.empty((n, n), dtype=F.dtype)  # the result: its own array
+    if j == 0:
+        out[...] = F
+    else:
+        # Step 5, the squarings alternating between two spent arrays, the last into the result.
+        bufs = (F, sums[0])
+        for i in range(j - 1):
+            np.matmul(bufs[i % 2], bufs[i % 2], out=bufs[(i + 1) % 2])
+        last = bufs[(j - 1) % 2]
+        np.matmul(last, last, out=out)
+    return out.T, j, q, products
 
 
 def expm_pade(
