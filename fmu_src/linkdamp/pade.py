@@ -451,11 +451,12 @@ def _cost_coefficients(q: int, shift: int) -> tuple[np.ndarray, np.ndarray]:
     P less their identity terms). Degree 13 (Paterson-Stockmeyer on ``X^2,
     X^4, X^6``): ``E = L_E + X^6 T_E``, ``P = L_P + X^6 T_P`` with rows
     ``T_E = (c_8, c_10, c_12)``, ``L_E = (c_2, c_4, c_6)``, ``T_P = (c_9,
-    c_11, c_13)``, ``L_P = (c_3, c_5, c_7)``. Each coefficient of ``X^k``
-    is multiplied by ``2^(k shift)``, and those of P by ``2^shift`` more, so
-    that the powers of ``B`` serve for those of ``X`` and ``P B = X P``;
-    powers of two, so every product is the same as on ``X``. Returns the
-    rows and the identity terms ``[[1], [c_1 2^shift]]``.
+    c_11, c_13)``, ``L_P = (c_3, c_5, c_7)``. Each coefficient is that of a
+    power ``X^k`` (``k`` odd in P, whose terms are ``c_k X^(k-1)``) times
+    ``2^(k shift)``: then the sums on the powers of ``B`` are E and
+    ``P' = 2^shift P``, and ``B P' = X P``. Powers of two, so every product
+    is the same as on ``X``. Returns the rows and the identity terms
+    ``[[1], [c_1 2^shift]]``.
     """
     c = (1.0,) + _pade_coefficients(q)
     if q == 13:
