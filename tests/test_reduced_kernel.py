@@ -315,3 +315,23 @@ def test_the_build_without_vector_extensions_gives_the_same_bits(tmp_path):
             assert a[1] == b[1] and a[2] == b[2]
             z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
         assert isc._compiled[0].lib is scalar and a[2] is not None
+
+
+def test_the_compiled_step_result_is_a_step_result():
+    """The compiled step's StepResult (built without the frozen dataclass's __init__) equals the one its
+    constructor makes from the same fields and stays frozen."""
+    import dataclasses
+
+    from linkdamp.integrator import StepResult
+
+    model = ReducedFourBarModel(kernel=True)
+    integ = ReducedIntegrator(model)
+    motion = CrankMotion(0.0, 0.1, 10.0, 20.0)
+    z = model.quasi_static_state(0.0, motion)
+    integ.step(z, 0.0, 1e-3, motion)
+    step, _, _ = integ.step_with_torque(z, 1e-3, 1e-3, motion, 2e-3)
+    assert type(step) is StepResult and step.converged
+    assert step == StepResult(step.z, step.passes, True, step.change, f"converged in {step.passes} passes")
+    assert dataclasses.astuple(step)[1:] == (step.passes, True, step.change, step.message)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        step.passes = 0

@@ -50,6 +50,8 @@ typedef struct {
     int kc;           /* Pade coefficient columns */
     int np;           /* r (r + 1) / 2: the symmetric matrices' upper triangles, as the tensors store them */
     int nc;           /* directions condensed statically (the last nc of the basis; 0: none) */
+    int nz_c, nz_r, nz_t;   /* the outputs' feature columns with a coefficient not 0: of out_c, of out_r, of
+                             * out_c's torque rows (3, 4) */
     double law_c[3];  /* parabolic: c2, c1, c0; exponential: a, b */
     double half_h;    /* rocker half height [m] */
     double omega_value;
@@ -73,6 +75,8 @@ typedef struct {
     const int *g_turns;     /* (2 N,): 0 where the element's TG rows of the rotating parts (ab != 00) are all zero
                              * (the elements away from the joint B): its G_e is 0 + TG[(link, e, 00)] */
     const double *mkc0;     /* (3 np): the constant part of M (with the lumped mass), K_e, omega C_lin */
+    const int *z_cols;      /* (nz_c + nz_r + nz_t,): those columns (ascending in each set), the sets in turn */
+    const double *z_out;    /* (5 nz_c + 3 nz_r + 2 nz_t): out_c, out_r and out_c's rows 3, 4 at those columns */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -1165,26 +1169,30 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     const double *Mlu; const int *piv;
     if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
     lu_solve(r, Mlu, piv, qdd, 1);
-    const int nf = 3 * r + N * 3 * r + 3 * r + 3 * r + 4;
-    double *f = w->F;      /* features, nf */
+    /* the features (3 r (3 + N) + 4: a q, axial_e (a q), a qdd, a qd / omega, kk) at the columns whose
+     * coefficients are not all 0 (the other terms of the sums are exact zeros), then their sums */
+    const int b0 = 3 * r, b1 = b0 + N * 3 * r, b2 = b1 + 3 * r, b3 = b2 + 3 * r;
+    double *f = w->F;
     double vals[2][5];
     const double inv_omega = 1.0 / g->omega;
     for (int link = 0; link < (torque_only ? 1 : 2); link++) {
         const double *a = g->a + 9 * link;          /* (1, cos, sin) of the link */
         const double *ax = g->axial + N * link;
         const double *kk = link ? g->k_r : g->k_c;
-        double *fp = f;
-        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = a[i] * q[j];
-        fp += 3 * r;
-        for (int e = 0; e < N; e++) for (int i = 0; i < 3 * r; i++) fp[e * 3 * r + i] = ax[e] * f[i];
-        fp += N * 3 * r;
-        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = a[i] * qdd[j];
-        fp += 3 * r;
-        for (int i = 0; i < 3; i++) for (int j = 0; j < r; j++) fp[i * r + j] = (a[i] * qd[j]) * inv_omega;
-        fp += 3 * r;
-        for (int i = 0; i < 4; i++) fp[i] = homogeneous ? 0.0 : kk[i];
-        if (torque_only) matvec(2, nf, m->out_c + 3 * (size_t)nf, f, vals[0] + 3);
-        else matvec(link ? 3 : 5, nf, link ? m->out_r : m->out_c, f, vals[link]);
+        const int nz = torque_only ? m->nz_t : link ? m->nz_r : m->nz_c;
+        const int *cols = m->z_cols + (torque_only ? m->nz_c + m->nz_r : link ? m->nz_c : 0);
+        const double *coef = m->z_out + (torque_only ? 5 * m->nz_c + 3 * m->nz_r : link ? 5 * m->nz_c : 0);
+        for (int t = 0; t < nz; t++) {
+            const int j = cols[t];
+            double v;
+            if (j < b0) v = a[j / r] * q[j % r];
+            else if (j < b1) { const int i = (j - b0) % b0; v = ax[(j - b0) / b0] * (a[i / r] * q[i % r]); }
+            else if (j < b2) v = a[(j - b1) / r] * qdd[(j - b1) % r];
+            else if (j < b3) v = (a[(j - b2) / r] * qd[(j - b2) % r]) * inv_omega;
+            else v = homogeneous ? 0.0 : kk[j - b3];
+            f[t] = v;
+        }
+        matvec(torque_only ? 2 : link ? 3 : 5, nz, coef, f, torque_only ? vals[0] + 3 : vals[link]);
     }
     const double *c = vals[0], *rk = vals[1];
     const double c3 = g->a[1], s3 = g->a[2];

@@ -55,13 +55,14 @@ class _Model(ctypes.Structure):
     """ldk_model of _reduced_kernel.c."""
 
     _fields_ = ([(name, ctypes.c_int) for name in ("r", "n_el", "ng", "law", "reading", "stiffness", "harmonics",
-                                                   "omega_grid", "iteration", "max_passes", "kc", "np", "nc")]
+                                                   "omega_grid", "iteration", "max_passes", "kc", "np", "nc",
+                                                   "nz_c", "nz_r", "nz_t")]
                 + [("law_c", ctypes.c_double * 3)]
                 + [(name, ctypes.c_double) for name in ("half_h", "omega_value", "tol", "crank", "coupler",
                                                         "rocker", "frame")]
                 + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "Tp", "TG", "axial_f", "SP", "cw",
                                                         "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep",
-                                                        "g_turns", "mkc0")])
+                                                        "g_turns", "mkc0", "z_cols", "z_out")])
 
 
 # the compiler's options: ISO C99 (no contraction into fused multiply-adds: the same bits as the separate
@@ -234,6 +235,13 @@ class ReducedKernel:
         arr("SP", model._SP)
         arr("out_c", model._out[0])
         arr("out_r", model._out[1])
+        # the outputs' sums over the feature columns whose coefficients are not all 0 (the rest add exact
+        # zeros): out_c (5 rows), out_r (3 rows), out_c's torque rows 3, 4 (outputs_of)
+        sets = [np.asarray(t, dtype=float) for t in (model._out[0], model._out[1], model._out[0][3:5])]
+        cols = [np.flatnonzero(np.any(t != 0.0, axis=0)) for t in sets]
+        m.nz_c, m.nz_r, m.nz_t = (c.size for c in cols)
+        arr("z_cols", np.concatenate(cols), np.intc)
+        arr("z_out", np.concatenate([t[:, c].ravel() for t, c in zip(sets, cols)]))
         if m.stiffness:
             arr("TG", packed(model._TG, 1))
             # the elements whose rotating parts (ab != 00) of TG are all zero (those away from the joint B)

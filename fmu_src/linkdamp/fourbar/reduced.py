@@ -642,6 +642,18 @@ class ReducedFourBarModel:
 
 
 
+def _step_result(z, passes: int, converged: bool, change: float, message: str) -> StepResult:
+    """StepResult(z, passes, converged, change, message), the same object, without the frozen dataclass's
+    __init__ (an object.__setattr__ per field: a fifth of the Python work of a compiled step at the FMU's
+    defaults): its fields written into its __dict__ at once."""
+    result = _new(StepResult)
+    result.__dict__.update(z=z, passes=passes, converged=converged, change=change, message=message)
+    return result
+
+
+_new = object.__new__
+
+
 class ReducedIntegrator:
     """Sec. 4/5 (Eq. (14), the iteration of Eq. (15)/(16), the Padé exponential with scaling and
     squaring) specialised for ReducedFourBarModel: the arguments, ``step`` and ``march`` of
@@ -773,7 +785,7 @@ class ReducedIntegrator:
         if status == _kernel.STATUS_OK:
             if not self.system.state_dependent:
                 return StepResult(z, 1, True, 0.0, "LTI system: one pass")
-            return StepResult(z, passes, True, change, f"converged in {passes} passes")
+            return _step_result(z, passes, True, change, f"converged in {passes} passes")
         if status == _kernel.STATUS_NOT_CONVERGED:
             return StepResult(z, self.max_passes, False, change, not_converged(self.max_passes, change, self.tol))
         return None
