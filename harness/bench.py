@@ -258,6 +258,23 @@ def timed(fn, repeat: int):
     return result, statistics.median(walls), min(walls), max(walls)
 
 
+def timed_in_turn(fns, repeat: int):
+    """Each of `fns` called once per round, `repeat` rounds after one untimed round: [(result of the last
+    call, median, min, max wall time [s])] per function and the walls by round (rows) and function
+    (columns). A machine whose speed drifts over minutes slows every function of a round alike, so ratios
+    taken within rounds hold; the untimed round takes the first calls' extraction, loading and the
+    machine's own warm-up (the first rounds run up to 2.5x slower on a shared virtual machine)."""
+    walls = np.empty((repeat, len(fns)))
+    results = [fn() for fn in fns]
+    for i in range(repeat):
+        for j, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            results[j] = fn()
+            walls[i, j] = time.perf_counter() - t0
+    return [(results[j], float(np.median(walls[:, j])), float(walls[:, j].min()), float(walls[:, j].max()))
+            for j in range(len(fns))], walls
+
+
 def _row(label, settings, sim_time, timing, error_text):
     _, med, lo, hi = timing
     return (f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {sim_time / med:.3g}x | "
@@ -671,12 +688,11 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
         el, dt = exudyn
         runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
     lines = ["", f"### Linkage FMU speed ({SCENARIO_END:.1f} s simulated, 1 ms communication step; medians of "
-             f"{repeat})", "", "| run | settings | wall | real time | wall per step | peak mid strain, coupler / rocker |",
+             f"{repeat} rounds, each row once per round)", "",
+             "| run | settings | wall | real time | wall per step | peak mid strain, coupler / rocker |",
              "|---|---|---|---|---|---|"]
-    walls = {}
-    for label, settings, fn in runs:
-        peaks, med, lo, hi = timed(fn, repeat)
-        walls[label, settings] = med
+    timings, by_round = timed_in_turn([fn for _, _, fn in runs], repeat)
+    for (label, settings, _), (peaks, med, lo, hi) in zip(runs, timings):
         per = (f"{med / n * 1e6:.0f} µs" if label.startswith("ElasticLinkage") else
                f"{med / round(SCENARIO_END / float(settings.split()[1]) * 1e3) * 1e6:.0f} µs" if label.startswith("model")
                else "")
@@ -684,11 +700,13 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
                      f"{peaks[0]:.5g} / {peaks[1]:.5g} |")
     floor = statistics.median(_dc_motor_step_time(fmu_path("DcMotor", fmu_dir)) for _ in range(repeat))
     lines += ["", f"DcMotor.fmu doStep in an FMU2Slave loop (the FMI floor): {floor * 1e6:.0f} µs."]
-    exu = [w for (label, _), w in walls.items() if label.startswith("Exudyn")]
+    exu = [j for j, (label, _, _) in enumerate(runs) if label.startswith("Exudyn")]
     if exu:
-        lines.append("fmpy.simulate_fmu against Exudyn's wall time: " + ", ".join(
-            f"{settings.split(',')[0]} {w / exu[0]:.3g}x" for (label, settings), w in walls.items()
-            if "simulate_fmu" in label) + ".")
+        ratios = by_round / by_round[:, exu[0]:exu[0] + 1]
+        lines.append("Against Exudyn's wall time, median [min..max] of the rounds' ratios: " + "; ".join(
+            f"{label.split(', ')[1]} {settings.split(',')[0]} {np.median(ratios[:, j]):.3g}x "
+            f"[{ratios[:, j].min():.3g}..{ratios[:, j].max():.3g}]"
+            for j, (label, settings, _) in enumerate(runs) if label.startswith("ElasticLinkage")) + ".")
     return lines
 
 
