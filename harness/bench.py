@@ -430,6 +430,7 @@ def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              f"against the full model at dt = {ref_dt:g} s with the paper's iteration: for the model, the "
              f"first-mode modal amplitude at every step; for the FMU, the decay envelope of root_strain "
              f"at the communication points against the reference's sampled at the same points)", "",
+             f"Each row timed once per round, {repeat} rounds after an untimed one: median [min..max].", "",
              "| run | settings | wall | real time | envelope error |", "|---|---|---|---|---|"]
     ref = cantilever_model_run(ref_dt, "exponential")
     fmu = fmu_path("DampedCantilever", fmu_dir)
@@ -450,10 +451,9 @@ def section_cantilever(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              "(paper), 0.5 ms", lambda: cantilever_fmu(fmu, 5e-4, ritz_vectors=0, internal_step=1e-4,
                                                       iteration_scheme=0))]
     notes = []
-    for label, settings, fn in runs:
-        if quick and "1e-4" in settings:
-            continue
-        timing = timed(fn, repeat)
+    runs = [run for run in runs if not (quick and "1e-4" in run[1])]
+    timings, _ = timed_in_turn([fn for _, _, fn in runs], repeat)   # drift and warm-up alike for every row
+    for (label, settings, _), timing in zip(runs, timings):
         res = timing[0]
         if isinstance(res, dict):
             e = modal_error(res, ref)
