@@ -380,12 +380,26 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              for mode, p in modes]
     runs += [("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
               lambda p=p: linkage_simulate_fmu(fmu, **p)) for mode, p in modes[:4]]
-    walls = {}
-    for label, settings, fn in runs:
-        timing = timed(fn, repeat)
-        walls[(label, settings)] = timing[1]
+    exudyn = None
+    if bench_exudyn.available():   # its settings first (the cheapest within 1 % of its refined solution)
+        exu_ref = exudyn_run(*EXUDYN_REFINED)
+        notes.append(f"Exudyn refined ({EXUDYN_REFINED[0]} el./link, dt {EXUDYN_REFINED[1] * 1e3:g} ms): "
+                     f"coupler {exu_ref[0]:.5g}, rocker {exu_ref[1]:.5g}, {err(exu_ref)} from ours refined "
+                     f"(an independent flexible-multibody solution: ANCF cables, viscous damping).")
+        candidates = EXUDYN_CANDIDATES[-2:] if quick else EXUDYN_CANDIDATES
+        for el, dt in candidates:
+            if np.all(np.abs(exudyn_run(el, dt) / exu_ref - 1.0) <= 0.01):
+                break
+        else:
+            el, dt = candidates[-1]
+        exudyn = (el, dt)
+        runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
+    timings, by_round = timed_in_turn([fn for _, _, fn in runs], repeat)   # drift and warm-up alike
+    ours = runs[:-1] if exudyn else runs
+    for (label, settings, _), timing in zip(ours, timings):
         lines.append(_row(label, settings, SCENARIO_END, timing, err(timing[0])))
-    per_step = {key: wall / round(SCENARIO_END / steps.get(key, 1e-3)) * 1e6 for key, wall in walls.items()}
+    per_step = {(label, settings): timing[1] / round(SCENARIO_END / steps.get((label, settings), 1e-3)) * 1e6
+                for (label, settings, _), timing in zip(ours, timings)}
     notes.append("Wall time per step (model rows: per integrator step with its outputs; FMU rows: per 1 ms "
                  "communication step, everything included): " + "; ".join(
                      f"{label} ({settings}): {us:.0f} µs" for (label, settings), us in per_step.items()) + ".")
@@ -396,27 +410,18 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
                               SCENARIO_END, timing, err(timing[0])))
             if np.all(np.abs(timing[0] / ref - 1.0) <= 0.01):
                 break
-    if not bench_exudyn.available():
+    if not exudyn:
         lines.append("| Exudyn | — | not installed (pip install -e '.[bench]') | | |")
         return lines + [""] + notes
-    exu_ref = exudyn_run(*EXUDYN_REFINED)
-    notes.append(f"Exudyn refined ({EXUDYN_REFINED[0]} el./link, dt {EXUDYN_REFINED[1] * 1e3:g} ms): "
-                 f"coupler {exu_ref[0]:.5g}, rocker {exu_ref[1]:.5g}, {err(exu_ref)} from ours refined "
-                 f"(an independent flexible-multibody solution: ANCF cables, viscous damping).")
-    candidates = EXUDYN_CANDIDATES[-2:] if quick else EXUDYN_CANDIDATES
-    for el, dt in candidates:
-        peaks = exudyn_run(el, dt)
-        if np.all(np.abs(peaks / exu_ref - 1.0) <= 0.01):
-            break
-    else:
-        el, dt = candidates[-1]
-    timing = timed(lambda: exudyn_run(el, dt), repeat)
-    lines.append(_row(f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), SCENARIO_END, timing,
-                      err(timing[0], exu_ref)))
-    fmpy_wall = walls[("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, 1 ms, input table")]
+    lines.append(_row(runs[-1][0], runs[-1][1], SCENARIO_END, timings[-1], err(timings[-1][0], exu_ref)))
+    j = next(i for i, (label, settings, _) in enumerate(runs)
+             if label == "ElasticLinkage.fmu, fmpy.simulate_fmu" and settings.startswith("defaults"))
+    ratios = by_round[:, j] / by_round[:, -1]
     notes.append(f"Exudyn's row: the cheapest of {', '.join(f'{e} el./{d * 1e3:g} ms' for e, d in candidates)} "
-                 f"within 1 % of its refined solution. ElasticLinkage.fmu through fmpy.simulate_fmu "
-                 f"against Exudyn: {fmpy_wall / timing[1]:.3g} x Exudyn's wall time.")
+                 f"within 1 % of its refined solution. Every row but Radau's timed once per round, {repeat} "
+                 f"rounds after an untimed one. ElasticLinkage.fmu through fmpy.simulate_fmu against Exudyn: "
+                 f"{np.median(ratios):.3g} x Exudyn's wall time (median of the rounds' ratios, "
+                 f"{ratios.min():.3g}..{ratios.max():.3g}).")
     return lines + [""] + notes
 
 
