@@ -68,7 +68,6 @@ class CrankMotion:
         return self.theta0 + self.omega0 * s + 0.5 * self.alpha * s * s, self.omega0 + self.alpha * s, self.alpha
 
 
-
 @dataclass(frozen=True)
 class PolynomialCrankMotion(CrankMotion):
     """theta(t) = theta0 + omega0 s + alpha s^2 / 2 + jerk s^3 / 6 + jerk_rate s^4 / 24, s = t - t0: a crank
