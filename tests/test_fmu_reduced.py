@@ -102,7 +102,7 @@ def test_the_condensed_fmu_follows_the_uncondensed_model_at_a_tenth_of_the_inter
     two revolutions at 200 rpm): mid strains within 0.1 % of their peak at every step (the reduced
     basis' own criterion), crank torque within 1 % (the criterion of the FMU's defaults); peak-to-peak
     of the last revolution within 0.1 %. (The uncondensed model's torque peak-to-peak converges from
-    below: at 0.25 ms 0.09 % short of its 25 µs value, at 0.1 ms 0.013 %; README, Performance.)"""
+    below: at 0.25 ms 0.09 % short of its 25 µs value, at 0.1 ms 0.013 %; docs/performance.md.)"""
     ref = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="ref"), 900, 1e-3,
                       internal_step=1e-4, condensation_frequency=0.0)
     fast = _drive_ramp(open_fmu(fmu_paths["ElasticLinkage"], instance_name="fast"), 900, 1e-3,

@@ -10,7 +10,7 @@ peak-to-peak torque at 1 ms is 0.08-0.17 % from its converged value, at 2 ms up 
 2.5 mm). Condensed directions cannot ring: condensed above 400 Hz the model is within 0.1 % at 2 ms
 too; condensed above DEFAULT_CONDENSATION (1000 Hz, the FMU's default) it is within 0.1 % at 1 ms and
 misses the torque's peak-to-peak at 2 ms like the full model, so the 2 ms ringing is of the directions
-between 400 and 1000 Hz (near 1/h = 500 Hz), not of the stiff axial ones (README, Performance)."""
+between 400 and 1000 Hz (near 1/h = 500 Hz), not of the stiff axial ones (docs/performance.md)."""
 import math
 
 import numpy as np
@@ -118,7 +118,7 @@ def test_the_default_condensation_keeps_peak_strains_within_1_percent_at_1_and_2
     FMU's default internal step of 2 ms: peak |mid strain| and the strains' peak-to-peak within 1 % of
     the converged full model (the FMU defaults' criterion), at 1 ms the strains' peak-to-peak within
     0.1 % and the torque's peak-to-peak and peak within 1 %. Measured against the 25 µs solution
-    (README, Performance): at 1 ms strains p-p <= 0.030 %, peaks <= 0.050 %, torque p-p +0.058 /
+    (docs/performance.md): at 1 ms strains p-p <= 0.030 %, peaks <= 0.050 %, torque p-p +0.058 /
     +0.069 / +0.092 % (the uncondensed model -0.17 / -0.13 / -0.08 %); at 2 ms strains p-p <= 0.87 %,
     peaks <= 0.80 % (the full model <= 0.74 % / 0.81 %), torque p-p up to 5.6 % at 2.5 mm, as the
     full model's 5.1 % (the next test)."""

@@ -96,7 +96,7 @@ DEFAULT_BASIS_SIZE = 16
 #: others quasi-statically. 1000 Hz lies in the gap of the default basis' spectrum (below: up to 776 / 897 Hz
 #: at rocker 2.0 / 2.5 mm, dynamic; above: from 1.69 kHz, among them the stiff axial directions): peak-to-peak
 #: mid strains and crank torque within 0.1 % of the step-converged full model at 1 ms
-#: (tests/test_reduced_condensed.py; README, Performance).
+#: (tests/test_reduced_condensed.py; docs/performance.md).
 DEFAULT_CONDENSATION = 1000.0
 
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
