@@ -380,8 +380,8 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
              for mode, p in modes]
     runs += [("ElasticLinkage.fmu, fmpy.simulate_fmu", f"{mode}, 1 ms, input table",
               lambda p=p: linkage_simulate_fmu(fmu, **p)) for mode, p in modes[:4]]
-    exudyn = None
-    if bench_exudyn.available():   # its settings first (the cheapest within 1 % of its refined solution)
+    exudyn = bench_exudyn.available()
+    if exudyn:   # its settings first (the cheapest within 1 % of its refined solution)
         exu_ref = exudyn_run(*EXUDYN_REFINED)
         notes.append(f"Exudyn refined ({EXUDYN_REFINED[0]} el./link, dt {EXUDYN_REFINED[1] * 1e3:g} ms): "
                      f"coupler {exu_ref[0]:.5g}, rocker {exu_ref[1]:.5g}, {err(exu_ref)} from ours refined "
@@ -392,7 +392,6 @@ def section_linkage(repeat: int, quick: bool, fmu_dir=None) -> list[str]:
                 break
         else:
             el, dt = candidates[-1]
-        exudyn = (el, dt)
         runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
     timings, by_round = timed_in_turn([fn for _, _, fn in runs], repeat)   # drift and warm-up alike
     ours = runs[:-1] if exudyn else runs
@@ -684,11 +683,13 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
+    steps = {}   # the model rows' integrator step [s] (the FMU rows': 1 ms)
     for cond, dt in ((DEFAULT_CONDENSATION, 1e-3), (DEFAULT_CONDENSATION, 2e-3), (COARSE_CONDENSATION, 8e-3)):
         runs.append((f"model alone (reduced r = {DEFAULT_BASIS_SIZE}, condensed above {cond:g} Hz)",
                      f"dt {dt * 1e3:g} ms, fast iteration, construction included",
                      lambda cond=cond, dt=dt: linkage_model_run(dt, "forcing", reduced=DEFAULT_BASIS_SIZE,
                                                                 condense_above=cond)))
+        steps[len(runs) - 1] = dt
     if bench_exudyn.available():
         el, dt = exudyn
         runs.append((f"Exudyn {bench_exudyn.version()}", exudyn_settings(el, dt), lambda: exudyn_run(el, dt)))
@@ -697,10 +698,9 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
              "| run | settings | wall | real time | wall per step | peak mid strain, coupler / rocker |",
              "|---|---|---|---|---|---|"]
     timings, by_round = timed_in_turn([fn for _, _, fn in runs], repeat)
-    for (label, settings, _), (peaks, med, lo, hi) in zip(runs, timings):
+    for i, ((label, settings, _), (peaks, med, lo, hi)) in enumerate(zip(runs, timings)):
         per = (f"{med / n * 1e6:.0f} µs" if label.startswith("ElasticLinkage") else
-               f"{med / round(SCENARIO_END / float(settings.split()[1]) * 1e3) * 1e6:.0f} µs" if label.startswith("model")
-               else "")
+               f"{med / round(SCENARIO_END / steps[i]) * 1e6:.0f} µs" if i in steps else "")
         lines.append(f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {SCENARIO_END / med:.3g}x | {per} | "
                      f"{peaks[0]:.5g} / {peaks[1]:.5g} |")
     floor = statistics.median(_dc_motor_step_time(fmu_path("DcMotor", fmu_dir)) for _ in range(repeat))

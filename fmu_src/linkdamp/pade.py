@@ -249,15 +249,10 @@ def _combine(powers: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
 _GESV = {"d": scipy.linalg.lapack.dgesv, "D": scipy.linalg.lapack.zgesv}
 
 
-def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
-    """Sec. 5, step 4: ``D X = R`` by Gaussian elimination (LAPACK gesv), given ``D^T`` and ``R^T``.
-
-    ``Dt`` (n, n) and ``Rt`` (k, n) are C-ordered, so ``Dt.T`` and ``Rt.T``
-    are column-major and LAPACK works in place (both are overwritten).
-    Returns ``X``, shape (n, k), column-major.
-    """
-    gesv = _GESV.get(Dt.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (Dt, Rt))
-    _, _, x, info = gesv(Dt.T, Rt.T, 1, 1)  # overwrite_a, overwrite_b
+def _lapack_gesv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """LAPACK gesv on ``a x = b`` (both may be overwritten), its ``info`` checked; returns ``x``."""
+    gesv = _GESV.get(a.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (a, b))
+    _, _, x, info = gesv(a, b, 1, 1)  # overwrite_a, overwrite_b
     if info > 0:
         raise np.linalg.LinAlgError(
             f"Padé denominator D is singular (zero pivot U[{info - 1}, {info - 1}] in gesv)"
@@ -267,6 +262,16 @@ def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
     return x
 
 
+def _gesv(Dt: np.ndarray, Rt: np.ndarray) -> np.ndarray:
+    """Sec. 5, step 4: ``D X = R`` by Gaussian elimination (LAPACK gesv), given ``D^T`` and ``R^T``.
+
+    ``Dt`` (n, n) and ``Rt`` (k, n) are C-ordered, so ``Dt.T`` and ``Rt.T``
+    are column-major and LAPACK works in place (both are overwritten).
+    Returns ``X``, shape (n, k), column-major.
+    """
+    return _lapack_gesv(Dt.T, Rt.T)
+
+
 def _solve(D: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Sec. 5, step 4: ``D^-1 R`` (LAPACK gesv) for row-major ``D`` (n, n), ``R`` (n, k), row-major.
 
@@ -274,15 +279,7 @@ def _solve(D: np.ndarray, R: np.ndarray) -> np.ndarray:
     them, and the same LAPACK routine: the same result, without its
     per-call overhead.
     """
-    gesv = _GESV.get(D.dtype.char) or scipy.linalg.lapack.get_lapack_funcs("gesv", (D, R))
-    _, _, x, info = gesv(D, R, 1, 1)  # copies to column-major (then overwritten)
-    if info > 0:
-        raise np.linalg.LinAlgError(
-            f"Padé denominator D is singular (zero pivot U[{info - 1}, {info - 1}] in gesv)"
-        )
-    if info < 0:
-        raise ValueError(f"LAPACK gesv: argument {-info} is invalid")
-    return np.ascontiguousarray(x)
+    return np.ascontiguousarray(_lapack_gesv(D, R))  # gesv copies to column-major (then overwritten)
 
 
 def _square(F: np.ndarray, j: int) -> np.ndarray:
@@ -298,10 +295,11 @@ def _square(F: np.ndarray, j: int) -> np.ndarray:
 
 
 def _pade_sums(As: np.ndarray, q: int):
-    """Sec. 5, step 3: numerator N and denominator D of the (q, q) approximant at As."""
+    """Sec. 5, step 3: numerator N and denominator D of the (q, q) approximant at As (D in the buffer
+    of As P)."""
     E, P = _even_odd(As, q)
-    odd = As @ P
-    return E + odd, E - odd
+    odd = np.matmul(As, P)
+    return np.add(E, odd), np.subtract(E, odd, out=odd)
 
 
 def _inf_norm(A: np.ndarray) -> float:
@@ -342,10 +340,7 @@ def _expm_pade(A: np.ndarray, q: int, balance: bool = False) -> tuple[np.ndarray
     if not n:
         return np.zeros((0, 0), dtype=A.dtype), j
     As = _times_pow2(A, -j) if j else A  # exact division by 2^j
-    E, P = _even_odd(As, q)
-    odd = np.matmul(As, P)
-    N = np.add(E, odd)
-    D = np.subtract(E, odd, out=odd)
+    N, D = _pade_sums(As, q)
     # Step 4: Gaussian elimination with partial pivoting (LAPACK gesv).
     F = _square(_solve(D, N), j)
     if scale is not None:
