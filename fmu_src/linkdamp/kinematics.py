@@ -35,6 +35,16 @@ def _length(value, name: str) -> float:
     return v
 
 
+def _set_finite_floats(motion, names) -> None:
+    """Set each named field of a frozen crank motion to its float; ValueError naming a field that is not
+    a finite number (bool refused)."""
+    for name in names:
+        v = getattr(motion, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            raise ValueError(f"crank motion {name} must be a finite number, got {v!r}")
+        object.__setattr__(motion, name, float(v))
+
+
 @dataclass(frozen=True)
 class CrankMotion:
     """Prescribed crank motion theta(t) = theta0 + omega0 s + alpha s^2 / 2, s = t - t0.
@@ -55,12 +65,7 @@ class CrankMotion:
         if (type(t0) is float and type(theta0) is float and type(omega0) is float and type(alpha) is float
                 and math.isfinite(t0 + theta0 + omega0 + alpha)):
             return   # four finite floats (the FMU's case, once per step): nothing to convert
-        for name in ("t0", "theta0", "omega0", "alpha"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(v):
-                raise ValueError(f"crank motion {name} must be a finite number, got {v!r}")
-            object.__setattr__(self, name, float(v))
+        _set_finite_floats(self, ("t0", "theta0", "omega0", "alpha"))
 
     def state(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
@@ -84,12 +89,7 @@ class PolynomialCrankMotion(CrankMotion):
 
     def __post_init__(self):
         super().__post_init__()
-        for name in ("jerk", "jerk_rate"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(v):
-                raise ValueError(f"crank motion {name} must be a finite number, got {v!r}")
-            object.__setattr__(self, name, float(v))
+        _set_finite_floats(self, ("jerk", "jerk_rate"))
 
     @classmethod
     def hermite(cls, t0: float, theta0: float, h: float, omega0: float, omega1: float, alpha0: float,
