@@ -180,6 +180,52 @@ static void rows_sum(int n, int k, int lda, const double *restrict x, int incx, 
     }
 }
 
+/* y_i = x_i a for the m rows i of x (row i: x[i ldx + l incx], l < k), a k x n of row stride lda, y m x n of
+ * row stride ldy: each y_ij = x_i0 a_0j + x_i1 a_1j + ... summed in the order of l from 0.0 (the bits of
+ * rows_sum on each row), two rows and eight (then two, one) columns at a time in registers */
+static void rows_times(int m, int n, int k, const double *restrict x, int ldx, int incx, const double *restrict a,
+                       int lda, double *restrict y, int ldy)
+{
+    int i = 0;
+    for (; i + 2 <= m; i += 2) {
+        const double *x0 = x + (size_t)i * ldx, *x1 = x0 + ldx;
+        double *y0 = y + (size_t)i * ldy, *y1 = y0 + ldy;
+        int j = 0;
+        for (; j + 8 <= n; j += 8) {
+            const v2 z = v2_splat(0.0);
+            v2 s00 = z, s01 = z, s02 = z, s03 = z, s10 = z, s11 = z, s12 = z, s13 = z;
+            for (int l = 0; l < k; l++) {
+                const double *al = a + (size_t)l * lda + j;
+                const v2 u0 = v2_splat(x0[(size_t)l * incx]), u1 = v2_splat(x1[(size_t)l * incx]);
+                const v2 b0 = v2_load(al), b1 = v2_load(al + 2), b2 = v2_load(al + 4), b3 = v2_load(al + 6);
+                s00 = v2_madd(s00, u0, b0); s01 = v2_madd(s01, u0, b1);
+                s02 = v2_madd(s02, u0, b2); s03 = v2_madd(s03, u0, b3);
+                s10 = v2_madd(s10, u1, b0); s11 = v2_madd(s11, u1, b1);
+                s12 = v2_madd(s12, u1, b2); s13 = v2_madd(s13, u1, b3);
+            }
+            v2_store(y0 + j, s00); v2_store(y0 + j + 2, s01); v2_store(y0 + j + 4, s02); v2_store(y0 + j + 6, s03);
+            v2_store(y1 + j, s10); v2_store(y1 + j + 2, s11); v2_store(y1 + j + 4, s12); v2_store(y1 + j + 6, s13);
+        }
+        for (; j + 2 <= n; j += 2) {
+            v2 s0 = v2_splat(0.0), s1 = s0;
+            for (int l = 0; l < k; l++) {
+                const v2 b = v2_load(a + (size_t)l * lda + j);
+                s0 = v2_madd(s0, v2_splat(x0[(size_t)l * incx]), b); s1 = v2_madd(s1, v2_splat(x1[(size_t)l * incx]), b);
+            }
+            v2_store(y0 + j, s0); v2_store(y1 + j, s1);
+        }
+        for (; j < n; j++) {
+            double s0 = 0.0, s1 = 0.0;
+            for (int l = 0; l < k; l++) {
+                const double b = a[(size_t)l * lda + j];
+                s0 += x0[(size_t)l * incx] * b; s1 += x1[(size_t)l * incx] * b;
+            }
+            y0[j] = s0; y1[j] = s1;
+        }
+    }
+    if (i < m) rows_sum(n, k, lda, x + (size_t)i * ldx, incx, a, y + (size_t)i * ldy);
+}
+
 static void transpose(int m, int n, const double *restrict a, double *restrict t)
 {   /* t (n x m) = a^T, a m x n */
     for (int i = 0; i < m; i++)
@@ -352,6 +398,30 @@ static int lu(int n, double *a, int *piv)
     return 1;
 }
 
+#if defined(__GNUC__)
+#define LDK_ALWAYS_INLINE static inline __attribute__((always_inline))
+#else
+#define LDK_ALWAYS_INLINE static inline
+#endif
+
+/* columns j .. j + width - 1 of row bi of b (width 8 or 10, a constant where it is inlined: the sums in
+ * registers): b_ij -= a_ik b_kj for k0 <= k < k1 ascending, the a_ik that are 0 skipped (lu_solve) */
+LDK_ALWAYS_INLINE void solve_block(const int width, int k0, int k1, const double *restrict ai, const double *b,
+                                   int nrhs, double *bi, int j)
+{
+    v2 s[5];
+    for (int c = 0; c < width / 2; c++) s[c] = v2_load(bi + j + 2 * c);
+    for (int k = k0; k < k1; k++) {
+        const double f = ai[k];
+        if (f != 0.0) {
+            const double *bk = b + (size_t)k * nrhs + j;
+            const v2 fv = v2_splat(f);
+            for (int c = 0; c < width / 2; c++) s[c] = v2_msub(s[c], fv, v2_load(bk + 2 * c));
+        }
+    }
+    for (int c = 0; c < width / 2; c++) v2_store(bi + j + 2 * c, s[c]);
+}
+
 static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
 {   /* b (n, nrhs) overwritten by a^-1 b */
     if (nrhs == 1) {      /* the same operations in the same order, without the loop over the columns */
@@ -392,34 +462,11 @@ static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs
             int j = 0;
             for (; j + 8 <= nrhs; j += 8) {
                 if (nrhs - j == 10) {       /* the last ten at once (18, 10 columns: no block of two) */
-                    v2 s0 = v2_load(bi + j), s1 = v2_load(bi + j + 2), s2 = v2_load(bi + j + 4), s3 = v2_load(bi + j + 6);
-                    v2 s4 = v2_load(bi + j + 8);
-                    for (int k = k0; k < k1; k++) {
-                        const double f = ai[k];
-                        if (f != 0.0) {
-                            const double *bk = b + (size_t)k * nrhs + j;
-                            const v2 fv = v2_splat(f);
-                            s0 = v2_msub(s0, fv, v2_load(bk)); s1 = v2_msub(s1, fv, v2_load(bk + 2));
-                            s2 = v2_msub(s2, fv, v2_load(bk + 4)); s3 = v2_msub(s3, fv, v2_load(bk + 6));
-                            s4 = v2_msub(s4, fv, v2_load(bk + 8));
-                        }
-                    }
-                    v2_store(bi + j, s0); v2_store(bi + j + 2, s1); v2_store(bi + j + 4, s2); v2_store(bi + j + 6, s3);
-                    v2_store(bi + j + 8, s4);
+                    solve_block(10, k0, k1, ai, b, nrhs, bi, j);
                     j += 2;
                     continue;
                 }
-                v2 s0 = v2_load(bi + j), s1 = v2_load(bi + j + 2), s2 = v2_load(bi + j + 4), s3 = v2_load(bi + j + 6);
-                for (int k = k0; k < k1; k++) {
-                    const double f = ai[k];
-                    if (f != 0.0) {
-                        const double *bk = b + (size_t)k * nrhs + j;
-                        const v2 fv = v2_splat(f);
-                        s0 = v2_msub(s0, fv, v2_load(bk)); s1 = v2_msub(s1, fv, v2_load(bk + 2));
-                        s2 = v2_msub(s2, fv, v2_load(bk + 4)); s3 = v2_msub(s3, fv, v2_load(bk + 6));
-                    }
-                }
-                v2_store(bi + j, s0); v2_store(bi + j + 2, s1); v2_store(bi + j + 4, s2); v2_store(bi + j + 6, s3);
+                solve_block(8, k0, k1, ai, b, nrhs, bi, j);
             }
             for (; j + 2 <= nrhs; j += 2) {
                 v2 s0 = v2_load(bi + j);
@@ -558,7 +605,18 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
         const int H = m->harmonics, nh = 2 * H + 1;
         double *h = mkc + 3 * np;
         h[0] = 1.0;
-        for (int i = 1; i <= H; i++) { const double x = theta * (double)i; h[i] = cos(x); h[H + i] = sin(x); }
+        /* cos(i theta), sin(i theta) by rotations by theta (the angle-addition recurrence): a rounding error of
+         * about 2 i ulp, against cos and sin of the rounded product i theta (an error of |i theta| ulp in the
+         * argument: more than the recurrence's once |theta| > 2) and a libm call each */
+        if (H >= 1) {
+            const double c1 = cos(theta), s1 = sin(theta);
+            h[1] = c1; h[H + 1] = s1;
+            for (int i = 2; i <= H; i++) {
+                const double c = h[i - 1], sn = h[H + i - 1];
+                h[i] = c * c1 - sn * s1;
+                h[H + i] = sn * c1 + c * s1;
+            }
+        }
         vecmat(nh, 4 * N, 4 * N, h, m->axial_f, hA);
         for (int e = 0; e < 2 * N; e++)       /* the others' G_e is their 00 row (geometry reads it there) */
             if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), m->TG + (size_t)e * 9 * np, Ge + (size_t)e * np);
@@ -689,10 +747,12 @@ static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q,
     if (m->reading == 0) { rows_sum(ns, r, ns, qd, 1, g->St, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
     for (int e = 0; e < N; e++) {
         double de = 0.0;
-        const double ae = m->reading == 1 ? fabs(x[e]) : hypot(x[e], v[e]);   /* the element's axial part */
+        /* the amplitudes sqrt(x^2 + v^2) (as reduced.py: hypot's value to an ulp, without its scaling, which
+         * strains never need) */
+        const double ae = m->reading == 1 ? fabs(x[e]) : sqrt(x[e] * x[e] + v[e] * v[e]);   /* the element's axial part */
         for (int j = 0; j < ng; j++) {
             const int i = N + e * ng + j;
-            const double amp = ae + m->half_h * (m->reading == 1 ? fabs(x[i]) : hypot(x[i], v[i]));
+            const double amp = ae + m->half_h * (m->reading == 1 ? fabs(x[i]) : sqrt(x[i] * x[i] + v[i] * v[i]));
             double gv;
             if (m->law == 1) gv = (m->law_c[0] * amp + m->law_c[1]) * amp + m->law_c[2];
             else gv = m->law_c[0] * exp(m->law_c[1] * amp);
@@ -706,18 +766,13 @@ static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q,
 }
 
 /* out (n x n) = Y^T diag(d) Y, Y (k, n) of row stride ldy: out_ij = sum over the rows of (Y_ri d_r) Y_rj in
- * their order (rows at a time) */
-static void gram(int k, int n, int ldy, const double *restrict Y, const double *restrict d, double *restrict out)
+ * their order from 0.0 (row i of out: rows_sum of the weights Y_ri d_r; u: room for k of them) */
+static void gram(int k, int n, int ldy, const double *restrict Y, const double *restrict d, double *restrict out,
+                 double *restrict u)
 {
-    for (int t = 0; t < n * n; t++) out[t] = 0.0;
-    for (int row = 0; row < k; row++) {
-        const double *y = Y + (size_t)row * ldy;
-        const double dk = d[row];
-        for (int i = 0; i < n; i++) {
-            const double a = y[i] * dk;
-            double *o = out + (size_t)i * n;
-            for (int j = 0; j < n; j++) o[j] += a * y[j];
-        }
+    for (int i = 0; i < n; i++) {
+        for (int row = 0; row < k; row++) u[row] = Y[(size_t)row * ldy + i] * d[row];
+        rows_sum(n, k, ldy, u, 1, Y, out + (size_t)i * n);
     }
 }
 
@@ -729,7 +784,7 @@ static int damping(const ldk_model *m, const geo_t *g, const double *q, const do
     if (!m->law) { memcpy(C, g->C_lin, sizeof(double) * rr); return 1; }
     if (!damping_diagonal(m, g, q, qd, x)) return 0;
     double *sds = g->scratch;
-    gram(ns, r, r, g->S, x + 2 * ns, sds);
+    gram(ns, r, r, g->S, x + 2 * ns, sds, x + 3 * ns);
     const double inv_omega = 1.0 / g->omega;
     for (int t = 0; t < rr; t++) C[t] = g->C_lin[t] + sds[t] * inv_omega;
     return 1;
@@ -879,9 +934,16 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     if (kc > 1) square_state(r, A, pw + nn);
     for (int k = 2; k < kc; k++) matmul(n2, pw + (k - 1) * nn, pw + nn, pw + k * nn);
     double *E = w->E, *P = w->P;
-    for (size_t i = 0; i < nn; i++) { E[i] = 0.0; P[i] = 0.0; }
-    for (int i = 0; i < n2; i++) { E[(size_t)i * n2 + i] = 0.0 + m->coef[0]; P[(size_t)i * n2 + i] = 0.0 + m->coef[kc]; }
-    for (int k = 1; k < kc; k++) {   /* each entry's sum over the powers in their order */
+    /* each entry's sum over the powers in their order from 0.0, the identity's c_0 added to the diagonal
+     * after the first power's term instead of before it ((0 + c_0) + x = (0 + x) + c_0: the same bits) */
+    if (kc > 1) {
+        const double ce = m->coef[1], cp = m->coef[kc + 1];
+        const double *pk = pw + nn;
+        for (size_t i = 0; i < nn; i++) { E[i] = 0.0 + ce * pk[i]; P[i] = 0.0 + cp * pk[i]; }
+    } else
+        for (size_t i = 0; i < nn; i++) { E[i] = 0.0; P[i] = 0.0; }
+    for (int i = 0; i < n2; i++) { E[(size_t)i * n2 + i] += 0.0 + m->coef[0]; P[(size_t)i * n2 + i] += 0.0 + m->coef[kc]; }
+    for (int k = 2; k < kc; k++) {
         const double ce = m->coef[k], cp = m->coef[kc + k];
         const double *pk = pw + k * nn;
         for (size_t i = 0; i < nn; i++) { E[i] += ce * pk[i]; P[i] += cp * pk[i]; }
@@ -959,16 +1021,12 @@ static int condense_static(const ldk_model *m, ws_t *w, const double *K, const d
 static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G, double *out)
 {
     const int r = m->r, nc = m->nc, nd = r - nc;
-    double *W = w->W, *acc = w->acc;
-    for (int i = 0; i < r; i++) {
-        const double *xi = X + (size_t)i * r;
-        rows_sum(nd, nc, nd, xi + nd, 1, G, acc);             /* X_if G */
-        for (int j = 0; j < nd; j++) W[i * nd + j] = xi[j] + acc[j];
-    }
-    for (int i = 0; i < nd; i++) {
-        rows_sum(nd, nc, nd, G + i, nd, W + (size_t)nd * nd, acc);      /* (G^T)_i W_f */
-        for (int j = 0; j < nd; j++) out[i * nd + j] = W[i * nd + j] + acc[j];
-    }
+    double *W = w->W, *acc = w->Kff;          /* Kff: room for r nd (the factors are formed after) */
+    rows_times(r, nd, nc, X + nd, r, 1, G, nd, acc, nd);              /* X_(:, f) G */
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < nd; j++) W[i * nd + j] = X[(size_t)i * r + j] + acc[i * nd + j];
+    rows_times(nd, nd, nc, G, 1, nd, W + (size_t)nd * nd, nd, acc, nd);   /* G^T W_f */
+    for (int t = 0; t < nd * nd; t++) out[t] = W[t] + acc[t];
 }
 
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
@@ -1018,16 +1076,12 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         guyan(m, &w, g.C_lin, G, w.Clc);
         /* S T = S_s + S_f G (ns x nd), each sum over k from 0, then added to S_s */
         const int ns = m->n_el * (1 + m->ng);
-        for (int i = 0; i < ns; i++) {
-            const double *si = g.S + (size_t)i * r;
-            double *acc = w.acc;
-            rows_sum(nd, nc, nd, si + nd, 1, G, acc);
-            for (int j = 0; j < nd; j++) w.ST[i * nd + j] = si[j] + acc[j];
-        }
+        rows_times(ns, nd, nc, g.S + nd, r, 1, G, nd, w.ST, nd);          /* S_f G, then + S_s */
+        for (int i = 0; i < ns; i++)
+            for (int j = 0; j < nd; j++) w.ST[i * nd + j] = g.S[(size_t)i * r + j] + w.ST[i * nd + j];
+        rows_times(nd, nd, nc, g.K + nd, r, 1, G, nd, w.Kc, nd);          /* K_sf G, then + K_ss */
         for (int i = 0; i < nd; i++) {
-            double *kacc = w.acc;
-            rows_sum(nd, nc, nd, g.K + (size_t)i * r + nd, 1, G, kacc);
-            for (int j = 0; j < nd; j++) w.Kc[i * nd + j] = g.K[i * r + j] + kacc[j];
+            for (int j = 0; j < nd; j++) w.Kc[i * nd + j] = g.K[i * r + j] + w.Kc[i * nd + j];
             double acc = 0.0;
             for (int k = 0; k < nc; k++) acc += G[k * nd + i] * g.p[nd + k];
             w.pc[i] = g.p[i] + acc;
@@ -1061,7 +1115,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             const int ns = m->n_el * (1 + m->ng);
             if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
             double *sds = g.scratch;
-            gram(ns, nd, nd, w.ST, w.x + 2 * ns, sds);
+            gram(ns, nd, nd, w.ST, w.x + 2 * ns, sds, w.x + 3 * ns);
             const double inv_omega = 1.0 / g.omega;
             for (int t = 0; t < dd; t++) w.Cc[t] = w.Clc[t] + sds[t] * inv_omega;
             Cd = w.Cc;
@@ -1155,20 +1209,24 @@ int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
 /* the 11 outputs of the state z at the crank state of the geometry g (at crank angle theta);
  * homogeneous: their part linear in z (the load p and the rigid accelerations left out: the
  * outputs of z less those of the zero state); torque_only: out[10] alone (the coupler's crank-pin force
- * rows only: the same sums) */
+ * rows only: the same sums); given (not NULL): the accelerations q'' (r,), else those of the equations of
+ * motion */
 static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta, const double *z,
-                      int homogeneous, int torque_only, double *out)
+                      int homogeneous, int torque_only, const double *given, double *out)
 {
     const int r = m->r, N = m->n_el;
     const double *q = z, *qd = z + r;
-    /* qdd = M^-1 (p - C qd - K q) */
-    double *qdd = w->rate, *cqd = w->tmp, *kq = w->base;
-    if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
-    rows_sum(r, r, r, q, 1, g->K, kq);          /* K q (K symmetric) */
-    for (int i = 0; i < r; i++) qdd[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
-    const double *Mlu; const int *piv;
-    if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
-    lu_solve(r, Mlu, piv, qdd, 1);
+    const double *qdd = given;
+    if (!given) {   /* qdd = M^-1 (p - C qd - K q) */
+        double *a = w->rate, *cqd = w->tmp, *kq = w->base;
+        if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
+        rows_sum(r, r, r, q, 1, g->K, kq);          /* K q (K symmetric) */
+        for (int i = 0; i < r; i++) a[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
+        const double *Mlu; const int *piv;
+        if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
+        lu_solve(r, Mlu, piv, a, 1);
+        qdd = a;
+    }
     /* the features (3 r (3 + N) + 4: a q, axial_e (a q), a qdd, a qd / omega, kk) at the columns whose
      * coefficients are not all 0 (the other terms of the sums are exact zeros), then their sums */
     const int b0 = 3 * r, b1 = b0 + N * 3 * r, b2 = b1 + 3 * r, b3 = b2 + 3 * r;
@@ -1229,7 +1287,7 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
     double theta, wv;
     crank_at(motion, t, &theta, &wv);
     if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
-    const int status = outputs_of(m, &w, &g, theta, z, 0, 0, out);
+    const int status = outputs_of(m, &w, &g, theta, z, 0, 0, NULL, out);
     if (status == LDK_OK && amp) *amp = rocker_amplitude(m, &g, z, w.x);
     return status;
 }
@@ -1292,8 +1350,11 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     lu_solve(r, Klu, piv, moment, 1);
     const double dt2 = dt * dt;     /* the moment / dt^2: state-sized, its torque kept beside T_t(0) */
     for (int i = 0; i < n2; i++) moment[i] /= dt2;
-    for (int i = 0; i < r; i++) { mean[r + i] = (z1[i] - z0[i]) / dt; mean[i] /= dt; }
-    if (outputs_of(m, &w, gm, theta, mean, 0, 1, res) != LDK_OK) return LDK_FAIL;
+    /* the mean state (mean_q / dt, dq / dt) and its q'' = dv / dt, the mean acceleration (which the frozen
+     * equation gives it: not solved for again) */
+    double *qm = w.x + 5 * m->n_el * (1 + m->ng);
+    for (int i = 0; i < r; i++) { mean[r + i] = (z1[i] - z0[i]) / dt; mean[i] /= dt; qm[i] = dv[i] / dt; }
+    if (outputs_of(m, &w, gm, theta, mean, 0, 1, qm, res) != LDK_OK) return LDK_FAIL;
     const double tmean = res[10];
     double slope = 0.0;
     const double times[2] = {t1, t0}, sign[2] = {1.0, -1.0};
@@ -1305,7 +1366,7 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
             if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
             gk = g;
         } else touch(m, gk);
-        if (outputs_of(m, &w, gk, theta, moment, 1, 1, res) != LDK_OK) return LDK_FAIL;
+        if (outputs_of(m, &w, gk, theta, moment, 1, 1, NULL, res) != LDK_OK) return LDK_FAIL;
         slope += sign[k] * res[10];
     }
     *out = tmean + slope;
@@ -1355,7 +1416,7 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
         int ok = have_end;
         if (!(t_out == t1)) { ok = geometry(m, theta, wv, motion[3], &g); go = &g; }
         else if (ok) touch(m, go);
-        if (ok && outputs_of(m, &w, go, theta, z_out, 0, 0, out + 1) == LDK_OK) {
+        if (ok && outputs_of(m, &w, go, theta, z_out, 0, 0, NULL, out + 1) == LDK_OK) {
             out[12] = rocker_amplitude(m, go, z_out, w.x);
             double s = 0.0;
             for (int i = 0; i < m->r; i++) s += z_out[i] * z_out[i];

@@ -54,8 +54,10 @@ def step_mean_crank_torque(model, t0: float, h: float, z0: np.ndarray, z1: np.nd
 
         ∫ T = h T_(t_m)(∫ q / h, Δq / h) + [L_(t1)(∫ s q, ∫ s q') - L_(t0)(∫ s q, ∫ s q')] / h,
 
-    each term an evaluation of ``outputs`` (its q'' from the same equation of motion: exact for the
-    mean, whose moments satisfy it, and for the first moment, which satisfies it without load), L_t(y)
+    the mean's term with its q'' = Δq' / h (``crank_torque_at``: the mean acceleration, which the frozen
+    equation M Δq' = p h - C Δq - K ∫ q gives it, not solved for again), the moment's terms evaluations
+    of ``outputs`` (their q'' from the equation of motion, which the first moment satisfies without
+    load), L_t(y)
     = T_t(y) - T_t(0), evaluated at y / h^2 (a state-sized vector: the difference from the offset
     T_t(0) keeps its digits) times h^2. Error: second order in h times the coefficients' change
     over the step.
@@ -92,7 +94,7 @@ def _step_mean_crank_torque(model, t0: float, h: float, z0, z1, motion) -> float
     def torque(t, z):
         return model.outputs(t, z, motion)["crank_torque"]
 
-    mean = torque(t_m, np.concatenate((mean_q / h, dq / h)))
+    mean = model.crank_torque_at(t_m, np.concatenate((mean_q / h, dq / h)), dv / h, motion)
     slope = (torque(t1, moment) - torque(t1, zero)) - (torque(t0, moment) - torque(t0, zero))
     return float(mean + slope)
 
@@ -150,6 +152,16 @@ class Outputs:
             udd, axial = self._accelerations(ld, C, u, ud)
             out.append((self._crank_torque(ld, u, ud, udd, None if axial is None else axial[0]), udd))
         return out
+
+    def crank_torque_at(self, t: float, z: np.ndarray, udd: np.ndarray, motion) -> float:
+        """The crank_torque of :meth:`outputs` [N m] at time t [s] and state z (2 n_dof,) with the elastic
+        accelerations U'' = udd (n_dof,) given instead of solved from the equations of motion."""
+        n = self.n_dof
+        z = np.asarray(z, dtype=float)
+        ld = self._load(*motion.state(t))
+        axial = self._axial(ld, z[:n])
+        return self._crank_torque(ld, z[:n], z[n:], np.asarray(udd, dtype=float),
+                                  None if axial is None else axial[0])
 
     def _accelerations(self, ld, C: np.ndarray, u: np.ndarray, ud: np.ndarray):
         """(U'' of Eq. (11) at the crank state of ld with the damping C, the axial forces or None)."""

@@ -465,7 +465,10 @@ class ReducedFourBarModel:
             amp = np.abs(eps_n) + half_h * np.abs(kappa)
         else:
             v = (S @ qd) / omega
-            amp = np.hypot(eps_n, v[:N, None]) + half_h * np.hypot(kappa, v[N:].reshape(N, -1))
+            # sqrt(x^2 + v^2): hypot's value to an ulp without its scaling (which strains never need), as the
+            # compiled kernel computes it
+            va, vk = v[:N, None], v[N:].reshape(N, -1)
+            amp = np.sqrt(eps_n * eps_n + va * va) + half_h * np.sqrt(kappa * kappa + vk * vk)
         g = self.law.of_valid_amplitudes(amp)     # amp >= 0 or NaN by construction (NaN: checked path raises)
         wa, wb = self._damping_weights
         return np.concatenate(((g * wa).sum(axis=1), (g * wb).ravel()))
@@ -540,25 +543,46 @@ class ReducedFourBarModel:
         N = self.n_el
         if axial is None:
             axial = np.zeros(2 * N)
-        vals = []
-        for a, ax, k, T in ((a_c, axial[:N], g.k_c, self._out[0]), (g.a_r, axial[N:], g.k_r, self._out[1])):
-            # outer products by broadcasting (np.outer's own arithmetic, without its wrapper's cost)
-            a_ = a[:, None]
-            aq = (a_ * q).ravel()
-            f = np.concatenate((aq, (ax[:, None] * aq).ravel(), (a_ * qdd).ravel(),
-                                (a_ * qd).ravel() * (1.0 / omega), k))
-            vals.append(T @ f)
-        c, rk = vals
-        fx0, fy0 = c[3], c[4]
-        c3, s3 = a_c[1], a_c[2]
-        fx, fy = c3 * fx0 - s3 * fy0, s3 * fx0 + c3 * fy0
+        c, rk = (self._link_rows(a, ax, k, T, q, qd, qdd, omega)
+                 for a, ax, k, T in ((a_c, axial[:N], g.k_c, self._out[0]), (g.a_r, axial[N:], g.k_r, self._out[1])))
         A = kin["A"]
+        fx, fy = self._pin_force(a_c, c)
         return {"coupler_mid_strain": float(c[0] + c[1]), "rocker_mid_strain": float(rk[0] + rk[1]),
                 "coupler_mid_strain_axial": float(c[0]), "coupler_mid_strain_bending": float(c[1]),
                 "rocker_mid_strain_axial": float(rk[0]), "rocker_mid_strain_bending": float(rk[1]),
                 "coupler_mid_deflection": float(c[2]), "rocker_mid_deflection": float(rk[2]),
                 "crank_angle": float(theta), "rocker_angle": float(kin["phi4"]),
                 "crank_torque": float(A[0] * fy - A[1] * fx)}
+
+    @staticmethod
+    def _link_rows(a, ax, k, T, q, qd, qdd, omega) -> np.ndarray:
+        """A link's output rows T @ features (_output_tensor) of (q, q', q'') at its (1, cos, sin) a, element
+        axial forces ax and rigid-acceleration quantities k."""
+        # outer products by broadcasting (np.outer's own arithmetic, without its wrapper's cost)
+        a_ = a[:, None]
+        aq = (a_ * q).ravel()
+        f = np.concatenate((aq, (ax[:, None] * aq).ravel(), (a_ * qdd).ravel(), (a_ * qd).ravel() * (1.0 / omega), k))
+        return T @ f
+
+    @staticmethod
+    def _pin_force(a_c, c):
+        """(F_x, F_y) [N] of the crank pin's force on the coupler from its link-frame rows c[3], c[4]."""
+        c3, s3 = a_c[1], a_c[2]
+        return c3 * c[3] - s3 * c[4], s3 * c[3] + c3 * c[4]
+
+    def crank_torque_at(self, t: float, z: np.ndarray, qdd: np.ndarray, motion) -> float:
+        """The crank_torque of :meth:`outputs` [N m] at time t [s] and state z = [q; q'] (2 r,) with the
+        accelerations q'' = qdd (r,) given instead of solved from the equations of motion (Python; the
+        compiled step-mean torque does the same)."""
+        r = self.n_dof
+        z = np.asarray(z, dtype=float)
+        g = self._geometry_at(*motion.state(t))
+        axial = self._axial_and_stiffness(g, z[:r])[0]
+        ax = np.zeros(self.n_el) if axial is None else axial[:self.n_el]
+        c = self._link_rows(g.a_c, ax, g.k_c, self._out[0], z[:r], z[r:], np.asarray(qdd, dtype=float), g.omega)
+        fx, fy = self._pin_force(g.a_c, c)
+        A = g.kin["A"]
+        return float(A[0] * fy - A[1] * fx)
 
     def rocker_strain_amplitude(self, theta: float, z: np.ndarray, reading: str = "instantaneous") -> float:
         """Largest extreme-fibre strain [1] over the rocker's Gauss points (as
