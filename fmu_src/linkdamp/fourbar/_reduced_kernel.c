@@ -404,22 +404,23 @@ static int lu(int n, double *a, int *piv)
 #define LDK_ALWAYS_INLINE static inline
 #endif
 
-/* columns j .. j + width - 1 of row bi of b (width 8 or 10, a constant where it is inlined: the sums in
- * registers): b_ij -= a_ik b_kj for k0 <= k < k1 ascending, the a_ik that are 0 skipped (lu_solve) */
-LDK_ALWAYS_INLINE void solve_block(const int width, int k0, int k1, const double *restrict ai, const double *b,
-                                   int nrhs, double *bi, int j)
+/* columns j .. j + width - 1 of row i of b (width 8 or 10, a constant where it is inlined: the sums in
+ * registers; bij = b + i nrhs + j, bj = b + j): b_ij -= a_ik b_kj for k0 <= k < k1 ascending (k != i), the
+ * a_ik that are 0 skipped (lu_solve) */
+LDK_ALWAYS_INLINE void solve_block(const int width, int k0, int k1, const double *restrict ai,
+                                   const double *restrict bj, int nrhs, double *restrict bij)
 {
     v2 s[5];
-    for (int c = 0; c < width / 2; c++) s[c] = v2_load(bi + j + 2 * c);
+    for (int c = 0; c < width / 2; c++) s[c] = v2_load(bij + 2 * c);
     for (int k = k0; k < k1; k++) {
         const double f = ai[k];
         if (f != 0.0) {
-            const double *bk = b + (size_t)k * nrhs + j;
+            const double *bk = bj + (size_t)k * nrhs;
             const v2 fv = v2_splat(f);
             for (int c = 0; c < width / 2; c++) s[c] = v2_msub(s[c], fv, v2_load(bk + 2 * c));
         }
     }
-    for (int c = 0; c < width / 2; c++) v2_store(bi + j + 2 * c, s[c]);
+    for (int c = 0; c < width / 2; c++) v2_store(bij + 2 * c, s[c]);
 }
 
 static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
@@ -462,11 +463,11 @@ static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs
             int j = 0;
             for (; j + 8 <= nrhs; j += 8) {
                 if (nrhs - j == 10) {       /* the last ten at once (18, 10 columns: no block of two) */
-                    solve_block(10, k0, k1, ai, b, nrhs, bi, j);
+                    solve_block(10, k0, k1, ai, b + j, nrhs, bi + j);
                     j += 2;
                     continue;
                 }
-                solve_block(8, k0, k1, ai, b, nrhs, bi, j);
+                solve_block(8, k0, k1, ai, b + j, nrhs, bi + j);
             }
             for (; j + 2 <= nrhs; j += 2) {
                 v2 s0 = v2_load(bi + j);
