@@ -176,3 +176,43 @@ def test_stability_boundary_the_floquet_multipliers_of_the_full_model():
             mu.append(abs(complex(orb.multipliers[0])))
         assert (mu[0] < 1.0) is stable and (mu[1] < 1.0) is stable
         assert mu[1] == pytest.approx(mu[0], rel=1e-5), (rpm, mu)
+
+
+@pytest.mark.parametrize("damping_model, bound", [(0, 1e-13), (1, 1e-9)], ids=["constant-loss", "parabolic"])
+def test_the_step_mean_torque_takes_the_steps_mean_acceleration(damping_model, bound):
+    """step_mean_crank_torque's mean term evaluates the torque at the mean state with q'' = Δq'/h, the mean
+    acceleration (∫ q'' = Δq'), not with q'' solved from the equation of motion at that state: the two
+    differ only where the damping depends on the state (C of the mean end state in the moments against C
+    of the mean state (∫q/h, Δq/h) in the solve). Along the ramp at 1 ms (the FMU's default model, r = 16
+    condensed above 1 kHz, compiled step): with a constant loss factor the same to rounding (within 1e-13
+    of the torque's largest magnitude; measured 2e-16), with the parabolic law within 1e-9 of it (measured
+    2.3e-11: the damping's state dependence times the step's velocity); the compiled step mean equals the
+    Python one."""
+    from linkdamp.fourbar.outputs import _step_mean_crank_torque, step_mean_crank_torque
+    from linkdamp.fourbar.reduced import DEFAULT_CONDENSATION, ReducedIntegrator
+
+    params = FourBarParameters(damping_model=damping_model)
+    model = ReducedFourBarModel(params, condense_above=DEFAULT_CONDENSATION)
+    python = ReducedFourBarModel(params, condense_above=DEFAULT_CONDENSATION, kernel=False)
+    integrator = ReducedIntegrator(model, iteration="forcing")
+    r, h = model.n_dof, 1e-3
+    z = model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+    theta, prev, diffs, torques = 0.0, None, [], []
+    for k in range(300):
+        t = k * h
+        s = min(t / 0.3, 1.0)
+        w = W200 * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        motion = CrankMotion(t, theta, w, 0.0 if prev is None else (w - prev) / h)
+        z1 = integrator.step(z, t, h, motion).z
+        mean = step_mean_crank_torque(model, t, h, z, z1, motion)
+        assert mean == pytest.approx(_step_mean_crank_torque(python, t, h, z, z1, motion), rel=1e-11, abs=1e-12)
+        # the mean state and its term both ways
+        zm = 0.5 * (z + z1)
+        M, C, K, p = python.matrices(t + 0.5 * h, zm[:r], zm[r:], motion)
+        dq, dv = z1[:r] - z[:r], z1[r:] - z[r:]
+        state = np.concatenate((np.linalg.solve(K, p * h - M @ dv - C @ dq) / h, dq / h))
+        solved = python.outputs(t + 0.5 * h, state, motion)["crank_torque"]
+        diffs.append(solved - python.crank_torque_at(t + 0.5 * h, state, dv / h, motion))
+        torques.append(mean)
+        z, theta, prev = z1, theta + w * h + 0.5 * motion.alpha * h * h, w
+    assert np.max(np.abs(diffs)) <= bound * np.max(np.abs(torques)), (np.max(np.abs(diffs)), np.max(np.abs(torques)))

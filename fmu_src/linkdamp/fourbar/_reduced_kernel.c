@@ -20,7 +20,11 @@
  * part of the matrices is kept for the last few angles (the angle cache), which changes no bit. The
  * structure's zeros are skipped where that keeps the bits: the joint B is the only node whose
  * translations turn with the links, so the other elements' rotating parts are zero (g_turns), and the
- * top block row of the state matrix is diagonal (square_state, state_times).
+ * top block row of the state matrix is diagonal (square_state, state_times). Rounding only, too: the
+ * axial forces' harmonics cos(i theta), sin(i theta) by rotations (angle_fill), the outputs' accelerations
+ * M^-1 (p - C q' - K q) by M's Cholesky factor (M is symmetric positive definite; the step's solves keep
+ * lu's partial pivoting, as numpy.linalg.solve). As in the Python code: the damping's amplitudes
+ * sqrt(x^2 + v^2) (hypot's value to an ulp), the step-mean torque's mean term with q'' = dq'/h (outputs.py).
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -537,6 +541,7 @@ typedef struct {
     const double *St;     /* S^T (r x ns), in the angle cache */
     const double *Ge;     /* (2 N, np): the turning elements' G_e of the angle (g_turns), in the angle cache */
     double *Mlu;          /* M's LU factors and pivots in the angle cache */
+    double *Mch;          /* M's Cholesky factor in the angle cache */
     double *scratch;      /* for the angle cache's contractions and the packed sums */
     double *slot;         /* the angle's slot in the cache */
 } geo_t;
@@ -560,9 +565,10 @@ static double omega_at(const ldk_model *m, double theta)
  * forces) are formed per call. A step takes its midpoint and its end, its step-mean torque those and its
  * start (the previous step's end), its outputs its end: two angles per step computed, the same numbers
  * as computing each again (a pure function of theta). Layout: keep[0] a use counter, then the slots:
- * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), 2 spare, M (r r),
- * C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), S^T (r ns), the LU factors of M (r r) and their
- * pivots (r ints in r doubles' room)]; M's LU is computed when first needed. */
+ * [theta, last use, a (18), omega, M's LU state (NaN: not yet, 1: done, 0: singular), its Cholesky factor's
+ * state (likewise), 1 spare, M (r r), C_lin (r r), K_e (np), G_e (2 N np), hA (4 N), S (ns r), S^T (r ns), the
+ * LU factors of M (r r) and their pivots (r ints in r doubles' room), M's Cholesky factor (r r)]; M's LU and
+ * Cholesky factors are computed when first needed. */
 #define ANGLE_SLOTS 3
 #define SLOT_HEAD 24
 
@@ -570,7 +576,7 @@ static size_t slot_size(int r, int n_el, int ng)
 {
     const size_t rr = (size_t)r * r, np = (size_t)r * (r + 1) / 2, ns = (size_t)n_el * (1 + ng);
     (void)ng;
-    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + 2 * ns * r + rr + r;
+    return SLOT_HEAD + 2 * rr + np + 2 * (size_t)n_el * np + 4 * (size_t)n_el + 2 * ns * r + rr + r + rr;
 }
 
 size_t ldk_keep_size(int r, int n_el, int ng)
@@ -643,6 +649,7 @@ static const double *angle_slot(const ldk_model *m, double theta, const kin_t *k
     }
     oldest[0] = NAN;          /* invalid while it is filled */
     oldest[21] = NAN;         /* M's LU: not yet */
+    oldest[22] = NAN;         /* M's Cholesky factor: not yet */
     angle_fill(m, theta, k, oldest, scratch);
     oldest[0] = theta;
     oldest[1] = ++keep[0];
@@ -668,6 +675,7 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
     g->S = (double *)(hA + 4 * N);
     g->St = g->S + ns * r;
     g->Mlu = g->S + 2 * ns * r;
+    g->Mch = g->Mlu + rr + r;
     g->slot = (double *)s;
     const double c3 = g->a[1], s3 = g->a[2], c4 = g->a[10], s4 = g->a[11];
     g->k_c[0] = k->aAx * c3 + k->aAy * s3;
@@ -734,6 +742,64 @@ static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int 
     }
     *a = f; *piv = pv;
     return s[21] == 1.0;
+}
+
+/* the Cholesky factor U of the symmetric a = U^T U (n x n, in place: U in the upper triangle, by rows: u_jj =
+ * sqrt(a_jj), u_jk = a_jk / u_jj, then the rows below updated, a_ik -= u_ji u_jk for i > j, k >= i; the lower
+ * triangle is left as it was); 0 if a is not positive definite (or not finite). Half the operations of lu,
+ * for the mass matrix (symmetric positive definite) */
+static int chol(int n, double *a)
+{
+    for (int j = 0; j < n; j++) {
+        double *restrict aj = a + (size_t)j * n;
+        const double djj = aj[j];
+        if (!(djj > 0.0) || !isfinite(djj)) return 0;
+        const double ujj = sqrt(djj), inv = 1.0 / ujj;
+        aj[j] = ujj;
+        for (int k = j + 1; k < n; k++) aj[k] *= inv;
+        for (int i = j + 1; i < n; i++) {
+            double *restrict ai = a + (size_t)i * n;
+            const double f = aj[i];
+            if (f == 0.0) continue;
+            int k = i;
+            if ((n - i) & 1) { ai[k] -= f * aj[k]; k++; }        /* the first alone if their count is odd */
+            const v2 fv = v2_splat(f);
+            for (; k < n; k += 2) v2_store(ai + k, v2_msub(v2_load(ai + k), fv, v2_load(aj + k)));
+        }
+    }
+    return 1;
+}
+
+/* b (n,) overwritten by a^-1 b, a = U^T U of chol: U^T y = b (y_i = b_i / u_ii, then b_k -= u_ik y_i for k > i),
+ * then U x = y (rows descending) */
+static void chol_solve(int n, const double *u, double *b)
+{
+    for (int i = 0; i < n; i++) {
+        const double *ui = u + (size_t)i * n;
+        const double y = b[i] / ui[i];
+        b[i] = y;
+        for (int k = i + 1; k < n; k++) b[k] -= ui[k] * y;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        const double *ui = u + (size_t)i * n;
+        double x = b[i];
+        for (int k = i + 1; k < n; k++) x -= ui[k] * b[k];
+        b[i] = x / ui[i];
+    }
+}
+
+/* M's Cholesky factor at the geometry's crank angle (chol, kept in its slot: computed once per angle) into
+ * *l; 0 if M is not positive definite */
+static int m_chol(const ldk_model *m, const geo_t *g, const double **l)
+{
+    const int r = m->r;
+    double *s = g->slot;
+    if (isnan(s[22])) {
+        memcpy(g->Mch, g->M, sizeof(double) * r * r);
+        s[22] = chol(r, g->Mch) ? 1.0 : 0.0;
+    }
+    *l = g->Mch;
+    return s[22] == 1.0;
 }
 
 /* d of the rocker's damping S^T diag(d) S / omega (ReducedFourBarModel._damping_diagonal) of the state
@@ -863,7 +929,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     double *p = m->work;
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->St = NULL; g->axial = p; p += 2 * N;
-    g->Ge = NULL; g->Mlu = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
+    g->Ge = NULL; g->Mlu = NULL; g->Mch = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
     w->C = p; p += rr; w->C1 = p; p += rr; p += rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
@@ -1223,9 +1289,9 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
         if (!damping_force(m, g, q, qd, cqd, w->x)) return LDK_FAIL;
         rows_sum(r, r, r, q, 1, g->K, kq);          /* K q (K symmetric) */
         for (int i = 0; i < r; i++) a[i] = (homogeneous ? 0.0 : g->p[i]) - cqd[i] - kq[i];
-        const double *Mlu; const int *piv;
-        if (!m_lu(m, g, &Mlu, &piv)) return LDK_FAIL;
-        lu_solve(r, Mlu, piv, a, 1);
+        const double *L;
+        if (!m_chol(m, g, &L)) return LDK_FAIL;
+        chol_solve(r, L, a);
         qdd = a;
     }
     /* the features (3 r (3 + N) + 4: a q, axial_e (a q), a qdd, a qd / omega, kk) at the columns whose

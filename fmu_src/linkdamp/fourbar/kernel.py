@@ -2,8 +2,9 @@
 
 :class:`ReducedKernel` holds, for one ReducedFourBarModel, the C view of its tensors
 (``ldk_model`` of _reduced_kernel.c) and runs there what ReducedIntegrator.step and
-ReducedFourBarModel.outputs do in Python, with the same arithmetic up to the order of
-summation (tests/test_reduced_kernel.py: ~1e-13 relative); ``advancer`` (ldk_advance) takes an internal
+ReducedFourBarModel.outputs do in Python, with the same arithmetic up to rounding (the order of
+summation, a few quantities evaluated otherwise: _reduced_kernel.c's header; tests/test_reduced_kernel.py:
+~1e-13 relative); ``advancer`` (ldk_advance) takes an internal
 step, its step-mean crank torque and the outputs at its end in one call, sharing the crank states'
 matrices (an angle cache of the last few crank angles' parts: the same bits). The Python code stays the
 reference and the fallback: the kernel covers the FMU's configurations (kinetostatic or no
