@@ -22,8 +22,8 @@
  * translations turn with the links, so the other elements' rotating parts are zero (g_turns), and the
  * top block row of the state matrix is diagonal (square_state, state_times). Rounding only, too: the
  * axial forces' harmonics cos(i theta), sin(i theta) by rotations (angle_fill), the outputs' accelerations
- * M^-1 (p - C q' - K q) by M's Cholesky factor (M is symmetric positive definite; the step's solves keep
- * lu's partial pivoting, as numpy.linalg.solve). As in the Python code: the damping's amplitudes
+ * M^-1 (p - C q' - K q) and the step-mean torque's K^-1 by Cholesky factors (M and K are symmetric positive
+ * definite; the step's solves keep lu's partial pivoting, as numpy.linalg.solve). As in the Python code: the damping's amplitudes
  * sqrt(x^2 + v^2) (hypot's value to an ulp), the step-mean torque's mean term with q'' = dq'/h (outputs.py).
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
@@ -747,7 +747,7 @@ static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int 
 /* the Cholesky factor U of the symmetric a = U^T U (n x n, in place: U in the upper triangle, by rows: u_jj =
  * sqrt(a_jj), u_jk = a_jk / u_jj, then the rows below updated, a_ik -= u_ji u_jk for i > j, k >= i; the lower
  * triangle is left as it was); 0 if a is not positive definite (or not finite). Half the operations of lu,
- * for the mass matrix (symmetric positive definite) */
+ * for the mass and stiffness matrices (symmetric positive definite) */
 static int chol(int n, double *a)
 {
     for (int j = 0; j < n; j++) {
@@ -1381,8 +1381,7 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
-    double *Klu = w.D;
-    int *piv = w.piv_d;
+    double *Kch = w.D;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite) */
     double theta, wv;
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
@@ -1394,15 +1393,15 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     const geo_t *gm = g_mid;
     /* C of the mean state (its d kept in w.x), applied to vectors (C_lin v + S^T (d S v) / omega) */
     if (m->law && !damping_diagonal(m, gm, zm, zm + r, w.x)) return LDK_FAIL;
-    memcpy(Klu, gm->K, sizeof(double) * rr);
-    if (!lu(r, Klu, piv)) return LDK_FAIL;
+    memcpy(Kch, gm->K, sizeof(double) * rr);
+    if (!chol(r, Kch)) return LDK_FAIL;
     /* K mean_q = p dt - M dv - C dq;  vs = dt (q0 + q1) / 2 - mean_q;  as = dt (v0 + v1) / 2 - dq */
     double *dq = w.base, *cv = w.tmp, *dv = w.u, *mv = w.u + r;
     for (int i = 0; i < r; i++) { dq[i] = z1[i] - z0[i]; dv[i] = z1[r + i] - z0[r + i]; }
     damping_apply(m, gm, dq, cv, w.x);
     rows_sum(r, r, r, dv, 1, gm->M, mv);        /* M dv (M symmetric) */
     for (int i = 0; i < r; i++) mean[i] = gm->p[i] * dt - mv[i] - cv[i];
-    lu_solve(r, Klu, piv, mean, 1);
+    chol_solve(r, Kch, mean);
     for (int i = 0; i < r; i++) {
         vs[i] = 0.5 * dt * (z0[i] + z1[i]) - mean[i];
         as[i] = 0.5 * dt * (z0[r + i] + z1[r + i]) - (z1[i] - z0[i]);
@@ -1414,7 +1413,7 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
         moment[i] = -(mv[i] + cv[i]);
         moment[r + i] = vs[i];
     }
-    lu_solve(r, Klu, piv, moment, 1);
+    chol_solve(r, Kch, moment);
     const double dt2 = dt * dt;     /* the moment / dt^2: state-sized, its torque kept beside T_t(0) */
     for (int i = 0; i < n2; i++) moment[i] /= dt2;
     /* the mean state (mean_q / dt, dq / dt) and its q'' = dv / dt, the mean acceleration (which the frozen
