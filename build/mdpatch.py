@@ -22,7 +22,7 @@ _CO_SIMULATION = {  # attributes forced on <CoSimulation>
     "needsExecutionTool": "true",  # the host's Python (see resources/requirements.txt)
     "canHandleVariableCommunicationStepSize": "true",
     "canInterpolateInputs": "false",  # per table below: true if an input declares derivative_max
-    "maxOutputDerivativeOrder": "0",
+    "maxOutputDerivativeOrder": "0",  # per table below: tables.OUTPUT_DERIVATIVE_ORDERS
     "canRunAsynchronuously": "false",
     "canBeInstantiatedOnlyOncePerProcess": "false",
     "canNotUseMemoryManagementFunctions": "true",
@@ -70,6 +70,7 @@ def model_description(table, generated_xml: bytes) -> bytes:
     table : linkdamp_fmi.variables.ModelTable
     generated_xml : bytes  The modelDescription.xml pythonfmu wrote
     """
+    from linkdamp_fmi.tables import OUTPUT_DERIVATIVE_ORDERS
     from linkdamp_fmi.variables import UNITS
 
     generated = ET.fromstring(generated_xml)
@@ -87,8 +88,11 @@ def model_description(table, generated_xml: bytes) -> bytes:
     cs = ET.SubElement(root, "CoSimulation", dict(generated.find("CoSimulation").attrib))
     for key, value in _CO_SIMULATION.items():
         cs.set(key, value)
-    if table.can_interpolate_inputs:  # fmi2SetRealInputDerivatives (the slave accepts order 1 only)
+    if table.can_interpolate_inputs:  # fmi2SetRealInputDerivatives (order 1; ElasticLinkage also 2, 3)
         cs.set("canInterpolateInputs", "true")
+    orders = OUTPUT_DERIVATIVE_ORDERS.get(table.model_name, ())
+    if orders:  # fmi2GetRealOutputDerivatives (the slave's get_real_output_derivatives)
+        cs.set("maxOutputDerivativeOrder", str(max(orders)))
 
     reals = [v for v in table.variables if v.type == "Real"]
     units = list(dict.fromkeys(v.unit for v in reals))

@@ -19,7 +19,7 @@ from .cosim_studies import (ALGORITHMS, DEFAULT_STEPS, STUDY_STEPS, coupling_err
                             flywheel_stability, iterations_figure, merge_studies, step_study)
 from .coupling import METHODS, CouplingMaster
 from .master import Progress
-from .motor_linkage import constant_speed_run, cosimulate, inertia_margin, motor_parameters
+from .motor_linkage import constant_speed_run, cosimulate, crank_motion_coupling, inertia_margin, motor_parameters
 from .report import Result, Section, start
 from .results import rows_table, structured, write_csv
 from .signals import steady_state, strains_by_angle
@@ -32,12 +32,16 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
               algorithm: str = "iqn-ils", flywheel_inertia: float | None = None, steps=DEFAULT_STEPS,
               error_window: float = 0.04, references=("physical",), iterative=("iqn-ils",),
               stability_flywheels=(), master=CouplingMaster, long_study: bool = False, study_steps=STUDY_STEPS,
-              study_stop_time: float = 3.3, study_cache=None) -> Result:
+              study_stop_time: float = 3.3, study_cache=None, crank_motion: str = "linear",
+              substeps: int | None = None) -> Result:
     """Run-up, coupling study and flywheel stability into out_dir (options: ``cosim --help``).
 
     flywheel_inertia None: the FMU's for an iterative algorithm, EXPLICIT_COUPLING_FLYWHEEL_INERTIA
     for an explicit one; iterative: the methods of the coupling study without flywheel; long_study:
-    also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache.
+    also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache. crank_motion
+    ("linear" or "hermite", harness.motor_linkage.crank_motion_coupling) and substeps (the linkage's
+    internal steps per communication step, its internal_step = step / substeps; None: its own) set the
+    iterative run-up's crank speed within a step.
     """
     out_dir, t_all = start(out_dir)
     motor = motor_parameters(fmu_dir)
@@ -46,6 +50,11 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
         stop_time = 0.35 if quick else 0.6
     if algorithm not in METHODS + ALGORITHMS:
         raise ValueError(f"algorithm must be one of {METHODS + ALGORITHMS}, got {algorithm!r}")
+    if crank_motion != "linear" and algorithm not in METHODS:
+        raise ValueError(f"crank_motion {crank_motion!r} needs an iterative algorithm ({', '.join(METHODS)}), "
+                         f"got {algorithm!r}")
+    if substeps is not None and not (isinstance(substeps, int) and substeps >= 1):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     if flywheel_inertia is None:
         flywheel_inertia = (float(motor["flywheel_inertia"]) if algorithm in METHODS
                             else EXPLICIT_COUPLING_FLYWHEEL_INERTIA)
@@ -59,8 +68,11 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     say(f"cosim: run-up from rest at {v:g} V, {algorithm}, h = {step:g} s, flywheel {flywheel_inertia:g} kg.m2, "
         f"to {stop_time:g} s")
     t1 = _time.perf_counter()
-    runup, runup_coupling = cosimulate(fmu_dir, step, stop_time, algorithm, voltage=v, parameters=fly,
-                                       progress=Progress("run-up", progress), master=master, summary=True)
+    within = {"linkage.internal_step": step / substeps} if substeps else {}
+    coupling = crank_motion_coupling(crank_motion) if algorithm in METHODS else None
+    runup, runup_coupling = cosimulate(fmu_dir, step, stop_time, algorithm, voltage=v, parameters={**fly, **within},
+                                       progress=Progress("run-up", progress), master=master, summary=True,
+                                       coupling=coupling)
     runup_seconds = _time.perf_counter() - t1
     files.append(write_csv(out_dir / "cosim_runup.csv", runup))
     steady = steady_state(runup, motor, v)
@@ -140,6 +152,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
 
     result = {
         "step_study": step_numbers, "voltage": v, "stop_time": stop_time, "step": step, "algorithm": algorithm,
+        "crank_motion": crank_motion, "substeps": substeps,
         "flywheel_inertia": float(flywheel_inertia), "runup_coupling": runup_coupling, "steady": steady,
         "strains_vs_constant_speed": strain_cmp,
         "drift_runup_end_rad": float(runup["motor.angle"][-1] - runup["linkage.crank_angle"][-1]),

@@ -18,13 +18,15 @@ import numpy as np
 from .master import CosimMaster, _split, parse_connections
 
 __all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant",
-           "CoupledStep", "FmuParticipant", "CouplingMaster", "METHODS", "StepReport"]
+           "CoupledStep", "FmuParticipant", "CouplingMaster", "METHODS", "StepReport", "INTERPOLATIONS",
+           "hermite_derivatives"]
 
 METHODS = ("fixed-point", "aitken", "iqn-ils", "newton")
 ORDERINGS = ("gauss-seidel", "jacobi")
 HOLDS = ("mean", "end")
 PREDICTORS = ("constant", "linear")
 FAILURE_MODES = ("refuse", "accept")
+INTERPOLATIONS = ("linear", "hermite")
 
 
 class CouplingError(RuntimeError):
@@ -46,7 +48,18 @@ class CouplingWarning(UserWarning):
 class CouplingOptions:
     """Options of the iterated step (docs/fmi.md, Iterative coupling: what each does). nominal:
     "component.output" → scale [its unit]; step_means: output names that are means over the step
-    ending at their reading (their targets hold the iterate's value over the step)."""
+    ending at their reading (their targets hold the iterate's value over the step).
+
+    interpolation: how an input that takes derivatives is handed its source's value over the step.
+    "linear" (the default): the source's values at both points, linear in between (order-1 derivative).
+    "hermite": for a source whose participant gives output derivatives (fmi2GetRealOutputDerivatives) and
+    that steps before its target (Gauss–Seidel), the cubic Hermite through the source's value and first
+    derivative at both points, handed as the derivatives of orders 1 to 3 at the step's start (the Taylor
+    polynomial of that cubic); the derivative at the step's end is the iterate's. point_values: step mean
+    → its instantaneous companion ("linkage.crank_torque_mean" → "linkage.crank_torque"): before the
+    derivatives of a source are read at the step's end, the inputs of that source fed by the step mean are
+    set to the companion's iterate there (the derivative at the point from the instantaneous load, not
+    the step's mean), then set back; the companions are coupling unknowns too."""
 
     method: str = "iqn-ils"
     ordering: str = "gauss-seidel"
@@ -62,10 +75,12 @@ class CouplingOptions:
     jacobian_rate: float = 0.1
     nominal: Mapping[str, float] = field(default_factory=dict)
     step_means: tuple = ("crank_torque_mean",)
+    interpolation: str = "linear"
+    point_values: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("ordering", ORDERINGS), ("on_failure", FAILURE_MODES),
-                              ("predictor", PREDICTORS), ("hold", HOLDS)):
+                              ("predictor", PREDICTORS), ("hold", HOLDS), ("interpolation", INTERPOLATIONS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         checks = (("tolerance", self.tolerance > 0, "> 0"),
@@ -102,6 +117,8 @@ class Participant(Protocol):
     def set_inputs(self, values: Mapping[str, float], derivatives: Mapping[str, float]) -> None: ...
     def do_step(self, t: float, h: float) -> None: ...
     def get_outputs(self, names: Sequence[str]) -> list[float]: ...
+    def can_give_derivatives(self) -> bool: ...
+    def get_output_derivatives(self, names: Sequence[str]) -> list[float]: ...
 
 
 # --------------------------------------------------------------------------- the iterated step
@@ -143,11 +160,38 @@ class CoupledStep:
         self.unknowns = tuple(s for s in self.sources if s in unknown)
         if not self.unknowns:
             raise ValueError("no coupling unknowns: the connections form no loop (use the explicit master)")
+        # interpolation "hermite": (source, target input) pairs and the step means' companions
+        self.hermite: dict[str, list[str]] = {}   # target component -> its inputs' sources handed as a cubic
+        self.companions: dict[str, list[tuple[str, str]]] = {}   # source component -> [(its input, companion)]
+        if self.options.interpolation == "hermite":
+            for s, t in conns:
+                src_n, tgt_n = _split(s)[0], _split(t)[0]
+                if (_split(s)[1] in self.options.step_means or not self.participants[tgt_n].can_interpolate(_split(t)[1])
+                        or not self.participants[src_n].can_give_derivatives()):
+                    continue
+                if self.options.ordering != "gauss-seidel" or rank[src_n] >= rank[tgt_n]:
+                    raise ValueError(f"interpolation 'hermite' of {s} -> {t} needs the source stepped first "
+                                     f"(Gauss-Seidel ordering with {src_n} before {tgt_n})")
+                self.hermite.setdefault(tgt_n, []).append(s)
+            hermite_sources = {_split(s)[0] for srcs in self.hermite.values() for s in srcs}
+            for mean, companion in self.options.point_values.items():
+                for s, t in conns:
+                    if s == mean and _split(t)[0] in hermite_sources:
+                        self.companions.setdefault(_split(t)[0], []).append((_split(t)[1], companion))
+            extra = tuple(dict.fromkeys(c for pairs in self.companions.values() for _, c in pairs))
+            for c in extra:
+                if _split(c)[0] not in self.participants:
+                    raise ValueError(f"point_values: no participant {_split(c)[0]!r} for {c}")
+            self.sources = self.sources + tuple(c for c in extra if c not in self.sources)
+            self.unknowns = self.unknowns + tuple(c for c in extra if c not in self.unknowns)
+        self._derivative_sources = {_split(s)[0] for srcs in self.hermite.values() for s in srcs}
         self.nominal = np.array([float(self.options.nominal.get(s, 1.0)) for s in self.unknowns])
         self._outputs_of = {n: [_split(s)[1] for s in self.sources if _split(s)[0] == n] for n in self.order}
         self._inputs_of = {n: [(s, _split(t)[1]) for s, t in conns if _split(t)[0] == n] for n in self.order}
         self.y_k: dict[str, float] | None = None
         self.y_prev: dict[str, float] | None = None
+        self.yd_k: dict[str, float] = {}   # the Hermite sources' first derivatives at t_k [unit/s]
+        self._yd_new: dict[str, float] = {}   # those at t_k + h of the last evaluation
         self.reports: list[StepReport] = []
         self.unconverged_steps: list[StepReport] = []
         self._V: list[list[np.ndarray]] = []  # IQN-ILS columns, one list per step (newest last)
@@ -168,9 +212,28 @@ class CoupledStep:
         return out
 
     def initialize(self):
-        """Read the sources at t0 (the participants are initialized)."""
+        """Read the sources at t0 (the participants are initialized), and the Hermite sources' derivatives."""
         self.y_k = self._read_sources()
         self.y_prev = None
+        self.yd_k = {}
+        for n in self.order:
+            restore = {inp: self.y_k[src] for src, t in self.connections for inp, _ in self.companions.get(n, ())
+                       if t == f"{n}.{inp}"}
+            self._read_derivatives(n, self.y_k, self.yd_k, restore)
+
+    def _read_derivatives(self, n: str, values: Mapping[str, float], into: dict, restore: Mapping[str, float]) -> None:
+        """The first derivatives of n's Hermite sources at its current time into `into`; n's inputs fed by a
+        step mean set first to their companion's value in `values`, then back to `restore` (input → value)."""
+        names = [_split(s)[1] for srcs in self.hermite.values() for s in srcs if _split(s)[0] == n]
+        if not names:
+            return
+        p = self.participants[n]
+        pairs = self.companions.get(n, [])
+        if pairs:
+            p.set_inputs({inp: values[c] for inp, c in pairs}, {})
+        into.update((f"{n}.{v}", float(d)) for v, d in zip(names, p.get_output_derivatives(names)))
+        if pairs:
+            p.set_inputs(dict(restore), {})
 
     def _evaluate(self, x: np.ndarray, t: float, h: float, states, restore: bool) -> np.ndarray:
         """G(x): every participant from t_k (restored unless first), its inputs from x, or (Gauss–Seidel)
@@ -178,11 +241,13 @@ class CoupledStep:
         guess = dict(zip(self.unknowns, x))
         fresh: dict[str, float] = {}
         serial = self.options.ordering == "gauss-seidel"
+        self._yd_new = yd1 = {}   # the Hermite sources' derivatives at t + h of this evaluation
         for n in self.order:
             p = self.participants[n]
             if restore:
                 p.set_state(states[n])
             values, derivs = {}, {}
+            cubic = self.hermite.get(n, ())
             for src, inp in self._inputs_of[n]:
                 y0 = self.y_k[src]
                 y1 = fresh[src] if (serial and src in fresh) or src not in guess else guess[src]
@@ -190,6 +255,8 @@ class CoupledStep:
                     values[inp] = y1
                     if p.can_interpolate(inp):
                         derivs[inp] = 0.0
+                elif src in cubic:   # the cubic Hermite's Taylor coefficients at t (orders 1 to 3)
+                    values[inp], derivs[inp] = y0, hermite_derivatives(h, y0, y1, self.yd_k[src], yd1[src])
                 elif p.can_interpolate(inp):
                     values[inp], derivs[inp] = y0, (y1 - y0) / h
                 else:
@@ -197,6 +264,8 @@ class CoupledStep:
             p.set_inputs(values, derivs)
             p.do_step(t, h)
             self._read_outputs(n, fresh)
+            if n in self._derivative_sources:
+                self._read_derivatives(n, guess, yd1, {inp: values[inp] for inp, _ in self.companions.get(n, ())})
         self.n_evaluations += 1
         return np.array([fresh[q] for q in self.unknowns])
 
@@ -293,6 +362,7 @@ class CoupledStep:
             del self._V[:-o.reuse], self._W[:-o.reuse]
         self.y_prev = self.y_k
         self.y_k = self._read_sources()
+        self.yd_k = dict(self._yd_new)   # those of the accepted (last) evaluation
         self.reports.append(report)
         return report
 
@@ -322,6 +392,17 @@ class CoupledStep:
                 "iterations": [r.iterations for r in self.reports],
                 "evaluations": self.n_evaluations, "unconverged_steps": len(self.unconverged_steps),
                 "seconds": float(sum(r.seconds for r in self.reports))}
+
+
+def hermite_derivatives(h: float, y0: float, y1: float, d0: float, d1: float) -> tuple[float, float, float]:
+    """(y′, y″, y‴) at the start of [t, t + h] [s] of the cubic Hermite through y0, d0 = y′(t) and y1,
+    d1 = y′(t + h): its Taylor polynomial at t, y(t + s) = y0 + y′ s + y″ s² / 2 + y‴ s³ / 6, which is
+    what fmi2SetRealInputDerivatives of orders 1 to 3 hands over (linkdamp.kinematics.
+    PolynomialCrankMotion.hermite: the same cubic)."""
+    slope = (y1 - y0) / h
+    c2 = (3.0 * slope - 2.0 * d0 - d1) / h
+    c3 = (d0 + d1 - 2.0 * slope) / (h * h)
+    return d0, 2.0 * c2, 6.0 * c3
 
 
 # --------------------------------------------------------------------------- FMUs
@@ -356,10 +437,29 @@ class FmuParticipant:
                                  f"it takes no input derivatives (asked for {sorted(names)})")
             self._interpolates = names
         self._writers, self._readers, self._derivatives = {}, {}, {}
+        self._max_output_order = int(cs.maxOutputDerivativeOrder or 0)
         self.time = None
 
     def can_interpolate(self, input_name: str) -> bool:
         return input_name in self._interpolates
+
+    def can_give_derivatives(self) -> bool:
+        """True if the FMU gives its outputs' first derivatives (maxOutputDerivativeOrder >= 1)."""
+        return self._max_output_order >= 1
+
+    def get_output_derivatives(self, names):
+        """The first time derivatives of outputs `names` at the FMU's time (fmi2GetRealOutputDerivatives)."""
+        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+        key = ("der",) + tuple(names)
+        if key not in self._readers:
+            vrs = [self.instance.variable(n).valueReference for n in names]
+            self._readers[key] = ((fmi2ValueReference * len(vrs))(*vrs), (fmi2Integer * len(vrs))(*[1] * len(vrs)),
+                                  (fmi2Real * len(vrs))())
+        vr, order, buf = self._readers[key]
+        self.instance.call("fmi2GetRealOutputDerivatives", vr, len(names), order, buf, time=self.time,
+                           detail="reading the first derivatives of " + ", ".join(names))
+        return list(buf)
 
     def get_state(self):
         return self.instance.get_state()
@@ -381,7 +481,17 @@ class FmuParticipant:
             if key not in self._writers:
                 self._writers[key] = self.instance.real_writer(list(key))
             self._writers[key](list(values.values()), self.time)
-        if derivatives:
+        if derivatives and any(isinstance(v, tuple) for v in derivatives.values()):
+            # orders 1 .. len(value) of an input whose value is a tuple of derivatives, order 1 of the others
+            entries = [(n, k + 1, d) for n, v in derivatives.items()
+                       for k, d in enumerate(v if isinstance(v, tuple) else (v,))]
+            m = len(entries)
+            vr = (fmi2ValueReference * m)(*[self.instance.variable(n).valueReference for n, _, _ in entries])
+            order = (fmi2Integer * m)(*[o for _, o, _ in entries])
+            buf = (fmi2Real * m)(*[float(d) for _, _, d in entries])
+            self.instance.call("fmi2SetRealInputDerivatives", vr, m, order, buf, time=self.time,
+                               detail="setting the derivatives of " + ", ".join(derivatives))
+        elif derivatives:
             key = tuple(derivatives)
             if key not in self._derivatives:
                 vrs = [self.instance.variable(n).valueReference for n in key]

@@ -18,10 +18,11 @@ import numpy as np
 from .fmi import Archive, fmu_path
 from .master import CosimMaster, run
 
-__all__ = ["CONNECTIONS", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "motor_parameters", "motor_physics",
+__all__ = ["CONNECTIONS", "CRANK_MOTIONS", "crank_motion_coupling", "RECORD", "LINKAGE_OUTPUTS", "RPM", "fmu_paths", "motor_parameters", "motor_physics",
            "expected_mean_speed", "inertia_margin", "cosimulate", "constant_speed_run"]
 
 RPM = 30.0 / math.pi  # rpm per rad/s
+CRANK_MOTIONS = ("linear", "hermite")
 CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque_mean -> motor.load_torque")
 LINKAGE_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
                    "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
@@ -73,18 +74,36 @@ def inertia_margin(motor: dict) -> dict:
             "drive_over_max_rigid_inertia": float(drive / inertia.max())}
 
 
+def crank_motion_coupling(crank_motion: str = "linear", **options):
+    """harness.coupling.CouplingOptions for the crank speed handed to the linkage over each macro step:
+    "linear" (the first-order hold: ω_k and the iterate's ω_(k+1)) or "hermite" (the cubic Hermite
+    through ω and α at both points, α_(k+1) the motor's crank acceleration at t_(k+1) under the linkage's
+    instantaneous crank_torque there, fmi2GetRealOutputDerivatives; handed as the speed's derivatives of
+    orders 1 to 3); further CouplingOptions fields as keywords."""
+    from .coupling import CouplingOptions
+
+    if crank_motion not in CRANK_MOTIONS:
+        raise ValueError(f"crank_motion must be one of {CRANK_MOTIONS}, got {crank_motion!r}")
+    if crank_motion == "hermite":
+        options = {"interpolation": "hermite", "point_values": {"linkage.crank_torque_mean": "linkage.crank_torque"},
+                   **options}
+    return CouplingOptions(**options)
+
+
 def cosimulate(fmu_dir=None, step: float = 5e-4, stop_time: float = 2.0, algorithm: str = "gauss-seidel",
                voltage: float | None = None, parameters: dict | None = None, record=RECORD,
-               progress=None, master=CosimMaster, summary: bool = False):
+               progress=None, master=CosimMaster, summary: bool = False, coupling=None):
     """The motor–linkage co-simulation from rest at `voltage` [V] (default the FMU's) on `master` (a
     CosimMaster class), with further "component.variable" parameters: the record, and with summary
-    the master's coupling_summary() ({} for an explicit master)."""
+    the master's coupling_summary() ({} for an explicit master). coupling: the CouplingOptions of an
+    iterative algorithm (crank_motion_coupling; None: the master's defaults)."""
     paths = fmu_paths(fmu_dir)
     values = dict(parameters or {})
     if voltage is not None:
         values["motor.voltage"] = float(voltage)
+    extra = {"coupling": coupling} if coupling is not None else {}
     with master(paths, CONNECTIONS, step, algorithm=algorithm, order=("motor", "linkage"),
-                parameters=values, stop_time=stop_time) as m:
+                parameters=values, stop_time=stop_time, **extra) as m:
         m.initialize()
         result = m.run(stop_time, record=record, progress=progress)
         if summary:

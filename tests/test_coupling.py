@@ -354,11 +354,32 @@ def test_cosimulation_converges_to_the_monolithic_solution_at_second_order():
 
 @pytest.mark.parametrize("bad", [{"method": "secant"}, {"tolerance": 0.0}, {"max_iterations": 1},
                                  {"relaxation": 3.0}, {"hold": "start"}, {"on_failure": "ignore"},
-                                 {"nominal": {"load.torque": -1.0}}])
+                                 {"nominal": {"load.torque": -1.0}}, {"interpolation": "quadratic"}])
 def test_options_are_checked(bad):
     key = next(iter(bad))
     with pytest.raises(ValueError, match=key):
         CouplingOptions(**bad)
+
+
+def test_hermite_derivatives_are_the_taylor_coefficients_of_the_cubic_through_both_ends():
+    """hermite_derivatives(h, y0, y1, d0, d1): the derivatives of orders 1 to 3 at the step's start of the
+    cubic through (y0, d0) and (y1, d1); its Taylor polynomial takes those values at both ends, reproduces
+    a cubic exactly, and is linkdamp.kinematics.PolynomialCrankMotion.hermite's speed."""
+    from harness.coupling import hermite_derivatives
+    from linkdamp.kinematics import PolynomialCrankMotion
+
+    h = 1e-3
+    c = (20.0, 50.0, -3e4, 8e7)   # y(s) = c0 + c1 s + c2 s² + c3 s³
+
+    def y(s):
+        return c[0] + c[1] * s + c[2] * s * s + c[3] * s ** 3, c[1] + 2 * c[2] * s + 3 * c[3] * s * s
+    (y0, d0), (y1, d1) = y(0.0), y(h)
+    d = hermite_derivatives(h, y0, y1, d0, d1)
+    assert d == (pytest.approx(c[1], rel=1e-12), pytest.approx(2 * c[2], rel=1e-9), pytest.approx(6 * c[3], rel=1e-9))
+    m = PolynomialCrankMotion.hermite(0.0, 0.0, h, y0, y1, d0, d1)
+    assert (m.alpha, m.jerk, m.jerk_rate) == pytest.approx(d, rel=1e-14)
+    end = PolynomialCrankMotion.from_speed_derivatives(0.0, 0.0, y0, d).state(h)
+    assert end[1:] == (pytest.approx(y1, rel=1e-14), pytest.approx(d1, rel=1e-9))
 
 
 def test_fmus_without_flywheel_iterated_stable_where_explicit_fails(fmu_dir):

@@ -76,11 +76,8 @@ def test_hermite_motion_refuses_a_step_that_is_not_positive(h):
 
 
 def test_reduced_model_steps_a_polynomial_motion_as_its_crank_state():
-    """The compiled kernel takes a motion as (t0, θ0, ω0, α): a PolynomialCrankMotion never reaches it
-    (it would drop the jerk terms) but takes the Python step, which reads ``state`` alone. Without jerk
-    terms that step gives the CrankMotion's step (compiled where available; to rounding), with them a
-    different one (the terms enter); the outputs at a time read the motion's state there and nothing
-    else."""
+    """A PolynomialCrankMotion without jerk terms gives the CrankMotion's step, with them a different
+    one (the terms enter); the outputs at a time read the motion's state there and nothing else."""
     model = ReducedFourBarModel(FourBarParameters(), condense_above=1000.0)   # compiled where available
     integ = ReducedIntegrator(model, tol=1e-9)
     z0 = model.quasi_static_state(0.0, CrankMotion(0.0, 0.3, W200, 0.0))
@@ -97,20 +94,264 @@ def test_reduced_model_steps_a_polynomial_motion_as_its_crank_state():
     assert a == pytest.approx(b, rel=1e-12, abs=1e-18)
 
 
+def test_speed_derivatives_give_the_taylor_polynomial_and_without_higher_orders_the_linear_motion():
+    """from_speed_derivatives(t0, θ0, ω0, (ω′, ω″, ω‴)) is the motion whose speed is the Taylor polynomial
+    ω0 + ω′ s + ω″ s²/2 + ω‴ s³/6 (its angle the integral, its acceleration the derivative), compared
+    with the polynomial summed term by term; without orders 2 and 3 it is the CrankMotion (same type and
+    numbers), and with zero jerk terms a PolynomialCrankMotion's state is CrankMotion's bit for bit."""
+    d1, d2, d3 = 450.0, -3.2e6, 7.5e9
+    m = PolynomialCrankMotion.from_speed_derivatives(0.2, 0.4, 19.0, (d1, d2, d3))
+    assert type(m) is PolynomialCrankMotion
+    for s in (0.0, 1e-4, 4e-4, 1e-3):
+        th, w, al = m.state(0.2 + s)
+        assert w == pytest.approx(19.0 + d1 * s + d2 * s ** 2 / 2 + d3 * s ** 3 / 6, rel=1e-14)
+        assert al == pytest.approx(d1 + d2 * s + d3 * s ** 2 / 2, rel=1e-13, abs=1e-9)
+        assert th == pytest.approx(0.4 + 19.0 * s + d1 * s ** 2 / 2 + d2 * s ** 3 / 6 + d3 * s ** 4 / 24, rel=1e-14)
+    only_second = PolynomialCrankMotion.from_speed_derivatives(0.2, 0.4, 19.0, (d1, d2))
+    assert (only_second.jerk, only_second.jerk_rate) == (d2, 0.0)
+    linear = PolynomialCrankMotion.from_speed_derivatives(0.2, 0.4, 19.0, (d1,))
+    assert type(linear) is CrankMotion and linear == CrankMotion(0.2, 0.4, 19.0, d1)
+    for t in (0.2, 0.2003, 0.21, 1.7):
+        assert PolynomialCrankMotion(0.2, 0.4, 19.0, d1).state(t) == CrankMotion(0.2, 0.4, 19.0, d1).state(t)
+
+
+@pytest.mark.parametrize("condense", [None, 1000.0])
+def test_compiled_polynomial_step_equals_the_python_step(condense):
+    """The compiled kernel evaluates a PolynomialCrankMotion at the step's points with ``state``'s
+    arithmetic: its step, step-mean torque and outputs equal the Python code's (kernel=False) to
+    rounding (1e-12 of their size; the kernel's documented agreement for the linear motion is ~1e-13),
+    over internal steps inside the polynomial's span, with and without static condensation."""
+    from linkdamp.fourbar.kernel import load_library
+
+    if load_library() is None:
+        pytest.skip("no compiled kernel on this machine")
+    compiled = ReducedFourBarModel(FourBarParameters(), condense_above=condense)
+    python = ReducedFourBarModel(FourBarParameters(), condense_above=condense, kernel=False)
+    assert compiled._kernel is not None and python._kernel is None
+    ic, ip = ReducedIntegrator(compiled, tol=1e-10), ReducedIntegrator(python, tol=1e-10)
+    m = PolynomialCrankMotion(0.0, 0.3, W200, 800.0, -3e6, 5e9)
+    zc = zp = compiled.quasi_static_state(0.0, CrankMotion(0.0, 0.3, W200, 800.0))
+    for j in range(4):   # four internal steps of 0.25 ms: the first builds the compiled step
+        t0 = j * 2.5e-4
+        sc, tc, ec = ic.step_with_torque(zc, t0, 2.5e-4, m, t0 + 2.5e-4)
+        sp, tp, _ = ip.step_with_torque(zp, t0, 2.5e-4, m, t0 + 2.5e-4)
+        assert sc.converged and sp.converged
+        assert np.max(np.abs(sc.z - sp.z)) <= 1e-12 * np.max(np.abs(sp.z)), j
+        assert tc == pytest.approx(tp, rel=1e-12), j
+        zc, zp = sc.z, sp.z
+    assert ec is not None   # the last one ran compiled with its outputs
+    oc, op = compiled.outputs(1e-3, zc, m), python.outputs(1e-3, zc, m)
+    for key in op:
+        assert oc[key] == pytest.approx(op[key], rel=1e-12, abs=1e-12 * max(abs(v) for v in op.values())), key
+    lin = ic.step_with_torque(zc, 1e-3, 2.5e-4, CrankMotion(1e-3, *m.state(1e-3)), 1.25e-3)[0]
+    assert np.max(np.abs(lin.z - ic.step_with_torque(zc, 1e-3, 2.5e-4, m, 1.25e-3)[0].z)) > 1e-6 * np.max(np.abs(lin.z))
+
+
+# ----------------------------------------------------------------------------- the FMU's input derivatives
+
+def _set_derivatives(inst, orders, values, name="crank_speed"):
+    vr = inst.variables[name].valueReference
+    return inst.call(inst.fmu.setRealInputDerivatives, [vr] * len(orders), list(orders), list(values))
+
+
+def _last_error(inst):
+    texts = [text for status, _, text in inst.messages if status >= 3]
+    return texts[-1] if texts else ""
+
+
+def _cubic(s, w0=W200, d=(600.0, -2.4e6, 4.0e9)):
+    """ω and its derivatives of orders 1 to 3 at s [s] of the cubic speed ω0 + d1 s + d2 s²/2 + d3 s³/6."""
+    return (w0 + d[0] * s + d[1] * s * s / 2 + d[2] * s ** 3 / 6, d[0] + d[1] * s + d[2] * s * s / 2,
+            d[1] + d[2] * s, d[2])
+
+
+def test_fmu_internal_steps_follow_the_speed_polynomial_of_the_input_derivatives(open_fmu, fmu_paths):
+    """One 1 ms communication step of ElasticLinkage with der(crank_speed) of orders 1 to 3 (a cubic
+    speed) and internal_step 0.1 ms equals ten 0.1 ms communication steps handed the same cubic's Taylor
+    polynomial at each of their starts (the same motion at every internal step's points): to 1e-9 of
+    each output's size at the end (rounding of the re-expanded polynomials), while ten steps handed only
+    the cubic's slope at their start (a piecewise-linear speed) miss by more than 1e-4 of it. The
+    crank angle is the polynomial's integral to 1e-14 rad."""
+    out = ("crank_angle", "coupler_mid_strain", "rocker_mid_strain", "crank_torque", "crank_torque_mean")
+    path = fmu_paths["ElasticLinkage"]
+
+    def fmu(name):
+        inst = open_fmu(path, instance_name=name)
+        assert inst.initialize(internal_step=1e-4, crank_speed=W200) == 0
+        return inst
+
+    one = fmu("one")
+    assert _set_derivatives(one, (1, 2, 3), _cubic(0.0)[1:]) == 0
+    assert one.step(0.0, 1e-3) == 0, one.messages
+    a = np.array(one.get(*out))
+    d1, d2, d3 = _cubic(0.0)[1:]
+    assert a[0] == pytest.approx(W200 * 1e-3 + d1 * 1e-6 / 2 + d2 * 1e-9 / 6 + d3 * 1e-12 / 24, abs=1e-14)
+    ends = {}
+    for label, orders in (("taylor", (1, 2, 3)), ("slope", (1,))):
+        inst = fmu(label)
+        for k in range(10):
+            t = k * 1e-4
+            w, *ds = _cubic(t)
+            assert inst.set(crank_speed=w) == 0
+            assert _set_derivatives(inst, orders, ds[:len(orders)]) == 0
+            assert inst.step(t, 1e-4) == 0, inst.messages
+        ends[label] = np.array(inst.get(*out))
+    scale = np.abs(a[1:4])
+    assert np.all(np.abs(ends["taylor"][1:4] - a[1:4]) <= 1e-9 * scale), (ends["taylor"] - a) / np.append(1, np.abs(a[1:]))
+    assert ends["taylor"][0] == pytest.approx(a[0], abs=1e-14)
+    assert np.max(np.abs(ends["slope"][1:4] - a[1:4]) / scale) > 1e-4
+
+
+def test_fmu_zero_higher_derivatives_give_the_linear_step_bit_for_bit(open_fmu, fmu_paths):
+    """der(crank_speed) of orders 2 and 3 set to 0 (a PolynomialCrankMotion without jerk terms, its
+    compiled and Python evaluation CrankMotion's arithmetic) gives the outputs of the step with the
+    first derivative alone, bit for bit, at the FMU's own step and in substeps."""
+    out = ("crank_angle", "coupler_mid_strain", "rocker_mid_strain", "crank_torque", "crank_torque_mean",
+           "rocker_angle")
+    for sub in (None, 2.5e-4):
+        rows = []
+        for name, orders in (("first", (1,)), ("zeros", (1, 2, 3))):
+            inst = open_fmu(fmu_paths["ElasticLinkage"], instance_name=name)
+            assert inst.initialize(**({"internal_step": sub} if sub else {})) == 0
+            got = []
+            for k in range(3):
+                assert inst.set(crank_speed=W200 + 0.5 * k) == 0
+                assert _set_derivatives(inst, orders, (500.0, 0.0, 0.0)[:len(orders)]) == 0
+                assert inst.step(k * 1e-3, 1e-3) == 0
+                got.append(inst.get(*out))
+            rows.append(got)
+        assert rows[0] == rows[1], sub
+
+
+@pytest.mark.parametrize("orders, values, expect", [
+    ((2,), (math.nan,), "second derivative of input crank_speed must be in [-10000000000.0, 10000000000.0] "
+                        "[rad/s3], got nan"),
+    ((3,), (math.inf,), "third derivative of input crank_speed must be in [-1000000000000000.0, 1000000000000000.0] [rad/s4], got inf"),
+    ((2,), (-2e10,), "second derivative of input crank_speed must be in [-10000000000.0, 10000000000.0] "
+                     "[rad/s3], got -20000000000.0"),
+    ((1, 3), (100.0, 3e15), "third derivative of input crank_speed must be in [-1000000000000000.0, 1000000000000000.0] [rad/s4], "
+                            "got 3000000000000000.0"),
+    ((4,), (1.0,), "input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 4"),
+    ((0,), (1.0,), "input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 0"),
+])
+def test_fmu_refuses_a_bad_speed_derivative_naming_it_and_stays_usable(open_fmu, fmu_paths, orders, values,
+                                                                       expect):
+    """A bad derivative of crank_speed (not finite, out of its declared range, a wrong order) is refused
+    with fmi2Error and a message naming the input, the order, the range and the value; nothing of the
+    call is kept (all or nothing: a good first derivative in the same call is dropped too) and the next
+    step is the plain step of a constant speed (crank angle W h)."""
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize() == 0
+    assert _set_derivatives(inst, orders, values) == 3
+    assert expect in _last_error(inst)
+    assert inst.step(0.0, 1e-3) == 0
+    assert inst.get("crank_angle") == pytest.approx(W200 * 1e-3, abs=1e-15)
+
+
+def test_fmu_pending_higher_derivatives_travel_with_the_fmu_state(open_fmu, fmu_paths):
+    """Orders 2 and 3 set for the next step are part of the FMU state: a state taken after setting them
+    and set in another instance gives that instance the polynomial step (its crank angle the
+    polynomial's integral); a state with a malformed entry is refused naming it."""
+    import json
+
+    from fmu_tools import fmu_state
+
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize() == 0
+    assert _set_derivatives(inst, (1, 2, 3), _cubic(0.0)[1:]) == 0
+    doc = fmu_state(inst)
+    assert doc["model_state"]["speed_derivatives"] == [-2.4e6, 4.0e9]
+    other = open_fmu(fmu_paths["ElasticLinkage"], instance_name="other")
+
+    def set_json(target, d):
+        state = target.fmu.deSerializeFMUstate(json.dumps(d).encode())
+        try:
+            return target.call(target.fmu.setFMUstate, state)
+        finally:
+            target.fmu.freeFMUstate(state)
+    bad = json.loads(json.dumps(doc))
+    bad["model_state"]["speed_derivatives"] = [1e20, None]
+    assert set_json(other, bad) == 3 and "speed_derivatives" in _last_error(other)
+    assert set_json(other, doc) == 0
+    assert other.step(0.0, 1e-3) == 0
+    d1, d2, d3 = _cubic(0.0)[1:]
+    assert other.get("crank_angle") == pytest.approx(W200 * 1e-3 + d1 * 1e-6 / 2 + d2 * 1e-9 / 6 + d3 * 1e-12 / 24,
+                                                     abs=1e-14)
+    assert other.step(1e-3, 1e-3) == 0   # they applied to one step: the next is the history's
+    assert "speed_derivatives" not in fmu_state(other)["model_state"]
+
+
 # ----------------------------------------------------------------------------- the model-level study
 
 @pytest.fixture(scope="module")
-def hold_study(fmu_dir):
-    """crank_hold_study over the first 20 ms of the run-up from rest (where the crank reaches 200 rpm and
-    the drive and the lumped mass vibrate at 415–810 Hz) at 0.5 and 1 ms, the linkage's own step and
-    substeps of h/4 (and h/2, h/8 at 0.5 ms); reference Radau rtol 1e-6, atol ×100 (at rtol 1e-8, atol ×1
-    every figure below is the same to three digits)."""
-    from harness.cosim_studies import crank_hold_study
+def runup_reference(fmu_dir):
+    """The monolithic reference of the motor as specified over the first 20 ms of the run-up from rest
+    (where the crank reaches 200 rpm and the drive and the lumped mass vibrate at 415–810 Hz), 0.1 ms
+    grid, Radau rtol 1e-6, atol ×100 (at rtol 1e-8, atol ×1 every figure below is the same to three
+    digits): (motor parameters, reference rows)."""
     from harness.monolithic import simulate_monolithic
     from harness.motor_linkage import motor_physics
 
     motor = replace(motor_physics(fmu_dir), flywheel_inertia=0.0)
-    ref = simulate_monolithic(0.02, 1e-4 * np.arange(201), motor=motor, rtol=1e-6, atol_scale=100.0)
+    return motor, simulate_monolithic(0.02, 1e-4 * np.arange(201), motor=motor, rtol=1e-6, atol_scale=100.0)
+
+
+@pytest.fixture(scope="module")
+def coupled_runup(fmu_dir, runup_reference):
+    """The FMUs coupled by IQN-ILS over the same 20 ms, the crank speed handed linear ("linear") or as the
+    cubic Hermite through ω and the motor's α under the linkage's instantaneous torque at both points
+    ("hermite", harness.motor_linkage.crank_motion_coupling), at 0.5 and 1 ms with the linkage's own
+    step (None) or internal substeps: {(crank motion, h, substeps): (run-up errors, coupling summary)}."""
+    from harness.coupling import CouplingMaster
+    from harness.cosim_studies import window_errors
+    from harness.motor_linkage import cosimulate, crank_motion_coupling
+
+    _, ref = runup_reference
+    out = {}
+    for h, cases in ((1e-3, (("linear", 1), ("hermite", 1), ("hermite", 4))),
+                     (5e-4, (("linear", 1), ("hermite", 2), ("hermite", 4), ("hermite", 8)))):
+        for motion, n in cases:
+            params = {"motor.flywheel_inertia": 0.0}
+            if n > 1:
+                params["linkage.internal_step"] = h / n
+            run, summary = cosimulate(fmu_dir, h, 0.02, "iqn-ils", parameters=params, summary=True,
+                                      master=CouplingMaster, coupling=crank_motion_coupling(motion))
+            rows = ref[np.rint(run["time"] / 1e-4).astype(int)]
+            out[(motion, h, n)] = (window_errors(run, rows, 0.0, 0.02), summary)
+    return out
+
+
+def test_coupled_cubic_crank_speed_with_substeps_halves_the_runup_error(coupled_runup):
+    """The FMU chain (DcMotor's speed derivative under the instantaneous torque, ElasticLinkage's input
+    derivatives of orders 1 to 3 in internal substeps, the master's Hermite interpolation) against the
+    linear speed, run-up torque RMS error relative to the reference's over the first 20 ms, every step
+    converged:
+
+    - at the linkage's own step the cubic gains nothing (measured 32.7 % against 30.3 % at 1 ms);
+    - at 1 ms with substeps of h/4 half the linear error (15.5 %), the strains too (coupler 4.5 against
+      8.6 %, rocker 2.9 against 7.8 %);
+    - at 0.5 ms the error falls with the substeps, h/2, h/4, h/8: 5.5, 3.6, 2.9 % against the linear
+      8.4 % (towards the cubic's own floor: a cubic over the step cannot carry the 415–810 Hz drive
+      vibration, which is why 1 ms stays far above 0.1 %)."""
+    e = {k: v[0] for k, v in coupled_runup.items()}
+    for _, summary in coupled_runup.values():
+        assert summary["unconverged_steps"] == 0
+    T = {k: v["torque_rms"] for k, v in e.items()}
+    assert T[("hermite", 1e-3, 1)] > 0.9 * T[("linear", 1e-3, 1)]
+    assert T[("hermite", 1e-3, 4)] < 0.6 * T[("linear", 1e-3, 1)]
+    for strain in ("coupler_strain_rms", "rocker_strain_rms"):
+        assert e[("hermite", 1e-3, 4)][strain] < 0.7 * e[("linear", 1e-3, 1)][strain], strain
+    assert T[("hermite", 5e-4, 8)] < T[("hermite", 5e-4, 4)] < T[("hermite", 5e-4, 2)] < 0.7 * T[("linear", 5e-4, 1)]
+    assert T[("hermite", 5e-4, 4)] < 0.5 * T[("linear", 5e-4, 1)]
+
+
+@pytest.fixture(scope="module")
+def hold_study(fmu_dir, runup_reference):
+    """crank_hold_study over the first 20 ms of the run-up from rest (runup_reference) at 0.5 and 1 ms,
+    the linkage's own step and substeps of h/4 (and h/2, h/8 at 0.5 ms)."""
+    from harness.cosim_studies import crank_hold_study
+
+    motor, ref = runup_reference
     s = crank_hold_study(ref, steps=(5e-4, 1e-3), internal_steps=(None, 2.5e-4, 1.25e-4),
                          windows={"runup": (0.0, 0.02)}, fmu_dir=fmu_dir, motor=motor)
     return {(r["hold"], r["step"], r["substeps"]): r["runup.torque_rms"] for r in s["rows"]}

@@ -120,6 +120,7 @@ def test_model_description_follows_table(dc_motor_fmu):
     assert {c.name for c in md.logCategories} >= {"logStatusError", "logAll"}
     cs = md.coSimulation
     assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate and cs.canHandleVariableCommunicationStepSize
+    assert int(cs.maxOutputDerivativeOrder) == 2   # fmi2GetRealOutputDerivatives of orders 1 and 2
 
 
 def test_ships_documentation_and_the_rebuilt_binary(dc_motor_fmu):
@@ -272,6 +273,95 @@ def test_linear_inputs_through_input_derivatives_are_integrated_exactly(open_fmu
     assert inst.call(inst.fmu.setRealInputDerivatives, vr, [1, 1], [0.0, 0.0]) == 0
     assert inst.step(t, 1e-3) == 0
     assert inst.get("speed", "current", "angle") == without
+
+
+def _output_derivatives(inst, names, orders):
+    """fmi2GetRealOutputDerivatives of (name, order) pairs: (status, values)."""
+    from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+    n = len(names)
+    vr = (fmi2ValueReference * n)(*[inst.variables[x].valueReference for x in names])
+    buf = (fmi2Real * n)()
+    status = inst.call("fmi2GetRealOutputDerivatives", vr, n, (fmi2Integer * n)(*orders), buf)
+    return status, list(buf)
+
+
+def test_output_derivatives_are_the_time_derivatives_of_the_trajectory(open_fmu, dc_motor_fmu):
+    """fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder 2) gives each output's first and second time
+    derivative at the current time from the state and the inputs as set now (with their derivatives set
+    for the next step): the motor equations' right-hand side (crank side, (J n² + J_f) dω/dt = n k i −
+    b n² ω − T_load, under the load set after the step, not the one it was stepped with), and the slopes
+    of the trajectory that follows with those inputs: (y(t + δ) − y(t)) / δ − δ y″ / 2 and the second
+    difference, δ = 1e-6 s (the Taylor remainders ~δ² y‴ and δ y‴ are below the tolerances), with the
+    load linear (der(load_torque) set) in the second derivative of speed."""
+    inst = open_fmu(dc_motor_fmu)
+    assert inst.initialize(load_torque=0.3) == 0
+    for k in range(4):
+        assert inst.step(k * 1e-3, 1e-3) == 0
+    assert inst.set(load_torque=1.1) == 0   # the load at the point (e.g. the linkage's instantaneous torque)
+    vr_T = inst.variables["load_torque"].valueReference
+    assert inst.call(inst.fmu.setRealInputDerivatives, [vr_T], [1], [-250.0]) == 0
+    names = ("speed", "angle", "current", "motor_torque")
+    status, d1 = _output_derivatives(inst, names, [1] * 4)
+    assert status == 0
+    status, d2 = _output_derivatives(inst, names, [2] * 4)
+    assert status == 0
+    i, w = inst.get("current", "speed")
+    p, n = P, P.gear_ratio
+    jc = p.rotor_inertia * n * n + p.flywheel_inertia
+    assert d1[0] == pytest.approx((n * p.torque_constant * i - p.viscous_friction * n * n * w - 1.1) / jc, rel=1e-12)
+    assert d1[1] == pytest.approx(w, rel=1e-15)
+    di = (24.0 - p.resistance * i - p.torque_constant * n * w) / p.inductance
+    assert d1[2] == pytest.approx(di, rel=1e-12) and d1[3] == pytest.approx(p.torque_constant * di, rel=1e-12)
+    assert d2[0] == pytest.approx((n * p.torque_constant * di - p.viscous_friction * n * n * d1[0] + 250.0) / jc,
+                                  rel=1e-12)
+    assert d2[1] == pytest.approx(d1[0], rel=1e-15)
+    y0 = np.array(inst.get(*names))
+    state = inst.fmu.getFMUstate()
+    ys = []
+    for delta in (1e-6, 2e-6):
+        inst.fmu.setFMUstate(state)
+        assert inst.call(inst.fmu.setRealInputDerivatives, [vr_T], [1], [-250.0]) == 0
+        assert inst.step(4e-3, delta) == 0
+        ys.append(np.array(inst.get(*names)))
+    inst.fmu.freeFMUstate(state)
+    delta = 1e-6
+    slope = (ys[0] - y0) / delta - delta / 2 * np.array(d2)
+    curvature = (ys[1] - 2 * ys[0] + y0) / delta ** 2
+    for j, name in enumerate(names):
+        assert slope[j] == pytest.approx(d1[j], rel=1e-6), name
+        assert curvature[j] == pytest.approx(d2[j], rel=1e-2), name
+
+
+@pytest.mark.parametrize("name, order, expect", [
+    ("speed", 3, "output speed: derivative order must be in [1, 2] (maxOutputDerivativeOrder = 2), got 3"),
+    ("speed", 0, "output speed: derivative order must be in [1, 2] (maxOutputDerivativeOrder = 2), got 0"),
+    ("load_torque", 1, "valueReference 1 (input load_torque) is no output: fmi2GetRealOutputDerivatives gives "
+                       "the derivatives of speed, angle, current, motor_torque"),
+])
+def test_bad_output_derivative_requests_are_refused_and_change_nothing(open_fmu, dc_motor_fmu, name, order, expect):
+    inst = open_fmu(dc_motor_fmu)
+    ref = open_fmu(dc_motor_fmu, instance_name="ref")
+    for i in (inst, ref):
+        assert i.initialize() == 0
+    assert _output_derivatives(inst, [name], [order])[0] == 3
+    assert expect in [text for status, _, text in inst.messages if status >= 3][-1]
+    for i in (inst, ref):
+        assert i.step(0.0, 1e-3) == 0
+    assert inst.get("speed", "current") == ref.get("speed", "current")
+
+
+def test_output_derivatives_need_an_initialized_instance_and_inputs_in_range(open_fmu, dc_motor_fmu):
+    inst = open_fmu(dc_motor_fmu)
+    assert inst.setup() == 0 and inst.enter_initialization() == 0
+    assert _output_derivatives(inst, ["speed"], [1])[0] == 3
+    assert "allowed after fmi2ExitInitializationMode" in [t for s, _, t in inst.messages if s >= 3][-1]
+    assert inst.exit_initialization() == 0
+    assert inst.set(load_torque=math.nan) == 0
+    assert _output_derivatives(inst, ["speed"], [1])[0] == 3
+    assert "load_torque" in [t for s, _, t in inst.messages if s >= 3][-1]
+    assert inst.set(load_torque=0.0) == 0
+    assert _output_derivatives(inst, ["speed"], [1]) == (0, [0.0])   # at rest, no current: no acceleration
 
 
 def test_variable_communication_steps(open_fmu, dc_motor_fmu):

@@ -1235,10 +1235,51 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[])
 {
-    (void)vr, (void)nvr, (void)order, (void)value;
-    emit((Bridge *)c, fmi2Error, "logStatusError",
-         "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder=0)");
-    return fmi2Error;
+    /* slave.get_real_output_derivatives(vrs, orders) -> nvr floats (a slave without the method declares
+       maxOutputDerivativeOrder=0: refused, naming it) */
+    static const char where[] = "fmi2GetRealOutputDerivatives";
+    Bridge *b = (Bridge *)c;
+    PyGILState_STATE gil;
+    PyObject *func, *vrs = NULL, *orders = NULL, *res = NULL, *list = NULL;
+    fmi2Status status = fmi2OK;
+    size_t i;
+    if (nvr == 0) return fmi2OK;
+    if (vr == NULL || order == NULL || value == NULL) {
+        emitf(b, fmi2Error, "logStatusError", "%s: null array for %zu values", where, nvr);
+        return fmi2Error;
+    }
+    if (!enter(b, where, &gil)) return fmi2Error;
+    func = optional_method(b, where, "get_real_output_derivatives", "maxOutputDerivativeOrder=0");
+    if (func == NULL) return leave(b, gil, fmi2Error);
+    vrs = vr_list(vr, nvr);
+    orders = PyList_New((Py_ssize_t)nvr);
+    for (i = 0; orders != NULL && i < nvr; i++) {
+        PyObject *o = PyLong_FromLong(order[i]);
+        if (o == NULL) {
+            Py_CLEAR(orders);
+            break;
+        }
+        PyList_SetItem(orders, (Py_ssize_t)i, o);
+    }
+    if (vrs != NULL && orders != NULL) res = PyObject_CallFunctionObjArgs(func, vrs, orders, NULL);
+    if (res != NULL) list = PySequence_List(res);
+    if (list != NULL && PyList_Size(list) != (Py_ssize_t)nvr) {
+        PyErr_Format(PyExc_ValueError, "get_real_output_derivatives returned %zd values for %zu variables",
+                     PyList_Size(list), nvr);
+        Py_CLEAR(list);
+    }
+    for (i = 0; list != NULL && i < nvr; i++) {   /* all converted before any is written */
+        (void)PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
+        if (PyErr_Occurred()) Py_CLEAR(list);
+    }
+    for (i = 0; list != NULL && i < nvr; i++) value[i] = PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
+    if (list == NULL) status = python_error(b, where);
+    Py_XDECREF(list);
+    Py_XDECREF(res);
+    Py_XDECREF(orders);
+    Py_XDECREF(vrs);
+    Py_DECREF(func);
+    return leave(b, gil, status);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,

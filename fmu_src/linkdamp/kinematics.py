@@ -78,10 +78,14 @@ class PolynomialCrankMotion(CrankMotion):
     """theta(t) = theta0 + omega0 s + alpha s^2 / 2 + jerk s^3 / 6 + jerk_rate s^4 / 24, s = t - t0: a crank
     speed cubic in time (alpha [rad/s^2] at t0, jerk [rad/s^3] at t0, jerk_rate [rad/s^4]; finite numbers).
 
-    A subclass, not two more fields of CrankMotion: the compiled reduced-model kernel
-    (linkdamp.fourbar.kernel) takes the motion as (t0, theta0, omega0, alpha) and is used only for an
-    exact CrankMotion, so this motion always takes the Python step, which evaluates ``state``. With
-    jerk = jerk_rate = 0 it is the CrankMotion of the same four numbers.
+    A subclass, not two more fields of CrankMotion: CrankMotion's four-float fast path stays as it is.
+    The compiled reduced-model kernel (linkdamp.fourbar.kernel) evaluates this motion with the same
+    arithmetic as ``state`` (its crank_at). With jerk = jerk_rate = 0 ``state`` is CrankMotion's, bit for
+    bit: the CrankMotion of the same four numbers.
+
+    The FMU's crank_speed input with its time derivatives of orders 1 to 3 at t0
+    (fmi2SetRealInputDerivatives) is this motion: omega0, alpha, jerk, jerk_rate are the Taylor
+    coefficients times 0!, 1!, 2!, 3! (:meth:`from_speed_derivatives`).
     """
 
     jerk: float = 0.0
@@ -104,10 +108,28 @@ class PolynomialCrankMotion(CrankMotion):
         c3 = (alpha0 + alpha1 - 2.0 * d) / (h * h)
         return cls(t0, theta0, omega0, alpha0, 2.0 * c2, 6.0 * c3)
 
+    @classmethod
+    def from_speed_derivatives(cls, t0: float, theta0: float, omega0: float,
+                               derivatives) -> "CrankMotion | PolynomialCrankMotion":
+        """The crank motion whose speed is the Taylor polynomial at t0 [s] of omega0 [rad/s] and its time
+        derivatives ``derivatives`` = (d omega/dt [rad/s^2], d2 omega/dt2 [rad/s^3], d3 omega/dt3 [rad/s^4]),
+        any missing or None taken as 0: omega(t) = omega0 + sum_n derivatives[n-1] s^n / n!, s = t - t0;
+        theta0 [rad] at t0. Without a second or third derivative, the CrankMotion of (t0, theta0, omega0,
+        alpha): the same object a linear speed always was."""
+        d = tuple(derivatives) + (None,) * (3 - len(tuple(derivatives)))
+        if len(d) != 3:
+            raise ValueError(f"crank speed derivatives of orders 1 to 3 only, got {len(d)}")
+        alpha, jerk, rate = (0.0 if v is None else v for v in d)
+        if d[1] is None and d[2] is None:
+            return CrankMotion(t0, theta0, omega0, alpha)
+        return cls(t0, theta0, omega0, alpha, jerk, rate)
+
     def state(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
         s = t - self.t0
         a, j, q = self.alpha, self.jerk, self.jerk_rate
+        if j == 0.0 and q == 0.0:   # CrankMotion's arithmetic (and the compiled kernel's), bit for bit
+            return self.theta0 + self.omega0 * s + 0.5 * a * s * s, self.omega0 + a * s, a
         return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0))),
                 self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)), a + s * (j + 0.5 * s * q))
 

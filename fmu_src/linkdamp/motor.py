@@ -63,6 +63,14 @@ declares canInterpolateInputs), it is linear over the step,
 u(t_k + s) = u_k + u̇_k s. Both are integrated exactly, by the Van Loan block
 expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h) = [[Φ, Γ0, Γ1], …]:
 z(t + h) = Φ z + Γ0 u + Γ1 u̇ (Van Loan 1978).
+
+Time derivatives of the state at an instant
+-------------------------------------------
+From the state z and the inputs u, u̇ at that instant (:meth:`DcMotorModel.state_derivatives`):
+z' = A z + B u, z'' = A z' + B u̇. On the crank side z' gives the crank acceleration
+(J n² + J_f) dω/dt = n k i − b n² ω − T_load: with T_load the linkage's instantaneous crank torque at a
+communication point it is the crank's α there, which a master needs for a crank speed resolved within
+the step (a cubic Hermite through ω and α at both points; docs/fmi.md, The crank motion within a step).
 """
 from __future__ import annotations
 
@@ -239,6 +247,17 @@ class DcMotorModel:
         if slopes is not None:
             z = z + g1 @ np.asarray(slopes, dtype=float)
         self.state = z
+
+    def state_derivatives(self, voltage: float, load_torque: float, slopes=None) -> tuple[np.ndarray, np.ndarray]:
+        """(z', z'') [A/s, rad/s², rad/s; A/s², rad/s³, rad/s²] of the current state at inputs voltage [V] and
+        crank load torque [N.m] with their time derivatives slopes = (dV/dt [V/s], dT_load/dt [N.m/s]) at
+        the same instant (None: 0): z' = A z + B u, z'' = A z' + B u̇ (the equations of the module docstring)."""
+        A, B = state_matrix(self.params), input_matrix(self.params)
+        d1 = A @ self.state + B @ np.array([voltage, load_torque], dtype=float)
+        d2 = A @ d1
+        if slopes is not None:
+            d2 = d2 + B @ np.asarray(slopes, dtype=float)
+        return d1, d2
 
     def advance(self, voltage: float, load_torque: float, h: float, max_step: float, slopes=None) -> int:
         """Advance by h [s] in ceil(h / max_step) equal exact steps; returns their number.

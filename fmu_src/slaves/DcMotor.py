@@ -1,11 +1,21 @@
-"""FMU slave DcMotor: linkdamp.motor behind the interface table linkdamp_fmi.tables.DC_MOTOR."""
+"""FMU slave DcMotor: linkdamp.motor behind the interface table linkdamp_fmi.tables.DC_MOTOR.
+
+fmi2GetRealOutputDerivatives: the time derivatives of orders 1 and 2 (tables.OUTPUT_DERIVATIVE_ORDERS)
+of every output at the current time, from the state and the inputs as they are set now with their
+derivatives set for the next step (linkdamp.motor.DcMotorModel.state_derivatives): a master that sets
+load_torque to the linkage's instantaneous crank torque at the communication point reads the crank's
+acceleration there as the first derivative of speed.
+"""
+import math
 from dataclasses import fields
 
 import numpy as np
 
 from linkdamp.motor import DcMotorModel, DcMotorParameters
-from linkdamp_fmi.base import TableSlave, _finite_array
-from linkdamp_fmi.tables import DC_MOTOR
+from linkdamp_fmi.base import SlaveError, TableSlave, _finite_array
+from linkdamp_fmi.tables import DC_MOTOR, OUTPUT_DERIVATIVE_ORDERS
+
+_ORDERS = OUTPUT_DERIVATIVE_ORDERS[DC_MOTOR.model_name]
 
 _PHYSICS = tuple(f.name for f in fields(DcMotorParameters))  # every one is a parameter of the table
 
@@ -21,6 +31,41 @@ class DcMotor(TableSlave):
     def set_real_input_derivatives(self, vrs, orders, values):
         """fmi2SetRealInputDerivatives: der(voltage), der(load_torque), order 1, for the next doStep."""
         self.accept_input_derivatives(vrs, orders, values)
+
+    def get_real_output_derivatives(self, vrs, orders):
+        """fmi2GetRealOutputDerivatives: [d^order y / dt^order at the current time for each output y of vrs]
+        (module docstring); SlaveError naming a variable that is no output, an order outside 1 .. 2, an input
+        outside its range, or a call before fmi2ExitInitializationMode."""
+        if self._mode not in ("step", "terminated") or self._model is None:
+            raise SlaveError(f"fmi2GetRealOutputDerivatives in {self._mode} mode: allowed after "
+                             f"fmi2ExitInitializationMode")
+        if len(vrs) != len(orders):
+            raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders")
+        for v in self.table.inputs:   # the inputs as set now (a doStep checks them; so is this)
+            value = getattr(self, v.name)
+            if not v.in_range(value):
+                raise SlaveError(f"{v.refusal(value)} (fmi2GetRealOutputDerivatives)")
+        dv, dT = self.input_derivative("voltage"), self.input_derivative("load_torque")
+        slopes = None if dv is None and dT is None else (dv or 0.0, dT or 0.0)
+        derivs = self.model.state_derivatives(self.voltage, self.load_torque, slopes)
+        m = self.model.params
+        out = []
+        for vr, order in zip(vrs, orders):
+            v = self._by_vr.get(vr)
+            if v is None or v.causality != "output":
+                name = f"{v.causality} {v.name}" if v is not None else "no variable"
+                raise SlaveError(f"valueReference {vr} ({name}) is no output: fmi2GetRealOutputDerivatives "
+                                 f"gives the derivatives of {', '.join(o.name for o in self.table.outputs)}")
+            if isinstance(order, bool) or order not in _ORDERS:
+                raise SlaveError(f"output {v.name}: derivative order must be in {list(_ORDERS)} "
+                                 f"(maxOutputDerivativeOrder = {max(_ORDERS)}), got {order!r}")
+            d = derivs[order - 1]
+            value = {"current": d[0], "speed": d[1] / m.gear_ratio, "angle": d[2],
+                     "motor_torque": m.torque_constant * d[0]}[v.name]
+            if not math.isfinite(value):
+                raise SlaveError(f"output {v.name}: its derivative of order {order} is not finite ({value!r})")
+            out.append(float(value))
+        return out
 
     def advance(self, t, h):
         dv, dT = self.input_derivative("voltage"), self.input_derivative("load_torque")

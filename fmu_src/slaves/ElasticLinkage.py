@@ -7,7 +7,17 @@ acceleration α_k,
 
 so the inertia loads of the crank's acceleration enter the step
 (a linkdamp.kinematics.CrankMotion, the model's input) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
-ω_k is the crank_speed input at t_k. α_k is, in this order:
+When the master also set the second and/or third derivative of crank_speed for the step
+(fmi2SetRealInputDerivatives, orders 2 and 3: j_k = d²ω/dt², σ_k = d³ω/dt³ at t_k), the speed over
+the step is their Taylor polynomial
+
+    ω(t) = ω_k + α_k s + j_k s² / 2 + σ_k s³ / 6,   s = t − t_k,
+
+(a linkdamp.kinematics.PolynomialCrankMotion, a missing order taken as 0), θ its exact integral, and
+every internal step (internal_step below the communication step: substeps) evaluates the crank state
+(θ, ω, α) of that polynomial at its own points, in the compiled step too. Like the first derivative they
+apply to the next doStep only; a refused or discarded doStep leaves them set. ω_k is the crank_speed
+input at t_k. α_k is, in this order:
 
 1. the first derivative of crank_speed the master set for this step with
    fmi2SetRealInputDerivatives (order 1; it applies to the next doStep only);
@@ -69,10 +79,10 @@ from linkdamp.fourbar.kernel import OUTPUT_KEYS
 from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp.kinematics import CrankMotion
+from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
-from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
-from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
+from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_number
+from linkdamp_fmi.tables import CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -173,6 +183,25 @@ class _Run:
         self.bound = _AmplitudeBound(model) if reduced else None
         self.step_with_torque = integrator.step_with_torque if isinstance(integrator, ReducedIntegrator) else None
         self.extra = None
+        #: (d²ω/dt² [rad/s³] or None, d³ω/dt³ [rad/s⁴] or None) set for the next doStep, or None (none set):
+        #: part of the physics' state while set, so that a refused step restores them with it
+        self.speed_derivatives = None
+
+
+_ORDER_NAMES = {1: "first", 2: "second", 3: "third"}
+_SPEED_VR = next(i for i, v in enumerate(ELASTIC_LINKAGE.variables) if v.name == "crank_speed")   # its valueReference
+
+
+def _motion_of(fields: list[float]):
+    """The crank motion of a state's "motion" entry: 4 fields a CrankMotion, 6 a PolynomialCrankMotion."""
+    return CrankMotion(*fields) if len(fields) == 4 else PolynomialCrankMotion(*fields)
+
+
+def _motion_fields(m) -> list[float]:
+    """A state's "motion" entry of the crank motion m (the inverse of _motion_of)."""
+    if type(m) is CrankMotion:
+        return [m.t0, m.theta0, m.omega0, m.alpha]
+    return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate]
 
 
 class _AmplitudeBound:
@@ -238,8 +267,37 @@ class ElasticLinkage(TableSlave):
                     speed)
 
     def set_real_input_derivatives(self, vrs, orders, values):
-        """fmi2SetRealInputDerivatives: der(crank_speed), order 1, for the next doStep."""
-        self.accept_input_derivatives(vrs, orders, values)
+        """fmi2SetRealInputDerivatives: the derivatives of crank_speed of orders 1 to 3 for the next doStep
+        (module docstring), each within CRANK_SPEED_DERIVATIVE_LIMITS; all or nothing. Orders 2 and 3 need
+        the initialized instance (after fmi2ExitInitializationMode), order 1 is taken in initialization mode
+        too."""
+        if not (len(vrs) == len(orders) == len(values)):
+            raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders, {len(values)} values")
+        first, higher = [], {}
+        for vr, order, value in zip(vrs, orders, values):
+            if vr == _SPEED_VR and (isinstance(order, bool) or order not in (1, 2, 3)):
+                raise SlaveError(f"input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial "
+                                 f"of the step), got {order!r}")
+            if order == 1 or vr != _SPEED_VR:
+                first.append((vr, order, value))   # the base's checks and messages (the input, its range)
+                continue
+            bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or abs(value) > bound):
+                raise SlaveError(f"{_ORDER_NAMES[order]} derivative of input crank_speed must be in "
+                                 f"[{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+            higher[order] = float(value)
+        if higher and self._model is None:
+            raise SlaveError(f"fmi2SetRealInputDerivatives of order {min(higher)} of crank_speed before "
+                             f"fmi2ExitInitializationMode: orders 2 and 3 are taken by the initialized instance")
+        if first:
+            self.accept_input_derivatives(*(list(x) for x in zip(*first)))
+        if higher:
+            run = self._model
+            pending = list(run.speed_derivatives or (None, None))
+            for order, value in higher.items():
+                pending[order - 2] = value
+            run.speed_derivatives = tuple(pending)
 
     def crank_acceleration(self, t: float, h: float) -> float:
         """α_k [rad/s²] of the step from t [s] by h [s] (module docstring)."""
@@ -251,13 +309,21 @@ class ElasticLinkage(TableSlave):
     def advance(self, t, h):
         run, speed = self._model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
-        motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
+        higher = run.speed_derivatives
+        if higher is None:
+            motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
+            theta1 = run.theta + speed * h + 0.5 * alpha * h * h
+        else:   # the Taylor polynomial of the derivatives set for this step (they apply to it only)
+            run.speed_derivatives = None
+            motion = run.motion = PolynomialCrankMotion.from_speed_derivatives(t, run.theta, speed, (alpha,) + higher)
+            j, q = motion.jerk, motion.jerk_rate
+            theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * q / 24.0)))
         run.extra = None
         if run.step_with_torque is not None and self.substep_count(h, self.internal_step) == 1 and self.fast_path:
             z, work, extra = self.fused_step(run, t, h, motion)
         else:
             z, work, extra = self.internal_steps(run, t, h, motion)
-        run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
+        run.z, run.t, run.theta = z, t + h, theta1
         run.torque_mean = work / h
         run.extra = extra
         if run.gaps is None:
@@ -333,29 +399,46 @@ class ElasticLinkage(TableSlave):
         return out
 
     def model_state(self):
-        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one);
+        # "speed_derivatives" only while orders 2 and 3 are set for the next doStep
         run = self.model
-        m = run.motion
-        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
-                "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
+        state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
+                 "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
+        if run.speed_derivatives is not None:
+            state["speed_derivatives"] = list(run.speed_derivatives)
+        return state
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
         # place (record_kept, set_model_state), so a copy of its list keeps them; z by reference (_Run)
         run = self._model
-        m = run.motion
-        return {"z": run.z, "t": run.t, "theta": run.theta,
-                "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history),
-                "torque_mean": run.torque_mean}
+        state = {"z": run.z, "t": run.t, "theta": run.theta,
+                 "motion": _motion_fields(run.motion), "history": list(run.history),
+                 "torque_mean": run.torque_mean}
+        if run.speed_derivatives is not None:
+            state["speed_derivatives"] = list(run.speed_derivatives)
+        return state
 
     def check_model_state(self, run, state, time):
         z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history", "torque_mean"}, run.model.n_dof,
                                 "elastic displacements and velocities", time)
         theta = _finite_number(state["theta"], "theta")
         motion = state["motion"]
-        if not (isinstance(motion, list) and len(motion) == 4):
-            raise ValueError(f"motion must be [t0, theta0, omega0, alpha], got {motion!r}")
+        if not (isinstance(motion, list) and len(motion) in (4, 6)):
+            raise ValueError(f"motion must be [t0, theta0, omega0, alpha] or [t0, theta0, omega0, alpha, jerk, "
+                             f"jerk_rate], got {motion!r}")
         motion = [_finite_number(m, "motion") for m in motion]
+        pending = state.get("speed_derivatives")
+        if pending is not None:
+            if not (isinstance(pending, list) and len(pending) == 2):
+                raise ValueError(f"speed_derivatives must be [d2 crank_speed, d3 crank_speed] (each a number or "
+                                 f"None), got {pending!r}")
+            for order, value in zip((2, 3), pending):
+                bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
+                if value is not None and not abs(_finite_number(value, "speed_derivatives")) <= bound:
+                    raise ValueError(f"speed_derivatives: the {_ORDER_NAMES[order]} derivative of crank_speed "
+                                     f"must be in [{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+            pending = tuple(None if v is None else float(v) for v in pending)
         history = state["history"]
         if not (isinstance(history, list) and 1 <= len(history) <= HISTORY_MAX
                 and all(isinstance(s, list) and len(s) == 2 for s in history)):
@@ -367,14 +450,17 @@ class ElasticLinkage(TableSlave):
             raise ValueError(f"history times must increase and not pass t = {t!r} s")
         mean = state["torque_mean"]
         mean = None if mean is None else _finite_number(mean, "torque_mean")
-        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean}
+        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean,
+                "speed_derivatives": pending}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t, run.theta = float(state["t"]), float(state["theta"])
-        run.motion = CrankMotion(*state["motion"])
+        run.motion = _motion_of(state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
         run.gaps = None
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
         run.extra = None
+        pending = state.get("speed_derivatives")
+        run.speed_derivatives = None if pending is None else tuple(pending)

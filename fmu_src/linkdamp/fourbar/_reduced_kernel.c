@@ -972,12 +972,21 @@ static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G,
 }
 
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
-/* theta, omega of the crank motion (t0, theta0, omega0, alpha) at t */
-static void crank_at(const double *motion, double t, double *theta, double *wv)
+/* theta, omega, alpha of the crank motion motion[6] = (t0, theta0, omega0, alpha, jerk, jerk_rate) at t: the
+ * speed omega0 + alpha s + jerk s^2 / 2 + jerk_rate s^3 / 6, s = t - t0, with the arithmetic of
+ * linkdamp.kinematics.PolynomialCrankMotion.state (CrankMotion.state's when jerk = jerk_rate = 0) */
+static void crank_at(const double *motion, double t, double *theta, double *wv, double *al)
 {
-    const double s = t - motion[0];
-    *theta = motion[1] + motion[2] * s + 0.5 * motion[3] * s * s;
-    *wv = motion[2] + motion[3] * s;
+    const double s = t - motion[0], a = motion[3], j = motion[4], q = motion[5];
+    if (j == 0.0 && q == 0.0) {
+        *theta = motion[1] + motion[2] * s + 0.5 * a * s * s;
+        *wv = motion[2] + a * s;
+        *al = a;
+        return;
+    }
+    *theta = motion[1] + s * (motion[2] + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0)));
+    *wv = motion[2] + s * (a + s * (0.5 * j + s * q / 6.0));
+    *al = a + s * (j + 0.5 * s * q);
 }
 
 /* g2: a copy of g's pointers with the crank state's own K, p and axial forces (w->K2, p2, axial2) */
@@ -1000,15 +1009,15 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
     const double norm0 = max_abs(n2, z0);
     if (!isfinite(norm0) || !isfinite(t0) || !(isfinite(dt) && dt > 0.0)) return LDK_FAIL;
     if (nc) {   /* (G, h) of the end's crank state (kept for the outputs there) */
-        double theta, wv;
-        crank_at(motion, t0 + dt, &theta, &wv);
-        if (!geometry(m, theta, wv, motion[3], g_end)) return LDK_FAIL;
+        double theta, wv, al;
+        crank_at(motion, t0 + dt, &theta, &wv, &al);
+        if (!geometry(m, theta, wv, al, g_end)) return LDK_FAIL;
         *have_end = 1;
         if (!condense_static(m, &w, g_end->K, g_end->p, w.G_end, w.h_end)) return LDK_FAIL;
     }
-    double theta, wv;
-    crank_at(motion, t0 + 0.5 * dt, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    double theta, wv, al;
+    crank_at(motion, t0 + 0.5 * dt, &theta, &wv, &al);
+    if (!geometry(m, theta, wv, al, &g)) return LDK_FAIL;
     *gp = g;
     const double *Md = g.M, *Kd = g.K, *pd = g.p, *y0 = z0;
     if (nc) {   /* the condensed M_c, K_c = K_ss + K_sf G, p_c = p_s + G^T p_f; y0 = [s0; s0'] */
@@ -1140,10 +1149,11 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
  * state y = [s; s'] of the condensed equations and sets the condensed coordinates from it with (G, h)
  * of the step's end (ReducedIntegrator._python_step) */
 int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
-             double m_t0, double m_theta0, double m_omega0, double m_alpha, double *z_out, double *info)
+             double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+             double *z_out, double *info)
 {
     ws_t w; geo_t g, g_end;
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
     int have_end;
     layout(m, &w, &g);
     second_geometry(&w, &g, &g_end);
@@ -1226,9 +1236,9 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
 {
     ws_t w; geo_t g;
     layout(m, &w, &g);
-    double theta, wv;
-    crank_at(motion, t, &theta, &wv);
-    if (!geometry(m, theta, wv, motion[3], &g)) return LDK_FAIL;
+    double theta, wv, al;
+    crank_at(motion, t, &theta, &wv, &al);
+    if (!geometry(m, theta, wv, al, &g)) return LDK_FAIL;
     const int status = outputs_of(m, &w, &g, theta, z, 0, 0, out);
     if (status == LDK_OK && amp) *amp = rocker_amplitude(m, &g, z, w.x);
     return status;
@@ -1237,9 +1247,10 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
 /* out: coupler mid strain, rocker mid strain, coupler axial, coupler bending, rocker axial, rocker bending,
  * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
 int ldk_outputs(const ldk_model *m, double t, const double *z,
-                double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+                double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+                double *out)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
     return outputs_at(m, t, z, motion, out, NULL);
 }
 
@@ -1258,12 +1269,12 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
     double *Klu = w.D;
     int *piv = w.piv_d;
-    double theta, wv;
+    double theta, wv, al;
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
-    crank_at(motion, tm, &theta, &wv);
+    crank_at(motion, tm, &theta, &wv, &al);
     if (!g_mid) {
-        if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+        if (!geometry(m, theta, wv, al, g)) return LDK_FAIL;
         g_mid = g;
     } else touch(m, g_mid);
     const geo_t *gm = g_mid;
@@ -1300,9 +1311,9 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     const geo_t *known[2] = {g_end, NULL};
     for (int k = 0; k < 2; k++) {     /* L_t1 - L_t0 of the moment: its outputs less the zero state's */
         const geo_t *gk = known[k];
-        crank_at(motion, times[k], &theta, &wv);
+        crank_at(motion, times[k], &theta, &wv, &al);
         if (!gk) {
-            if (!geometry(m, theta, wv, motion[3], g)) return LDK_FAIL;
+            if (!geometry(m, theta, wv, al, g)) return LDK_FAIL;
             gk = g;
         } else touch(m, gk);
         if (outputs_of(m, &w, gk, theta, moment, 1, 1, res) != LDK_OK) return LDK_FAIL;
@@ -1314,9 +1325,10 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
 
 /* out[0]: the step-mean crank torque [N m] (mean_torque) */
 int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
-                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double *out)
+                         double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk,
+                         double m_jerk_rate, double *out)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
     ws_t w; geo_t g;
     layout(m, &w, &g);
     return mean_torque(m, &w, &g, NULL, NULL, t0, dt, z0, z1, motion, out);
@@ -1328,10 +1340,10 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
  * strain amplitude there into out[12] and |q| of z_out into out[13] (info[4] = 1; 0: not computed). The
  * crank states' matrices are shared through the angle cache: the same numbers as the separate calls. */
 int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
-                double m_t0, double m_theta0, double m_omega0, double m_alpha, int outputs, double t_out,
-                double *z_out, double *info, double *out)
+                double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+                int outputs, double t_out, double *z_out, double *info, double *out)
 {
-    const double motion[4] = {m_t0, m_theta0, m_omega0, m_alpha};
+    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
     ws_t w; geo_t g, g_end;
     int have_end;
     layout(m, &w, &g);
@@ -1342,18 +1354,18 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
     /* the step's end (its geometry: that of the step when condensed, else computed here) */
     const double t1 = t0 + dt;
     if (!have_end) {
-        double theta, wv;
-        crank_at(motion, t1, &theta, &wv);
-        have_end = geometry(m, theta, wv, motion[3], &g_end);
+        double theta, wv, al;
+        crank_at(motion, t1, &theta, &wv, &al);
+        have_end = geometry(m, theta, wv, al, &g_end);
     }
     /* the midpoint's geometry g, then g's storage for the start */
     if (have_end && mean_torque(m, &w, &g, &g, &g_end, t0, dt, z0, z_out, motion, out) == LDK_OK) info[3] = 1.0;
     if (outputs) {
-        double theta, wv;
-        crank_at(motion, t_out, &theta, &wv);
+        double theta, wv, al;
+        crank_at(motion, t_out, &theta, &wv, &al);
         const geo_t *go = &g_end;
         int ok = have_end;
-        if (!(t_out == t1)) { ok = geometry(m, theta, wv, motion[3], &g); go = &g; }
+        if (!(t_out == t1)) { ok = geometry(m, theta, wv, al, &g); go = &g; }
         else if (ok) touch(m, go);
         if (ok && outputs_of(m, &w, go, theta, z_out, 0, 0, out + 1) == LDK_OK) {
             out[12] = rocker_amplitude(m, go, z_out, w.x);
@@ -1368,9 +1380,9 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
 
 /* ldk_advance with its scalar arguments in one block (one foreign call with four pointers from Python:
  * kernel.py's ReducedKernel.advance): args = [t0, dt, outputs (0 or 1), t_out, the crank motion (t0, theta0,
- * omega0, alpha)]; res = [info (5), out (14)] */
+ * omega0, alpha, jerk, jerk_rate)]; res = [info (5), out (14)] */
 int ldk_advance_block(const ldk_model *m, const double *args, const double *z0, double *z_out, double *res)
 {
-    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[2] != 0.0, args[3],
-                       z_out, res, res + 5);
+    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9],
+                       args[2] != 0.0, args[3], z_out, res, res + 5);
 }

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
+from ..kinematics import CrankMotion
 
 __all__ = ["ReducedKernel", "load_library", "declare", "library_name", "compile_library", "unsupported", "ENV_VAR",
            "CACHE_VAR", "SOURCE", "CFLAGS"]
@@ -123,16 +124,16 @@ def declare(lib):
     AttributeError if a function is missing."""
     double_p, c_double = ctypes.c_void_p, ctypes.c_double
     lib.ldk_step.argtypes = [ctypes.POINTER(_Model), double_p, c_double, c_double, c_double, c_double,
-                             c_double, c_double, double_p, double_p]
+                             c_double, c_double, c_double, c_double, double_p, double_p]
     lib.ldk_step.restype = ctypes.c_int
     lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
-                                c_double, double_p]
+                                c_double, c_double, c_double, double_p]
     lib.ldk_outputs.restype = ctypes.c_int
     lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
-                                         c_double, c_double, c_double, c_double, double_p]
+                                         c_double, c_double, c_double, c_double, c_double, c_double, double_p]
     lib.ldk_step_mean_torque.restype = ctypes.c_int
     lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
-                                c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
+                                c_double, c_double, c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
     lib.ldk_advance.restype = ctypes.c_int
     lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
     lib.ldk_advance_block.restype = ctypes.c_int
@@ -283,23 +284,24 @@ class ReducedKernel:
         mean torque [N m] or None, extra or None), extra = a list of 13 floats: the 11 outputs (OUTPUT_KEYS),
         the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of z. None where the
         part failed (the caller computes it in Python). z0: float64 of shape (2 r,); t0, dt, t_out and the
-        motion's fields: floats.
+        motion's fields: floats; the motion a CrankMotion or a PolynomialCrankMotion (_jerks).
 
         One foreign call per step (ldk_advance_block): the scalars packed into one block, the results in one
         array read by one tolist, the pointers prepared once (ctypes converts no argument per call)."""
         z_in, z_out = self._z_in, self._z_out
-        args = (ctypes.c_double * 8)()
+        args = (ctypes.c_double * 10)()
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
-        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("8d").pack_into, np.copyto
+        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("10d").pack_into, np.copyto
 
         def advance(z0, t0, dt, motion, t_out):
             copyto(z_in, z0)      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
+            j, q = _jerks(motion)
             if t_out is None:
-                pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+                pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha, j, q)
             else:
-                pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+                pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha, j, q)
             status = call(*pointers)
             v = res.tolist()    # info (5), out (14)
             extra = v[6:] if (t_out is not None and v[4]) else None
@@ -313,7 +315,7 @@ class ReducedKernel:
         z = np.empty(z0.size)
         info = self._info
         status = self.lib.ldk_step(ctypes.byref(m), z0.ctypes.data, t0, dt, motion.t0, motion.theta0, motion.omega0,
-                                   motion.alpha, z.ctypes.data, info.ctypes.data)
+                                   motion.alpha, *_jerks(motion), z.ctypes.data, info.ctypes.data)
         return status, z, int(info[0]), float(info[1]), int(info[2])
 
     def outputs(self, t: float, z: np.ndarray, motion):
@@ -325,7 +327,7 @@ class ReducedKernel:
             self._work_size = self._work.size
         out = self._out
         status = self.lib.ldk_outputs(ctypes.byref(self._m), t, z.ctypes.data, motion.t0, motion.theta0,
-                                      motion.omega0, motion.alpha, out.ctypes.data)
+                                      motion.omega0, motion.alpha, *_jerks(motion), out.ctypes.data)
         return out if status == STATUS_OK else None
 
     def step_mean_torque(self, t0: float, dt: float, z0: np.ndarray, z1: np.ndarray, motion):
@@ -336,8 +338,14 @@ class ReducedKernel:
         out = self._out
         status = self.lib.ldk_step_mean_torque(ctypes.byref(self._m), t0, dt, z0.ctypes.data, z1.ctypes.data,
                                                motion.t0, motion.theta0, motion.omega0, motion.alpha,
-                                               out.ctypes.data)
+                                               *_jerks(motion), out.ctypes.data)
         return float(out[0]) if status == STATUS_OK else None
+
+
+def _jerks(motion) -> tuple[float, float]:
+    """(jerk, jerk_rate) of a crank motion for the kernel's motion[4:6]: a CrankMotion's (0, 0), a
+    PolynomialCrankMotion's own (linkdamp.kinematics; the kernel's crank_at is its ``state``)."""
+    return (motion.jerk, motion.jerk_rate) if type(motion) is not CrankMotion else (0.0, 0.0)
 
 
 def kernel_for(model, choice):

@@ -76,7 +76,7 @@ import scipy.linalg
 from ..damping import ConstantLoss
 from ..element import GAUSS_W
 from ..integrator import ExponentialIntegrator, StepResult, iterate_passes, not_converged, step_arguments
-from ..kinematics import CrankMotion
+from ..kinematics import CrankMotion, PolynomialCrankMotion
 from . import kernel as _kernel
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
@@ -161,6 +161,8 @@ class _Geometry:
 
 
 _F64 = np.dtype(np.float64)   # the states' dtype (step_with_torque tests identity first: cheaper than ==)
+#: the crank motions the compiled kernel evaluates (its crank_at: PolynomialCrankMotion.state's arithmetic)
+_COMPILED_MOTIONS = (CrankMotion, PolynomialCrankMotion)
 
 #: The products of a = (1, cos, sin) in aa = a (x) a (flat indices) that _T_mkc's rows sum, by
 #: _products(a): cos, sin, cos^2, cos sin, sin^2 (the constant a_0 a_0 in _mkc0).
@@ -526,7 +528,7 @@ class ReducedFourBarModel:
         r = self.n_dof
         z = np.asarray(z, dtype=float)
         k = self._kernel
-        if k is not None and type(motion) is CrankMotion and z.shape == (2 * r,) and isinstance(t, (int, float)):
+        if k is not None and type(motion) in _COMPILED_MOTIONS and z.shape == (2 * r,) and isinstance(t, (int, float)):
             out = k.outputs(t, np.ascontiguousarray(z), motion)
             if out is not None:
                 return dict(zip(_kernel.OUTPUT_KEYS, out.tolist()))
@@ -758,7 +760,7 @@ class ReducedIntegrator:
         balancing scale of the first step's F is taken here first, as the Python step takes it); a
         failure there re-takes the step here."""
         compiled = self._compiled
-        if (type(inputs) is CrankMotion and isinstance(t0, (int, float)) and isinstance(dt, (int, float))
+        if (type(inputs) in _COMPILED_MOTIONS and isinstance(t0, (int, float)) and isinstance(dt, (int, float))
                 and (compiled is not None or getattr(self.system, "_kernel", None) is not None)):
             z0a = np.ascontiguousarray(z0, dtype=float)
             n = self.n_dof
@@ -801,7 +803,7 @@ class ReducedIntegrator:
         With the compiled kernel, one call (linkdamp.fourbar.kernel: ldk_advance) whose crank states'
         matrices are shared: the same numbers as ``step`` and the separate calls."""
         advance = self._advance
-        if (advance is not None and type(motion) is CrankMotion and type(t0) is float and type(dt) is float
+        if (advance is not None and type(motion) in _COMPILED_MOTIONS and type(t0) is float and type(dt) is float
                 and type(z0) is np.ndarray and (z0.dtype is _F64 or z0.dtype == _F64)
                 and z0.shape == self._z_shape):
             status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)

@@ -15,7 +15,12 @@ from linkdamp.pade import DEFAULT_PADE_DELTA
 from .variables import ModelTable, boolean, integer, real
 
 __all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN_LIMIT",
-           "CRANK_ACCELERATION_LIMIT", "ITERATION_SCHEMES"]
+           "CRANK_ACCELERATION_LIMIT", "CRANK_SPEED_DERIVATIVE_LIMITS", "ITERATION_SCHEMES",
+           "OUTPUT_DERIVATIVE_ORDERS"]
+
+#: The orders of fmi2GetRealOutputDerivatives each FMU gives, by model name (maxOutputDerivativeOrder is
+#: the largest; none: 0). DcMotor: every output's first and second time derivative (DcMotor.py).
+OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2)}
 
 #: Values of the parameter iteration_scheme of ElasticLinkage and DampedCantilever: the
 #: ``iteration`` of linkdamp.integrator.ExponentialIntegrator. 0 "exponential", the paper's: an
@@ -142,6 +147,12 @@ STRAIN_LIMIT = VALIDATED_MAX_AMPLITUDE
 #: acceleration of the default motor without flywheel (about 1e4 rad/s2).
 CRANK_ACCELERATION_LIMIT = 1e6
 
+#: Largest derivatives of crank_speed of orders 1, 2, 3 a master may pass [rad/s2, rad/s3, rad/s4]: the
+#: first CRANK_ACCELERATION_LIMIT; the others that acceleration changing over 0.1 ms (1e10 rad/s3), and
+#: that jerk over 10 us (1e15 rad/s4): a cubic Hermite speed through accelerations of up to 1e4 rad/s2
+#: differing by their own size over a step of 10 us stays within them.
+CRANK_SPEED_DERIVATIVE_LIMITS = (CRANK_ACCELERATION_LIMIT, 1e10, 1e15)
+
 
 def _strain(name, description):
     return real(name, "output", None, "1", description, quantity="Strain",
@@ -220,8 +231,9 @@ ELASTIC_LINKAGE = ModelTable(
              "linear over the step: omega(t) = omega_k + alpha_k (t - t_k), alpha_k the first "
              "derivative set by fmi2SetRealInputDerivatives for the step, else the slope of the "
              "input's history over the step's own length, (omega_k - omega(t_k - h_k)) / h_k "
-             "(0 at constant speed); the crank angle is its exact integral and alpha_k enters the "
-             "inertia loads", derivative_max=CRANK_ACCELERATION_LIMIT),
+             "(0 at constant speed); with its second and third derivatives set too (orders 2, 3) the "
+             "speed is their Taylor polynomial at t_k, cubic in time; the crank angle is its exact "
+             "integral and the acceleration enters the inertia loads", derivative_max=CRANK_ACCELERATION_LIMIT),
         _strain("coupler_mid_strain", "Surface strain (local +y) of the coupler at mid-length: axial + bending"),
         _strain("rocker_mid_strain", "Surface strain (local +y) of the rocker at mid-length: axial + bending"),
         _strain("coupler_mid_strain_axial", "Axial part u' of coupler_mid_strain"),
@@ -301,6 +313,8 @@ ELASTIC_LINKAGE = ModelTable(
         "interpolated linearly; a step longer than the history: its secant if the history is at least "
         "h_k / 2 long, else w = the input at initialization before the start time",
         "  omega(s) = omega_k + alpha_k (s - t_k),   theta(s) = theta_k + omega_k (s - t_k) + alpha_k (s - t_k)^2 / 2",
+        "  with der(crank_speed, 2) = j_k and der(crank_speed, 3) = sigma_k set for the step: "
+        "omega(s) = omega_k + alpha_k (s - t_k) + j_k (s - t_k)^2 / 2 + sigma_k (s - t_k)^3 / 6, theta its integral",
         "  P(s) = inertia loads of the rigid-body motion (theta, omega, alpha_k)(s)",
         "K includes K_G(N) of the kinetostatic axial forces N(t) when axial_force_stiffening",
     ),
@@ -310,7 +324,9 @@ ELASTIC_LINKAGE = ModelTable(
         "Rigid, massless crank; pins without clearance or friction; horizontal platform (no gravity).",
         "The crank speed is linear over a communication step (constant crank acceleration alpha_k): "
         "the first derivative the master passes for the step (canInterpolateInputs; it applies to the "
-        "next doStep only, |alpha| <= 1e6 rad/s2), else the slope of the input's own history over "
+        "next doStep only, |alpha| <= 1e6 rad/s2; with the second and third derivatives too, |j| <= 1e10 "
+        "rad/s3, |sigma| <= 1e15 rad/s4, the speed is their cubic Taylor polynomial, evaluated at each "
+        "internal step's points), else the slope of the input's own history over "
         "the step's length, so that the speed change extrapolated over a step never exceeds the "
         "input's change over the same length of its history (a short step before an input change "
         "does not amplify it). On a regular grid this is the backward difference (omega_k - "
