@@ -24,7 +24,11 @@ from .report import Result, Section, start
 from .results import rows_table, structured, write_csv
 from .signals import steady_state, strains_by_angle
 
-__all__ = ["run_cosim"]
+__all__ = ["run_cosim", "DEFAULT_SUBSTEPS"]
+
+#: The linkage's internal steps per communication step of the iterative run-up with the cubic crank speed
+#: (its internal_step = step / DEFAULT_SUBSTEPS).
+DEFAULT_SUBSTEPS = 4
 
 
 def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, show_plot: bool = False,
@@ -32,7 +36,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
               algorithm: str = "iqn-ils", flywheel_inertia: float | None = None, steps=DEFAULT_STEPS,
               error_window: float = 0.04, references=("physical",), iterative=("iqn-ils",),
               stability_flywheels=(), master=CouplingMaster, long_study: bool = False, study_steps=STUDY_STEPS,
-              study_stop_time: float = 3.3, study_cache=None, crank_motion: str = "linear",
+              study_stop_time: float = 3.3, study_cache=None, crank_motion: str | None = None,
               substeps: int | None = None) -> Result:
     """Run-up, coupling study and flywheel stability into out_dir (options: ``cosim --help``).
 
@@ -40,8 +44,11 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     for an explicit one; iterative: the methods of the coupling study without flywheel; long_study:
     also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache. crank_motion
     ("linear" or "hermite", harness.motor_linkage.crank_motion_coupling) and substeps (the linkage's
-    internal steps per communication step, its internal_step = step / substeps; None: its own) set the
-    iterative run-up's crank speed within a step.
+    internal steps per communication step, its internal_step = step / substeps) set the run-up's crank speed
+    within a step; by default (None) an iterative run-up hands the cubic ("hermite") in DEFAULT_SUBSTEPS
+    substeps, an explicit one the linear speed at the linkage's own internal_step (docs/fmi.md, The crank
+    motion within a step: the cubic needs the substeps, at the linkage's own step it is no better and at
+    0.5 ms unstable).
     """
     out_dir, t_all = start(out_dir)
     motor = motor_parameters(fmu_dir)
@@ -50,6 +57,10 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
         stop_time = 0.35 if quick else 0.6
     if algorithm not in METHODS + ALGORITHMS:
         raise ValueError(f"algorithm must be one of {METHODS + ALGORITHMS}, got {algorithm!r}")
+    if crank_motion is None:
+        crank_motion = "hermite" if algorithm in METHODS else "linear"
+    if substeps is None and crank_motion == "hermite":
+        substeps = DEFAULT_SUBSTEPS
     if crank_motion != "linear" and algorithm not in METHODS:
         raise ValueError(f"crank_motion {crank_motion!r} needs an iterative algorithm ({', '.join(METHODS)}), "
                          f"got {algorithm!r}")
@@ -66,7 +77,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
 
     # (a) run-up ------------------------------------------------------------
     say(f"cosim: run-up from rest at {v:g} V, {algorithm}, h = {step:g} s, flywheel {flywheel_inertia:g} kg.m2, "
-        f"to {stop_time:g} s")
+        f"crank speed {crank_motion}" + (f" in {substeps} linkage substeps" if substeps else "") + f", to {stop_time:g} s")
     t1 = _time.perf_counter()
     within = {"linkage.internal_step": step / substeps} if substeps else {}
     coupling = crank_motion_coupling(crank_motion) if algorithm in METHODS else None
@@ -172,7 +183,9 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
 
 def _summary(r: dict) -> str:
     s = r["steady"]
-    lines = [f"Run-up at {r['voltage']:g} V ({r['algorithm']}, h = {r['step']:g} s): mean speed over the last "
+    within = (f", crank speed {r['crank_motion']}" + (f" in {r['substeps']} linkage substeps" if r.get("substeps")
+                                                      else ""))
+    lines = [f"Run-up at {r['voltage']:g} V ({r['algorithm']}, h = {r['step']:g} s{within}): mean speed over the last "
              f"revolution {s['mean_speed_rpm']:.3f} rpm (motor equations with the mean load "
              f"{s['mean_load_torque_Nm']:.4f} N.m: {s['expected_mean_speed_rpm']:.3f} rpm; no load "
              f"{s['no_load_speed_rpm']:.3f} rpm), ripple {s['ripple_pp_rpm']:.3f} rpm peak-to-peak "
@@ -198,8 +211,10 @@ def _summary(r: dict) -> str:
             f"with the step (coupler strain RMS {worst:.2%} of the reference at h = {min(c['steps']):g} s); "
             "the estimate reaches the motor one step late, and only the flywheel "
             f"(J_f = {EXPLICIT_COUPLING_FLYWHEEL_INERTIA:g} kg.m²) keeps that loop stable. The iterated "
-            "step hands the linkage the slope of the converged crank speed and the motor that of the "
-            "converged torque (first-order hold on both sides), with the motor as specified.")
+            "step hands the linkage the converged crank speed, linear over the step or (crank speed hermite, "
+            "the run-up's default) the cubic through speed and acceleration at both points, the acceleration "
+            "at the step's end the motor's under the linkage's instantaneous torque there, and the motor the "
+            "linkage's step-mean torque, with the motor as specified.")
     lines.append(
         f"Drive inertia at the crank in the run-up J n² + J_f = {s['drive_inertia_at_crank_kgm2']:.4g} kg.m², "
         f"{s['drive_over_max_rigid_inertia']:.2f} × the linkage's largest rigid inertia "

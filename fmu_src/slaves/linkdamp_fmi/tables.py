@@ -101,6 +101,8 @@ DC_MOTOR = ModelTable(
         "d(theta)/dt = omega_m / n,   speed = omega_m / n,   motor_torque = k i",
         "z(t+h) = Phi(h) z(t) + Gamma0(h) u + Gamma1(h) du/dt,   "
         "[[Phi, Gamma0, Gamma1], [0, I, hI], [0, 0, I]] = expm([[A, B, 0], [0, 0, I], [0, 0, 0]] h)  (du/dt = 0: held)",
+        "fmi2GetRealOutputDerivatives at the current time: z' = A z + B u, z'' = A z' + B du/dt, u the inputs as "
+        "set now, du/dt their derivatives set for the next step (else 0); the outputs' derivatives from them",
     ),
     assumptions=(
         "Linear permanent-magnet DC motor: constant R, L, k; no saturation, brush drop or cogging.",
