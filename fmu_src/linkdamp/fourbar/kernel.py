@@ -293,15 +293,22 @@ class ReducedKernel:
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
-        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("10d").pack_into, np.copyto
+        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("8d").pack_into, np.copyto
+        pack_jerks, linear = struct.Struct("2d").pack_into, CrankMotion
+        jerky = [False]    # args[8:10] hold a PolynomialCrankMotion's (jerk, jerk_rate); else zeros
 
         def advance(z0, t0, dt, motion, t_out):
             copyto(z_in, z0)      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
-            j, q = _jerks(motion)
             if t_out is None:
-                pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha, j, q)
+                pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             else:
-                pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha, j, q)
+                pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+            if type(motion) is not linear:
+                pack_jerks(args, 64, motion.jerk, motion.jerk_rate)
+                jerky[0] = True
+            elif jerky[0]:   # a CrankMotion after a polynomial one: its jerks are 0
+                pack_jerks(args, 64, 0.0, 0.0)
+                jerky[0] = False
             status = call(*pointers)
             v = res.tolist()    # info (5), out (14)
             extra = v[6:] if (t_out is not None and v[4]) else None

@@ -302,7 +302,7 @@ ELASTIC_LINKAGE = ModelTable(
              "rest (the slowest direction always stays dynamic). 0: none. The default lies in the gap of "
              "the default basis' spectrum (dynamic up to 0.9 kHz, condensed from 1.7 kHz: the stiff axial "
              "directions): within 0.1 % of the converged full model on peak-to-peak strains and torque at "
-             "1 ms, and faster per step than none (README, Performance); studied for the paper's links "
+             "1 ms, and faster per step than none (docs/performance.md); studied for the paper's links "
              "(rocker 1.5 to 2.5 mm): for other links compare with 0. No effect on the full model "
              "(reduced_basis_size 0), which is never condensed",
              min=0.0, max=1e7),
