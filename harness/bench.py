@@ -258,19 +258,21 @@ def timed(fn, repeat: int):
     return result, statistics.median(walls), min(walls), max(walls)
 
 
-def timed_in_turn(fns, repeat: int):
-    """Each of `fns` called once per round, `repeat` rounds after one untimed round: [(result of the last
-    call, median, min, max wall time [s])] per function and the walls by round (rows) and function
-    (columns). A machine whose speed drifts over minutes slows every function of a round alike, so ratios
-    taken within rounds hold; the untimed round takes the first calls' extraction, loading and the
-    machine's own warm-up (the first rounds run up to 2.5x slower on a shared virtual machine)."""
+def timed_in_turn(fns, repeat: int, clock=time.perf_counter, calls: int = 1):
+    """Each of `fns` called `calls` times per round, `repeat` rounds after one untimed call each: [(result
+    of the last call, median, min, max time per call [s])] per function and the times by round (rows) and
+    function (columns), by `clock` (wall time; time.process_time: CPU time). A machine whose speed drifts
+    over minutes slows every function of a round alike, so ratios taken within rounds hold; the untimed
+    call takes the first calls' extraction, loading, caches and the machine's own warm-up (the first
+    rounds run up to 2.5x slower on a shared virtual machine)."""
     walls = np.empty((repeat, len(fns)))
     results = [fn() for fn in fns]
     for i in range(repeat):
         for j, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            results[j] = fn()
-            walls[i, j] = time.perf_counter() - t0
+            t0 = clock()
+            for _ in range(calls):
+                results[j] = fn()
+            walls[i, j] = (clock() - t0) / calls
     return [(results[j], float(np.median(walls[:, j])), float(walls[:, j].min()), float(walls[:, j].max()))
             for j in range(len(fns))], walls
 
@@ -515,14 +517,6 @@ def step_matrices():
     return [(name, scipy.linalg.matrix_balance(A, permute=False)[0]) for name, A in out]
 
 
-def _cpu_per_call(fn, calls: int) -> float:
-    """CPU time (time.process_time) per call of fn over `calls` calls [s]."""
-    t0 = time.process_time()
-    for _ in range(calls):
-        fn()
-    return (time.process_time() - t0) / calls
-
-
 def section_pade(repeat: int) -> list[str]:
     """Our Padé (the paper's (q, j) and the cost selection) against scipy.linalg.expm, in CPU time.
 
@@ -541,12 +535,9 @@ def section_pade(repeat: int) -> list[str]:
         calls = max(50, 1000 // reps)
         runs = {"paper": lambda: expm_pade(A), "cost": lambda: expm_pade(A, selection="cost"),
                 "scipy": lambda: scipy.linalg.expm(A)}
-        times = {key: [] for key in runs}
-        for fn in runs.values():
-            fn()  # first call: the cost selection's theta table, caches
-        for _ in range(reps):
-            for key, fn in runs.items():
-                times[key].append(_cpu_per_call(fn, calls))
+        # the untimed first call: the cost selection's theta table, caches
+        _, by_round = timed_in_turn(list(runs.values()), reps, clock=time.process_time, calls=calls)
+        times = {key: list(by_round[:, j]) for j, key in enumerate(runs)}
         ref = scipy.linalg.expm(A)
         b = times["scipy"]
         for key in ("paper", "cost"):
