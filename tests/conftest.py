@@ -19,6 +19,7 @@ import concurrent.futures
 import inspect
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -82,7 +83,7 @@ class _Background:
                     key, kwargs = _job_key(function, item)
                     self.jobs.setdefault(key, _Job(function, kwargs))
         self.cond = threading.Condition()
-        self.pool = self.thread = None
+        self.pool = self.thread = self.worker_pid = None
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         if self.jobs and cpus >= 2 and os.environ.get("LINKDAMP_TEST_WORKER", "1") != "0":
             self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
@@ -90,6 +91,12 @@ class _Background:
             self.thread.start()
 
     def _feed(self):
+        try:
+            pid = self.pool.submit(os.getpid).result()   # the worker's, for close() to stop a running job
+        except BaseException:  # noqa: BLE001 (no worker: the tests compute their jobs themselves)
+            pid = None
+        with self.cond:
+            self.worker_pid = pid
         while True:
             with self.cond:
                 queued = [job for job in self.jobs.values() if job.state == "queued"]
@@ -129,8 +136,12 @@ class _Background:
         with self.cond:
             pool, self.pool = self.pool, None
         if pool is not None:
-            for process in list(getattr(pool, "_processes", {}).values()):  # a job still running: stop it
-                process.terminate()
+            busy = any(job.state == "worker" for job in self.jobs.values())
+            if busy and self.worker_pid is not None:   # a job still running: stop it
+                try:
+                    os.kill(self.worker_pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
             pool.shutdown(wait=True, cancel_futures=True)
             self.thread.join()
 
