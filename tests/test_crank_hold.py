@@ -143,7 +143,11 @@ def test_compiled_polynomial_step_equals_the_python_step(condense):
     oc, op = compiled.outputs(1e-3, zc, m), python.outputs(1e-3, zc, m)
     for key in op:
         assert oc[key] == pytest.approx(op[key], rel=1e-12, abs=1e-12 * max(abs(v) for v in op.values())), key
-    lin = ic.step_with_torque(zc, 1e-3, 2.5e-4, CrankMotion(1e-3, *m.state(1e-3)), 1.25e-3)[0]
+    # a CrankMotion after the polynomial ones: its compiled step has no jerk left (the Python step's), and
+    # the polynomial's differs
+    plain = CrankMotion(1e-3, *m.state(1e-3))
+    lin = ic.step_with_torque(zc, 1e-3, 2.5e-4, plain, 1.25e-3)[0]
+    assert np.max(np.abs(lin.z - ip.step_with_torque(zc, 1e-3, 2.5e-4, plain, 1.25e-3)[0].z)) <= 1e-12 * np.max(np.abs(lin.z))
     assert np.max(np.abs(lin.z - ic.step_with_torque(zc, 1e-3, 2.5e-4, m, 1.25e-3)[0].z)) > 1e-6 * np.max(np.abs(lin.z))
 
 
