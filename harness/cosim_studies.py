@@ -4,6 +4,7 @@
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time as _time
@@ -38,6 +39,81 @@ REFERENCES = ("physical", "zero_order_hold")
 METRICS = ("speed_end", "speed_rms", "torque_rms", "strain_rms")
 #: The crank motions of :func:`crank_hold_study`.
 CRANK_HOLDS = ("linear", "hermite", "hermite_motor", "quintic", "exact")
+
+
+#: The step's forcing in :func:`crank_hold_study`'s experiment ``loads``: the linkage step's load held at its
+#: midpoint value (Eq. (14), the FMU's step), linear in time within the step (the midpoint value and the
+#: secant of the loads at both ends), or quadratic (through the loads at the start, midpoint and end).
+LOAD_HOLDS = ("midpoint", "linear", "quadratic")
+
+
+class _PolynomialLoadStep:
+    """A stand-in for a ReducedIntegrator in :func:`crank_hold_study` whose step holds the load polynomial in
+    time within the step, an experiment beside the FMU's step (Eq. (14): the load at the midpoint): each
+    pass freezes M, C, K at the midpoint as the integrator does (its _matrices, _state_matrix, the condensed
+    directions from the end's crank state) and takes the load p at the start, midpoint and end of the step;
+    with f(s) = c0 + c1 s + c2 s² the step y(h) = e^(F h) y0 + sum_k (int_0^h e^(F (h - s)) s^k ds) [0; M^-1 c_k]
+    is exact (Van Loan 1978: the augmented system y' = F y + sum_k b_k τ_k, τ0 = 1, τ1 = s, τ2 = s²,
+    scipy.linalg.expm). "midpoint" here (c1 = c2 = 0) is the integrator's step to its tolerance, the
+    like-for-like baseline. Its passes are the integrator's (linkdamp.integrator.iterate_passes)."""
+
+    def __init__(self, integrator, load: str):
+        if load not in LOAD_HOLDS:
+            raise ValueError(f"load must be one of {LOAD_HOLDS}, got {load!r}")
+        self.integrator, self.load = integrator, load
+
+    def step(self, z0, t0: float, dt: float, motion):
+        from scipy.linalg import expm
+
+        from linkdamp.integrator import iterate_passes
+
+        ig = self.integrator
+        n, nc = ig.n_dof, ig._nc
+        ns = n - nc
+        z0 = np.asarray(z0, dtype=float)
+        if nc:
+            G_end, h_end = ig.system.static_part(t0 + dt, motion)
+            y0 = np.concatenate((z0[:ns], z0[n:n + ns]))
+        else:
+            y0 = z0
+
+        def matrices(k, t_mid, z_est):
+            M, C, K, pm = ig._matrices(t_mid, z_est, motion)
+            if self.load == "midpoint":
+                return M, C, K, (pm,)
+            p0, p1 = ig._matrices(t0, z_est, motion)[3], ig._matrices(t0 + dt, z_est, motion)[3]
+            if self.load == "linear":   # pm + (p1 - p0) (s - h/2) / h
+                return M, C, K, (pm - 0.5 * (p1 - p0), (p1 - p0) / dt)
+            return M, C, K, (p0, (4.0 * pm - 3.0 * p0 - p1) / dt, 2.0 * (p0 - 2.0 * pm + p1) / (dt * dt))
+
+        def advance(k, mats, z_est):
+            M, C, K, coeffs = mats
+            F, _ = ig._state_matrix(M, C, K)
+            m, q = F.shape[0], len(coeffs)
+            A = np.zeros((m + q, m + q))
+            A[:m, :m] = F
+            for j, c in enumerate(coeffs):
+                A[m // 2:m, m + j] = np.linalg.solve(M, c)     # b_j = [0; M^-1 c_j]
+                if j:
+                    A[m + j, m + j - 1] = float(j)               # τ_j' = j τ_(j-1)
+            w0 = np.concatenate((y0, [1.0], np.zeros(q - 1)))
+            y = (expm(A * dt) @ w0)[:m]
+            if not nc:
+                return y
+            s, sd = y[:ns], y[ns:]
+            return np.concatenate((s, G_end @ s + h_end, sd, G_end @ sd))
+
+        return iterate_passes(matrices, advance, z0, t0, dt, float(np.max(np.abs(z0))), ig.tol, ig.max_passes,
+                              not ig.system.state_dependent)
+
+    def step_with_torque(self, z0, t0: float, dt: float, motion, t_out=None):
+        """(StepResult, step-mean crank torque or None, None), as ReducedIntegrator.step_with_torque."""
+        from linkdamp.fourbar.outputs import step_mean_crank_torque
+
+        step = self.step(z0, t0, dt, motion)
+        if not step.converged:
+            return step, None, None
+        return step, step_mean_crank_torque(self.integrator.system, t0, dt, z0, step.z, motion), None
 
 
 def _on_step(reference, h: float) -> np.ndarray:
@@ -361,7 +437,7 @@ def _linkage_model(fmu_dir=None):
 
 
 def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_steps=(None,), windows=None,
-                     fmu_dir=None, motor=None) -> dict:
+                     fmu_dir=None, motor=None, loads=None) -> dict:
     """What the linkage's side of the exchange can reach with a better crank motion than a speed linear
     over each communication step, at model level (no master, no FMI): the linkage model of the
     ElasticLinkage FMU (its parameter start values, :func:`_linkage_model`) stepped over each
@@ -387,9 +463,11 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
     ref: a :func:`harness.monolithic.simulate_monolithic` record from rest on a grid that every step
     divides. windows: {name: (lo, hi)} [s] (default run-up [0, 0.1] and steady [0.3, end] as far as ref
     reaches). motor: linkdamp.motor.DcMotorParameters of the reference (default the DcMotor FMU's with
-    no flywheel). Returns {"rows": [{hold, step, internal_step, substeps, cpu_seconds, "<window>.<error>"
-    of :func:`window_errors`}], "windows"}; the linkage starts at rest undeformed (quasi-static at ω = 0)
-    as the FMU and the reference do.
+    no flywheel). loads: None (the FMU's step) or an experiment, LOAD_HOLDS to compare (the step's load held
+    at its midpoint, linear or quadratic in time within the step: _PolynomialLoadStep, Python and scipy's
+    expm, slow). Returns {"rows": [{hold, step, internal_step, substeps, cpu_seconds, "<window>.<error>"
+    of :func:`window_errors`} (and load)], "windows"}; the linkage starts at rest undeformed (quasi-static
+    at ω = 0) as the FMU and the reference do.
     """
     from linkdamp.motor import crank_side_inertia
 
@@ -420,51 +498,52 @@ def crank_hold_study(ref, steps=(5e-4, 1e-3, 2e-3), holds=CRANK_HOLDS, internal_
             jerk = np.gradient(A, grid, edge_order=2)
             jerk[2:-2] = (A[:-4] - 8.0 * A[1:-3] + 8.0 * A[3:-1] - A[4:]) / (12.0 * grid)
             jk = jerk[idx]
-        for hold in holds:
-            for internal in internal_steps:
-                model, integrator, default_internal = _linkage_model(fmu_dir)
-                m_sub = max(1, math.ceil(h / (internal or default_internal) * (1.0 - 1e-12)))
-                c0 = _time.process_time()
-                z = model.quasi_static_state(0.0, CrankMotion(0.0, float(TH[0]), float(W[0]), 0.0))
-                theta = float(at["motor.angle"][0])
-                out = {k: np.empty(len(tk)) for k in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain",
-                                                       "crank_torque_mean")}
-                first = model.outputs(0.0, z, CrankMotion(0.0, theta, float(wk[0]), 0.0))
-                for k in out:
-                    out[k][0] = first.get(k, first["crank_torque"])
-                for k in range(len(tk) - 1):
-                    t0, dt = float(tk[k]), float(tk[k + 1] - tk[k])
-                    w0, w1 = float(wk[k]), float(wk[k + 1])
-                    if hold == "linear":
-                        motion = CrankMotion(t0, theta, w0, (w1 - w0) / dt)
-                    elif hold == "exact":
-                        motion = dense
-                    elif hold == "quintic":
-                        motion = _SpeedPolynomial.quintic_hermite(t0, theta, dt, (w0, float(ak[k]), float(jk[k])),
-                                                                  (w1, float(ak[k + 1]), float(jk[k + 1])))
-                    else:
-                        a = ak if hold == "hermite" else a_motor
-                        motion = PolynomialCrankMotion.hermite(t0, theta, dt, w0, w1, float(a[k]), float(a[k + 1]))
-                    work_k = 0.0
-                    for j in range(m_sub):
-                        step, mean_j, _ = integrator.step_with_torque(z, t0 + j * dt / m_sub, dt / m_sub, motion)
-                        if not step.converged:
-                            raise RuntimeError(f"crank_hold_study: {hold}, h = {h!r} s: the linkage step from "
-                                               f"t = {t0 + j * dt / m_sub!r} s did not converge ({step.message})")
-                        z = step.z
-                        work_k += mean_j * dt / m_sub
-                    theta = motion.state(t0 + dt)[0]
-                    o = model.outputs(t0 + dt, z, motion)
-                    for name in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain"):
-                        out[name][k + 1] = o[name]
-                    out["crank_torque_mean"][k + 1] = work_k / dt
-                run = structured({"time": tk, "motor.speed": wk, **{f"linkage.{k}": v for k, v in out.items()}})
-                row = {"hold": hold, "step": float(h), "internal_step": float(dt / m_sub), "substeps": m_sub,
-                       "cpu_seconds": _time.process_time() - c0}
-                for w, (lo, hi) in windows.items():
-                    e = window_errors(run, at, lo, hi)
-                    row.update({f"{w}.{q}": e[q] for q in ("torque_rms", "coupler_strain_rms", "rocker_strain_rms")})
-                rows.append(row)
+        for hold, internal, load in itertools.product(holds, internal_steps, loads or (None,)):
+            model, integrator, default_internal = _linkage_model(fmu_dir)
+            if load is not None:
+                integrator = _PolynomialLoadStep(integrator, load)
+            m_sub = max(1, math.ceil(h / (internal or default_internal) * (1.0 - 1e-12)))
+            c0 = _time.process_time()
+            z = model.quasi_static_state(0.0, CrankMotion(0.0, float(TH[0]), float(W[0]), 0.0))
+            theta = float(at["motor.angle"][0])
+            out = {k: np.empty(len(tk)) for k in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain",
+                                                   "crank_torque_mean")}
+            first = model.outputs(0.0, z, CrankMotion(0.0, theta, float(wk[0]), 0.0))
+            for k in out:
+                out[k][0] = first.get(k, first["crank_torque"])
+            for k in range(len(tk) - 1):
+                t0, dt = float(tk[k]), float(tk[k + 1] - tk[k])
+                w0, w1 = float(wk[k]), float(wk[k + 1])
+                if hold == "linear":
+                    motion = CrankMotion(t0, theta, w0, (w1 - w0) / dt)
+                elif hold == "exact":
+                    motion = dense
+                elif hold == "quintic":
+                    motion = _SpeedPolynomial.quintic_hermite(t0, theta, dt, (w0, float(ak[k]), float(jk[k])),
+                                                              (w1, float(ak[k + 1]), float(jk[k + 1])))
+                else:
+                    a = ak if hold == "hermite" else a_motor
+                    motion = PolynomialCrankMotion.hermite(t0, theta, dt, w0, w1, float(a[k]), float(a[k + 1]))
+                work_k = 0.0
+                for j in range(m_sub):
+                    step, mean_j, _ = integrator.step_with_torque(z, t0 + j * dt / m_sub, dt / m_sub, motion)
+                    if not step.converged:
+                        raise RuntimeError(f"crank_hold_study: {hold}, h = {h!r} s: the linkage step from "
+                                           f"t = {t0 + j * dt / m_sub!r} s did not converge ({step.message})")
+                    z = step.z
+                    work_k += mean_j * dt / m_sub
+                theta = motion.state(t0 + dt)[0]
+                o = model.outputs(t0 + dt, z, motion)
+                for name in ("crank_torque", "coupler_mid_strain", "rocker_mid_strain"):
+                    out[name][k + 1] = o[name]
+                out["crank_torque_mean"][k + 1] = work_k / dt
+            run = structured({"time": tk, "motor.speed": wk, **{f"linkage.{k}": v for k, v in out.items()}})
+            row = {"hold": hold, "step": float(h), "internal_step": float(dt / m_sub), "substeps": m_sub,
+                   "cpu_seconds": _time.process_time() - c0, **({"load": load} if load is not None else {})}
+            for w, (lo, hi) in windows.items():
+                e = window_errors(run, at, lo, hi)
+                row.update({f"{w}.{q}": e[q] for q in ("torque_rms", "coupler_strain_rms", "rocker_strain_rms")})
+            rows.append(row)
     return {"rows": rows, "windows": windows, "reference_grid": grid}
 
 

@@ -423,3 +423,24 @@ def test_quintic_hermite_reproduces_a_quintic_speed():
         assert (w, al) == (pytest.approx(at(s)[0], rel=1e-12), pytest.approx(at(s)[1], rel=1e-8, abs=1e-6))
     angle = 0.5 + np.polynomial.polynomial.polyval(h, np.concatenate(([0.0], c / np.arange(1, 7))))
     assert m.state(t0 + h)[0] == pytest.approx(angle, rel=1e-14)
+
+
+def test_polynomial_load_experiment_with_the_midpoint_load_is_the_linkage_step(fmu_dir):
+    """harness.cosim_studies._PolynomialLoadStep (the experiment of a load polynomial in time within the step,
+    scipy's expm of the augmented system): with the load held at its midpoint it is the FMU's own step
+    (ReducedIntegrator, compiled) to the passes' tolerance; with the load linear or quadratic in time it
+    differs from it by the load's change within the step (over 1 ms of a crank speeding up at 2000 rad/s²
+    more than 1e-3 of the state)."""
+    from harness.cosim_studies import _PolynomialLoadStep, _linkage_model
+
+    model, integrator, _ = _linkage_model(fmu_dir)
+    z0 = model.quasi_static_state(0.0, CrankMotion(0.0, 0.3, 10.0, 2000.0))
+    m = CrankMotion(0.0, 0.3, 10.0, 2000.0)
+    ref = integrator.step(z0, 0.0, 1e-3, m)
+    mid = _PolynomialLoadStep(integrator, "midpoint").step(z0, 0.0, 1e-3, m)
+    assert ref.converged and mid.converged
+    scale = np.max(np.abs(ref.z))
+    assert np.max(np.abs(mid.z - ref.z)) <= 1e-7 * scale
+    for load in ("linear", "quadratic"):
+        other = _PolynomialLoadStep(integrator, load).step(z0, 0.0, 1e-3, m)
+        assert other.converged and np.max(np.abs(other.z - ref.z)) > 1e-3 * scale, load
