@@ -108,52 +108,6 @@ static inline v2 v2_madd(v2 s, v2 a, v2 b) { v2 v = {s.x0 + a.x0 * b.x0, s.x1 + 
 static inline v2 v2_msub(v2 s, v2 a, v2 b) { v2 v = {s.x0 - a.x0 * b.x0, s.x1 - a.x1 * b.x1}; return v; }
 #endif
 
-static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
-{   /* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k; two
-     * rows and eight (then four, two, one) columns of c at a time in registers (the same bits as one
-     * element at a time) */
-    int i = 0;
-    for (; i + 2 <= m; i += 2) {
-        const double *a0 = a + (size_t)i * n, *a1 = a0 + n;
-        double *c0 = c + (size_t)i * n, *c1 = c0 + n;
-        int j = 0;
-        for (; j + 8 <= n; j += 8) {
-            const v2 z = v2_splat(0.0);
-            v2 s00 = z, s01 = z, s02 = z, s03 = z, s10 = z, s11 = z, s12 = z, s13 = z;
-            for (int k = 0; k < n; k++) {
-                const double *bk = b + (size_t)k * n + j;
-                const v2 x0 = v2_splat(a0[k]), x1 = v2_splat(a1[k]);
-                const v2 b0 = v2_load(bk), b1 = v2_load(bk + 2), b2 = v2_load(bk + 4), b3 = v2_load(bk + 6);
-                s00 = v2_madd(s00, x0, b0); s01 = v2_madd(s01, x0, b1);
-                s02 = v2_madd(s02, x0, b2); s03 = v2_madd(s03, x0, b3);
-                s10 = v2_madd(s10, x1, b0); s11 = v2_madd(s11, x1, b1);
-                s12 = v2_madd(s12, x1, b2); s13 = v2_madd(s13, x1, b3);
-            }
-            v2_store(c0 + j, s00); v2_store(c0 + j + 2, s01); v2_store(c0 + j + 4, s02); v2_store(c0 + j + 6, s03);
-            v2_store(c1 + j, s10); v2_store(c1 + j + 2, s11); v2_store(c1 + j + 4, s12); v2_store(c1 + j + 6, s13);
-        }
-        for (; j + 2 <= n; j += 2) {
-            v2 s0 = v2_splat(0.0), s1 = s0;
-            for (int k = 0; k < n; k++) {
-                const v2 bk = v2_load(b + (size_t)k * n + j);
-                s0 = v2_madd(s0, v2_splat(a0[k]), bk); s1 = v2_madd(s1, v2_splat(a1[k]), bk);
-            }
-            v2_store(c0 + j, s0); v2_store(c1 + j, s1);
-        }
-        for (; j < n; j++) {
-            double s0 = 0.0, s1 = 0.0;
-            for (int k = 0; k < n; k++) { const double bkj = b[(size_t)k * n + j]; s0 += a0[k] * bkj; s1 += a1[k] * bkj; }
-            c0[j] = s0; c1[j] = s1;
-        }
-    }
-    for (; i < m; i++)
-        for (int j = 0; j < n; j++) {
-            double s = 0.0;
-            for (int k = 0; k < n; k++) s += a[(size_t)i * n + k] * b[(size_t)k * n + j];
-            c[(size_t)i * n + j] = s;
-        }
-}
-
 /* y = x a (y (n,), a k x n of row stride lda, x[i incx] the i-th of x): each y_j = x_0 a_0j + x_1 a_1j + ...
  * summed in the order of the rows from 0.0, eight (then two, one) columns in registers; for a symmetric a
  * (its mirrored entries equal, as the assembled M, K, C_lin) the same bits as matvec(n, n, a, x, y) */
@@ -228,6 +182,12 @@ static void rows_times(int m, int n, int k, const double *restrict x, int ldx, i
         }
     }
     if (i < m) rows_sum(n, k, lda, x + (size_t)i * ldx, incx, a, y + (size_t)i * ldy);
+}
+
+/* c = a b, a and c m x n, b n x n: each c_ij = a_i0 b_0j + a_i1 b_1j + ... summed in the order of k (rows_times) */
+static void matmul_rows(int m, int n, const double *restrict a, const double *restrict b, double *restrict c)
+{
+    rows_times(m, n, n, a, n, 1, b, n, c, n);
 }
 
 static void transpose(int m, int n, const double *restrict a, double *restrict t)
