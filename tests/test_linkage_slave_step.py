@@ -86,6 +86,7 @@ def test_a_refused_step_restores_the_state_from_the_rollback_snapshot_exactly():
         raise RuntimeError("refused after the state moved on")
 
     slave.update_outputs = failing
+    slave.lean_step = False   # update_outputs is the general path's (the lean path's refusals: test_the_lean_step_*)
     slave.crank_speed = 25.0
     try:
         slave.do_step(80e-3, 1e-3)
@@ -172,34 +173,43 @@ def _outputs(slave):
 
 
 def test_the_one_internal_step_path_equals_the_general_path_bit_for_bit():
-    """ElasticLinkage.advance's path for one internal step (fused_step) gives, bit for bit, the state, history
-    and every output of the general loop (internal_steps) along a ramp with irregular communication steps,
-    input derivatives set for some steps, and steps at the internal step exactly; a step longer than
-    internal_step takes the general path in both."""
+    """ElasticLinkage.advance's path for one internal step (fused_step) and do_step's lean path give, bit for
+    bit, the state, history and every output of the general loop (internal_steps) along a ramp with irregular
+    communication steps, input derivatives set for some steps, and steps at the internal step exactly; a step
+    longer than internal_step takes the general path in all three."""
     module = _module()
-    fast, general = _slave(module, crank_speed=0.0), _general_path(_slave(module, crank_speed=0.0))
+    lean, fast = _slave(module, crank_speed=0.0), _slave(module, crank_speed=0.0)
+    general = _general_path(_slave(module, crank_speed=0.0))
+    fast.lean_step = False
     rng = random.Random(3)
-    t, taken = 0.0, {"fast": 0}
-    original = fast.fused_step
+    t, taken = 0.0, {"fast": 0, "general": 0}
+    original, general_step = fast.fused_step, lean._general_step
 
     def counted(*args):
         taken["fast"] += 1
         return original(*args)
 
-    fast.fused_step = counted
+    def counted_general(*args):
+        taken["general"] += 1
+        return general_step(*args)
+
+    fast.fused_step, lean._general_step = counted, counted_general
     for k in range(300):
         h = rng.choice((1e-3, 1e-3, 2e-3, 5e-4, 3e-4, 2.5e-3))
         speed = 30.0 * min(1.0, t / 0.2) + 2.0 * math.sin(50.0 * t)
-        for slave in (fast, general):
+        for slave in (lean, fast, general):
             slave.crank_speed = speed
             if k % 7 == 3:
                 slave.set_real_input_derivatives([_vr(slave, "crank_speed")], [1], [150.0])
             assert slave.do_step(t, h)
-        a, b = fast.model_state(), general.model_state()
-        assert np.array_equal(a.pop("z"), b.pop("z")) and a == b, k
-        assert _outputs(fast) == _outputs(general), k
+        a, b, c = lean.model_state(), fast.model_state(), general.model_state()
+        za, zb, zc = a.pop("z"), b.pop("z"), c.pop("z")
+        assert np.array_equal(zb, zc) and b == c, k
+        assert np.array_equal(za, zc) and a == c, k
+        assert _outputs(fast) == _outputs(general) == _outputs(lean), k
         t += h
     assert 0 < taken["fast"] < 300       # both paths taken by the fast slave
+    assert 0 < taken["general"] < 300    # the lean path and the general one taken by the lean slave
 
 
 def _refused(call, *args):
@@ -255,6 +265,7 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
         slave.coupler_mid_strain = 0.5   # beyond the strains' validity range (tables.STRAIN_LIMIT)
 
     slave.update_outputs = diverged
+    slave.lean_step = False   # update_outputs is the general path's; the lean path's own check: below
     before, outputs = slave.model_state(), _outputs(slave)
     slave.set_real(vr, [22.5])
     text = _refused(slave.do_step, t, 1e-3)
@@ -262,8 +273,23 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
     after = slave.model_state()
     assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
     slave.update_outputs = original
+    slave.lean_step = True
     for k in range(5):
         step_both(22.5 + 0.1 * k)
+
+    # the lean path's check of the outputs (the compiled step's): the same refusal, the slave unchanged
+    compiled = _Compiled(slave)
+    compiled.mode = "diverged"
+    before, outputs = slave.model_state(), _outputs(slave)
+    slave.set_real(vr, [23.0])
+    text = _refused(slave.do_step, t, 1e-3)
+    assert "coupler_mid_strain" in text and "0.5" in text and "diverged" in text, text
+    after = slave.model_state()
+    assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
+    compiled.mode = "pass"
+    for k in range(5):
+        step_both(23.0 + 0.1 * k)
+    assert compiled.calls["lean"] >= 5
 
 
 def test_the_binary_is_offered_direct_access_only_where_the_slaves_call_does_no_check():
@@ -289,3 +315,109 @@ def test_the_binary_is_offered_direct_access_only_where_the_slaves_call_does_no_
     own = Own(instance_name="own", resources=".", visible=False, logger=None)
     assert own.fmi_plain_names("set_real", (speed,)) is None
     assert own.fmi_plain_names("get_real", (strain,)) == ("coupler_mid_strain",)
+
+
+class _Compiled:
+    """A slave's compiled step (its ReducedIntegrator's advance) wrapped for the general path and for the lean
+    path alike: mode "pass" (as it is), "diverged" (coupler_mid_strain 0.5, beyond its range), "not_converged"
+    (the kernel's status of an iteration that did not converge), "raise" (a RuntimeError); the calls counted
+    per path."""
+
+    def __init__(self, slave):
+        run = slave.model
+        original = run.integrator._advance
+        assert original is not None and slave._lean is not None and slave._lean.advance is original
+        self.mode, self.calls = "pass", {"lean": 0, "general": 0}
+
+        def wrapped(path):
+            def advance(z0, t0, dt, motion, t_out):
+                self.calls[path] += 1
+                if self.mode == "raise":
+                    raise RuntimeError("the compiled step failed")
+                status, z, passes, change, exps, mean, extra = original(z0, t0, dt, motion, t_out)
+                if self.mode == "not_converged":
+                    status = 1
+                elif self.mode == "diverged" and extra is not None:
+                    extra = [0.5] + extra[1:]
+                return status, z, passes, change, exps, mean, extra
+            return advance
+
+        run.integrator._advance = wrapped("general")
+        slave._lean.advance = wrapped("lean")
+
+
+def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same_result():
+    """do_step's lean path is taken for the common step only, and every other one behaves as with the general
+    path alone (a twin with lean_step False): an input derivative set, a step of several internal steps, a step
+    whose history base is not the newest sample, a communication point that is not the clock's (one within
+    rounding of it: the lean path, taken from that point as the general path takes it), a step the
+    compiled kernel did not converge (fmi2Discard: False, the message logged), a compiled step that raises, an
+    output beyond its range, an input that is not finite (refused, with the general path's message). After
+    each, both are equal: return value or refusal, state, outputs, log; the lean path was taken exactly where
+    it applies."""
+    module = _module()
+    lean, twin = _slave(module, crank_speed=5.0), _slave(module, crank_speed=5.0)
+    twin.lean_step = False
+    logs = {id(lean): [], id(twin): []}
+    for s in (lean, twin):
+        s.log = (lambda key: lambda message, status=None, **kw: logs[key].append((message, status)))(id(s))
+    general, general_step = [0], lean._general_step
+
+    def counted(*args):
+        general[0] += 1
+        return general_step(*args)
+
+    lean._general_step = counted
+    vr = [_vr(lean, "crank_speed")]
+    t, compiled = 0.0, None
+
+    def step(h, speed, *, derivative=None, offset=0.0, mode="pass", lean_expected):
+        nonlocal t
+        before = general[0]
+        results = []
+        for s in (lean, twin):
+            if compiled is not None:
+                compiled[id(s)].mode = mode
+            s.set_real(vr, [speed])
+            if derivative is not None:
+                s.set_real_input_derivatives(vr, [1], [derivative])
+            try:
+                results.append(s.do_step(t + offset, h))
+            except Exception as e:
+                assert type(e).__name__ == "SlaveError", repr(e)
+                results.append(str(e))
+        assert results[0] == results[1], results
+        a, b = lean.model_state(), twin.model_state()
+        assert np.array_equal(a.pop("z"), b.pop("z")) and a == b
+        assert _outputs(lean) == _outputs(twin)
+        assert logs[id(lean)] == logs[id(twin)]
+        assert (general[0] == before) == lean_expected, (h, speed, derivative, offset, mode)
+        if results[0] is True:
+            t = lean._time
+        return results[0]
+
+    step(1e-3, 5.0, lean_expected=False)            # the first step makes the compiled step
+    compiled = {id(s): _Compiled(s) for s in (lean, twin)}
+    for k in range(10):
+        assert step(1e-3, 5.0 + 0.5 * k, lean_expected=True) is True
+    assert step(1e-3, 10.0, derivative=200.0, lean_expected=False) is True
+    assert step(1e-3, 10.2, lean_expected=True) is True
+    assert step(2.5e-3, 10.4, lean_expected=False) is True      # three internal steps
+    assert step(1e-3, 10.6, lean_expected=True) is True
+    assert step(2e-3, 10.8, lean_expected=False) is True        # t - h before the newest sample
+    assert step(2e-3, 11.0, lean_expected=True) is True         # now on it
+    assert step(3e-4, 11.2, lean_expected=True) is True
+    assert step(1e-3, 11.4, lean_expected=False) is True        # after a shorter step
+    assert step(1e-3, 11.6, offset=1e-15, lean_expected=True) is True    # within rounding of the clock
+    assert step(1e-3, 11.6, offset=1e-3, lean_expected=False).startswith("currentCommunicationPoint")
+    assert step(1e-3, 11.8, mode="not_converged", lean_expected=False) is False
+    assert "discarded" in logs[id(lean)][-1][0]
+    assert step(1e-3, 11.8, mode="raise", lean_expected=False).endswith(
+        "RuntimeError: the compiled step failed (inputs held over the step: crank_speed = 11.8 [rad/s])")
+    text = step(1e-3, 11.8, mode="diverged", lean_expected=False)
+    assert "coupler_mid_strain" in text and "0.5" in text
+    for bad in (math.nan, math.inf):
+        assert "crank_speed" in step(1e-3, bad, lean_expected=False)
+    for k in range(5):
+        assert step(1e-3, 11.8 + 0.1 * k, lean_expected=True) is True
+    assert compiled[id(lean)].calls["lean"] >= 20 and compiled[id(twin)].calls["lean"] == 0

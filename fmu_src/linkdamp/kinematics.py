@@ -72,6 +72,18 @@ class CrankMotion:
         s = t - self.t0
         return self.theta0 + self.omega0 * s + 0.5 * self.alpha * s * s, self.omega0 + self.alpha * s, self.alpha
 
+    @classmethod
+    def of_floats(cls, t0: float, theta0: float, omega0: float, alpha: float) -> "CrankMotion":
+        """CrankMotion(t0, theta0, omega0, alpha) of four finite floats that the caller has checked (the FMU's
+        per-step motion): the same object, its fields set at once instead of through the frozen dataclass's
+        __init__ and the checks of __post_init__ (which such arguments pass unchanged)."""
+        motion = _new(cls)
+        _set(motion, "__dict__", {"t0": t0, "theta0": theta0, "omega0": omega0, "alpha": alpha})
+        return motion
+
+
+_new, _set = object.__new__, object.__setattr__
+
 
 @dataclass(frozen=True)
 class PolynomialCrankMotion(CrankMotion):

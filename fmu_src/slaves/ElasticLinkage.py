@@ -60,12 +60,13 @@ are densest), so a step longer than any before still finds its base.
 """
 import math
 import operator
+import sys
 from dataclasses import fields
 
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
-from linkdamp.fourbar.kernel import OUTPUT_KEYS
+from linkdamp.fourbar.kernel import OUTPUT_KEYS, STATUS_OK
 from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
@@ -80,6 +81,11 @@ HISTORY_MAX = 64      # samples kept in all
 HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
 _TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
+_isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
+#: the outputs the lean path of ElasticLinkage.do_step writes, in its order (that of the compiled step)
+_LEAN_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
+                 "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection",
+                 "rocker_mid_deflection", "crank_angle", "rocker_angle", "crank_torque")
 
 
 def history_slope(history: list[list[float]], t: float, speed: float, h: float) -> float:
@@ -212,11 +218,27 @@ class _AmplitudeBound:
         return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
+class _Lean:
+    """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
+    _Run): the run, its integrator and the compiled step's advance (ReducedKernel.advancer), the input's
+    name and range (lo, hi as _bounds gives them), the lower and upper bounds of the outputs in the order
+    of OUTPUT_KEYS and of crank_torque_mean, internal_step [s], the amplitude bound's margin and the top
+    of Table 1's range, and each link's elastic limit [1] (coupler, rocker: OUTPUT_KEYS' first two)."""
+
+    __slots__ = ("run", "integrator", "advance", "strain_limit", "speed_lo", "speed_hi", "internal_step", "margin",
+                 "table1_hi", "elastic_c", "elastic_r")
+
+
 class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
     #: advance takes a communication step of one internal step with the compiled model in fused_step (False:
     #: always internal_steps, the general loop, which gives the same numbers; the tests compare them)
     fast_path = True
+    #: do_step takes the common step (step mode, one internal step of the compiled model, no input derivative,
+    #: the history's newest sample at or before t - h) by its lean path, the same numbers as the general
+    #: one (TableSlave.do_step and advance; False: always the general path; the tests compare them)
+    lean_step = True
+    _lean = None   # the _Lean of the current _Run (None: not made yet)
 
     def create_model(self, p):
         params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
@@ -263,6 +285,104 @@ class ElasticLinkage(TableSlave):
         if run.gaps is None:
             run.gaps = interior_gaps(run.history)
         record_kept(run.history, run.gaps, t, speed)
+
+    def do_step(self, current_time, step_size):
+        """TableSlave.do_step; the common step by a lean path with the same result (lean_step).
+
+        The lean path computes the step from the state as advance and fused_step do, checks its outputs and
+        only then commits it: no rollback snapshot, as nothing is changed before the checks pass. Anything
+        else goes to the general path, which takes the step from the same, unchanged state: a mode other
+        than step, a communication point the general path would refuse, an input derivative set (crank_acceleration),
+        a step of more than one internal step, an input or step that is not a float in range, no compiled
+        step yet (the first step makes it), a step the compiled kernel did not complete (not converged, or
+        to be re-taken in Python), an output out of its range or not finite, and any exception. Where a
+        warning may be due, step_warnings decides as after the general path (once committed)."""
+        lean, run = self._lean, self._model
+        if (lean is None or lean.run is not run or self._input_derivatives or self._mode != "step"
+                or type(step_size) is not float or not (self.lean_step and self.fast_path)):
+            return self._general_step(current_time, step_size)
+        speed, history, ok, end = self.crank_speed, run.history, False, self._time
+        try:
+            # a float input in range; one internal step (substep_count(h, internal_step) == 1), finite, > 0;
+            # current_time the end of the last step as TableSlave.do_step accepts it
+            if (type(speed) is float and lean.speed_lo <= speed <= lean.speed_hi and step_size > 0.0
+                    and step_size / lean.internal_step * (1.0 - 1e-12) <= 1.0
+                    and (current_time == end or _isclose(current_time, end, rel_tol=1e-9, abs_tol=1e-9 * step_size))):
+                tj, wj = history[-1]
+                theta = run.theta
+                # history_slope when the newest sample is the base; CrankMotion's fields finite
+                alpha = (speed - wj) / (current_time - tj) if tj <= (current_time - step_size) + SNAP * step_size else _NAN
+                if _isfinite(alpha + theta):
+                    motion = CrankMotion.of_floats(current_time, theta, speed, alpha)
+                    t_end = current_time + step_size
+                    status, z, _, _, exps, mean, extra = lean.advance(run.z, current_time + 0.0, step_size, motion,
+                                                                      t_end)
+                    if status == STATUS_OK and mean is not None and extra is not None:
+                        torque_mean = (0.0 + step_size * mean) / step_size   # fused_step's work / h
+                        # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
+                        cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
+                        lim = lean.strain_limit   # the strains' range; the other outputs: finite
+                        ok = (-lim <= cs <= lim and -lim <= rs <= lim and -lim <= csa <= lim and -lim <= csb <= lim
+                              and -lim <= rsa <= lim and -lim <= rsb <= lim
+                              and _isfinite(cd + rd + ca + ra + ct + torque_mean))
+        except Exception:   # the general path takes the step again, and refuses it with its message
+            ok = False
+        if not ok:
+            return self._general_step(current_time, step_size)
+        # commit (nothing below can fail)
+        run.motion, run.z, run.t = motion, z, t_end
+        run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
+        run.torque_mean, run.extra = torque_mean, extra
+        lean.integrator.exponentials += exps
+        if run.gaps is None:
+            run.gaps = interior_gaps(history)
+        record_kept(history, run.gaps, current_time, speed)
+        # update_outputs
+        self.coupler_mid_strain, self.rocker_mid_strain, self.coupler_mid_strain_axial = cs, rs, csa
+        self.coupler_mid_strain_bending, self.rocker_mid_strain_axial, self.rocker_mid_strain_bending = csb, rsa, rsb
+        self.coupler_mid_deflection, self.rocker_mid_deflection, self.crank_angle = cd, rd, ca
+        self.rocker_angle, self.crank_torque, self.crank_torque_mean = ra, ct, torque_mean
+        self._time = t_end
+        self._steps += 1
+        if (("table1" not in self._warned and not amp + lean.margin * q_norm <= lean.table1_hi)
+                or abs(cs) > lean.elastic_c or abs(rs) > lean.elastic_r):
+            self.log_step_warnings()   # step_warnings decides (the bound cannot tell, or a strain is beyond)
+        return True
+
+    def _general_step(self, current_time, step_size):
+        """TableSlave.do_step; then the _Lean of the run once its compiled step exists."""
+        ok = TableSlave.do_step(self, current_time, step_size)
+        run = self._model
+        if (self._lean is None or self._lean.run is not run) and run is not None:
+            self._lean = self._make_lean(run)
+        return ok
+
+    def _make_lean(self, run):
+        """The _Lean of run, or None where the lean path never applies (the full model, the general loop
+        only, no compiled step yet, another table than one Real input, outputs other than those it writes
+        or with other ranges)."""
+        integrator = run.integrator
+        advance = getattr(integrator, "_advance", None)   # ReducedIntegrator's compiled step, after its first
+        inputs = self._input_bounds
+        if run.step_with_torque is None or not self.fast_path or advance is None or len(inputs) != 1:
+            return None
+        # the outputs' ranges as the lean path checks them: the six strains within one symmetric range, the
+        # others without min/max (finite); and the compiled step's outputs those it writes
+        bounds = {v.name: (lo, hi) for v, lo, hi in self._real_outputs}
+        big = sys.float_info.max
+        lim = bounds[_LEAN_OUTPUTS[0]][1]
+        if (OUTPUT_KEYS != _LEAN_OUTPUTS or set(bounds) != set(_LEAN_OUTPUTS) | {"crank_torque_mean"}
+                or any(bounds[name] != (-lim, lim) for name in _LEAN_OUTPUTS[:6])
+                or any(bounds[name] != (-big, big) for name in _LEAN_OUTPUTS[6:] + ("crank_torque_mean",))):
+            return None
+        lean = _Lean()
+        lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
+        (_, lean.speed_lo, lean.speed_hi), = inputs
+        lean.internal_step = float(self.internal_step)
+        lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
+        limits = {output: limit for _, output, limit in run.elastic}
+        lean.elastic_c, lean.elastic_r = limits[OUTPUT_KEYS[0]], limits[OUTPUT_KEYS[1]]
+        return lean
 
     def fused_step(self, run, t: float, h: float, motion):
         """internal_steps for one internal step with the compiled fused step (run.step_with_torque):

@@ -572,11 +572,16 @@ class TableSlave(Fmi2Slave):
         self._time = current_time + step_size
         self._steps += 1
         self._input_derivatives.clear()  # they applied to this step only
+        self.log_step_warnings()
+        return True
+
+    def log_step_warnings(self) -> None:
+        """Log each cause of step_warnings not logged before (fmi2Warning, once per instance), at the
+        step's end time: do_step's last part, for a slave's own path of a step taken."""
         for cause, text in self.step_warnings():
             if cause not in self._warned:
                 self._warned.add(cause)
                 self.log(f"{text} at t = {self._time!r} s (warned once)", status=Fmi2Status.warning)
-        return True
 
     # ---- FMU state --------------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
