@@ -158,6 +158,33 @@ def test_record_kept_keeps_the_samples_of_record_and_the_gaps_of_the_history():
         assert len(kept) == module.HISTORY_MAX
 
 
+def test_the_kept_history_keeps_the_samples_of_record():
+    """KeptHistory.record (the slave's per-step record: record_kept with the gaps in an array and the sample to
+    drop found by argmin) leaves the same samples as record at every step, and its gaps are interior_gaps of
+    the history: irregular steps, a regular grid (ties), samples replaced at the same time, and from a history
+    restored full."""
+    module = _module()
+    rng = random.Random(13)
+    for grid in ("irregular", "regular", "replaced", "restored"):
+        reference, t = [[0.0, 0.0]], 0.0
+        if grid == "restored":   # a state's history: full, irregular
+            for k in range(90):
+                t += rng.choice((1e-4, 1e-3, 3e-3))
+                module.record(reference, t, float(k))
+        history = [list(s) for s in reference]
+        kept = module.KeptHistory(history)
+        for k in range(600):
+            if grid == "replaced" and k % 3 == 2:
+                pass   # the same t again: the newest sample is replaced
+            else:
+                t += 1e-3 if grid in ("regular", "replaced") else rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
+            module.record(reference, t, float(k))
+            kept.record(history, t, float(k))
+            assert history == reference, (grid, k)
+            assert kept.gaps[:len(history) - 2].tolist() == module.interior_gaps(history), (grid, k)
+        assert len(history) == module.HISTORY_MAX
+
+
 def _vr(slave, name):
     return next(vr for vr, v in slave._by_vr.items() if v.name == name)
 
@@ -421,3 +448,53 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
     for k in range(5):
         assert step(1e-3, 11.8 + 0.1 * k, lean_expected=True) is True
     assert compiled[id(lean)].calls["lean"] >= 20 and compiled[id(twin)].calls["lean"] == 0
+
+
+def test_the_lean_step_is_not_taken_where_a_method_it_stands_in_for_is_replaced():
+    """A subclass's own update_outputs, step_warnings or advance, and an update_outputs set on the instance
+    before its first step, are called at every step: the lean path (which does their work itself) is then
+    never taken, and the results are those of the replaced method."""
+    module = _module()
+
+    class Offset(module.ElasticLinkage):
+        def update_outputs(self):
+            super().update_outputs()
+            self.crank_torque += 1.0
+
+    class Warns(module.ElasticLinkage):
+        def step_warnings(self):
+            return super().step_warnings() + [("own", "a warning of its own")]
+
+    class Advances(module.ElasticLinkage):
+        calls = 0
+
+        def advance(self, t, h):
+            Advances.calls += 1
+            super().advance(t, h)
+
+    def slave_of(cls):
+        slave = cls(instance_name="own", resources=".", visible=False, logger=None)
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.crank_speed = 10.0
+        slave.exit_initialization_mode()
+        return slave
+
+    plain, offset, warns, advances = (slave_of(c) for c in (module.ElasticLinkage, Offset, Warns, Advances))
+    patched = slave_of(module.ElasticLinkage)
+    original = patched.update_outputs
+
+    def own():
+        original()
+        patched.crank_torque += 2.0
+
+    patched.update_outputs = own
+    logs = []
+    warns.log = lambda message, status=None, **kw: logs.append(message)
+    for k in range(5):
+        for s in (plain, offset, warns, advances, patched):
+            assert s.do_step(k * 1e-3, 1e-3)
+        assert offset.crank_torque == plain.crank_torque + 1.0 and patched.crank_torque == plain.crank_torque + 2.0
+    assert plain._lean is not None
+    assert offset._lean is warns._lean is advances._lean is patched._lean is None
+    assert Advances.calls == 5 and sum("a warning of its own" in m for m in logs) == 1

@@ -95,6 +95,7 @@ typedef struct {
        and gets the same lists at every step. Cleared whenever the slave object is replaced. */
     PyObject *methods[METHOD_COUNT];
     VrTuple vr_tuples[2]; /* 0: the last set, 1: the last get */
+    PyObject *mode_name;  /* the str "_mode" (slave_stepping; NULL: not made yet) */
     double last_successful_time;
     int terminated;
 } Bridge;
@@ -396,6 +397,7 @@ static void clear_call_cache(Bridge *b)
 {
     size_t i;
     for (i = 0; i < METHOD_COUNT; i++) Py_CLEAR(b->methods[i]);
+    Py_CLEAR(b->mode_name);
     for (i = 0; i < 2; i++) {
         Py_CLEAR(b->vr_tuples[i].plain);
         Py_CLEAR(b->vr_tuples[i].tuple);
@@ -597,7 +599,9 @@ static PyObject *plain_names(Bridge *b, int slot, const char *call, PyObject *vr
 /* 1 if the slave is in step mode (its _mode is "step"), else 0 (GIL held; never fails). */
 static int slave_stepping(Bridge *b)
 {
-    PyObject *mode = PyObject_GetAttrString(b->slave, "_mode");
+    PyObject *mode;
+    if (b->mode_name == NULL) b->mode_name = PyUnicode_InternFromString("_mode"); /* once, not a str per call */
+    mode = b->mode_name != NULL ? PyObject_GetAttr(b->slave, b->mode_name) : NULL;
     int stepping = mode != NULL && PyUnicode_Check(mode) && PyUnicode_CompareWithASCIIString(mode, "step") == 0;
     Py_XDECREF(mode);
     if (PyErr_Occurred()) PyErr_Clear();

@@ -82,6 +82,11 @@ HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
 _TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
 _isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
+#: the methods whose work the lean path of ElasticLinkage.do_step does itself (it applies only with these
+#: as this module defines them, _LEAN_OWN: on the class, not replaced on it or set on the instance, when
+#: its _Lean is made)
+_LEAN_STANDS_IN = ("advance", "crank_acceleration", "fused_step", "internal_steps", "update_outputs", "step_warnings",
+                   "substep_count", "rollback_state", "set_model_state", "log_step_warnings", "_check_outputs")
 #: the outputs the lean path of ElasticLinkage.do_step writes, in its order (that of the compiled step)
 _LEAN_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
                  "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection",
@@ -152,6 +157,47 @@ def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: 
             gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
 
 
+class KeptHistory:
+    """record_kept for the slave's history, its interior gaps kept in a float array: the same samples as record.
+
+    Made from a history, then record(history, t, speed) at every step taken, with nothing else changing the
+    history in between (a restored state makes a new one). ``gaps`` holds interior_gaps(history) in its first
+    len(history) - 2 entries. Once the history is full (HISTORY_MAX samples), each record appends a sample
+    and drops one: the interior sample outside the newest HISTORY_RECENT with the smallest gap, the oldest
+    of equals, which record_kept finds by comparing Python floats and here argmin finds in the array (the
+    same doubles; argmin returns the first of equal minima). A history shorter than full (or the newest
+    sample replaced) takes record_kept itself."""
+
+    __slots__ = ("gaps", "_head")
+
+    def __init__(self, history: list[list[float]]):
+        self.gaps = np.zeros(HISTORY_MAX + 1)
+        self._set(interior_gaps(history))
+
+    def _set(self, gaps: list[float]) -> None:
+        self.gaps[:len(gaps)] = gaps
+        self._head = self.gaps[:HISTORY_MAX - HISTORY_RECENT]   # record_kept's head once full (a view)
+
+    def record(self, history: list[list[float]], t: float, speed: float) -> None:
+        """record_kept(history, gaps, t, speed) with gaps = interior_gaps(history)."""
+        n = len(history)
+        if n != HISTORY_MAX or history[-1][0] == t:
+            gaps = self.gaps[:max(0, n - 2)].tolist()
+            record_kept(history, gaps, t, speed)
+            self._set(gaps)
+            return
+        gaps = self.gaps
+        history.append([t, speed])
+        gaps[n - 2] = t - history[-3][0]   # the previous newest sample is interior now
+        i = 1 + int(self._head.argmin())   # the first (oldest) of equal gaps, as record_kept
+        del history[i]
+        gaps[i - 1:n - 2] = gaps[i:n - 1]
+        if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
+            gaps[i - 2] = history[i][0] - history[i - 2][0]
+        if i <= n - 2:
+            gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
+
+
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
     and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring).
@@ -160,17 +206,28 @@ class _Run:
     model, else None), ``step_with_torque`` (ReducedIntegrator.step_with_torque, else None: the step, its
     step-mean torque and at the last internal step the outputs in one compiled call) and ``extra``, the
     outputs and rocker strain amplitude it computed for the current state (None: none; not state, a
-    restored state computes them), ``gaps`` (interior_gaps of the history, kept in step by record_kept; None:
-    to be computed) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
+    restored state computes them), ``kept`` (the KeptHistory that records into the history; None: to be made) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
 
     z is never changed in place (each step and each restored state assign a new array): the rollback
-    snapshot holds it by reference."""
+    snapshot holds it by reference. ``motion`` (the CrankMotion of the last step) is made when it is first
+    read after a lean step of ElasticLinkage.do_step, which keeps only its four fields (``_motion_of``)."""
+
+    @property
+    def motion(self):
+        motion = self._motion
+        if motion is None:   # after a lean step: its fields, finite floats
+            motion = self._motion = CrankMotion.of_floats(*self._motion_of)
+        return motion
+
+    @motion.setter
+    def motion(self, motion):
+        self._motion = motion
 
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
-        self.gaps = None
+        self.kept = None
         self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
         self.limits = link_limits(model.params)   # fixed parameters: once per model, not per step
         self.elastic = tuple((link, f"{link}_mid_strain", self.limits[f"elastic_limit_{link}"])
@@ -218,15 +275,22 @@ class _AmplitudeBound:
         return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
+class _Motion:
+    """The fields of a CrankMotion (t0 [s], theta0 [rad], omega0 [rad/s], alpha [rad/s²]), set anew for each
+    lean step: what the compiled step (ReducedKernel.advancer) reads of its motion."""
+
+    __slots__ = ("t0", "theta0", "omega0", "alpha")
+
+
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
-    _Run): the run, its integrator and the compiled step's advance (ReducedKernel.advancer), the input's
-    name and range (lo, hi as _bounds gives them), the lower and upper bounds of the outputs in the order
-    of OUTPUT_KEYS and of crank_torque_mean, internal_step [s], the amplitude bound's margin and the top
-    of Table 1's range, and each link's elastic limit [1] (coupler, rocker: OUTPUT_KEYS' first two)."""
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the _Motion it
+    is handed, the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
+    internal_step [s], the amplitude bound's margin and the top of Table 1's range, and each link's elastic
+    limit [1] (coupler, rocker)."""
 
-    __slots__ = ("run", "integrator", "advance", "strain_limit", "speed_lo", "speed_hi", "internal_step", "margin",
-                 "table1_hi", "elastic_c", "elastic_r")
+    __slots__ = ("run", "integrator", "advance", "motion", "strain_limit", "speed_lo", "speed_hi", "internal_step",
+                 "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
 class ElasticLinkage(TableSlave):
@@ -282,9 +346,9 @@ class ElasticLinkage(TableSlave):
         run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
         run.torque_mean = work / h
         run.extra = extra
-        if run.gaps is None:
-            run.gaps = interior_gaps(run.history)
-        record_kept(run.history, run.gaps, t, speed)
+        if run.kept is None:
+            run.kept = KeptHistory(run.history)
+        run.kept.record(run.history, t, speed)
 
     def do_step(self, current_time, step_size):
         """TableSlave.do_step; the common step by a lean path with the same result (lean_step).
@@ -313,7 +377,8 @@ class ElasticLinkage(TableSlave):
                 # history_slope when the newest sample is the base; CrankMotion's fields finite
                 alpha = (speed - wj) / (current_time - tj) if tj <= (current_time - step_size) + SNAP * step_size else _NAN
                 if _isfinite(alpha + theta):
-                    motion = CrankMotion.of_floats(current_time, theta, speed, alpha)
+                    motion = lean.motion   # the four fields the compiled step reads (CrankMotion's)
+                    motion.t0, motion.theta0, motion.omega0, motion.alpha = current_time, theta, speed, alpha
                     t_end = current_time + step_size
                     status, z, _, _, exps, mean, extra = lean.advance(run.z, current_time + 0.0, step_size, motion,
                                                                       t_end)
@@ -330,13 +395,13 @@ class ElasticLinkage(TableSlave):
         if not ok:
             return self._general_step(current_time, step_size)
         # commit (nothing below can fail)
-        run.motion, run.z, run.t = motion, z, t_end
+        run._motion, run._motion_of, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
         run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
         run.torque_mean, run.extra = torque_mean, extra
         lean.integrator.exponentials += exps
-        if run.gaps is None:
-            run.gaps = interior_gaps(history)
-        record_kept(history, run.gaps, current_time, speed)
+        if run.kept is None:
+            run.kept = KeptHistory(history)
+        run.kept.record(history, current_time, speed)
         # update_outputs
         self.coupler_mid_strain, self.rocker_mid_strain, self.coupler_mid_strain_axial = cs, rs, csa
         self.coupler_mid_strain_bending, self.rocker_mid_strain_axial, self.rocker_mid_strain_bending = csb, rsa, rsb
@@ -360,12 +425,15 @@ class ElasticLinkage(TableSlave):
     def _make_lean(self, run):
         """The _Lean of run, or None where the lean path never applies (the full model, the general loop
         only, no compiled step yet, another table than one Real input, outputs other than those it writes
-        or with other ranges)."""
+        or with other ranges, one of the methods it stands in for replaced, _LEAN_STANDS_IN)."""
         integrator = run.integrator
         advance = getattr(integrator, "_advance", None)   # ReducedIntegrator's compiled step, after its first
         inputs = self._input_bounds
         if run.step_with_torque is None or not self.fast_path or advance is None or len(inputs) != 1:
             return None
+        own = vars(self)
+        if any(name in own or getattr(type(self), name) is not f for name, f in zip(_LEAN_STANDS_IN, _LEAN_OWN)):
+            return None   # a method the lean path stands in for is another (a subclass's, a patched one)
         # the outputs' ranges as the lean path checks them: the six strains within one symmetric range, the
         # others without min/max (finite); and the compiled step's outputs those it writes
         bounds = {v.name: (lo, hi) for v, lo, hi in self._real_outputs}
@@ -377,6 +445,7 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
+        lean.motion = _Motion()
         (_, lean.speed_lo, lean.speed_hi), = inputs
         lean.internal_step = float(self.internal_step)
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
@@ -495,6 +564,10 @@ class ElasticLinkage(TableSlave):
         run.t, run.theta = float(state["t"]), float(state["theta"])
         run.motion = CrankMotion(*state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
-        run.gaps = None
+        run.kept = None
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
         run.extra = None
+
+
+#: ElasticLinkage's own methods of _LEAN_STANDS_IN (as defined here, before anything may replace them)
+_LEAN_OWN = tuple(getattr(ElasticLinkage, name) for name in _LEAN_STANDS_IN)

@@ -292,10 +292,11 @@ class ReducedKernel:
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
-        call, pack, copyto = self.lib.ldk_advance_block, struct.Struct("8d").pack_into, np.copyto
+        call, pack = self.lib.ldk_advance_block, struct.Struct("8d").pack_into
 
         def advance(z0, t0, dt, motion, t_out):
-            copyto(z_in, z0)      # into buffers of known addresses (an ndarray's .ctypes costs more than the copy)
+            z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
+            #                       the slice assignment less than np.copyto's dispatch)
             if t_out is None:
                 pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             else:
