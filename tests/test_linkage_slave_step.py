@@ -159,13 +159,13 @@ def test_record_kept_keeps_the_samples_of_record_and_the_gaps_of_the_history():
 
 
 def test_the_kept_history_keeps_the_samples_of_record():
-    """KeptHistory.record (the slave's per-step record: record_kept with the gaps in an array and the sample to
-    drop found by argmin) leaves the same samples as record at every step, and its gaps are interior_gaps of
-    the history: irregular steps, a regular grid (ties), samples replaced at the same time, and from a history
-    restored full."""
+    """KeptHistory.record (the slave's per-step record: record_kept with the smallest gap of the unchanged
+    older part kept between records) leaves the same samples as record at every step, its gaps are
+    interior_gaps of the history, and what it keeps is the smallest gap of that part and its first place:
+    irregular steps, a regular grid (ties), samples replaced at the same time, a history restored full."""
     module = _module()
     rng = random.Random(13)
-    for grid in ("irregular", "regular", "replaced", "restored"):
+    for grid in ("irregular", "regular", "replaced", "restored", "mixed"):
         reference, t = [[0.0, 0.0]], 0.0
         if grid == "restored":   # a state's history: full, irregular
             for k in range(90):
@@ -173,15 +173,21 @@ def test_the_kept_history_keeps_the_samples_of_record():
                 module.record(reference, t, float(k))
         history = [list(s) for s in reference]
         kept = module.KeptHistory(history)
-        for k in range(600):
+        for k in range(1500):
             if grid == "replaced" and k % 3 == 2:
                 pass   # the same t again: the newest sample is replaced
+            elif grid in ("regular", "replaced") or (grid == "mixed" and (k // 100) % 2 == 0):
+                t += 1e-3
             else:
-                t += 1e-3 if grid in ("regular", "replaced") else rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
+                t += rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
             module.record(reference, t, float(k))
             kept.record(history, t, float(k))
             assert history == reference, (grid, k)
-            assert kept.gaps[:len(history) - 2].tolist() == module.interior_gaps(history), (grid, k)
+            gaps = module.interior_gaps(history)
+            assert kept.gaps == gaps, (grid, k)
+            if kept._end:
+                part = gaps[:kept._end]
+                assert kept._min == min(part) and kept._arg == part.index(min(part)), (grid, k)
         assert len(history) == module.HISTORY_MAX
 
 
@@ -346,9 +352,9 @@ def test_the_binary_is_offered_direct_access_only_where_the_slaves_call_does_no_
 
 class _Compiled:
     """A slave's compiled step (its ReducedIntegrator's advance) wrapped for the general path and for the lean
-    path alike: mode "pass" (as it is), "diverged" (coupler_mid_strain 0.5, beyond its range), "not_converged"
-    (the kernel's status of an iteration that did not converge), "raise" (a RuntimeError); the calls counted
-    per path."""
+    path alike: mode "pass" (as it is), "diverged" (coupler_mid_strain 0.5, beyond its range), "nan" (a NaN
+    coupler_mid_strain_bending), "inf" (an infinite crank_torque), "not_converged" (the kernel's status of an
+    iteration that did not converge), "raise" (a RuntimeError); the calls counted per path."""
 
     def __init__(self, slave):
         run = slave.model
@@ -366,6 +372,10 @@ class _Compiled:
                     status = 1
                 elif self.mode == "diverged" and extra is not None:
                     extra = [0.5] + extra[1:]
+                elif self.mode == "nan" and extra is not None:   # a strain (not the first) not a number
+                    extra = extra[:3] + [math.nan] + extra[4:]
+                elif self.mode == "inf" and extra is not None:   # crank_torque, an output without a range
+                    extra = extra[:10] + [math.inf] + extra[11:]
                 return status, z, passes, change, exps, mean, extra
             return advance
 
@@ -379,7 +389,7 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
     whose history base is not the newest sample, a communication point that is not the clock's (one within
     rounding of it: the lean path, taken from that point as the general path takes it), a step the
     compiled kernel did not converge (fmi2Discard: False, the message logged), a compiled step that raises, an
-    output beyond its range, an input that is not finite (refused, with the general path's message). After
+    output beyond its range, a NaN or infinite output, an input that is not finite (refused, with the general path's message). After
     each, both are equal: return value or refusal, state, outputs, log; the lean path was taken exactly where
     it applies."""
     module = _module()
@@ -398,7 +408,7 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
     vr = [_vr(lean, "crank_speed")]
     t, compiled = 0.0, None
 
-    def step(h, speed, *, derivative=None, offset=0.0, mode="pass", lean_expected):
+    def step(h, speed, *, derivative=None, order=1, offset=0.0, mode="pass", lean_expected):
         nonlocal t
         before = general[0]
         results = []
@@ -407,7 +417,7 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
                 compiled[id(s)].mode = mode
             s.set_real(vr, [speed])
             if derivative is not None:
-                s.set_real_input_derivatives(vr, [1], [derivative])
+                s.set_real_input_derivatives(vr, [order], [derivative])
             try:
                 results.append(s.do_step(t + offset, h))
             except Exception as e:
@@ -428,6 +438,7 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
     for k in range(10):
         assert step(1e-3, 5.0 + 0.5 * k, lean_expected=True) is True
     assert step(1e-3, 10.0, derivative=200.0, lean_expected=False) is True
+    assert step(1e-3, 10.1, derivative=-3e3, order=2, lean_expected=False) is True   # the speed polynomial's
     assert step(1e-3, 10.2, lean_expected=True) is True
     assert step(2.5e-3, 10.4, lean_expected=False) is True      # three internal steps
     assert step(1e-3, 10.6, lean_expected=True) is True
@@ -443,6 +454,10 @@ def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same
         "RuntimeError: the compiled step failed (inputs held over the step: crank_speed = 11.8 [rad/s])")
     text = step(1e-3, 11.8, mode="diverged", lean_expected=False)
     assert "coupler_mid_strain" in text and "0.5" in text
+    text = step(1e-3, 11.8, mode="nan", lean_expected=False)
+    assert "coupler_mid_strain_bending" in text and "nan" in text
+    text = step(1e-3, 11.8, mode="inf", lean_expected=False)
+    assert "crank_torque" in text and "inf" in text
     for bad in (math.nan, math.inf):
         assert "crank_speed" in step(1e-3, bad, lean_expected=False)
     for k in range(5):

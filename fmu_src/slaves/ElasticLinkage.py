@@ -7,7 +7,17 @@ acceleration α_k,
 
 so the inertia loads of the crank's acceleration enter the step
 (a linkdamp.kinematics.CrankMotion, the model's input) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
-ω_k is the crank_speed input at t_k. α_k is, in this order:
+When the master also set the second and/or third derivative of crank_speed for the step
+(fmi2SetRealInputDerivatives, orders 2 and 3: j_k = d²ω/dt², σ_k = d³ω/dt³ at t_k), the speed over
+the step is their Taylor polynomial
+
+    ω(t) = ω_k + α_k s + j_k s² / 2 + σ_k s³ / 6,   s = t − t_k,
+
+(a linkdamp.kinematics.PolynomialCrankMotion, a missing order taken as 0), θ its exact integral, and
+every internal step (internal_step below the communication step: substeps) evaluates the crank state
+(θ, ω, α) of that polynomial at its own points, in the compiled step too. Like the first derivative they
+apply to the next doStep only; a refused or discarded doStep leaves them set. ω_k is the crank_speed
+input at t_k. α_k is, in this order:
 
 1. the first derivative of crank_speed the master set for this step with
    fmi2SetRealInputDerivatives (order 1; it applies to the next doStep only);
@@ -70,10 +80,10 @@ from linkdamp.fourbar.kernel import OUTPUT_KEYS, STATUS_OK
 from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
-from linkdamp.kinematics import CrankMotion
+from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
-from linkdamp_fmi.base import TableSlave, _check_run_state, _finite_number
-from linkdamp_fmi.tables import ELASTIC_LINKAGE, ITERATION_SCHEMES
+from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_number
+from linkdamp_fmi.tables import CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -158,44 +168,59 @@ def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: 
 
 
 class KeptHistory:
-    """record_kept for the slave's history, its interior gaps kept in a float array: the same samples as record.
+    """record_kept for the slave's history, the smallest gap's search kept short: the same samples as record.
 
     Made from a history, then record(history, t, speed) at every step taken, with nothing else changing the
-    history in between (a restored state makes a new one). ``gaps`` holds interior_gaps(history) in its first
-    len(history) - 2 entries. Once the history is full (HISTORY_MAX samples), each record appends a sample
-    and drops one: the interior sample outside the newest HISTORY_RECENT with the smallest gap, the oldest
-    of equals, which record_kept finds by comparing Python floats and here argmin finds in the array (the
-    same doubles; argmin returns the first of equal minima). A history shorter than full (or the newest
-    sample replaced) takes record_kept itself."""
+    history in between (a restored state makes a new one); ``gaps`` is interior_gaps(history). Once the
+    history is full (HISTORY_MAX samples), each record appends a sample and drops one: the interior sample
+    outside the newest HISTORY_RECENT with the smallest gap, the oldest of equals, which record_kept finds
+    by a search of all HISTORY_MAX - HISTORY_RECENT of them. A drop changes no gap before the dropped
+    sample's older neighbour: the smallest of those (its value and first place) is kept, and the next search
+    compares it with the gaps after them only (on a regular grid the sample dropped is nearly always the
+    newest searched, so that part is two gaps long). A history shorter than full (or the newest sample
+    replaced) takes record_kept itself."""
 
-    __slots__ = ("gaps", "_head")
+    __slots__ = ("gaps", "_end", "_min", "_arg")   # min(gaps[:_end]) = _min, first at _arg (_end 0: none kept)
 
     def __init__(self, history: list[list[float]]):
-        self.gaps = np.zeros(HISTORY_MAX + 1)
-        self._set(interior_gaps(history))
-
-    def _set(self, gaps: list[float]) -> None:
-        self.gaps[:len(gaps)] = gaps
-        self._head = self.gaps[:HISTORY_MAX - HISTORY_RECENT]   # record_kept's head once full (a view)
+        self.gaps = interior_gaps(history)
+        self._end = 0
 
     def record(self, history: list[list[float]], t: float, speed: float) -> None:
-        """record_kept(history, gaps, t, speed) with gaps = interior_gaps(history)."""
-        n = len(history)
-        if n != HISTORY_MAX or history[-1][0] == t:
-            gaps = self.gaps[:max(0, n - 2)].tolist()
-            record_kept(history, gaps, t, speed)
-            self._set(gaps)
-            return
+        """record_kept(history, self.gaps, t, speed)."""
         gaps = self.gaps
+        if len(history) != HISTORY_MAX or history[-1][0] == t:
+            record_kept(history, gaps, t, speed)
+            self._end = 0
+            return
         history.append([t, speed])
-        gaps[n - 2] = t - history[-3][0]   # the previous newest sample is interior now
-        i = 1 + int(self._head.argmin())   # the first (oldest) of equal gaps, as record_kept
-        del history[i]
-        gaps[i - 1:n - 2] = gaps[i:n - 1]
+        gaps.append(t - history[-3][0])   # the previous newest sample is interior now
+        end = self._end                    # gaps[:end]: unchanged since their smallest was found
+        rest = gaps[end:HISTORY_MAX - HISTORY_RECENT]   # with gaps[:end], record_kept's head (never empty)
+        low = min(rest)
+        if end and self._min <= low:
+            d, kept = self._arg, False     # the oldest of the smallest is in the kept part
+        else:
+            d, kept = end + rest.index(low), True
+        i = d + 1                          # the sample dropped (gaps[d] its gap)
+        del history[i], gaps[d]
         if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
             gaps[i - 2] = history[i][0] - history[i - 2][0]
-        if i <= n - 2:
+        if i <= len(history) - 2:
             gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
+        unchanged = max(0, d - 1)          # gaps[:d - 1]: neither moved nor changed by the drop
+        if kept and unchanged >= end:      # the kept part and the searched gaps before d - 1
+            more = gaps[end:unchanged]
+            if more:
+                m = min(more)
+                if not end or m < self._min:
+                    self._min, self._arg = m, end + more.index(m)
+        elif not (end and self._arg < unchanged):   # else the kept smallest is still that of gaps[:unchanged]
+            if unchanged:
+                part = gaps[:unchanged]
+                self._min = min(part)
+                self._arg = part.index(self._min)
+        self._end = unchanged
 
 
 class _Run:
@@ -210,13 +235,13 @@ class _Run:
 
     z is never changed in place (each step and each restored state assign a new array): the rollback
     snapshot holds it by reference. ``motion`` (the CrankMotion of the last step) is made when it is first
-    read after a lean step of ElasticLinkage.do_step, which keeps only its four fields (``_motion_of``)."""
+    read after a lean step of ElasticLinkage.do_step, which keeps only its four fields (``_motion_args``)."""
 
     @property
     def motion(self):
         motion = self._motion
         if motion is None:   # after a lean step: its fields, finite floats
-            motion = self._motion = CrankMotion.of_floats(*self._motion_of)
+            motion = self._motion = CrankMotion.of_floats(*self._motion_args)
         return motion
 
     @motion.setter
@@ -236,6 +261,25 @@ class _Run:
         self.bound = _AmplitudeBound(model) if reduced else None
         self.step_with_torque = integrator.step_with_torque if isinstance(integrator, ReducedIntegrator) else None
         self.extra = None
+        #: (d²ω/dt² [rad/s³] or None, d³ω/dt³ [rad/s⁴] or None) set for the next doStep, or None (none set):
+        #: part of the physics' state while set, so that a refused step restores them with it
+        self.speed_derivatives = None
+
+
+_ORDER_NAMES = {1: "first", 2: "second", 3: "third"}
+_SPEED_VR = next(i for i, v in enumerate(ELASTIC_LINKAGE.variables) if v.name == "crank_speed")   # its valueReference
+
+
+def _motion_of(fields: list[float]):
+    """The crank motion of a state's "motion" entry: 4 fields a CrankMotion, 6 a PolynomialCrankMotion."""
+    return CrankMotion(*fields) if len(fields) == 4 else PolynomialCrankMotion(*fields)
+
+
+def _motion_fields(m) -> list[float]:
+    """A state's "motion" entry of the crank motion m (the inverse of _motion_of)."""
+    if type(m) is CrankMotion:
+        return [m.t0, m.theta0, m.omega0, m.alpha]
+    return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate]
 
 
 class _AmplitudeBound:
@@ -275,22 +319,16 @@ class _AmplitudeBound:
         return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
-class _Motion:
-    """The fields of a CrankMotion (t0 [s], theta0 [rad], omega0 [rad/s], alpha [rad/s²]), set anew for each
-    lean step: what the compiled step (ReducedKernel.advancer) reads of its motion."""
-
-    __slots__ = ("t0", "theta0", "omega0", "alpha")
-
-
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
-    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the _Motion it
-    is handed, the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the CrankMotion
+    it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each step; it is
+    never handed out, run.motion is made from the fields when read), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
     internal_step [s], the amplitude bound's margin and the top of Table 1's range, and each link's elastic
     limit [1] (coupler, rocker)."""
 
-    __slots__ = ("run", "integrator", "advance", "motion", "strain_limit", "speed_lo", "speed_hi", "internal_step",
-                 "margin", "table1_hi", "elastic_c", "elastic_r")
+    __slots__ = ("run", "integrator", "advance", "motion", "motion_fields", "strain_limit", "speed_lo", "speed_hi",
+                 "internal_step", "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
 class ElasticLinkage(TableSlave):
@@ -324,8 +362,37 @@ class ElasticLinkage(TableSlave):
                     speed)
 
     def set_real_input_derivatives(self, vrs, orders, values):
-        """fmi2SetRealInputDerivatives: der(crank_speed), order 1, for the next doStep."""
-        self.accept_input_derivatives(vrs, orders, values)
+        """fmi2SetRealInputDerivatives: the derivatives of crank_speed of orders 1 to 3 for the next doStep
+        (module docstring), each within CRANK_SPEED_DERIVATIVE_LIMITS; all or nothing. Orders 2 and 3 need
+        the initialized instance (after fmi2ExitInitializationMode), order 1 is taken in initialization mode
+        too."""
+        if not (len(vrs) == len(orders) == len(values)):
+            raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders, {len(values)} values")
+        first, higher = [], {}
+        for vr, order, value in zip(vrs, orders, values):
+            if vr == _SPEED_VR and (isinstance(order, bool) or order not in (1, 2, 3)):
+                raise SlaveError(f"input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial "
+                                 f"of the step), got {order!r}")
+            if order == 1 or vr != _SPEED_VR:
+                first.append((vr, order, value))   # the base's checks and messages (the input, its range)
+                continue
+            bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or abs(value) > bound):
+                raise SlaveError(f"{_ORDER_NAMES[order]} derivative of input crank_speed must be in "
+                                 f"[{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+            higher[order] = float(value)
+        if higher and self._model is None:
+            raise SlaveError(f"fmi2SetRealInputDerivatives of order {min(higher)} of crank_speed before "
+                             f"fmi2ExitInitializationMode: orders 2 and 3 are taken by the initialized instance")
+        if first:
+            self.accept_input_derivatives(*(list(x) for x in zip(*first)))
+        if higher:
+            run = self._model
+            pending = list(run.speed_derivatives or (None, None))
+            for order, value in higher.items():
+                pending[order - 2] = value
+            run.speed_derivatives = tuple(pending)
 
     def crank_acceleration(self, t: float, h: float) -> float:
         """α_k [rad/s²] of the step from t [s] by h [s] (module docstring)."""
@@ -337,13 +404,21 @@ class ElasticLinkage(TableSlave):
     def advance(self, t, h):
         run, speed = self._model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
-        motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
+        higher = run.speed_derivatives
+        if higher is None:
+            motion = run.motion = CrankMotion(t, run.theta, speed, alpha)
+            theta1 = run.theta + speed * h + 0.5 * alpha * h * h
+        else:   # the Taylor polynomial of the derivatives set for this step (they apply to it only)
+            run.speed_derivatives = None
+            motion = run.motion = PolynomialCrankMotion.from_speed_derivatives(t, run.theta, speed, (alpha,) + higher)
+            j, q = motion.jerk, motion.jerk_rate
+            theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * q / 24.0)))
         run.extra = None
         if run.step_with_torque is not None and self.substep_count(h, self.internal_step) == 1 and self.fast_path:
             z, work, extra = self.fused_step(run, t, h, motion)
         else:
             z, work, extra = self.internal_steps(run, t, h, motion)
-        run.z, run.t, run.theta = z, t + h, run.theta + speed * h + 0.5 * alpha * h * h
+        run.z, run.t, run.theta = z, t + h, theta1
         run.torque_mean = work / h
         run.extra = extra
         if run.kept is None:
@@ -356,14 +431,15 @@ class ElasticLinkage(TableSlave):
         The lean path computes the step from the state as advance and fused_step do, checks its outputs and
         only then commits it: no rollback snapshot, as nothing is changed before the checks pass. Anything
         else goes to the general path, which takes the step from the same, unchanged state: a mode other
-        than step, a communication point the general path would refuse, an input derivative set (crank_acceleration),
-        a step of more than one internal step, an input or step that is not a float in range, no compiled
+        than step, a communication point the general path would refuse, an input derivative of any order set
+        (crank_acceleration, speed_derivatives), a step of more than one internal step, an input or step that
+        is not a float in range, no compiled
         step yet (the first step makes it), a step the compiled kernel did not complete (not converged, or
         to be re-taken in Python), an output out of its range or not finite, and any exception. Where a
         warning may be due, step_warnings decides as after the general path (once committed)."""
         lean, run = self._lean, self._model
-        if (lean is None or lean.run is not run or self._input_derivatives or self._mode != "step"
-                or type(step_size) is not float or not (self.lean_step and self.fast_path)):
+        if (lean is None or lean.run is not run or self._input_derivatives or run.speed_derivatives is not None
+                or self._mode != "step" or type(step_size) is not float or not (self.lean_step and self.fast_path)):
             return self._general_step(current_time, step_size)
         speed, history, ok, end = self.crank_speed, run.history, False, self._time
         try:
@@ -377,8 +453,9 @@ class ElasticLinkage(TableSlave):
                 # history_slope when the newest sample is the base; CrankMotion's fields finite
                 alpha = (speed - wj) / (current_time - tj) if tj <= (current_time - step_size) + SNAP * step_size else _NAN
                 if _isfinite(alpha + theta):
-                    motion = lean.motion   # the four fields the compiled step reads (CrankMotion's)
-                    motion.t0, motion.theta0, motion.omega0, motion.alpha = current_time, theta, speed, alpha
+                    motion = lean.motion   # the lean path's own CrankMotion, its fields those of this step
+                    fields = lean.motion_fields
+                    fields["t0"], fields["theta0"], fields["omega0"], fields["alpha"] = current_time, theta, speed, alpha
                     t_end = current_time + step_size
                     status, z, _, _, exps, mean, extra = lean.advance(run.z, current_time + 0.0, step_size, motion,
                                                                       t_end)
@@ -386,16 +463,16 @@ class ElasticLinkage(TableSlave):
                         torque_mean = (0.0 + step_size * mean) / step_size   # fused_step's work / h
                         # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
                         cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
-                        lim = lean.strain_limit   # the strains' range; the other outputs: finite
-                        ok = (-lim <= cs <= lim and -lim <= rs <= lim and -lim <= csa <= lim and -lim <= csb <= lim
-                              and -lim <= rsa <= lim and -lim <= rsb <= lim
-                              and _isfinite(cd + rd + ca + ra + ct + torque_mean))
+                        # the six strains within ±strain_limit, every output finite (a NaN in the strains
+                        # escapes max but not the sum; a sum that overflows sends a finite step to the general path)
+                        ok = (max(map(abs, extra[:6])) <= lean.strain_limit
+                              and _isfinite(sum(extra, torque_mean)))
         except Exception:   # the general path takes the step again, and refuses it with its message
             ok = False
         if not ok:
             return self._general_step(current_time, step_size)
         # commit (nothing below can fail)
-        run._motion, run._motion_of, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
+        run._motion, run._motion_args, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
         run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
         run.torque_mean, run.extra = torque_mean, extra
         lean.integrator.exponentials += exps
@@ -445,7 +522,8 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
-        lean.motion = _Motion()
+        lean.motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
+        lean.motion_fields = vars(lean.motion)
         (_, lean.speed_lo, lean.speed_hi), = inputs
         lean.internal_step = float(self.internal_step)
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
@@ -522,29 +600,46 @@ class ElasticLinkage(TableSlave):
         return out
 
     def model_state(self):
-        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one);
+        # "speed_derivatives" only while orders 2 and 3 are set for the next doStep
         run = self.model
-        m = run.motion
-        return {"z": run.z, "t": run.t, "theta": run.theta, "motion": [m.t0, m.theta0, m.omega0, m.alpha],
-                "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
+        state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
+                 "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
+        if run.speed_derivatives is not None:
+            state["speed_derivatives"] = list(run.speed_derivatives)
+        return state
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
         # place (record_kept, set_model_state), so a copy of its list keeps them; z by reference (_Run)
         run = self._model
-        m = run.motion
-        return {"z": run.z, "t": run.t, "theta": run.theta,
-                "motion": [m.t0, m.theta0, m.omega0, m.alpha], "history": list(run.history),
-                "torque_mean": run.torque_mean}
+        state = {"z": run.z, "t": run.t, "theta": run.theta,
+                 "motion": _motion_fields(run.motion), "history": list(run.history),
+                 "torque_mean": run.torque_mean}
+        if run.speed_derivatives is not None:
+            state["speed_derivatives"] = list(run.speed_derivatives)
+        return state
 
     def check_model_state(self, run, state, time):
         z, t = _check_run_state(state, {"z", "t", "theta", "motion", "history", "torque_mean"}, run.model.n_dof,
                                 "elastic displacements and velocities", time)
         theta = _finite_number(state["theta"], "theta")
         motion = state["motion"]
-        if not (isinstance(motion, list) and len(motion) == 4):
-            raise ValueError(f"motion must be [t0, theta0, omega0, alpha], got {motion!r}")
+        if not (isinstance(motion, list) and len(motion) in (4, 6)):
+            raise ValueError(f"motion must be [t0, theta0, omega0, alpha] or [t0, theta0, omega0, alpha, jerk, "
+                             f"jerk_rate], got {motion!r}")
         motion = [_finite_number(m, "motion") for m in motion]
+        pending = state.get("speed_derivatives")
+        if pending is not None:
+            if not (isinstance(pending, list) and len(pending) == 2):
+                raise ValueError(f"speed_derivatives must be [d2 crank_speed, d3 crank_speed] (each a number or "
+                                 f"None), got {pending!r}")
+            for order, value in zip((2, 3), pending):
+                bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
+                if value is not None and not abs(_finite_number(value, "speed_derivatives")) <= bound:
+                    raise ValueError(f"speed_derivatives: the {_ORDER_NAMES[order]} derivative of crank_speed "
+                                     f"must be in [{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+            pending = tuple(None if v is None else float(v) for v in pending)
         history = state["history"]
         if not (isinstance(history, list) and 1 <= len(history) <= HISTORY_MAX
                 and all(isinstance(s, list) and len(s) == 2 for s in history)):
@@ -556,17 +651,20 @@ class ElasticLinkage(TableSlave):
             raise ValueError(f"history times must increase and not pass t = {t!r} s")
         mean = state["torque_mean"]
         mean = None if mean is None else _finite_number(mean, "torque_mean")
-        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean}
+        return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean,
+                "speed_derivatives": pending}
 
     def set_model_state(self, state):
         run = self.model
         run.z = np.array(state["z"], dtype=float)
         run.t, run.theta = float(state["t"]), float(state["theta"])
-        run.motion = CrankMotion(*state["motion"])
+        run.motion = _motion_of(state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
         run.kept = None
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
         run.extra = None
+        pending = state.get("speed_derivatives")
+        run.speed_derivatives = None if pending is None else tuple(pending)
 
 
 #: ElasticLinkage's own methods of _LEAN_STANDS_IN (as defined here, before anything may replace them)
