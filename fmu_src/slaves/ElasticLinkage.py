@@ -70,12 +70,13 @@ are densest), so a step longer than any before still finds its base.
 """
 import math
 import operator
+import sys
 from dataclasses import fields
 
 import numpy as np
 
 from linkdamp.fourbar import FourBarModel, FourBarParameters
-from linkdamp.fourbar.kernel import OUTPUT_KEYS
+from linkdamp.fourbar.kernel import OUTPUT_KEYS, STATUS_OK
 from linkdamp.fourbar.outputs import step_mean_crank_torque
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
@@ -90,6 +91,16 @@ HISTORY_MAX = 64      # samples kept in all
 HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
 _TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
+_isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
+#: the methods whose work the lean path of ElasticLinkage.do_step does itself (it applies only with these
+#: as this module defines them, _LEAN_OWN: on the class, not replaced on it or set on the instance, when
+#: its _Lean is made)
+_LEAN_STANDS_IN = ("advance", "crank_acceleration", "fused_step", "internal_steps", "update_outputs", "step_warnings",
+                   "substep_count", "rollback_state", "set_model_state", "log_step_warnings", "_check_outputs")
+#: the outputs the lean path of ElasticLinkage.do_step writes, in its order (that of the compiled step)
+_LEAN_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
+                 "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection",
+                 "rocker_mid_deflection", "crank_angle", "rocker_angle", "crank_torque")
 
 
 def history_slope(history: list[list[float]], t: float, speed: float, h: float) -> float:
@@ -156,6 +167,62 @@ def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: 
             gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
 
 
+class KeptHistory:
+    """record_kept for the slave's history, the smallest gap's search kept short: the same samples as record.
+
+    Made from a history, then record(history, t, speed) at every step taken, with nothing else changing the
+    history in between (a restored state makes a new one); ``gaps`` is interior_gaps(history). Once the
+    history is full (HISTORY_MAX samples), each record appends a sample and drops one: the interior sample
+    outside the newest HISTORY_RECENT with the smallest gap, the oldest of equals, which record_kept finds
+    by a search of all HISTORY_MAX - HISTORY_RECENT of them. A drop changes no gap before the dropped
+    sample's older neighbour: the smallest of those (its value and first place) is kept, and the next search
+    compares it with the gaps after them only (on a regular grid the sample dropped is nearly always the
+    newest searched, so that part is two gaps long). A history shorter than full (or the newest sample
+    replaced) takes record_kept itself."""
+
+    __slots__ = ("gaps", "_end", "_min", "_arg")   # min(gaps[:_end]) = _min, first at _arg (_end 0: none kept)
+
+    def __init__(self, history: list[list[float]]):
+        self.gaps = interior_gaps(history)
+        self._end = 0
+
+    def record(self, history: list[list[float]], t: float, speed: float) -> None:
+        """record_kept(history, self.gaps, t, speed)."""
+        gaps = self.gaps
+        if len(history) != HISTORY_MAX or history[-1][0] == t:
+            record_kept(history, gaps, t, speed)
+            self._end = 0
+            return
+        history.append([t, speed])
+        gaps.append(t - history[-3][0])   # the previous newest sample is interior now
+        end = self._end                    # gaps[:end]: unchanged since their smallest was found
+        rest = gaps[end:HISTORY_MAX - HISTORY_RECENT]   # with gaps[:end], record_kept's head (never empty)
+        low = min(rest)
+        if end and self._min <= low:
+            d, kept = self._arg, False     # the oldest of the smallest is in the kept part
+        else:
+            d, kept = end + rest.index(low), True
+        i = d + 1                          # the sample dropped (gaps[d] its gap)
+        del history[i], gaps[d]
+        if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
+            gaps[i - 2] = history[i][0] - history[i - 2][0]
+        if i <= len(history) - 2:
+            gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
+        unchanged = max(0, d - 1)          # gaps[:d - 1]: neither moved nor changed by the drop
+        if kept and unchanged >= end:      # the kept part and the searched gaps before d - 1
+            more = gaps[end:unchanged]
+            if more:
+                m = min(more)
+                if not end or m < self._min:
+                    self._min, self._arg = m, end + more.index(m)
+        elif not (end and self._arg < unchanged):   # else the kept smallest is still that of gaps[:unchanged]
+            if unchanged:
+                part = gaps[:unchanged]
+                self._min = min(part)
+                self._arg = part.index(self._min)
+        self._end = unchanged
+
+
 class _Run:
     """The physics and its state: model, integrator, z = [u; u'] at time t [s], crank angle theta [rad],
     and the input history [[t_j, ω_j], ...] of the crank-acceleration estimate (module docstring).
@@ -164,17 +231,28 @@ class _Run:
     model, else None), ``step_with_torque`` (ReducedIntegrator.step_with_torque, else None: the step, its
     step-mean torque and at the last internal step the outputs in one compiled call) and ``extra``, the
     outputs and rocker strain amplitude it computed for the current state (None: none; not state, a
-    restored state computes them), ``gaps`` (interior_gaps of the history, kept in step by record_kept; None:
-    to be computed) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
+    restored state computes them), ``kept`` (the KeptHistory that records into the history; None: to be made) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
 
     z is never changed in place (each step and each restored state assign a new array): the rollback
-    snapshot holds it by reference."""
+    snapshot holds it by reference. ``motion`` (the CrankMotion of the last step) is made when it is first
+    read after a lean step of ElasticLinkage.do_step, which keeps only its four fields (``_motion_args``)."""
+
+    @property
+    def motion(self):
+        motion = self._motion
+        if motion is None:   # after a lean step: its fields, finite floats
+            motion = self._motion = CrankMotion.of_floats(*self._motion_args)
+        return motion
+
+    @motion.setter
+    def motion(self, motion):
+        self._motion = motion
 
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
-        self.gaps = None
+        self.kept = None
         self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
         self.limits = link_limits(model.params)   # fixed parameters: once per model, not per step
         self.elastic = tuple((link, f"{link}_mid_strain", self.limits[f"elastic_limit_{link}"])
@@ -241,11 +319,28 @@ class _AmplitudeBound:
         return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
+class _Lean:
+    """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the CrankMotion
+    it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each step; it is
+    never handed out, run.motion is made from the fields when read), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
+    internal_step [s], the amplitude bound's margin and the top of Table 1's range, and each link's elastic
+    limit [1] (coupler, rocker)."""
+
+    __slots__ = ("run", "integrator", "advance", "motion", "motion_fields", "strain_limit", "speed_lo", "speed_hi",
+                 "internal_step", "margin", "table1_hi", "elastic_c", "elastic_r")
+
+
 class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
     #: advance takes a communication step of one internal step with the compiled model in fused_step (False:
     #: always internal_steps, the general loop, which gives the same numbers; the tests compare them)
     fast_path = True
+    #: do_step takes the common step (step mode, one internal step of the compiled model, no input derivative,
+    #: the history's newest sample at or before t - h) by its lean path, the same numbers as the general
+    #: one (TableSlave.do_step and advance; False: always the general path; the tests compare them)
+    lean_step = True
+    _lean = None   # the _Lean of the current _Run (None: not made yet)
 
     def create_model(self, p):
         params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
@@ -326,9 +421,115 @@ class ElasticLinkage(TableSlave):
         run.z, run.t, run.theta = z, t + h, theta1
         run.torque_mean = work / h
         run.extra = extra
-        if run.gaps is None:
-            run.gaps = interior_gaps(run.history)
-        record_kept(run.history, run.gaps, t, speed)
+        if run.kept is None:
+            run.kept = KeptHistory(run.history)
+        run.kept.record(run.history, t, speed)
+
+    def do_step(self, current_time, step_size):
+        """TableSlave.do_step; the common step by a lean path with the same result (lean_step).
+
+        The lean path computes the step from the state as advance and fused_step do, checks its outputs and
+        only then commits it: no rollback snapshot, as nothing is changed before the checks pass. Anything
+        else goes to the general path, which takes the step from the same, unchanged state: a mode other
+        than step, a communication point the general path would refuse, an input derivative of any order set
+        (crank_acceleration, speed_derivatives), a step of more than one internal step, an input or step that
+        is not a float in range, no compiled
+        step yet (the first step makes it), a step the compiled kernel did not complete (not converged, or
+        to be re-taken in Python), an output out of its range or not finite, and any exception. Where a
+        warning may be due, step_warnings decides as after the general path (once committed)."""
+        lean, run = self._lean, self._model
+        if (lean is None or lean.run is not run or self._input_derivatives or run.speed_derivatives is not None
+                or self._mode != "step" or type(step_size) is not float or not (self.lean_step and self.fast_path)):
+            return self._general_step(current_time, step_size)
+        speed, history, ok, end = self.crank_speed, run.history, False, self._time
+        try:
+            # a float input in range; one internal step (substep_count(h, internal_step) == 1), finite, > 0;
+            # current_time the end of the last step as TableSlave.do_step accepts it
+            if (type(speed) is float and lean.speed_lo <= speed <= lean.speed_hi and step_size > 0.0
+                    and step_size / lean.internal_step * (1.0 - 1e-12) <= 1.0
+                    and (current_time == end or _isclose(current_time, end, rel_tol=1e-9, abs_tol=1e-9 * step_size))):
+                tj, wj = history[-1]
+                theta = run.theta
+                # history_slope when the newest sample is the base; CrankMotion's fields finite
+                alpha = (speed - wj) / (current_time - tj) if tj <= (current_time - step_size) + SNAP * step_size else _NAN
+                if _isfinite(alpha + theta):
+                    motion = lean.motion   # the lean path's own CrankMotion, its fields those of this step
+                    fields = lean.motion_fields
+                    fields["t0"], fields["theta0"], fields["omega0"], fields["alpha"] = current_time, theta, speed, alpha
+                    t_end = current_time + step_size
+                    status, z, _, _, exps, mean, extra = lean.advance(run.z, current_time + 0.0, step_size, motion,
+                                                                      t_end)
+                    if status == STATUS_OK and mean is not None and extra is not None:
+                        torque_mean = (0.0 + step_size * mean) / step_size   # fused_step's work / h
+                        # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
+                        cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
+                        # the six strains within ±strain_limit, every output finite (a NaN in the strains
+                        # escapes max but not the sum; a sum that overflows sends a finite step to the general path)
+                        ok = (max(map(abs, extra[:6])) <= lean.strain_limit
+                              and _isfinite(sum(extra, torque_mean)))
+        except Exception:   # the general path takes the step again, and refuses it with its message
+            ok = False
+        if not ok:
+            return self._general_step(current_time, step_size)
+        # commit (nothing below can fail)
+        run._motion, run._motion_args, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
+        run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
+        run.torque_mean, run.extra = torque_mean, extra
+        lean.integrator.exponentials += exps
+        if run.kept is None:
+            run.kept = KeptHistory(history)
+        run.kept.record(history, current_time, speed)
+        # update_outputs
+        self.coupler_mid_strain, self.rocker_mid_strain, self.coupler_mid_strain_axial = cs, rs, csa
+        self.coupler_mid_strain_bending, self.rocker_mid_strain_axial, self.rocker_mid_strain_bending = csb, rsa, rsb
+        self.coupler_mid_deflection, self.rocker_mid_deflection, self.crank_angle = cd, rd, ca
+        self.rocker_angle, self.crank_torque, self.crank_torque_mean = ra, ct, torque_mean
+        self._time = t_end
+        self._steps += 1
+        if (("table1" not in self._warned and not amp + lean.margin * q_norm <= lean.table1_hi)
+                or abs(cs) > lean.elastic_c or abs(rs) > lean.elastic_r):
+            self.log_step_warnings()   # step_warnings decides (the bound cannot tell, or a strain is beyond)
+        return True
+
+    def _general_step(self, current_time, step_size):
+        """TableSlave.do_step; then the _Lean of the run once its compiled step exists."""
+        ok = TableSlave.do_step(self, current_time, step_size)
+        run = self._model
+        if (self._lean is None or self._lean.run is not run) and run is not None:
+            self._lean = self._make_lean(run)
+        return ok
+
+    def _make_lean(self, run):
+        """The _Lean of run, or None where the lean path never applies (the full model, the general loop
+        only, no compiled step yet, another table than one Real input, outputs other than those it writes
+        or with other ranges, one of the methods it stands in for replaced, _LEAN_STANDS_IN)."""
+        integrator = run.integrator
+        advance = getattr(integrator, "_advance", None)   # ReducedIntegrator's compiled step, after its first
+        inputs = self._input_bounds
+        if run.step_with_torque is None or not self.fast_path or advance is None or len(inputs) != 1:
+            return None
+        own = vars(self)
+        if any(name in own or getattr(type(self), name) is not f for name, f in zip(_LEAN_STANDS_IN, _LEAN_OWN)):
+            return None   # a method the lean path stands in for is another (a subclass's, a patched one)
+        # the outputs' ranges as the lean path checks them: the six strains within one symmetric range, the
+        # others without min/max (finite); and the compiled step's outputs those it writes
+        bounds = {v.name: (lo, hi) for v, lo, hi in self._real_outputs}
+        big = sys.float_info.max
+        lim = bounds[_LEAN_OUTPUTS[0]][1]
+        if (OUTPUT_KEYS != _LEAN_OUTPUTS or set(bounds) != set(_LEAN_OUTPUTS) | {"crank_torque_mean"}
+                or any(bounds[name] != (-lim, lim) for name in _LEAN_OUTPUTS[:6])
+                or any(bounds[name] != (-big, big) for name in _LEAN_OUTPUTS[6:] + ("crank_torque_mean",))):
+            return None
+        lean = _Lean()
+        lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
+        lean.motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
+        lean.motion_fields = vars(lean.motion)
+        (_, lean.speed_lo, lean.speed_hi), = inputs
+        lean.internal_step = float(self.internal_step)
+        lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
+        limits = {output: limit for _, output, limit in run.elastic}
+        lean.elastic_c, lean.elastic_r = limits[OUTPUT_KEYS[0]], limits[OUTPUT_KEYS[1]]
+        return lean
 
     def fused_step(self, run, t: float, h: float, motion):
         """internal_steps for one internal step with the compiled fused step (run.step_with_torque):
@@ -459,8 +660,12 @@ class ElasticLinkage(TableSlave):
         run.t, run.theta = float(state["t"]), float(state["theta"])
         run.motion = _motion_of(state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
-        run.gaps = None
+        run.kept = None
         run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
         run.extra = None
         pending = state.get("speed_derivatives")
         run.speed_derivatives = None if pending is None else tuple(pending)
+
+
+#: ElasticLinkage's own methods of _LEAN_STANDS_IN (as defined here, before anything may replace them)
+_LEAN_OWN = tuple(getattr(ElasticLinkage, name) for name in _LEAN_STANDS_IN)
