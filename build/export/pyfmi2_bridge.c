@@ -1133,6 +1133,22 @@ static PyObject *optional_method(Bridge *b, const char *where, const char *name,
     return m;
 }
 
+/* [int(v[0]), ...] (GIL held); NULL with an exception. */
+static PyObject *integer_list(const fmi2Integer v[], size_t n)
+{
+    size_t i;
+    PyObject *list = PyList_New((Py_ssize_t)n);
+    for (i = 0; list != NULL && i < n; i++) {
+        PyObject *x = PyLong_FromLong(v[i]);
+        if (x == NULL) {
+            Py_CLEAR(list);
+            break;
+        }
+        PyList_SetItem(list, (Py_ssize_t)i, x);
+    }
+    return list;
+}
+
 static PyObject *real_list(const fmi2Real v[], size_t n)
 {
     size_t i;
@@ -1205,7 +1221,6 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     PyGILState_STATE gil;
     PyObject *func, *vrs = NULL, *orders = NULL, *vals = NULL, *res = NULL;
     fmi2Status status = fmi2OK;
-    size_t i;
     if (nvr == 0) return fmi2OK;
     if (vr == NULL || order == NULL || value == NULL) {
         emitf(b, fmi2Error, "logStatusError", "%s: null array for %zu values", where, nvr);
@@ -1215,15 +1230,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     func = optional_method(b, where, "set_real_input_derivatives", "canInterpolateInputs=false");
     if (func == NULL) return leave(b, gil, fmi2Error);
     vrs = vr_list(vr, nvr);
-    orders = PyList_New((Py_ssize_t)nvr);
-    for (i = 0; orders != NULL && i < nvr; i++) {
-        PyObject *o = PyLong_FromLong(order[i]);
-        if (o == NULL) {
-            Py_CLEAR(orders);
-            break;
-        }
-        PyList_SetItem(orders, (Py_ssize_t)i, o);
-    }
+    orders = integer_list(order, nvr);
     vals = real_list(value, nvr);
     if (vrs != NULL && orders != NULL && vals != NULL)
         res = PyObject_CallFunctionObjArgs(func, vrs, orders, vals, NULL);
@@ -1256,15 +1263,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     func = optional_method(b, where, "get_real_output_derivatives", "maxOutputDerivativeOrder=0");
     if (func == NULL) return leave(b, gil, fmi2Error);
     vrs = vr_list(vr, nvr);
-    orders = PyList_New((Py_ssize_t)nvr);
-    for (i = 0; orders != NULL && i < nvr; i++) {
-        PyObject *o = PyLong_FromLong(order[i]);
-        if (o == NULL) {
-            Py_CLEAR(orders);
-            break;
-        }
-        PyList_SetItem(orders, (Py_ssize_t)i, o);
-    }
+    orders = integer_list(order, nvr);
     if (vrs != NULL && orders != NULL) res = PyObject_CallFunctionObjArgs(func, vrs, orders, NULL);
     if (res != NULL) list = PySequence_List(res);
     if (list != NULL && PyList_Size(list) != (Py_ssize_t)nvr) {
