@@ -233,7 +233,7 @@ def test_a_ramp_with_its_derivative_is_exact_on_any_grid(open_fmu, linkage_fmu):
                                  "[rad/s2], got nan"),
     ("crank_speed", 1, 2e6, "first derivative of input crank_speed must be in [-1000000.0, 1000000.0] "
                             "[rad/s2], got 2000000.0"),
-    ("crank_torque", 1, 1.0, "takes no input derivative: ElasticLinkage accepts the first derivative of "
+    ("crank_torque", 1, 1.0, "takes no input derivative: ElasticLinkage accepts the derivatives of orders 1 to 3 of "
                              "crank_speed only"),
     ("rocker_height", 1, 1.0, "takes no input derivative"),
 ])

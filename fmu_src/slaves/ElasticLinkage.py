@@ -333,6 +333,7 @@ class _Lean:
 
 class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
+    input_derivatives_taken = "the derivatives of orders 1 to 3"
     #: advance takes a communication step of one internal step with the compiled model in fused_step (False:
     #: always internal_steps, the general loop, which gives the same numbers; the tests compare them)
     fast_path = True

@@ -183,6 +183,9 @@ class TableSlave(Fmi2Slave):
     #: read by the FMU's binary after a discarded step (fmi2GetBooleanStatus(fmi2Terminated)): our
     #: discarded steps leave the instance as it was, and a smaller step may succeed
     terminate_requested: ClassVar[bool] = False
+    #: what fmi2SetRealInputDerivatives takes, for its refusal of another variable (a slave taking
+    #: higher orders says so)
+    input_derivatives_taken: ClassVar[str] = "the first derivative"
     author = "linkdamp contributors"
     license = "MIT"
 
@@ -412,7 +415,7 @@ class TableSlave(Fmi2Slave):
             if v is None or v.causality != "input" or v.derivative_max is None:
                 name = f"{v.causality} {v.name}" if v is not None else "no variable"
                 raise SlaveError(f"valueReference {vr} ({name}) takes no input derivative: "
-                                 f"{self.table.model_name} accepts the first derivative of "
+                                 f"{self.table.model_name} accepts {self.input_derivatives_taken} of "
                                  f"{', '.join(accepted) or 'no input'} only")
             if isinstance(order, bool) or order != 1:
                 raise SlaveError(f"input {v.name}: derivative order must be 1 (first derivative only), "
