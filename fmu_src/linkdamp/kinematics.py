@@ -128,9 +128,10 @@ class PolynomialCrankMotion(CrankMotion):
         any missing or None taken as 0: omega(t) = omega0 + sum_n derivatives[n-1] s^n / n!, s = t - t0;
         theta0 [rad] at t0. Without a second or third derivative, the CrankMotion of (t0, theta0, omega0,
         alpha): the same object a linear speed always was."""
-        d = tuple(derivatives) + (None,) * (3 - len(tuple(derivatives)))
-        if len(d) != 3:
+        d = tuple(derivatives)
+        if len(d) > 3:
             raise ValueError(f"crank speed derivatives of orders 1 to 3 only, got {len(d)}")
+        d += (None,) * (3 - len(d))
         alpha, jerk, rate = (0.0 if v is None else v for v in d)
         if d[1] is None and d[2] is None:
             return CrankMotion(t0, theta0, omega0, alpha)

@@ -45,9 +45,7 @@ class DcMotor(TableSlave):
             value = getattr(self, v.name)
             if not v.in_range(value):
                 raise SlaveError(f"{v.refusal(value)} (fmi2GetRealOutputDerivatives)")
-        dv, dT = self.input_derivative("voltage"), self.input_derivative("load_torque")
-        slopes = None if dv is None and dT is None else (dv or 0.0, dT or 0.0)
-        derivs = self.model.state_derivatives(self.voltage, self.load_torque, slopes)
+        derivs = self.model.state_derivatives(self.voltage, self.load_torque, self._input_slopes())
         m = self.model.params
         out = []
         for vr, order in zip(vrs, orders):
@@ -67,10 +65,13 @@ class DcMotor(TableSlave):
             out.append(float(value))
         return out
 
-    def advance(self, t, h):
+    def _input_slopes(self):
+        """(dV/dt [V/s], dT_load/dt [N.m/s]) set for the next step, a missing one 0; None: neither set."""
         dv, dT = self.input_derivative("voltage"), self.input_derivative("load_torque")
-        slopes = None if dv is None and dT is None else (dv or 0.0, dT or 0.0)
-        self.model.advance(self.voltage, self.load_torque, h, self.internal_step, slopes)
+        return None if dv is None and dT is None else (dv or 0.0, dT or 0.0)
+
+    def advance(self, t, h):
+        self.model.advance(self.voltage, self.load_torque, h, self.internal_step, self._input_slopes())
 
     def update_outputs(self):
         m = self.model

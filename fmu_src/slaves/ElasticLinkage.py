@@ -270,6 +270,17 @@ _ORDER_NAMES = {1: "first", 2: "second", 3: "third"}
 _SPEED_VR = next(i for i, v in enumerate(ELASTIC_LINKAGE.variables) if v.name == "crank_speed")   # its valueReference
 
 
+def _speed_derivative_refusal(order: int, value) -> str | None:
+    """Why `value` is no derivative of crank_speed of order 2 or 3 (a finite number within
+    CRANK_SPEED_DERIVATIVE_LIMITS), or None: it is one."""
+    bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+            or abs(value) > bound):
+        return (f"{_ORDER_NAMES[order]} derivative of input crank_speed must be in [{-bound!r}, {bound!r}] "
+                f"[rad/s{order + 1}], got {value!r}")
+    return None
+
+
 def _motion_of(fields: list[float]):
     """The crank motion of a state's "motion" entry: 4 fields a CrankMotion, 6 a PolynomialCrankMotion."""
     return CrankMotion(*fields) if len(fields) == 4 else PolynomialCrankMotion(*fields)
@@ -377,11 +388,9 @@ class ElasticLinkage(TableSlave):
             if order == 1 or vr != _SPEED_VR:
                 first.append((vr, order, value))   # the base's checks and messages (the input, its range)
                 continue
-            bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
-            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
-                    or abs(value) > bound):
-                raise SlaveError(f"{_ORDER_NAMES[order]} derivative of input crank_speed must be in "
-                                 f"[{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+            refusal = _speed_derivative_refusal(order, value)
+            if refusal is not None:
+                raise SlaveError(refusal)
             higher[order] = float(value)
         if higher and self._model is None:
             raise SlaveError(f"fmi2SetRealInputDerivatives of order {min(higher)} of crank_speed before "
@@ -601,22 +610,20 @@ class ElasticLinkage(TableSlave):
         return out
 
     def model_state(self):
-        # the integrator holds no state that changes results (a reused exponential equals a recomputed one);
-        # "speed_derivatives" only while orders 2 and 3 are set for the next doStep
-        run = self.model
-        state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
-                 "history": [list(s) for s in run.history], "torque_mean": run.torque_mean}
-        if run.speed_derivatives is not None:
-            state["speed_derivatives"] = list(run.speed_derivatives)
-        return state
+        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
+        return self._run_state([list(s) for s in self._model.history])
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
         # place (record_kept, set_model_state), so a copy of its list keeps them; z by reference (_Run)
+        return self._run_state(list(self._model.history))
+
+    def _run_state(self, history):
+        """The physics' state with `history` as its input history; "speed_derivatives" only while orders 2
+        and 3 are set for the next doStep."""
         run = self._model
-        state = {"z": run.z, "t": run.t, "theta": run.theta,
-                 "motion": _motion_fields(run.motion), "history": list(run.history),
-                 "torque_mean": run.torque_mean}
+        state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
+                 "history": history, "torque_mean": run.torque_mean}
         if run.speed_derivatives is not None:
             state["speed_derivatives"] = list(run.speed_derivatives)
         return state
@@ -636,10 +643,9 @@ class ElasticLinkage(TableSlave):
                 raise ValueError(f"speed_derivatives must be [d2 crank_speed, d3 crank_speed] (each a number or "
                                  f"None), got {pending!r}")
             for order, value in zip((2, 3), pending):
-                bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
-                if value is not None and not abs(_finite_number(value, "speed_derivatives")) <= bound:
-                    raise ValueError(f"speed_derivatives: the {_ORDER_NAMES[order]} derivative of crank_speed "
-                                     f"must be in [{-bound!r}, {bound!r}] [rad/s{order + 1}], got {value!r}")
+                refusal = None if value is None else _speed_derivative_refusal(order, value)
+                if refusal is not None:
+                    raise ValueError(f"speed_derivatives: {refusal}")
             pending = tuple(None if v is None else float(v) for v in pending)
         history = state["history"]
         if not (isinstance(history, list) and 1 <= len(history) <= HISTORY_MAX
