@@ -1133,6 +1133,28 @@ static PyObject *optional_method(Bridge *b, const char *where, const char *name,
     return m;
 }
 
+/* The n floats of a slave method's result `res` (a sequence) into out[], all converted before any is
+   written (GIL held): 1, or 0 with an exception (NULL res: its exception; another length: one naming
+   `method` and `what` the n values are for). */
+static int reals_of_result(PyObject *res, const char *method, size_t n, const char *what, fmi2Real out[])
+{
+    PyObject *list = res != NULL ? PySequence_List(res) : NULL;
+    size_t i;
+    int ok;
+    if (list != NULL && PyList_Size(list) != (Py_ssize_t)n) {
+        PyErr_Format(PyExc_ValueError, "%s returned %zd values for %zu %s", method, PyList_Size(list), n, what);
+        Py_CLEAR(list);
+    }
+    for (i = 0; list != NULL && i < n; i++) {
+        (void)PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
+        if (PyErr_Occurred()) Py_CLEAR(list);
+    }
+    for (i = 0; list != NULL && i < n; i++) out[i] = PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
+    ok = list != NULL;
+    Py_XDECREF(list);
+    return ok;
+}
+
 /* [int(v[0]), ...] (GIL held); NULL with an exception. */
 static PyObject *integer_list(const fmi2Integer v[], size_t n)
 {
@@ -1172,9 +1194,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     static const char where[] = "fmi2GetDirectionalDerivative";
     Bridge *b = (Bridge *)c;
     PyGILState_STATE gil;
-    PyObject *func, *unknown = NULL, *known = NULL, *seed = NULL, *res = NULL, *list = NULL;
+    PyObject *func, *unknown = NULL, *known = NULL, *seed = NULL, *res = NULL;
     fmi2Status status = fmi2OK;
-    size_t i;
     if (nUnknown == 0) return fmi2OK;
     if (vUnknown_ref == NULL || dvUnknown == NULL || (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL))) {
         emitf(b, fmi2Error, "logStatusError", "%s: null array (nUnknown=%zu, nKnown=%zu)", where, nUnknown, nKnown);
@@ -1188,22 +1209,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     seed = real_list(dvKnown, nKnown);
     if (unknown != NULL && known != NULL && seed != NULL)
         res = PyObject_CallFunctionObjArgs(func, unknown, known, seed, NULL);
-    if (res != NULL) list = PySequence_List(res);
-    if (list != NULL && PyList_Size(list) != (Py_ssize_t)nUnknown) {
-        PyErr_Format(PyExc_ValueError, "get_directional_derivative returned %zd values for %zu unknowns",
-                     PyList_Size(list), nUnknown);
-        Py_CLEAR(list);
-    }
-    for (i = 0; list != NULL && i < nUnknown; i++) {
-        double v = PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
-        if (PyErr_Occurred()) {
-            Py_CLEAR(list);
-            break;
-        }
-        dvUnknown[i] = v;
-    }
-    if (list == NULL) status = python_error(b, where);
-    Py_XDECREF(list);
+    if (!reals_of_result(res, "get_directional_derivative", nUnknown, "unknowns", dvUnknown))
+        status = python_error(b, where);
     Py_XDECREF(res);
     Py_XDECREF(seed);
     Py_XDECREF(known);
@@ -1251,9 +1258,8 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     static const char where[] = "fmi2GetRealOutputDerivatives";
     Bridge *b = (Bridge *)c;
     PyGILState_STATE gil;
-    PyObject *func, *vrs = NULL, *orders = NULL, *res = NULL, *list = NULL;
+    PyObject *func, *vrs = NULL, *orders = NULL, *res = NULL;
     fmi2Status status = fmi2OK;
-    size_t i;
     if (nvr == 0) return fmi2OK;
     if (vr == NULL || order == NULL || value == NULL) {
         emitf(b, fmi2Error, "logStatusError", "%s: null array for %zu values", where, nvr);
@@ -1265,19 +1271,8 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     vrs = vr_list(vr, nvr);
     orders = integer_list(order, nvr);
     if (vrs != NULL && orders != NULL) res = PyObject_CallFunctionObjArgs(func, vrs, orders, NULL);
-    if (res != NULL) list = PySequence_List(res);
-    if (list != NULL && PyList_Size(list) != (Py_ssize_t)nvr) {
-        PyErr_Format(PyExc_ValueError, "get_real_output_derivatives returned %zd values for %zu variables",
-                     PyList_Size(list), nvr);
-        Py_CLEAR(list);
-    }
-    for (i = 0; list != NULL && i < nvr; i++) {   /* all converted before any is written */
-        (void)PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
-        if (PyErr_Occurred()) Py_CLEAR(list);
-    }
-    for (i = 0; list != NULL && i < nvr; i++) value[i] = PyFloat_AsDouble(PyList_GetItem(list, (Py_ssize_t)i));
-    if (list == NULL) status = python_error(b, where);
-    Py_XDECREF(list);
+    if (!reals_of_result(res, "get_real_output_derivatives", nvr, "variables", value))
+        status = python_error(b, where);
     Py_XDECREF(res);
     Py_XDECREF(orders);
     Py_XDECREF(vrs);
