@@ -845,7 +845,7 @@ static int damping_force(const ldk_model *m, const geo_t *g, const double *q, co
 /* ------------------------------------------------------------------ workspace layout */
 typedef struct {
     double *M, *K, *C_lin, *p, *S, *axial, *scratch;   /* geometry */
-    double *C, *C1, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
+    double *C, *Mlu, *F, *base, *rate, *tmp, *z, *z_prev, *z_est, *x;
     double *A, *pw, *E, *P, *D, *Phi;   /* exponential: A (n2^2), powers (kc n2^2), E, P, D = LU of E - O, Phi (jmax n2^2) */
     double *Pt, *Phit;                  /* P^T and Phi_L^T (gamma_apply's products with them: rows_sum) */
     /* condensation: G, h of the step's end and of its midpoint, M_c, K_c, C_c (nd x nd), W (r x nd), p_c,
@@ -890,7 +890,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     g->M = p; p += rr; g->K = p; p += rr; g->C_lin = p; p += rr; g->p = p; p += r;
     g->S = p; p += ns * r; g->St = NULL; g->axial = p; p += 2 * N;
     g->Ge = NULL; g->Mlu = NULL; g->Mch = NULL; g->scratch = p; p += (size_t)N * ng * rr; p += 3 * rr + (2 * H + 1) + 4 * N + 2 * rr;   /* geometry scratch */
-    w->C = p; p += rr; w->C1 = p; p += rr; p += rr; w->Mlu = p; p += rr;
+    w->C = p; p += rr; p += 2 * rr; w->Mlu = p; p += rr;
     p += 2 * rr;
     w->F = p; p += f_room(r, N); w->base = p; p += n2; w->rate = p; p += n2; w->tmp = p; p += n2;
     w->z = p; p += n2; w->z_prev = p; p += n2; w->z_est = p; p += n2; w->u = p; p += n2;
@@ -1168,18 +1168,10 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             vecmat(ns, nd, nd, y, ST, cv);
             const double inv_omega = 1.0 / g.omega;
             for (int i = 0; i < nd; i++) fv[i] = pd[i] - cv[i] * inv_omega;
-        } else if (forcing && have_ex) {
-            /* f = p - (C - C1) qd_est   ((K - K1) is zero: K is of the crank state only) */
-            for (int i = 0; i < nd; i++) {
-                double sacc = 0.0;
-                for (int jj = 0; jj < nd; jj++) sacc += (Cd[i * nd + jj] - w.C1[i * nd + jj]) * z_est[r + jj];
-                fv[i] = pd[i] - sacc;
-            }
-        } else {
+        } else {    /* pass 1, every pass of the paper's iteration (a constant damping law returns after pass 1) */
             if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
             info[2] += 1.0;
             have_ex = 1;
-            memcpy(w.C1, Cd, sizeof(double) * dd);
             if (forcing && m->law) {       /* d of pass 1 */
                 const int ns = m->n_el * (1 + m->ng);
                 memcpy(w.x + 4 * ns, w.x + 2 * ns, sizeof(double) * ns);

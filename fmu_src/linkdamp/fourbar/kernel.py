@@ -36,10 +36,13 @@ from pathlib import Path
 import numpy as np
 
 from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
-from ..kinematics import CrankMotion
+from ..kinematics import CrankMotion, PolynomialCrankMotion
 
 __all__ = ["ReducedKernel", "load_library", "declare", "library_name", "compile_library", "unsupported", "ENV_VAR",
-           "CACHE_VAR", "SOURCE", "CFLAGS"]
+           "CACHE_VAR", "SOURCE", "CFLAGS", "COMPILED_MOTIONS"]
+
+#: the crank motions the compiled kernel evaluates (its crank_at: PolynomialCrankMotion.state's arithmetic)
+COMPILED_MOTIONS = (CrankMotion, PolynomialCrankMotion)
 
 log = logging.getLogger("linkdamp")
 
@@ -133,9 +136,6 @@ def declare(lib):
     lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
                                          c_double, c_double, c_double, c_double, c_double, c_double, double_p]
     lib.ldk_step_mean_torque.restype = ctypes.c_int
-    lib.ldk_advance.argtypes = [ctypes.c_void_p, double_p, c_double, c_double, c_double, c_double, c_double,
-                                c_double, c_double, c_double, ctypes.c_int, c_double, double_p, double_p, double_p]
-    lib.ldk_advance.restype = ctypes.c_int
     lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
     lib.ldk_advance_block.restype = ctypes.c_int
     lib.ldk_workspace.argtypes = [ctypes.c_int] * 5

@@ -22,7 +22,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ..kinematics import CrankMotion, PolynomialCrankMotion
+from .kernel import COMPILED_MOTIONS
 
 __all__ = ["Outputs", "OUTPUT_NAMES", "step_mean_crank_torque"]
 
@@ -63,7 +63,7 @@ def step_mean_crank_torque(model, t0: float, h: float, z0: np.ndarray, z1: np.nd
     over the step.
     """
     kernel = getattr(model, "_kernel", None)   # the reduced model's compiled kernel: the same arithmetic
-    if (kernel is not None and type(motion) in (CrankMotion, PolynomialCrankMotion) and isinstance(t0, (int, float))
+    if (kernel is not None and type(motion) in COMPILED_MOTIONS and isinstance(t0, (int, float))
             and isinstance(h, (int, float))):
         z0c, z1c = np.ascontiguousarray(z0, dtype=float), np.ascontiguousarray(z1, dtype=float)
         if z0c.shape == z1c.shape == (2 * model.n_dof,):

@@ -76,7 +76,6 @@ import scipy.linalg
 from ..damping import ConstantLoss
 from ..element import GAUSS_W
 from ..integrator import ExponentialIntegrator, StepResult, iterate_passes, not_converged, step_arguments
-from ..kinematics import CrankMotion, PolynomialCrankMotion
 from . import kernel as _kernel
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
@@ -161,8 +160,7 @@ class _Geometry:
 
 
 _F64 = np.dtype(np.float64)   # the states' dtype (step_with_torque tests identity first: cheaper than ==)
-#: the crank motions the compiled kernel evaluates (its crank_at: PolynomialCrankMotion.state's arithmetic)
-_COMPILED_MOTIONS = (CrankMotion, PolynomialCrankMotion)
+_COMPILED_MOTIONS = _kernel.COMPILED_MOTIONS   # the crank motions the compiled kernel evaluates
 
 #: The products of a = (1, cos, sin) in aa = a (x) a (flat indices) that _T_mkc's rows sum, by
 #: _products(a): cos, sin, cos^2, cos sin, sin^2 (the constant a_0 a_0 in _mkc0).
