@@ -449,17 +449,24 @@ class FmuParticipant:
 
     def get_output_derivatives(self, names):
         """The first time derivatives of outputs `names` at the FMU's time (fmi2GetRealOutputDerivatives)."""
-        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
-
-        key = ("der",) + tuple(names)
-        if key not in self._readers:
-            vrs = [self.instance.variable(n).valueReference for n in names]
-            self._readers[key] = ((fmi2ValueReference * len(vrs))(*vrs), (fmi2Integer * len(vrs))(*[1] * len(vrs)),
-                                  (fmi2Real * len(vrs))())
-        vr, order, buf = self._readers[key]
+        vr, order, buf = self._derivative_arrays(self._readers, [(n, 1) for n in names])
         self.instance.call("fmi2GetRealOutputDerivatives", vr, len(names), order, buf, time=self.time,
                            detail="reading the first derivatives of " + ", ".join(names))
         return list(buf)
+
+    def _derivative_arrays(self, cache, entries):
+        """(valueReferences, orders, values) as ctypes arrays for entries [(variable name, order), ...], made
+        once per entries and kept in `cache` (keyed by ("der",) + entries)."""
+        key = ("der",) + tuple(entries)
+        arrays = cache.get(key)
+        if arrays is None:
+            from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+            m = len(entries)
+            arrays = cache[key] = ((fmi2ValueReference * m)(*[self.instance.variable(n).valueReference
+                                                              for n, _ in entries]),
+                                   (fmi2Integer * m)(*[o for _, o in entries]), (fmi2Real * m)())
+        return arrays
 
     def get_state(self):
         return self.instance.get_state()
@@ -474,33 +481,19 @@ class FmuParticipant:
         self.instance.step(t, h)
 
     def set_inputs(self, values, derivatives):
-        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
-
         if values:
             key = tuple(values)
             if key not in self._writers:
                 self._writers[key] = self.instance.real_writer(list(key))
             self._writers[key](list(values.values()), self.time)
-        if derivatives and any(isinstance(v, tuple) for v in derivatives.values()):
+        if derivatives:
             # orders 1 .. len(value) of an input whose value is a tuple of derivatives, order 1 of the others
-            entries = [(n, k + 1, d) for n, v in derivatives.items()
-                       for k, d in enumerate(v if isinstance(v, tuple) else (v,))]
-            m = len(entries)
-            vr = (fmi2ValueReference * m)(*[self.instance.variable(n).valueReference for n, _, _ in entries])
-            order = (fmi2Integer * m)(*[o for _, o, _ in entries])
-            buf = (fmi2Real * m)(*[float(d) for _, _, d in entries])
-            self.instance.call("fmi2SetRealInputDerivatives", vr, m, order, buf, time=self.time,
+            series = [(n, v if isinstance(v, tuple) else (v,)) for n, v in derivatives.items()]
+            entries = [(n, k + 1) for n, ds in series for k in range(len(ds))]
+            vr, order, buf = self._derivative_arrays(self._derivatives, entries)
+            buf[:] = [float(d) for _, ds in series for d in ds]
+            self.instance.call("fmi2SetRealInputDerivatives", vr, len(entries), order, buf, time=self.time,
                                detail="setting the derivatives of " + ", ".join(derivatives))
-        elif derivatives:
-            key = tuple(derivatives)
-            if key not in self._derivatives:
-                vrs = [self.instance.variable(n).valueReference for n in key]
-                self._derivatives[key] = ((fmi2ValueReference * len(key))(*vrs), (fmi2Integer * len(key))(*[1] * len(key)),
-                                          (fmi2Real * len(key))())
-            vr, order, buf = self._derivatives[key]
-            buf[:] = [float(v) for v in derivatives.values()]
-            self.instance.call("fmi2SetRealInputDerivatives", vr, len(key), order, buf, time=self.time,
-                               detail="setting the first derivatives of " + ", ".join(key))
 
     def get_outputs(self, names):
         key = tuple(names)
