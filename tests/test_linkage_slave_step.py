@@ -274,6 +274,15 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
         assert np.array_equal(a.pop("z"), b.pop("z")) and a == b
         assert _outputs(slave) == _outputs(twin)
 
+    def refused_step(speed):
+        """The refusal text of a step from t at `speed`; the slave's state and outputs unchanged by it."""
+        before, outputs = slave.model_state(), _outputs(slave)
+        slave.set_real(vr, [speed])
+        text = _refused(slave.do_step, t, 1e-3)
+        after = slave.model_state()
+        assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
+        return text
+
     for k in range(70):
         step_both(0.3 * k)
     speed = slave.crank_speed
@@ -283,12 +292,8 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
     step_both(21.5)
 
     for bad in (math.nan, math.inf, -math.inf):   # crank_speed: any finite number
-        before, outputs = slave.model_state(), _outputs(slave)
-        slave.set_real(vr, [bad])
-        text = _refused(slave.do_step, t, 1e-3)
+        text = refused_step(bad)
         assert "crank_speed" in text and repr(bad) in text, text
-        after = slave.model_state()
-        assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
     step_both(22.0)
 
     original = slave.update_outputs
@@ -299,12 +304,8 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
 
     slave.update_outputs = diverged
     slave.lean_step = False   # update_outputs is the general path's; the lean path's own check: below
-    before, outputs = slave.model_state(), _outputs(slave)
-    slave.set_real(vr, [22.5])
-    text = _refused(slave.do_step, t, 1e-3)
+    text = refused_step(22.5)
     assert "coupler_mid_strain" in text and "0.5" in text and "diverged" in text, text
-    after = slave.model_state()
-    assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
     slave.update_outputs = original
     slave.lean_step = True
     for k in range(5):
@@ -313,12 +314,8 @@ def test_values_refused_on_the_per_step_paths_leave_the_slave_as_its_twin():
     # the lean path's check of the outputs (the compiled step's): the same refusal, the slave unchanged
     compiled = _Compiled(slave)
     compiled.mode = "diverged"
-    before, outputs = slave.model_state(), _outputs(slave)
-    slave.set_real(vr, [23.0])
-    text = _refused(slave.do_step, t, 1e-3)
+    text = refused_step(23.0)
     assert "coupler_mid_strain" in text and "0.5" in text and "diverged" in text, text
-    after = slave.model_state()
-    assert np.array_equal(after.pop("z"), before.pop("z")) and after == before and _outputs(slave) == outputs
     compiled.mode = "pass"
     for k in range(5):
         step_both(23.0 + 0.1 * k)
