@@ -163,6 +163,7 @@ class CoupledStep:
         # interpolation "hermite": (source, target input) pairs and the step means' companions
         self.hermite: dict[str, list[str]] = {}   # target component -> its inputs' sources handed as a cubic
         self.companions: dict[str, list[tuple[str, str]]] = {}   # source component -> [(its input, companion)]
+        self._derivative_outputs: dict[str, list[str]] = {}   # source component -> its outputs handed as a cubic
         if self.options.interpolation == "hermite":
             for s, t in conns:
                 src_n, tgt_n = _split(s)[0], _split(t)[0]
@@ -173,10 +174,12 @@ class CoupledStep:
                     raise ValueError(f"interpolation 'hermite' of {s} -> {t} needs the source stepped first "
                                      f"(Gauss-Seidel ordering with {src_n} before {tgt_n})")
                 self.hermite.setdefault(tgt_n, []).append(s)
-            hermite_sources = {_split(s)[0] for srcs in self.hermite.values() for s in srcs}
+            for srcs in self.hermite.values():
+                for s in srcs:
+                    self._derivative_outputs.setdefault(_split(s)[0], []).append(_split(s)[1])
             for mean, companion in self.options.point_values.items():
                 for s, t in conns:
-                    if s == mean and _split(t)[0] in hermite_sources:
+                    if s == mean and _split(t)[0] in self._derivative_outputs:
                         self.companions.setdefault(_split(t)[0], []).append((_split(t)[1], companion))
             extra = tuple(dict.fromkeys(c for pairs in self.companions.values() for _, c in pairs))
             for c in extra:
@@ -184,7 +187,6 @@ class CoupledStep:
                     raise ValueError(f"point_values: no participant {_split(c)[0]!r} for {c}")
             self.sources = self.sources + tuple(c for c in extra if c not in self.sources)
             self.unknowns = self.unknowns + tuple(c for c in extra if c not in self.unknowns)
-        self._derivative_sources = {_split(s)[0] for srcs in self.hermite.values() for s in srcs}
         self.nominal = np.array([float(self.options.nominal.get(s, 1.0)) for s in self.unknowns])
         self._outputs_of = {n: [_split(s)[1] for s in self.sources if _split(s)[0] == n] for n in self.order}
         self._inputs_of = {n: [(s, _split(t)[1]) for s, t in conns if _split(t)[0] == n] for n in self.order}
@@ -217,14 +219,14 @@ class CoupledStep:
         self.y_prev = None
         self.yd_k = {}
         for n in self.order:
-            restore = {inp: self.y_k[src] for src, t in self.connections for inp, _ in self.companions.get(n, ())
-                       if t == f"{n}.{inp}"}
+            companion_inputs = {inp for inp, _ in self.companions.get(n, ())}
+            restore = {inp: self.y_k[src] for src, inp in self._inputs_of[n] if inp in companion_inputs}
             self._read_derivatives(n, self.y_k, self.yd_k, restore)
 
     def _read_derivatives(self, n: str, values: Mapping[str, float], into: dict, restore: Mapping[str, float]) -> None:
         """The first derivatives of n's Hermite sources at its current time into `into`; n's inputs fed by a
         step mean set first to their companion's value in `values`, then back to `restore` (input → value)."""
-        names = [_split(s)[1] for srcs in self.hermite.values() for s in srcs if _split(s)[0] == n]
+        names = self._derivative_outputs.get(n)
         if not names:
             return
         p = self.participants[n]
@@ -264,7 +266,7 @@ class CoupledStep:
             p.set_inputs(values, derivs)
             p.do_step(t, h)
             self._read_outputs(n, fresh)
-            if n in self._derivative_sources:
+            if n in self._derivative_outputs:
                 self._read_derivatives(n, guess, yd1, {inp: values[inp] for inp, _ in self.companions.get(n, ())})
         self.n_evaluations += 1
         return np.array([fresh[q] for q in self.unknowns])
