@@ -23,6 +23,21 @@ def fmu_state(inst) -> dict:
         inst.fmu.freeFMUstate(state)
 
 
+def last_message(inst, min_status=2) -> str:
+    """The newest message the instance logged with a status of at least min_status (2 warning, 3 error), or ""."""
+    texts = [text for status, _, text in inst.messages if status >= min_status]
+    return texts[-1] if texts else ""
+
+
+def set_state_json(inst, doc) -> int:
+    """fmi2DeSerializeFMUstate + fmi2SetFMUstate of a (possibly forged) JSON state; the status of the set."""
+    state = inst.fmu.deSerializeFMUstate(json.dumps(doc).encode())
+    try:
+        return inst.call(inst.fmu.setFMUstate, state)
+    finally:
+        inst.fmu.freeFMUstate(state)
+
+
 def patched_fmu(src: Path, dst: Path, edits: Mapping[str, Callable[[bytes], bytes] | bytes | None]) -> Path:
     """Write dst: src with the archive members of `edits` changed.
 

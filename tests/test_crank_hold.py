@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fmu_tools import last_message
 from linkdamp.fourbar import FourBarParameters
 from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
@@ -158,11 +159,6 @@ def _set_derivatives(inst, orders, values, name="crank_speed"):
     return inst.call(inst.fmu.setRealInputDerivatives, [vr] * len(orders), list(orders), list(values))
 
 
-def _last_error(inst):
-    texts = [text for status, _, text in inst.messages if status >= 3]
-    return texts[-1] if texts else ""
-
-
 def _cubic(s, w0=W200, d=(600.0, -2.4e6, 4.0e9)):
     """ω and its derivatives of orders 1 to 3 at s [s] of the cubic speed ω0 + d1 s + d2 s²/2 + d3 s³/6."""
     return (w0 + d[0] * s + d[1] * s * s / 2 + d[2] * s ** 3 / 6, d[0] + d[1] * s + d[2] * s * s / 2,
@@ -247,7 +243,7 @@ def test_fmu_refuses_a_bad_speed_derivative_naming_it_and_stays_usable(open_fmu,
     inst = open_fmu(fmu_paths["ElasticLinkage"])
     assert inst.initialize() == 0
     assert _set_derivatives(inst, orders, values) == 3
-    assert expect in _last_error(inst)
+    assert expect in last_message(inst, 3)
     assert inst.step(0.0, 1e-3) == 0
     assert inst.get("crank_angle") == pytest.approx(W200 * 1e-3, abs=1e-15)
 
@@ -258,7 +254,7 @@ def test_fmu_pending_higher_derivatives_travel_with_the_fmu_state(open_fmu, fmu_
     polynomial's integral); a state with a malformed entry is refused naming it."""
     import json
 
-    from fmu_tools import fmu_state
+    from fmu_tools import fmu_state, set_state_json
 
     inst = open_fmu(fmu_paths["ElasticLinkage"])
     assert inst.initialize() == 0
@@ -267,16 +263,10 @@ def test_fmu_pending_higher_derivatives_travel_with_the_fmu_state(open_fmu, fmu_
     assert doc["model_state"]["speed_derivatives"] == [-2.4e6, 4.0e9]
     other = open_fmu(fmu_paths["ElasticLinkage"], instance_name="other")
 
-    def set_json(target, d):
-        state = target.fmu.deSerializeFMUstate(json.dumps(d).encode())
-        try:
-            return target.call(target.fmu.setFMUstate, state)
-        finally:
-            target.fmu.freeFMUstate(state)
     bad = json.loads(json.dumps(doc))
     bad["model_state"]["speed_derivatives"] = [1e20, None]
-    assert set_json(other, bad) == 3 and "speed_derivatives" in _last_error(other)
-    assert set_json(other, doc) == 0
+    assert set_state_json(other, bad) == 3 and "speed_derivatives" in last_message(other, 3)
+    assert set_state_json(other, doc) == 0
     assert other.step(0.0, 1e-3) == 0
     d1, d2, d3 = _cubic(0.0)[1:]
     assert other.get("crank_angle") == pytest.approx(W200 * 1e-3 + d1 * 1e-6 / 2 + d2 * 1e-9 / 6 + d3 * 1e-12 / 24,

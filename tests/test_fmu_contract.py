@@ -20,7 +20,7 @@ import math
 import numpy as np
 import pytest
 
-from fmu_tools import fmu_state
+from fmu_tools import fmu_state, last_message, set_state_json
 from linkdamp_fmi.tables import DC_MOTOR, ELASTIC_LINKAGE
 
 W = 20.943951023931955  # 200 rpm [rad/s]
@@ -44,20 +44,6 @@ def vr(inst, name) -> int:
 
 def set_derivative(inst, name, value, order=1) -> int:
     return inst.call(inst.fmu.setRealInputDerivatives, [vr(inst, name)], [order], [value])
-
-
-def last_message(inst, min_status=2) -> str:
-    texts = [text for status, _, text in inst.messages if status >= min_status]
-    return texts[-1] if texts else ""
-
-
-def set_state_json(inst, doc) -> int:
-    """fmi2DeSerializeFMUstate + fmi2SetFMUstate of a (possibly forged) JSON state; the status of the set."""
-    state = inst.fmu.deSerializeFMUstate(json.dumps(doc).encode())
-    try:
-        return inst.call(inst.fmu.setFMUstate, state)
-    finally:
-        inst.fmu.freeFMUstate(state)
 
 
 def run(inst, points, speed, names=LINKAGE_OUT):

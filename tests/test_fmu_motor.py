@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmu_tools import last_message
 from linkdamp.motor import EXPLICIT_COUPLING_FLYWHEEL_INERTIA, DcMotorParameters, no_load_crank_speed, steady_state
 from linkdamp_fmi.tables import DC_MOTOR
 
@@ -345,7 +346,7 @@ def test_bad_output_derivative_requests_are_refused_and_change_nothing(open_fmu,
     for i in (inst, ref):
         assert i.initialize() == 0
     assert _output_derivatives(inst, [name], [order])[0] == 3
-    assert expect in [text for status, _, text in inst.messages if status >= 3][-1]
+    assert expect in last_message(inst, 3)
     for i in (inst, ref):
         assert i.step(0.0, 1e-3) == 0
     assert inst.get("speed", "current") == ref.get("speed", "current")
@@ -355,11 +356,11 @@ def test_output_derivatives_need_an_initialized_instance_and_inputs_in_range(ope
     inst = open_fmu(dc_motor_fmu)
     assert inst.setup() == 0 and inst.enter_initialization() == 0
     assert _output_derivatives(inst, ["speed"], [1])[0] == 3
-    assert "allowed after fmi2ExitInitializationMode" in [t for s, _, t in inst.messages if s >= 3][-1]
+    assert "allowed after fmi2ExitInitializationMode" in last_message(inst, 3)
     assert inst.exit_initialization() == 0
     assert inst.set(load_torque=math.nan) == 0
     assert _output_derivatives(inst, ["speed"], [1])[0] == 3
-    assert "load_torque" in [t for s, _, t in inst.messages if s >= 3][-1]
+    assert "load_torque" in last_message(inst, 3)
     assert inst.set(load_torque=0.0) == 0
     assert _output_derivatives(inst, ["speed"], [1]) == (0, [0.0])   # at rest, no current: no acceleration
 
