@@ -43,10 +43,10 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
     flywheel_inertia None: the FMU's for an iterative algorithm, EXPLICIT_COUPLING_FLYWHEEL_INERTIA
     for an explicit one; iterative: the methods of the coupling study without flywheel; long_study:
     also step_study to study_stop_time [s] at study_steps [s], its runs kept in study_cache. crank_motion
-    ("linear" or "hermite", harness.motor_linkage.crank_motion_coupling) and substeps (the linkage's
-    internal steps per communication step, its internal_step = step / substeps) set the run-up's crank speed
-    within a step; by default (None) an iterative run-up hands the cubic ("hermite") in DEFAULT_SUBSTEPS
-    substeps, an explicit one the linear speed at the linkage's own internal_step (docs/fmi.md, The crank
+    ("linear", "hermite" or "quintic", harness.motor_linkage.crank_motion_coupling) and substeps (the
+    linkage's internal steps per communication step, its internal_step = step / substeps) set the run-up's
+    crank speed within a step; by default (None) an iterative run-up hands the cubic ("hermite") in
+    DEFAULT_SUBSTEPS substeps (so does "quintic"), an explicit one the linear speed at the linkage's own internal_step (docs/fmi.md, The crank
     motion within a step: the cubic needs the substeps, at the linkage's own step it is no better and at
     0.5 ms unstable).
     """
@@ -59,7 +59,7 @@ def run_cosim(out_dir="results", *, quick: bool = False, progress: bool = True, 
         raise ValueError(f"algorithm must be one of {METHODS + ALGORITHMS}, got {algorithm!r}")
     if crank_motion is None:
         crank_motion = "hermite" if algorithm in METHODS else "linear"
-    if substeps is None and crank_motion == "hermite":
+    if substeps is None and crank_motion in ("hermite", "quintic"):
         substeps = DEFAULT_SUBSTEPS
     if crank_motion != "linear" and algorithm not in METHODS:
         raise ValueError(f"crank_motion {crank_motion!r} needs an iterative algorithm ({', '.join(METHODS)}), "

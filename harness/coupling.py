@@ -15,18 +15,20 @@ from typing import Mapping, Protocol, Sequence
 
 import numpy as np
 
+from linkdamp.kinematics import quintic_hermite_derivatives
+
 from .master import CosimMaster, _split, parse_connections
 
 __all__ = ["CouplingError", "CouplingWarning", "CouplingOptions", "Participant",
            "CoupledStep", "FmuParticipant", "CouplingMaster", "METHODS", "StepReport", "INTERPOLATIONS",
-           "hermite_derivatives"]
+           "hermite_derivatives", "quintic_derivatives", "rate_name"]
 
 METHODS = ("fixed-point", "aitken", "iqn-ils", "newton")
 ORDERINGS = ("gauss-seidel", "jacobi")
 HOLDS = ("mean", "end")
 PREDICTORS = ("constant", "linear")
 FAILURE_MODES = ("refuse", "accept")
-INTERPOLATIONS = ("linear", "hermite")
+INTERPOLATIONS = ("linear", "hermite", "quintic")
 
 
 class CouplingError(RuntimeError):
@@ -55,11 +57,16 @@ class CouplingOptions:
     "hermite": for a source whose participant gives output derivatives (fmi2GetRealOutputDerivatives) and
     that steps before its target (Gauss–Seidel), the cubic Hermite through the source's value and first
     derivative at both points, handed as the derivatives of orders 1 to 3 at the step's start (the Taylor
-    polynomial of that cubic); the derivative at the step's end is the iterate's. point_values: step mean
-    → its instantaneous companion ("linkage.crank_torque_mean" → "linkage.crank_torque"): before the
+    polynomial of that cubic); the derivative at the step's end is the iterate's. "quintic": the same with
+    the quintic Hermite through the source's value and first and second derivatives at both points
+    (derivatives of orders 1 to 5; the source gives output derivatives of order 2). point_values: step
+    mean → its instantaneous companion ("linkage.crank_torque_mean" → "linkage.crank_torque"): before the
     derivatives of a source are read at the step's end, the inputs of that source fed by the step mean are
     set to the companion's iterate there (the derivative at the point from the instantaneous load, not
-    the step's mean), then set back; the companions are coupling unknowns too."""
+    the step's mean), then set back; the companions are coupling unknowns too. With "quintic" so is each
+    companion's first time derivative (rate_name: "linkage.der(crank_torque)", read from its participant's
+    output derivatives), set as the first derivative of those inputs while the source's derivatives are
+    read (the second derivative at the point from the instantaneous load's rate)."""
 
     method: str = "iqn-ils"
     ordering: str = "gauss-seidel"
@@ -117,8 +124,8 @@ class Participant(Protocol):
     def set_inputs(self, values: Mapping[str, float], derivatives: Mapping[str, float]) -> None: ...
     def do_step(self, t: float, h: float) -> None: ...
     def get_outputs(self, names: Sequence[str]) -> list[float]: ...
-    def can_give_derivatives(self) -> bool: ...
-    def get_output_derivatives(self, names: Sequence[str]) -> list[float]: ...
+    def can_give_derivatives(self, order: int = 1) -> bool: ...
+    def get_output_derivatives(self, names: Sequence[str], order: int = 1) -> list[float]: ...
 
 
 # --------------------------------------------------------------------------- the iterated step
@@ -160,18 +167,21 @@ class CoupledStep:
         self.unknowns = tuple(s for s in self.sources if s in unknown)
         if not self.unknowns:
             raise ValueError("no coupling unknowns: the connections form no loop (use the explicit master)")
-        # interpolation "hermite": (source, target input) pairs and the step means' companions
-        self.hermite: dict[str, list[str]] = {}   # target component -> its inputs' sources handed as a cubic
+        # interpolation "hermite" / "quintic": (source, target input) pairs and the step means' companions
+        interp = self.options.interpolation
+        self.quintic = interp == "quintic"
+        self.hermite: dict[str, list[str]] = {}   # target component -> its inputs' sources handed as a polynomial
         self.companions: dict[str, list[tuple[str, str]]] = {}   # source component -> [(its input, companion)]
-        self._derivative_outputs: dict[str, list[str]] = {}   # source component -> its outputs handed as a cubic
-        if self.options.interpolation == "hermite":
+        self._derivative_outputs: dict[str, list[str]] = {}   # source component -> its outputs handed so
+        self._rates_of: dict[str, list[str]] = {n: [] for n in self.order}   # component -> outputs whose rate is read
+        if interp != "linear":
             for s, t in conns:
                 src_n, tgt_n = _split(s)[0], _split(t)[0]
                 if (_split(s)[1] in self.options.step_means or not self.participants[tgt_n].can_interpolate(_split(t)[1])
-                        or not self.participants[src_n].can_give_derivatives()):
+                        or not self.participants[src_n].can_give_derivatives(2 if self.quintic else 1)):
                     continue
                 if self.options.ordering != "gauss-seidel" or rank[src_n] >= rank[tgt_n]:
-                    raise ValueError(f"interpolation 'hermite' of {s} -> {t} needs the source stepped first "
+                    raise ValueError(f"interpolation {interp!r} of {s} -> {t} needs the source stepped first "
                                      f"(Gauss-Seidel ordering with {src_n} before {tgt_n})")
                 self.hermite.setdefault(tgt_n, []).append(s)
             for srcs in self.hermite.values():
@@ -185,15 +195,31 @@ class CoupledStep:
             for c in extra:
                 if _split(c)[0] not in self.participants:
                     raise ValueError(f"point_values: no participant {_split(c)[0]!r} for {c}")
+            if self.quintic:   # each companion's rate: an unknown too, set as its inputs' first derivative
+                for n, pairs in self.companions.items():
+                    for inp, c in pairs:
+                        if not self.participants[n].can_interpolate(inp):
+                            raise ValueError(f"interpolation 'quintic': {n}.{inp} takes no input derivative, so "
+                                             f"it cannot be handed the rate of {c}")
+                for c in extra:
+                    if not self.participants[_split(c)[0]].can_give_derivatives(1):
+                        raise ValueError(f"interpolation 'quintic': {_split(c)[0]} gives no output derivatives, "
+                                         f"so the rate of {c} is not known")
+                    self._rates_of[_split(c)[0]].append(_split(c)[1])
+                extra = extra + tuple(rate_name(c) for c in extra)
             self.sources = self.sources + tuple(c for c in extra if c not in self.sources)
             self.unknowns = self.unknowns + tuple(c for c in extra if c not in self.unknowns)
         self.nominal = np.array([float(self.options.nominal.get(s, 1.0)) for s in self.unknowns])
-        self._outputs_of = {n: [_split(s)[1] for s in self.sources if _split(s)[0] == n] for n in self.order}
+        rates = {rate_name(f"{n}.{v}") for n, names in self._rates_of.items() for v in names}
+        self._outputs_of = {n: [_split(s)[1] for s in self.sources if _split(s)[0] == n and s not in rates]
+                            for n in self.order}
         self._inputs_of = {n: [(s, _split(t)[1]) for s, t in conns if _split(t)[0] == n] for n in self.order}
         self.y_k: dict[str, float] | None = None
         self.y_prev: dict[str, float] | None = None
         self.yd_k: dict[str, float] = {}   # the Hermite sources' first derivatives at t_k [unit/s]
         self._yd_new: dict[str, float] = {}   # those at t_k + h of the last evaluation
+        self.ydd_k: dict[str, float] = {}   # "quintic": their second derivatives at t_k [unit/s²]
+        self._ydd_new: dict[str, float] = {}
         self.reports: list[StepReport] = []
         self.unconverged_steps: list[StepReport] = []
         self._V: list[list[np.ndarray]] = []  # IQN-ILS columns, one list per step (newest last)
@@ -206,6 +232,10 @@ class CoupledStep:
         names = self._outputs_of[n]
         if names:
             into.update((f"{n}.{v}", float(val)) for v, val in zip(names, self.participants[n].get_outputs(names)))
+        rates = self._rates_of[n]
+        if rates:
+            into.update((rate_name(f"{n}.{v}"), float(d))
+                        for v, d in zip(rates, self.participants[n].get_output_derivatives(rates)))
 
     def _read_sources(self) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -217,25 +247,31 @@ class CoupledStep:
         """Read the sources at t0 (the participants are initialized), and the Hermite sources' derivatives."""
         self.y_k = self._read_sources()
         self.y_prev = None
-        self.yd_k = {}
+        self.yd_k, self.ydd_k = {}, {}
         for n in self.order:
             companion_inputs = {inp for inp, _ in self.companions.get(n, ())}
             restore = {inp: self.y_k[src] for src, inp in self._inputs_of[n] if inp in companion_inputs}
-            self._read_derivatives(n, self.y_k, self.yd_k, restore)
+            self._read_derivatives(n, self.y_k, self.yd_k, self.ydd_k, restore)
 
-    def _read_derivatives(self, n: str, values: Mapping[str, float], into: dict, restore: Mapping[str, float]) -> None:
-        """The first derivatives of n's Hermite sources at its current time into `into`; n's inputs fed by a
-        step mean set first to their companion's value in `values`, then back to `restore` (input → value)."""
+    def _read_derivatives(self, n: str, values: Mapping[str, float], into: dict, into2: dict,
+                          restore: Mapping[str, float]) -> None:
+        """The first derivatives of n's Hermite sources at its current time into `into` (and with "quintic"
+        the second into `into2`); n's inputs fed by a step mean set first to their companion's value in
+        `values` (with "quintic" their first derivative to the companion's rate there), then back to
+        `restore` (input → value; derivative 0, the step mean's)."""
         names = self._derivative_outputs.get(n)
         if not names:
             return
         p = self.participants[n]
         pairs = self.companions.get(n, [])
         if pairs:
-            p.set_inputs({inp: values[c] for inp, c in pairs}, {})
+            p.set_inputs({inp: values[c] for inp, c in pairs},
+                         {inp: values[rate_name(c)] for inp, c in pairs} if self.quintic else {})
         into.update((f"{n}.{v}", float(d)) for v, d in zip(names, p.get_output_derivatives(names)))
+        if self.quintic:
+            into2.update((f"{n}.{v}", float(d)) for v, d in zip(names, p.get_output_derivatives(names, 2)))
         if pairs:
-            p.set_inputs(dict(restore), {})
+            p.set_inputs(dict(restore), {inp: 0.0 for inp, _ in pairs} if self.quintic else {})
 
     def _evaluate(self, x: np.ndarray, t: float, h: float, states, restore: bool) -> np.ndarray:
         """G(x): every participant from t_k (restored unless first), its inputs from x, or (Gauss–Seidel)
@@ -244,6 +280,7 @@ class CoupledStep:
         fresh: dict[str, float] = {}
         serial = self.options.ordering == "gauss-seidel"
         self._yd_new = yd1 = {}   # the Hermite sources' derivatives at t + h of this evaluation
+        self._ydd_new = ydd1 = {}
         for n in self.order:
             p = self.participants[n]
             if restore:
@@ -257,6 +294,9 @@ class CoupledStep:
                     values[inp] = y1
                     if p.can_interpolate(inp):
                         derivs[inp] = 0.0
+                elif src in cubic and self.quintic:   # the quintic Hermite's Taylor coefficients (orders 1 to 5)
+                    values[inp], derivs[inp] = y0, quintic_derivatives(h, (y0, self.yd_k[src], self.ydd_k[src]),
+                                                                       (y1, yd1[src], ydd1[src]))
                 elif src in cubic:   # the cubic Hermite's Taylor coefficients at t (orders 1 to 3)
                     values[inp], derivs[inp] = y0, hermite_derivatives(h, y0, y1, self.yd_k[src], yd1[src])
                 elif p.can_interpolate(inp):
@@ -267,7 +307,8 @@ class CoupledStep:
             p.do_step(t, h)
             self._read_outputs(n, fresh)
             if n in self._derivative_outputs:
-                self._read_derivatives(n, guess, yd1, {inp: values[inp] for inp, _ in self.companions.get(n, ())})
+                self._read_derivatives(n, guess, yd1, ydd1,
+                                       {inp: values[inp] for inp, _ in self.companions.get(n, ())})
         self.n_evaluations += 1
         return np.array([fresh[q] for q in self.unknowns])
 
@@ -365,6 +406,7 @@ class CoupledStep:
         self.y_prev = self.y_k
         self.y_k = self._read_sources()
         self.yd_k = dict(self._yd_new)   # those of the accepted (last) evaluation
+        self.ydd_k = dict(self._ydd_new)
         self.reports.append(report)
         return report
 
@@ -407,6 +449,21 @@ def hermite_derivatives(h: float, y0: float, y1: float, d0: float, d1: float) ->
     return d0, 2.0 * c2, 6.0 * c3
 
 
+def quintic_derivatives(h: float, start, end) -> tuple[float, float, float, float, float]:
+    """(y′, …, y⁽⁵⁾) at the start of [t, t + h] [s] of the quintic Hermite through start = (y, y′, y″) at
+    t and end = (y, y′, y″) at t + h: its Taylor polynomial at t, what fmi2SetRealInputDerivatives of
+    orders 1 to 5 hands over (linkdamp.kinematics.quintic_hermite_derivatives, which
+    PolynomialCrankMotion.quintic's speed is)."""
+    return quintic_hermite_derivatives(h, start, end)
+
+
+def rate_name(source: str) -> str:
+    """The coupling unknown of the first time derivative of output `source` ("linkage.crank_torque" →
+    "linkage.der(crank_torque)")."""
+    component, variable = _split(source)
+    return f"{component}.der({variable})"
+
+
 # --------------------------------------------------------------------------- FMUs
 
 class FmuParticipant:
@@ -445,15 +502,15 @@ class FmuParticipant:
     def can_interpolate(self, input_name: str) -> bool:
         return input_name in self._interpolates
 
-    def can_give_derivatives(self) -> bool:
-        """True if the FMU gives its outputs' first derivatives (maxOutputDerivativeOrder >= 1)."""
-        return self._max_output_order >= 1
+    def can_give_derivatives(self, order: int = 1) -> bool:
+        """True if the FMU gives its outputs' derivatives of `order` (maxOutputDerivativeOrder >= order)."""
+        return self._max_output_order >= order
 
-    def get_output_derivatives(self, names):
-        """The first time derivatives of outputs `names` at the FMU's time (fmi2GetRealOutputDerivatives)."""
-        vr, order, buf = self._derivative_arrays(self._readers, [(n, 1) for n in names])
-        self.instance.call("fmi2GetRealOutputDerivatives", vr, len(names), order, buf, time=self.time,
-                           detail="reading the first derivatives of " + ", ".join(names))
+    def get_output_derivatives(self, names, order: int = 1):
+        """The time derivatives of `order` of outputs `names` at the FMU's time (fmi2GetRealOutputDerivatives)."""
+        vr, orders, buf = self._derivative_arrays(self._readers, [(n, order) for n in names])
+        self.instance.call("fmi2GetRealOutputDerivatives", vr, len(names), orders, buf, time=self.time,
+                           detail=f"reading the derivatives of order {order} of " + ", ".join(names))
         return list(buf)
 
     def _derivative_arrays(self, cache, entries):

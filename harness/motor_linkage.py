@@ -22,7 +22,7 @@ __all__ = ["CONNECTIONS", "CRANK_MOTIONS", "crank_motion_coupling", "RECORD", "L
            "expected_mean_speed", "inertia_margin", "cosimulate", "constant_speed_run"]
 
 RPM = 30.0 / math.pi  # rpm per rad/s
-CRANK_MOTIONS = ("linear", "hermite")
+CRANK_MOTIONS = ("linear", "hermite", "quintic")
 CONNECTIONS = ("motor.speed -> linkage.crank_speed", "linkage.crank_torque_mean -> motor.load_torque")
 LINKAGE_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial",
                    "coupler_mid_strain_bending", "rocker_mid_strain_axial", "rocker_mid_strain_bending",
@@ -79,14 +79,16 @@ def crank_motion_coupling(crank_motion: str = "linear", **options):
     "linear" (the first-order hold: ω_k and the iterate's ω_(k+1)) or "hermite" (the cubic Hermite
     through ω and α at both points, α_(k+1) the motor's crank acceleration at t_(k+1) under the linkage's
     instantaneous crank_torque there, fmi2GetRealOutputDerivatives; handed as the speed's derivatives of
-    orders 1 to 3); further CouplingOptions fields as keywords."""
+    orders 1 to 3) or "quintic" (the quintic Hermite through ω, α and dα/dt at both points, dα/dt_(k+1)
+    the motor's under the instantaneous crank_torque and its rate there, the linkage's
+    fmi2GetRealOutputDerivatives; orders 1 to 5); further CouplingOptions fields as keywords."""
     from .coupling import CouplingOptions
 
     if crank_motion not in CRANK_MOTIONS:
         raise ValueError(f"crank_motion must be one of {CRANK_MOTIONS}, got {crank_motion!r}")
-    if crank_motion == "hermite":
-        options = {"interpolation": "hermite", "point_values": {"linkage.crank_torque_mean": "linkage.crank_torque"},
-                   **options}
+    if crank_motion != "linear":
+        options = {"interpolation": crank_motion,
+                   "point_values": {"linkage.crank_torque_mean": "linkage.crank_torque"}, **options}
     return CouplingOptions(**options)
 
 

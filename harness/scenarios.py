@@ -105,11 +105,11 @@ def _cosim(p):
     _option(p, "--flywheel-inertia", "motor flywheel of the run-up [kg.m2] (default 0 iterative, 0.15 explicit)",
             type=float)
     _option(p, "--crank-motion", "crank speed handed to the linkage over each step of the run-up: hermite (the "
-            "cubic through speed and acceleration at both points, default of the iterative algorithms) or linear "
-            "(the explicit ones' only choice); docs/fmi.md, The crank motion within a step",
-            choices=("linear", "hermite"))
+            "cubic through speed and acceleration at both points, default of the iterative algorithms), quintic "
+            "(through their rate too) or linear (the explicit ones' only choice); docs/fmi.md, The crank motion "
+            "within a step", choices=("linear", "hermite", "quintic"))
     _option(p, "--substeps", "internal steps of the linkage per communication step of the run-up (default 4 "
-            "with hermite, else the linkage's own internal_step)", type=int)
+            "with hermite and quintic, else the linkage's own internal_step)", type=int)
     _option(p, "--steps", "communication steps of the coupling study [s] (default 1e-4 2e-4 5e-4 1e-3 2e-3)",
             nargs="+", type=float)
     _option(p, "--error-window", "length of the coupling study [s] (default 0.04)", type=float)

@@ -465,3 +465,146 @@ def test_fmu_participant_interpolates_the_inputs_its_fmu_declares(fmu_dir):
         FmuParticipant(fake("DcMotor"), interpolate=("speed",))
     with pytest.raises(ValueError, match="canInterpolateInputs"):
         FmuParticipant(fake("DampedCantilever"), interpolate=("tip_force",))
+
+
+# --------------------------------------------------------------------------- the quintic crank motion
+
+class DerivativeMotor(LinearParticipant):
+    """The linear motor giving its outputs' time derivatives of orders 1 and 2 at the current state and
+    inputs (z' = A z + B u, z'' = A z' + B u̇: what DcMotor's fmi2GetRealOutputDerivatives gives), taking
+    the load torque's first derivative."""
+
+    def can_give_derivatives(self, order=1):
+        return order <= 2
+
+    def get_output_derivatives(self, names, order=1):
+        d = self.A @ self.z + self.B @ self.u
+        if order == 2:
+            d = self.A @ d + self.B @ self.du
+        y = self.C @ d
+        return [float(y[self.outputs.index(n)]) for n in names]
+
+
+class PolynomialLoad:
+    """The torsional load driven by a crank speed polynomial in time over each step, w(t_k + s) = Σ w_n sⁿ/n!
+    (w_0 the input, w_1 … w_5 its derivatives set for the step), stepped exactly: expm of the load with the
+    integrator chain of w and the torque's integral appended. Outputs torque T = C z + D w at the current
+    time, torque_mean (the mean of T over the last step; T before one) and, as its first output derivative,
+    dT/dt = C (A z + B w) + D w′ (w′ the last step's speed polynomial's slope at its end)."""
+
+    name = "load"
+
+    def __init__(self, z0, w0, dw0, **load):
+        self.A, self.B, self.C, self.D, _, _ = load_matrices(**load)
+        self.z, self.w, self.dw = np.array(z0, float), float(w0), float(dw0)
+        self.series = np.zeros(5)
+        self.mean = None
+
+    def can_interpolate(self, name):
+        return name == "w"
+
+    def can_give_derivatives(self, order=1):
+        return order == 1
+
+    def get_state(self):
+        return self.z.copy(), self.w, self.dw, self.series.copy(), self.mean
+
+    def set_state(self, state):
+        z, self.w, self.dw, series, self.mean = state
+        self.z, self.series = z.copy(), series.copy()
+
+    def free_state(self, state):
+        pass
+
+    def set_inputs(self, values, derivatives):
+        if "w" in values:
+            self.w = float(values["w"])
+        if "w" in derivatives:
+            d = derivatives["w"]
+            self.series[:] = 0.0
+            self.series[:len(d)] = d
+
+    def torque(self):
+        return float((self.C @ self.z)[0] + self.D[0, 0] * self.w)
+
+    def do_step(self, t, h):
+        M = np.zeros((10, 10))
+        M[:3, :3], M[:3, 4:5] = self.A, self.B
+        M[3, :3], M[3, 4] = self.C[0], self.D[0, 0]
+        M[4:9, 5:10] = np.eye(5)
+        x = expm(M * h) @ np.concatenate((self.z, [0.0], [self.w], self.series))
+        self.z, self.mean = x[:3], x[3] / h
+        self.w, self.dw = x[4], x[5]
+        self.series[:] = 0.0
+
+    def get_outputs(self, names):
+        values = {"torque": self.torque(), "torque_mean": self.torque() if self.mean is None else self.mean}
+        return [values[n] for n in names]
+
+    def get_output_derivatives(self, names, order=1):
+        assert order == 1 and list(names) == ["torque"]
+        return [float((self.C @ (self.A @ self.z + self.B[:, 0] * self.w))[0] + self.D[0, 0] * self.dw)]
+
+
+def quintic_step_map(x, zm, zl, w0, dw0):
+    """G(x) of one quintic iterated step from the motor state zm and load state zl at t_k (load input w0
+    and its slope dw0 there), x = (T̄, T_end, dT/dt_end): the motor stepped exactly with T̄ held; its
+    (ω, α, dα/dt) at the end from its equations under T_end and dT/dt_end, at the start under the load's
+    T and dT/dt there; the load stepped exactly on the quintic speed through both ends (its coefficients
+    from the 6 × 6 system of the end conditions); returns the load's (T̄, T, dT/dt) at the end."""
+    A, B, C, D, _, _ = load_matrices()
+    Am, Bm = state_matrix(MOTOR), input_matrix(MOTOR)
+    E = expm(np.block([[Am, Bm], [np.zeros((2, 5))]]) * H)
+    zm1 = E[:3, :3] @ zm + E[:3, 3:] @ [VOLTAGE, x[0]]
+
+    def ends(z, T, dT):
+        d1 = Am @ z + Bm @ [VOLTAGE, T]
+        d2 = Am @ d1 + Bm @ [0.0, dT]
+        return z[1] / N, d1[1] / N, d2[1] / N
+    T0 = (C @ zl)[0] + D[0, 0] * w0
+    dT0 = (C @ (A @ zl + B[:, 0] * w0))[0] + D[0, 0] * dw0
+    h = H
+    rows = [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0], [1, h, h ** 2, h ** 3, h ** 4, h ** 5],
+            [0, 1, 2 * h, 3 * h ** 2, 4 * h ** 3, 5 * h ** 4], [0, 0, 2, 6 * h, 12 * h ** 2, 20 * h ** 3]]
+    c = np.linalg.solve(np.array(rows, float), [*ends(zm, T0, dT0), *ends(zm1, x[1], x[2])])
+    load = PolynomialLoad(zl, c[0], 0.0)
+    load.series[:] = c[1:] * [math.factorial(n) for n in range(1, 6)]
+    load.do_step(0.0, h)
+    return np.array([load.mean, load.torque(), load.get_output_derivatives(["torque"])[0]])
+
+
+def test_quintic_step_converges_to_its_fixed_point_in_the_predicted_evaluations():
+    """interpolation "quintic" with the exact linear models: the unknowns are the step-mean torque, its
+    instantaneous companion and the companion's rate (rate_name), an affine map of dimension n = 3 whose
+    fixed point x* = (I − M)⁻¹ b comes from quintic_step_map (written here from the models' equations);
+    IQN-ILS without reuse reaches it after n + 1 evaluations and confirms it with evaluation n + 2."""
+    from harness.coupling import rate_name
+
+    zm, zl, _ = state_at(T_START)
+    w0 = zm[1] / N
+    dw0 = ((state_matrix(MOTOR) @ zm)[1] + input_matrix(MOTOR)[1, 1] * 0.0) / N   # any slope at t_k will do
+    b = quintic_step_map(np.zeros(3), zm, zl, w0, dw0)
+    M = np.column_stack([quintic_step_map(e, zm, zl, w0, dw0) - b for e in np.eye(3)])
+    x_star = np.linalg.solve(np.eye(3) - M, b)
+    motor = DerivativeMotor("motor", state_matrix(MOTOR), input_matrix(MOTOR), [[0, 1 / N, 0]],
+                            inputs=("voltage", "load_torque"), outputs=("speed",), z0=zm,
+                            interpolate=("load_torque",))
+    motor.set_inputs({"voltage": VOLTAGE}, {})
+    load = PolynomialLoad(zl, w0, dw0)
+    options = CouplingOptions(interpolation="quintic", point_values={"load.torque_mean": "load.torque"},
+                              step_means=("torque_mean",), tolerance=1e-11, reuse=0)
+    step = CoupledStep({"motor": motor, "load": load}, ("motor.speed -> load.w", "load.torque_mean -> motor.load_torque"),
+                       options)
+    assert step.unknowns == ("load.torque_mean", "load.torque", rate_name("load.torque"))
+    step.initialize()
+    report = step.step(T_START, H)
+    assert report.converged and report.iterations == 5
+    got = [step.y_k[q] for q in step.unknowns]
+    np.testing.assert_allclose(got, x_star, rtol=1e-9)
+    # a motor that cannot take the load torque's rate cannot be handed it
+    plain = LinearParticipant("motor", state_matrix(MOTOR), input_matrix(MOTOR), [[0, 1 / N, 0]],
+                              inputs=("voltage", "load_torque"), outputs=("speed",), z0=zm)
+    plain.can_give_derivatives = lambda order=1: True
+    with pytest.raises(ValueError, match="takes no input derivative, so it cannot be handed the rate of load.torque"):
+        CoupledStep({"motor": plain, "load": PolynomialLoad(zl, w0, dw0)},
+                    ("motor.speed -> load.w", "load.torque_mean -> motor.load_torque"), options)

@@ -116,12 +116,13 @@ def test_speed_derivatives_give_the_taylor_polynomial_and_without_higher_orders_
         assert PolynomialCrankMotion(0.2, 0.4, 19.0, d1).state(t) == CrankMotion(0.2, 0.4, 19.0, d1).state(t)
 
 
-@pytest.mark.parametrize("condense", [None, 1000.0])
-def test_compiled_polynomial_step_equals_the_python_step(condense):
+@pytest.mark.parametrize("condense, fifth", [(None, False), (1000.0, False), (1000.0, True)])
+def test_compiled_polynomial_step_equals_the_python_step(condense, fifth):
     """The compiled kernel evaluates a PolynomialCrankMotion at the step's points with ``state``'s
     arithmetic: its step, step-mean torque and outputs equal the Python code's (kernel=False) to
     rounding (1e-12 of their size; the kernel's documented agreement for the linear motion is ~1e-13),
-    over internal steps inside the polynomial's span, with and without static condensation."""
+    over internal steps inside the polynomial's span, with and without static condensation, for a cubic
+    and a quintic speed (fifth)."""
     from linkdamp.fourbar.kernel import load_library
 
     if load_library() is None:
@@ -130,7 +131,7 @@ def test_compiled_polynomial_step_equals_the_python_step(condense):
     python = ReducedFourBarModel(FourBarParameters(), condense_above=condense, kernel=False)
     assert compiled._kernel is not None and python._kernel is None
     ic, ip = ReducedIntegrator(compiled, tol=1e-10), ReducedIntegrator(python, tol=1e-10)
-    m = PolynomialCrankMotion(0.0, 0.3, W200, 800.0, -3e6, 5e9)
+    m = PolynomialCrankMotion(0.0, 0.3, W200, 800.0, -3e6, 5e9, *((4e13, -6e16) if fifth else ()))
     zc = zp = compiled.quasi_static_state(0.0, CrankMotion(0.0, 0.3, W200, 800.0))
     for j in range(4):   # four internal steps of 0.25 ms: the first builds the compiled step
         t0 = j * 2.5e-4
@@ -203,24 +204,28 @@ def test_fmu_internal_steps_follow_the_speed_polynomial_of_the_input_derivatives
 
 
 def test_fmu_zero_higher_derivatives_give_the_linear_step_bit_for_bit(open_fmu, fmu_paths):
-    """der(crank_speed) of orders 2 and 3 set to 0 (a PolynomialCrankMotion without jerk terms, its
+    """der(crank_speed) of orders 2 to 5 set to 0 (a PolynomialCrankMotion without jerk terms, its
     compiled and Python evaluation CrankMotion's arithmetic) gives the outputs of the step with the
-    first derivative alone, bit for bit, at the FMU's own step and in substeps."""
+    first derivative alone, bit for bit, at the FMU's own step and in substeps; so do orders 4 and 5 set
+    to 0 with a cubic speed (orders 1 to 3 alone)."""
     out = ("crank_angle", "coupler_mid_strain", "rocker_mid_strain", "crank_torque", "crank_torque_mean",
            "rocker_angle")
     for sub in (None, 2.5e-4):
-        rows = []
-        for name, orders in (("first", (1,)), ("zeros", (1, 2, 3))):
+        rows = {}
+        for name, orders, values in (("first", (1,), (500.0,)), ("zeros", (1, 2, 3, 4, 5), (500.0,) + (0.0,) * 4),
+                                     ("cubic", (1, 2, 3), (500.0, 3e5, -2e8)),
+                                     ("cubic0", (1, 2, 3, 4, 5), (500.0, 3e5, -2e8, 0.0, 0.0))):
             inst = open_fmu(fmu_paths["ElasticLinkage"], instance_name=name)
             assert inst.initialize(**({"internal_step": sub} if sub else {})) == 0
             got = []
             for k in range(3):
                 assert inst.set(crank_speed=W200 + 0.5 * k) == 0
-                assert _set_derivatives(inst, orders, (500.0, 0.0, 0.0)[:len(orders)]) == 0
+                assert _set_derivatives(inst, orders, values) == 0
                 assert inst.step(k * 1e-3, 1e-3) == 0
                 got.append(inst.get(*out))
-            rows.append(got)
-        assert rows[0] == rows[1], sub
+            rows[name] = got
+        assert rows["first"] == rows["zeros"], sub
+        assert rows["cubic"] == rows["cubic0"] != rows["first"], sub
 
 
 @pytest.mark.parametrize("orders, values, expect", [
@@ -231,8 +236,10 @@ def test_fmu_zero_higher_derivatives_give_the_linear_step_bit_for_bit(open_fmu, 
                      "[rad/s3], got -20000000000.0"),
     ((1, 3), (100.0, 3e15), "third derivative of input crank_speed must be in [-1000000000000000.0, 1000000000000000.0] [rad/s4], "
                             "got 3000000000000000.0"),
-    ((4,), (1.0,), "input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 4"),
-    ((0,), (1.0,), "input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 0"),
+    ((5,), (-2e25,), "fifth derivative of input crank_speed must be in [-1e+25, 1e+25] [rad/s6], got -2e+25"),
+    ((1, 4), (100.0, math.nan), "fourth derivative of input crank_speed must be in [-1e+20, 1e+20] [rad/s5], got nan"),
+    ((6,), (1.0,), "input crank_speed: derivative order must be 1 to 5 (the speed polynomial of the step), got 6"),
+    ((0,), (1.0,), "input crank_speed: derivative order must be 1 to 5 (the speed polynomial of the step), got 0"),
 ])
 def test_fmu_refuses_a_bad_speed_derivative_naming_it_and_stays_usable(open_fmu, fmu_paths, orders, values,
                                                                        expect):
@@ -260,7 +267,7 @@ def test_fmu_pending_higher_derivatives_travel_with_the_fmu_state(open_fmu, fmu_
     assert inst.initialize() == 0
     assert _set_derivatives(inst, (1, 2, 3), _cubic(0.0)[1:]) == 0
     doc = fmu_state(inst)
-    assert doc["model_state"]["speed_derivatives"] == [-2.4e6, 4.0e9]
+    assert doc["model_state"]["speed_derivatives"] == [-2.4e6, 4.0e9, None, None]
     other = open_fmu(fmu_paths["ElasticLinkage"], instance_name="other")
 
     bad = json.loads(json.dumps(doc))
@@ -273,6 +280,158 @@ def test_fmu_pending_higher_derivatives_travel_with_the_fmu_state(open_fmu, fmu_
                                                      abs=1e-14)
     assert other.step(1e-3, 1e-3) == 0   # they applied to one step: the next is the history's
     assert "speed_derivatives" not in fmu_state(other)["model_state"]
+
+
+# ----------------------------------------------------------------------------- the quintic crank speed
+
+_QUINTIC = np.array([20.0, 300.0, -2e5, 4e7, 3e10, -2e13])   # ω(s) = Σ c_i s^i [rad/s]
+
+
+def _quintic_at(s, c=_QUINTIC):
+    """(ω, α, dα/dt) at s [s] of the speed Σ c_i s^i."""
+    poly = np.polynomial.polynomial
+    return (poly.polyval(s, c), poly.polyval(s, c[1:] * np.arange(1, 6)),
+            poly.polyval(s, c[2:] * np.arange(2, 6) * np.arange(1, 5)))
+
+
+def test_quintic_motion_is_the_quintic_speed_through_both_ends():
+    """PolynomialCrankMotion.quintic through (ω, α, dα/dt) at both ends of a speed that is itself quintic
+    in time (summed here with numpy's polyval) is that speed, its angle the integral; its Taylor
+    coefficients are the speed's derivatives at the start (c_n n!), which harness.coupling's
+    quintic_derivatives hands over; from_speed_derivatives of five orders is the same motion."""
+    from harness.coupling import quintic_derivatives
+
+    h, t0 = 1e-3, 0.2
+    m = PolynomialCrankMotion.quintic(t0, 0.5, h, _quintic_at(0.0), _quintic_at(h))
+    for s in (0.0, 0.3e-3, 0.7e-3, h):
+        _, w, al = m.state(t0 + s)
+        assert (w, al) == (pytest.approx(_quintic_at(s)[0], rel=1e-12), pytest.approx(_quintic_at(s)[1], rel=1e-8))
+    angle = 0.5 + np.polynomial.polynomial.polyval(h, np.concatenate(([0.0], _QUINTIC / np.arange(1, 7))))
+    assert m.state(t0 + h)[0] == pytest.approx(angle, rel=1e-14)
+    taylor = _QUINTIC[1:] * np.array([math.factorial(n) for n in range(1, 6)])
+    d = quintic_derivatives(h, _quintic_at(0.0), _quintic_at(h))
+    np.testing.assert_allclose(d, taylor, rtol=1e-8)
+    assert (m.alpha, m.jerk, m.jerk_rate, m.crackle, m.pop) == pytest.approx(d, rel=1e-15)
+    same = PolynomialCrankMotion.from_speed_derivatives(t0, 0.5, _QUINTIC[0], d)
+    assert same == m
+    with pytest.raises(ValueError, match="orders 1 to 5 only, got 6"):
+        PolynomialCrankMotion.from_speed_derivatives(t0, 0.5, 20.0, (1.0,) * 6)
+    with pytest.raises(ValueError, match=r"crank motion pop must be a finite number, got nan"):
+        PolynomialCrankMotion(0.0, 0.0, W200, 0.0, pop=math.nan)
+
+
+def test_fmu_quintic_input_derivatives_are_the_callable_quintic_motion(open_fmu, fmu_paths, fmu_dir):
+    """ElasticLinkage handed der(crank_speed) of orders 1 to 5 (the quintic Hermite's Taylor coefficients)
+    over 1 ms communication steps in 4 internal substeps equals the FMU's own model stepped in Python on the
+    same quintic motion as a callable (harness.cosim_studies._SpeedPolynomial: coefficients from a linear
+    solve, evaluated by numpy; the model's Python path, not the compiled crank motion): every output to
+    1e-9 of its size after 3 steps; the crank angle is the polynomial's integral."""
+    from harness.cosim_studies import _SpeedPolynomial, _linkage_model
+    from harness.coupling import quintic_derivatives
+
+    model, integrator, _ = _linkage_model(fmu_dir)
+    ends = [(W200 + 0.4 * k, 300.0 - 80.0 * k, 2e5 * (-1) ** k) for k in range(4)]
+    out = ("crank_angle", "coupler_mid_strain", "rocker_mid_strain", "crank_torque", "crank_torque_mean")
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize(internal_step=2.5e-4, crank_speed=W200) == 0
+    z = model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, W200, 0.0))
+    theta = 0.0
+    for k in range(3):
+        t, h = k * 1e-3, 1e-3
+        assert inst.set(crank_speed=ends[k][0]) == 0
+        assert _set_derivatives(inst, (1, 2, 3, 4, 5), quintic_derivatives(h, ends[k], ends[k + 1])) == 0
+        assert inst.step(t, h) == 0, inst.messages
+        m = _SpeedPolynomial.quintic_hermite(t, theta, h, ends[k], ends[k + 1])
+        work = 0.0
+        for j in range(4):
+            step, mean, _ = integrator.step_with_torque(z, t + j * 2.5e-4, 2.5e-4, m)
+            z, work = step.z, work + mean * 2.5e-4
+        theta = m.state(t + h)[0]
+    got = dict(zip(out, inst.get(*out)))
+    want = {**model.outputs(3e-3, z, m), "crank_torque_mean": work / 1e-3}
+    for name in out:
+        assert got[name] == pytest.approx(want[name], rel=1e-9, abs=1e-9 * abs(want[name]) + 1e-15), name
+
+
+def _rates(inst, names):
+    from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+    n = len(names)
+    vr = (fmi2ValueReference * n)(*[inst.variables[x].valueReference for x in names])
+    buf = (fmi2Real * n)()
+    status = inst.call("fmi2GetRealOutputDerivatives", vr, n, (fmi2Integer * n)(*[1] * n), buf)
+    return status, list(buf)
+
+
+def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths):
+    """fmi2GetRealOutputDerivatives (order 1) of ElasticLinkage after quintic steps of the run-up kind (the
+    speed rising towards 200 rpm with a 600 Hz ripple): the slope of each output over a refined run of the
+    FMU itself from that state, the crank motion of the last step continued (its Taylor polynomial there),
+    taken by the second-order forward difference (−3 y0 + 4 y(δ) − y(2 δ)) / (2 δ): its error falls at second
+    order in δ (ratio 3 to 5 from δ = 2 to 1 µs) and at δ = 1 µs is below 1e-5 of the rate; the crank
+    angle's is the speed, exactly."""
+    from harness.coupling import quintic_derivatives
+
+    def speed(t):   # (ω, α, dα/dt)
+        e, f = math.exp(-t / 0.01), 2 * math.pi * 600
+        return (W200 * (1 - e) + 0.3 * math.sin(f * t), W200 / 0.01 * e + 0.3 * f * math.cos(f * t),
+                -W200 / 1e-4 * e - 0.3 * f * f * math.sin(f * t))
+    names = ["crank_torque", "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_deflection", "rocker_angle"]
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize(internal_step=2.5e-4) == 0
+    h = 1e-3
+    for k in range(12):
+        assert inst.set(crank_speed=speed(k * h)[0]) == 0
+        assert _set_derivatives(inst, (1, 2, 3, 4, 5), quintic_derivatives(h, speed(k * h), speed(k * h + h))) == 0
+        assert inst.step(k * h, h) == 0
+    t = 12 * h
+    status, rate = _rates(inst, names + ["crank_angle"])
+    assert status == 0
+    last = PolynomialCrankMotion.quintic(t - h, 0.0, h, speed(t - h), speed(t))
+    assert rate[-1] == last.state(t)[1]
+    c = (last.omega0, last.alpha, last.jerk, last.jerk_rate, last.crackle, last.pop)   # the speed's derivatives
+    taylor = [sum(c[j] * h ** (j - n) / math.factorial(j - n) for j in range(n, 6)) for n in range(6)]   # at t
+    y0 = np.array(inst.get(*names))
+    state = inst.fmu.getFMUstate()
+    errors = []
+    for delta in (2e-6, 1e-6):
+        ys = []
+        for m in (1, 2):
+            inst.fmu.setFMUstate(state)
+            assert inst.set(crank_speed=taylor[0]) == 0
+            assert _set_derivatives(inst, (1, 2, 3, 4, 5), taylor[1:]) == 0
+            assert inst.step(t, m * delta) == 0
+            ys.append(np.array(inst.get(*names)))
+        slope = (-3 * y0 + 4 * ys[0] - ys[1]) / (2 * delta)
+        errors.append(np.abs(slope - rate[:-1]) / np.abs(rate[:-1]))
+    inst.fmu.freeFMUstate(state)
+    assert np.all(errors[1] < 1e-5), errors
+    ratio = errors[0] / errors[1]
+    assert np.all((ratio > 3) & (ratio < 5)), ratio
+
+
+@pytest.mark.parametrize("name, order, expect", [
+    ("crank_torque_mean", 1, "output crank_torque_mean has no time derivative: a mean over the communication step"),
+    ("crank_torque", 2, "output crank_torque: derivative order must be in [1] (maxOutputDerivativeOrder = 1), got 2"),
+    ("crank_speed", 1, "valueReference 0 (input crank_speed) is no output: fmi2GetRealOutputDerivatives gives the "
+                       "derivatives of coupler_mid_strain"),
+])
+def test_fmu_refuses_an_output_derivative_it_cannot_give(open_fmu, fmu_paths, name, order, expect):
+    """A derivative of the step mean, of an order above 1 or of no output is refused with fmi2Error naming
+    it, before fmi2ExitInitializationMode too; the instance steps on as before."""
+    from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    vr = (fmi2ValueReference * 1)(inst.variables[name].valueReference)
+    buf = (fmi2Real * 1)()
+    assert inst.setup() == 0 and inst.enter_initialization() == 0
+    assert inst.call("fmi2GetRealOutputDerivatives", vr, 1, (fmi2Integer * 1)(1), buf) == 3
+    assert "allowed after fmi2ExitInitializationMode" in last_message(inst, 3)
+    assert inst.exit_initialization() == 0
+    assert inst.call("fmi2GetRealOutputDerivatives", vr, 1, (fmi2Integer * 1)(order), buf) == 3
+    assert expect in last_message(inst, 3)
+    assert inst.step(0.0, 1e-3) == 0
+    assert _rates(inst, ["crank_torque"])[0] == 0
 
 
 # ----------------------------------------------------------------------------- the model-level study

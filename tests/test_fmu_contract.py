@@ -213,13 +213,13 @@ def test_a_ramp_with_its_derivative_is_exact_on_any_grid(open_fmu, linkage_fmu):
 
 
 @pytest.mark.parametrize("name, order, value, expect", [
-    ("crank_speed", 4, 1.0, "derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 4"),
-    ("crank_speed", 0, 1.0, "derivative order must be 1, 2 or 3 (the speed polynomial of the step), got 0"),
+    ("crank_speed", 6, 1.0, "derivative order must be 1 to 5 (the speed polynomial of the step), got 6"),
+    ("crank_speed", 0, 1.0, "derivative order must be 1 to 5 (the speed polynomial of the step), got 0"),
     ("crank_speed", 1, math.nan, "first derivative of input crank_speed must be in [-1000000.0, 1000000.0] "
                                  "[rad/s2], got nan"),
     ("crank_speed", 1, 2e6, "first derivative of input crank_speed must be in [-1000000.0, 1000000.0] "
                             "[rad/s2], got 2000000.0"),
-    ("crank_torque", 1, 1.0, "takes no input derivative: ElasticLinkage accepts the derivatives of orders 1 to 3 of "
+    ("crank_torque", 1, 1.0, "takes no input derivative: ElasticLinkage accepts the derivatives of orders 1 to 5 of "
                              "crank_speed only"),
     ("rocker_height", 1, 1.0, "takes no input derivative"),
 ])

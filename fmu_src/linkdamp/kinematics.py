@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FourBarGeometry", "CrankMotion", "PolynomialCrankMotion"]
+__all__ = ["FourBarGeometry", "CrankMotion", "PolynomialCrankMotion", "quintic_hermite_derivatives"]
 
 
 def _length(value, name: str) -> float:
@@ -87,25 +87,30 @@ _new, _set = object.__new__, object.__setattr__
 
 @dataclass(frozen=True)
 class PolynomialCrankMotion(CrankMotion):
-    """theta(t) = theta0 + omega0 s + alpha s^2 / 2 + jerk s^3 / 6 + jerk_rate s^4 / 24, s = t - t0: a crank
-    speed cubic in time (alpha [rad/s^2] at t0, jerk [rad/s^3] at t0, jerk_rate [rad/s^4]; finite numbers).
+    """theta(t) = theta0 + omega0 s + alpha s^2 / 2 + jerk s^3 / 6 + jerk_rate s^4 / 24 + crackle s^5 / 120
+    + pop s^6 / 720, s = t - t0: a crank speed polynomial of degree up to 5 in time (alpha [rad/s^2], jerk
+    [rad/s^3], jerk_rate [rad/s^4], crackle [rad/s^5], pop [rad/s^6]: the speed's derivatives of orders
+    1 to 5 at t0; finite numbers).
 
-    A subclass, not two more fields of CrankMotion: CrankMotion's four-float fast path stays as it is.
+    A subclass, not more fields of CrankMotion: CrankMotion's four-float fast path stays as it is.
     The compiled reduced-model kernel (linkdamp.fourbar.kernel) evaluates this motion with the same
-    arithmetic as ``state`` (its crank_at). With jerk = jerk_rate = 0 ``state`` is CrankMotion's, bit for
-    bit: the CrankMotion of the same four numbers.
+    arithmetic as ``state`` (its crank_at). With jerk = jerk_rate = crackle = pop = 0 ``state`` is
+    CrankMotion's, bit for bit (the CrankMotion of the same four numbers); with crackle = pop = 0 it is
+    the cubic speed's arithmetic, as before those two terms existed.
 
-    The FMU's crank_speed input with its time derivatives of orders 1 to 3 at t0
-    (fmi2SetRealInputDerivatives) is this motion: omega0, alpha, jerk, jerk_rate are the Taylor
-    coefficients times 0!, 1!, 2!, 3! (:meth:`from_speed_derivatives`).
+    The FMU's crank_speed input with its time derivatives of orders 1 to 5 at t0
+    (fmi2SetRealInputDerivatives) is this motion: omega0, alpha, jerk, jerk_rate, crackle, pop are the
+    Taylor coefficients times 0!, 1!, ..., 5! (:meth:`from_speed_derivatives`).
     """
 
     jerk: float = 0.0
     jerk_rate: float = 0.0
+    crackle: float = 0.0
+    pop: float = 0.0
 
     def __post_init__(self):
         super().__post_init__()
-        _set_finite_floats(self, ("jerk", "jerk_rate"))
+        _set_finite_floats(self, ("jerk", "jerk_rate", "crackle", "pop"))
 
     @classmethod
     def hermite(cls, t0: float, theta0: float, h: float, omega0: float, omega1: float, alpha0: float,
@@ -113,38 +118,74 @@ class PolynomialCrankMotion(CrankMotion):
         """The cubic Hermite crank speed over [t0, t0 + h] [s]: omega0, alpha0 at t0 and omega1, alpha1 at
         t0 + h [rad/s, rad/s^2]; theta0 [rad] at t0. Its angle advance over the step is
         h (omega0 + omega1) / 2 + h^2 (alpha0 - alpha1) / 12 (the corrected trapezoidal rule, exact for it)."""
-        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
-            raise ValueError(f"the Hermite step h must be > 0 [s], got {h!r}")
+        _check_step(h)
         d = (omega1 - omega0) / h
         c2 = (3.0 * d - 2.0 * alpha0 - alpha1) / h          # omega = omega0 + alpha0 s + c2 s^2 + c3 s^3
         c3 = (alpha0 + alpha1 - 2.0 * d) / (h * h)
         return cls(t0, theta0, omega0, alpha0, 2.0 * c2, 6.0 * c3)
 
     @classmethod
+    def quintic(cls, t0: float, theta0: float, h: float, start, end) -> "PolynomialCrankMotion":
+        """The quintic Hermite crank speed over [t0, t0 + h] [s] through start = (omega, alpha, d alpha/dt)
+        at t0 and end = the same at t0 + h [rad/s, rad/s^2, rad/s^3]; theta0 [rad] at t0
+        (quintic_hermite_derivatives)."""
+        return cls(t0, theta0, float(start[0]), *quintic_hermite_derivatives(h, start, end))
+
+    @classmethod
     def from_speed_derivatives(cls, t0: float, theta0: float, omega0: float,
                                derivatives) -> "CrankMotion | PolynomialCrankMotion":
         """The crank motion whose speed is the Taylor polynomial at t0 [s] of omega0 [rad/s] and its time
-        derivatives ``derivatives`` = (d omega/dt [rad/s^2], d2 omega/dt2 [rad/s^3], d3 omega/dt3 [rad/s^4]),
-        any missing or None taken as 0: omega(t) = omega0 + sum_n derivatives[n-1] s^n / n!, s = t - t0;
-        theta0 [rad] at t0. Without a second or third derivative, the CrankMotion of (t0, theta0, omega0,
-        alpha): the same object a linear speed always was."""
+        derivatives ``derivatives`` = (d omega/dt [rad/s^2], d2 omega/dt2 [rad/s^3], ..., d5 omega/dt5
+        [rad/s^6]), any missing or None taken as 0: omega(t) = omega0 + sum_n derivatives[n-1] s^n / n!,
+        s = t - t0; theta0 [rad] at t0. Without a derivative of order 2 or higher, the CrankMotion of (t0,
+        theta0, omega0, alpha): the same object a linear speed always was."""
         d = tuple(derivatives)
-        if len(d) > 3:
-            raise ValueError(f"crank speed derivatives of orders 1 to 3 only, got {len(d)}")
-        d += (None,) * (3 - len(d))
-        alpha, jerk, rate = (0.0 if v is None else v for v in d)
-        if d[1] is None and d[2] is None:
+        if len(d) > 5:
+            raise ValueError(f"crank speed derivatives of orders 1 to 5 only, got {len(d)}")
+        d += (None,) * (5 - len(d))
+        alpha, jerk, rate, crackle, pop = (0.0 if v is None else v for v in d)
+        if all(v is None for v in d[1:]):
             return CrankMotion(t0, theta0, omega0, alpha)
-        return cls(t0, theta0, omega0, alpha, jerk, rate)
+        return cls(t0, theta0, omega0, alpha, jerk, rate, crackle, pop)
 
     def state(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
         s = t - self.t0
-        a, j, q = self.alpha, self.jerk, self.jerk_rate
-        if j == 0.0 and q == 0.0:   # CrankMotion's arithmetic (and the compiled kernel's), bit for bit
-            return self.theta0 + self.omega0 * s + 0.5 * a * s * s, self.omega0 + a * s, a
-        return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0))),
-                self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)), a + s * (j + 0.5 * s * q))
+        a, j, q, c, p = self.alpha, self.jerk, self.jerk_rate, self.crackle, self.pop
+        if c == 0.0 and p == 0.0:
+            if j == 0.0 and q == 0.0:   # CrankMotion's arithmetic (and the compiled kernel's), bit for bit
+                return self.theta0 + self.omega0 * s + 0.5 * a * s * s, self.omega0 + a * s, a
+            return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0))),
+                    self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)), a + s * (j + 0.5 * s * q))
+        return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * (q / 24.0 + s * (
+                    c / 120.0 + s * p / 720.0))))),
+                self.omega0 + s * (a + s * (0.5 * j + s * (q / 6.0 + s * (c / 24.0 + s * p / 120.0)))),
+                a + s * (j + s * (0.5 * q + s * (c / 6.0 + s * p / 24.0))))
+
+
+def _check_step(h) -> None:
+    if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+        raise ValueError(f"the Hermite step h must be > 0 [s], got {h!r}")
+
+
+def quintic_hermite_derivatives(h: float, start, end) -> tuple[float, float, float, float, float]:
+    """(y', y'', y''', y'''', y''''') at the start of [t, t + h] [s] of the quintic Hermite through start =
+    (y, y', y'') at t and end = (y, y', y'') at t + h: its Taylor polynomial at t, y(t + s) = sum_n
+    y^(n) s^n / n!. With a, b, c what the quadratic Taylor polynomial of the start misses of y, y', y''
+    at the end, y(t + s) = y0 + y0' s + y0'' s^2 / 2 + c3 s^3 + c4 s^4 + c5 s^5 with
+    c3 = 10 a / h^3 - 4 b / h^2 + c / (2 h), c4 = -15 a / h^4 + 7 b / h^3 - c / h^2,
+    c5 = 6 a / h^5 - 3 b / h^4 + c / (2 h^3) (the three end conditions, solved)."""
+    _check_step(h)
+    y0, d0, e0 = (float(v) for v in start)
+    y1, d1, e1 = (float(v) for v in end)
+    a = y1 - (y0 + h * (d0 + 0.5 * h * e0))
+    b = d1 - (d0 + h * e0)
+    c = e1 - e0
+    h2 = h * h
+    c3 = (10.0 * a / h - 4.0 * b + 0.5 * h * c) / h2
+    c4 = (-15.0 * a / h + 7.0 * b - h * c) / (h2 * h)
+    c5 = (6.0 * a / h - 3.0 * b + 0.5 * h * c) / (h2 * h2)
+    return d0, e0, 6.0 * c3, 24.0 * c4, 120.0 * c5
 
 
 @dataclass(frozen=True)

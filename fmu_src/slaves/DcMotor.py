@@ -13,6 +13,7 @@ import numpy as np
 
 from linkdamp.motor import DcMotorModel, DcMotorParameters
 from linkdamp_fmi.base import SlaveError, TableSlave, _finite_array
+from linkdamp_fmi.derivatives import requested_output_derivatives
 from linkdamp_fmi.tables import DC_MOTOR, OUTPUT_DERIVATIVE_ORDERS
 
 _ORDERS = OUTPUT_DERIVATIVE_ORDERS[DC_MOTOR.model_name]
@@ -36,11 +37,7 @@ class DcMotor(TableSlave):
         """fmi2GetRealOutputDerivatives: [d^order y / dt^order at the current time for each output y of vrs]
         (module docstring); SlaveError naming a variable that is no output, an order outside 1 .. 2, an input
         outside its range, or a call before fmi2ExitInitializationMode."""
-        if self._mode not in ("step", "terminated") or self._model is None:
-            raise SlaveError(f"fmi2GetRealOutputDerivatives in {self._mode} mode: allowed after "
-                             f"fmi2ExitInitializationMode")
-        if len(vrs) != len(orders):
-            raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders")
+        request = requested_output_derivatives(self, vrs, orders, _ORDERS)
         for v in self.table.inputs:   # the inputs as set now (a doStep checks them; so is this)
             value = getattr(self, v.name)
             if not v.in_range(value):
@@ -48,20 +45,12 @@ class DcMotor(TableSlave):
         derivs = self.model.state_derivatives(self.voltage, self.load_torque, self._input_slopes())
         m = self.model.params
         out = []
-        for vr, order in zip(vrs, orders):
-            v = self._by_vr.get(vr)
-            if v is None or v.causality != "output":
-                name = f"{v.causality} {v.name}" if v is not None else "no variable"
-                raise SlaveError(f"valueReference {vr} ({name}) is no output: fmi2GetRealOutputDerivatives "
-                                 f"gives the derivatives of {', '.join(o.name for o in self.table.outputs)}")
-            if isinstance(order, bool) or order not in _ORDERS:
-                raise SlaveError(f"output {v.name}: derivative order must be in {list(_ORDERS)} "
-                                 f"(maxOutputDerivativeOrder = {max(_ORDERS)}), got {order!r}")
+        for name, order in request:
             d = derivs[order - 1]
             value = {"current": d[0], "speed": d[1] / m.gear_ratio, "angle": d[2],
-                     "motor_torque": m.torque_constant * d[0]}[v.name]
+                     "motor_torque": m.torque_constant * d[0]}[name]
             if not math.isfinite(value):
-                raise SlaveError(f"output {v.name}: its derivative of order {order} is not finite ({value!r})")
+                raise SlaveError(f"output {name}: its derivative of order {order} is not finite ({value!r})")
             out.append(float(value))
         return out
 

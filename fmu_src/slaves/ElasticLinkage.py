@@ -7,13 +7,15 @@ acceleration α_k,
 
 so the inertia loads of the crank's acceleration enter the step
 (a linkdamp.kinematics.CrankMotion, the model's input) and θ_(k+1) = θ_k + ω_k h_k + α_k h_k² / 2.
-When the master also set the second and/or third derivative of crank_speed for the step
-(fmi2SetRealInputDerivatives, orders 2 and 3: j_k = d²ω/dt², σ_k = d³ω/dt³ at t_k), the speed over
-the step is their Taylor polynomial
+When the master also set derivatives of crank_speed of orders 2 to 5 for the step
+(fmi2SetRealInputDerivatives: ω_k^(n) = dⁿω/dtⁿ at t_k), the speed over the step is their Taylor
+polynomial
 
-    ω(t) = ω_k + α_k s + j_k s² / 2 + σ_k s³ / 6,   s = t − t_k,
+    ω(t) = ω_k + α_k s + Σ_(n=2..5) ω_k^(n) sⁿ / n!,   s = t − t_k,
 
-(a linkdamp.kinematics.PolynomialCrankMotion, a missing order taken as 0), θ its exact integral, and
+(a linkdamp.kinematics.PolynomialCrankMotion, a missing order taken as 0; a master's cubic Hermite
+through ω and α at both points is orders 1 to 3, its quintic through dα/dt too orders 1 to 5), θ its
+exact integral, and
 every internal step (internal_step below the communication step: substeps) evaluates the crank state
 (θ, ω, α) of that polynomial at its own points, in the compiled step too. Like the first derivative they
 apply to the next doStep only; a refused or discarded doStep leaves them set. ω_k is the crank_speed
@@ -67,6 +69,18 @@ crank_torque_mean × its angle increment at constant speed. It is part of the FM
 The history is part of the FMU state. It keeps the initialization sample, the
 last 8 samples, and at most 64 in all (older samples are thinned where they
 are densest), so a step longer than any before still finds its base.
+
+Output derivatives (fmi2GetRealOutputDerivatives, order 1, maxOutputDerivativeOrder 1): the time
+derivative at the current time t of each instantaneous output y(t) = Y(t, z, crank state), along the
+state's own motion and the crank motion of the step just taken (continued past its end; at
+initialization the constant input speed): the central difference (Y(t + ε, z₊) − Y(t − ε, z₋)) / (2 ε),
+ε = RATE_OFFSET, of the outputs at z₊, z₋ = z ± ε z', z' from the model's state equation at t (with
+static condensation: the slow coordinates s ± ε s', s' ± ε s'' by the condensed equation, the condensed
+ones G s + h, G s' of the crank state at t ± ε, as each step sets them). It differs from the derivative
+by ε² y'''/6 and rounding (ε = 1e-7 s: below 1e-6 of it for content up to 10 kHz). crank_angle's is
+the crank speed of the motion, exactly. crank_torque's is the rate of the instantaneous crank torque a
+master needs for the crank's dα/dt at the point (docs/fmi.md, The crank motion within a step);
+crank_torque_mean, a mean over the step just taken, has none.
 """
 import math
 import operator
@@ -83,13 +97,19 @@ from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_number
-from linkdamp_fmi.tables import CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES
+from linkdamp_fmi.derivatives import requested_output_derivatives
+from linkdamp_fmi.tables import (CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES,
+                                 OUTPUT_DERIVATIVE_ORDERS)
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
 HISTORY_MAX = 64      # samples kept in all
 HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
+RATE_OFFSET = 1e-7    # ε [s] of the outputs' time derivatives (module docstring, Output derivatives)
+_RATE_ORDERS = OUTPUT_DERIVATIVE_ORDERS[ELASTIC_LINKAGE.model_name]
+_NO_RATE = {"crank_torque_mean": "a mean over the communication step just taken (crank_torque's derivative is "
+                                 "the instantaneous torque's rate)"}
 _TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
 _isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
 #: the methods whose work the lean path of ElasticLinkage.do_step does itself (it applies only with these
@@ -261,17 +281,18 @@ class _Run:
         self.bound = _AmplitudeBound(model) if reduced else None
         self.step_with_torque = integrator.step_with_torque if isinstance(integrator, ReducedIntegrator) else None
         self.extra = None
-        #: (d²ω/dt² [rad/s³] or None, d³ω/dt³ [rad/s⁴] or None) set for the next doStep, or None (none set):
-        #: part of the physics' state while set, so that a refused step restores them with it
+        #: (d²ω/dt² [rad/s³], ..., d⁵ω/dt⁵ [rad/s⁶], each or None) set for the next doStep, or None (none
+        #: set): part of the physics' state while set, so that a refused step restores them with it
         self.speed_derivatives = None
 
 
-_ORDER_NAMES = {1: "first", 2: "second", 3: "third"}
+_ORDER_NAMES = {1: "first", 2: "second", 3: "third", 4: "fourth", 5: "fifth"}
+_SPEED_ORDERS = tuple(range(1, len(CRANK_SPEED_DERIVATIVE_LIMITS) + 1))   # 1 to 5
 _SPEED_VR = next(i for i, v in enumerate(ELASTIC_LINKAGE.variables) if v.name == "crank_speed")   # its valueReference
 
 
 def _speed_derivative_refusal(order: int, value) -> str | None:
-    """Why `value` is no derivative of crank_speed of order 2 or 3 (a finite number within
+    """Why `value` is no derivative of crank_speed of order 2 to 5 (a finite number within
     CRANK_SPEED_DERIVATIVE_LIMITS), or None: it is one."""
     bound = CRANK_SPEED_DERIVATIVE_LIMITS[order - 1]
     if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
@@ -282,15 +303,40 @@ def _speed_derivative_refusal(order: int, value) -> str | None:
 
 
 def _motion_of(fields: list[float]):
-    """The crank motion of a state's "motion" entry: 4 fields a CrankMotion, 6 a PolynomialCrankMotion."""
+    """The crank motion of a state's "motion" entry: 4 fields a CrankMotion, 6 or 8 a PolynomialCrankMotion."""
     return CrankMotion(*fields) if len(fields) == 4 else PolynomialCrankMotion(*fields)
 
 
 def _motion_fields(m) -> list[float]:
-    """A state's "motion" entry of the crank motion m (the inverse of _motion_of)."""
+    """A state's "motion" entry of the crank motion m (the inverse of _motion_of): 8 fields only with a
+    derivative of order 4 or 5 (a state of a motion without them is as before they existed)."""
     if type(m) is CrankMotion:
         return [m.t0, m.theta0, m.omega0, m.alpha]
-    return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate]
+    if m.crackle == 0.0 and m.pop == 0.0:
+        return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate]
+    return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate, m.crackle, m.pop]
+
+
+def _states_along(model, t: float, z: np.ndarray, motion, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """(z₊, z₋) = z ± ε z' of the state z (2 n_dof,) at t [s] under the crank motion, z' from the model's
+    state equation; with static condensation the slow coordinates so and the condensed ones set from them
+    with (G, h) of the crank state at t ± ε (ElasticLinkage's module docstring, Output derivatives)."""
+    n = model.n_dof
+    nc = getattr(model, "condensed", 0)
+    if not nc:
+        zd = model.rhs(t, z, motion)
+        return z + eps * zd, z - eps * zd
+    ns = n - nc
+    q, qd = z[:n], z[n:]
+    Mc, Cc, Kc, pc = model.condensed_matrices(t, q, qd, motion)
+    s, sd = q[:ns], qd[:ns]
+    sdd = np.linalg.solve(Mc, pc - Cc @ sd - Kc @ s)
+    out = []
+    for e in (eps, -eps):
+        G, h = model.static_part(t + e, motion)
+        s1, sd1 = s + e * sd, sd + e * sdd
+        out.append(np.concatenate((s1, G @ s1 + h, sd1, G @ sd1)))
+    return out[0], out[1]
 
 
 class _AmplitudeBound:
@@ -344,7 +390,7 @@ class _Lean:
 
 class ElasticLinkage(TableSlave):
     table = ELASTIC_LINKAGE
-    input_derivatives_taken = "the derivatives of orders 1 to 3"
+    input_derivatives_taken = "the derivatives of orders 1 to 5"
     #: advance takes a communication step of one internal step with the compiled model in fused_step (False:
     #: always internal_steps, the general loop, which gives the same numbers; the tests compare them)
     fast_path = True
@@ -374,17 +420,17 @@ class ElasticLinkage(TableSlave):
                     speed)
 
     def set_real_input_derivatives(self, vrs, orders, values):
-        """fmi2SetRealInputDerivatives: the derivatives of crank_speed of orders 1 to 3 for the next doStep
-        (module docstring), each within CRANK_SPEED_DERIVATIVE_LIMITS; all or nothing. Orders 2 and 3 need
+        """fmi2SetRealInputDerivatives: the derivatives of crank_speed of orders 1 to 5 for the next doStep
+        (module docstring), each within CRANK_SPEED_DERIVATIVE_LIMITS; all or nothing. Orders 2 to 5 need
         the initialized instance (after fmi2ExitInitializationMode), order 1 is taken in initialization mode
         too."""
         if not (len(vrs) == len(orders) == len(values)):
             raise SlaveError(f"{len(vrs)} valueReferences, {len(orders)} orders, {len(values)} values")
         first, higher = [], {}
         for vr, order, value in zip(vrs, orders, values):
-            if vr == _SPEED_VR and (isinstance(order, bool) or order not in (1, 2, 3)):
-                raise SlaveError(f"input crank_speed: derivative order must be 1, 2 or 3 (the speed polynomial "
-                                 f"of the step), got {order!r}")
+            if vr == _SPEED_VR and (isinstance(order, bool) or order not in _SPEED_ORDERS):
+                raise SlaveError(f"input crank_speed: derivative order must be 1 to {_SPEED_ORDERS[-1]} (the speed "
+                                 f"polynomial of the step), got {order!r}")
             if order == 1 or vr != _SPEED_VR:
                 first.append((vr, order, value))   # the base's checks and messages (the input, its range)
                 continue
@@ -394,12 +440,13 @@ class ElasticLinkage(TableSlave):
             higher[order] = float(value)
         if higher and self._model is None:
             raise SlaveError(f"fmi2SetRealInputDerivatives of order {min(higher)} of crank_speed before "
-                             f"fmi2ExitInitializationMode: orders 2 and 3 are taken by the initialized instance")
+                             f"fmi2ExitInitializationMode: orders 2 to {_SPEED_ORDERS[-1]} are taken by the "
+                             f"initialized instance")
         if first:
             self.accept_input_derivatives(*(list(x) for x in zip(*first)))
         if higher:
             run = self._model
-            pending = list(run.speed_derivatives or (None, None))
+            pending = list(run.speed_derivatives or (None,) * (len(_SPEED_ORDERS) - 1))
             for order, value in higher.items():
                 pending[order - 2] = value
             run.speed_derivatives = tuple(pending)
@@ -411,6 +458,31 @@ class ElasticLinkage(TableSlave):
             return given
         return history_slope(self.model.history, t, float(self.crank_speed), h)
 
+    def get_real_output_derivatives(self, vrs, orders):
+        """fmi2GetRealOutputDerivatives: [dy/dt at the current time for each output y of vrs] (module docstring,
+        Output derivatives); SlaveError naming a variable that is no output, crank_torque_mean, an order other
+        than 1, or a call before fmi2ExitInitializationMode."""
+        request = requested_output_derivatives(self, vrs, orders, _RATE_ORDERS, _NO_RATE)
+        rates = self.output_rates()
+        out = []
+        for name, _ in request:
+            value = rates[name]
+            if not math.isfinite(value):
+                raise SlaveError(f"output {name}: its derivative of order 1 is not finite ({value!r})")
+            out.append(float(value))
+        return out
+
+    def output_rates(self) -> dict:
+        """{output: its time derivative at the current time} of the 11 instantaneous outputs [unit/s] (module
+        docstring, Output derivatives)."""
+        run = self._model
+        t, z, motion, model = run.t, run.z, run.motion, run.model
+        ahead, behind = _states_along(model, t, z, motion, RATE_OFFSET)
+        hi, lo = model.outputs(t + RATE_OFFSET, ahead, motion), model.outputs(t - RATE_OFFSET, behind, motion)
+        rates = {k: (hi[k] - lo[k]) / (2.0 * RATE_OFFSET) for k in hi}
+        rates["crank_angle"] = motion.state(t)[1]
+        return rates
+
     def advance(self, t, h):
         run, speed = self._model, float(self.crank_speed)
         alpha = self.crank_acceleration(t, h)
@@ -421,8 +493,12 @@ class ElasticLinkage(TableSlave):
         else:   # the Taylor polynomial of the derivatives set for this step (they apply to it only)
             run.speed_derivatives = None
             motion = run.motion = PolynomialCrankMotion.from_speed_derivatives(t, run.theta, speed, (alpha,) + higher)
-            j, q = motion.jerk, motion.jerk_rate
-            theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * q / 24.0)))
+            j, q, c, p = motion.jerk, motion.jerk_rate, motion.crackle, motion.pop
+            if c == 0.0 and p == 0.0:   # the cubic speed's arithmetic, as before orders 4 and 5
+                theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * q / 24.0)))
+            else:
+                theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * (q / 24.0 + h * (
+                    c / 120.0 + h * p / 720.0)))))
         run.extra = None
         if run.step_with_torque is not None and self.substep_count(h, self.internal_step) == 1 and self.fast_path:
             z, work, extra = self.fused_step(run, t, h, motion)
@@ -620,7 +696,7 @@ class ElasticLinkage(TableSlave):
 
     def _run_state(self, history):
         """The physics' state with `history` as its input history; "speed_derivatives" only while orders 2
-        and 3 are set for the next doStep."""
+        to 5 are set for the next doStep."""
         run = self._model
         state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
                  "history": history, "torque_mean": run.torque_mean}
@@ -633,20 +709,22 @@ class ElasticLinkage(TableSlave):
                                 "elastic displacements and velocities", time)
         theta = _finite_number(state["theta"], "theta")
         motion = state["motion"]
-        if not (isinstance(motion, list) and len(motion) in (4, 6)):
-            raise ValueError(f"motion must be [t0, theta0, omega0, alpha] or [t0, theta0, omega0, alpha, jerk, "
-                             f"jerk_rate], got {motion!r}")
+        if not (isinstance(motion, list) and len(motion) in (4, 6, 8)):
+            raise ValueError(f"motion must be [t0, theta0, omega0, alpha], [t0, theta0, omega0, alpha, jerk, "
+                             f"jerk_rate] or [t0, theta0, omega0, alpha, jerk, jerk_rate, crackle, pop], "
+                             f"got {motion!r}")
         motion = [_finite_number(m, "motion") for m in motion]
         pending = state.get("speed_derivatives")
         if pending is not None:
-            if not (isinstance(pending, list) and len(pending) == 2):
-                raise ValueError(f"speed_derivatives must be [d2 crank_speed, d3 crank_speed] (each a number or "
-                                 f"None), got {pending!r}")
-            for order, value in zip((2, 3), pending):
+            if not (isinstance(pending, list) and len(pending) in (2, 4)):
+                raise ValueError(f"speed_derivatives must be [d2 crank_speed, ..., d5 crank_speed] (each a number or "
+                                 f"None; a state of orders 2 and 3 only: two), got {pending!r}")
+            for order, value in zip(_SPEED_ORDERS[1:], pending):
                 refusal = None if value is None else _speed_derivative_refusal(order, value)
                 if refusal is not None:
                     raise ValueError(f"speed_derivatives: {refusal}")
             pending = tuple(None if v is None else float(v) for v in pending)
+            pending += (None,) * (len(_SPEED_ORDERS) - 1 - len(pending))
         history = state["history"]
         if not (isinstance(history, list) and 1 <= len(history) <= HISTORY_MAX
                 and all(isinstance(s, list) and len(s) == 2 for s in history)):

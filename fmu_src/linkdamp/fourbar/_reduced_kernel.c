@@ -1057,21 +1057,29 @@ static void guyan(const ldk_model *m, ws_t *w, const double *X, const double *G,
 }
 
 /* ------------------------------------------------------------------ the step (ReducedIntegrator.step) */
-/* theta, omega, alpha of the crank motion motion[6] = (t0, theta0, omega0, alpha, jerk, jerk_rate) at t: the
- * speed omega0 + alpha s + jerk s^2 / 2 + jerk_rate s^3 / 6, s = t - t0, with the arithmetic of
- * linkdamp.kinematics.PolynomialCrankMotion.state (CrankMotion.state's when jerk = jerk_rate = 0) */
+/* theta, omega, alpha of the crank motion motion[8] = (t0, theta0, omega0, alpha, jerk, jerk_rate, crackle, pop) at
+ * t: the speed omega0 + alpha s + jerk s^2 / 2 + jerk_rate s^3 / 6 + crackle s^4 / 24 + pop s^5 / 120, s = t - t0,
+ * with the arithmetic of linkdamp.kinematics.PolynomialCrankMotion.state (CrankMotion.state's when the last four
+ * are 0, the cubic speed's when crackle = pop = 0) */
 static void crank_at(const double *motion, double t, double *theta, double *wv, double *al)
 {
-    const double s = t - motion[0], a = motion[3], j = motion[4], q = motion[5];
-    if (j == 0.0 && q == 0.0) {
-        *theta = motion[1] + motion[2] * s + 0.5 * a * s * s;
-        *wv = motion[2] + a * s;
-        *al = a;
+    const double s = t - motion[0], a = motion[3], j = motion[4], q = motion[5], c = motion[6], p = motion[7];
+    if (c == 0.0 && p == 0.0) {
+        if (j == 0.0 && q == 0.0) {
+            *theta = motion[1] + motion[2] * s + 0.5 * a * s * s;
+            *wv = motion[2] + a * s;
+            *al = a;
+            return;
+        }
+        *theta = motion[1] + s * (motion[2] + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0)));
+        *wv = motion[2] + s * (a + s * (0.5 * j + s * q / 6.0));
+        *al = a + s * (j + 0.5 * s * q);
         return;
     }
-    *theta = motion[1] + s * (motion[2] + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0)));
-    *wv = motion[2] + s * (a + s * (0.5 * j + s * q / 6.0));
-    *al = a + s * (j + 0.5 * s * q);
+    *theta = motion[1] + s * (motion[2] + s * (0.5 * a + s * (j / 6.0 + s * (q / 24.0 + s * (c / 120.0
+                                                                                    + s * p / 720.0)))));
+    *wv = motion[2] + s * (a + s * (0.5 * j + s * (q / 6.0 + s * (c / 24.0 + s * p / 120.0))));
+    *al = a + s * (j + s * (0.5 * q + s * (c / 6.0 + s * p / 24.0)));
 }
 
 /* g2: a copy of g's pointers with the crank state's own K, p and axial forces (w->K2, p2, axial2) */
@@ -1223,10 +1231,11 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
  * of the step's end (ReducedIntegrator._python_step) */
 int ldk_step(const ldk_model *m, const double *z0, double t0, double dt,
              double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+             double m_crackle, double m_pop,
              double *z_out, double *info)
 {
     ws_t w; geo_t g, g_end;
-    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
+    const double motion[8] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate, m_crackle, m_pop};
     int have_end;
     layout(m, &w, &g);
     second_geometry(&w, &g, &g_end);
@@ -1325,9 +1334,10 @@ static int outputs_at(const ldk_model *m, double t, const double *z, const doubl
  * coupler mid deflection, rocker mid deflection, crank angle, rocker angle, crank torque */
 int ldk_outputs(const ldk_model *m, double t, const double *z,
                 double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+             double m_crackle, double m_pop,
                 double *out)
 {
-    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
+    const double motion[8] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate, m_crackle, m_pop};
     return outputs_at(m, t, z, motion, out, NULL);
 }
 
@@ -1405,9 +1415,9 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
 /* out[0]: the step-mean crank torque [N m] (mean_torque) */
 int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double *z0, const double *z1,
                          double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk,
-                         double m_jerk_rate, double *out)
+                         double m_jerk_rate, double m_crackle, double m_pop, double *out)
 {
-    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
+    const double motion[8] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate, m_crackle, m_pop};
     ws_t w; geo_t g;
     layout(m, &w, &g);
     return mean_torque(m, &w, &g, NULL, NULL, t0, dt, z0, z1, motion, out);
@@ -1420,9 +1430,10 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
  * crank states' matrices are shared through the angle cache: the same numbers as the separate calls. */
 int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
                 double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
+             double m_crackle, double m_pop,
                 int outputs, double t_out, double *z_out, double *info, double *out)
 {
-    const double motion[6] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate};
+    const double motion[8] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate, m_crackle, m_pop};
     ws_t w; geo_t g, g_end;
     int have_end;
     layout(m, &w, &g);
@@ -1459,9 +1470,9 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
 
 /* ldk_advance with its scalar arguments in one block (one foreign call with four pointers from Python:
  * kernel.py's ReducedKernel.advance): args = [t0, dt, outputs (0 or 1), t_out, the crank motion (t0, theta0,
- * omega0, alpha, jerk, jerk_rate)]; res = [info (5), out (14)] */
+ * omega0, alpha, jerk, jerk_rate, crackle, pop)]; res = [info (5), out (14)] */
 int ldk_advance_block(const ldk_model *m, const double *args, const double *z0, double *z_out, double *res)
 {
-    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9],
-                       args[2] != 0.0, args[3], z_out, res, res + 5);
+    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9], args[10],
+                       args[11], args[2] != 0.0, args[3], z_out, res, res + 5);
 }

@@ -128,13 +128,14 @@ def declare(lib):
     AttributeError if a function is missing."""
     double_p, c_double = ctypes.c_void_p, ctypes.c_double
     lib.ldk_step.argtypes = [ctypes.POINTER(_Model), double_p, c_double, c_double, c_double, c_double,
-                             c_double, c_double, c_double, c_double, double_p, double_p]
+                             c_double, c_double, c_double, c_double, c_double, c_double, double_p, double_p]
     lib.ldk_step.restype = ctypes.c_int
     lib.ldk_outputs.argtypes = [ctypes.POINTER(_Model), c_double, double_p, c_double, c_double, c_double,
-                                c_double, c_double, c_double, double_p]
+                                c_double, c_double, c_double, c_double, c_double, double_p]
     lib.ldk_outputs.restype = ctypes.c_int
     lib.ldk_step_mean_torque.argtypes = [ctypes.POINTER(_Model), c_double, c_double, double_p, double_p,
-                                         c_double, c_double, c_double, c_double, c_double, c_double, double_p]
+                                         c_double, c_double, c_double, c_double, c_double, c_double, c_double,
+                                         c_double, double_p]
     lib.ldk_step_mean_torque.restype = ctypes.c_int
     lib.ldk_advance_block.argtypes = None      # called with prepared c_void_p arguments (advancer)
     lib.ldk_advance_block.restype = ctypes.c_int
@@ -290,13 +291,13 @@ class ReducedKernel:
         One foreign call per step (ldk_advance_block): the scalars packed into one block, the results in one
         array read by one tolist, the pointers prepared once (ctypes converts no argument per call)."""
         z_in, z_out = self._z_in, self._z_out
-        args = (ctypes.c_double * 10)()
+        args = (ctypes.c_double * 12)()
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
         call, pack = self.lib.ldk_advance_block, struct.Struct("8d").pack_into
-        pack_jerks, linear = struct.Struct("2d").pack_into, CrankMotion
-        jerky = [False]    # args[8:10] hold a PolynomialCrankMotion's (jerk, jerk_rate); else zeros
+        pack_jerks, linear = struct.Struct("4d").pack_into, CrankMotion
+        jerky = [False]    # args[8:12] hold a PolynomialCrankMotion's (jerk, jerk_rate, crackle, pop); else zeros
 
         def advance(z0, t0, dt, motion, t_out):
             z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
@@ -306,10 +307,10 @@ class ReducedKernel:
             else:
                 pack(args, 0, t0, dt, 1.0, t_out, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             if type(motion) is not linear:
-                pack_jerks(args, 64, motion.jerk, motion.jerk_rate)
+                pack_jerks(args, 64, motion.jerk, motion.jerk_rate, motion.crackle, motion.pop)
                 jerky[0] = True
             elif jerky[0]:   # a CrankMotion after a polynomial one: its jerks are 0
-                pack_jerks(args, 64, 0.0, 0.0)
+                pack_jerks(args, 64, 0.0, 0.0, 0.0, 0.0)
                 jerky[0] = False
             status = call(*pointers)
             v = res.tolist()    # info (5), out (14)
@@ -351,10 +352,12 @@ class ReducedKernel:
         return float(out[0]) if status == STATUS_OK else None
 
 
-def _jerks(motion) -> tuple[float, float]:
-    """(jerk, jerk_rate) of a crank motion for the kernel's motion[4:6]: a CrankMotion's (0, 0), a
+def _jerks(motion) -> tuple[float, float, float, float]:
+    """(jerk, jerk_rate, crackle, pop) of a crank motion for the kernel's motion[4:8]: a CrankMotion's zeros, a
     PolynomialCrankMotion's own (linkdamp.kinematics; the kernel's crank_at is its ``state``)."""
-    return (motion.jerk, motion.jerk_rate) if type(motion) is not CrankMotion else (0.0, 0.0)
+    if type(motion) is CrankMotion:
+        return 0.0, 0.0, 0.0, 0.0
+    return motion.jerk, motion.jerk_rate, motion.crackle, motion.pop
 
 
 def kernel_for(model, choice):

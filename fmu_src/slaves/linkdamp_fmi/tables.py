@@ -19,8 +19,9 @@ __all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN
            "OUTPUT_DERIVATIVE_ORDERS"]
 
 #: The orders of fmi2GetRealOutputDerivatives each FMU gives, by model name (maxOutputDerivativeOrder is
-#: the largest; none: 0). DcMotor: every output's first and second time derivative (DcMotor.py).
-OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2)}
+#: the largest; none: 0). DcMotor: every output's first and second time derivative (DcMotor.py);
+#: ElasticLinkage: the first time derivative of its instantaneous outputs (ElasticLinkage.py).
+OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2), "ElasticLinkage": (1,)}
 
 #: Values of the parameter iteration_scheme of ElasticLinkage and DampedCantilever: the
 #: ``iteration`` of linkdamp.integrator.ExponentialIntegrator. 0 "exponential", the paper's: an
@@ -149,11 +150,13 @@ STRAIN_LIMIT = VALIDATED_MAX_AMPLITUDE
 #: acceleration of the default motor without flywheel (about 1e4 rad/s2).
 CRANK_ACCELERATION_LIMIT = 1e6
 
-#: Largest derivatives of crank_speed of orders 1, 2, 3 a master may pass [rad/s2, rad/s3, rad/s4]: the
-#: first CRANK_ACCELERATION_LIMIT; the others that acceleration changing over 0.1 ms (1e10 rad/s3), and
-#: that jerk over 10 us (1e15 rad/s4): a cubic Hermite speed through accelerations of up to 1e4 rad/s2
-#: differing by their own size over a step of 10 us stays within them.
-CRANK_SPEED_DERIVATIVE_LIMITS = (CRANK_ACCELERATION_LIMIT, 1e10, 1e15)
+#: Largest derivatives of crank_speed of orders 1 to 5 a master may pass [rad/s2 ... rad/s6]: the
+#: first CRANK_ACCELERATION_LIMIT; the second that acceleration changing over 0.1 ms (1e10 rad/s3), and
+#: each further one the one before changing over 10 us (1e15, 1e20, 1e25): a cubic Hermite speed through
+#: accelerations of up to 1e4 rad/s2 differing by their own size over a step of 10 us stays within them,
+#: and so does a quintic one through those accelerations and their rates (up to 1e8 rad/s3) over a step
+#: of 0.1 ms or more.
+CRANK_SPEED_DERIVATIVE_LIMITS = (CRANK_ACCELERATION_LIMIT, 1e10, 1e15, 1e20, 1e25)
 
 
 def _strain(name, description):
@@ -326,9 +329,9 @@ ELASTIC_LINKAGE = ModelTable(
         "Rigid, massless crank; pins without clearance or friction; horizontal platform (no gravity).",
         "The crank speed is linear over a communication step (constant crank acceleration alpha_k): "
         "the first derivative the master passes for the step (canInterpolateInputs; it applies to the "
-        "next doStep only, |alpha| <= 1e6 rad/s2; with the second and third derivatives too, |j| <= 1e10 "
-        "rad/s3, |sigma| <= 1e15 rad/s4, the speed is their cubic Taylor polynomial, evaluated at each "
-        "internal step's points), else the slope of the input's own history over "
+        "next doStep only, |alpha| <= 1e6 rad/s2; with derivatives of orders 2 to 5 too, at most 1e10 "
+        "rad/s3, 1e15 rad/s4, 1e20 rad/s5, 1e25 rad/s6, the speed is their Taylor polynomial, evaluated "
+        "at each internal step's points), else the slope of the input's own history over "
         "the step's length, so that the speed change extrapolated over a step never exceeds the "
         "input's change over the same length of its history (a short step before an input change "
         "does not amplify it). On a regular grid this is the backward difference (omega_k - "
