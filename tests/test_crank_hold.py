@@ -453,16 +453,17 @@ def runup_reference(fmu_dir):
 def coupled_runup(fmu_dir, runup_reference):
     """The FMUs coupled by IQN-ILS over the same 20 ms, the crank speed handed linear ("linear") or as the
     cubic Hermite through ω and the motor's α under the linkage's instantaneous torque at both points
-    ("hermite", harness.motor_linkage.crank_motion_coupling), at 0.5 and 1 ms with the linkage's own
-    step (None) or internal substeps: {(crank motion, h, substeps): (run-up errors, coupling summary)}."""
+    ("hermite", harness.motor_linkage.crank_motion_coupling) or the quintic through dα/dt too ("quintic"),
+    at 0.5 and 1 ms with the linkage's own step (None) or internal substeps: {(crank motion, h, substeps):
+    (run-up errors, coupling summary)}."""
     from harness.coupling import CouplingMaster
     from harness.cosim_studies import window_errors
     from harness.motor_linkage import cosimulate, crank_motion_coupling
 
     _, ref = runup_reference
     out = {}
-    for h, cases in ((1e-3, (("linear", 1), ("hermite", 1), ("hermite", 4))),
-                     (5e-4, (("linear", 1), ("hermite", 2), ("hermite", 4), ("hermite", 8)))):
+    for h, cases in ((1e-3, (("linear", 1), ("hermite", 1), ("hermite", 4), ("quintic", 4))),
+                     (5e-4, (("linear", 1), ("hermite", 2), ("hermite", 4), ("hermite", 8), ("quintic", 4)))):
         for motion, n in cases:
             params = {"motor.flywheel_inertia": 0.0}
             if n > 1:
@@ -497,6 +498,22 @@ def test_coupled_cubic_crank_speed_with_substeps_halves_the_runup_error(coupled_
     assert T[("hermite", 5e-4, 8)] < T[("hermite", 5e-4, 4)] < T[("hermite", 5e-4, 2)] < 0.7 * T[("linear", 5e-4, 1)]
     assert T[("hermite", 5e-4, 4)] < 0.5 * T[("linear", 5e-4, 1)]
 
+
+
+def test_coupled_quintic_crank_speed_is_closer_than_the_cubic(coupled_runup):
+    """The quintic Hermite crank speed through ω, α and dα/dt at both points (dα/dt the motor's under the
+    linkage's instantaneous torque and its rate, fmi2GetRealOutputDerivatives of both FMUs), in substeps of
+    h/4, against the cubic in the same substeps over the first 20 ms, every step converged: at 1 ms the
+    torque error at most 0.65 of the cubic's (measured 8.45 against 15.5 %), at 0.5 ms at most half
+    (1.28 against 3.57 %); the strains closer too (1 ms: coupler 3.06 against 4.53 %, rocker 1.58 against
+    2.89 %)."""
+    e = {k: v[0] for k, v in coupled_runup.items()}
+    T = {k: v["torque_rms"] for k, v in e.items()}
+    assert T[("quintic", 1e-3, 4)] < 0.65 * T[("hermite", 1e-3, 4)]
+    assert T[("quintic", 5e-4, 4)] < 0.5 * T[("hermite", 5e-4, 4)]
+    for h in (1e-3, 5e-4):
+        for strain in ("coupler_strain_rms", "rocker_strain_rms"):
+            assert e[("quintic", h, 4)][strain] < e[("hermite", h, 4)][strain], (h, strain)
 
 @pytest.fixture(scope="module")
 def hold_study(fmu_dir, runup_reference):
