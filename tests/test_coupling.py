@@ -593,8 +593,8 @@ def test_quintic_step_converges_to_its_fixed_point_in_the_predicted_evaluations(
     load = PolynomialLoad(zl, w0, dw0)
     options = CouplingOptions(interpolation="quintic", point_values={"load.torque_mean": "load.torque"},
                               step_means=("torque_mean",), tolerance=1e-11, reuse=0)
-    step = CoupledStep({"motor": motor, "load": load}, ("motor.speed -> load.w", "load.torque_mean -> motor.load_torque"),
-                       options)
+    connections = ("motor.speed -> load.w", "load.torque_mean -> motor.load_torque")
+    step = CoupledStep({"motor": motor, "load": load}, connections, options)
     assert step.unknowns == ("load.torque_mean", "load.torque", rate_name("load.torque"))
     step.initialize()
     report = step.step(T_START, H)
@@ -606,5 +606,4 @@ def test_quintic_step_converges_to_its_fixed_point_in_the_predicted_evaluations(
                               inputs=("voltage", "load_torque"), outputs=("speed",), z0=zm)
     plain.can_give_derivatives = lambda order=1: True
     with pytest.raises(ValueError, match="takes no input derivative, so it cannot be handed the rate of load.torque"):
-        CoupledStep({"motor": plain, "load": PolynomialLoad(zl, w0, dw0)},
-                    ("motor.speed -> load.w", "load.torque_mean -> motor.load_torque"), options)
+        CoupledStep({"motor": plain, "load": PolynomialLoad(zl, w0, dw0)}, connections, options)

@@ -363,13 +363,17 @@ def _rates(inst, names):
     return status, list(buf)
 
 
-def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths):
+@pytest.mark.parametrize("condense, deltas, tol", [(None, (2e-6, 1e-6), 1e-5), (0.0, (5e-7, 2.5e-7), 5e-4)])
+def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths, condense, deltas, tol):
     """fmi2GetRealOutputDerivatives (order 1) of ElasticLinkage after quintic steps of the run-up kind (the
     speed rising towards 200 rpm with a 600 Hz ripple): the slope of each output over a refined run of the
     FMU itself from that state, the crank motion of the last step continued (its Taylor polynomial there),
     taken by the second-order forward difference (−3 y0 + 4 y(δ) − y(2 δ)) / (2 δ): its error falls at second
-    order in δ (ratio 3 to 5 from δ = 2 to 1 µs) and at δ = 1 µs is below 1e-5 of the rate; the crank
-    angle's is the speed, exactly."""
+    order in δ (ratio 3 to 5 from δ to δ/2, measured 3.5–4.0); at the FMU's default condensation (the
+    condensed coordinates set from the slow ones) below 1e-5 of the rate at δ = 1 µs (measured at most
+    7.2e-6, the torque's 4.2e-6); not condensed (the links' axial modes at 8–27 kHz in the state) below
+    5e-4 at 0.25 µs (measured at most 1.6e-4, the torque's 2.0e-5). The crank angle's is the speed,
+    exactly."""
     from harness.coupling import quintic_derivatives
 
     def speed(t):   # (ω, α, dα/dt)
@@ -378,7 +382,8 @@ def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths):
                 -W200 / 1e-4 * e - 0.3 * f * f * math.sin(f * t))
     names = ["crank_torque", "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_deflection", "rocker_angle"]
     inst = open_fmu(fmu_paths["ElasticLinkage"])
-    assert inst.initialize(internal_step=2.5e-4) == 0
+    settings = {} if condense is None else {"condensation_frequency": condense}
+    assert inst.initialize(internal_step=2.5e-4, **settings) == 0
     h = 1e-3
     for k in range(12):
         assert inst.set(crank_speed=speed(k * h)[0]) == 0
@@ -394,7 +399,7 @@ def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths):
     y0 = np.array(inst.get(*names))
     state = inst.fmu.getFMUstate()
     errors = []
-    for delta in (2e-6, 1e-6):
+    for delta in deltas:
         ys = []
         for m in (1, 2):
             inst.fmu.setFMUstate(state)
@@ -405,7 +410,7 @@ def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths):
         slope = (-3 * y0 + 4 * ys[0] - ys[1]) / (2 * delta)
         errors.append(np.abs(slope - rate[:-1]) / np.abs(rate[:-1]))
     inst.fmu.freeFMUstate(state)
-    assert np.all(errors[1] < 1e-5), errors
+    assert np.all(errors[1] < tol), errors
     ratio = errors[0] / errors[1]
     assert np.all((ratio > 3) & (ratio < 5)), ratio
 
