@@ -136,43 +136,31 @@ def test_the_amplitude_bound_never_hides_a_warning_and_the_warning_comes_at_the_
     assert len(table1) == 1 and table1[0][0] == first[0] and f"amplitude {first[1]} [1]" in table1[0][1]
 
 
-def test_record_kept_keeps_the_samples_of_record_and_the_gaps_of_the_history():
-    """record_kept (the slave's per-step record, its interior gaps kept in step) leaves the same samples as
-    record, and its gaps equal interior_gaps of the history, at every step: irregular steps, a regular grid
-    (ties), and samples replaced at the same time (a step retaken after a rollback)."""
-    module = _module()
-    rng = random.Random(11)
-    for grid in ("irregular", "regular", "replaced"):
-        reference, kept = [[0.0, 0.0]], [[0.0, 0.0]]
-        gaps = module.interior_gaps(kept)
-        t = 0.0
-        for k in range(400):
-            if grid == "replaced" and k % 3 == 2:
-                pass   # the same t again: the newest sample is replaced
-            else:
-                t += 1e-3 if grid != "irregular" else rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
-            module.record(reference, t, float(k))
-            module.record_kept(kept, gaps, t, float(k))
-            assert kept == reference, (grid, k)
-            assert gaps == module.interior_gaps(kept), (grid, k)
-        assert len(kept) == module.HISTORY_MAX
-
-
 def test_the_kept_history_keeps_the_samples_of_record():
-    """KeptHistory.record (the slave's per-step record: record_kept with the smallest gap of the unchanged
-    older part kept between records) leaves the same samples as record at every step, its gaps are
-    interior_gaps of the history, and what it keeps is the smallest gap of that part and its first place:
-    irregular steps, a regular grid (ties), samples replaced at the same time, a history restored full."""
+    """KeptHistory.record (the slave's per-step record: the sample dropped from a full history found from
+    the smallest gap of the older candidates and the gap of the second newest, kept between records) leaves the
+    same samples as record at every step, and what it keeps of a full history are those gaps and the smallest's
+    first place: irregular steps, a regular grid (ties), samples replaced at the same time, a history restored
+    full; the newest candidate dropped without a search on the regular grid."""
     module = _module()
     rng = random.Random(13)
+
+    class _Counted(module.KeptHistory):
+        finds = 0   # calls of _find
+
+        def _find(self, history):
+            self.finds += 1
+            super()._find(history)
+
+    newest = module.HISTORY_MAX - module.HISTORY_RECENT
     for grid in ("irregular", "regular", "replaced", "restored", "mixed"):
-        reference, t = [[0.0, 0.0]], 0.0
+        reference, t, short = [[0.0, 0.0]], 0.0, 0
         if grid == "restored":   # a state's history: full, irregular
             for k in range(90):
                 t += rng.choice((1e-4, 1e-3, 3e-3))
                 module.record(reference, t, float(k))
         history = [list(s) for s in reference]
-        kept = module.KeptHistory(history)
+        kept = _Counted(history)
         for k in range(1500):
             if grid == "replaced" and k % 3 == 2:
                 pass   # the same t again: the newest sample is replaced
@@ -181,14 +169,20 @@ def test_the_kept_history_keeps_the_samples_of_record():
             else:
                 t += rng.choice((1e-6, 1e-4, 1e-3, 2e-3, 5e-3))
             module.record(reference, t, float(k))
+            finds = kept.finds
             kept.record(history, t, float(k))
+            short += k >= 100 and kept.finds == finds   # dropped without a search (_find)
             assert history == reference, (grid, k)
-            gaps = module.interior_gaps(history)
-            assert kept.gaps == gaps, (grid, k)
-            if kept._end:
-                part = gaps[:kept._end]
-                assert kept._min == min(part) and kept._arg == part.index(min(part)), (grid, k)
+            if len(history) == module.HISTORY_MAX:
+                gaps = module.interior_gaps(history)   # gaps[i - 1]: that of sample i
+                older = gaps[:newest - 2]
+                assert kept.low == min(older) and kept.low_at == 1 + older.index(min(older)), (grid, k)
+                assert kept.last == gaps[newest - 2], (grid, k)
+            else:
+                assert kept.low is None, (grid, k)
         assert len(history) == module.HISTORY_MAX
+        if grid in ("regular", "mixed"):
+            assert short > 1000 if grid == "regular" else short > 0, (grid, short)
 
 
 def _vr(slave, name):

@@ -90,6 +90,7 @@ _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 HISTORY_MAX = 64      # samples kept in all
 HISTORY_RECENT = 8    # newest samples never thinned
 SNAP = 1e-9           # t_k - h_k within SNAP h_k of a sample t_j: that sample is the base
+_NEWEST = HISTORY_MAX - HISTORY_RECENT   # a full history's newest sample that record may drop
 _TIME = operator.itemgetter(0)   # t_j of a sample [t_j, ω_j]
 _isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
 #: the methods whose work the lean path of ElasticLinkage.do_step does itself (it applies only with these
@@ -148,79 +149,53 @@ def interior_gaps(history: list[list[float]]) -> list[float]:
     return list(map(operator.sub, times[2:], times[:-2]))
 
 
-def record_kept(history: list[list[float]], gaps: list[float], t: float, speed: float) -> None:
-    """record(history, t, speed), with gaps = interior_gaps(history) kept in step (before and after):
-    the same samples, without recomputing every gap at every step once the history is full."""
-    if history and history[-1][0] == t:
-        history[-1] = [t, speed]   # the times are unchanged, so are the gaps
-    else:
-        history.append([t, speed])
-        if len(history) >= 3:
-            gaps.append(t - history[-3][0])   # the previous newest sample is interior now
-    while len(history) > HISTORY_MAX:
-        head = gaps[:len(history) - HISTORY_RECENT - 1]   # those of i = 1 .. len - HISTORY_RECENT - 1
-        i = 1 + head.index(min(head))   # the first (oldest) of equal gaps, as record
-        del history[i], gaps[i - 1]
-        if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
-            gaps[i - 2] = history[i][0] - history[i - 2][0]
-        if i <= len(history) - 2:
-            gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
-
-
 class KeptHistory:
-    """record_kept for the slave's history, the smallest gap's search kept short: the same samples as record.
+    """record for the slave's history without its search of every gap: the same samples as record.
 
     Made from a history, then record(history, t, speed) at every step taken, with nothing else changing the
-    history in between (a restored state makes a new one); ``gaps`` is interior_gaps(history). Once the
-    history is full (HISTORY_MAX samples), each record appends a sample and drops one: the interior sample
-    outside the newest HISTORY_RECENT with the smallest gap, the oldest of equals, which record_kept finds
-    by a search of all HISTORY_MAX - HISTORY_RECENT of them. A drop changes no gap before the dropped
-    sample's older neighbour: the smallest of those (its value and first place) is kept, and the next search
-    compares it with the gaps after them only (on a regular grid the sample dropped is nearly always the
-    newest searched, so that part is two gaps long). A history shorter than full (or the newest sample
-    replaced) takes record_kept itself."""
+    history in between (a restored state makes a new one). Once the history is full (HISTORY_MAX samples),
+    each record appends a sample and drops one: the candidate (an interior sample outside the newest
+    HISTORY_RECENT) with the smallest gap t_(i+1) − t_(i−1), the oldest of equals. The newest candidate,
+    sample _NEWEST, has just left the newest HISTORY_RECENT; kept between records (None: the history is
+    not full): ``low``, the smallest gap of the candidates older than the two newest, and its first place
+    ``low_at``, and ``last``, the gap of the second newest (sample _NEWEST - 1). The sample dropped is then
+    _NEWEST when its gap is below both (on a regular grid nearly always), else the older of the two places.
+    A drop at _NEWEST changes no older candidate but the second newest, whose gap (``last``) grows; any
+    other drop means finding them again. A sample replaced (the same t) changes no time."""
 
-    __slots__ = ("gaps", "_end", "_min", "_arg")   # min(gaps[:_end]) = _min, first at _arg (_end 0: none kept)
+    __slots__ = ("low", "low_at", "last")
 
     def __init__(self, history: list[list[float]]):
-        self.gaps = interior_gaps(history)
-        self._end = 0
+        self._find(history)
+
+    def _find(self, history: list[list[float]]) -> None:
+        """low, low_at and last of a full history, else low None."""
+        if len(history) != HISTORY_MAX:
+            self.low = None
+            return
+        gaps = interior_gaps(history[:_NEWEST + 1])   # those of samples 1 .. _NEWEST - 1
+        self.last = gaps.pop()
+        self.low = min(gaps)
+        self.low_at = 1 + gaps.index(self.low)   # index: the first (oldest) of equal gaps, as record
 
     def record(self, history: list[list[float]], t: float, speed: float) -> None:
-        """record_kept(history, self.gaps, t, speed)."""
-        gaps = self.gaps
-        if len(history) != HISTORY_MAX or history[-1][0] == t:
-            record_kept(history, gaps, t, speed)
-            self._end = 0
+        """record(history, t, speed)."""
+        if history[-1][0] == t:
+            history[-1] = [t, speed]   # the times are unchanged
             return
         history.append([t, speed])
-        gaps.append(t - history[-3][0])   # the previous newest sample is interior now
-        end = self._end                    # gaps[:end]: unchanged since their smallest was found
-        rest = gaps[end:HISTORY_MAX - HISTORY_RECENT]   # with gaps[:end], record_kept's head (never empty)
-        low = min(rest)
-        if end and self._min <= low:
-            d, kept = self._arg, False     # the oldest of the smallest is in the kept part
-        else:
-            d, kept = end + rest.index(low), True
-        i = d + 1                          # the sample dropped (gaps[d] its gap)
-        del history[i], gaps[d]
-        if i >= 2:   # the neighbours' gaps: sample i - 1 and the former i + 1, now at i
-            gaps[i - 2] = history[i][0] - history[i - 2][0]
-        if i <= len(history) - 2:
-            gaps[i - 1] = history[i + 1][0] - history[i - 1][0]
-        unchanged = max(0, d - 1)          # gaps[:d - 1]: neither moved nor changed by the drop
-        if kept and unchanged >= end:      # the kept part and the searched gaps before d - 1
-            more = gaps[end:unchanged]
-            if more:
-                m = min(more)
-                if not end or m < self._min:
-                    self._min, self._arg = m, end + more.index(m)
-        elif not (end and self._arg < unchanged):   # else the kept smallest is still that of gaps[:unchanged]
-            if unchanged:
-                part = gaps[:unchanged]
-                self._min = min(part)
-                self._arg = part.index(self._min)
-        self._end = unchanged
+        low = self.low
+        if low is None:   # not full before: nothing dropped
+            if len(history) == HISTORY_MAX:
+                self._find(history)
+            return
+        gap, last = history[_NEWEST + 1][0] - history[_NEWEST - 1][0], self.last
+        if gap < low and gap < last:   # record's choice: the newest candidate
+            del history[_NEWEST]
+            self.last = history[_NEWEST][0] - history[_NEWEST - 2][0]
+        else:   # the oldest of the smallest: at low_at, or the second newest
+            del history[self.low_at if low <= last else _NEWEST - 1]
+            self._find(history)
 
 
 class _Run:
