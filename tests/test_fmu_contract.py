@@ -552,3 +552,56 @@ def test_the_binarys_direct_set_and_get_give_what_the_slaves_calls_give(linkage_
         assert any("can be read from fmi2EnterInitializationMode on" in e for e in inst.errors())
     assert np.array_equal(runs[0], runs[1]) and np.all(np.isfinite(runs[0]))
     assert all(len(found) == 1 for found in logs), logs
+
+
+# ---- the bridge's call_pointers (linkdamp.fourbar.kernel.prepared_call)
+def test_the_binarys_call_pointers_makes_the_ctypes_call(open_fmu, linkage_fmu, monkeypatch):
+    """With an FMU of ours loaded, the compiled kernel's step goes through the binary's call_pointers instead
+    of ctypes (prepared_call): the same C call, so a slave stepped so (in this process, the source tree's code)
+    gives bit for bit what one stepped through ctypes gives, over a ramp; call_pointers passes its pointers in
+    order (a C library function) and refuses a call it cannot make, with a Python exception."""
+    import ctypes
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    from linkdamp.fourbar import kernel
+
+    inst = open_fmu(linkage_fmu)   # the binary makes the module with call_pointers
+    assert inst.initialize(0.0, crank_speed=0.0) == OK
+    direct = sys.modules["_linkdamp_fmu_import_1"].call_pointers
+    libc = ctypes.CDLL(None)
+    a, b = ctypes.create_string_buffer(b"abd"), ctypes.create_string_buffer(b"abc")
+    pointers = (ctypes.c_void_p(ctypes.addressof(a)), ctypes.c_void_p(ctypes.addressof(b)))
+    call = kernel.prepared_call(libc.strcmp, pointers)
+    assert call.func is direct and call() == libc.strcmp(a, b) > 0
+    assert kernel.prepared_call(libc.strcmp, pointers[::-1])() == libc.strcmp(b, a) < 0
+    for bad, error in [((), TypeError), ((ctypes.cast(libc.strcmp, ctypes.c_void_p).value,), TypeError),
+                       ((0, 1), ValueError), ((1,) * 8, TypeError), (("f", 1), TypeError)]:
+        with pytest.raises(error):
+            direct(*bad)
+
+    script = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves" / "ElasticLinkage.py"
+    spec = importlib.util.spec_from_file_location("_elastic_linkage_call_pointers", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    runs = []
+    for through_ctypes in (False, True):
+        if through_ctypes:
+            monkeypatch.delitem(sys.modules, "_linkdamp_fmu_import_1")
+        slave = module.ElasticLinkage(instance_name="calls", resources=".", visible=False, logger=None)
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.crank_speed = 0.0
+        slave.exit_initialization_mode()
+        rows = []
+        for k in range(60):
+            slave.crank_speed = W * min(1.0, k / 40)
+            assert slave.do_step(k * 1e-3, 1e-3)
+            rows.append([getattr(slave, v.name) for v in ELASTIC_LINKAGE.outputs])
+        call = slave.model.integrator._advance.__closure__   # the advancer's cells: its prepared call among them
+        funcs = [c.cell_contents.func for c in call if hasattr(c.cell_contents, "func")]
+        assert funcs == [slave.model.model._kernel.lib.ldk_advance_block if through_ctypes else direct], funcs
+        state = slave.model_state()
+        runs.append((rows, state.pop("z").tolist(), state))
+    assert runs[0] == runs[1] and np.all(np.isfinite(runs[0][0]))

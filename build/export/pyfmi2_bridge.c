@@ -332,7 +332,67 @@ static char *read_first_line(const char *dir, const char *file)
 /* Loading the slave class and creating the instance (GIL held)            */
 /* ------------------------------------------------------------------------ */
 
-/* The shared module made from build/export/fmu_import.py (new reference). */
+/* call_pointers(function, *pointers) -> int, a function of that module: the C function at the address
+   `function` (an int) called with 1 to 6 pointer arguments (ints; 0 is NULL), `int f(void *, ...)`, its
+   result returned; the GIL released during the call, as ctypes does. For the bundled code's compiled
+   functions (linkdamp.fourbar.kernel): the same call as through a ctypes function, without ctypes'
+   conversion of every argument at every call. Its address stays valid: the loader never closes this
+   library (fmi2_loader.c). */
+static PyObject *call_pointers(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    void *p[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
+    void *address;
+    Py_ssize_t i;
+    int result = 0;
+    (void)self;
+    if (nargs < 2 || nargs > 7) {
+        PyErr_Format(PyExc_TypeError, "call_pointers(function, 1 to 6 pointers): %zd arguments", nargs);
+        return NULL;
+    }
+    address = PyLong_AsVoidPtr(args[0]);
+    if (address == NULL) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "call_pointers: a null function");
+        return NULL;
+    }
+    for (i = 1; i < nargs; i++) {
+        p[i - 1] = PyLong_AsVoidPtr(args[i]);
+        if (p[i - 1] == NULL && PyErr_Occurred()) return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    switch (nargs - 1) {
+        case 1: { int (*f)(void *); memcpy(&f, &address, sizeof f); result = f(p[0]); break; }
+        case 2: { int (*f)(void *, void *); memcpy(&f, &address, sizeof f); result = f(p[0], p[1]); break; }
+        case 3: { int (*f)(void *, void *, void *); memcpy(&f, &address, sizeof f); result = f(p[0], p[1], p[2]); break; }
+        case 4: {
+            int (*f)(void *, void *, void *, void *);
+            memcpy(&f, &address, sizeof f);
+            result = f(p[0], p[1], p[2], p[3]);
+            break;
+        }
+        case 5: {
+            int (*f)(void *, void *, void *, void *, void *);
+            memcpy(&f, &address, sizeof f);
+            result = f(p[0], p[1], p[2], p[3], p[4]);
+            break;
+        }
+        default: {
+            int (*f)(void *, void *, void *, void *, void *, void *);
+            memcpy(&f, &address, sizeof f);
+            result = f(p[0], p[1], p[2], p[3], p[4], p[5]);
+        }
+    }
+    Py_END_ALLOW_THREADS
+    return PyLong_FromLong(result);
+}
+
+static PyMethodDef IMPORT_MODULE_FUNCTIONS[] = {
+    {"call_pointers", (PyCFunction)(void (*)(void))call_pointers, METH_FASTCALL,
+     "call_pointers(function, *pointers) -> int: the C function at address `function` (int) called with 1 to 6 "
+     "pointers (ints)"},
+    {NULL, NULL, 0, NULL},
+};
+
+/* The shared module made from build/export/fmu_import.py (new reference), with call_pointers. */
 #define IMPORT_MODULE "_linkdamp_fmu_import_1"
 static PyObject *fmu_import(void)
 {
@@ -345,6 +405,10 @@ static PyObject *fmu_import(void)
     }
     m = PyModule_New(IMPORT_MODULE);
     if (m == NULL) return NULL;
+    if (PyModule_AddFunctions(m, IMPORT_MODULE_FUNCTIONS) != 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
     dict = PyModule_GetDict(m);      /* borrowed */
     builtins = PyEval_GetBuiltins(); /* borrowed */
     exec = builtins != NULL ? PyDict_GetItemString(builtins, "exec") : NULL;

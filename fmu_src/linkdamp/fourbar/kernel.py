@@ -24,12 +24,14 @@ explicit choice).
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import logging
 import os
 import shutil
 import struct
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -294,7 +296,7 @@ class ReducedKernel:
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
-        call, pack = self.lib.ldk_advance_block, struct.Struct("8d").pack_into
+        call, pack = prepared_call(self.lib.ldk_advance_block, pointers), struct.Struct("8d").pack_into
         pack_jerks, linear = struct.Struct("2d").pack_into, CrankMotion
         jerky = [False]    # args[8:10] hold a PolynomialCrankMotion's (jerk, jerk_rate); else zeros
 
@@ -311,7 +313,7 @@ class ReducedKernel:
             elif jerky[0]:   # a CrankMotion after a polynomial one: its jerks are 0
                 pack_jerks(args, 64, 0.0, 0.0)
                 jerky[0] = False
-            status = call(*pointers)
+            status = call()
             v = res.tolist()    # info (5), out (14)
             extra = v[6:] if (t_out is not None and v[4]) else None
             return status, z_out.copy(), int(v[0]), v[1], int(v[2]), (v[5] if v[3] else None), extra
@@ -372,3 +374,13 @@ def kernel_for(model, choice):
             log.info(f"linkdamp: the compiled reduced-model kernel does not cover {why}: Python step")
         return None
     return ReducedKernel(model, lib)
+
+
+def prepared_call(function, pointers: tuple):
+    """function(*pointers) as a callable of no arguments, for a ctypes function of the library returning an int
+    called with the same pointers (ctypes.c_void_p) at every call: under the FMU's binary its call_pointers,
+    which converts nothing per call (build/export/pyfmi2_bridge.c; the same C call), else the ctypes call."""
+    direct = getattr(sys.modules.get("_linkdamp_fmu_import_1"), "call_pointers", None)
+    if direct is None:
+        return functools.partial(function, *pointers)
+    return functools.partial(direct, ctypes.cast(function, ctypes.c_void_p).value, *(p.value or 0 for p in pointers))
