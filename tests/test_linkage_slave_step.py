@@ -504,3 +504,14 @@ def test_the_lean_step_is_not_taken_where_a_method_it_stands_in_for_is_replaced(
     assert plain._lean is not None
     assert offset._lean is warns._lean is advances._lean is patched._lean is None
     assert Advances.calls == 5 and sum("a warning of its own" in m for m in logs) == 1
+
+
+def test_the_lean_steps_longest_step_is_the_last_of_one_internal_step():
+    """_one_step_max(internal_step): the longest communication step that substep_count gives one internal step,
+    the next float two, for internal steps whose boundary falls between floats in different ways."""
+    module = _module()
+    count = module.ElasticLinkage.substep_count
+    for internal in (1e-3, 2e-3, 5e-4, 1e-4 / 3, 0.1, 7.3e-5, 1.0):
+        h = module._one_step_max(internal)
+        assert count(h, internal) == 1 and count(math.nextafter(h, math.inf), internal) == 2, internal
+        assert internal <= h < internal * (1.0 + 2e-12), internal

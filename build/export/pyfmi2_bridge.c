@@ -690,7 +690,8 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
     if (kind == KIND_REAL && vrs != NULL) {
         PyObject *names = plain_names(b, 0, "set_real", vrs);
         if (names != NULL) { /* Real inputs: every float accepted, written as set_real would */
-            PyObject **made = (PyObject **)calloc(nvr, sizeof *made);
+            PyObject *few[8] = {NULL}; /* a master's few inputs: no allocation per call */
+            PyObject **made = nvr <= 8 ? few : (PyObject **)calloc(nvr, sizeof *made);
             for (i = 0; made != NULL && i < nvr; i++) {
                 made[i] = PyFloat_FromDouble(((const fmi2Real *)values)[i]);
                 if (made[i] == NULL) break;
@@ -699,7 +700,7 @@ static fmi2Status set_values(fmi2Component c, const char *where, Kind kind, cons
                 if (PyObject_SetAttr(b->slave, PyTuple_GetItem(names, (Py_ssize_t)i), made[i]) != 0) break;
             if (made == NULL) PyErr_NoMemory();
             for (i = 0; made != NULL && i < nvr; i++) Py_XDECREF(made[i]);
-            free(made);
+            if (made != few) free(made);
             if (PyErr_Occurred()) status = python_error(b, where);
             Py_DECREF(vrs);
             return leave(b, gil, status);

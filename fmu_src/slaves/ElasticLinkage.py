@@ -305,16 +305,30 @@ class _AmplitudeBound:
         return self.estimate_at_most(float(amp), math.sqrt(float(q @ q)), limit)
 
 
+def _one_step_max(internal_step: float) -> float:
+    """The largest h [s] with substep_count(h, internal_step) == 1, i.e. h / internal_step * (1 − 1e-12) <= 1:
+    for 0 < h, that test is h <= this (it is monotone in h, each operation rounding monotonically)."""
+    def one(h):
+        return h / internal_step * (1.0 - 1e-12) <= 1.0
+
+    h = internal_step / (1.0 - 1e-12)
+    while not one(h):
+        h = math.nextafter(h, 0.0)
+    while one(math.nextafter(h, math.inf)):
+        h = math.nextafter(h, math.inf)
+    return h
+
+
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
     _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the CrankMotion
     it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each step; it is
     never handed out, run.motion is made from the fields when read), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
-    internal_step [s], the amplitude bound's margin and the top of Table 1's range, and each link's elastic
+    the longest step of one internal step (one_step [s], _one_step_max), the amplitude bound's margin and the top of Table 1's range, and each link's elastic
     limit [1] (coupler, rocker)."""
 
     __slots__ = ("run", "integrator", "advance", "motion", "motion_fields", "strain_limit", "speed_lo", "speed_hi",
-                 "internal_step", "margin", "table1_hi", "elastic_c", "elastic_r")
+                 "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
 class ElasticLinkage(TableSlave):
@@ -430,9 +444,10 @@ class ElasticLinkage(TableSlave):
         try:
             # a float input in range; one internal step (substep_count(h, internal_step) == 1), finite, > 0;
             # current_time the end of the last step as TableSlave.do_step accepts it
-            if (type(speed) is float and lean.speed_lo <= speed <= lean.speed_hi and step_size > 0.0
-                    and step_size / lean.internal_step * (1.0 - 1e-12) <= 1.0
-                    and (current_time == end or _isclose(current_time, end, rel_tol=1e-9, abs_tol=1e-9 * step_size))):
+            # (isclose's abs_tol alone accepts at once)
+            if (type(speed) is float and lean.speed_lo <= speed <= lean.speed_hi and 0.0 < step_size <= lean.one_step
+                    and (current_time == end or abs(current_time - end) <= 1e-9 * step_size
+                         or _isclose(current_time, end, rel_tol=1e-9, abs_tol=1e-9 * step_size))):
                 tj, wj = history[-1]
                 theta = run.theta
                 # history_slope when the newest sample is the base; CrankMotion's fields finite
@@ -510,7 +525,7 @@ class ElasticLinkage(TableSlave):
         lean.motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
         lean.motion_fields = vars(lean.motion)
         (_, lean.speed_lo, lean.speed_hi), = inputs
-        lean.internal_step = float(self.internal_step)
+        lean.one_step = _one_step_max(float(self.internal_step))
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
         limits = {output: limit for _, output, limit in run.elastic}
         lean.elastic_c, lean.elastic_r = limits[OUTPUT_KEYS[0]], limits[OUTPUT_KEYS[1]]
