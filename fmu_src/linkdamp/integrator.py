@@ -105,6 +105,8 @@ def iterate_passes(matrices, advance, z0: np.ndarray, t0: float, dt: float, norm
 
     matrices may raise PassFailure (its message ends the step; other exceptions propagate);
     advance may raise LinAlgError, FloatingPointError or ValueError (a failed exponential).
+    lti: True (one pass), False, or a function of no arguments asked after pass 1 (a linear system whose
+    step reuses an earlier exponential iterates: linkdamp.fourbar.reduced.ReducedIntegrator).
     """
     t_mid = t0 + 0.5 * dt
     z_est, z_prev, change = z0, None, math.nan
@@ -121,7 +123,7 @@ def iterate_passes(matrices, advance, z0: np.ndarray, t0: float, dt: float, norm
                               f"(pass {k}): {exc}")
         if not _finite(z):
             return StepResult(z, k, False, change, f"non-finite state at t = {t0 + dt!r} s (pass {k})")
-        if lti:
+        if lti is True or (lti is not False and lti()):
             return StepResult(z, 1, True, 0.0, "LTI system: one pass")
         if z_prev is not None:
             change = pass_change(z, z_prev, norm0)

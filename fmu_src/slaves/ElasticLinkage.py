@@ -82,7 +82,7 @@ from linkdamp.fourbar.reduced import ReducedFourBarModel, ReducedIntegrator
 from linkdamp.integrator import ExponentialIntegrator
 from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
-from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_number
+from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_array, _finite_number
 from linkdamp_fmi.tables import CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
@@ -365,8 +365,15 @@ class ElasticLinkage(TableSlave):
                 self.log(f"condensation_frequency = {condense!r} Hz has no effect: reduced_basis_size = 0 "
                          f"selects the full model, which is never condensed")
             model, integrate = FourBarModel(params), ExponentialIntegrator
+        options = {}
+        reuse = p["exponential_reuse_tolerance"]
+        if reuse and (integrate is not ReducedIntegrator or ITERATION_SCHEMES[p["iteration_scheme"]] != "forcing"):
+            self.log(f"exponential_reuse_tolerance = {reuse!r} has no effect: it applies to the reduced model "
+                     f"(reduced_basis_size >= 1) with iteration_scheme 1")
+        elif reuse:
+            options["exponential_reuse"] = reuse
         integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
-                               iteration=ITERATION_SCHEMES[p["iteration_scheme"]])
+                               iteration=ITERATION_SCHEMES[p["iteration_scheme"]], **options)
         # the input at initialization (checked by then); a state being restored replaces it all
         speed = float(self.crank_speed) if math.isfinite(self.crank_speed) else 0.0
         t0, theta0 = self._start_time, p["initial_crank_angle"]
@@ -486,6 +493,8 @@ class ElasticLinkage(TableSlave):
         run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
         run.torque_mean, run.extra = torque_mean, extra
         lean.integrator.exponentials += exps
+        if exps and lean.integrator.exponential_reuse:   # its new exponential is the kept one now
+            lean.integrator.keep_exponential()
         if run.kept is None:
             run.kept = KeptHistory(history)
         run.kept.record(history, current_time, speed)
@@ -610,7 +619,8 @@ class ElasticLinkage(TableSlave):
         return out
 
     def model_state(self):
-        # the integrator holds no state that changes results (a reused exponential equals a recomputed one)
+        # of the integrator, only the kept exponential's key changes results (exponential_reuse_tolerance > 0;
+        # a reused exponential of the same arrays equals a recomputed one)
         return self._run_state([list(s) for s in self._model.history])
 
     def rollback_state(self):
@@ -626,6 +636,9 @@ class ElasticLinkage(TableSlave):
                  "history": history, "torque_mean": run.torque_mean}
         if run.speed_derivatives is not None:
             state["speed_derivatives"] = list(run.speed_derivatives)
+        key = run.integrator.kept_exponential() if isinstance(run.integrator, ReducedIntegrator) else None
+        if key is not None:   # [dt, F_kept] of the exponential kept (exponential_reuse_tolerance > 0), a copy
+            state["exponential"] = key
         return state
 
     def check_model_state(self, run, state, time):
@@ -658,8 +671,18 @@ class ElasticLinkage(TableSlave):
             raise ValueError(f"history times must increase and not pass t = {t!r} s")
         mean = state["torque_mean"]
         mean = None if mean is None else _finite_number(mean, "torque_mean")
+        key = state.get("exponential")
+        if key is not None:   # [dt, F] of the kept exponential: dt > 0, F finite of the step's size
+            n2 = 2 * (run.model.n_dof - getattr(run.model, "condensed", 0))
+            if not (isinstance(key, list) and len(key) == 2):
+                raise ValueError(f"exponential must be [dt, F] (the kept exponential's step [s] and state matrix), "
+                                 f"got {type(key).__name__}")
+            dt = _finite_number(key[0], "exponential's dt")
+            if not dt > 0.0:
+                raise ValueError(f"exponential's dt must be > 0 [s], got {dt!r}")
+            key = [dt, _finite_array(key[1], (n2, n2), "exponential's state matrix F")]
         return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean,
-                "speed_derivatives": pending}
+                "speed_derivatives": pending, "exponential": key}
 
     def set_model_state(self, state):
         run = self.model
@@ -672,6 +695,8 @@ class ElasticLinkage(TableSlave):
         run.extra = None
         pending = state.get("speed_derivatives")
         run.speed_derivatives = None if pending is None else tuple(pending)
+        if isinstance(run.integrator, ReducedIntegrator):
+            run.integrator.set_kept_exponential(state.get("exponential"))
 
 
 #: ElasticLinkage's own methods of _LEAN_STANDS_IN (as defined here, before anything may replace them)

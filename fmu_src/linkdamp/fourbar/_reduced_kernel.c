@@ -81,6 +81,10 @@ typedef struct {
     const double *mkc0;     /* (3 np): the constant part of M (with the lumped mass), K_e, omega C_lin */
     const int *z_cols;      /* (nz_c + nz_r + nz_t,): those columns (ascending in each set), the sets in turn */
     const double *z_out;    /* (5 nz_c + 3 nz_r + 2 nz_t): out_c, out_r and out_c's rows 3, 4 at those columns */
+    double reuse_tol;       /* the exponential's reuse tolerance tau (iteration 1 only; 0: a new exponential per step) */
+    double *expo_keys;      /* the kept exponential's key, the integrator's state (NULL with tau = 0): [current slot
+                             * (-1: none, 0, 1), the slot a new exponential was written to, then two slots of
+                             * (dt, n2, F (n2 x n2, room for (2 r)^2))]; kept_exponential */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -855,7 +859,11 @@ typedef struct {
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
-    int *piv_m, *piv_d, *piv_f;
+    /* the exponential's reuse (kept_exponential): the F that Gam and Wb were computed from and [valid, dt, n2];
+     * Gamma (n2 x n2) and W's last r columns (n2 x r, explicit_gamma); F - F_kept's bottom rows (r x n2), the
+     * pass's 2 (y_est - y0), its products; F's bottom-left block's LU and pivots */
+    double *ex_F, *ex_meta, *Gam, *Wb, *dF, *de, *dFe, *Fbl;
+    int *piv_m, *piv_d, *piv_f, *piv_b;
 } ws_t;
 
 #define JMAX 60
@@ -878,7 +886,9 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                   + 2 * nn                              /* Pt, Phit */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
-                   + ns * r + rr + 2 * ns;                /* ST, Clc, x's fourth and fifth parts */
+                   + ns * r + rr + 2 * ns                 /* ST, Clc, x's fourth and fifth parts */
+                   + nn + 8 + nn + nn / 2 + nn / 2 + 2 * n2 + rr + r;   /* ex_F, ex_meta, Gam, Wb, dF, de, dFe, Fbl,
+                                                                            * piv_b */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -902,6 +912,8 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
     w->ST = p; p += ns * r; w->Clc = p; p += rr;
     w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
+    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->Gam = p; p += nn; w->Wb = p; p += nn / 2; w->dF = p; p += nn / 2;
+    w->de = p; p += n2; w->dFe = p; p += n2; w->Fbl = p; p += rr; w->piv_b = (int *)p; p += r;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
@@ -917,13 +929,11 @@ static int phi_levels(int j)
     return j > REPEATED ? j - 1 - REPEATED : 0;
 }
 
-/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
- * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix); the Pade approximant of the
- * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
-static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
-                       const double *C, double dt, expo_t *ex)
+/* w->F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
+ * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix) */
+static void state_matrix(ws_t *w, int r, const double *Mlu, const int *piv, const double *K, const double *C)
 {
-    const int n2 = 2 * r, kc = m->kc;
+    const int n2 = 2 * r;
     const size_t nn = (size_t)n2 * n2;
     double *F = w->F, *kcs = w->P;      /* [K, C] (r x n2), then M^-1 [K, C] (P is formed later) */
     for (int i = 0; i < r; i++)
@@ -932,6 +942,14 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     for (size_t i = 0; i < nn / 2; i++) F[i] = 0.0;
     for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
     for (size_t i = 0; i < nn / 2; i++) F[nn / 2 + i] = -kcs[i];
+}
+
+/* the Pade approximant of the balanced, scaled F dt (F: n2 x n2, not changed): D = LU of (E - O), P,
+ * Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
+static int exponential_of(const ldk_model *m, ws_t *w, int r, const double *F, double dt, expo_t *ex)
+{
+    const int n2 = 2 * r, kc = m->kc;
+    const size_t nn = (size_t)n2 * n2;
     const double *s = m->scale;
     double norm = 0.0;
     double *A = w->A;
@@ -988,6 +1006,115 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     transpose(n2, n2, P, w->Pt);
     transpose(n2, n2, Phi + (size_t)L * nn, w->Phit);
     return 1;
+}
+
+/* F of (M, C, K) (state_matrix) and its exponential (exponential_of) */
+static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
+                       const double *C, double dt, expo_t *ex)
+{
+    state_matrix(w, r, Mlu, piv, K, C);
+    return exponential_of(m, w, r, w->F, dt, ex);
+}
+
+/* Gamma = D Gamma_B D^-1 formed (w->Gam, n2 x n2) from exponential_of's factors, as ReducedIntegrator._gamma
+ * forms it (Gamma_h = (E - O)^-1 (2 h_s P), then j times Gamma_2h = Gamma_h + Phi_h Gamma_h, Phi_2h = Phi_h^2),
+ * and W's last r columns, W_b = F^-1 (Gamma - dt I)_(:, r:) / dt (w->Wb, n2 x r): int_0^dt e^(F (dt - s)) s ds / dt
+ * = F^-1 (Gamma - dt I) / dt, the step's response to a load growing linearly from 0 to 1 over it. F = [[0, I],
+ * [F_bl, F_br]]: x = F^-1 u is x_v = u_top, x_q = F_bl^-1 (u_bot - F_br x_v). 0: F_bl singular. */
+static int explicit_gamma(const ldk_model *m, ws_t *w, int r, const double *F, double dt, const expo_t *ex)
+{
+    const int n2 = 2 * r;
+    const size_t nn = (size_t)n2 * n2;
+    const double *s = m->scale;
+    double *G = w->Gam, *Ph = w->A, *T = w->E;
+    for (size_t i = 0; i < nn; i++) G[i] = (2.0 * ex->hs) * w->P[i];
+    lu_solve(n2, w->D, w->piv_d, G, n2);
+    memcpy(Ph, w->Phi, sizeof(double) * nn);
+    for (int k = 0; k < ex->j; k++) {
+        matmul(n2, Ph, G, T);
+        for (size_t i = 0; i < nn; i++) G[i] = G[i] + T[i];
+        if (k + 1 < ex->j) {
+            matmul(n2, Ph, Ph, T);
+            memcpy(Ph, T, sizeof(double) * nn);
+        }
+    }
+    for (int i = 0; i < n2; i++)
+        for (int j = 0; j < n2; j++) G[(size_t)i * n2 + j] = G[(size_t)i * n2 + j] / (s[j] / s[i]);
+    /* U = (Gamma - dt I)_(:, r:) / dt into T (n2 x r); x_v = U_top: W_b's bottom rows */
+    double *U = T, *Wb = w->Wb, *acc = Ph;
+    for (int i = 0; i < n2; i++)
+        for (int j = 0; j < r; j++)
+            U[(size_t)i * r + j] = (G[(size_t)i * n2 + r + j] - (i == r + j ? dt : 0.0)) / dt;
+    memcpy(Wb + (size_t)r * r, U, sizeof(double) * r * r);
+    rows_times(r, r, r, F + (size_t)r * n2 + r, n2, 1, U, r, acc, r);      /* F_br x_v */
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < r; j++) {
+            Wb[(size_t)i * r + j] = U[(size_t)(r + i) * r + j] - acc[(size_t)i * r + j];
+            w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
+        }
+    if (!lu(r, w->Fbl, w->piv_b)) return 0;
+    lu_solve(r, w->Fbl, w->piv_b, Wb, r);
+    for (size_t i = 0; i < 2 * (size_t)r * r; i++) if (!isfinite(Wb[i])) return 0;
+    return 1;
+}
+
+/* The exponential of pass 1 with reuse (m->reuse_tol = tau > 0; ReducedIntegrator._kept_exponential): w->F of
+ * the step is compared with the kept key's F_k (m->expo_keys' current slot). The key applies if it is of the
+ * same step dt (bit for bit) and the same size n2 (the partition of the condensation), and if F has changed by
+ * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
+ * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
+ * F_k's Gamma and W_b (explicit_gamma: from the workspace if they are those of F_k's bits, else computed from
+ * F_k: the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I = 0), and returns 1; the
+ * passes add the defect's response W_b (F - F_k) (y_(k-1) - y0). Else it computes F's exponential, Gamma and
+ * W_b, writes F into the other slot and its index into keys[1] (the caller commits it, keys[0] = keys[1], once
+ * the step is taken: a step not taken leaves the key as it was) and returns 0; -1: a failure. */
+static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
+{
+    const int n2 = 2 * r;
+    const size_t nn = (size_t)n2 * n2, slot_len = 2 + 4 * (size_t)m->r * m->r;
+    double *keys = m->expo_keys, *meta = w->ex_meta;
+    const double *F = w->F, *s = m->scale;
+    const int cur = keys[0] == 0.0 ? 0 : (keys[0] == 1.0 ? 1 : -1);
+    expo_t ex = {0, 0, 0.0};
+    if (cur >= 0) {
+        const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2;
+        if (slot[0] == dt && slot[1] == (double)n2) {
+            double dnorm = 0.0, knorm = 0.0;
+            for (int i = 0; i < n2; i++) {
+                double rd = 0.0, rk = 0.0;
+                for (int j = 0; j < n2; j++) {
+                    const double ratio = s[j] / s[i];
+                    rd += fabs(F[(size_t)i * n2 + j] - Fk[(size_t)i * n2 + j]) * ratio;
+                    rk += fabs(Fk[(size_t)i * n2 + j]) * ratio;
+                }
+                if (!(rd <= dnorm)) dnorm = rd;     /* NaN propagates (and refuses the key) */
+                if (!(rk <= knorm)) knorm = rk;
+            }
+            if (dnorm <= m->reuse_tol * knorm) {
+                if (!(meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
+                      && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
+                    /* a restored key, or one whose Gamma was overwritten: computed again */
+                    meta[0] = 0.0;
+                    if (!exponential_of(m, w, r, Fk, dt, &ex) || !explicit_gamma(m, w, r, Fk, dt, &ex)) return -1;
+                    memcpy(w->ex_F, Fk, sizeof(double) * nn);
+                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+                }
+                for (size_t i = 0; i < nn / 2; i++) w->dF[i] = F[nn / 2 + i] - Fk[nn / 2 + i];
+                return 1;
+            }
+        }
+    }
+    meta[0] = 0.0;
+    if (!exponential_of(m, w, r, F, dt, &ex) || !explicit_gamma(m, w, r, F, dt, &ex)) return -1;
+    memcpy(w->ex_F, F, sizeof(double) * nn);
+    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+    const int other = cur == 0 ? 1 : 0;
+    double *slot = keys + 2 + other * slot_len;
+    slot[0] = dt;
+    slot[1] = n2;
+    memcpy(slot + 2, F, sizeof(double) * nn);
+    keys[1] = other;
+    return 0;
 }
 
 /* y = Gamma v, Gamma = D_s Gamma_B D_s^-1 (Gamma_B of the balanced matrix); v is overwritten */
@@ -1133,17 +1260,20 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
     } else if (!m_lu(m, &g, &Mlu, &piv_m)) return LDK_FAIL;     /* M of the midpoint's angle */
     const int forcing = m->iteration == 1, lti = !m->law;
+    const int reuse = forcing && m->reuse_tol > 0.0 && m->expo_keys;   /* kept_exponential */
     const double *z_est = z0;
-    int have_ex = 0, have_prev = 0;
+    int have_ex = 0, have_prev = 0, reused = 0;
     double change = NAN;
     for (int k = 1; k <= m->max_passes; k++) {
         double *fv = w.tmp;         /* the load f (nd,) */
         const double *Cd = w.C;
         /* a later pass of the forcing iteration needs only (C - C1) qd_est of the damping, not C: d of the
-         * pass (w.x + 2 ns) against d of pass 1 (w.x + 4 ns) */
-        const int delta = forcing && have_ex && m->law;
+         * pass (w.x + 2 ns) against d of pass 1 (w.x + 4 ns); with a constant law (a later pass only with a
+         * reused exponential) none */
+        const int later = forcing && have_ex, delta = later && m->law;
         if (delta) {
             if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
+        } else if (later) {
         } else if (!nc) {
             if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
         } else if (!m->law) Cd = w.Clc;
@@ -1168,9 +1298,18 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             vecmat(ns, nd, nd, y, ST, cv);
             const double inv_omega = 1.0 / g.omega;
             for (int i = 0; i < nd; i++) fv[i] = pd[i] - cv[i] * inv_omega;
-        } else {    /* pass 1, every pass of the paper's iteration (a constant damping law returns after pass 1) */
-            if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
-            info[2] += 1.0;
+        } else if (later) memcpy(fv, pd, sizeof(double) * nd);
+        else {      /* pass 1, every pass of the paper's iteration (a constant damping law returns after pass 1
+                     * unless its exponential is a reused one) */
+            if (reuse) {
+                state_matrix(&w, nd, Mlu, piv_m, Kd, Cd);
+                reused = kept_exponential(m, &w, nd, dt);
+                if (reused < 0) return LDK_FAIL;
+                if (!reused) info[2] += 1.0;
+            } else {
+                if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
+                info[2] += 1.0;
+            }
             have_ex = 1;
             if (forcing && m->law) {       /* d of pass 1 */
                 const int ns = m->n_el * (1 + m->ng);
@@ -1185,7 +1324,23 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
         double *yk = nc ? w.y : zk;
-        gamma_apply(m, &w, nd, &ex, w.rate, yk);
+        if (!reuse) gamma_apply(m, &w, nd, &ex, w.rate, yk);
+        else {      /* Gamma formed (explicit_gamma); with a reused one the defect's response W_b (F - F_k) (y_(k-1)
+                     * - y0), y_(k-1) - y0 = 2 (y_est - y0), y linear over the step (pass 1: y_est = y0) */
+            matvec(d2, d2, w.Gam, w.rate, yk);
+            if (reused && k > 1) {
+                if (nc)
+                    for (int i = 0; i < nd; i++) {
+                        w.de[i] = 2.0 * (z_est[i] - y0[i]);
+                        w.de[nd + i] = 2.0 * (z_est[r + i] - y0[nd + i]);
+                    }
+                else
+                    for (int i = 0; i < d2; i++) w.de[i] = 2.0 * (z_est[i] - y0[i]);
+                matvec(nd, d2, w.dF, w.de, w.dFe);
+                matvec(d2, nd, w.Wb, w.dFe, w.de);
+                for (int i = 0; i < d2; i++) yk[i] += w.de[i];
+            }
+        }
         for (int i = 0; i < d2; i++) yk[i] += y0[i];
         if (nc) {   /* z = [s; G s + h; s'; G s'] with (G, h) of the end */
             for (int i = 0; i < nd; i++) { zk[i] = yk[i]; zk[r + i] = yk[nd + i]; }
@@ -1201,7 +1356,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         memcpy(z_out, zk, sizeof(double) * n2);
         info[0] = k;
         if (!isfinite(sum)) return LDK_FAIL;
-        if (lti) { *change_out = 0.0; return LDK_OK; }
+        if (lti && !reused) { *change_out = 0.0; return LDK_OK; }
         if (have_prev) {
             const double scale = fmax(max_abs(n2, zk), norm0);
             double diff = 0.0;
@@ -1344,7 +1499,8 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
-    double *Kch = w.D;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite) */
+    double *Kch = w.E;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite; not in w.D,
+                            * which holds the kept exponential's factors) */
     double theta, wv, al;
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);

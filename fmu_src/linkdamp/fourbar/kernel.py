@@ -67,7 +67,8 @@ class _Model(ctypes.Structure):
                                                         "rocker", "frame")]
                 + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "Tp", "TG", "axial_f", "SP", "cw",
                                                         "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep",
-                                                        "g_turns", "mkc0", "z_cols", "z_out")])
+                                                        "g_turns", "mkc0", "z_cols", "z_out")]
+                + [("reuse_tol", ctypes.c_double), ("expo_keys", ctypes.c_void_p)])
 
 
 # the compiler's options: ISO C99 (no contraction into fused multiply-adds: the same bits as the separate
@@ -266,11 +267,16 @@ class ReducedKernel:
         size = self.lib.ldk_workspace(m.r, m.n_el, m.ng, m.harmonics, kc)
         return np.zeros(size)
 
-    def for_integrator(self, iteration: str, tol: float, max_passes: int, coef: np.ndarray, scale: np.ndarray):
-        """A copy of the model's view with an integrator's settings and its own workspace: (struct, keep)."""
+    def for_integrator(self, iteration: str, tol: float, max_passes: int, coef: np.ndarray, scale: np.ndarray,
+                       reuse_tol: float = 0.0, keys: np.ndarray | None = None):
+        """A copy of the model's view with an integrator's settings and its own workspace: (struct, keep).
+        reuse_tol, keys: ReducedIntegrator's exponential_reuse and its key store (written by the kernel: kept
+        alive by the integrator; None with reuse_tol 0)."""
         m = _Model.from_buffer_copy(self._m)
         m.iteration = 1 if iteration == "forcing" else 0
         m.tol, m.max_passes = float(tol), int(max_passes)
+        m.reuse_tol = float(reuse_tol) if keys is not None else 0.0
+        m.expo_keys = _ptr(keys) if keys is not None else None
         coef = np.ascontiguousarray(coef, dtype=float)
         scale = np.ascontiguousarray(scale, dtype=float)
         m.kc = coef.shape[1]

@@ -101,6 +101,10 @@ DEFAULT_CONDENSATION = 1000.0
 #: Crank angles per revolution at which the kinetostatic axial forces are sampled for their
 #: trigonometric interpolant (harmonics 0 .. AXIAL_SAMPLES / 2 - 1).
 AXIAL_SAMPLES = 64
+#: The largest reuse tolerance of the kept exponential (ReducedIntegrator(exponential_reuse=tau)): the
+#: relative change of the balanced state matrix up to which a step takes an earlier step's exponential
+#: and moves the change into its load; the passes' contraction slows as tau grows (docs/performance.md)
+EXPONENTIAL_REUSE_MAX = 0.1
 
 #: Relative singular value below which a direction of the stacked basis vectors is dropped.
 BASIS_TOLERANCE = 1e-10
@@ -692,14 +696,38 @@ class ReducedIntegrator:
     iteration="forcing" (the fast one): the exponential of pass 1 is kept and the change of C and
     K in later passes moves into the load, as in ExponentialIntegrator.
 
-    Every result is a pure function of (z0, t0, dt, inputs): the integrator holds no state that
-    changes results (a kept exponential is that of the same arrays).
+    exponential_reuse = tau (iteration="forcing" only; 0 <= tau <= EXPONENTIAL_REUSE_MAX, dimensionless):
+    0, a new exponential in every step. tau > 0: a step whose state matrix F (pass 1's) differs from
+    the kept one F_k, that of the last step that computed an exponential, by at most tau in the balanced
+    infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D the balancing of the exponential: a
+    relative change, free of units), with the same dt (bit for bit) and the same size (the
+    condensation's partition), takes F_k's Gamma and solves y' = F_k y + (F - F_k) y + b: its rate F y0 +
+    M^-1 f as without reuse (F y0 = F_k y0 + (F - F_k) y0), and the defect's rest (F - F_k) (y - y0)
+    linear over the step through the previous pass's end y_(k-1), whose response is W (F - F_k)
+    (y_(k-1) - y0), W = F_k^-1 (Gamma_k - dt I) / dt = int_0^dt e^(F_k (dt - s)) s ds / dt: a consistent
+    integration of the step's own equations whose error falls with tau; a linear system then iterates
+    too. Any other step computes F's exponential, which becomes the kept one once the step is taken
+    (converged). With tau > 0 Gamma is applied as a formed matrix (_gamma's), also in steps that compute
+    their own (the compiled step's explicit_gamma).
+
+    Every result is a pure function of (z0, t0, dt, inputs) and, with tau > 0, of the kept key
+    (kept_exponential: dt and F_k; its exponential is a function of them, computed again where it is not
+    at hand), which an FMU state therefore carries; the integrator holds nothing else that changes
+    results (a kept exponential is that of the same arrays).
     """
 
     def __init__(self, system, tol: float = 1e-9, max_passes: int = 30,
-                 pade_delta: float = DEFAULT_PADE_DELTA, iteration: str = "exponential"):
+                 pade_delta: float = DEFAULT_PADE_DELTA, iteration: str = "exponential",
+                 exponential_reuse: float = 0.0):
         ref = ExponentialIntegrator(system, tol=tol, max_passes=max_passes, pade_delta=pade_delta,
                                     iteration=iteration)     # validates the arguments
+        tau = exponential_reuse
+        if (isinstance(tau, bool) or not isinstance(tau, (int, float)) or not math.isfinite(tau)
+                or not 0.0 <= tau <= EXPONENTIAL_REUSE_MAX):
+            raise ValueError(f"exponential_reuse must be in [0, {EXPONENTIAL_REUSE_MAX!r}] [1], got {tau!r}")
+        if tau and iteration != "forcing":
+            raise ValueError(f"exponential_reuse = {tau!r} needs iteration='forcing' (the paper's iteration takes "
+                             f"a new exponential in every pass), got iteration={iteration!r}")
         self.system, self.n_dof, self.tol, self.max_passes = system, ref.n_dof, ref.tol, ref.max_passes
         self.pade_delta, self.iteration = ref.pade_delta, iteration
         q = self._q = pade_order(ref.pade_delta)
@@ -718,6 +746,13 @@ class ReducedIntegrator:
         self._compiled = None      # the kernel's view with this integrator's settings (after the first step)
         self._advance = None       # its ldk_advance (ReducedKernel.advancer)
         self._z_shape = (2 * self.n_dof,)
+        self.exponential_reuse = float(tau)
+        # the kept exponential's key, shared with the compiled step (_reduced_kernel.c, kept_exponential):
+        # [current slot (-1 none, 0, 1), the slot a new exponential was written to, then two slots of (dt, n2,
+        # F with room for (2 n_dof)^2)]; None with tau = 0
+        self._slot = 2 + 4 * self.n_dof ** 2
+        self._keys = np.array([-1.0, -1.0] + [math.nan] * (2 * self._slot)) if tau else None
+        self._kept_gamma = None    # (dt, F_k's bytes, Gamma) of the Python step (not state: a function of the key)
 
     def _scale(self, F) -> np.ndarray:
         """F_B = F * ratio = D^-1 F D (D = diag(s), powers of two, from the undamped part of the first F)."""
@@ -773,6 +808,73 @@ class ReducedIntegrator:
         self._key, self._ex = (dt, M, C, K), ex
         return ex
 
+    def kept_exponential(self):
+        """The key of the kept exponential (state, as z: with exponential_reuse > 0 the next step's result
+        depends on it): [dt [s], F_k (n2, n2), a copy], or None (none kept, or exponential_reuse 0)."""
+        keys = self._keys
+        if keys is None or keys[0] not in (0.0, 1.0):
+            return None
+        off = 2 + int(keys[0]) * self._slot
+        n2 = int(keys[off + 1])
+        return [float(keys[off]), keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).copy()]
+
+    def set_kept_exponential(self, key) -> None:
+        """Restore a key of kept_exponential (None: none kept); no effect with exponential_reuse 0. The
+        exponential itself is computed again from it when a step takes it (the same bits)."""
+        keys = self._keys
+        if keys is None:
+            return
+        keys[0] = keys[1] = -1.0
+        if key is not None:
+            dt, F = float(key[0]), np.asarray(key[1], dtype=float)
+            n2 = F.shape[0]
+            keys[2], keys[3] = dt, n2
+            keys[4:4 + n2 * n2] = F.ravel()
+            keys[0] = 0.0
+
+    def keep_exponential(self) -> None:
+        """Make the exponential of the step just taken the kept one (a step that computed one wrote its key
+        into the free slot, keys[1]); called once the step is taken, so that a step not taken leaves the key."""
+        keys = self._keys
+        if keys is not None and keys[1] in (0.0, 1.0):
+            keys[0] = keys[1]
+            keys[1] = -1.0
+
+    def _defect_response(self, F, gam, dt: float) -> np.ndarray:
+        """W's last n2/2 columns, F^-1 (Gamma - dt I)[:, n2/2:] / dt (shape (n2, n2/2); the class docstring),
+        with F = [[0, I], [F_bl, F_br]]: x = F^-1 u is x_v = u_top, x_q = F_bl^-1 (u_bot - F_br x_v)."""
+        r = F.shape[0] // 2
+        U = (gam[:, r:] - dt * self._eye2[:, r:]) / dt
+        return np.vstack((np.linalg.solve(F[r:, :r], U[r:] - F[r:, r:] @ U[:r]), U[:r]))
+
+    def _kept_exponential(self, F, dt: float):
+        """(F_k, Gamma of F_k, W_b of F_k) if the kept key applies to the state matrix F (shape (n2, n2)) of a
+        step of dt [s] (the class docstring; _reduced_kernel.c's kept_exponential), else (None, Gamma of F,
+        None), F then written into the free slot (keep_exponential makes it the kept one)."""
+        keys, n2 = self._keys, F.shape[0]
+        cur = keys[0]
+        if cur in (0.0, 1.0):
+            off = 2 + int(cur) * self._slot
+            if keys[off] == dt and keys[off + 1] == n2:
+                Fk = keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).copy()
+                ratio = self._scale(F)
+                dnorm = float((np.abs(F - Fk) * ratio).sum(axis=1).max())
+                knorm = float((np.abs(Fk) * ratio).sum(axis=1).max())
+                if dnorm <= self.exponential_reuse * knorm:       # NaN: a new exponential
+                    kept, key = self._kept_gamma, Fk.tobytes()
+                    if kept is None or kept[0] != dt or kept[1] != key:
+                        gam = self._gamma(Fk, dt)
+                        kept = self._kept_gamma = (dt, key, gam, self._defect_response(Fk, gam, dt))
+                    return Fk, kept[2], kept[3]
+        gam = self._gamma(F, dt)
+        self._kept_gamma = (dt, F.tobytes(), gam, self._defect_response(F, gam, dt))
+        other = 1 if cur == 0.0 else 0
+        off = 2 + other * self._slot
+        keys[off], keys[off + 1] = dt, n2
+        keys[off + 2:off + 2 + n2 * n2] = F.ravel()
+        keys[1] = other
+        return None, gam, None
+
     march = ExponentialIntegrator.march
 
     def step(self, z0, t0: float, dt: float, inputs=None) -> StepResult:
@@ -794,20 +896,23 @@ class ReducedIntegrator:
                     return self._python_step(z0, t0, dt, inputs)      # its exceptions and messages
                 k = self.system._kernel
                 compiled = self._compiled = (k,) + k.for_integrator(self.iteration, self.tol, self.max_passes,
-                                                                    self._coef, self._balance)
+                                                                    self._coef, self._balance,
+                                                                    self.exponential_reuse, self._keys)
                 self._advance = k.advancer(compiled[1])
             if z0a.shape == (2 * n,) and compiled is not None:
                 status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
                 self.exponentials += exps
                 result = self._compiled_result(status, z, passes, change)
                 if result is not None:
+                    if exps and result.converged and self._keys is not None:
+                        self.keep_exponential()
                     return result
         return self._python_step(z0, t0, dt, inputs)
 
     def _compiled_result(self, status: int, z: np.ndarray, passes: int, change: float) -> StepResult | None:
         """The StepResult of a compiled step's status (None: it failed there, re-take it in Python)."""
         if status == _kernel.STATUS_OK:
-            if not self.system.state_dependent:
+            if not self.system.state_dependent and passes == 1:
                 return StepResult(z, 1, True, 0.0, "LTI system: one pass")
             return _step_result(z, passes, True, change, f"converged in {passes} passes")
         if status == _kernel.STATUS_NOT_CONVERGED:
@@ -834,6 +939,8 @@ class ReducedIntegrator:
             if step is not None and not step.converged:
                 return step, None, None
             if step is not None:
+                if exps and self._keys is not None:
+                    self.keep_exponential()
                 if mean is None:
                     mean = step_mean_crank_torque(self.system, t0, dt, z0, z, motion)
                 return step, mean, extra
@@ -860,6 +967,8 @@ class ReducedIntegrator:
         z0, dt, norm0 = step_arguments(z0, 2 * n, t0, dt)
         forcing = self.iteration == "forcing"
         kept = None      # (M, C, K, their exponential, F y0) of pass 1
+        reuse = self._keys is not None
+        dF = Wb = None   # with a reused exponential: the bottom rows of F - F_k and W_b (_defect_response)
         ns = n - self._nc
         if self._nc:
             G_end, h_end = self.system.static_part(t0 + dt, inputs)
@@ -871,26 +980,44 @@ class ReducedIntegrator:
             return self._matrices(t_mid, z_est, inputs)
 
         def advance(k, mats, z_est):
-            nonlocal kept
+            nonlocal kept, dF, Wb
             M, C, K, p = mats
             if forcing and kept is not None and M is kept[0]:
                 # the exponential of pass 1; the change of C and K moves into the load
                 f = p - (C - kept[1]) @ z_est[n:n + ns] - (K - kept[2]) @ z_est[:ns]
             else:
-                ex = self.exponential(M, C, K, dt)
+                if reuse:   # the kept exponential if it applies (_kept_exponential), else F's own
+                    F = self._state_matrix(M, C, K)[0]
+                    Fk, gam, Wb = self._kept_exponential(F, dt)
+                    ex = (F, gam, M)
+                    if Fk is not None:
+                        dF = (F - Fk)[ns:]
+                else:
+                    ex = self.exponential(M, C, K, dt)
                 kept = (M, C, K, ex, ex[0] @ y0)
                 f = p
             _, gam, M_ = kept[3]
             rate = kept[4].copy()
             rate[ns:] += np.linalg.solve(M_, f)
-            y = y0 + gam @ rate
+            if not reuse:
+                y = y0 + gam @ rate
+            else:           # the order of _reduced_kernel.c's step with reuse
+                y = gam @ rate
+                if dF is not None and k > 1:    # the defect's response W_b (F - F_k) (y_(k-1) - y0)
+                    y_est = np.concatenate((z_est[:ns], z_est[n:n + ns])) if self._nc else z_est
+                    y += Wb @ (dF @ (2.0 * (y_est - y0)))
+                y = y + y0
             if not self._nc:
                 return y
             s, sd = y[:ns], y[ns:]
             return np.concatenate((s, G_end @ s + h_end, sd, G_end @ sd))
 
-        return iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
-                              not self.system.state_dependent)
+        lti = not self.system.state_dependent
+        result = iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
+                                (lambda: dF is None) if (lti and reuse) else lti)
+        if reuse and result.converged:
+            self.keep_exponential()
+        return result
 
 
 ReducedFourBarModel.integrator_class = ReducedIntegrator

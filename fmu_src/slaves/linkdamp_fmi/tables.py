@@ -8,7 +8,7 @@ from __future__ import annotations
 from linkdamp.cantilever import DEFAULT_RITZ_VECTORS, MAX_ELEMENTS, CantileverParameters
 from linkdamp.damping import VALIDATED_MAX_AMPLITUDE
 from linkdamp.fourbar import DEFAULT_CRANK_SPEED, MAX_ELEMENTS_PER_LINK, FourBarParameters
-from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, DEFAULT_CONDENSATION
+from linkdamp.fourbar.reduced import DEFAULT_BASIS_SIZE, DEFAULT_CONDENSATION, EXPONENTIAL_REUSE_MAX
 from linkdamp.motor import DcMotorParameters
 from linkdamp.pade import DEFAULT_PADE_DELTA
 
@@ -29,6 +29,8 @@ OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2)}
 #: tests/test_fourbar.py, tests/test_cantilever.py, tests/test_integrator.py).
 ITERATION_SCHEMES = ("exponential", "forcing")
 ITERATION_SCHEME_DEFAULT = 1
+#: Default of ElasticLinkage's exponential_reuse_tolerance (0: a new exponential every internal step)
+EXPONENTIAL_REUSE_DEFAULT = 0.0
 
 _M = DcMotorParameters()
 #: Plausible ranges of the DC motor's inputs and outputs: a DC drive of at most 1 kV, 10 kN.m
@@ -306,6 +308,15 @@ ELASTIC_LINKAGE = ModelTable(
              "(rocker 1.5 to 2.5 mm): for other links compare with 0. No effect on the full model "
              "(reduced_basis_size 0), which is never condensed",
              min=0.0, max=1e7),
+        real("exponential_reuse_tolerance", "parameter", EXPONENTIAL_REUSE_DEFAULT, "1",
+             "Reuse of the matrix exponential across internal steps (reduced model, iteration_scheme 1): "
+             "an internal step whose state matrix F differs from that of the exponential kept by at most "
+             "this relative change (balanced infinity norm, ||D^-1 (F - F_kept) D|| <= tol ||D^-1 F_kept D||), "
+             "with the same step length, takes the kept exponential and moves (F - F_kept) z into its load, "
+             "iterated in the passes; else it computes a new one, which is then kept. 0: a new exponential "
+             "every internal step. The error falls with the tolerance (docs/performance.md). No effect on "
+             "the full model (reduced_basis_size 0) or with iteration_scheme 0",
+             min=0.0, max=EXPONENTIAL_REUSE_MAX, quantity="RelativeTolerance"),
     ),
     default_experiment=(0.0, 1.5, 1e-3),
     equations=_INTEGRATOR_EQUATIONS + (
