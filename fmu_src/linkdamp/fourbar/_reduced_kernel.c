@@ -26,6 +26,13 @@
  * definite; the step's solves keep lu's partial pivoting, as numpy.linalg.solve). As in the Python code: the damping's amplitudes
  * sqrt(x^2 + v^2) (hypot's value to an ulp), the step-mean torque's mean term with q'' = dq'/h (outputs.py).
  *
+ * With m->reuse_tol > 0 (ReducedIntegrator(exponential_reuse=...), iteration 1 only) a step may take the
+ * exponential of an earlier step whose state matrix F_k is close to its own F (kept_exponential): the key
+ * (dt, F_k) is the integrator's state (m->expo_keys, written here, committed by the caller once the step is
+ * taken), its exponential a function of it kept in the workspace (computed again from the key where it is not
+ * at hand: the same bits); the passes add the response to the defect (F - F_k) (y - y0), taken linear over the
+ * step, through the same Gamma (step_core). With reuse_tol = 0 none of it runs: the bits are those without it.
+ *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
  * code (its exact messages and exceptions).
@@ -859,10 +866,10 @@ typedef struct {
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
-    /* the exponential's reuse (kept_exponential): the F that Gam and Wb were computed from and [valid, dt, n2];
-     * Gamma (n2 x n2) and W's last r columns (n2 x r, explicit_gamma); F - F_kept's bottom rows (r x n2), the
-     * pass's 2 (y_est - y0), its products; F's bottom-left block's LU and pivots */
-    double *ex_F, *ex_meta, *Gam, *Wb, *dF, *de, *dFe, *Fbl;
+    /* the exponential's reuse (kept_exponential): the F that D, piv_d, Pt, Phi, Phit and Fbl were computed from
+     * and [valid, dt, n2, j, hs]; F - F_kept's bottom rows (r x n2), the pass's 2 (y_est - y0) (n2) and the
+     * defect's products (r); the LU factors of F_kept's bottom-left block (r x r) and their pivots */
+    double *ex_F, *ex_meta, *dF, *de, *dFe, *Fbl;
     int *piv_m, *piv_d, *piv_f, *piv_b;
 } ws_t;
 
@@ -887,8 +894,7 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
                    + ns * r + rr + 2 * ns                 /* ST, Clc, x's fourth and fifth parts */
-                   + nn + 8 + nn + nn / 2 + nn / 2 + 2 * n2 + rr + r;   /* ex_F, ex_meta, Gam, Wb, dF, de, dFe, Fbl,
-                                                                            * piv_b */
+                   + nn + 8 + nn / 2 + 2 * n2 + rr + r;   /* ex_F, ex_meta, dF, de, dFe, Fbl, piv_b */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -912,7 +918,7 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
     w->ST = p; p += ns * r; w->Clc = p; p += rr;
     w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
-    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->Gam = p; p += nn; w->Wb = p; p += nn / 2; w->dF = p; p += nn / 2;
+    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->dF = p; p += nn / 2;
     w->de = p; p += n2; w->dFe = p; p += n2; w->Fbl = p; p += rr; w->piv_b = (int *)p; p += r;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
@@ -1016,46 +1022,14 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     return exponential_of(m, w, r, w->F, dt, ex);
 }
 
-/* Gamma = D Gamma_B D^-1 formed (w->Gam, n2 x n2) from exponential_of's factors, as ReducedIntegrator._gamma
- * forms it (Gamma_h = (E - O)^-1 (2 h_s P), then j times Gamma_2h = Gamma_h + Phi_h Gamma_h, Phi_2h = Phi_h^2),
- * and W's last r columns, W_b = F^-1 (Gamma - dt I)_(:, r:) / dt (w->Wb, n2 x r): int_0^dt e^(F (dt - s)) s ds / dt
- * = F^-1 (Gamma - dt I) / dt, the step's response to a load growing linearly from 0 to 1 over it. F = [[0, I],
- * [F_bl, F_br]]: x = F^-1 u is x_v = u_top, x_q = F_bl^-1 (u_bot - F_br x_v). 0: F_bl singular. */
-static int explicit_gamma(const ldk_model *m, ws_t *w, int r, const double *F, double dt, const expo_t *ex)
+/* the LU factors of F's bottom-left block F_bl = -M^-1 K (r x r; F = [[0, I], [F_bl, F_br]]) into w->Fbl, w->piv_b:
+ * F^-1 [0; v] = [F_bl^-1 v; 0], the defect's solve (step_core); 0: singular */
+static int defect_factors(ws_t *w, int r, const double *F)
 {
     const int n2 = 2 * r;
-    const size_t nn = (size_t)n2 * n2;
-    const double *s = m->scale;
-    double *G = w->Gam, *Ph = w->A, *T = w->E;
-    for (size_t i = 0; i < nn; i++) G[i] = (2.0 * ex->hs) * w->P[i];
-    lu_solve(n2, w->D, w->piv_d, G, n2);
-    memcpy(Ph, w->Phi, sizeof(double) * nn);
-    for (int k = 0; k < ex->j; k++) {
-        matmul(n2, Ph, G, T);
-        for (size_t i = 0; i < nn; i++) G[i] = G[i] + T[i];
-        if (k + 1 < ex->j) {
-            matmul(n2, Ph, Ph, T);
-            memcpy(Ph, T, sizeof(double) * nn);
-        }
-    }
-    for (int i = 0; i < n2; i++)
-        for (int j = 0; j < n2; j++) G[(size_t)i * n2 + j] = G[(size_t)i * n2 + j] / (s[j] / s[i]);
-    /* U = (Gamma - dt I)_(:, r:) / dt into T (n2 x r); x_v = U_top: W_b's bottom rows */
-    double *U = T, *Wb = w->Wb, *acc = Ph;
-    for (int i = 0; i < n2; i++)
-        for (int j = 0; j < r; j++)
-            U[(size_t)i * r + j] = (G[(size_t)i * n2 + r + j] - (i == r + j ? dt : 0.0)) / dt;
-    memcpy(Wb + (size_t)r * r, U, sizeof(double) * r * r);
-    rows_times(r, r, r, F + (size_t)r * n2 + r, n2, 1, U, r, acc, r);      /* F_br x_v */
     for (int i = 0; i < r; i++)
-        for (int j = 0; j < r; j++) {
-            Wb[(size_t)i * r + j] = U[(size_t)(r + i) * r + j] - acc[(size_t)i * r + j];
-            w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
-        }
-    if (!lu(r, w->Fbl, w->piv_b)) return 0;
-    lu_solve(r, w->Fbl, w->piv_b, Wb, r);
-    for (size_t i = 0; i < 2 * (size_t)r * r; i++) if (!isfinite(Wb[i])) return 0;
-    return 1;
+        for (int j = 0; j < r; j++) w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
+    return lu(r, w->Fbl, w->piv_b);
 }
 
 /* The exponential of pass 1 with reuse (m->reuse_tol = tau > 0; ReducedIntegrator._kept_exponential): w->F of
@@ -1063,19 +1037,18 @@ static int explicit_gamma(const ldk_model *m, ws_t *w, int r, const double *F, d
  * same step dt (bit for bit) and the same size n2 (the partition of the condensation), and if F has changed by
  * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
  * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
- * F_k's Gamma and W_b (explicit_gamma: from the workspace if they are those of F_k's bits, else computed from
- * F_k: the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I = 0), and returns 1; the
- * passes add the defect's response W_b (F - F_k) (y_(k-1) - y0). Else it computes F's exponential, Gamma and
- * W_b, writes F into the other slot and its index into keys[1] (the caller commits it, keys[0] = keys[1], once
- * the step is taken: a step not taken leaves the key as it was) and returns 0; -1: a failure. */
-static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
+ * F_k's exponential (ex; with F_bl's factors, defect_factors: from the workspace if they are those of F_k's
+ * bits, else computed from F_k: the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I =
+ * 0), and returns 1. Else it computes F's exponential (the same bits as without reuse) and F_bl's factors,
+ * writes F into the other slot and its index into keys[1] (the caller commits it, keys[0] = keys[1], once the
+ * step is taken: a step not taken leaves the key as it was) and returns 0; -1: a failure. */
+static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt, expo_t *ex)
 {
     const int n2 = 2 * r;
     const size_t nn = (size_t)n2 * n2, slot_len = 2 + 4 * (size_t)m->r * m->r;
     double *keys = m->expo_keys, *meta = w->ex_meta;
     const double *F = w->F, *s = m->scale;
     const int cur = keys[0] == 0.0 ? 0 : (keys[0] == 1.0 ? 1 : -1);
-    expo_t ex = {0, 0, 0.0};
     if (cur >= 0) {
         const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2;
         if (slot[0] == dt && slot[1] == (double)n2) {
@@ -1091,13 +1064,15 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
                 if (!(rk <= knorm)) knorm = rk;
             }
             if (dnorm <= m->reuse_tol * knorm) {
-                if (!(meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
-                      && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
-                    /* a restored key, or one whose Gamma was overwritten: computed again */
+                if (meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
+                        && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0) {
+                    ex->j = (int)meta[3];
+                    ex->hs = meta[4];
+                } else {    /* a restored key, or one whose exponential was overwritten: computed again */
                     meta[0] = 0.0;
-                    if (!exponential_of(m, w, r, Fk, dt, &ex) || !explicit_gamma(m, w, r, Fk, dt, &ex)) return -1;
+                    if (!exponential_of(m, w, r, Fk, dt, ex) || !defect_factors(w, r, Fk)) return -1;
                     memcpy(w->ex_F, Fk, sizeof(double) * nn);
-                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2; meta[3] = ex->j; meta[4] = ex->hs;
                 }
                 for (size_t i = 0; i < nn / 2; i++) w->dF[i] = F[nn / 2 + i] - Fk[nn / 2 + i];
                 return 1;
@@ -1105,9 +1080,9 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
         }
     }
     meta[0] = 0.0;
-    if (!exponential_of(m, w, r, F, dt, &ex) || !explicit_gamma(m, w, r, F, dt, &ex)) return -1;
+    if (!exponential_of(m, w, r, F, dt, ex) || !defect_factors(w, r, F)) return -1;
     memcpy(w->ex_F, F, sizeof(double) * nn);
-    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+    meta[0] = 1.0; meta[1] = dt; meta[2] = n2; meta[3] = ex->j; meta[4] = ex->hs;
     const int other = cur == 0 ? 1 : 0;
     double *slot = keys + 2 + other * slot_len;
     slot[0] = dt;
@@ -1303,7 +1278,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
                      * unless its exponential is a reused one) */
             if (reuse) {
                 state_matrix(&w, nd, Mlu, piv_m, Kd, Cd);
-                reused = kept_exponential(m, &w, nd, dt);
+                reused = kept_exponential(m, &w, nd, dt, &ex);
                 if (reused < 0) return LDK_FAIL;
                 if (!reused) info[2] += 1.0;
             } else {
@@ -1324,23 +1299,24 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
         double *yk = nc ? w.y : zk;
-        if (!reuse) gamma_apply(m, &w, nd, &ex, w.rate, yk);
-        else {      /* Gamma formed (explicit_gamma); with a reused one the defect's response W_b (F - F_k) (y_(k-1)
-                     * - y0), y_(k-1) - y0 = 2 (y_est - y0), y linear over the step (pass 1: y_est = y0) */
-            matvec(d2, d2, w.Gam, w.rate, yk);
-            if (reused && k > 1) {
-                if (nc)
-                    for (int i = 0; i < nd; i++) {
-                        w.de[i] = 2.0 * (z_est[i] - y0[i]);
-                        w.de[nd + i] = 2.0 * (z_est[r + i] - y0[nd + i]);
-                    }
-                else
-                    for (int i = 0; i < d2; i++) w.de[i] = 2.0 * (z_est[i] - y0[i]);
-                matvec(nd, d2, w.dF, w.de, w.dFe);
-                matvec(d2, nd, w.Wb, w.dFe, w.de);
-                for (int i = 0; i < d2; i++) yk[i] += w.de[i];
-            }
-        }
+        if (reused && k > 1) {
+            /* the defect's rest (F - F_k) (y - y0), linear over the step through y_(k-1) - y0 = 2 (y_est - y0)
+             * (pass 1: y_est = y0, none): its response W w, w = [0; (F - F_k) (y_(k-1) - y0)], W = F_k^-1 (Gamma -
+             * dt I) / dt, is Gamma u / dt - u with u = F_k^-1 w = [F_bl^-1 w_bot; 0] (Gamma and F_k commute), so
+             * y = Gamma (rate + u / dt) - u: one Gamma per pass */
+            if (nc)
+                for (int i = 0; i < nd; i++) {
+                    w.de[i] = 2.0 * (z_est[i] - y0[i]);
+                    w.de[nd + i] = 2.0 * (z_est[r + i] - y0[nd + i]);
+                }
+            else
+                for (int i = 0; i < d2; i++) w.de[i] = 2.0 * (z_est[i] - y0[i]);
+            matvec(nd, d2, w.dF, w.de, w.dFe);
+            lu_solve(nd, w.Fbl, w.piv_b, w.dFe, 1);
+            for (int i = 0; i < nd; i++) w.rate[i] += w.dFe[i] / dt;
+            gamma_apply(m, &w, nd, &ex, w.rate, yk);
+            for (int i = 0; i < nd; i++) yk[i] -= w.dFe[i];
+        } else gamma_apply(m, &w, nd, &ex, w.rate, yk);
         for (int i = 0; i < d2; i++) yk[i] += y0[i];
         if (nc) {   /* z = [s; G s + h; s'; G s'] with (G, h) of the end */
             for (int i = 0; i < nd; i++) { zk[i] = yk[i]; zk[r + i] = yk[nd + i]; }

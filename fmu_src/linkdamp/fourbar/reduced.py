@@ -703,12 +703,13 @@ class ReducedIntegrator:
     relative change, free of units), with the same dt (bit for bit) and the same size (the
     condensation's partition), takes F_k's Gamma and solves y' = F_k y + (F - F_k) y + b: its rate F y0 +
     M^-1 f as without reuse (F y0 = F_k y0 + (F - F_k) y0), and the defect's rest (F - F_k) (y - y0)
-    linear over the step through the previous pass's end y_(k-1), whose response is W (F - F_k)
-    (y_(k-1) - y0), W = F_k^-1 (Gamma_k - dt I) / dt = int_0^dt e^(F_k (dt - s)) s ds / dt: a consistent
-    integration of the step's own equations whose error falls with tau; a linear system then iterates
-    too. Any other step computes F's exponential, which becomes the kept one once the step is taken
-    (converged). With tau > 0 Gamma is applied as a formed matrix (_gamma's), also in steps that compute
-    their own (the compiled step's explicit_gamma).
+    linear over the step through the previous pass's end y_(k-1): its response W w, w = [0; (F - F_k)
+    (y_(k-1) - y0)], W = F_k^-1 (Gamma_k - dt I) / dt = int_0^dt e^(F_k (dt - s)) s ds / dt, is Gamma_k u /
+    dt - u with u = F_k^-1 w = [F_bl^-1 w_bot; 0] (F_k = [[0, I], [F_bl, F_br]]; Gamma_k and F_k commute), so
+    that a pass applies Gamma_k once, to rate + u / dt: a consistent integration of the step's own
+    equations whose error falls with tau; a linear system then iterates too. Any other step computes F's
+    exponential (the same step as without reuse), which becomes the kept one once the step is taken
+    (converged).
 
     Every result is a pure function of (z0, t0, dt, inputs) and, with tau > 0, of the kept key
     (kept_exponential: dt and F_k; its exponential is a function of them, computed again where it is not
@@ -840,17 +841,10 @@ class ReducedIntegrator:
             keys[0] = keys[1]
             keys[1] = -1.0
 
-    def _defect_response(self, F, gam, dt: float) -> np.ndarray:
-        """W's last n2/2 columns, F^-1 (Gamma - dt I)[:, n2/2:] / dt (shape (n2, n2/2); the class docstring),
-        with F = [[0, I], [F_bl, F_br]]: x = F^-1 u is x_v = u_top, x_q = F_bl^-1 (u_bot - F_br x_v)."""
-        r = F.shape[0] // 2
-        U = (gam[:, r:] - dt * self._eye2[:, r:]) / dt
-        return np.vstack((np.linalg.solve(F[r:, :r], U[r:] - F[r:, r:] @ U[:r]), U[:r]))
-
     def _kept_exponential(self, F, dt: float):
-        """(F_k, Gamma of F_k, W_b of F_k) if the kept key applies to the state matrix F (shape (n2, n2)) of a
-        step of dt [s] (the class docstring; _reduced_kernel.c's kept_exponential), else (None, Gamma of F,
-        None), F then written into the free slot (keep_exponential makes it the kept one)."""
+        """(F_k, Gamma of F_k) if the kept key applies to the state matrix F (shape (n2, n2)) of a step of dt
+        [s] (the class docstring; _reduced_kernel.c's kept_exponential), else (None, Gamma of F), F then
+        written into the free slot (keep_exponential makes it the kept one)."""
         keys, n2 = self._keys, F.shape[0]
         cur = keys[0]
         if cur in (0.0, 1.0):
@@ -863,17 +857,16 @@ class ReducedIntegrator:
                 if dnorm <= self.exponential_reuse * knorm:       # NaN: a new exponential
                     kept, key = self._kept_gamma, Fk.tobytes()
                     if kept is None or kept[0] != dt or kept[1] != key:
-                        gam = self._gamma(Fk, dt)
-                        kept = self._kept_gamma = (dt, key, gam, self._defect_response(Fk, gam, dt))
-                    return Fk, kept[2], kept[3]
+                        kept = self._kept_gamma = (dt, key, self._gamma(Fk, dt))
+                    return Fk, kept[2]
         gam = self._gamma(F, dt)
-        self._kept_gamma = (dt, F.tobytes(), gam, self._defect_response(F, gam, dt))
+        self._kept_gamma = (dt, F.tobytes(), gam)
         other = 1 if cur == 0.0 else 0
         off = 2 + other * self._slot
         keys[off], keys[off + 1] = dt, n2
         keys[off + 2:off + 2 + n2 * n2] = F.ravel()
         keys[1] = other
-        return None, gam, None
+        return None, gam
 
     march = ExponentialIntegrator.march
 
@@ -968,7 +961,7 @@ class ReducedIntegrator:
         forcing = self.iteration == "forcing"
         kept = None      # (M, C, K, their exponential, F y0) of pass 1
         reuse = self._keys is not None
-        dF = Wb = None   # with a reused exponential: the bottom rows of F - F_k and W_b (_defect_response)
+        dF = Fbl = None  # with a reused exponential: the bottom rows of F - F_k, and F_k's bottom-left block
         ns = n - self._nc
         if self._nc:
             G_end, h_end = self.system.static_part(t0 + dt, inputs)
@@ -980,7 +973,7 @@ class ReducedIntegrator:
             return self._matrices(t_mid, z_est, inputs)
 
         def advance(k, mats, z_est):
-            nonlocal kept, dF, Wb
+            nonlocal kept, dF, Fbl
             M, C, K, p = mats
             if forcing and kept is not None and M is kept[0]:
                 # the exponential of pass 1; the change of C and K moves into the load
@@ -988,10 +981,10 @@ class ReducedIntegrator:
             else:
                 if reuse:   # the kept exponential if it applies (_kept_exponential), else F's own
                     F = self._state_matrix(M, C, K)[0]
-                    Fk, gam, Wb = self._kept_exponential(F, dt)
+                    Fk, gam = self._kept_exponential(F, dt)
                     ex = (F, gam, M)
                     if Fk is not None:
-                        dF = (F - Fk)[ns:]
+                        dF, Fbl = (F - Fk)[ns:], Fk[ns:, :ns]
                 else:
                     ex = self.exponential(M, C, K, dt)
                 kept = (M, C, K, ex, ex[0] @ y0)
@@ -999,14 +992,15 @@ class ReducedIntegrator:
             _, gam, M_ = kept[3]
             rate = kept[4].copy()
             rate[ns:] += np.linalg.solve(M_, f)
-            if not reuse:
-                y = y0 + gam @ rate
-            else:           # the order of _reduced_kernel.c's step with reuse
+            if dF is not None and k > 1:    # the defect's response Gamma u / dt - u (the class docstring)
+                y_est = np.concatenate((z_est[:ns], z_est[n:n + ns])) if self._nc else z_est
+                u = np.linalg.solve(Fbl, dF @ (2.0 * (y_est - y0)))
+                rate[:ns] += u / dt
                 y = gam @ rate
-                if dF is not None and k > 1:    # the defect's response W_b (F - F_k) (y_(k-1) - y0)
-                    y_est = np.concatenate((z_est[:ns], z_est[n:n + ns])) if self._nc else z_est
-                    y += Wb @ (dF @ (2.0 * (y_est - y0)))
-                y = y + y0
+                y[:ns] -= u
+                y = y0 + y
+            else:
+                y = y0 + gam @ rate
             if not self._nc:
                 return y
             s, sd = y[:ns], y[ns:]
