@@ -30,8 +30,10 @@
  * exponential of an earlier step whose state matrix F_k is close to its own F (kept_exponential): the key
  * (dt, F_k) is the integrator's state (m->expo_keys, written here, committed by the caller once the step is
  * taken), its exponential a function of it kept in the workspace (computed again from the key where it is not
- * at hand: the same bits); the passes add the response to the defect (F - F_k) (y - y0), taken linear over the
- * step, through the same Gamma (step_core). With reuse_tol = 0 none of it runs: the bits are those without it.
+ * at hand: the same bits) and applied as Gamma = F_k^-1 (e^(F_k dt) - I) (gamma_kept: a product with e^(F_k dt)
+ * and a solve with F_k's blocks per pass); the passes add the response to the defect (F - F_k) (y - y0), taken
+ * linear over the step, through the same Gamma (step_core). With reuse_tol = 0 none of it runs: the bits are
+ * those without it.
  *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
@@ -866,10 +868,11 @@ typedef struct {
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
-    /* the exponential's reuse (kept_exponential): the F that D, piv_d, Pt, Phi, Phit and Fbl were computed from
-     * and [valid, dt, n2, j, hs]; F - F_kept's bottom rows (r x n2), the pass's 2 (y_est - y0) (n2) and the
-     * defect's products (r); the LU factors of F_kept's bottom-left block (r x r) and their pivots */
-    double *ex_F, *ex_meta, *dF, *de, *dFe, *Fbl;
+    /* the exponential's reuse (kept_exponential): the F_k that PhiF, Fbl and Fbr were computed from and [valid,
+     * dt, n2]; e^(F_k dt) (n2 x n2); the LU factors of F_k's bottom-left block (r x r), its bottom-right block;
+     * F - F_k's bottom rows (r x n2), the pass's 2 (y_est - y0) (n2) and the defect's products (r), and a
+     * vector (n2) for gamma_kept */
+    double *ex_F, *ex_meta, *PhiF, *Fbl, *Fbr, *dF, *de, *dFe, *gv;
     int *piv_m, *piv_d, *piv_f, *piv_b;
 } ws_t;
 
@@ -894,7 +897,8 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
                    + ns * r + rr + 2 * ns                 /* ST, Clc, x's fourth and fifth parts */
-                   + nn + 8 + nn / 2 + 2 * n2 + rr + r;   /* ex_F, ex_meta, dF, de, dFe, Fbl, piv_b */
+                   + nn + 8 + nn + 2 * rr + nn / 2 + 3 * n2 + r;   /* ex_F, ex_meta, PhiF, Fbl, Fbr, dF, de, dFe,
+                                                                     * gv, piv_b */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -918,8 +922,8 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
     w->ST = p; p += ns * r; w->Clc = p; p += rr;
     w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
-    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->dF = p; p += nn / 2;
-    w->de = p; p += n2; w->dFe = p; p += n2; w->Fbl = p; p += rr; w->piv_b = (int *)p; p += r;
+    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->PhiF = p; p += nn; w->Fbl = p; p += rr; w->Fbr = p; p += rr;
+    w->dF = p; p += nn / 2; w->de = p; p += n2; w->dFe = p; p += n2; w->gv = p; p += n2; w->piv_b = (int *)p; p += r;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
@@ -1022,14 +1026,44 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     return exponential_of(m, w, r, w->F, dt, ex);
 }
 
-/* the LU factors of F's bottom-left block F_bl = -M^-1 K (r x r; F = [[0, I], [F_bl, F_br]]) into w->Fbl, w->piv_b:
- * F^-1 [0; v] = [F_bl^-1 v; 0], the defect's solve (step_core); 0: singular */
-static int defect_factors(ws_t *w, int r, const double *F)
+/* What a kept exponential is applied with (m->reuse_tol > 0), from exponential_of's factors of F (n2 x n2,
+ * n2 = 2 r): PhiF = e^(F dt) = D Phi_j D^-1 (the level L = phi_levels(j) squared j - L times more, as
+ * ReducedIntegrator._gamma squares it), the LU factors of F's bottom-left block F_bl = -M^-1 K and its
+ * bottom-right block F_br (F = [[0, I], [F_bl, F_br]]: F^-1 [a; b] = [F_bl^-1 (b - F_br a); a]); 0: F_bl singular
+ * or PhiF not finite */
+static int kept_factors(const ldk_model *m, ws_t *w, int r, const double *F, const expo_t *ex)
 {
     const int n2 = 2 * r;
+    const size_t nn = (size_t)n2 * n2;
+    const double *s = m->scale;
+    const int L = phi_levels(ex->j);
+    double *P = w->A, *T = w->E;
+    memcpy(P, w->Phi + (size_t)L * nn, sizeof(double) * nn);
+    for (int k = L; k < ex->j; k++) {
+        matmul(n2, P, P, T);
+        double *swap = P; P = T; T = swap;
+    }
+    for (int i = 0; i < n2; i++)
+        for (int j = 0; j < n2; j++) w->PhiF[(size_t)i * n2 + j] = P[(size_t)i * n2 + j] / (s[j] / s[i]);
+    for (size_t i = 0; i < nn; i++) if (!isfinite(w->PhiF[i])) return 0;
     for (int i = 0; i < r; i++)
-        for (int j = 0; j < r; j++) w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
+        for (int j = 0; j < r; j++) {
+            w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
+            w->Fbr[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + r + j];
+        }
     return lu(r, w->Fbl, w->piv_b);
+}
+
+/* y = Gamma v of the kept exponential, Gamma = F^-1 (e^(F dt) - I) (kept_factors; v is not changed) */
+static void gamma_kept(ws_t *w, int r, const double *v, double *y)
+{
+    const int n2 = 2 * r;
+    double *t = w->gv;
+    matvec(n2, n2, w->PhiF, v, t);
+    for (int i = 0; i < n2; i++) t[i] = t[i] - v[i];
+    matvec(r, r, w->Fbr, t, y);                   /* F_br a, a = t_top */
+    for (int i = 0; i < r; i++) { y[i] = t[r + i] - y[i]; y[r + i] = t[i]; }
+    lu_solve(r, w->Fbl, w->piv_b, y, 1);
 }
 
 /* The exponential of pass 1 with reuse (m->reuse_tol = tau > 0; ReducedIntegrator._kept_exponential): w->F of
@@ -1037,13 +1071,14 @@ static int defect_factors(ws_t *w, int r, const double *F)
  * same step dt (bit for bit) and the same size n2 (the partition of the condensation), and if F has changed by
  * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
  * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
- * F_k's exponential (ex; with F_bl's factors, defect_factors: from the workspace if they are those of F_k's
- * bits, else computed from F_k: the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I =
- * 0), and returns 1. Else it computes F's exponential (the same bits as without reuse) and F_bl's factors,
- * writes F into the other slot and its index into keys[1] (the caller commits it, keys[0] = keys[1], once the
- * step is taken: a step not taken leaves the key as it was) and returns 0; -1: a failure. */
-static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt, expo_t *ex)
+ * F_k's exponential (kept_factors: from the workspace if they are those of F_k's bits, else computed from F_k:
+ * the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I = 0), and returns 1. Else it
+ * computes F's exponential and its kept_factors, writes F into the other slot and its index into keys[1] (the
+ * caller commits it, keys[0] = keys[1], once the step is taken: a step not taken leaves the key as it was) and
+ * returns 0; -1: a failure. */
+static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
 {
+    expo_t ex0 = {0, 0, 0.0}, *ex = &ex0;
     const int n2 = 2 * r;
     const size_t nn = (size_t)n2 * n2, slot_len = 2 + 4 * (size_t)m->r * m->r;
     double *keys = m->expo_keys, *meta = w->ex_meta;
@@ -1064,15 +1099,13 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt, expo_
                 if (!(rk <= knorm)) knorm = rk;
             }
             if (dnorm <= m->reuse_tol * knorm) {
-                if (meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
-                        && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0) {
-                    ex->j = (int)meta[3];
-                    ex->hs = meta[4];
-                } else {    /* a restored key, or one whose exponential was overwritten: computed again */
+                if (!(meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
+                      && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
+                    /* a restored key, or one whose factors were overwritten: computed again */
                     meta[0] = 0.0;
-                    if (!exponential_of(m, w, r, Fk, dt, ex) || !defect_factors(w, r, Fk)) return -1;
+                    if (!exponential_of(m, w, r, Fk, dt, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
                     memcpy(w->ex_F, Fk, sizeof(double) * nn);
-                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2; meta[3] = ex->j; meta[4] = ex->hs;
+                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
                 }
                 for (size_t i = 0; i < nn / 2; i++) w->dF[i] = F[nn / 2 + i] - Fk[nn / 2 + i];
                 return 1;
@@ -1080,9 +1113,9 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt, expo_
         }
     }
     meta[0] = 0.0;
-    if (!exponential_of(m, w, r, F, dt, ex) || !defect_factors(w, r, F)) return -1;
+    if (!exponential_of(m, w, r, F, dt, ex) || !kept_factors(m, w, r, F, ex)) return -1;
     memcpy(w->ex_F, F, sizeof(double) * nn);
-    meta[0] = 1.0; meta[1] = dt; meta[2] = n2; meta[3] = ex->j; meta[4] = ex->hs;
+    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
     const int other = cur == 0 ? 1 : 0;
     double *slot = keys + 2 + other * slot_len;
     slot[0] = dt;
@@ -1278,7 +1311,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
                      * unless its exponential is a reused one) */
             if (reuse) {
                 state_matrix(&w, nd, Mlu, piv_m, Kd, Cd);
-                reused = kept_exponential(m, &w, nd, dt, &ex);
+                reused = kept_exponential(m, &w, nd, dt);
                 if (reused < 0) return LDK_FAIL;
                 if (!reused) info[2] += 1.0;
             } else {
@@ -1314,9 +1347,10 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             matvec(nd, d2, w.dF, w.de, w.dFe);
             lu_solve(nd, w.Fbl, w.piv_b, w.dFe, 1);
             for (int i = 0; i < nd; i++) w.rate[i] += w.dFe[i] / dt;
-            gamma_apply(m, &w, nd, &ex, w.rate, yk);
+            gamma_kept(&w, nd, w.rate, yk);
             for (int i = 0; i < nd; i++) yk[i] -= w.dFe[i];
-        } else gamma_apply(m, &w, nd, &ex, w.rate, yk);
+        } else if (reuse) gamma_kept(&w, nd, w.rate, yk);
+        else gamma_apply(m, &w, nd, &ex, w.rate, yk);
         for (int i = 0; i < d2; i++) yk[i] += y0[i];
         if (nc) {   /* z = [s; G s + h; s'; G s'] with (G, h) of the end */
             for (int i = 0; i < nd; i++) { zk[i] = yk[i]; zk[r + i] = yk[nd + i]; }

@@ -708,8 +708,9 @@ class ReducedIntegrator:
     dt - u with u = F_k^-1 w = [F_bl^-1 w_bot; 0] (F_k = [[0, I], [F_bl, F_br]]; Gamma_k and F_k commute), so
     that a pass applies Gamma_k once, to rate + u / dt: a consistent integration of the step's own
     equations whose error falls with tau; a linear system then iterates too. Any other step computes F's
-    exponential (the same step as without reuse), which becomes the kept one once the step is taken
-    (converged).
+    exponential, which becomes the kept one once the step is taken (converged). With tau > 0 every step
+    applies Gamma_k as F_k^-1 (e^(F_k dt) - I) (_apply_kept: a product with e^(F_k dt) and a solve with
+    F_k's blocks, cheaper per pass than Gamma's squarings), the same Gamma up to rounding.
 
     Every result is a pure function of (z0, t0, dt, inputs) and, with tau > 0, of the kept key
     (kept_exponential: dt and F_k; its exponential is a function of them, computed again where it is not
@@ -774,8 +775,9 @@ class ReducedIntegrator:
         F[n:, n:] = -sol[:, n:]
         return F, M
 
-    def _gamma(self, F, dt: float) -> np.ndarray:
-        """Gamma = int_0^dt e^(F t) dt by Sec. 5 on Van Loan's block matrix (pade._scaled_phi_gamma)."""
+    def _gamma(self, F, dt: float, phi: bool = False) -> np.ndarray:
+        """Gamma = int_0^dt e^(F t) dt by Sec. 5 on Van Loan's block matrix (pade._scaled_phi_gamma); phi:
+        e^(F dt) instead (the same squarings)."""
         ratio = self._scale(F)
         A = (F * ratio) * dt
         norm = float(np.abs(A).sum(axis=1).max()) + dt
@@ -792,12 +794,12 @@ class ReducedIntegrator:
         odd = As @ P
         n2 = F.shape[0]
         sol = np.linalg.solve(E - odd, np.hstack((E + odd, (2.0 * hs) * P)))
-        phi, gam = sol[:, :n2], sol[:, n2:]
+        expm, gam = sol[:, :n2], sol[:, n2:]
         for _ in range(j):
-            gam = gam + phi @ gam
-            phi = phi @ phi
+            gam = gam + expm @ gam
+            expm = expm @ expm
         self.exponentials += 1
-        return gam / ratio      # Gamma = D Gamma_B D^-1
+        return (expm if phi else gam) / ratio      # Gamma = D Gamma_B D^-1
 
     def exponential(self, M, C, K, dt: float):
         """(F, Gamma, M) of (M, C, K, dt) (kept for the same arrays; M for the solves M^-1 f)."""
@@ -842,8 +844,8 @@ class ReducedIntegrator:
             keys[1] = -1.0
 
     def _kept_exponential(self, F, dt: float):
-        """(F_k, Gamma of F_k) if the kept key applies to the state matrix F (shape (n2, n2)) of a step of dt
-        [s] (the class docstring; _reduced_kernel.c's kept_exponential), else (None, Gamma of F), F then
+        """(F_k, e^(F_k dt)) if the kept key applies to the state matrix F (shape (n2, n2)) of a step of dt
+        [s] (the class docstring; _reduced_kernel.c's kept_exponential), else (None, e^(F dt)), F then
         written into the free slot (keep_exponential makes it the kept one)."""
         keys, n2 = self._keys, F.shape[0]
         cur = keys[0]
@@ -857,16 +859,24 @@ class ReducedIntegrator:
                 if dnorm <= self.exponential_reuse * knorm:       # NaN: a new exponential
                     kept, key = self._kept_gamma, Fk.tobytes()
                     if kept is None or kept[0] != dt or kept[1] != key:
-                        kept = self._kept_gamma = (dt, key, self._gamma(Fk, dt))
+                        kept = self._kept_gamma = (dt, key, self._gamma(Fk, dt, phi=True))
                     return Fk, kept[2]
-        gam = self._gamma(F, dt)
-        self._kept_gamma = (dt, F.tobytes(), gam)
+        expm = self._gamma(F, dt, phi=True)
+        self._kept_gamma = (dt, F.tobytes(), expm)
         other = 1 if cur == 0.0 else 0
         off = 2 + other * self._slot
         keys[off], keys[off + 1] = dt, n2
         keys[off + 2:off + 2 + n2 * n2] = F.ravel()
         keys[1] = other
-        return None, gam
+        return None, expm
+
+    @staticmethod
+    def _apply_kept(F, expm, v):
+        """Gamma v = F^-1 (e^(F dt) - I) v (shape (n2,)): t = e^(F dt) v - v, then F^-1 t = [F_bl^-1 (t_bot -
+        F_br t_top); t_top] (F = [[0, I], [F_bl, F_br]]; _reduced_kernel.c's gamma_kept)."""
+        r = F.shape[0] // 2
+        t = expm @ v - v
+        return np.concatenate((np.linalg.solve(F[r:, :r], t[r:] - F[r:, r:] @ t[:r]), t[:r]))
 
     march = ExponentialIntegrator.march
 
@@ -961,7 +971,7 @@ class ReducedIntegrator:
         forcing = self.iteration == "forcing"
         kept = None      # (M, C, K, their exponential, F y0) of pass 1
         reuse = self._keys is not None
-        dF = Fbl = None  # with a reused exponential: the bottom rows of F - F_k, and F_k's bottom-left block
+        dF = Fk = None   # with a reused exponential: the bottom rows of F - F_k; with reuse F_k (or F)
         ns = n - self._nc
         if self._nc:
             G_end, h_end = self.system.static_part(t0 + dt, inputs)
@@ -973,7 +983,7 @@ class ReducedIntegrator:
             return self._matrices(t_mid, z_est, inputs)
 
         def advance(k, mats, z_est):
-            nonlocal kept, dF, Fbl
+            nonlocal kept, dF, Fk
             M, C, K, p = mats
             if forcing and kept is not None and M is kept[0]:
                 # the exponential of pass 1; the change of C and K moves into the load
@@ -981,10 +991,12 @@ class ReducedIntegrator:
             else:
                 if reuse:   # the kept exponential if it applies (_kept_exponential), else F's own
                     F = self._state_matrix(M, C, K)[0]
-                    Fk, gam = self._kept_exponential(F, dt)
-                    ex = (F, gam, M)
+                    Fk, expm = self._kept_exponential(F, dt)
+                    ex = (F, expm, M)     # with reuse: e^(F_k dt) in Gamma's place (_apply_kept)
                     if Fk is not None:
-                        dF, Fbl = (F - Fk)[ns:], Fk[ns:, :ns]
+                        dF = (F - Fk)[ns:]
+                    else:
+                        Fk = F
                 else:
                     ex = self.exponential(M, C, K, dt)
                 kept = (M, C, K, ex, ex[0] @ y0)
@@ -992,15 +1004,17 @@ class ReducedIntegrator:
             _, gam, M_ = kept[3]
             rate = kept[4].copy()
             rate[ns:] += np.linalg.solve(M_, f)
-            if dF is not None and k > 1:    # the defect's response Gamma u / dt - u (the class docstring)
+            if not reuse:
+                y = y0 + gam @ rate
+            elif dF is not None and k > 1:    # the defect's response Gamma u / dt - u (the class docstring)
                 y_est = np.concatenate((z_est[:ns], z_est[n:n + ns])) if self._nc else z_est
-                u = np.linalg.solve(Fbl, dF @ (2.0 * (y_est - y0)))
+                u = np.linalg.solve(Fk[ns:, :ns], dF @ (2.0 * (y_est - y0)))
                 rate[:ns] += u / dt
-                y = gam @ rate
+                y = self._apply_kept(Fk, gam, rate)
                 y[:ns] -= u
                 y = y0 + y
             else:
-                y = y0 + gam @ rate
+                y = y0 + self._apply_kept(Fk, gam, rate)
             if not self._nc:
                 return y
             s, sd = y[:ns], y[ns:]
