@@ -133,7 +133,8 @@ ISSUE_3 = {
             "rocker_length", "link_width", "coupler_height", "rocker_height", "lumped_mass",
             "coupler_youngs_modulus", "coupler_density", "rocker_youngs_modulus", "rocker_density",
             "internal_step", "iteration_tolerance", "pade_tolerance", "initial_crank_angle",
-            "condensation_frequency")},  # issue 10: static condensation of the reduced model (0: none)
+            "condensation_frequency",  # issue 10: static condensation of the reduced model (0: none)
+            "exponential_reuse_tolerance")},  # the exponential's reuse across internal steps (0: none)
         "iteration_scheme": ("parameter", "Integer"),
     },
     "DampedCantilever": {
