@@ -51,7 +51,10 @@ Model (parameter reduced_basis_size): 0 the full finite-element model
 (linkdamp.fourbar.FourBarModel, stepped by linkdamp.integrator.ExponentialIntegrator), r >= 1
 its projection on a constant Ritz basis of r vectors (linkdamp.fourbar.reduced:
 ReducedFourBarModel, stepped by ReducedIntegrator, the same step specialised); the state is then
-[q; q'] of the reduced coordinates.
+[q; q'] of the reduced coordinates. exponential_reuse_tolerance > 0 (the reduced model with
+iteration_scheme 1) is ReducedIntegrator's exponential_reuse: an internal step may take the matrix
+exponential of an earlier one; the key it is kept by (dt and that step's state matrix) is part of the FMU
+state ("exponential"), so that a restored state and a rolled-back step continue bit for bit.
 
 Warnings (fmi2Warning, once per instance and cause): the rocker's strain
 amplitude (its largest extreme-fibre strain at a Gauss point, reached at a
