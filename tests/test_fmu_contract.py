@@ -605,3 +605,31 @@ def test_the_binarys_call_pointers_makes_the_ctypes_call(open_fmu, linkage_fmu, 
         state = slave.model_state()
         runs.append((rows, state.pop("z").tolist(), state))
     assert runs[0] == runs[1] and np.all(np.isfinite(runs[0][0]))
+
+
+# ---- the per-step range checks of TableSlave (linkdamp_fmi.base._all_within)
+def test_the_per_step_range_check_passes_exactly_the_values_that_need_no_check_one_by_one():
+    """_all_within(bounds)(slave) is True exactly when every variable holds a float within its (lo, hi) of
+    _bounds, the values that pass the slave's checks without v.in_range: every output and input bound of the
+    three tables, against floats at and beyond the bounds, NaN, infinities, ints, bools and a numpy float."""
+    import random
+    import types
+
+    from linkdamp_fmi import base
+    from linkdamp_fmi.tables import DAMPED_CANTILEVER
+
+    rng = random.Random(5)
+    for table in (DC_MOTOR, ELASTIC_LINKAGE, DAMPED_CANTILEVER):
+        for group in (table.outputs, table.inputs):
+            bounds = tuple(base._bounds(v) for v in group)
+            within = base._all_within(bounds)
+            for _ in range(300):
+                values = {}
+                for v, lo, hi in bounds:
+                    big = 1e300 if lo < -1e300 else 0.0
+                    values[v.name] = rng.choice([lo, hi, math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf),
+                                                 0.5 * (lo + hi) if not big else 1.5, math.nan, math.inf, -math.inf,
+                                                 1, True, np.float64(0.0), rng.uniform(-2.0, 2.0)])
+                slave = types.SimpleNamespace(**values)
+                expected = all(type(x) is float and lo <= x <= hi for (v, lo, hi), x in zip(bounds, values.values()))
+                assert within(slave) is expected, (table.model_name, values)

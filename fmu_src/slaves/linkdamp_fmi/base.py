@@ -44,6 +44,7 @@ included). Everything else is here, once:
 from __future__ import annotations
 
 import copy
+import keyword
 import math
 import operator
 import sys
@@ -145,6 +146,22 @@ def _values_of(names: tuple[str, ...]):
     return lambda slave: tuple(getattr(slave, name) for name in names)
 
 
+def _all_within(bounds: tuple[tuple[Variable, float, float], ...]):
+    """A function slave -> True if each variable of `bounds` ((v, lo, hi) of _bounds) holds a float with
+    lo <= value <= hi, which passes every check of that value, so that none is needed one by one; False: a
+    value of another type or outside (NaN too), each to be checked. One expression written for these
+    variables (as collections.namedtuple writes its class): a loop over them costs several times more per
+    step. Names that are no plain attribute names, or bounds without an exact repr: always False."""
+    if not all(v.name.isidentifier() and not keyword.iskeyword(v.name) and float(repr(lo)) == lo
+               and float(repr(hi)) == hi for v, lo, hi in bounds):
+        return lambda slave: False
+    terms = " and ".join(f"type(s.{v.name}) is float and {lo!r} <= s.{v.name} <= {hi!r}" for v, lo, hi in bounds)
+    namespace: dict = {}
+    exec(f"def all_within(s):\n    return {terms or 'True'}\n", {"float": float, "type": type, "inf": math.inf},
+         namespace)
+    return namespace["all_within"]
+
+
 def _quietly(function):
     """function(*args) with numpy's floating-point warnings silenced (the step's failures are reported
     through the FMU's log, not as RuntimeWarnings on the host's stderr). numpy >= 2: errstate as a
@@ -206,6 +223,8 @@ class TableSlave(Fmi2Slave):
         self._real_outputs = tuple(_bounds(v) for v in self._outputs if v.type == "Real")
         self._real_output_values = _values_of(tuple(v.name for v, _, _ in self._real_outputs))
         self._input_bounds = tuple(_bounds(v) for v in self._inputs)
+        # the per-step checks of the outputs and inputs when every value passes (_all_within)
+        self._outputs_within, self._inputs_within = _all_within(self._real_outputs), _all_within(self._input_bounds)
         self._get_lists: dict[tuple, tuple] = {}  # _get: (values of the names, an output or None, conversion)
         self._set_inputs: dict[tuple, tuple] = {}  # _set: (names, conversion) of lists of inputs only
         for v in table.variables:
@@ -520,6 +539,8 @@ class TableSlave(Fmi2Slave):
     def _check_outputs(self, when: str | float):
         """Refuse a non-finite output, or one outside its declared min/max (the model's validity range);
         when: the text naming the moment, or the time t [s] (the text "t = <t> s", formatted only then)."""
+        if self._outputs_within(self):
+            return
         for (v, lo, hi), value in zip(self._real_outputs, self._real_output_values(self)):
             if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 cause = self.divergence_cause() if self._model is not None else ""
@@ -549,7 +570,7 @@ class TableSlave(Fmi2Slave):
                                                            abs_tol=1e-9 * step_size):
             raise SlaveError(f"currentCommunicationPoint must be the end of the previous step, "
                              f"{self._time!r} [s], got {current_time!r}")
-        for v, lo, hi in self._input_bounds:
+        for v, lo, hi in () if self._inputs_within(self) else self._input_bounds:
             value = getattr(self, v.name)
             if not (type(value) is float and lo <= value <= hi) and not v.in_range(value):
                 raise SlaveError(f"{v.refusal(value)} at t = {current_time!r} s")
