@@ -539,10 +539,11 @@ class ElasticLinkage(TableSlave):
                         torque_mean = (0.0 + step_size * mean) / step_size   # fused_step's work / h
                         # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
                         cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
-                        # the six strains within ±strain_limit, every output finite (a NaN in the strains
-                        # escapes max but not the sum; a sum that overflows sends a finite step to the general path)
-                        ok = (max(map(abs, extra[:6])) <= lean.strain_limit
-                              and _isfinite(sum(extra, torque_mean)))
+                        # the six strains within ±strain_limit (NaN not), every output finite (a sum that
+                        # overflows sends a finite step to the general path)
+                        lim = lean.strain_limit
+                        ok = (-lim <= cs <= lim and -lim <= rs <= lim and -lim <= csa <= lim and -lim <= csb <= lim
+                              and -lim <= rsa <= lim and -lim <= rsb <= lim and _isfinite(sum(extra, torque_mean)))
         except Exception:   # the general path takes the step again, and refuses it with its message
             ok = False
         if not ok:
