@@ -79,7 +79,9 @@ typedef struct {
     const int *g_turns;     /* (2 N,): 0 where the element's TG rows of the rotating parts (ab != 00) are all zero
                              * (the elements away from the joint B): its G_e is 0 + TG[(link, e, 00)] */
     const double *mkc0;     /* (3 np): the constant part of M (with the lumped mass), K_e, omega C_lin */
-    const int *z_cols;      /* (nz_c + nz_r + nz_t,): those columns (ascending in each set), the sets in turn */
+    const int *z_cols;      /* (nz_c + nz_r + nz_t, 4): those columns (ascending in each set, the sets in turn),
+                             * each as outputs_of's term: kind (0 a q, 1 axial a q, 2 a qdd, 3 a qd / omega, 4 kk),
+                             * index into a, into q, qdd, qd or kk, into the axial forces */
     const double *z_out;    /* (5 nz_c + 3 nz_r + 2 nz_t): out_c, out_r and out_c's rows 3, 4 at those columns */
 } ldk_model;
 
@@ -1267,7 +1269,6 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
     }
     /* the features (3 r (3 + N) + 4: a q, axial_e (a q), a qdd, a qd / omega, kk) at the columns whose
      * coefficients are not all 0 (the other terms of the sums are exact zeros), then their sums */
-    const int b0 = 3 * r, b1 = b0 + N * 3 * r, b2 = b1 + 3 * r, b3 = b2 + 3 * r;
     double *f = w->F;
     double vals[2][5];
     const double inv_omega = 1.0 / g->omega;
@@ -1276,16 +1277,17 @@ static int outputs_of(const ldk_model *m, ws_t *w, const geo_t *g, double theta,
         const double *ax = g->axial + N * link;
         const double *kk = link ? g->k_r : g->k_c;
         const int nz = torque_only ? m->nz_t : link ? m->nz_r : m->nz_c;
-        const int *cols = m->z_cols + (torque_only ? m->nz_c + m->nz_r : link ? m->nz_c : 0);
+        const int *term = m->z_cols + 4 * (torque_only ? m->nz_c + m->nz_r : link ? m->nz_c : 0);
         const double *coef = m->z_out + (torque_only ? 5 * m->nz_c + 3 * m->nz_r : link ? 5 * m->nz_c : 0);
-        for (int t = 0; t < nz; t++) {
-            const int j = cols[t];
+        for (int t = 0; t < nz; t++, term += 4) {   /* the columns' indices decoded by kernel.py */
             double v;
-            if (j < b0) v = a[j / r] * q[j % r];
-            else if (j < b1) { const int i = (j - b0) % b0; v = ax[(j - b0) / b0] * (a[i / r] * q[i % r]); }
-            else if (j < b2) v = a[(j - b1) / r] * qdd[(j - b1) % r];
-            else if (j < b3) v = (a[(j - b2) / r] * qd[(j - b2) % r]) * inv_omega;
-            else v = homogeneous ? 0.0 : kk[j - b3];
+            switch (term[0]) {
+                case 0: v = a[term[1]] * q[term[2]]; break;
+                case 1: v = ax[term[3]] * (a[term[1]] * q[term[2]]); break;
+                case 2: v = a[term[1]] * qdd[term[2]]; break;
+                case 3: v = (a[term[1]] * qd[term[2]]) * inv_omega; break;
+                default: v = homogeneous ? 0.0 : kk[term[2]];
+            }
             f[t] = v;
         }
         matvec(torque_only ? 2 : link ? 3 : 5, nz, coef, f, torque_only ? vals[0] + 3 : vals[link]);

@@ -245,7 +245,7 @@ class ReducedKernel:
         sets = [np.asarray(t, dtype=float) for t in (model._out[0], model._out[1], model._out[0][3:5])]
         cols = [np.flatnonzero(np.any(t != 0.0, axis=0)) for t in sets]
         m.nz_c, m.nz_r, m.nz_t = (c.size for c in cols)
-        arr("z_cols", np.concatenate(cols), np.intc)
+        arr("z_cols", _feature_terms(np.concatenate(cols), r, m.n_el), np.intc)
         arr("z_out", np.concatenate([t[:, c].ravel() for t, c in zip(sets, cols)]))
         if m.stiffness:
             arr("TG", packed(model._TG, 1))
@@ -352,6 +352,28 @@ class ReducedKernel:
                                                motion.t0, motion.theta0, motion.omega0, motion.alpha,
                                                *_jerks(motion), out.ctypes.data)
         return float(out[0]) if status == STATUS_OK else None
+
+
+def _feature_terms(cols: np.ndarray, r: int, n_el: int) -> np.ndarray:
+    """outputs_of's term of each feature column j of the outputs (the features 3 r (3 + N) + 4 of
+    _reduced_kernel.c: a q, the N elements' axial forces times a q, a qdd, a qd / omega, kk), decoded once:
+    shape (len(cols), 4), (kind 0 to 4 in that order, index into a, into q / qdd / qd / kk, into the axial
+    forces), the C division and remainder of the columns by r and 3 r."""
+    b0 = 3 * r
+    b1 = b0 + n_el * b0
+    terms = []
+    for j in map(int, cols):
+        if j < b0:
+            terms.append((0, j // r, j % r, 0))
+        elif j < b1:
+            i = (j - b0) % b0
+            terms.append((1, i // r, i % r, (j - b0) // b0))
+        elif j < b1 + 2 * b0:
+            kind, i = divmod(j - b1, b0)
+            terms.append((2 + kind, i // r, i % r, 0))
+        else:
+            terms.append((4, 0, j - b1 - 2 * b0, 0))
+    return np.array(terms, dtype=np.intc).reshape(-1, 4)
 
 
 def _jerks(motion) -> tuple[float, float, float, float]:
