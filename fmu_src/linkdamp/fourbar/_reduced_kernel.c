@@ -26,6 +26,15 @@
  * definite; the step's solves keep lu's partial pivoting, as numpy.linalg.solve). As in the Python code: the damping's amplitudes
  * sqrt(x^2 + v^2) (hypot's value to an ulp), the step-mean torque's mean term with q'' = dq'/h (outputs.py).
  *
+ * With m->reuse_tol > 0 (ReducedIntegrator(exponential_reuse=...), iteration 1 only) a step may take the
+ * exponential of an earlier step whose state matrix F_k is close to its own F (kept_exponential): the key
+ * (dt, F_k) is the integrator's state (m->expo_keys, written here, committed by the caller once the step is
+ * taken), its exponential a function of it kept in the workspace (computed again from the key where it is not
+ * at hand: the same bits) and applied as Gamma = F_k^-1 (e^(F_k dt) - I) (gamma_kept: a product with e^(F_k dt)
+ * and a solve with F_k's blocks per pass); the passes add the response to the defect (F - F_k) (y - y0), taken
+ * linear over the step, through the same Gamma (step_core). With reuse_tol = 0 none of it runs: the bits are
+ * those without it.
+ *
  * All arrays are row-major float64. Return codes: LDK_OK (converged or one pass of a linear system),
  * LDK_NOT_CONVERGED, and failures (LDK_FAIL_*), for which the caller re-takes the step with the Python
  * code (its exact messages and exceptions).
@@ -83,6 +92,10 @@ typedef struct {
                              * each as outputs_of's term: kind (0 a q, 1 axial a q, 2 a qdd, 3 a qd / omega, 4 kk),
                              * index into a, into q, qdd, qd or kk, into the axial forces */
     const double *z_out;    /* (5 nz_c + 3 nz_r + 2 nz_t): out_c, out_r and out_c's rows 3, 4 at those columns */
+    double reuse_tol;       /* the exponential's reuse tolerance tau (iteration 1 only; 0: a new exponential per step) */
+    double *expo_keys;      /* the kept exponential's key, the integrator's state (NULL with tau = 0): [current slot
+                             * (-1: none, 0, 1), the slot a new exponential was written to, then two slots of
+                             * (dt, n2, F (n2 x n2, room for (2 r)^2))]; kept_exponential */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -857,7 +870,12 @@ typedef struct {
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
-    int *piv_m, *piv_d, *piv_f;
+    /* the exponential's reuse (kept_exponential): the F_k that PhiF, Fbl and Fbr were computed from and [valid,
+     * dt, n2]; e^(F_k dt) (n2 x n2); the LU factors of F_k's bottom-left block (r x r), its bottom-right block;
+     * F - F_k's bottom rows (r x n2), the pass's 2 (y_est - y0) (n2) and the defect's products (r), and a
+     * vector (n2) for gamma_kept */
+    double *ex_F, *ex_meta, *PhiF, *Fbl, *Fbr, *dF, *de, *dFe, *gv;
+    int *piv_m, *piv_d, *piv_f, *piv_b;
 } ws_t;
 
 #define JMAX 60
@@ -880,7 +898,9 @@ size_t ldk_workspace(int r, int n_el, int ng, int harmonics, int kc)
                   + 2 * nn                              /* Pt, Phit */
                   + 8 * rr + 9 * (size_t)r + 64;         /* condensation */
     size_t extra = r + rr + r + 2 * (size_t)n_el + 8      /* acc, K2, p2, axial2 */
-                   + ns * r + rr + 2 * ns;                /* ST, Clc, x's fourth and fifth parts */
+                   + ns * r + rr + 2 * ns                 /* ST, Clc, x's fourth and fifth parts */
+                   + nn + 8 + nn + 2 * rr + nn / 2 + 3 * n2 + r;   /* ex_F, ex_meta, PhiF, Fbl, Fbr, dF, de, dFe,
+                                                                     * gv, piv_b */
     return geo + step + extra + 2 * (size_t)n2 + 64;          /* pivots as doubles */
 }
 
@@ -904,6 +924,8 @@ static void layout(const ldk_model *m, ws_t *w, geo_t *g)
     w->Kff = p; p += rr; w->rhs = p; p += rr + r; w->y0 = p; p += 2 * (size_t)r; w->y = p; p += 2 * (size_t)r;
     w->ST = p; p += ns * r; w->Clc = p; p += rr;
     w->acc = p; p += r; w->K2 = p; p += rr; w->p2 = p; p += r; w->axial2 = p; p += 2 * (size_t)N + 8;
+    w->ex_F = p; p += nn; w->ex_meta = p; p += 8; w->PhiF = p; p += nn; w->Fbl = p; p += rr; w->Fbr = p; p += rr;
+    w->dF = p; p += nn / 2; w->de = p; p += n2; w->dFe = p; p += n2; w->gv = p; p += n2; w->piv_b = (int *)p; p += r;
     w->piv_m = (int *)p; p += n2; w->piv_d = (int *)p; p += n2 / 2; w->piv_f = (int *)p;
 }
 
@@ -919,13 +941,11 @@ static int phi_levels(int j)
     return j > REPEATED ? j - 1 - REPEATED : 0;
 }
 
-/* F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
- * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix); the Pade approximant of the
- * balanced, scaled F dt: D = LU of (E - O), P, Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
-static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
-                       const double *C, double dt, expo_t *ex)
+/* w->F (n2 x n2, n2 = 2 r for the r dynamic coordinates) of (M, C, K) (M by its LU factors Mlu, piv: the
+ * bottom block row -M^-1 [K, C] solved, ReducedIntegrator._state_matrix) */
+static void state_matrix(ws_t *w, int r, const double *Mlu, const int *piv, const double *K, const double *C)
 {
-    const int n2 = 2 * r, kc = m->kc;
+    const int n2 = 2 * r;
     const size_t nn = (size_t)n2 * n2;
     double *F = w->F, *kcs = w->P;      /* [K, C] (r x n2), then M^-1 [K, C] (P is formed later) */
     for (int i = 0; i < r; i++)
@@ -934,6 +954,14 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     for (size_t i = 0; i < nn / 2; i++) F[i] = 0.0;
     for (int i = 0; i < r; i++) F[(size_t)i * n2 + r + i] = 1.0;
     for (size_t i = 0; i < nn / 2; i++) F[nn / 2 + i] = -kcs[i];
+}
+
+/* the Pade approximant of the balanced, scaled F dt (F: n2 x n2, not changed): D = LU of (E - O), P,
+ * Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
+static int exponential_of(const ldk_model *m, ws_t *w, int r, const double *F, double dt, expo_t *ex)
+{
+    const int n2 = 2 * r, kc = m->kc;
+    const size_t nn = (size_t)n2 * n2;
     const double *s = m->scale;
     double norm = 0.0;
     double *A = w->A;
@@ -990,6 +1018,113 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
     transpose(n2, n2, P, w->Pt);
     transpose(n2, n2, Phi + (size_t)L * nn, w->Phit);
     return 1;
+}
+
+/* F of (M, C, K) (state_matrix) and its exponential (exponential_of) */
+static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, const int *piv, const double *K,
+                       const double *C, double dt, expo_t *ex)
+{
+    state_matrix(w, r, Mlu, piv, K, C);
+    return exponential_of(m, w, r, w->F, dt, ex);
+}
+
+/* What a kept exponential is applied with (m->reuse_tol > 0), from exponential_of's factors of F (n2 x n2,
+ * n2 = 2 r): PhiF = e^(F dt) = D Phi_j D^-1 (the level L = phi_levels(j) squared j - L times more, as
+ * ReducedIntegrator._gamma squares it), the LU factors of F's bottom-left block F_bl = -M^-1 K and its
+ * bottom-right block F_br (F = [[0, I], [F_bl, F_br]]: F^-1 [a; b] = [F_bl^-1 (b - F_br a); a]); 0: F_bl singular
+ * or PhiF not finite */
+static int kept_factors(const ldk_model *m, ws_t *w, int r, const double *F, const expo_t *ex)
+{
+    const int n2 = 2 * r;
+    const size_t nn = (size_t)n2 * n2;
+    const double *s = m->scale;
+    const int L = phi_levels(ex->j);
+    double *P = w->A, *T = w->E;
+    memcpy(P, w->Phi + (size_t)L * nn, sizeof(double) * nn);
+    for (int k = L; k < ex->j; k++) {
+        matmul(n2, P, P, T);
+        double *swap = P; P = T; T = swap;
+    }
+    for (int i = 0; i < n2; i++)
+        for (int j = 0; j < n2; j++) w->PhiF[(size_t)i * n2 + j] = P[(size_t)i * n2 + j] / (s[j] / s[i]);
+    for (size_t i = 0; i < nn; i++) if (!isfinite(w->PhiF[i])) return 0;
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < r; j++) {
+            w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
+            w->Fbr[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + r + j];
+        }
+    return lu(r, w->Fbl, w->piv_b);
+}
+
+/* y = Gamma v of the kept exponential, Gamma = F^-1 (e^(F dt) - I) (kept_factors; v is not changed) */
+static void gamma_kept(ws_t *w, int r, const double *v, double *y)
+{
+    const int n2 = 2 * r;
+    double *t = w->gv;
+    matvec(n2, n2, w->PhiF, v, t);
+    for (int i = 0; i < n2; i++) t[i] = t[i] - v[i];
+    matvec(r, r, w->Fbr, t, y);                   /* F_br a, a = t_top */
+    for (int i = 0; i < r; i++) { y[i] = t[r + i] - y[i]; y[r + i] = t[i]; }
+    lu_solve(r, w->Fbl, w->piv_b, y, 1);
+}
+
+/* The exponential of pass 1 with reuse (m->reuse_tol = tau > 0; ReducedIntegrator._kept_exponential): w->F of
+ * the step is compared with the kept key's F_k (m->expo_keys' current slot). The key applies if it is of the
+ * same step dt (bit for bit) and the same size n2 (the partition of the condensation), and if F has changed by
+ * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
+ * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
+ * F_k's exponential (kept_factors: from the workspace if they are those of F_k's bits, else computed from F_k:
+ * the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I = 0), and returns 1. Else it
+ * computes F's exponential and its kept_factors, writes F into the other slot and its index into keys[1] (the
+ * caller commits it, keys[0] = keys[1], once the step is taken: a step not taken leaves the key as it was) and
+ * returns 0; -1: a failure. */
+static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
+{
+    expo_t ex0 = {0, 0, 0.0}, *ex = &ex0;
+    const int n2 = 2 * r;
+    const size_t nn = (size_t)n2 * n2, slot_len = 2 + 4 * (size_t)m->r * m->r;
+    double *keys = m->expo_keys, *meta = w->ex_meta;
+    const double *F = w->F, *s = m->scale;
+    const int cur = keys[0] == 0.0 ? 0 : (keys[0] == 1.0 ? 1 : -1);
+    if (cur >= 0) {
+        const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2;
+        if (slot[0] == dt && slot[1] == (double)n2) {
+            double dnorm = 0.0, knorm = 0.0;
+            for (int i = 0; i < n2; i++) {
+                double rd = 0.0, rk = 0.0;
+                for (int j = 0; j < n2; j++) {
+                    const double ratio = s[j] / s[i];
+                    rd += fabs(F[(size_t)i * n2 + j] - Fk[(size_t)i * n2 + j]) * ratio;
+                    rk += fabs(Fk[(size_t)i * n2 + j]) * ratio;
+                }
+                if (!(rd <= dnorm)) dnorm = rd;     /* NaN propagates (and refuses the key) */
+                if (!(rk <= knorm)) knorm = rk;
+            }
+            if (dnorm <= m->reuse_tol * knorm) {
+                if (!(meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
+                      && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
+                    /* a restored key, or one whose factors were overwritten: computed again */
+                    meta[0] = 0.0;
+                    if (!exponential_of(m, w, r, Fk, dt, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
+                    memcpy(w->ex_F, Fk, sizeof(double) * nn);
+                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+                }
+                for (size_t i = 0; i < nn / 2; i++) w->dF[i] = F[nn / 2 + i] - Fk[nn / 2 + i];
+                return 1;
+            }
+        }
+    }
+    meta[0] = 0.0;
+    if (!exponential_of(m, w, r, F, dt, ex) || !kept_factors(m, w, r, F, ex)) return -1;
+    memcpy(w->ex_F, F, sizeof(double) * nn);
+    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+    const int other = cur == 0 ? 1 : 0;
+    double *slot = keys + 2 + other * slot_len;
+    slot[0] = dt;
+    slot[1] = n2;
+    memcpy(slot + 2, F, sizeof(double) * nn);
+    keys[1] = other;
+    return 0;
 }
 
 /* y = Gamma v, Gamma = D_s Gamma_B D_s^-1 (Gamma_B of the balanced matrix); v is overwritten */
@@ -1143,17 +1278,20 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         if (!lu(nd, w.Mlu, w.piv_m)) return LDK_FAIL;
     } else if (!m_lu(m, &g, &Mlu, &piv_m)) return LDK_FAIL;     /* M of the midpoint's angle */
     const int forcing = m->iteration == 1, lti = !m->law;
+    const int reuse = forcing && m->reuse_tol > 0.0 && m->expo_keys;   /* kept_exponential */
     const double *z_est = z0;
-    int have_ex = 0, have_prev = 0;
+    int have_ex = 0, have_prev = 0, reused = 0;
     double change = NAN;
     for (int k = 1; k <= m->max_passes; k++) {
         double *fv = w.tmp;         /* the load f (nd,) */
         const double *Cd = w.C;
         /* a later pass of the forcing iteration needs only (C - C1) qd_est of the damping, not C: d of the
-         * pass (w.x + 2 ns) against d of pass 1 (w.x + 4 ns) */
-        const int delta = forcing && have_ex && m->law;
+         * pass (w.x + 2 ns) against d of pass 1 (w.x + 4 ns); with a constant law (a later pass only with a
+         * reused exponential) none */
+        const int later = forcing && have_ex, delta = later && m->law;
         if (delta) {
             if (!damping_diagonal(m, &g, z_est, z_est + r, w.x)) return LDK_FAIL;
+        } else if (later) {
         } else if (!nc) {
             if (!damping(m, &g, z_est, z_est + r, w.C, w.x)) return LDK_FAIL;
         } else if (!m->law) Cd = w.Clc;
@@ -1178,9 +1316,18 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
             vecmat(ns, nd, nd, y, ST, cv);
             const double inv_omega = 1.0 / g.omega;
             for (int i = 0; i < nd; i++) fv[i] = pd[i] - cv[i] * inv_omega;
-        } else {    /* pass 1, every pass of the paper's iteration (a constant damping law returns after pass 1) */
-            if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
-            info[2] += 1.0;
+        } else if (later) memcpy(fv, pd, sizeof(double) * nd);
+        else {      /* pass 1, every pass of the paper's iteration (a constant damping law returns after pass 1
+                     * unless its exponential is a reused one) */
+            if (reuse) {
+                state_matrix(&w, nd, Mlu, piv_m, Kd, Cd);
+                reused = kept_exponential(m, &w, nd, dt);
+                if (reused < 0) return LDK_FAIL;
+                if (!reused) info[2] += 1.0;
+            } else {
+                if (!exponential(m, &w, nd, Mlu, piv_m, Kd, Cd, dt, &ex)) return LDK_FAIL;
+                info[2] += 1.0;
+            }
             have_ex = 1;
             if (forcing && m->law) {       /* d of pass 1 */
                 const int ns = m->n_el * (1 + m->ng);
@@ -1195,7 +1342,25 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         double *zk = (k % 2) ? w.z : w.z_prev;      /* alternate: the other one is the previous pass */
         double *zp = (k % 2) ? w.z_prev : w.z;
         double *yk = nc ? w.y : zk;
-        gamma_apply(m, &w, nd, &ex, w.rate, yk);
+        if (reused && k > 1) {
+            /* the defect's rest (F - F_k) (y - y0), linear over the step through y_(k-1) - y0 = 2 (y_est - y0)
+             * (pass 1: y_est = y0, none): its response W w, w = [0; (F - F_k) (y_(k-1) - y0)], W = F_k^-1 (Gamma -
+             * dt I) / dt, is Gamma u / dt - u with u = F_k^-1 w = [F_bl^-1 w_bot; 0] (Gamma and F_k commute), so
+             * y = Gamma (rate + u / dt) - u: one Gamma per pass */
+            if (nc)
+                for (int i = 0; i < nd; i++) {
+                    w.de[i] = 2.0 * (z_est[i] - y0[i]);
+                    w.de[nd + i] = 2.0 * (z_est[r + i] - y0[nd + i]);
+                }
+            else
+                for (int i = 0; i < d2; i++) w.de[i] = 2.0 * (z_est[i] - y0[i]);
+            matvec(nd, d2, w.dF, w.de, w.dFe);
+            lu_solve(nd, w.Fbl, w.piv_b, w.dFe, 1);
+            for (int i = 0; i < nd; i++) w.rate[i] += w.dFe[i] / dt;
+            gamma_kept(&w, nd, w.rate, yk);
+            for (int i = 0; i < nd; i++) yk[i] -= w.dFe[i];
+        } else if (reuse) gamma_kept(&w, nd, w.rate, yk);
+        else gamma_apply(m, &w, nd, &ex, w.rate, yk);
         for (int i = 0; i < d2; i++) yk[i] += y0[i];
         if (nc) {   /* z = [s; G s + h; s'; G s'] with (G, h) of the end */
             for (int i = 0; i < nd; i++) { zk[i] = yk[i]; zk[r + i] = yk[nd + i]; }
@@ -1211,7 +1376,7 @@ static int step_core(const ldk_model *m, ws_t *wp, geo_t *gp, geo_t *g_end, int 
         memcpy(z_out, zk, sizeof(double) * n2);
         info[0] = k;
         if (!isfinite(sum)) return LDK_FAIL;
-        if (lti) { *change_out = 0.0; return LDK_OK; }
+        if (lti && !reused) { *change_out = 0.0; return LDK_OK; }
         if (have_prev) {
             const double scale = fmax(max_abs(n2, zk), norm0);
             double diff = 0.0;
@@ -1356,7 +1521,8 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
-    double *Kch = w.D;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite) */
+    double *Kch = w.E;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite; not in w.D,
+                            * which holds the kept exponential's factors) */
     double theta, wv, al;
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);
