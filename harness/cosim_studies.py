@@ -431,8 +431,9 @@ def _linkage_model(fmu_dir=None):
         raise ValueError("the ElasticLinkage FMU's default model is the full one (reduced_basis_size 0)")
     model = ReducedFourBarModel(params, int(v["reduced_basis_size"]), condense_above=v["condensation_frequency"] or None)
     scheme = ("exponential", "forcing")[int(v["iteration_scheme"])]
+    reuse = float(v.get("exponential_reuse_tolerance", 0.0)) if scheme == "forcing" else 0.0
     integrator = ReducedIntegrator(model, tol=float(v["iteration_tolerance"]), pade_delta=float(v["pade_tolerance"]),
-                                   iteration=scheme)
+                                   iteration=scheme, exponential_reuse=reuse)
     return model, integrator, float(v["internal_step"])
 
 

@@ -101,8 +101,8 @@ from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_array, _finite_number
 from linkdamp_fmi.derivatives import requested_output_derivatives
-from linkdamp_fmi.tables import (CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES,
-                                 OUTPUT_DERIVATIVE_ORDERS)
+from linkdamp_fmi.tables import (CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, EXPONENTIAL_REUSE_DEFAULT,
+                                 ITERATION_SCHEMES, OUTPUT_DERIVATIVE_ORDERS)
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -406,8 +406,9 @@ class ElasticLinkage(TableSlave):
         options = {}
         reuse = p["exponential_reuse_tolerance"]
         if reuse and (integrate is not ReducedIntegrator or ITERATION_SCHEMES[p["iteration_scheme"]] != "forcing"):
-            self.log(f"exponential_reuse_tolerance = {reuse!r} has no effect: it applies to the reduced model "
-                     f"(reduced_basis_size >= 1) with iteration_scheme 1")
+            if reuse != EXPONENTIAL_REUSE_DEFAULT:   # a value set for a model it does not apply to (the default: silent)
+                self.log(f"exponential_reuse_tolerance = {reuse!r} has no effect: it applies to the reduced model "
+                         f"(reduced_basis_size >= 1) with iteration_scheme 1")
         elif reuse:
             options["exponential_reuse"] = reuse
         integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],

@@ -813,13 +813,14 @@ class ReducedIntegrator:
 
     def kept_exponential(self):
         """The key of the kept exponential (state, as z: with exponential_reuse > 0 the next step's result
-        depends on it): [dt [s], F_k (n2, n2), a copy], or None (none kept, or exponential_reuse 0)."""
+        depends on it): [dt [s], F_k as n2 lists of n2 floats], or None (none kept, or exponential_reuse 0).
+        Plain floats, so that states compare with == and serialize as they are."""
         keys = self._keys
         if keys is None or keys[0] not in (0.0, 1.0):
             return None
         off = 2 + int(keys[0]) * self._slot
         n2 = int(keys[off + 1])
-        return [float(keys[off]), keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).copy()]
+        return [float(keys[off]), keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).tolist()]
 
     def set_kept_exponential(self, key) -> None:
         """Restore a key of kept_exponential (None: none kept); no effect with exponential_reuse 0. The
