@@ -30,10 +30,12 @@ def speed_at(t: float) -> float:
     return SPEED * (0.75 + 0.25 * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s))
 
 
-def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None, dt: float = 1e-3):
+def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None, dt: float = 1e-3,
+        host_grid: bool = False):
     """The reduced linkage stepped as the FMU does (step_with_torque, the speed's backward slope): the states
     (steps, 2 r), the outputs [coupler strain, rocker strain, crank torque] and step-mean torques, the
-    integrator."""
+    integrator. host_grid: the step from t_k = 0.1 + k dt to t_(k+1), as a host computes it (fmpy:
+    t_(k+1) - t_k, which varies in its last bits), else dt itself."""
     model = ReducedFourBarModel(params or FourBarParameters(), 16, kernel=kernel, condense_above=condense_above)
     integ = ReducedIntegrator(model, iteration="forcing", tol=1e-8, exponential_reuse=tau)
     z = model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, speed_at(0.0), 0.0))
@@ -41,10 +43,11 @@ def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None,
     Z, out = np.empty((steps, z.size)), np.empty((steps, 4))
     for k in range(steps):
         t = k * dt
+        h = ((0.1 + (k + 1) * dt) - (0.1 + k * dt)) if host_grid else dt
         w = speed_at(t)
         alpha = (w - prev) / dt
         motion = CrankMotion(t, theta, w, alpha)
-        step, mean, _ = integ.step_with_torque(z, t, dt, motion)
+        step, mean, _ = integ.step_with_torque(z, t, h, motion)
         assert step.converged, step.message
         z = Z[k] = step.z
         o = model.outputs(t + dt, z, motion)
@@ -108,6 +111,20 @@ def test_the_compiled_step_agrees_with_its_python_reference_with_reuse(case):
     assert ic.exponentials == ip.exponentials < steps
     assert np.abs(Zc - Zp).max() <= 1e-12 * np.abs(Zp).max()
     assert (np.abs(oc - op).max(axis=0) <= 1e-12 * np.abs(op).max(axis=0)).all()
+
+
+def test_a_step_varying_in_its_last_bits_is_the_same_step():
+    """A host's communication step t_(k+1) - t_k (here t_k = 0.1 + k 1 ms, steps differing by up to some 1e-16 s)
+    takes the kept exponential as the constant step does: the same exponentials, and states within 1e-12 of
+    their largest magnitude (the kept dt_k's exponential for a step 1e-13 relative longer or shorter)."""
+    steps = [(0.1 + (k + 1) * 1e-3) - (0.1 + k * 1e-3) for k in range(200)]
+    assert len(set(steps)) > 1
+    Z, _, i = run(1e-2, 200)
+    Zh, _, ih = run(1e-2, 200, host_grid=True)
+    Zp, _, ip = run(1e-2, 200, host_grid=True, kernel=False)
+    assert ih.exponentials == i.exponentials == ip.exponentials < 100
+    assert np.abs(Zh - Z).max() <= 1e-12 * np.abs(Z).max()
+    assert np.abs(Zh - Zp).max() <= 1e-12 * np.abs(Zp).max()
 
 
 def test_the_parameter_is_refused_outside_its_range_naming_it():

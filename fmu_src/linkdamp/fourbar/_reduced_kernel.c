@@ -48,6 +48,8 @@
 #define LDK_FAIL 2
 
 #define LDK_PI 3.141592653589793   /* math.pi */
+#define LDK_SAME_STEP 1e-9          /* kept_exponential: steps this close (relative) are the same step
+                                     * (ReducedIntegrator's SAME_STEP) */
 
 typedef struct {
     int r;            /* basis size */
@@ -1068,7 +1070,9 @@ static void gamma_kept(ws_t *w, int r, const double *v, double *y)
 
 /* The exponential of pass 1 with reuse (m->reuse_tol = tau > 0; ReducedIntegrator._kept_exponential): w->F of
  * the step is compared with the kept key's F_k (m->expo_keys' current slot). The key applies if it is of the
- * same step dt (bit for bit) and the same size n2 (the partition of the condensation), and if F has changed by
+ * same step, dt within LDK_SAME_STEP dt_k of its dt_k (a host's step t_(k+1) - t_k varies in its last bits;
+ * the exponential of dt_k is then taken, a relative error of at most that in the step's length), of the same
+ * size n2 (the partition of the condensation), and if F has changed by
  * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
  * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
  * F_k's exponential (kept_factors: from the workspace if they are those of F_k's bits, else computed from F_k:
@@ -1085,8 +1089,8 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
     const double *F = w->F, *s = m->scale;
     const int cur = keys[0] == 0.0 ? 0 : (keys[0] == 1.0 ? 1 : -1);
     if (cur >= 0) {
-        const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2;
-        if (slot[0] == dt && slot[1] == (double)n2) {
+        const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2, dtk = slot[0];
+        if (fabs(dt - dtk) <= LDK_SAME_STEP * dtk && slot[1] == (double)n2) {
             double dnorm = 0.0, knorm = 0.0;
             for (int i = 0; i < n2; i++) {
                 double rd = 0.0, rk = 0.0;
@@ -1099,13 +1103,13 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
                 if (!(rk <= knorm)) knorm = rk;
             }
             if (dnorm <= m->reuse_tol * knorm) {
-                if (!(meta[0] == 1.0 && meta[1] == dt && meta[2] == (double)n2
+                if (!(meta[0] == 1.0 && meta[1] == dtk && meta[2] == (double)n2
                       && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
-                    /* a restored key, or one whose factors were overwritten: computed again */
+                    /* a restored key, or one whose factors were overwritten: computed again (of dt_k) */
                     meta[0] = 0.0;
-                    if (!exponential_of(m, w, r, Fk, dt, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
+                    if (!exponential_of(m, w, r, Fk, dtk, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
                     memcpy(w->ex_F, Fk, sizeof(double) * nn);
-                    meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
+                    meta[0] = 1.0; meta[1] = dtk; meta[2] = n2;
                 }
                 for (size_t i = 0; i < nn / 2; i++) w->dF[i] = F[nn / 2 + i] - Fk[nn / 2 + i];
                 return 1;

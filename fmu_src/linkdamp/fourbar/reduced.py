@@ -105,6 +105,10 @@ AXIAL_SAMPLES = 64
 #: relative change of the balanced state matrix up to which a step takes an earlier step's exponential
 #: and moves the change into its load; the passes' contraction slows as tau grows (docs/performance.md)
 EXPONENTIAL_REUSE_MAX = 0.1
+#: Steps whose lengths differ by at most this (relative) are the same step for the kept exponential: a host's
+#: step t_(k+1) - t_k varies in its last bits (fmpy's t_0 + (k + 1) h - (t_0 + k h)); the kept dt_k's
+#: exponential is then taken, an error of at most this in the step's length
+SAME_STEP = 1e-9
 
 #: Relative singular value below which a direction of the stacked basis vectors is dropped.
 BASIS_TOLERANCE = 1e-10
@@ -700,8 +704,8 @@ class ReducedIntegrator:
     0, a new exponential in every step. tau > 0: a step whose state matrix F (pass 1's) differs from
     the kept one F_k, that of the last step that computed an exponential, by at most tau in the balanced
     infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D the balancing of the exponential: a
-    relative change, free of units), with the same dt (bit for bit) and the same size (the
-    condensation's partition), takes F_k's Gamma and solves y' = F_k y + (F - F_k) y + b: its rate F y0 +
+    relative change, free of units), with the same step (dt within SAME_STEP of the kept dt_k, whose
+    exponential it takes) and the same size (the condensation's partition), takes F_k's Gamma and solves y' = F_k y + (F - F_k) y + b: its rate F y0 +
     M^-1 f as without reuse (F y0 = F_k y0 + (F - F_k) y0), and the defect's rest (F - F_k) (y - y0)
     linear over the step through the previous pass's end y_(k-1): its response W w, w = [0; (F - F_k)
     (y_(k-1) - y0)], W = F_k^-1 (Gamma_k - dt I) / dt = int_0^dt e^(F_k (dt - s)) s ds / dt, is Gamma_k u /
@@ -852,15 +856,16 @@ class ReducedIntegrator:
         cur = keys[0]
         if cur in (0.0, 1.0):
             off = 2 + int(cur) * self._slot
-            if keys[off] == dt and keys[off + 1] == n2:
+            dtk = float(keys[off])
+            if abs(dt - dtk) <= SAME_STEP * dtk and keys[off + 1] == n2:
                 Fk = keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).copy()
                 ratio = self._scale(F)
                 dnorm = float((np.abs(F - Fk) * ratio).sum(axis=1).max())
                 knorm = float((np.abs(Fk) * ratio).sum(axis=1).max())
                 if dnorm <= self.exponential_reuse * knorm:       # NaN: a new exponential
                     kept, key = self._kept_gamma, Fk.tobytes()
-                    if kept is None or kept[0] != dt or kept[1] != key:
-                        kept = self._kept_gamma = (dt, key, self._gamma(Fk, dt, phi=True))
+                    if kept is None or kept[0] != dtk or kept[1] != key:
+                        kept = self._kept_gamma = (dtk, key, self._gamma(Fk, dtk, phi=True))
                     return Fk, kept[2]
         expm = self._gamma(F, dt, phi=True)
         self._kept_gamma = (dt, F.tobytes(), expm)
