@@ -173,8 +173,11 @@ def _steps(slave, k0: int, k1: int, record: list):
         record.append(tuple(getattr(slave, v.name) for v in slave.table.outputs))
 
 
-def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
-    """exponential_reuse_tolerance 1e-2: the FMU state carries the kept exponential's key, so that
+@pytest.mark.parametrize("model", [{}, dict(reduced_basis_size=8, condensation_frequency=0.0, damping_model=2)],
+                         ids=["default model", "r = 8, not condensed, exponential law"])
+def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse(model):
+    """exponential_reuse_tolerance 1e-2: the FMU state carries the kept exponential's key (with the balancing
+    it was made with: a new instance balances from its own first step), so that
     - a state taken at step 60, then 40 steps on another input, then the state set again and the run
       redone gives every output of the uninterrupted run bit for bit, in the same instance and in a new
       one from the serialized (JSON) state, which computes the kept exponential again;
@@ -182,11 +185,11 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     - do_step's lean path and the general path give the same outputs."""
     module = _module()
     ref = []
-    a = _slave(module, exponential_reuse_tolerance=1e-2)
+    a = _slave(module, exponential_reuse_tolerance=1e-2, **model)
     _steps(a, 0, 150, ref)
     assert a.model.integrator.exponentials < 100            # the reuse is on
     assert "exponential" in a.model_state()
-    b, got = _slave(module, exponential_reuse_tolerance=1e-2), []
+    b, got = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     _steps(b, 0, 60, got)
     state = b._get_fmu_state()
     serialized = json.dumps(state)
@@ -197,12 +200,12 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     redo = got[:60]
     _steps(b, 60, 150, redo)
     assert redo == ref
-    c, fresh = _slave(module, exponential_reuse_tolerance=1e-2), ref[:60]
+    c, fresh = _slave(module, exponential_reuse_tolerance=1e-2, **model), ref[:60]
     c._set_fmu_state(json.loads(serialized))
     _steps(c, 60, 150, fresh)
     assert fresh == ref
     # a refused step at 80 (after the step's work: update_outputs fails), then on as before
-    d, rolled = _slave(module, exponential_reuse_tolerance=1e-2), []
+    d, rolled = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     _steps(d, 0, 80, rolled)
     original = d.update_outputs
 
@@ -217,7 +220,7 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     d.update_outputs, d.lean_step = original, True
     _steps(d, 80, 150, rolled)
     assert rolled == ref
-    general, out = _slave(module, exponential_reuse_tolerance=1e-2), []
+    general, out = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     general.lean_step = False
     _steps(general, 0, 150, out)
     assert out == ref
@@ -229,10 +232,11 @@ def test_a_state_with_a_malformed_key_is_refused_naming_it():
     slave = _slave(module, exponential_reuse_tolerance=1e-2)
     _steps(slave, 0, 3, [])
     state = slave.model_state()
-    dt, F = state["exponential"]
+    dt, F, s = state["exponential"]
     run = slave.model
-    for bad, match in (([dt], "exponential must be"), ([-dt, F], "dt must be > 0"),
-                       ([dt, F[:-1]], "state matrix F must have shape"),
-                       ([dt, np.full_like(F, np.nan)], "state matrix F must be finite")):
+    for bad, match in (([dt, F], "exponential must be"), ([-dt, F, s], "dt must be > 0"),
+                       ([dt, F[:-1], s], "state matrix F must have shape"),
+                       ([dt, np.full_like(F, np.nan), s], "state matrix F must be finite"),
+                       ([dt, F, [-x for x in s]], "balancing s must be > 0")):
         with pytest.raises(ValueError, match=match):
             slave.check_model_state(run, dict(state, exponential=bad), run.t)

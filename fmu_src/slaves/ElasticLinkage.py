@@ -708,7 +708,7 @@ class ElasticLinkage(TableSlave):
         if run.speed_derivatives is not None:
             state["speed_derivatives"] = list(run.speed_derivatives)
         key = run.integrator.kept_exponential() if isinstance(run.integrator, ReducedIntegrator) else None
-        if key is not None:   # [dt, F_kept] of the exponential kept (exponential_reuse_tolerance > 0), a copy
+        if key is not None:   # [dt, F_kept, s_kept] of the exponential kept (exponential_reuse_tolerance > 0)
             state["exponential"] = key
         return state
 
@@ -745,15 +745,18 @@ class ElasticLinkage(TableSlave):
         mean = state["torque_mean"]
         mean = None if mean is None else _finite_number(mean, "torque_mean")
         key = state.get("exponential")
-        if key is not None:   # [dt, F] of the kept exponential: dt > 0, F finite of the step's size
+        if key is not None:   # [dt, F, s] of the kept exponential: dt > 0, F finite, s > 0, of the step's size
             n2 = 2 * (run.model.n_dof - getattr(run.model, "condensed", 0))
-            if not (isinstance(key, list) and len(key) == 2):
-                raise ValueError(f"exponential must be [dt, F] (the kept exponential's step [s] and state matrix), "
-                                 f"got {type(key).__name__}")
+            if not (isinstance(key, list) and len(key) == 3):
+                raise ValueError(f"exponential must be [dt, F, s] (the kept exponential's step [s], state matrix "
+                                 f"and balancing), got {type(key).__name__}")
             dt = _finite_number(key[0], "exponential's dt")
             if not dt > 0.0:
                 raise ValueError(f"exponential's dt must be > 0 [s], got {dt!r}")
-            key = [dt, _finite_array(key[1], (n2, n2), "exponential's state matrix F")]
+            s = _finite_array(key[2], (n2,), "exponential's balancing s")
+            if not np.all(s > 0.0):
+                raise ValueError("exponential's balancing s must be > 0")
+            key = [dt, _finite_array(key[1], (n2, n2), "exponential's state matrix F"), s]
         return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean,
                 "speed_derivatives": pending, "exponential": key}
 

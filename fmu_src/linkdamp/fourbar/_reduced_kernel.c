@@ -97,7 +97,7 @@ typedef struct {
     double reuse_tol;       /* the exponential's reuse tolerance tau (iteration 1 only; 0: a new exponential per step) */
     double *expo_keys;      /* the kept exponential's key, the integrator's state (NULL with tau = 0): [current slot
                              * (-1: none, 0, 1), the slot a new exponential was written to, then two slots of
-                             * (dt, n2, F (n2 x n2, room for (2 r)^2))]; kept_exponential */
+                             * (dt, n2, s (n2, room for 2 r), F (n2 x n2, room for (2 r)^2))]; kept_exponential */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -1075,8 +1075,10 @@ static void gamma_kept(ws_t *w, int r, const double *v, double *y)
  * same step, dt within LDK_SAME_STEP dt_k of its dt_k (a host's step t_(k+1) - t_k varies in its last bits;
  * the exponential of dt_k is then taken, a relative error of at most that in the step's length), of the same
  * size n2 (the partition of the condensation), and if F has changed by
- * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s), the
- * balancing of exponential_of: a relative change, free of the units of q and of time). Then the step uses
+ * at most tau in the balanced infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s_k), the
+ * balancing the key was made with, kept in it and handed on to the keys after it: a relative change, free of
+ * the units of q and of time, that depends on the keys alone, not on the integrator's own balancing, which a
+ * new instance takes from its own first step). Then the step uses
  * F_k's exponential (kept_factors: from the workspace if they are those of F_k's bits, else computed from F_k:
  * the same bits), w->dF = the bottom rows of F - F_k (the top rows are I - I = 0), and returns 1. Else it
  * computes F's exponential and its kept_factors, writes F into the other slot and its index into keys[1] (the
@@ -1086,12 +1088,12 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
 {
     expo_t ex0 = {0, 0, 0.0}, *ex = &ex0;
     const int n2 = 2 * r;
-    const size_t nn = (size_t)n2 * n2, slot_len = 2 + 4 * (size_t)m->r * m->r;
+    const size_t nn = (size_t)n2 * n2, slot_len = 2 + 2 * (size_t)m->r + 4 * (size_t)m->r * m->r;
     double *keys = m->expo_keys, *meta = w->ex_meta;
-    const double *F = w->F, *s = m->scale;
+    const double *F = w->F;
     const int cur = keys[0] == 0.0 ? 0 : (keys[0] == 1.0 ? 1 : -1);
     if (cur >= 0) {
-        const double *slot = keys + 2 + cur * slot_len, *Fk = slot + 2, dtk = slot[0];
+        const double *slot = keys + 2 + cur * slot_len, *s = slot + 2, *Fk = slot + 2 + 2 * m->r, dtk = slot[0];
         if (fabs(dt - dtk) <= LDK_SAME_STEP * dtk && slot[1] == (double)n2) {
             double dnorm = 0.0, knorm = 0.0;
             for (int i = 0; i < n2; i++) {
@@ -1126,7 +1128,10 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
     double *slot = keys + 2 + other * slot_len;
     slot[0] = dt;
     slot[1] = n2;
-    memcpy(slot + 2, F, sizeof(double) * nn);
+    /* the balancing of the key before it (a restored key's: the chain keeps the first key's), else the integrator's */
+    const double *s_new = cur >= 0 && keys[2 + cur * slot_len + 1] == (double)n2 ? keys + 2 + cur * slot_len + 2 : m->scale;
+    memcpy(slot + 2, s_new, sizeof(double) * n2);
+    memcpy(slot + 2 + 2 * m->r, F, sizeof(double) * nn);
     keys[1] = other;
     return 0;
 }

@@ -703,8 +703,10 @@ class ReducedIntegrator:
     exponential_reuse = tau (iteration="forcing" only; 0 <= tau <= EXPONENTIAL_REUSE_MAX, dimensionless):
     0, a new exponential in every step. tau > 0: a step whose state matrix F (pass 1's) differs from
     the kept one F_k, that of the last step that computed an exponential, by at most tau in the balanced
-    infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D the balancing of the exponential: a
-    relative change, free of units), with the same step (dt within SAME_STEP of the kept dt_k, whose
+    infinity norm, ||D^-1 (F - F_k) D|| <= tau ||D^-1 F_k D|| (D = diag(s_k), the balancing of the
+    exponential when the first key was made, kept in the key and handed on to the keys after it: a relative
+    change, free of units, that depends on the keys alone, not on the balancing a new integrator takes from
+    its own first step), with the same step (dt within SAME_STEP of the kept dt_k, whose
     exponential it takes) and the same size (the condensation's partition), takes F_k's Gamma and solves y' = F_k y + (F - F_k) y + b: its rate F y0 +
     M^-1 f as without reuse (F y0 = F_k y0 + (F - F_k) y0), and the defect's rest (F - F_k) (y - y0)
     linear over the step through the previous pass's end y_(k-1): its response W w, w = [0; (F - F_k)
@@ -755,8 +757,9 @@ class ReducedIntegrator:
         self.exponential_reuse = float(tau)
         # the kept exponential's key, shared with the compiled step (_reduced_kernel.c, kept_exponential):
         # [current slot (-1 none, 0, 1), the slot a new exponential was written to, then two slots of (dt, n2,
-        # F with room for (2 n_dof)^2)]; None with tau = 0
-        self._slot = 2 + 4 * self.n_dof ** 2
+        # the balancing s with room for 2 n_dof, F with room for (2 n_dof)^2)]; None with tau = 0
+        self._slot = 2 + 2 * self.n_dof + 4 * self.n_dof ** 2
+        self._f_at = 2 + 2 * self.n_dof      # F's place in a slot
         self._keys = np.array([-1.0, -1.0] + [math.nan] * (2 * self._slot)) if tau else None
         self._kept_gamma = None    # (dt, F_k's bytes, Gamma) of the Python step (not state: a function of the key)
 
@@ -817,14 +820,15 @@ class ReducedIntegrator:
 
     def kept_exponential(self):
         """The key of the kept exponential (state, as z: with exponential_reuse > 0 the next step's result
-        depends on it): [dt [s], F_k as n2 lists of n2 floats], or None (none kept, or exponential_reuse 0).
-        Plain floats, so that states compare with == and serialize as they are."""
+        depends on it): [dt [s], F_k as n2 lists of n2 floats, the balancing s_k it was made with (n2 floats)],
+        or None (none kept, or exponential_reuse 0). Plain floats, so that states compare with == and serialize
+        as they are."""
         keys = self._keys
         if keys is None or keys[0] not in (0.0, 1.0):
             return None
         off = 2 + int(keys[0]) * self._slot
-        n2 = int(keys[off + 1])
-        return [float(keys[off]), keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).tolist()]
+        n2, f = int(keys[off + 1]), off + self._f_at
+        return [float(keys[off]), keys[f:f + n2 * n2].reshape(n2, n2).tolist(), keys[off + 2:off + 2 + n2].tolist()]
 
     def set_kept_exponential(self, key) -> None:
         """Restore a key of kept_exponential (None: none kept); no effect with exponential_reuse 0. The
@@ -834,10 +838,11 @@ class ReducedIntegrator:
             return
         keys[0] = keys[1] = -1.0
         if key is not None:
-            dt, F = float(key[0]), np.asarray(key[1], dtype=float)
+            dt, F, s = float(key[0]), np.asarray(key[1], dtype=float), np.asarray(key[2], dtype=float)
             n2 = F.shape[0]
             keys[2], keys[3] = dt, n2
-            keys[4:4 + n2 * n2] = F.ravel()
+            keys[4:4 + n2] = s
+            keys[2 + self._f_at:2 + self._f_at + n2 * n2] = F.ravel()
             keys[0] = 0.0
 
     def keep_exponential(self) -> None:
@@ -858,8 +863,10 @@ class ReducedIntegrator:
             off = 2 + int(cur) * self._slot
             dtk = float(keys[off])
             if abs(dt - dtk) <= SAME_STEP * dtk and keys[off + 1] == n2:
-                Fk = keys[off + 2:off + 2 + n2 * n2].reshape(n2, n2).copy()
-                ratio = self._scale(F)
+                f = off + self._f_at
+                Fk = keys[f:f + n2 * n2].reshape(n2, n2).copy()
+                s = keys[off + 2:off + 2 + n2]
+                ratio = s[None, :] / s[:, None]     # the key's balancing (kept_exponential)
                 dnorm = float((np.abs(F - Fk) * ratio).sum(axis=1).max())
                 knorm = float((np.abs(Fk) * ratio).sum(axis=1).max())
                 if dnorm <= self.exponential_reuse * knorm:       # NaN: a new exponential
@@ -871,8 +878,11 @@ class ReducedIntegrator:
         self._kept_gamma = (dt, F.tobytes(), expm)
         other = 1 if cur == 0.0 else 0
         off = 2 + other * self._slot
+        old = 2 + int(cur) * self._slot if cur in (0.0, 1.0) and keys[2 + int(cur) * self._slot + 1] == n2 else None
+        # the balancing of the key before it (handed on: the chain keeps the first key's), else the integrator's
+        keys[off + 2:off + 2 + n2] = keys[old + 2:old + 2 + n2] if old is not None else self._balance
         keys[off], keys[off + 1] = dt, n2
-        keys[off + 2:off + 2 + n2 * n2] = F.ravel()
+        keys[off + self._f_at:off + self._f_at + n2 * n2] = F.ravel()
         keys[1] = other
         return None, expm
 
