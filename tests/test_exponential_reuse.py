@@ -30,10 +30,12 @@ def speed_at(t: float) -> float:
     return SPEED * (0.75 + 0.25 * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s))
 
 
-def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None, dt: float = 1e-3):
+def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None, dt: float = 1e-3,
+        host_grid: bool = False):
     """The reduced linkage stepped as the FMU does (step_with_torque, the speed's backward slope): the states
     (steps, 2 r), the outputs [coupler strain, rocker strain, crank torque] and step-mean torques, the
-    integrator."""
+    integrator. host_grid: the step from t_k = 0.1 + k dt to t_(k+1), as a host computes it (fmpy:
+    t_(k+1) - t_k, which varies in its last bits), else dt itself."""
     model = ReducedFourBarModel(params or FourBarParameters(), 16, kernel=kernel, condense_above=condense_above)
     integ = ReducedIntegrator(model, iteration="forcing", tol=1e-8, exponential_reuse=tau)
     z = model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, speed_at(0.0), 0.0))
@@ -41,10 +43,11 @@ def run(tau: float, steps: int, kernel=None, condense_above=1000.0, params=None,
     Z, out = np.empty((steps, z.size)), np.empty((steps, 4))
     for k in range(steps):
         t = k * dt
+        h = ((0.1 + (k + 1) * dt) - (0.1 + k * dt)) if host_grid else dt
         w = speed_at(t)
         alpha = (w - prev) / dt
         motion = CrankMotion(t, theta, w, alpha)
-        step, mean, _ = integ.step_with_torque(z, t, dt, motion)
+        step, mean, _ = integ.step_with_torque(z, t, h, motion)
         assert step.converged, step.message
         z = Z[k] = step.z
         o = model.outputs(t + dt, z, motion)
@@ -110,6 +113,20 @@ def test_the_compiled_step_agrees_with_its_python_reference_with_reuse(case):
     assert (np.abs(oc - op).max(axis=0) <= 1e-12 * np.abs(op).max(axis=0)).all()
 
 
+def test_a_step_varying_in_its_last_bits_is_the_same_step():
+    """A host's communication step t_(k+1) - t_k (here t_k = 0.1 + k 1 ms, steps differing by up to some 1e-16 s)
+    takes the kept exponential as the constant step does: the same exponentials, and states within 1e-12 of
+    their largest magnitude (the kept dt_k's exponential for a step 1e-13 relative longer or shorter)."""
+    steps = [(0.1 + (k + 1) * 1e-3) - (0.1 + k * 1e-3) for k in range(200)]
+    assert len(set(steps)) > 1
+    Z, _, i = run(1e-2, 200)
+    Zh, _, ih = run(1e-2, 200, host_grid=True)
+    Zp, _, ip = run(1e-2, 200, host_grid=True, kernel=False)
+    assert ih.exponentials == i.exponentials == ip.exponentials < 100
+    assert np.abs(Zh - Z).max() <= 1e-12 * np.abs(Z).max()
+    assert np.abs(Zh - Zp).max() <= 1e-12 * np.abs(Zp).max()
+
+
 def test_the_parameter_is_refused_outside_its_range_naming_it():
     """ReducedIntegrator(exponential_reuse=...) refuses a value outside [0, EXPONENTIAL_REUSE_MAX], a
     non-number, and tau > 0 with the paper's iteration (a new exponential in every pass); the FMU refuses
@@ -156,8 +173,11 @@ def _steps(slave, k0: int, k1: int, record: list):
         record.append(tuple(getattr(slave, v.name) for v in slave.table.outputs))
 
 
-def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
-    """exponential_reuse_tolerance 1e-2: the FMU state carries the kept exponential's key, so that
+@pytest.mark.parametrize("model", [{}, dict(reduced_basis_size=8, condensation_frequency=0.0, damping_model=2)],
+                         ids=["default model", "r = 8, not condensed, exponential law"])
+def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse(model):
+    """exponential_reuse_tolerance 1e-2: the FMU state carries the kept exponential's key (with the balancing
+    it was made with: a new instance balances from its own first step), so that
     - a state taken at step 60, then 40 steps on another input, then the state set again and the run
       redone gives every output of the uninterrupted run bit for bit, in the same instance and in a new
       one from the serialized (JSON) state, which computes the kept exponential again;
@@ -165,11 +185,11 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     - do_step's lean path and the general path give the same outputs."""
     module = _module()
     ref = []
-    a = _slave(module, exponential_reuse_tolerance=1e-2)
+    a = _slave(module, exponential_reuse_tolerance=1e-2, **model)
     _steps(a, 0, 150, ref)
     assert a.model.integrator.exponentials < 100            # the reuse is on
     assert "exponential" in a.model_state()
-    b, got = _slave(module, exponential_reuse_tolerance=1e-2), []
+    b, got = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     _steps(b, 0, 60, got)
     state = b._get_fmu_state()
     serialized = json.dumps(state)
@@ -180,12 +200,12 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     redo = got[:60]
     _steps(b, 60, 150, redo)
     assert redo == ref
-    c, fresh = _slave(module, exponential_reuse_tolerance=1e-2), ref[:60]
+    c, fresh = _slave(module, exponential_reuse_tolerance=1e-2, **model), ref[:60]
     c._set_fmu_state(json.loads(serialized))
     _steps(c, 60, 150, fresh)
     assert fresh == ref
     # a refused step at 80 (after the step's work: update_outputs fails), then on as before
-    d, rolled = _slave(module, exponential_reuse_tolerance=1e-2), []
+    d, rolled = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     _steps(d, 0, 80, rolled)
     original = d.update_outputs
 
@@ -200,7 +220,7 @@ def test_fmu_state_and_rollback_continue_bit_for_bit_with_reuse():
     d.update_outputs, d.lean_step = original, True
     _steps(d, 80, 150, rolled)
     assert rolled == ref
-    general, out = _slave(module, exponential_reuse_tolerance=1e-2), []
+    general, out = _slave(module, exponential_reuse_tolerance=1e-2, **model), []
     general.lean_step = False
     _steps(general, 0, 150, out)
     assert out == ref
@@ -212,10 +232,11 @@ def test_a_state_with_a_malformed_key_is_refused_naming_it():
     slave = _slave(module, exponential_reuse_tolerance=1e-2)
     _steps(slave, 0, 3, [])
     state = slave.model_state()
-    dt, F = state["exponential"]
+    dt, F, s = state["exponential"]
     run = slave.model
-    for bad, match in (([dt], "exponential must be"), ([-dt, F], "dt must be > 0"),
-                       ([dt, F[:-1]], "state matrix F must have shape"),
-                       ([dt, np.full_like(F, np.nan)], "state matrix F must be finite")):
+    for bad, match in (([dt, F], "exponential must be"), ([-dt, F, s], "dt must be > 0"),
+                       ([dt, F[:-1], s], "state matrix F must have shape"),
+                       ([dt, np.full_like(F, np.nan), s], "state matrix F must be finite"),
+                       ([dt, F, [-x for x in s]], "balancing s must be > 0")):
         with pytest.raises(ValueError, match=match):
             slave.check_model_state(run, dict(state, exponential=bad), run.t)

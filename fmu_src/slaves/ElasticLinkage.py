@@ -101,8 +101,8 @@ from linkdamp.kinematics import CrankMotion, PolynomialCrankMotion
 from linkdamp.periodic import ELASTIC_LIMIT_STRESS, TABLE1_STRAIN_RANGE, link_limits, rocker_strain_amplitude
 from linkdamp_fmi.base import SlaveError, TableSlave, _check_run_state, _finite_array, _finite_number
 from linkdamp_fmi.derivatives import requested_output_derivatives
-from linkdamp_fmi.tables import (CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, ITERATION_SCHEMES,
-                                 OUTPUT_DERIVATIVE_ORDERS)
+from linkdamp_fmi.tables import (CRANK_SPEED_DERIVATIVE_LIMITS, ELASTIC_LINKAGE, EXPONENTIAL_REUSE_DEFAULT,
+                                 ITERATION_SCHEMES, OUTPUT_DERIVATIVE_ORDERS)
 
 _PHYSICS = tuple(f.name for f in fields(FourBarParameters) if f.name != "omega")
 
@@ -406,8 +406,9 @@ class ElasticLinkage(TableSlave):
         options = {}
         reuse = p["exponential_reuse_tolerance"]
         if reuse and (integrate is not ReducedIntegrator or ITERATION_SCHEMES[p["iteration_scheme"]] != "forcing"):
-            self.log(f"exponential_reuse_tolerance = {reuse!r} has no effect: it applies to the reduced model "
-                     f"(reduced_basis_size >= 1) with iteration_scheme 1")
+            if reuse != EXPONENTIAL_REUSE_DEFAULT:   # a value set for a model it does not apply to (the default: silent)
+                self.log(f"exponential_reuse_tolerance = {reuse!r} has no effect: it applies to the reduced model "
+                         f"(reduced_basis_size >= 1) with iteration_scheme 1")
         elif reuse:
             options["exponential_reuse"] = reuse
         integrator = integrate(model, tol=p["iteration_tolerance"], pade_delta=p["pade_tolerance"],
@@ -707,7 +708,7 @@ class ElasticLinkage(TableSlave):
         if run.speed_derivatives is not None:
             state["speed_derivatives"] = list(run.speed_derivatives)
         key = run.integrator.kept_exponential() if isinstance(run.integrator, ReducedIntegrator) else None
-        if key is not None:   # [dt, F_kept] of the exponential kept (exponential_reuse_tolerance > 0), a copy
+        if key is not None:   # [dt, F_kept, s_kept] of the exponential kept (exponential_reuse_tolerance > 0)
             state["exponential"] = key
         return state
 
@@ -744,15 +745,18 @@ class ElasticLinkage(TableSlave):
         mean = state["torque_mean"]
         mean = None if mean is None else _finite_number(mean, "torque_mean")
         key = state.get("exponential")
-        if key is not None:   # [dt, F] of the kept exponential: dt > 0, F finite of the step's size
+        if key is not None:   # [dt, F, s] of the kept exponential: dt > 0, F finite, s > 0, of the step's size
             n2 = 2 * (run.model.n_dof - getattr(run.model, "condensed", 0))
-            if not (isinstance(key, list) and len(key) == 2):
-                raise ValueError(f"exponential must be [dt, F] (the kept exponential's step [s] and state matrix), "
-                                 f"got {type(key).__name__}")
+            if not (isinstance(key, list) and len(key) == 3):
+                raise ValueError(f"exponential must be [dt, F, s] (the kept exponential's step [s], state matrix "
+                                 f"and balancing), got {type(key).__name__}")
             dt = _finite_number(key[0], "exponential's dt")
             if not dt > 0.0:
                 raise ValueError(f"exponential's dt must be > 0 [s], got {dt!r}")
-            key = [dt, _finite_array(key[1], (n2, n2), "exponential's state matrix F")]
+            s = _finite_array(key[2], (n2,), "exponential's balancing s")
+            if not np.all(s > 0.0):
+                raise ValueError("exponential's balancing s must be > 0")
+            key = [dt, _finite_array(key[1], (n2, n2), "exponential's state matrix F"), s]
         return {"z": z, "t": t, "theta": theta, "motion": motion, "history": history, "torque_mean": mean,
                 "speed_derivatives": pending, "exponential": key}
 

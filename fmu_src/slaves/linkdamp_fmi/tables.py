@@ -16,7 +16,7 @@ from .variables import ModelTable, boolean, integer, real
 
 __all__ = ["ELASTIC_LINKAGE", "DAMPED_CANTILEVER", "DC_MOTOR", "TABLES", "STRAIN_LIMIT",
            "CRANK_ACCELERATION_LIMIT", "CRANK_SPEED_DERIVATIVE_LIMITS", "ITERATION_SCHEMES",
-           "OUTPUT_DERIVATIVE_ORDERS"]
+           "OUTPUT_DERIVATIVE_ORDERS", "EXPONENTIAL_REUSE_DEFAULT"]
 
 #: The orders of fmi2GetRealOutputDerivatives each FMU gives, by model name (maxOutputDerivativeOrder is
 #: the largest; none: 0). DcMotor: every output's first and second time derivative (DcMotor.py);
@@ -30,7 +30,8 @@ OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2), "ElasticLinkage": (1,)}
 #: tests/test_fourbar.py, tests/test_cantilever.py, tests/test_integrator.py).
 ITERATION_SCHEMES = ("exponential", "forcing")
 ITERATION_SCHEME_DEFAULT = 1
-#: Default of ElasticLinkage's exponential_reuse_tolerance (0: a new exponential every internal step)
+#: Default of ElasticLinkage's exponential_reuse_tolerance: 0, a new exponential every internal step (the
+#: reuse's accuracy and cost per tolerance: docs/performance.md)
 EXPONENTIAL_REUSE_DEFAULT = 0.0
 
 _M = DcMotorParameters()
