@@ -30,9 +30,11 @@ OUTPUT_DERIVATIVE_ORDERS = {"DcMotor": (1, 2), "ElasticLinkage": (1,)}
 #: tests/test_fourbar.py, tests/test_cantilever.py, tests/test_integrator.py).
 ITERATION_SCHEMES = ("exponential", "forcing")
 ITERATION_SCHEME_DEFAULT = 1
-#: Default of ElasticLinkage's exponential_reuse_tolerance: 0, a new exponential every internal step (the
-#: reuse's accuracy and cost per tolerance: docs/performance.md)
-EXPONENTIAL_REUSE_DEFAULT = 0.0
+#: Default of ElasticLinkage's exponential_reuse_tolerance (0: a new exponential every internal step): on the
+#: benchmark's scenario at 1 ms its change of the peak and RMS mid strains, the crank torque, the revolution's
+#: mean torque and a 10 ms run-up is at most a tenth of the default model's own error against the converged
+#: full model, and 60 % of the scenario's internal steps reuse an exponential (docs/performance.md)
+EXPONENTIAL_REUSE_DEFAULT = 7e-3
 
 _M = DcMotorParameters()
 #: Plausible ranges of the DC motor's inputs and outputs: a DC drive of at most 1 kV, 10 kN.m
@@ -318,7 +320,8 @@ ELASTIC_LINKAGE = ModelTable(
              "this relative change (balanced infinity norm, ||D^-1 (F - F_kept) D|| <= tol ||D^-1 F_kept D||), "
              "with the same step length, takes the kept exponential and moves (F - F_kept) z into its load, "
              "iterated in the passes; else it computes a new one, which is then kept. 0: a new exponential "
-             "every internal step. The error falls with the tolerance (docs/performance.md). No effect on "
+             "every internal step. The error falls with the tolerance; the default changes the benchmark's "
+             "results by at most a tenth of the model's own error at 1 ms (docs/performance.md). No effect on "
              "the full model (reduced_basis_size 0) or with iteration_scheme 0",
              min=0.0, max=EXPONENTIAL_REUSE_MAX, quantity="RelativeTolerance"),
     ),
