@@ -146,12 +146,15 @@ def test_with_one_element_per_link_the_default_basis_is_the_whole_space(open_fmu
     """elements_per_link 1 (6 DOFs): the quasi-static deflections already span the whole space, so the
     default basis is complete (it had 6 spurious directions of rounding before, on which condensation
     failed: "leading minor ... not positive definite"); nothing lies above the default condensation
-    frequency (34 ... 760 Hz), and the default FMU is the full model: outputs within 1e-9 of their peak."""
+    frequency (34 ... 760 Hz), and the default FMU is the full model: outputs within 1e-9 of their peak.
+    The reduced run takes a new exponential every internal step (exponential_reuse_tolerance 0), as the full
+    model does: the reuse is a step-by-step approximation of its own (tests/test_exponential_reuse.py), not
+    a property of the basis."""
     runs = []
     for r in (None, 0):
         inst = open_fmu(fmu_paths["ElasticLinkage"], instance_name=f"e1r{r}")
-        assert inst.initialize(elements_per_link=1, **({} if r is None else {"reduced_basis_size": r})) == 0, \
-            inst.errors()
+        extra = {"exponential_reuse_tolerance": 0.0} if r is None else {"reduced_basis_size": r}
+        assert inst.initialize(elements_per_link=1, **extra) == 0, inst.errors()
         runs.append(_drive(inst, 50, 1e-3))
     red, full = runs
     assert np.all(np.abs(red - full).max(axis=0) <= 1e-9 * np.abs(full).max(axis=0)), \
