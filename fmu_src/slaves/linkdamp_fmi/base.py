@@ -27,8 +27,10 @@ included). Everything else is here, once:
 - the FMU state: all table variables, the FMI mode and clock, the input
   derivatives set for the next step, and the physics' state, JSON-serializable (ndarrays as tagged lists) so that
   fmi2SerializeFMUstate works. The physics' state must include whatever can
-  change a result bit (the exponential integrator has none: a reused
-  exponential gives exactly the result of a recomputed one). A state is checked whole
+  change a result bit (the exponential integrator's cache of exponentials has
+  none: a cached exponential gives exactly the result of a recomputed one; the
+  reduced linkage's exponential reuse across steps, exponential_reuse_tolerance,
+  does change results, so ElasticLinkage's state carries its kept key). A state is checked whole
   (`check_model_state` for the physics) before any of it is applied;
 - input derivatives (fmi2SetRealInputDerivatives, order 1) of the inputs that
   declare `derivative_max`, for the next doStep only;
