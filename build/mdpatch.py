@@ -88,7 +88,7 @@ def model_description(table, generated_xml: bytes) -> bytes:
     cs = ET.SubElement(root, "CoSimulation", dict(generated.find("CoSimulation").attrib))
     for key, value in _CO_SIMULATION.items():
         cs.set(key, value)
-    if table.can_interpolate_inputs:  # fmi2SetRealInputDerivatives (order 1; ElasticLinkage also 2, 3)
+    if table.can_interpolate_inputs:  # fmi2SetRealInputDerivatives (order 1; ElasticLinkage also 2 to 5)
         cs.set("canInterpolateInputs", "true")
     orders = OUTPUT_DERIVATIVE_ORDERS.get(table.model_name, ())
     if orders:  # fmi2GetRealOutputDerivatives (the slave's get_real_output_derivatives)

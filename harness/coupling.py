@@ -177,8 +177,14 @@ class CoupledStep:
         if interp != "linear":
             for s, t in conns:
                 src_n, tgt_n = _split(s)[0], _split(t)[0]
-                if (_split(s)[1] in self.options.step_means or not self.participants[tgt_n].can_interpolate(_split(t)[1])
-                        or not self.participants[src_n].can_give_derivatives(2 if self.quintic else 1)):
+                if (_split(s)[1] in self.options.step_means
+                        or not self.participants[tgt_n].can_interpolate(_split(t)[1])):
+                    continue
+                if not self.participants[src_n].can_give_derivatives(2 if self.quintic else 1):
+                    if self.quintic and self.participants[src_n].can_give_derivatives(1):
+                        # not silently a first-order hold in a run asked to be quintic
+                        raise ValueError(f"interpolation 'quintic' of {s} -> {t}: {src_n} gives output "
+                                         f"derivatives of order 1 only (the quintic needs order 2; use 'hermite')")
                     continue
                 if self.options.ordering != "gauss-seidel" or rank[src_n] >= rank[tgt_n]:
                     raise ValueError(f"interpolation {interp!r} of {s} -> {t} needs the source stepped first "

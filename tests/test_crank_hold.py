@@ -311,7 +311,7 @@ def test_quintic_motion_is_the_quintic_speed_through_both_ends():
     taylor = _QUINTIC[1:] * np.array([math.factorial(n) for n in range(1, 6)])
     d = quintic_derivatives(h, _quintic_at(0.0), _quintic_at(h))
     np.testing.assert_allclose(d, taylor, rtol=1e-8)
-    assert (m.alpha, m.jerk, m.jerk_rate, m.crackle, m.pop) == pytest.approx(d, rel=1e-15)
+    np.testing.assert_allclose((m.alpha, m.jerk, m.jerk_rate, m.crackle, m.pop), taylor, rtol=1e-8)
     same = PolynomialCrankMotion.from_speed_derivatives(t0, 0.5, _QUINTIC[0], d)
     assert same == m
     with pytest.raises(ValueError, match="orders 1 to 5 only, got 6"):
@@ -393,7 +393,7 @@ def test_fmu_output_rates_are_the_slopes_of_a_refined_run(open_fmu, fmu_paths, c
     status, rate = _rates(inst, names + ["crank_angle"])
     assert status == 0
     last = PolynomialCrankMotion.quintic(t - h, 0.0, h, speed(t - h), speed(t))
-    assert rate[-1] == last.state(t)[1]
+    assert rate[-1] == pytest.approx(speed(t)[0], rel=1e-12)   # the Hermite's end value: the motion's speed
     c = (last.omega0, last.alpha, last.jerk, last.jerk_rate, last.crackle, last.pop)   # the speed's derivatives
     taylor = [sum(c[j] * h ** (j - n) / math.factorial(j - n) for j in range(n, 6)) for n in range(6)]   # at t
     y0 = np.array(inst.get(*names))

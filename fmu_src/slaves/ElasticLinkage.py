@@ -80,7 +80,8 @@ initialization the constant input speed): the central difference (Y(t + ε, z₊
 ε = RATE_OFFSET, of the outputs at z₊, z₋ = z ± ε z', z' from the model's state equation at t (with
 static condensation: the slow coordinates s ± ε s', s' ± ε s'' by the condensed equation, the condensed
 ones G s + h, G s' of the crank state at t ± ε, as each step sets them). It differs from the derivative
-by ε² y'''/6 and rounding (ε = 1e-7 s: below 1e-6 of it for content up to 10 kHz). crank_angle's is
+by ε² y'''/6 and rounding (ε = 1e-7 s: (2π f ε)²/6, below 1e-6 of it for content up to 4 kHz, 7e-6 at
+10 kHz). crank_angle's is
 the crank speed of the motion, exactly. crank_torque's is the rate of the instantaneous crank torque a
 master needs for the crank's dα/dt at the point (docs/fmi.md, The crank motion within a step);
 crank_torque_mean, a mean over the step just taken, has none.
