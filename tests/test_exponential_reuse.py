@@ -80,7 +80,7 @@ def test_the_error_against_the_step_without_reuse_falls_with_the_tolerance():
     """Over a speed change and steady running (0.3 s at 1 ms), the largest difference from the step
     without reuse (tau = 0) of the strains and the crank torque, relative to their largest magnitude,
     falls as tau falls, with an observed order of at least 0.5 in tau for each factor 4, and stays within
-    1 % even at the range's top (0.04 here); a larger tau takes fewer exponentials."""
+    1 % even at tau = 0.04; a larger tau takes fewer exponentials."""
     _, ref, i0 = run(0.0, 300)
     scale = np.abs(ref).max(axis=0)
     errors, exps = [], []
@@ -240,3 +240,23 @@ def test_a_state_with_a_malformed_key_is_refused_naming_it():
                        ([dt, F, [-x for x in s]], "balancing s must be > 0")):
         with pytest.raises(ValueError, match=match):
             slave.check_model_state(run, dict(state, exponential=bad), run.t)
+
+
+@compiled_only
+def test_a_reuse_that_does_not_converge_is_taken_again_with_the_steps_own_exponential(monkeypatch):
+    """At tau = 0.1 the reused steps' defect iteration needs more passes than a step with its own exponential:
+    with max_passes 4 (the steps' own need 4 or fewer here) such a step is taken again with its own
+    exponential instead of being refused, compiled and in Python alike, and the run stays within its
+    tolerance's reach of the run without reuse."""
+    orig = ReducedIntegrator.__init__
+
+    def four_passes(self, *args, **kwargs):
+        orig(self, *args, **{**kwargs, "max_passes": 4})
+
+    monkeypatch.setattr(ReducedIntegrator, "__init__", four_passes)
+    Z0, out0, integ0 = run(0.0, 150)                  # run() asserts every step converged
+    runs = [run(0.1, 150, kernel=kernel) for kernel in (None, False)]
+    for Z, out, integ in runs:
+        assert 0 < integ.exponentials < integ0.exponentials     # reused where it converged, retaken elsewhere
+        assert np.all(np.abs(out - out0).max(axis=0) <= 1e-3 * np.abs(out0).max(axis=0))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12 * np.abs(runs[1][0]).max())

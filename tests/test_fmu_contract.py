@@ -633,3 +633,14 @@ def test_the_per_step_range_check_passes_exactly_the_values_that_need_no_check_o
                 slave = types.SimpleNamespace(**values)
                 expected = all(type(x) is float and lo <= x <= hi for (v, lo, hi), x in zip(bounds, values.values()))
                 assert within(slave) is expected, (table.model_name, values)
+            # every value in range passes; any one value out of range, not finite or not a float fails
+            inside = {v.name: (lo if k % 3 == 0 else hi if k % 3 == 1 else
+                               (0.5 * (lo + hi) if lo > -1e300 else 1.5)) for k, (v, lo, hi) in enumerate(bounds)}
+            assert within(types.SimpleNamespace(**inside)) is True, (table.model_name, inside)
+            for v, lo, hi in bounds:
+                for bad in (math.nan, math.inf, -math.inf, math.nextafter(hi, math.inf),
+                            math.nextafter(lo, -math.inf), 1, True, np.float64(0.5 * (lo + hi))):
+                    if type(bad) is float and lo <= bad <= hi:
+                        continue     # an unbounded side: not out of range
+                    one = types.SimpleNamespace(**{**inside, v.name: bad})
+                    assert within(one) is False, (table.model_name, v.name, bad)

@@ -697,7 +697,7 @@ class ElasticLinkage(TableSlave):
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
-        # place (record_kept, set_model_state), so a copy of its list keeps them; z by reference (_Run)
+        # place (KeptHistory.record, set_model_state), so a copy of its list keeps them; z by reference (_Run)
         return self._run_state(list(self._model.history))
 
     def _run_state(self, history):

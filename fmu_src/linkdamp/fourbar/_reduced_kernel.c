@@ -1530,8 +1530,7 @@ static int mean_torque(const ldk_model *m, ws_t *wp, geo_t *g, const geo_t *g_mi
     ws_t w = *wp;
     double *zm = w.A, *mean = zm + n2, *moment = mean + n2, *vs = moment + n2, *as = vs + r;
     double *res = w.A + 3 * n2 * 2;   /* the outputs of one evaluation (11) */
-    double *Kch = w.E;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite; not in w.D,
-                            * which holds the kept exponential's factors) */
+    double *Kch = w.E;     /* K's Cholesky factor (K of the midpoint: symmetric positive definite) */
     double theta, wv, al;
     const double tm = t0 + 0.5 * dt, t1 = t0 + dt;
     for (int i = 0; i < n2; i++) zm[i] = 0.5 * (z0[i] + z1[i]);

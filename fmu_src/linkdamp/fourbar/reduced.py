@@ -922,11 +922,25 @@ class ReducedIntegrator:
                 status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
                 self.exponentials += exps
                 result = self._compiled_result(status, z, passes, change)
+                if result is not None and not result.converged and self._own_exponential(exps):
+                    status, z, passes, change, exps = compiled[0].step(compiled[1], z0a, t0, dt, inputs)
+                    self.exponentials += exps
+                    result = self._compiled_result(status, z, passes, change)
                 if result is not None:
                     if exps and result.converged and self._keys is not None:
                         self.keep_exponential()
                     return result
         return self._python_step(z0, t0, dt, inputs)
+
+    def _own_exponential(self, exps: int) -> bool:
+        """After a compiled step that did not converge: True if it reused the kept exponential (exps 0), which
+        is then dropped so that the step is taken again with its own (a reuse's defect iteration may need
+        more passes than the step itself)."""
+        keys = self._keys
+        if exps or keys is None or keys[0] not in (0.0, 1.0):
+            return False
+        keys[0] = -1.0
+        return True
 
     def _compiled_result(self, status: int, z: np.ndarray, passes: int, change: float) -> StepResult | None:
         """The StepResult of a compiled step's status (None: it failed there, re-take it in Python)."""
@@ -955,6 +969,10 @@ class ReducedIntegrator:
             status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)
             self.exponentials += exps
             step = self._compiled_result(status, z, passes, change)
+            if step is not None and not step.converged and self._own_exponential(exps):
+                status, z, passes, change, exps, mean, extra = advance(z0, t0, dt, motion, t_out)
+                self.exponentials += exps
+                step = self._compiled_result(status, z, passes, change)
             if step is not None and not step.converged:
                 return step, None, None
             if step is not None:
@@ -987,6 +1005,8 @@ class ReducedIntegrator:
         forcing = self.iteration == "forcing"
         kept = None      # (M, C, K, their exponential, F y0) of pass 1
         reuse = self._keys is not None
+        if reuse:
+            self._keys[1] = -1.0    # the free slot: only a key this step writes is committed (keep_exponential)
         dF = Fk = None   # with a reused exponential: the bottom rows of F - F_k; with reuse F_k (or F)
         ns = n - self._nc
         if self._nc:
@@ -1039,6 +1059,9 @@ class ReducedIntegrator:
         lti = not self.system.state_dependent
         result = iterate_passes(matrices, advance, z0, t0, dt, norm0, self.tol, self.max_passes,
                                 (lambda: dF is None) if (lti and reuse) else lti)
+        if reuse and not result.converged and dF is not None and self._keys[0] in (0.0, 1.0):
+            self._keys[0] = -1.0     # a reuse that does not converge: the step again with its own exponential
+            return self._python_step(z0, t0, dt, inputs)
         if reuse and result.converged:
             self.keep_exponential()
         return result
