@@ -2,6 +2,7 @@
 (fixtures c_host, extracted)."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -122,3 +123,27 @@ def host_rows(run) -> np.ndarray:
 def fmu_line(folder: Path, guid: str | None = None) -> str:
     md = read_md(folder)
     return f"fmu {folder} {md.coSimulation.modelIdentifier} {guid or md.guid}"
+
+
+SLAVES = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves"
+
+
+def slave_module(tag: str):
+    """fmu_src/slaves/ElasticLinkage.py loaded as a module of its own name tag (its slave driven directly,
+    without an FMU)."""
+    spec = importlib.util.spec_from_file_location(tag, SLAVES / "ElasticLinkage.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def initialized_slave(module, instance_name: str, **values):
+    """module's ElasticLinkage set up at t = 0 with values (inputs and parameters, set in their order) in
+    initialization mode, then in step mode."""
+    slave = module.ElasticLinkage(instance_name=instance_name, resources=".", visible=False, logger=None)
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    for name, value in values.items():
+        setattr(slave, name, value)
+    slave.exit_initialization_mode()
+    return slave

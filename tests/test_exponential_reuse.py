@@ -5,10 +5,8 @@ reference, and the FMU state (get/set, the rollback of a refused step) continues
 carries the kept exponential's key. Its accuracy against the converged model: docs/performance.md."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +16,8 @@ from linkdamp.fourbar import kernel as K
 from linkdamp.fourbar.reduced import EXPONENTIAL_REUSE_MAX, ReducedFourBarModel, ReducedIntegrator
 from linkdamp.kinematics import CrankMotion
 
-SLAVES = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves"
+from fmu_tools import initialized_slave, slave_module
+
 SPEED = 200.0 * 2.0 * math.pi / 60.0
 
 compiled_only = pytest.mark.skipif(K.load_library() is None, reason="no compiled kernel (no C compiler?)")
@@ -149,21 +148,11 @@ def test_the_parameter_is_refused_outside_its_range_naming_it():
 
 # ------------------------------------------------------------------ the FMU state
 def _module():
-    spec = importlib.util.spec_from_file_location("_elastic_linkage_reuse", SLAVES / "ElasticLinkage.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return slave_module("_elastic_linkage_reuse")
 
 
 def _slave(module, **params):
-    slave = module.ElasticLinkage(instance_name="reuse", resources=".", visible=False, logger=None)
-    slave.setup_experiment(0.0)
-    slave.enter_initialization_mode()
-    slave.crank_speed = speed_at(0.0)
-    for name, value in params.items():
-        setattr(slave, name, value)
-    slave.exit_initialization_mode()
-    return slave
+    return initialized_slave(module, "reuse", crank_speed=speed_at(0.0), **params)
 
 
 def _steps(slave, k0: int, k1: int, record: list):

@@ -1,30 +1,19 @@
 """The ElasticLinkage slave's per-step shortcuts (in this process, no FMU): each gives exactly what the
 general computation it replaces gives, and a refused step still leaves the slave as it was."""
-import importlib.util
 import math
 import random
-from pathlib import Path
 
 import numpy as np
 
-SLAVES = Path(__file__).resolve().parents[1] / "fmu_src" / "slaves"
+from fmu_tools import initialized_slave, slave_module
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("_elastic_linkage_slave_step", SLAVES / "ElasticLinkage.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return slave_module("_elastic_linkage_slave_step")
 
 
 def _slave(module, **params):
-    slave = module.ElasticLinkage(instance_name="step", resources=".", visible=False, logger=None)
-    slave.setup_experiment(0.0)
-    slave.enter_initialization_mode()
-    for name, value in params.items():
-        setattr(slave, name, value)
-    slave.exit_initialization_mode()
-    return slave
+    return initialized_slave(module, "step", **params)
 
 
 def test_history_thinning_drops_the_interior_sample_with_the_closest_neighbours():
