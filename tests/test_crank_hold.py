@@ -615,3 +615,30 @@ def test_polynomial_load_experiment_with_the_midpoint_load_is_the_linkage_step(f
     for load in ("linear", "quadratic"):
         other = _PolynomialLoadStep(integrator, load).step(z0, 0.0, 1e-3, m)
         assert other.converged and np.max(np.abs(other.z - ref.z)) > 1e-3 * scale, load
+
+
+def test_fmu_output_rates_after_initialization_a_refused_step_and_a_restored_state(open_fmu, fmu_paths):
+    """The output rates are those of the FMU's current state: finite right after initialization (the
+    initial state, at constant speed), unchanged by a refused doStep (the step never happened), and after
+    fmi2SetFMUstate bit for bit those of the state when it was saved."""
+    names = ["crank_torque", "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_deflection"]
+    inst = open_fmu(fmu_paths["ElasticLinkage"])
+    assert inst.initialize(crank_speed=0.5 * W200) == 0
+    status, first = _rates(inst, names)
+    assert status == 0 and np.all(np.isfinite(first)), first
+    h = 1e-3
+    for k in range(5):
+        assert inst.set(crank_speed=0.5 * W200 + 20.0 * k) == 0 and inst.step(k * h, h) == 0
+    status, saved = _rates(inst, names)
+    assert status == 0 and saved != first
+    state = inst.fmu.getFMUstate()
+    try:
+        assert inst.step(1.0, h) != 0          # not the FMU's time: refused
+        assert _rates(inst, names) == (0, saved)
+        for k in range(5, 8):
+            assert inst.set(crank_speed=0.5 * W200 + 20.0 * k) == 0 and inst.step(k * h, h) == 0
+        assert _rates(inst, names)[1] != saved
+        assert inst.call(inst.fmu.setFMUstate, state) == 0
+        assert _rates(inst, names) == (0, saved)
+    finally:
+        inst.fmu.freeFMUstate(state)
