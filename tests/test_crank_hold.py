@@ -628,7 +628,7 @@ def test_fmu_output_rates_after_initialization_a_refused_step_and_a_restored_sta
     assert status == 0 and np.all(np.isfinite(first)), first
     h = 1e-3
     for k in range(5):
-        assert inst.set(crank_speed=0.5 * W200 + 20.0 * k) == 0 and inst.step(k * h, h) == 0
+        assert inst.set(crank_speed=0.5 * W200 + 1.0 * k) == 0 and inst.step(k * h, h) == 0
     status, saved = _rates(inst, names)
     assert status == 0 and saved != first
     state = inst.fmu.getFMUstate()
@@ -636,7 +636,7 @@ def test_fmu_output_rates_after_initialization_a_refused_step_and_a_restored_sta
         assert inst.step(1.0, h) != 0          # not the FMU's time: refused
         assert _rates(inst, names) == (0, saved)
         for k in range(5, 8):
-            assert inst.set(crank_speed=0.5 * W200 + 20.0 * k) == 0 and inst.step(k * h, h) == 0
+            assert inst.set(crank_speed=0.5 * W200 + 1.0 * k) == 0 and inst.step(k * h, h) == 0
         assert _rates(inst, names)[1] != saved
         assert inst.call(inst.fmu.setFMUstate, state) == 0
         assert _rates(inst, names) == (0, saved)
