@@ -249,3 +249,28 @@ def test_a_reuse_that_does_not_converge_is_taken_again_with_the_steps_own_expone
         assert 0 < integ.exponentials < integ0.exponentials     # reused where it converged, retaken elsewhere
         assert np.all(np.abs(out - out0).max(axis=0) <= 1e-3 * np.abs(out0).max(axis=0))
     np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12 * np.abs(runs[1][0]).max())
+
+
+def test_a_malformed_key_given_to_the_integrator_is_refused_naming_the_field():
+    """ReducedIntegrator.set_kept_exponential (direct library use) refuses a key that is not one of
+    kept_exponential's with a message naming the field and what it must be, and keeps the key it had."""
+    _, _, integ = run(7e-3, 3, kernel=False)
+    good = integ.kept_exponential()
+    dt, F, s = good
+    n2 = len(F)
+    bad_keys = [
+        ((dt, F), "expected [dt, F"),
+        ((dt, [row[:-1] for row in F], s), "F must be square"),
+        ((dt, [row + [0.0] for row in F] + [[0.0] * (n2 + 1)], s + [1.0]), "F must be square of an even size"),
+        ((dt, F, s[:-1]), f"the balancing s must have {n2} entries"),
+        ((0.0, F, s), "dt must be finite and > 0"),
+        ((math.nan, F, s), "dt must be finite and > 0"),
+        ((dt, [[math.inf] * n2] + F[1:], s), "F must be finite"),
+        ((dt, F, [-1.0] + s[1:]), "the balancing s must be finite and > 0"),
+    ]
+    for key, expect in bad_keys:
+        with pytest.raises(ValueError, match=expect.replace("[", r"\[")):
+            integ.set_kept_exponential(key)
+        assert integ.kept_exponential() == good
+    integ.set_kept_exponential(good)
+    assert integ.kept_exponential() == good

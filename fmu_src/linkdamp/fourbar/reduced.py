@@ -836,14 +836,37 @@ class ReducedIntegrator:
         keys = self._keys
         if keys is None:
             return
+        if key is not None:
+            dt, F, s = self._checked_key(key)
+            n2 = F.shape[0]
         keys[0] = keys[1] = -1.0
         if key is not None:
-            dt, F, s = float(key[0]), np.asarray(key[1], dtype=float), np.asarray(key[2], dtype=float)
-            n2 = F.shape[0]
             keys[2], keys[3] = dt, n2
             keys[4:4 + n2] = s
             keys[2 + self._f_at:2 + self._f_at + n2 * n2] = F.ravel()
             keys[0] = 0.0
+
+    def _checked_key(self, key):
+        """(dt, F, s) of a key of kept_exponential, or ValueError naming the field, what it must be and the
+        value: dt finite > 0 [s], F square of an even size 2 ... 2 n_dof and finite, s of F's size, finite, > 0."""
+        try:
+            dt, F, s = float(key[0]), np.asarray(key[1], dtype=float), np.asarray(key[2], dtype=float)
+        except (TypeError, ValueError, IndexError, KeyError) as exc:
+            raise ValueError(f"kept exponential key: expected [dt, F (n2 lists of n2 floats), s (n2 floats)], "
+                             f"got {str(key)[:80]} ({exc})") from None
+        n_max = 2 * self.n_dof
+        if F.ndim != 2 or F.shape[0] != F.shape[1] or F.shape[0] % 2 or not 2 <= F.shape[0] <= n_max:
+            raise ValueError(f"kept exponential key: F must be square of an even size 2 ... {n_max}, "
+                             f"got shape {F.shape}")
+        if s.shape != (F.shape[0],):
+            raise ValueError(f"kept exponential key: the balancing s must have {F.shape[0]} entries, got shape {s.shape}")
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"kept exponential key: dt must be finite and > 0 [s], got {dt!r}")
+        if not np.all(np.isfinite(F)):
+            raise ValueError("kept exponential key: F must be finite, got a non-finite entry")
+        if not np.all(np.isfinite(s) & (s > 0.0)):
+            raise ValueError(f"kept exponential key: the balancing s must be finite and > 0, got {s.min()!r}")
+        return dt, F, s
 
     def keep_exponential(self) -> None:
         """Make the exponential of the step just taken the kept one (a step that computed one wrote its key
