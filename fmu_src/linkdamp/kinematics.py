@@ -148,6 +148,16 @@ class PolynomialCrankMotion(CrankMotion):
             return CrankMotion(t0, theta0, omega0, alpha)
         return cls(t0, theta0, omega0, alpha, jerk, rate, crackle, pop)
 
+    def angle_after(self, s: float) -> float:
+        """theta [rad] s [s] after t0, the polynomial's own arithmetic (the cubic's without orders 4 and 5);
+        ElasticLinkage's angle at the end of a step of length s, which it takes from s itself, not from
+        (t0 + s) - t0."""
+        a, j, q, c, p = self.alpha, self.jerk, self.jerk_rate, self.crackle, self.pop
+        if c == 0.0 and p == 0.0:
+            return self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0)))
+        return self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * (q / 24.0 + s * (
+            c / 120.0 + s * p / 720.0)))))
+
     def state(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], omega [rad/s], alpha [rad/s^2]) at time t [s]."""
         s = t - self.t0
@@ -155,10 +165,9 @@ class PolynomialCrankMotion(CrankMotion):
         if c == 0.0 and p == 0.0:
             if j == 0.0 and q == 0.0:   # CrankMotion's arithmetic (and the compiled kernel's), bit for bit
                 return self.theta0 + self.omega0 * s + 0.5 * a * s * s, self.omega0 + a * s, a
-            return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * q / 24.0))),
-                    self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)), a + s * (j + 0.5 * s * q))
-        return (self.theta0 + s * (self.omega0 + s * (0.5 * a + s * (j / 6.0 + s * (q / 24.0 + s * (
-                    c / 120.0 + s * p / 720.0))))),
+            return (self.angle_after(s), self.omega0 + s * (a + s * (0.5 * j + s * q / 6.0)),
+                    a + s * (j + 0.5 * s * q))
+        return (self.angle_after(s),
                 self.omega0 + s * (a + s * (0.5 * j + s * (q / 6.0 + s * (c / 24.0 + s * p / 120.0)))),
                 a + s * (j + s * (0.5 * q + s * (c / 6.0 + s * p / 24.0))))
 

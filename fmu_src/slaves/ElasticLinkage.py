@@ -494,12 +494,7 @@ class ElasticLinkage(TableSlave):
         else:   # the Taylor polynomial of the derivatives set for this step (they apply to it only)
             run.speed_derivatives = None
             motion = run.motion = PolynomialCrankMotion.from_speed_derivatives(t, run.theta, speed, (alpha,) + higher)
-            j, q, c, p = motion.jerk, motion.jerk_rate, motion.crackle, motion.pop
-            if c == 0.0 and p == 0.0:   # the cubic speed's arithmetic, as before orders 4 and 5
-                theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * q / 24.0)))
-            else:
-                theta1 = run.theta + h * (speed + h * (0.5 * alpha + h * (j / 6.0 + h * (q / 24.0 + h * (
-                    c / 120.0 + h * p / 720.0)))))
+            theta1 = motion.angle_after(h)
         run.extra = None
         if run.step_with_torque is not None and self.substep_count(h, self.internal_step) == 1 and self.fast_path:
             z, work, extra = self.fused_step(run, t, h, motion)
