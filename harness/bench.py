@@ -161,17 +161,24 @@ def linkage_fmu_ab(old_fmu, new_fmu, repeat: int = 5, step: float = 1e-3, **para
     return ratio
 
 
-def linkage_simulate_fmu(fmu, step: float = 1e-3, **params) -> np.ndarray:
+def linkage_simulate_fmu(fmu, step: float = 1e-3, record=None, **params) -> np.ndarray:
     """ElasticLinkage through fmpy.simulate_fmu with the ramp as an input table (fmpy interpolates it
-    and records the outputs at every communication point)."""
+    and records the outputs at every communication point): the two mid strains, or with `record` the
+    names given besides them ("all": every output, crank_torque_mean included)."""
     import fmpy
+    from linkdamp.fourbar.outputs import OUTPUT_NAMES
+
+    names = ["coupler_mid_strain", "rocker_mid_strain"]
+    if record is not None:
+        extra = list(OUTPUT_NAMES) + ["crank_torque_mean"] if record == "all" else list(record)
+        names += [name for name in extra if name not in names]
 
     times = np.arange(int(round(SCENARIO_END / step)) + 1) * step
     table = np.array(list(zip(times, [ramp_speed(t) for t in times])),
                      dtype=[("time", float), ("crank_speed", float)])
     res = fmpy.simulate_fmu(str(fmu), stop_time=SCENARIO_END, output_interval=step, step_size=step,
                             input=table, start_values={"crank_speed": 0.0, **params},
-                            output=["coupler_mid_strain", "rocker_mid_strain"])
+                            output=names)
     return peaks_after_ramp(res["time"], res["coupler_mid_strain"], res["rocker_mid_strain"])
 
 
@@ -674,6 +681,8 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
+    runs.append(("ElasticLinkage.fmu, fmpy.simulate_fmu", "defaults, every output recorded, 1 ms",
+                 lambda: linkage_simulate_fmu(fmu, record="all")))
     steps = {}   # the model rows' integrator step [s] (the FMU rows': 1 ms)
     for cond, dt in ((DEFAULT_CONDENSATION, 1e-3), (DEFAULT_CONDENSATION, 2e-3), (COARSE_CONDENSATION, 8e-3)):
         runs.append((f"model alone (reduced r = {DEFAULT_BASIS_SIZE}, condensed above {cond:g} Hz)",
@@ -700,7 +709,7 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     if exu:
         ratios = by_round / by_round[:, exu[0]:exu[0] + 1]
         lines.append("Against Exudyn's wall time, median [min..max] of the rounds' ratios: " + "; ".join(
-            f"{label.split(', ')[1]} {settings.split(',')[0]} {np.median(ratios[:, j]):.3g}x "
+            f"{label.split(', ')[1]} {settings.removesuffix(', 1 ms')} {np.median(ratios[:, j]):.3g}x "
             f"[{ratios[:, j].min():.3g}..{ratios[:, j].max():.3g}]"
             for j, (label, settings, _) in enumerate(runs) if label.startswith("ElasticLinkage")) + ".")
     return lines
