@@ -63,15 +63,16 @@ def peaks_after_ramp(time_, coupler, rocker) -> np.ndarray:
 
 
 def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int = 0,
-                      kernel: bool | None = None, condense_above=None) -> np.ndarray:
+                      kernel: bool | None = None, condense_above=None, reuse: float = 0.0) -> np.ndarray:
     """The scenario stepped like the FMU (crank speed sampled per step, its slope extrapolated), the
     model built in the run: the full model (reduced = 0) or ReducedFourBarModel on `reduced` Ritz vectors
     (kernel None: the compiled step when available, False: the Python step; condense_above None: no
-    static condensation)."""
+    static condensation; reuse: ReducedIntegrator's exponential_reuse, the exponential kept after each
+    step as ElasticLinkage keeps it)."""
     params = FourBarParameters(elements_per_link=elements)
     if reduced:
         model = ReducedFourBarModel(params, reduced, kernel=kernel, condense_above=condense_above)
-        integ = ReducedIntegrator(model, iteration=iteration)
+        integ = ReducedIntegrator(model, iteration=iteration, exponential_reuse=reuse)
     else:
         model = FourBarModel(params)
         integ = ExponentialIntegrator(model, iteration=iteration)
@@ -89,6 +90,8 @@ def linkage_model_run(dt: float, iteration: str, elements: int = 4, reduced: int
         if not step.converged:
             raise RuntimeError(step.message)
         z = step.z
+        if reuse:
+            integ.keep_exponential()
         out = model.outputs(t + dt, z, motion)
         t_out[k], c_out[k], r_out[k] = t + dt, out["coupler_mid_strain"], out["rocker_mid_strain"]
         theta += w * dt + 0.5 * alpha * dt * dt
@@ -669,6 +672,16 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
     return lines
 
 
+def fmu_start_value(fmu, name: str) -> float:
+    """The start value of the FMU's variable `name` in its modelDescription.xml."""
+    import fmpy
+
+    for v in fmpy.read_model_description(str(fmu)).modelVariables:
+        if v.name == name:
+            return float(v.start)
+    raise KeyError(f"{fmu}: no variable {name!r}")
+
+
 def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
     """Section 1's linkage FMU speed rows (FMU_MODES), the model alone at the FMU's defaults (1 and 2 ms) and
     at its coarsest step, the FMI floor and Exudyn at `exudyn` (elements per link, dt [s]) in one run; times
@@ -678,6 +691,7 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
 
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     n = round(SCENARIO_END / 1e-3)
+    reuse = fmu_start_value(fmu, "exponential_reuse_tolerance")   # the model rows step as the FMU does
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]
@@ -686,9 +700,10 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
     steps = {}   # the model rows' integrator step [s] (the FMU rows': 1 ms)
     for cond, dt in ((DEFAULT_CONDENSATION, 1e-3), (DEFAULT_CONDENSATION, 2e-3), (COARSE_CONDENSATION, 8e-3)):
         runs.append((f"model alone (reduced r = {DEFAULT_BASIS_SIZE}, condensed above {cond:g} Hz)",
-                     f"dt {dt * 1e3:g} ms, fast iteration, construction included",
+                     f"dt {dt * 1e3:g} ms, fast iteration, exponential reuse {reuse:g}, "
+                     f"construction included",
                      lambda cond=cond, dt=dt: linkage_model_run(dt, "forcing", reduced=DEFAULT_BASIS_SIZE,
-                                                                condense_above=cond)))
+                                                                condense_above=cond, reuse=reuse)))
         steps[len(runs) - 1] = dt
     if bench_exudyn.available():
         el, dt = exudyn
