@@ -343,11 +343,11 @@ class _Compiled:
         self.mode, self.calls = "pass", {"lean": 0, "general": 0}
 
         def wrapped(path):
-            def advance(z0, t0, dt, motion, t_out):
+            def advance(z0, t0, dt, motion, t_out, mean=True):
                 self.calls[path] += 1
                 if self.mode == "raise":
                     raise RuntimeError("the compiled step failed")
-                status, z, passes, change, exps, mean, extra = original(z0, t0, dt, motion, t_out)
+                status, z, passes, change, exps, mean, extra = original(z0, t0, dt, motion, t_out, mean)
                 if self.mode == "not_converged":
                     status = 1
                 elif self.mode == "diverged" and extra is not None:

@@ -67,7 +67,9 @@ the links' compressive forces against their Euler loads, the usual cause.
 Output crank_torque_mean: the crank torque averaged over the communication step just taken, the
 h-weighted mean of linkdamp.fourbar.outputs.step_mean_crank_torque over its internal steps (each from
 the step's own end states and frozen matrices); the work the crank did over the step is
-crank_torque_mean × its angle increment at constant speed. It is part of the FMU state.
+crank_torque_mean × its angle increment at constant speed. It is part of the FMU state. After a lean step
+(ElasticLinkage.do_step) that followed one whose crank_torque_mean no one read, it is computed when it is
+read (or the FMU state taken): the same number (_pending_mean).
 
 The history is part of the FMU state. It keeps the initialization sample, the
 last 8 samples, and at most 64 in all (older samples are thinned where they
@@ -233,7 +235,8 @@ class _Run:
     restored state computes them), ``kept`` (the KeptHistory that records into the history; None: to be made) and ``elastic`` ((link, its mid-strain output, elastic limit [1]) of each link).
 
     z is never changed in place (each step and each restored state assign a new array): the rollback
-    snapshot holds it by reference. ``motion`` (the CrankMotion of the last step) is made when it is first
+    snapshot holds it by reference, and a lean step's pending mean torque (``torque_mean``: computed when first
+    read, _pending_mean) its start and end states. ``motion`` (the CrankMotion of the last step) is made when it is first
     read after a lean step of ElasticLinkage.do_step, which keeps only its four fields (``_motion_args``)."""
 
     @property
@@ -247,12 +250,28 @@ class _Run:
     def motion(self, motion):
         self._motion = motion
 
+    @property
+    def torque_mean(self):
+        """crank_torque_mean of the last step [N m] (None: none taken, crank_torque); after a lean step of
+        ElasticLinkage.do_step computed when first read (_pending_mean)."""
+        mean = self._torque_mean
+        if type(mean) is tuple:   # a lean step's pending mean
+            value = _pending_mean(self.model, mean)
+            self.resolved = (mean, value)   # for ElasticLinkage.crank_torque_mean of the same step
+            mean = self._torque_mean = value
+        return mean
+
+    @torque_mean.setter
+    def torque_mean(self, mean):
+        self._torque_mean = mean
+
     def __init__(self, model, integrator, t, theta, z, speed):
         self.model, self.integrator, self.t, self.theta, self.z = model, integrator, t, theta, z
         self.motion = CrankMotion(t, theta, speed, 0.0)   # the crank motion of the last step
         self.history: list[list[float]] = [[float(t), float(speed)]]
         self.kept = None
         self.torque_mean = None   # crank_torque_mean of the last step (None: none taken, crank_torque)
+        self.resolved = (None, None)   # (the pending mean last computed by torque_mean, its value)
         self.limits = link_limits(model.params)   # fixed parameters: once per model, not per step
         self.elastic = tuple((link, f"{link}_mid_strain", self.limits[f"elastic_limit_{link}"])
                              for link in ("coupler", "rocker"))
@@ -294,6 +313,41 @@ def _motion_fields(m) -> list[float]:
     if m.crackle == 0.0 and m.pop == 0.0:
         return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate]
     return [m.t0, m.theta0, m.omega0, m.alpha, m.jerk, m.jerk_rate, m.crackle, m.pop]
+
+
+def _pending_mean(model, pending: tuple) -> float:
+    """crank_torque_mean [N m] of a lean step of ElasticLinkage.do_step, which leaves it to be computed when it is
+    read: pending = (mean_torque, z0, z1, t, h, theta, speed, alpha), the compiled step's advance.mean_torque
+    (ReducedKernel.advancer), the step's start and end states (arrays never changed in place), its communication
+    point and size [s] and its CrankMotion's other fields (t0 = t). The number the step would have given
+    computing it at once: ldk_advance's step-mean torque is mean_torque of the same states and motion, which
+    ldk_step_mean_torque computes alone (the crank states' geometries through the angle cache: the same bits);
+    where that fails, step_mean_crank_torque (the compiled one again, then the Python one), as the general
+    path's ReducedIntegrator.step_with_torque does; then fused_step's work / h.
+
+    SlaveError naming crank_torque_mean where the mean is not finite or cannot be computed. That is not excluded
+    for a committed step with finite strains, so it is refused loudly rather than read as NaN: the mean is
+    linear in (z0, z1) with coefficients of the model's matrices at the step's start, midpoint and end, finite
+    for the step's finite states, but it solves with the midpoint's stiffness K (the step's own exponential
+    does not), which is singular or indefinite where a link's compressive force reaches its Euler load (the
+    compiled Cholesky then fails, the Python solve may overflow or raise), and its sums may overflow where the
+    strains do not. Taken at once, such a step was refused (an output not finite, or the step's exception)."""
+    mean_torque, z0, z1, t, h, theta, speed, alpha = pending
+    motion = CrankMotion.of_floats(t, theta, speed, alpha)
+    torque = mean_torque(z0, z1, t + 0.0, h, motion)
+    if torque is None:   # the compiled one failed
+        try:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+                torque = step_mean_crank_torque(model, t + 0.0, h, z0, z1, motion)
+        except Exception as e:
+            raise SlaveError(f"output crank_torque_mean, the mean crank torque over the step from t = {t!r} s by "
+                             f"{h!r} s, could not be computed: {type(e).__name__}: {e}") from e
+    mean = (0.0 + h * torque) / h   # fused_step's work / h
+    if not _isfinite(mean):
+        raise SlaveError(f"output crank_torque_mean, the mean crank torque over the step from t = {t!r} s by {h!r} "
+                         f"s, is not finite ({mean!r} [N.m]): the state diverged or left the range where the model "
+                         f"holds")
+    return mean
 
 
 def _states_along(model, t: float, z: np.ndarray, motion, eps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -371,14 +425,15 @@ def _one_step_max(internal_step: float) -> float:
 
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
-    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and the CrankMotion
-    it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each step; it is
-    never handed out, run.motion is made from the fields when read), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
-    the longest step of one internal step (one_step [s], _one_step_max), the amplitude bound's margin and the top of Table 1's range, and each link's elastic
-    limit [1] (coupler, rocker)."""
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and its mean_torque, the
+    CrankMotion it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each
+    step; it is never handed out, run.motion is made from the fields when read), the strains' range
+    ±strain_limit [1], the input's range (lo, hi as _bounds gives them), the longest step of one internal step
+    (one_step [s], _one_step_max), the amplitude bound's margin and the top of Table 1's range, and each link's
+    elastic limit [1] (coupler, rocker)."""
 
-    __slots__ = ("run", "integrator", "advance", "motion", "motion_fields", "strain_limit", "speed_lo", "speed_hi",
-                 "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
+    __slots__ = ("run", "integrator", "advance", "mean_torque", "motion", "motion_fields", "strain_limit", "speed_lo",
+                 "speed_hi", "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
 class ElasticLinkage(TableSlave):
@@ -392,6 +447,31 @@ class ElasticLinkage(TableSlave):
     #: one (TableSlave.do_step and advance; False: always the general path; the tests compare them)
     lean_step = True
     _lean = None   # the _Lean of the current _Run (None: not made yet)
+    #: crank_torque_mean is computed when read after a lean step (_pending_mean); held in _crank_torque_mean
+    computed_outputs = ("crank_torque_mean",)
+    #: crank_torque_mean was read since the last lean step: the next one computes its mean torque with the step
+    #: (a master that reads it at every step pays no separate call), else leaves it to the read
+    _mean_read = False
+
+    @property
+    def crank_torque_mean(self):
+        """Output crank_torque_mean [N m]; after a lean step computed here when first read (SlaveError naming it
+        where it is not finite, _pending_mean), once for this attribute and the run's torque_mean."""
+        self._mean_read = True
+        mean = self._crank_torque_mean
+        if type(mean) is tuple:   # a lean step's pending mean
+            run = self._model
+            if run._torque_mean is mean:
+                mean = run.torque_mean
+            else:
+                pending, value = run.resolved
+                mean = value if pending is mean else _pending_mean(run.model, mean)
+            self._crank_torque_mean = mean
+        return mean
+
+    @crank_torque_mean.setter
+    def crank_torque_mean(self, mean):
+        self._crank_torque_mean = mean
 
     def create_model(self, p):
         params = FourBarParameters(**{name: p[name] for name in _PHYSICS})
@@ -518,7 +598,9 @@ class ElasticLinkage(TableSlave):
         is not a float in range, no compiled
         step yet (the first step makes it), a step the compiled kernel did not complete (not converged, or
         to be re-taken in Python), an output out of its range or not finite, and any exception. Where a
-        warning may be due, step_warnings decides as after the general path (once committed)."""
+        warning may be due, step_warnings decides as after the general path (once committed). The step's
+        crank_torque_mean is computed with it only if it was read since the last lean step, else when it is
+        read (_pending_mean; the same number: a master that never reads it never pays for it)."""
         lean, run = self._lean, self._model
         if (lean is None or lean.run is not run or self._input_derivatives or run.speed_derivatives is not None
                 or self._mode != "step" or type(step_size) is not float or not (self.lean_step and self.fast_path)):
@@ -539,18 +621,21 @@ class ElasticLinkage(TableSlave):
                     motion = lean.motion   # the lean path's own CrankMotion, its fields those of this step
                     fields = lean.motion_fields
                     fields["t0"], fields["theta0"], fields["omega0"], fields["alpha"] = current_time, theta, speed, alpha
-                    t_end = current_time + step_size
-                    status, z, _, _, exps, mean, extra = lean.advance(run.z, current_time + 0.0, step_size, motion,
-                                                                      t_end)
-                    if status == STATUS_OK and mean is not None and extra is not None:
-                        torque_mean = (0.0 + step_size * mean) / step_size   # fused_step's work / h
+                    t_end, z0 = current_time + step_size, run.z
+                    # the step and its outputs; its mean torque with them only if crank_torque_mean was read since
+                    # the last lean step (_mean_read), else computed when read (_pending_mean): the same number
+                    status, z, _, _, exps, mean, extra = lean.advance(z0, current_time + 0.0, step_size, motion,
+                                                                      t_end, self._mean_read)
+                    if status == STATUS_OK and extra is not None:
+                        torque_mean = None if mean is None else (0.0 + step_size * mean) / step_size   # work / h
                         # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
                         cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
                         # the six strains within ±strain_limit (NaN not), every output finite (a sum that
                         # overflows sends a finite step to the general path)
                         lim = lean.strain_limit
                         ok = (-lim <= cs <= lim and -lim <= rs <= lim and -lim <= csa <= lim and -lim <= csb <= lim
-                              and -lim <= rsa <= lim and -lim <= rsb <= lim and _isfinite(sum(extra, torque_mean)))
+                              and -lim <= rsa <= lim and -lim <= rsb <= lim
+                              and _isfinite(sum(extra, 0.0 if torque_mean is None else torque_mean)))
         except Exception:   # the general path takes the step again, and refuses it with its message
             ok = False
         if not ok:
@@ -558,7 +643,10 @@ class ElasticLinkage(TableSlave):
         # commit (nothing below can fail)
         run._motion, run._motion_args, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
         run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
-        run.torque_mean, run.extra = torque_mean, extra
+        if torque_mean is None:   # crank_torque_mean pending (_pending_mean): the step's states, point, size, motion
+            torque_mean = (lean.mean_torque, z0, z, current_time, step_size, theta, speed, alpha)
+        self._mean_read = False
+        run._torque_mean, run.extra = torque_mean, extra
         lean.integrator.exponentials += exps
         if exps and lean.integrator.exponential_reuse:   # its new exponential is the kept one now
             lean.integrator.keep_exponential()
@@ -569,7 +657,7 @@ class ElasticLinkage(TableSlave):
         self.coupler_mid_strain, self.rocker_mid_strain, self.coupler_mid_strain_axial = cs, rs, csa
         self.coupler_mid_strain_bending, self.rocker_mid_strain_axial, self.rocker_mid_strain_bending = csb, rsa, rsb
         self.coupler_mid_deflection, self.rocker_mid_deflection, self.crank_angle = cd, rd, ca
-        self.rocker_angle, self.crank_torque, self.crank_torque_mean = ra, ct, torque_mean
+        self.rocker_angle, self.crank_torque, self._crank_torque_mean = ra, ct, torque_mean
         self._time = t_end
         self._steps += 1
         if (("table1" not in self._warned and not amp + lean.margin * q_norm <= lean.table1_hi)
@@ -577,9 +665,17 @@ class ElasticLinkage(TableSlave):
             self.log_step_warnings()   # step_warnings decides (the bound cannot tell, or a strain is beyond)
         return True
 
+    def _prepare(self):
+        TableSlave._prepare(self)
+        self._mean_read = False   # the initial outputs' check read crank_torque_mean, not the master
+
     def _general_step(self, current_time, step_size):
         """TableSlave.do_step; then the _Lean of the run once its compiled step exists."""
-        ok = TableSlave.do_step(self, current_time, step_size)
+        read = self._mean_read   # as the master left it (the step's own checks read crank_torque_mean)
+        try:
+            ok = TableSlave.do_step(self, current_time, step_size)
+        finally:
+            self._mean_read = read
         run = self._model
         if (self._lean is None or self._lean.run is not run) and run is not None:
             self._lean = self._make_lean(run)
@@ -608,6 +704,7 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
+        lean.mean_torque = advance.mean_torque
         lean.motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
         lean.motion_fields = vars(lean.motion)
         (_, lean.speed_lo, lean.speed_hi), = inputs
@@ -688,19 +785,22 @@ class ElasticLinkage(TableSlave):
     def model_state(self):
         # of the integrator, only the kept exponential's key changes results (exponential_reuse_tolerance > 0;
         # a reused exponential of the same arrays equals a recomputed one)
-        return self._run_state([list(s) for s in self._model.history])
+        run = self._model
+        return self._run_state([list(s) for s in run.history], run.torque_mean)
 
     def rollback_state(self):
         # complete without a deep copy: the history's samples are replaced or deleted, never changed in
-        # place (KeptHistory.record, set_model_state), so a copy of its list keeps them; z by reference (_Run)
-        return self._run_state(list(self._model.history))
+        # place (KeptHistory.record, set_model_state), so a copy of its list keeps them; z by reference (_Run);
+        # a pending mean torque as it is (its arrays by reference too), not computed
+        run = self._model
+        return self._run_state(list(run.history), run._torque_mean)
 
-    def _run_state(self, history):
-        """The physics' state with `history` as its input history; "speed_derivatives" only while orders 2
-        to 5 are set for the next doStep."""
+    def _run_state(self, history, torque_mean):
+        """The physics' state with `history` as its input history and torque_mean; "speed_derivatives" only
+        while orders 2 to 5 are set for the next doStep."""
         run = self._model
         state = {"z": run.z, "t": run.t, "theta": run.theta, "motion": _motion_fields(run.motion),
-                 "history": history, "torque_mean": run.torque_mean}
+                 "history": history, "torque_mean": torque_mean}
         if run.speed_derivatives is not None:
             state["speed_derivatives"] = list(run.speed_derivatives)
         key = run.integrator.kept_exponential() if isinstance(run.integrator, ReducedIntegrator) else None
@@ -763,7 +863,8 @@ class ElasticLinkage(TableSlave):
         run.motion = _motion_of(state["motion"])
         run.history = [[float(a), float(w)] for a, w in state["history"]]
         run.kept = None
-        run.torque_mean = None if state["torque_mean"] is None else float(state["torque_mean"])
+        mean = state["torque_mean"]   # None, a number or (rollback_state's) a pending mean
+        run.torque_mean = mean if mean is None or type(mean) is tuple else float(mean)
         run.extra = None
         pending = state.get("speed_derivatives")
         run.speed_derivatives = None if pending is None else tuple(pending)

@@ -1600,14 +1600,14 @@ int ldk_step_mean_torque(const ldk_model *m, double t0, double dt, const double 
 }
 
 /* One internal step and what the FMU takes from it (ElasticLinkage.advance) in one call: ldk_step; if it
- * converged, the step-mean crank torque (ldk_step_mean_torque) into out[0] (info[3] = 1; 0: not computed,
- * the caller computes it); with `outputs`, the 11 outputs at t_out (ldk_outputs) into out[1..11], the rocker's
+ * converged and `mean`, the step-mean crank torque (ldk_step_mean_torque) into out[0] (info[3] = 1; 0: not
+ * computed, the caller computes it when it needs it); with `outputs`, the 11 outputs at t_out (ldk_outputs) into out[1..11], the rocker's
  * strain amplitude there into out[12] and |q| of z_out into out[13] (info[4] = 1; 0: not computed). The
  * crank states' matrices are shared through the angle cache: the same numbers as the separate calls. */
 int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
                 double m_t0, double m_theta0, double m_omega0, double m_alpha, double m_jerk, double m_jerk_rate,
              double m_crackle, double m_pop,
-                int outputs, double t_out, double *z_out, double *info, double *out)
+                int outputs, int mean, double t_out, double *z_out, double *info, double *out)
 {
     const double motion[8] = {m_t0, m_theta0, m_omega0, m_alpha, m_jerk, m_jerk_rate, m_crackle, m_pop};
     ws_t w; geo_t g, g_end;
@@ -1625,7 +1625,8 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
         have_end = geometry(m, theta, wv, al, &g_end);
     }
     /* the midpoint's geometry g, then g's storage for the start */
-    if (have_end && mean_torque(m, &w, &g, &g, &g_end, t0, dt, z0, z_out, motion, out) == LDK_OK) info[3] = 1.0;
+    if (mean && have_end && mean_torque(m, &w, &g, &g, &g_end, t0, dt, z0, z_out, motion, out) == LDK_OK)
+        info[3] = 1.0;
     if (outputs) {
         double theta, wv, al;
         crank_at(motion, t_out, &theta, &wv, &al);
@@ -1646,9 +1647,13 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
 
 /* ldk_advance with its scalar arguments in one block (one foreign call with four pointers from Python:
  * kernel.py's ReducedKernel.advance): args = [t0, dt, outputs (0 or 1), t_out, the crank motion (t0, theta0,
- * omega0, alpha, jerk, jerk_rate, crackle, pop)]; res = [info (5), out (14)] */
+ * omega0, alpha, jerk, jerk_rate, crackle, pop), mean torque (0: computed, 1: not, 2: the step-mean torque
+ * alone, ldk_step_mean_torque of the step from z0 to z_out, into res[5])]; res = [info (5), out (14)] */
 int ldk_advance_block(const ldk_model *m, const double *args, const double *z0, double *z_out, double *res)
 {
+    if (args[12] == 2.0)
+        return ldk_step_mean_torque(m, args[0], args[1], z0, z_out, args[4], args[5], args[6], args[7], args[8],
+                                    args[9], args[10], args[11], res + 5);
     return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9], args[10],
-                       args[11], args[2] != 0.0, args[3], z_out, res, res + 5);
+                       args[11], args[2] != 0.0, args[12] == 0.0, args[3], z_out, res, res + 5);
 }

@@ -289,25 +289,32 @@ class ReducedKernel:
 
     def advancer(self, m: _Model):
         """ldk_advance for the integrator's view m (for_integrator) as a function advance(z0, t0, dt, motion,
-        t_out): the step of ``step`` with its step-mean crank torque and, at the last internal step (t_out [s]:
-        the time of the outputs; None: not), the outputs there: (status, z, passes, change, exponentials,
-        mean torque [N m] or None, extra or None), extra = a list of 13 floats: the 11 outputs (OUTPUT_KEYS),
-        the rocker's strain amplitude of the state at t_out ("instantaneous") and |q| of z. None where the
-        part failed (the caller computes it in Python). z0: float64 of shape (2 r,); t0, dt, t_out and the
-        motion's fields: floats; the motion a CrankMotion or a PolynomialCrankMotion (_jerks).
+        t_out, mean=True): the step of ``step`` with its step-mean crank torque (mean False: not computed, None
+        returned for it; a caller that needs it later gets the same number from advance.mean_torque) and, at the
+        last internal step (t_out [s]: the time of the outputs; None: not), the outputs
+        there: (status, z, passes, change, exponentials, mean torque [N m] or None, extra or None), extra = a
+        list of 13 floats: the 11 outputs (OUTPUT_KEYS), the rocker's strain amplitude of the state at t_out
+        ("instantaneous") and |q| of z. None where the part failed (the caller computes it in Python). z0:
+        float64 of shape (2 r,); t0, dt, t_out and the motion's fields: floats; the motion a CrankMotion or a
+        PolynomialCrankMotion (_jerks).
 
         One foreign call per step (ldk_advance_block): the scalars packed into one block, the results in one
-        array read by one tolist, the pointers prepared once (ctypes converts no argument per call)."""
+        array read by one tolist, the pointers prepared once (ctypes converts no argument per call).
+
+        advance.mean_torque(z0, z1, t0, dt, motion): the step-mean crank torque [N m] of the step from z0 to z1
+        (ldk_step_mean_torque, through the same block; its geometries through the angle cache: the numbers
+        advance computes with the step), None where it failed (the caller computes it in Python)."""
         z_in, z_out = self._z_in, self._z_out
-        args = (ctypes.c_double * 12)()
+        args = (ctypes.c_double * 13)()
         res = np.empty(5 + 3 + len(OUTPUT_KEYS))
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
         call, pack = prepared_call(self.lib.ldk_advance_block, pointers), struct.Struct("8d").pack_into
         pack_jerks, linear = struct.Struct("4d").pack_into, CrankMotion
         jerky = [False]    # args[8:12] hold a PolynomialCrankMotion's (jerk, jerk_rate, crackle, pop); else zeros
+        means = [True]     # True: args[12] is 0.0 (the mean torque computed); False: 1.0; None: 2.0 (mean_torque)
 
-        def advance(z0, t0, dt, motion, t_out):
+        def advance(z0, t0, dt, motion, t_out, mean=True):
             z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
             #                       the slice assignment less than np.copyto's dispatch)
             if t_out is None:
@@ -320,11 +327,29 @@ class ReducedKernel:
             elif jerky[0]:   # a CrankMotion after a polynomial one: its jerks are 0
                 pack_jerks(args, 64, 0.0, 0.0, 0.0, 0.0)
                 jerky[0] = False
+            if mean is not means[0]:
+                args[12] = 0.0 if mean else 1.0
+                means[0] = mean
             status = call()
             v = res.tolist()    # info (5), out (14)
             extra = v[6:] if (t_out is not None and v[4]) else None
             return status, z_out.copy(), int(v[0]), v[1], int(v[2]), (v[5] if v[3] else None), extra
 
+        def mean_torque(z0, z1, t0, dt, motion):
+            z_in[:] = z0
+            z_out[:] = z1
+            pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
+            if type(motion) is not linear:
+                pack_jerks(args, 64, motion.jerk, motion.jerk_rate, motion.crackle, motion.pop)
+                jerky[0] = True
+            elif jerky[0]:
+                pack_jerks(args, 64, 0.0, 0.0, 0.0, 0.0)
+                jerky[0] = False
+            args[12] = 2.0
+            means[0] = None
+            return float(res[5]) if call() == STATUS_OK else None
+
+        advance.mean_torque = mean_torque
         return advance
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):

@@ -205,6 +205,10 @@ class TableSlave(Fmi2Slave):
     #: what fmi2SetRealInputDerivatives takes, for its refusal of another variable (a slave taking
     #: higher orders says so)
     input_derivatives_taken: ClassVar[str] = "the first derivative"
+    #: outputs the slave class defines as properties (computed when read, e.g. after a step that left them to
+    #: be computed), each holding its value in the attribute "_" + name, as set and as the rollback snapshot
+    #: takes it (not computed for it: restored as it was)
+    computed_outputs: ClassVar[tuple[str, ...]] = ()
     author = "linkdamp contributors"
     license = "MIT"
 
@@ -220,7 +224,12 @@ class TableSlave(Fmi2Slave):
         self._by_vr: dict[int, Variable] = {}
         self._inputs, self._outputs = table.inputs, table.outputs  # the table is fixed: once, not per step
         self._output_names = tuple(v.name for v in self._outputs)
-        self._output_values = _values_of(self._output_names)   # the rollback snapshot of every step
+        computed = self.computed_outputs
+        for name in computed:
+            if name not in self._output_names or not isinstance(getattr(type(self), name, None), property):
+                raise TypeError(f"{table.model_name}: computed output {name} is no output with a property")
+        # the rollback snapshot of every step (a computed output's value as held)
+        self._output_values = _values_of(tuple("_" + n if n in computed else n for n in self._output_names))
         # (variable, lo, hi) of the Real outputs and of the inputs: the per-step range checks (_bounds)
         self._real_outputs = tuple(_bounds(v) for v in self._outputs if v.type == "Real")
         self._real_output_values = _values_of(tuple(v.name for v, _, _ in self._real_outputs))
@@ -230,7 +239,7 @@ class TableSlave(Fmi2Slave):
         self._get_lists: dict[tuple, tuple] = {}  # _get: (values of the names, an output or None, conversion)
         self._set_inputs: dict[tuple, tuple] = {}  # _set: (names, conversion) of lists of inputs only
         for v in table.variables:
-            if hasattr(self, v.name):
+            if v.name not in computed and hasattr(self, v.name):
                 raise TypeError(f"{table.model_name}: variable {v.name} shadows an attribute of the slave")
             setattr(self, v.name, v.start if v.start is not None else _PLACEHOLDER[v.type])
             var = _PYTHONFMU_TYPE[v.type](
