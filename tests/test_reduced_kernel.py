@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 
 import numpy as np
 import pytest
@@ -280,7 +281,9 @@ def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
     for path in fmu_paths.values():
         with zipfile.ZipFile(path) as z:
             source = z.read("resources/linkdamp/fourbar/_reduced_kernel.c")
-            name = f"_reduced_kernel-{hashlib.sha256(source + ' '.join(K.CFLAGS).encode()).hexdigest()[:16]}.so"
+            recipe = " ".join(K.CFLAGS) + (" | " + " ".join(K.AVX2_FLAGS) if K._x86_64() else "")
+            name = f"_reduced_kernel-{hashlib.sha256(source + recipe.encode()).hexdigest()[:16]}.so"
+            assert name == K.library_name(source)
             assert f"resources/linkdamp/fourbar/{name}" in z.namelist(), path.name
             assert source == K.SOURCE.read_bytes()
 
@@ -315,6 +318,39 @@ def test_the_build_without_vector_extensions_gives_the_same_bits(tmp_path):
             assert a[1] == b[1] and a[2] == b[2]
             z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
         assert isc._compiled[0].lib is scalar and a[2] is not None
+
+
+def test_the_avx2_variant_gives_the_sse2_bits():
+    """On x86-64 the library carries the kernel twice, as CFLAGS build it and with AVX2_FLAGS (no fused
+    multiply-add): where the processor has AVX2 the loaded library calls the second, and both give the same
+    bits: the steps (exponentials new and reused), step-mean torques and outputs along the ramp at 1 ms,
+    condensed and not, with and without the exponential's reuse."""
+    lib = K.load_library()
+    if lib is None or not lib._has("ldk_advance" + K.AVX2_SUFFIX):
+        pytest.skip("the library has no AVX2 variant (not x86-64, or no objcopy)")
+    sse2 = K.declare(K.KernelLibrary(lib._name, avx2=False))
+    avx2 = K.declare(K.KernelLibrary(lib._name, avx2=True))
+    assert not sse2.avx2 and avx2.avx2 == bool(lib.ldk_cpu_avx2())
+    if not avx2.avx2:
+        pytest.skip("this processor has no AVX2")
+    assert lib.avx2 or os.environ.get(K.ENV_VAR, "").lower() == "sse2"
+    for condense_above, reuse in ((None, 0.0), (1000.0, 0.0), (1000.0, 7e-3)):
+        models = [ReducedFourBarModel(kernel=True, condense_above=condense_above) for _ in range(2)]
+        for model, variant in zip(models, (sse2, avx2)):
+            model._kernel = K.ReducedKernel(model, variant)
+        ia, ib = (ReducedIntegrator(model, iteration="forcing", exponential_reuse=reuse) for model in models)
+        z = models[0].quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+        theta, prev, dt = 0.0, None, 1e-3
+        for k in range(200):
+            t = k * dt
+            w = ramp(t)
+            al = 0.0 if prev is None else (w - prev) / dt
+            motion = CrankMotion(t, theta, w, al)
+            a, b = (i.step_with_torque(z, t, dt, motion, t + dt) for i in (ia, ib))
+            assert np.array_equal(a[0].z, b[0].z) and a[0].passes == b[0].passes
+            assert a[1] == b[1] and a[2] == b[2]
+            z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
+        assert ib._compiled[0].lib is avx2 and ia._compiled[0].lib is sse2 and a[2] is not None
 
 
 def test_the_compiled_step_result_is_a_step_result():

@@ -43,6 +43,20 @@
 #include <stddef.h>
 #include <string.h>
 
+/* 1 if the processor has AVX2 (and the system saves its registers), else 0 (also where this is not x86 with GNU
+ * C). kernel.py builds this file twice into one library on x86-64, the second time with -mavx2 (its functions
+ * renamed ldk_*_avx2: the same operations in the same order, without fused multiply-adds, so the same bits),
+ * and calls those where this is 1. */
+int ldk_cpu_avx2(void)
+{
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") ? 1 : 0;
+#else
+    return 0;
+#endif
+}
+
 #define LDK_OK 0
 #define LDK_NOT_CONVERGED 1
 #define LDK_FAIL 2

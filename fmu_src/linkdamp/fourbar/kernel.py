@@ -16,8 +16,12 @@ gives the exact messages and exceptions.
 The library: ``_reduced_kernel-<hash>.so`` beside this module (the FMU ships it, built by
 build/build.py), else compiled once from the C source with the system's C compiler ($CC, cc,
 gcc or clang) into a cache folder ($LINKDAMP_KERNEL_CACHE, else the user's cache folder or the
-temporary folder); <hash> is that of the source and the compiler's options (CFLAGS), so a stale
-library is never loaded. If neither works, or the environment variable LINKDAMP_KERNEL is "python",
+temporary folder); <hash> is that of the source and the compiler's options (CFLAGS, AVX2_FLAGS), so a stale
+library is never loaded. On x86-64 the library carries the kernel twice: as CFLAGS build it (SSE2, every
+x86-64 processor) and with AVX2_FLAGS (the same operations in the same order, no fused multiply-add: the same
+bits in fewer instructions), the second's functions named ``ldk_*_avx2``; the loaded library calls those
+where the processor has AVX2 (``ldk_cpu_avx2``; the environment variable LINKDAMP_KERNEL=sse2 keeps the
+first). If neither works, or the environment variable LINKDAMP_KERNEL is "python",
 the models run the Python code and say why once on the "linkdamp" logger (warning; info for the
 explicit choice).
 """
@@ -28,6 +32,7 @@ import functools
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import struct
 import subprocess
@@ -41,7 +46,7 @@ from ..damping import ConstantLoss, ExponentialLoss, ParabolicLoss
 from ..kinematics import CrankMotion, PolynomialCrankMotion
 
 __all__ = ["ReducedKernel", "load_library", "declare", "library_name", "compile_library", "unsupported", "ENV_VAR",
-           "CACHE_VAR", "SOURCE", "CFLAGS", "COMPILED_MOTIONS"]
+           "CACHE_VAR", "SOURCE", "CFLAGS", "AVX2_FLAGS", "KernelLibrary", "COMPILED_MOTIONS"]
 
 #: the crank motions the compiled kernel evaluates (its crank_at: PolynomialCrankMotion.state's arithmetic)
 COMPILED_MOTIONS = (CrankMotion, PolynomialCrankMotion)
@@ -49,7 +54,7 @@ COMPILED_MOTIONS = (CrankMotion, PolynomialCrankMotion)
 log = logging.getLogger("linkdamp")
 
 SOURCE = Path(__file__).with_name("_reduced_kernel.c")
-ENV_VAR = "LINKDAMP_KERNEL"          # "python": do not use the compiled kernel
+ENV_VAR = "LINKDAMP_KERNEL"          # "python": do not use the compiled kernel; "sse2": not its AVX2 variant
 CACHE_VAR = "LINKDAMP_KERNEL_CACHE"  # folder for a library compiled at run time
 STATUS_OK, STATUS_NOT_CONVERGED = 0, 1
 OUTPUT_KEYS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
@@ -77,11 +82,25 @@ class _Model(ctypes.Structure):
 # operations), unrolled loops (fewer instructions in the short loops of the small matrices; the same
 # operations in the same order)
 CFLAGS = ("-O3", "-funroll-loops", "-std=c99", "-fPIC", "-shared")
+#: the options of the library's second build of the kernel on x86-64 (its functions renamed ldk_*_avx2): AVX2's
+#: three-operand instructions with unaligned memory operands, no fused multiply-add (-mfma is not given, and
+#: ISO C forbids contraction): each operation the same as in the SSE2 build
+AVX2_FLAGS = ("-mavx2",)
+AVX2_SUFFIX = "_avx2"
 
 
-def library_name() -> str:
-    """_reduced_kernel-<first 16 hex digits of the sha256 of the source and CFLAGS>.so."""
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()
+def _x86_64() -> bool:
+    return platform.machine().lower() in ("x86_64", "amd64")
+
+
+def _recipe() -> str:
+    return " ".join(CFLAGS) + (" | " + " ".join(AVX2_FLAGS) if _x86_64() else "")
+
+
+def library_name(source: bytes | None = None) -> str:
+    """_reduced_kernel-<first 16 hex digits of the sha256 of the source (default: SOURCE's) and the compiler's
+    options>.so."""
+    digest = hashlib.sha256((SOURCE.read_bytes() if source is None else source) + _recipe().encode()).hexdigest()
     return f"_reduced_kernel-{digest[:16]}.so"
 
 
@@ -103,9 +122,17 @@ def compile_library(out_dir: Path, defines: tuple = ()) -> Path:
     target = out_dir / (library_name() if not defines else f"_reduced_kernel-{'-'.join(defines)}.so")
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
+    dflags = [f"-D{d}" for d in defines]
     try:
-        run = subprocess.run([cc, *CFLAGS, *(f"-D{d}" for d in defines), "-o", tmp, str(SOURCE), "-lm"],
-                             capture_output=True, text=True)
+        extra = []
+        with tempfile.TemporaryDirectory(dir=out_dir) as work:
+            if _x86_64() and not defines:
+                try:
+                    extra = [_avx2_object(cc, Path(work))]
+                except RuntimeError as exc:     # the SSE2 build alone (the same bits, more instructions)
+                    log.info(f"linkdamp: the kernel's AVX2 variant is not built ({exc})")
+            run = subprocess.run([cc, *CFLAGS, *dflags, "-o", tmp, str(SOURCE), *extra, "-lm"],
+                                 capture_output=True, text=True)
         if run.returncode != 0:
             raise RuntimeError(f"{cc} failed on {SOURCE.name}: {run.stderr.strip()[:500]}")
         os.replace(tmp, target)
@@ -113,6 +140,55 @@ def compile_library(out_dir: Path, defines: tuple = ()) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
+
+
+def _avx2_object(cc: str, work: Path) -> str:
+    """SOURCE compiled with AVX2_FLAGS into an object whose defined global symbols (ldk_*) carry AVX2_SUFFIX."""
+    obj = work / "avx2.o"
+    flags = [f for f in CFLAGS if f != "-shared"]
+    run = subprocess.run([cc, *flags, *AVX2_FLAGS, "-c", "-o", str(obj), str(SOURCE)], capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"{cc} {' '.join(AVX2_FLAGS)} failed: {run.stderr.strip()[:300]}")
+    tools = [shutil.which(t) for t in ("nm", "objcopy")]
+    if None in tools:
+        raise RuntimeError("nm or objcopy not found")
+    run = subprocess.run([tools[0], "-g", "--defined-only", "-P", str(obj)], capture_output=True, text=True)
+    names = [line.split()[0] for line in run.stdout.splitlines() if line.split()[0].startswith("ldk_")]
+    if run.returncode != 0 or "ldk_advance" not in names:
+        raise RuntimeError(f"nm found no kernel functions in the AVX2 object: {run.stderr.strip()[:300]}")
+    run = subprocess.run([tools[1], *(f"--redefine-sym={n}={n}{AVX2_SUFFIX}" for n in names), str(obj)],
+                         capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"objcopy failed: {run.stderr.strip()[:300]}")
+    return str(obj)
+
+
+class KernelLibrary(ctypes.CDLL):
+    """The kernel's library (ctypes.CDLL): each function its AVX2 variant (the name with AVX2_SUFFIX) where the
+    library has one and ``avx2`` is true (default: where the processor has AVX2 and LINKDAMP_KERNEL is not
+    "sse2")."""
+
+    def __init__(self, path, avx2: bool | None = None):
+        super().__init__(str(path))
+        has = self._has("ldk_cpu_avx2") and self._has("ldk_advance" + AVX2_SUFFIX)
+        if avx2 is None:
+            avx2 = os.environ.get(ENV_VAR, "").strip().lower() != "sse2" and \
+                has and bool(ctypes.CDLL.__getitem__(self, "ldk_cpu_avx2")())
+        self.avx2 = bool(avx2 and has)
+
+    def _has(self, name: str) -> bool:
+        try:
+            ctypes.CDLL.__getitem__(self, name)
+            return True
+        except AttributeError:
+            return False
+
+    def __getitem__(self, name):
+        if isinstance(name, str) and getattr(self, "avx2", False) and self._has(name + AVX2_SUFFIX):
+            func = ctypes.CDLL.__getitem__(self, name + AVX2_SUFFIX)
+            func.__name__ = name
+            return func
+        return ctypes.CDLL.__getitem__(self, name)
 
 
 def _cache_dir() -> Path:
@@ -164,7 +240,7 @@ def load_library():
                 path = _cache_dir() / name
                 if not path.is_file():
                     path = compile_library(path.parent)
-            lib = declare(ctypes.CDLL(str(path)))
+            lib = declare(KernelLibrary(path))
         except (OSError, RuntimeError, AttributeError) as exc:
             lib, reason = None, str(exc)
     if lib is None:
