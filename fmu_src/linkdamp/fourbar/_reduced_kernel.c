@@ -139,23 +139,50 @@ static inline v2 v2_madd(v2 s, v2 a, v2 b) { v2 v = {s.x0 + a.x0 * b.x0, s.x1 + 
 static inline v2 v2_msub(v2 s, v2 a, v2 b) { v2 v = {s.x0 - a.x0 * b.x0, s.x1 - a.x1 * b.x1}; return v; }
 #endif
 
+/* Four doubles operated on together: one AVX register where the compiler targets AVX (the library's AVX2
+ * variant, kernel.py), else two pairs; the same lanes' operations, so the same bits either way. */
+#if defined(__GNUC__) && !defined(LDK_SCALAR_PAIRS) && defined(__AVX__)
+typedef double v4 __attribute__((vector_size(32)));
+static inline v4 v4_splat(double x) { v4 v = {x, x, x, x}; return v; }
+static inline v4 v4_load(const double *p) { v4 v; memcpy(&v, p, sizeof v); return v; }
+static inline void v4_store(double *p, v4 v) { memcpy(p, &v, sizeof v); }
+static inline v4 v4_add(v4 a, v4 b) { return a + b; }
+static inline v4 v4_mul(v4 a, v4 b) { return a * b; }
+static inline v4 v4_madd(v4 s, v4 a, v4 b) { return s + a * b; }
+static inline v4 v4_msub(v4 s, v4 a, v4 b) { return s - a * b; }
+#else
+typedef struct { v2 lo, hi; } v4;
+static inline v4 v4_splat(double x) { v4 v = {v2_splat(x), v2_splat(x)}; return v; }
+static inline v4 v4_load(const double *p) { v4 v = {v2_load(p), v2_load(p + 2)}; return v; }
+static inline void v4_store(double *p, v4 v) { v2_store(p, v.lo); v2_store(p + 2, v.hi); }
+static inline v4 v4_add(v4 a, v4 b) { v4 v = {v2_add(a.lo, b.lo), v2_add(a.hi, b.hi)}; return v; }
+static inline v4 v4_mul(v4 a, v4 b) { v4 v = {v2_mul(a.lo, b.lo), v2_mul(a.hi, b.hi)}; return v; }
+static inline v4 v4_madd(v4 s, v4 a, v4 b) { v4 v = {v2_madd(s.lo, a.lo, b.lo), v2_madd(s.hi, a.hi, b.hi)}; return v; }
+static inline v4 v4_msub(v4 s, v4 a, v4 b) { v4 v = {v2_msub(s.lo, a.lo, b.lo), v2_msub(s.hi, a.hi, b.hi)}; return v; }
+#endif
+
 /* y = x a (y (n,), a k x n of row stride lda, x[i incx] the i-th of x): each y_j = x_0 a_0j + x_1 a_1j + ...
- * summed in the order of the rows from 0.0, eight (then two, one) columns in registers; for a symmetric a
+ * summed in the order of the rows from 0.0, eight (then four, two, one) columns in registers; for a symmetric a
  * (its mirrored entries equal, as the assembled M, K, C_lin) the same bits as matvec(n, n, a, x, y) */
 static void rows_sum(int n, int k, int lda, const double *restrict x, int incx, const double *restrict a,
                      double *restrict y)
 {
     int j = 0;
     for (; j + 8 <= n; j += 8) {
-        const v2 z = v2_splat(0.0);
-        v2 s0 = z, s1 = z, s2 = z, s3 = z;
+        const v4 z = v4_splat(0.0);
+        v4 s0 = z, s1 = z;
         for (int i = 0; i < k; i++) {
             const double *ai = a + (size_t)i * lda + j;
-            const v2 xi = v2_splat(x[(size_t)i * incx]);
-            s0 = v2_madd(s0, xi, v2_load(ai)); s1 = v2_madd(s1, xi, v2_load(ai + 2));
-            s2 = v2_madd(s2, xi, v2_load(ai + 4)); s3 = v2_madd(s3, xi, v2_load(ai + 6));
+            const v4 xi = v4_splat(x[(size_t)i * incx]);
+            s0 = v4_madd(s0, xi, v4_load(ai)); s1 = v4_madd(s1, xi, v4_load(ai + 4));
         }
-        v2_store(y + j, s0); v2_store(y + j + 2, s1); v2_store(y + j + 4, s2); v2_store(y + j + 6, s3);
+        v4_store(y + j, s0); v4_store(y + j + 4, s1);
+    }
+    if (j + 4 <= n) {
+        v4 s0 = v4_splat(0.0);
+        for (int i = 0; i < k; i++) s0 = v4_madd(s0, v4_splat(x[(size_t)i * incx]), v4_load(a + (size_t)i * lda + j));
+        v4_store(y + j, s0);
+        j += 4;
     }
     for (; j + 2 <= n; j += 2) {
         v2 s0 = v2_splat(0.0);
@@ -171,7 +198,7 @@ static void rows_sum(int n, int k, int lda, const double *restrict x, int incx, 
 
 /* y_i = x_i a for the m rows i of x (row i: x[i ldx + l incx], l < k), a k x n of row stride lda, y m x n of
  * row stride ldy: each y_ij = x_i0 a_0j + x_i1 a_1j + ... summed in the order of l from 0.0 (the bits of
- * rows_sum on each row), two rows and eight (then two, one) columns at a time in registers */
+ * rows_sum on each row), two rows and eight (then four, two, one) columns at a time in registers */
 static void rows_times(int m, int n, int k, const double *restrict x, int ldx, int incx, const double *restrict a,
                        int lda, double *restrict y, int ldy)
 {
@@ -181,19 +208,26 @@ static void rows_times(int m, int n, int k, const double *restrict x, int ldx, i
         double *y0 = y + (size_t)i * ldy, *y1 = y0 + ldy;
         int j = 0;
         for (; j + 8 <= n; j += 8) {
-            const v2 z = v2_splat(0.0);
-            v2 s00 = z, s01 = z, s02 = z, s03 = z, s10 = z, s11 = z, s12 = z, s13 = z;
+            const v4 z = v4_splat(0.0);
+            v4 s00 = z, s01 = z, s10 = z, s11 = z;
             for (int l = 0; l < k; l++) {
                 const double *al = a + (size_t)l * lda + j;
-                const v2 u0 = v2_splat(x0[(size_t)l * incx]), u1 = v2_splat(x1[(size_t)l * incx]);
-                const v2 b0 = v2_load(al), b1 = v2_load(al + 2), b2 = v2_load(al + 4), b3 = v2_load(al + 6);
-                s00 = v2_madd(s00, u0, b0); s01 = v2_madd(s01, u0, b1);
-                s02 = v2_madd(s02, u0, b2); s03 = v2_madd(s03, u0, b3);
-                s10 = v2_madd(s10, u1, b0); s11 = v2_madd(s11, u1, b1);
-                s12 = v2_madd(s12, u1, b2); s13 = v2_madd(s13, u1, b3);
+                const v4 u0 = v4_splat(x0[(size_t)l * incx]), u1 = v4_splat(x1[(size_t)l * incx]);
+                const v4 b0 = v4_load(al), b1 = v4_load(al + 4);
+                s00 = v4_madd(s00, u0, b0); s01 = v4_madd(s01, u0, b1);
+                s10 = v4_madd(s10, u1, b0); s11 = v4_madd(s11, u1, b1);
             }
-            v2_store(y0 + j, s00); v2_store(y0 + j + 2, s01); v2_store(y0 + j + 4, s02); v2_store(y0 + j + 6, s03);
-            v2_store(y1 + j, s10); v2_store(y1 + j + 2, s11); v2_store(y1 + j + 4, s12); v2_store(y1 + j + 6, s13);
+            v4_store(y0 + j, s00); v4_store(y0 + j + 4, s01);
+            v4_store(y1 + j, s10); v4_store(y1 + j + 4, s11);
+        }
+        if (j + 4 <= n) {
+            v4 s0 = v4_splat(0.0), s1 = s0;
+            for (int l = 0; l < k; l++) {
+                const v4 b = v4_load(a + (size_t)l * lda + j);
+                s0 = v4_madd(s0, v4_splat(x0[(size_t)l * incx]), b); s1 = v4_madd(s1, v4_splat(x1[(size_t)l * incx]), b);
+            }
+            v4_store(y0 + j, s0); v4_store(y1 + j, s1);
+            j += 4;
         }
         for (; j + 2 <= n; j += 2) {
             v2 s0 = v2_splat(0.0), s1 = s0;
@@ -306,29 +340,27 @@ static void matvec(int m, int n, const double *restrict a, const double *restric
 
 static void vecmat(int m, int n, int lda, const double *restrict x, const double *restrict a, double *restrict y)
 {   /* y = x a, a m x n (row stride lda), y (n,): y_j = 0 + ((x_0 a_0j + x_1 a_1j) + (x_2 a_2j + x_3 a_3j)) + ...
-     * over groups of four rows, then + x_i a_ij for the last rows; eight (then two, one) columns of y at a
+     * over groups of four rows, then + x_i a_ij for the last rows; eight (then one) columns of y at a
      * time in registers */
     int j = 0;
     for (; j + 8 <= n; j += 8) {
-        const v2 z = v2_splat(0.0);
-        v2 s0 = z, s1 = z, s2 = z, s3 = z;
+        const v4 z = v4_splat(0.0);
+        v4 s0 = z, s1 = z;
         int i = 0;
         for (; i + 4 <= m; i += 4) {
             const double *a0 = a + (size_t)i * lda + j, *a1 = a0 + lda, *a2 = a1 + lda, *a3 = a2 + lda;
-            const v2 x0 = v2_splat(x[i]), x1 = v2_splat(x[i + 1]), x2 = v2_splat(x[i + 2]), x3 = v2_splat(x[i + 3]);
-#define LDK_GROUP(c) v2_add(v2_add(v2_mul(x0, v2_load(a0 + (c))), v2_mul(x1, v2_load(a1 + (c)))), \
-                             v2_add(v2_mul(x2, v2_load(a2 + (c))), v2_mul(x3, v2_load(a3 + (c)))))
-            s0 = v2_add(s0, LDK_GROUP(0)); s1 = v2_add(s1, LDK_GROUP(2));
-            s2 = v2_add(s2, LDK_GROUP(4)); s3 = v2_add(s3, LDK_GROUP(6));
+            const v4 x0 = v4_splat(x[i]), x1 = v4_splat(x[i + 1]), x2 = v4_splat(x[i + 2]), x3 = v4_splat(x[i + 3]);
+#define LDK_GROUP(c) v4_add(v4_add(v4_mul(x0, v4_load(a0 + (c))), v4_mul(x1, v4_load(a1 + (c)))), \
+                             v4_add(v4_mul(x2, v4_load(a2 + (c))), v4_mul(x3, v4_load(a3 + (c)))))
+            s0 = v4_add(s0, LDK_GROUP(0)); s1 = v4_add(s1, LDK_GROUP(4));
 #undef LDK_GROUP
         }
         for (; i < m; i++) {
             const double *ai = a + (size_t)i * lda + j;
-            const v2 xi = v2_splat(x[i]);
-            s0 = v2_madd(s0, xi, v2_load(ai)); s1 = v2_madd(s1, xi, v2_load(ai + 2));
-            s2 = v2_madd(s2, xi, v2_load(ai + 4)); s3 = v2_madd(s3, xi, v2_load(ai + 6));
+            const v4 xi = v4_splat(x[i]);
+            s0 = v4_madd(s0, xi, v4_load(ai)); s1 = v4_madd(s1, xi, v4_load(ai + 4));
         }
-        v2_store(y + j, s0); v2_store(y + j + 2, s1); v2_store(y + j + 4, s2); v2_store(y + j + 6, s3);
+        v4_store(y + j, s0); v4_store(y + j + 4, s1);
     }
     for (; j < n; j++) {
         double s0 = 0.0;
@@ -341,6 +373,17 @@ static void vecmat(int m, int n, int lda, const double *restrict x, const double
         for (; i < m; i++) s0 += x[i] * a[(size_t)i * lda + j];
         y[j] = s0;
     }
+}
+
+/* y_j -= f x_j for j0 <= j < n: each entry its own multiply and subtract (any grouping of the entries gives the
+ * same bits), four, then two, then one at a time */
+static inline void row_msub(double *restrict y, double f, const double *restrict x, int j0, int n)
+{
+    int j = j0;
+    const v4 f4 = v4_splat(f);
+    for (; j + 4 <= n; j += 4) v4_store(y + j, v4_msub(v4_load(y + j), f4, v4_load(x + j)));
+    if (j + 2 <= n) { v2_store(y + j, v2_msub(v2_load(y + j), v2_splat(f), v2_load(x + j))); j += 2; }
+    if (j < n) y[j] -= f * x[j];
 }
 
 static int lu(int n, double *a, int *piv)
@@ -360,34 +403,11 @@ static int lu(int n, double *a, int *piv)
             }
         const double inv = 1.0 / a[(size_t)k * n + k];
         const double *restrict ak = a + (size_t)k * n;
-        const int j0 = k + 1 + ((n - k - 1) & 1);     /* the first entry alone if their count is odd, then pairs */
-        int i = k + 1;
-        for (; i + 2 <= n; i += 2) {      /* two rows per sweep of row k where both multipliers are not 0 */
-            double *restrict a0 = a + (size_t)i * n, *restrict a1 = a0 + n;
-            const double f0 = a0[k] * inv, f1 = a1[k] * inv;
-            a0[k] = f0; a1[k] = f1;
-            if (f0 != 0.0 && f1 != 0.0) {
-                if (j0 > k + 1) { const double u = ak[k + 1]; a0[k + 1] -= f0 * u; a1[k + 1] -= f1 * u; }
-                const v2 g0 = v2_splat(f0), g1 = v2_splat(f1);
-                for (int j = j0; j < n; j += 2) {
-                    const v2 u = v2_load(ak + j);
-                    v2_store(a0 + j, v2_msub(v2_load(a0 + j), g0, u));
-                    v2_store(a1 + j, v2_msub(v2_load(a1 + j), g1, u));
-                }
-            } else {
-                if (f0 != 0.0) for (int j = k + 1; j < n; j++) a0[j] -= f0 * ak[j];
-                if (f1 != 0.0) for (int j = k + 1; j < n; j++) a1[j] -= f1 * ak[j];
-            }
-        }
-        for (; i < n; i++) {
+        for (int i = k + 1; i < n; i++) {      /* the rows whose multiplier is not 0 */
             double *restrict ai = a + (size_t)i * n;
             const double f = ai[k] * inv;
             ai[k] = f;
-            if (f != 0.0) {
-                if (j0 > k + 1) ai[k + 1] -= f * ak[k + 1];
-                const v2 fv = v2_splat(f);
-                for (int j = j0; j < n; j += 2) v2_store(ai + j, v2_msub(v2_load(ai + j), fv, v2_load(ak + j)));
-            }
+            if (f != 0.0) row_msub(ai, f, ak, k + 1, n);
         }
     }
     return 1;
@@ -404,18 +424,20 @@ static int lu(int n, double *a, int *piv)
  * a_ik that are 0 skipped (lu_solve) */
 LDK_ALWAYS_INLINE void solve_block(const int width, int k0, int k1, const double *restrict ai,
                                    const double *restrict bj, int nrhs, double *restrict bij)
-{
-    v2 s[5];
-    for (int c = 0; c < width / 2; c++) s[c] = v2_load(bij + 2 * c);
+{   /* the first 8 columns as two v4, the last two of ten as a v2 */
+    v4 s0 = v4_load(bij), s1 = v4_load(bij + 4);
+    v2 s2 = width == 10 ? v2_load(bij + 8) : v2_splat(0.0);
     for (int k = k0; k < k1; k++) {
         const double f = ai[k];
         if (f != 0.0) {
             const double *bk = bj + (size_t)k * nrhs;
-            const v2 fv = v2_splat(f);
-            for (int c = 0; c < width / 2; c++) s[c] = v2_msub(s[c], fv, v2_load(bk + 2 * c));
+            const v4 fv = v4_splat(f);
+            s0 = v4_msub(s0, fv, v4_load(bk)); s1 = v4_msub(s1, fv, v4_load(bk + 4));
+            if (width == 10) s2 = v2_msub(s2, v2_splat(f), v2_load(bk + 8));
         }
     }
-    for (int c = 0; c < width / 2; c++) v2_store(bij + 2 * c, s[c]);
+    v4_store(bij, s0); v4_store(bij + 4, s1);
+    if (width == 10) v2_store(bij + 8, s2);
 }
 
 static void lu_solve(int n, const double *a, const int *piv, double *b, int nrhs)
@@ -689,15 +711,14 @@ static int geometry(const ldk_model *m, double theta, double w, double al, geo_t
         for (int e = 0; e < 2 * N; e++) ge[e] = m->g_turns[e] ? Ge + (size_t)e * np : m->TG + (size_t)e * 9 * np;
         int t = 0;          /* acc_t = 0 + N_0 G_0,t + N_1 G_1,t + ..., eight (then one) entries in registers */
         for (; t + 8 <= np; t += 8) {
-            const v2 z = v2_splat(0.0);
-            v2 s0 = z, s1 = z, s2 = z, s3 = z;
+            const v4 z = v4_splat(0.0);
+            v4 s0 = z, s1 = z;
             for (int e = 0; e < 2 * N; e++) {
-                const v2 ne = v2_splat(g->axial[e]);
+                const v4 ne = v4_splat(g->axial[e]);
                 const double *gt = ge[e] + t;
-                s0 = v2_madd(s0, ne, v2_load(gt)); s1 = v2_madd(s1, ne, v2_load(gt + 2));
-                s2 = v2_madd(s2, ne, v2_load(gt + 4)); s3 = v2_madd(s3, ne, v2_load(gt + 6));
+                s0 = v4_madd(s0, ne, v4_load(gt)); s1 = v4_madd(s1, ne, v4_load(gt + 4));
             }
-            v2_store(acc + t, s0); v2_store(acc + t + 2, s1); v2_store(acc + t + 4, s2); v2_store(acc + t + 6, s3);
+            v4_store(acc + t, s0); v4_store(acc + t + 4, s1);
         }
         for (; t < np; t++) {
             double s0 = 0.0;
@@ -735,28 +756,62 @@ static int m_lu(const ldk_model *m, const geo_t *g, const double **a, const int 
     return s[21] == 1.0;
 }
 
-/* the Cholesky factor U of the symmetric a = U^T U (n x n, in place: U in the upper triangle, by rows: u_jj =
- * sqrt(a_jj), u_jk = a_jk / u_jj, then the rows below updated, a_ik -= u_ji u_jk for i > j, k >= i; the lower
- * triangle is left as it was); 0 if a is not positive definite (or not finite). Half the operations of lu,
- * for the mass and stiffness matrices (symmetric positive definite) */
+/* the Cholesky factor U of the symmetric a = U^T U (n x n, in place: U in the upper triangle, by rows: row j's
+ * a_jk (k >= j) less u_ij u_ik for the rows i < j above in ascending order (those with u_ij not 0), then u_jj =
+ * sqrt(a_jj), u_jk = a_jk / u_jj; the lower triangle is left as it was); 0 if a is not positive definite (or not
+ * finite). Each entry's operations those of the right-looking form (row j scaled, then subtracted from the rows
+ * below), in the same order; here a row's sums stay in registers, eight, four, two, one columns at a time. Half
+ * the operations of lu, for the mass and stiffness matrices (symmetric positive definite) */
 static int chol(int n, double *a)
 {
     for (int j = 0; j < n; j++) {
         double *restrict aj = a + (size_t)j * n;
+        int k = j;
+        for (; k + 8 <= n; k += 8) {
+            v4 s0 = v4_load(aj + k), s1 = v4_load(aj + k + 4);
+            for (int i = 0; i < j; i++) {
+                const double *ui = a + (size_t)i * n;
+                const double f = ui[j];
+                if (f != 0.0) {
+                    const v4 fv = v4_splat(f);
+                    s0 = v4_msub(s0, fv, v4_load(ui + k)); s1 = v4_msub(s1, fv, v4_load(ui + k + 4));
+                }
+            }
+            v4_store(aj + k, s0); v4_store(aj + k + 4, s1);
+        }
+        if (k + 4 <= n) {
+            v4 s0 = v4_load(aj + k);
+            for (int i = 0; i < j; i++) {
+                const double *ui = a + (size_t)i * n;
+                const double f = ui[j];
+                if (f != 0.0) s0 = v4_msub(s0, v4_splat(f), v4_load(ui + k));
+            }
+            v4_store(aj + k, s0);
+            k += 4;
+        }
+        if (k + 2 <= n) {
+            v2 s0 = v2_load(aj + k);
+            for (int i = 0; i < j; i++) {
+                const double *ui = a + (size_t)i * n;
+                const double f = ui[j];
+                if (f != 0.0) s0 = v2_msub(s0, v2_splat(f), v2_load(ui + k));
+            }
+            v2_store(aj + k, s0);
+            k += 2;
+        }
+        if (k < n) {
+            double s0 = aj[k];
+            for (int i = 0; i < j; i++) {
+                const double f = a[(size_t)i * n + j];
+                if (f != 0.0) s0 -= f * a[(size_t)i * n + k];
+            }
+            aj[k] = s0;
+        }
         const double djj = aj[j];
         if (!(djj > 0.0) || !isfinite(djj)) return 0;
         const double ujj = sqrt(djj), inv = 1.0 / ujj;
         aj[j] = ujj;
-        for (int k = j + 1; k < n; k++) aj[k] *= inv;
-        for (int i = j + 1; i < n; i++) {
-            double *restrict ai = a + (size_t)i * n;
-            const double f = aj[i];
-            if (f == 0.0) continue;
-            int k = i;
-            if ((n - i) & 1) { ai[k] -= f * aj[k]; k++; }        /* the first alone if their count is odd */
-            const v2 fv = v2_splat(f);
-            for (; k < n; k += 2) v2_store(ai + k, v2_msub(v2_load(ai + k), fv, v2_load(aj + k)));
-        }
+        for (k = j + 1; k < n; k++) aj[k] *= inv;
     }
     return 1;
 }
@@ -769,7 +824,7 @@ static void chol_solve(int n, const double *u, double *b)
         const double *ui = u + (size_t)i * n;
         const double y = b[i] / ui[i];
         b[i] = y;
-        for (int k = i + 1; k < n; k++) b[k] -= ui[k] * y;
+        row_msub(b, y, ui, i + 1, n);       /* b_k -= y u_ik: the product's factors commute */
     }
     for (int i = n - 1; i >= 0; i--) {
         const double *ui = u + (size_t)i * n;
