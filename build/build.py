@@ -24,6 +24,11 @@ DampedCantilever, DcMotor):
    (fmu_src/linkdamp/fourbar/_reduced_kernel.c, linkdamp.fourbar.kernel) as
    resources/linkdamp/fourbar/_reduced_kernel-<hash>.so in every FMU (the
    package stays identical in all of them): the FMU needs no compiler at run time.
+   Where the model's reference run (step 2) computed start-up tables of its default
+   model (linkdamp.fourbar.startup: omega's grid, the axial forces' interpolant, the
+   Ritz basis), they go beside that module as
+   resources/linkdamp/fourbar/startup_tables.npz: an instance with the default
+   parameters takes them instead of computing them again (the same bits).
 4. Validation: fmpy.validation.validate_fmu must report nothing and
    fmu-manipulation-toolbox's `fmutool -check` no error; otherwise the build
    fails (exit status 1) and says why.
@@ -35,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import io
 import subprocess
 import sys
 import tempfile
@@ -58,6 +64,7 @@ import mdpatch
 import native
 import reference
 from harness.ssp.pack import SspPackError, pack_ssp
+from linkdamp.fourbar import startup
 from linkdamp.fourbar.kernel import compile_library
 
 BRIDGE_NOTE = ("binaries/linux64 holds the linkdamp binaries, compiled at build time in place of "
@@ -95,8 +102,10 @@ def pythonfmu_build(script: Path, dest: Path) -> Path:
 
 
 def repack(generated: Path, out: Path, table, binary: "native.Binaries | None", ref_csv: str,
-           record: str | None = None, kernel: Path | None = None) -> None:
-    """Step 3: new modelDescription, documentation and (unless None) our binaries and Python record."""
+           record: str | None = None, kernel: Path | None = None, tables: dict | None = None) -> None:
+    """Step 3: new modelDescription, documentation and (unless None) our binaries and Python record; the
+    start-up tables of its default model (`tables`, {key: array} of linkdamp.fourbar.startup) beside that
+    module, where there are any."""
     model = table.model_name
     with zipfile.ZipFile(generated) as zin:
         md = mdpatch.model_description(table, zin.read("modelDescription.xml"))
@@ -119,6 +128,10 @@ def repack(generated: Path, out: Path, table, binary: "native.Binaries | None", 
                 zout.writestr(f"resources/{native.GUID_NAME}", mdpatch_guid(md) + "\n")
             if kernel is not None:
                 zout.write(kernel, f"resources/linkdamp/fourbar/{kernel.name}")
+            if tables:
+                buf = io.BytesIO()
+                startup.write(buf, tables)
+                zout.writestr(f"resources/linkdamp/fourbar/{startup.TABLES_NAME}", buf.getvalue())
             note = BRIDGE_NOTE if binary is not None else ORIGINAL_NOTE
             zout.writestr("documentation/index.html", fmudoc.index_html(table, note))
             zout.writestr(f"documentation/{model}_ref.csv", ref_csv)
@@ -156,9 +169,10 @@ def build_model(table, out_dir: Path, work: Path, binary: "native.Binaries | Non
     dest.mkdir()
     generated = pythonfmu_build(script, dest)
     slave_class = getattr(_load_slave(script), model)
-    ref_csv = reference.to_csv(reference.simulate_slave(slave_class, table))
+    with startup.record() as tables:   # the tables its default model computes (linkdamp.fourbar.startup)
+        ref_csv = reference.to_csv(reference.simulate_slave(slave_class, table))
     out = out_dir / f"{model}.fmu"
-    repack(generated, out, table, binary, ref_csv, record, kernel)
+    repack(generated, out, table, binary, ref_csv, record, kernel, tables)
     problems = validate(out)
     if problems:
         raise BuildError(f"{out.name} is not valid:\n  " + "\n  ".join(problems))

@@ -77,6 +77,7 @@ from ..damping import ConstantLoss
 from ..element import GAUSS_W
 from ..integrator import ExponentialIntegrator, StepResult, iterate_passes, not_converged, step_arguments
 from . import kernel as _kernel
+from . import startup as _startup
 from .loads import OMEGA_GRID
 from ..pade import DEFAULT_PADE_DELTA, _pade_coefficients, pade_order
 from .model import FourBarModel, _motion
@@ -114,6 +115,17 @@ SAME_STEP = 1e-9
 BASIS_TOLERANCE = 1e-10
 
 
+def _check_basis_arguments(n: int, r, angles, modes_per_angle) -> None:
+    """ValueError naming the argument of ritz_basis (for a model of n DOFs) that is out of its range."""
+    if isinstance(angles, bool) or not isinstance(angles, (int, np.integer)) or angles < 1:
+        raise ValueError(f"angles must be an integer >= 1, got {angles!r}")
+    if (isinstance(modes_per_angle, bool) or not isinstance(modes_per_angle, (int, np.integer))
+            or not 0 <= modes_per_angle <= n):
+        raise ValueError(f"modes_per_angle must be an integer in 0..{n}, got {modes_per_angle!r}")
+    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1):
+        raise ValueError(f"the basis size r must be an integer >= 1 (capped at the basis rank), got {r!r}")
+
+
 def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, modes_per_angle: int = 4,
                tol: float = BASIS_TOLERANCE) -> np.ndarray:
     """Constant Ritz basis Phi, shape (n_dof, r), of a FourBarModel (module docstring).
@@ -126,13 +138,7 @@ def ritz_basis(model: FourBarModel, r: int | None = None, *, angles: int = 8, mo
     at r columns (None: all; r is capped at the rank found). Phi^T M_mean Phi = I.
     """
     n = model.n_dof
-    if isinstance(angles, bool) or not isinstance(angles, (int, np.integer)) or angles < 1:
-        raise ValueError(f"angles must be an integer >= 1, got {angles!r}")
-    if (isinstance(modes_per_angle, bool) or not isinstance(modes_per_angle, (int, np.integer))
-            or not 0 <= modes_per_angle <= n):
-        raise ValueError(f"modes_per_angle must be an integer in 0..{n}, got {modes_per_angle!r}")
-    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1):
-        raise ValueError(f"the basis size r must be an integer >= 1 (capped at the basis rank), got {r!r}")
+    _check_basis_arguments(n, r, angles, modes_per_angle)
     statics, modes, masses = [], [], []
     for theta in 2.0 * math.pi * np.arange(angles) / angles:
         cfg = model._build_config(float(theta))
@@ -216,17 +222,18 @@ class ReducedFourBarModel:
 
     def __init__(self, params=None, r: int | None = DEFAULT_BASIS_SIZE, *, angles: int = 8, modes_per_angle: int = 4,
                  tol: float = BASIS_TOLERANCE, axial_force: str = "kinetostatic", kernel: bool | None = None,
-                 condense_above: float | None = None):
+                 condense_above: float | None = None, startup_tables: bool = True):
         full = self.full = FourBarModel(params, axial_force=axial_force)
+        # the tables computed from the parameters alone: from the start-up tables where they hold them (an
+        # FMU's default parameters, linkdamp.fourbar.startup), else computed (and recorded there)
+        use = bool(startup_tables)
         self.params, self.geometry, self.law, self.reading = full.params, full.geometry, full.law, full.reading
         self.axial_force = axial_force
         self.coupler, self.rocker, self.n_el = full.coupler, full.rocker, full.n_el
         self.state_dependent = full.state_dependent
         self._stiffening, self._elastic_axial = full._stiffening, full._elastic_axial
         self._rocker_linear = isinstance(self.law, ConstantLoss)
-        Phi = ritz_basis(full, r, angles=angles, modes_per_angle=modes_per_angle, tol=tol)
-        r_ = Phi.shape[1]
-        self.condense_above, self.condensed, self.basis_frequencies = None, 0, None
+        _check_basis_arguments(full.n_dof, r, angles, modes_per_angle)
         if condense_above is not None:
             if (isinstance(condense_above, bool) or not isinstance(condense_above, (int, float, np.floating))
                     or not (math.isfinite(condense_above) and condense_above > 0.0)):
@@ -235,9 +242,25 @@ class ReducedFourBarModel:
             if axial_force == "elastic":
                 raise ValueError("condense_above needs a stiffness of the crank state alone: axial_force "
                                  "'kinetostatic', got 'elastic'")
-            V, freq = self._mean_modes(full, Phi, angles)
+        # the basis (rotated to its mean modes where condensed; the condensation's frequency only splits it)
+        rotated = condense_above is not None
+        basis_inputs = dict(r=r, angles=angles, modes_per_angle=modes_per_angle, tol=tol, axial_force=axial_force,
+                            rotated=rotated)
+        keys = {name: _startup.key(name, full.params, **basis_inputs) for name in ("basis", "basis_frequencies")}
+        Phi = _startup.lookup(keys["basis"]) if use else None
+        freq = _startup.lookup(keys["basis_frequencies"]) if use and rotated else None
+        if (Phi is None or Phi.ndim != 2 or Phi.shape[0] != full.n_dof
+                or (rotated and (freq is None or freq.shape != (Phi.shape[1],)))):
+            Phi = ritz_basis(full, r, angles=angles, modes_per_angle=modes_per_angle, tol=tol)
+            if rotated:
+                V, freq = self._mean_modes(full, Phi, angles)
+                Phi = Phi @ V
+                _startup.computed(keys["basis_frequencies"], freq)
+            _startup.computed(keys["basis"], Phi)
+        r_ = Phi.shape[1]
+        self.condense_above, self.condensed, self.basis_frequencies = None, 0, None
+        if rotated:
             nc = min(int(np.sum(freq > condense_above)), r_ - 1)     # the slowest direction stays dynamic
-            Phi = Phi @ V
             self.condense_above, self.condensed, self.basis_frequencies = float(condense_above), nc, freq
         self.basis = Phi
         self.n_dof = r_
@@ -270,9 +293,25 @@ class ReducedFourBarModel:
         # element axial forces of the state (axial_force="elastic"): N = (a @ DP) q per link
         self._DP = [np.einsum("en,inr->ier", self._axial_rows(lk_), Pl).reshape(3, -1) for Pl, lk_ in zip(P, links)]
         # omega of Eq. (9): the full model's grid values
-        self._omega_nodes = (None if p.omega is not None else
-                             np.array([full._omega_node(i) for i in range(OMEGA_GRID)]))
-        self._axial_fourier = self._axial_interpolant() if (self._stiffening and not self._elastic_axial) else None
+        self._omega_nodes = None
+        if p.omega is None:
+            key = _startup.key("omega_nodes", full.params, grid=OMEGA_GRID, axial_force=axial_force)
+            nodes = _startup.lookup(key) if use else None
+            if nodes is None or nodes.shape != (OMEGA_GRID,):
+                nodes = np.array([full._omega_node(i) for i in range(OMEGA_GRID)])
+                _startup.computed(key, nodes)
+            else:   # the full model's grid values are these too (FourBarModel._omega_node: each once)
+                full._omega_nodes.update((i, float(w)) for i, w in enumerate(nodes))
+            self._omega_nodes = nodes
+        self._harmonics = np.arange(1, AXIAL_SAMPLES // 2, dtype=float)
+        self._axial_fourier = None
+        if self._stiffening and not self._elastic_axial:
+            key = _startup.key("axial_fourier", full.params, samples=AXIAL_SAMPLES, axial_force=axial_force)
+            coef = _startup.lookup(key) if use else None
+            if coef is None or coef.shape != (AXIAL_SAMPLES - 1, 4 * self.n_el):
+                coef = self._axial_interpolant()
+                _startup.computed(key, coef)
+            self._axial_fourier = coef
         # one product per crank state: [aa_c, aa_r] @ [TM | TK | TC] -> M_r, K_e,r, omega C_lin, with the
         # equal products of aa (a_i a_j = a_j a_i) summed and the constant ones (a_0 a_0 = 1) of both links
         # and the lumped mass in _mkc0: _mkc0 + _products(a) @ _T_mkc (_FOLD: the rows of aa summed)
@@ -340,7 +379,6 @@ class ReducedFourBarModel:
         coef[0] = c[0].real
         coef[1:K + 1] = 2.0 * c[1:K + 1].real                        # cos k theta
         coef[K + 1:] = -2.0 * c[1:K + 1].imag                        # sin k theta
-        self._harmonics = np.arange(1, K + 1, dtype=float)
         return coef.reshape(2 * K + 1, -1)
 
     def _output_tensor(self, Pl, lk, torque: bool) -> np.ndarray:
