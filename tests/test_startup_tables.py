@@ -56,7 +56,8 @@ def _steps(model, n=40, dt=1e-3):
 @pytest.mark.parametrize("condense", [DEFAULT_CONDENSATION, None])
 def test_model_from_tables_is_the_computed_one(tables_file, condense):
     computed_model, tables = _built(condense_above=condense)
-    assert len(tables) == (4 if condense else 3)   # the basis (and its frequencies), omega's grid, the axial forces
+    # the basis (and its frequencies), omega's grid, the axial forces, the two links' output tensors
+    assert len(tables) == (6 if condense else 5)
     startup.write(tables_file, tables)
     startup.reset()
     model, computed = _built(condense_above=condense)
@@ -66,6 +67,7 @@ def test_model_from_tables_is_the_computed_one(tables_file, condense):
         assert (a is None) == (b is None), name
         if a is not None:
             assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert all(np.array_equal(a, b) for a, b in zip(model._out, computed_model._out)) and len(model._out) == 2
     assert model.condensed == computed_model.condensed and model.n_dof == computed_model.n_dof
     assert model.full._omega_nodes == computed_model.full._omega_nodes   # the full model's grid: the same values
     assert np.array_equal(_steps(model), _steps(computed_model))
@@ -78,14 +80,15 @@ def test_other_parameters_compute_their_own(tables_file):
     p = FourBarParameters()
     nudged = dataclasses.replace(p, rocker_height=np.nextafter(p.rocker_height, 1.0))   # its last bit
     model, computed = _built(params=nudged, condense_above=DEFAULT_CONDENSATION)
-    assert len(computed) == 4 and not set(computed) & set(tables)
+    assert len(computed) == 6 and not set(computed) & set(tables)
     fresh = ReducedFourBarModel(nudged, condense_above=DEFAULT_CONDENSATION, startup_tables=False)
     assert np.array_equal(model.basis, fresh.basis) and np.array_equal(model._axial_fourier, fresh._axial_fourier)
-    # another basis size or no condensation: the basis is another table; omega and the axial forces the same
+    # another basis size or no condensation: the basis and the output tensors are other tables; omega and the
+    # axial forces the same
     _, computed = _built(r=DEFAULT_BASIS_SIZE - 2, condense_above=DEFAULT_CONDENSATION)
-    assert len(computed) == 2
+    assert len(computed) == 4
     _, computed = _built(condense_above=None)
-    assert len(computed) == 1
+    assert len(computed) == 3
 
 
 def test_damaged_file_or_table_computes(tables_file):
@@ -93,12 +96,12 @@ def test_damaged_file_or_table_computes(tables_file):
     tables_file.write_bytes(b"not an npz file")
     startup.reset()
     model, computed = _built(condense_above=DEFAULT_CONDENSATION)
-    assert len(computed) == 4 and np.array_equal(model.basis, reference.basis)
+    assert len(computed) == 6 and np.array_equal(model.basis, reference.basis)
     # tables of the wrong shape under the right keys: computed
     startup.write(tables_file, {k: np.zeros(3) for k in tables})
     startup.reset()
     model, computed = _built(condense_above=DEFAULT_CONDENSATION)
-    assert len(computed) == 4 and np.array_equal(model._omega_nodes, reference._omega_nodes)
+    assert len(computed) == 6 and np.array_equal(model._omega_nodes, reference._omega_nodes)
 
 
 def test_arguments_checked_with_tables(tables_file):
@@ -123,7 +126,7 @@ def test_fmu_carries_its_default_models_tables(fmu_paths, tables_file):
     # the default instance's model, driven directly: it computes exactly the shipped tables
     with startup.record() as computed:
         slave = initialized_slave(slave_module("startup_tables_default"), "default")
-    assert set(computed) == set(shipped) and len(shipped) == 4
+    assert set(computed) == set(shipped) and len(shipped) == 6
     for k, v in computed.items():
         assert np.array_equal(v, shipped[k])
     # with the shipped file, an instance with the defaults computes none

@@ -325,7 +325,14 @@ class ReducedFourBarModel:
         self._rr = rr
         # the kinetostatic K_G of the interpolated axial forces (else state dependent or none)
         self._kinetostatic = self._axial_fourier is not None
-        self._out = [self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)) for Pl, lk_ in zip(P, links)]
+        self._out = []
+        for name, Pl, lk_ in zip(("output_tensor_coupler", "output_tensor_rocker"), P, links):
+            key = _startup.key(name, full.params, **basis_inputs)   # of the basis and the parameters
+            out = _startup.lookup(key) if use else None
+            if out is None or out.ndim != 2 or out.shape[1] != (3 * (3 + lk_.n_el) * r_ + 4):
+                out = self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler))
+                _startup.computed(key, out)
+            self._out.append(out)
         self._key = None
         self._geo = None
         if kernel not in (None, True, False):

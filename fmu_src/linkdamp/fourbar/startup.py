@@ -3,7 +3,8 @@
 Building a ReducedFourBarModel computes, from its parameters alone, a few tables that take most of its
 construction time (about 30 of 45 ms on a 2-core machine): omega of Eq. (9) at the OMEGA_GRID crank angles
 (one generalized eigenproblem each), the kinetostatic axial forces' trigonometric interpolant
-(2 AXIAL_SAMPLES kinetostatic solutions) and the Ritz basis with its condensation's mean modes. An FMU is
+(2 AXIAL_SAMPLES kinetostatic solutions), the Ritz basis with its condensation's mean modes and the
+outputs' tensors of the basis. An FMU is
 instantiated with the same (default) parameters again and again, so `build/build.py` computes these
 tables for the FMU's default parameters with the code it bundles and writes them beside this module
 (TABLES_NAME, an .npz of float64 arrays, bit for bit the computed ones); ReducedFourBarModel takes a table
