@@ -500,6 +500,24 @@ def _dc_motor_step_time(fmu, n: int = 2000) -> float:
         return (time.perf_counter() - t0) / n
 
 
+def _simulate_start_time(fmu, repeat: int = 5) -> tuple[float, float]:
+    """(wall, CPU) time [s], medians of `repeat` runs after an untimed one, of fmpy.simulate_fmu of ElasticLinkage
+    for one 1 ms step: what every simulate_fmu run pays besides its steps (extraction, instantiation,
+    initialization with the model's construction, freeing, removal of the extracted files)."""
+    import fmpy
+
+    table = np.array([(0.0, 0.0), (1e-3, 0.0)], dtype=[("time", float), ("crank_speed", float)])
+    walls, cpus = [], []
+    for k in range(repeat + 1):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fmpy.simulate_fmu(str(fmu), stop_time=1e-3, output_interval=1e-3, step_size=1e-3, input=table,
+                          start_values={"crank_speed": 0.0}, output=["coupler_mid_strain", "rocker_mid_strain"])
+        if k:
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
 def _reduced_step_time(r: int, n: int = 2000) -> float:
     """Mean wall time [s] of one step of the reduced stepper at 2 ms (the FMU default), no FMI."""
     from linkdamp.cantilever import ReducedStepper
@@ -719,7 +737,11 @@ def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[
         lines.append(f"| {label} | {settings} | {med:.3g} s [{lo:.3g}..{hi:.3g}] | {SCENARIO_END / med:.3g}x | {per} | "
                      f"{peaks[0]:.5g} / {peaks[1]:.5g} |")
     floor = statistics.median(_dc_motor_step_time(fmu_path("DcMotor", fmu_dir)) for _ in range(repeat))
-    lines += ["", f"DcMotor.fmu doStep in an FMU2Slave loop (the FMI floor): {floor * 1e6:.0f} µs."]
+    start_wall, start_cpu = _simulate_start_time(fmu, repeat)
+    lines += ["", f"DcMotor.fmu doStep in an FMU2Slave loop (the FMI floor): {floor * 1e6:.0f} µs.",
+              f"ElasticLinkage.fmu through fmpy.simulate_fmu for one 1 ms step (what each simulate_fmu run pays "
+              f"besides its steps: extraction, instantiation, initialization, freeing, removal): "
+              f"{start_wall * 1e3:.1f} ms wall, {start_cpu * 1e3:.1f} ms CPU (medians of {repeat})."]
     exu = [j for j, (label, _, _) in enumerate(runs) if label.startswith("Exudyn")]
     if exu:
         ratios = by_round / by_round[:, exu[0]:exu[0] + 1]
