@@ -112,6 +112,7 @@ typedef struct {
     double *expo_keys;      /* the kept exponential's key, the integrator's state (NULL with tau = 0): [current slot
                              * (-1: none, 0, 1), the slot a new exponential was written to, then two slots of
                              * (dt, n2, s (n2, room for 2 r), F (n2 x n2, room for (2 r)^2))]; kept_exponential */
+    const double *SPt;      /* (3, r, ns): SP's blocks transposed (NULL: S^T by transposing S) */
 } ldk_model;
 
 /* ------------------------------------------------------------------ small dense algebra */
@@ -193,6 +194,28 @@ static void rows_sum(int n, int k, int lda, const double *restrict x, int incx, 
         double s0 = 0.0;
         for (int i = 0; i < k; i++) s0 += x[(size_t)i * incx] * a[(size_t)i * lda + j];
         y[j] = s0;
+    }
+}
+
+/* rows_sum of two vectors x, x2 (incx 1) with the same a into y, y2 (the same bits), a's rows loaded once */
+static void rows_sum2(int n, int k, int lda, const double *restrict x, const double *restrict x2,
+                      const double *restrict a, double *restrict y, double *restrict y2)
+{
+    int j = 0;
+    for (; j + 8 <= n; j += 8) {
+        const v4 z = v4_splat(0.0);
+        v4 s0 = z, s1 = z, t0 = z, t1 = z;
+        for (int i = 0; i < k; i++) {
+            const double *ai = a + (size_t)i * lda + j;
+            const v4 xi = v4_splat(x[i]), ui = v4_splat(x2[i]), b0 = v4_load(ai), b1 = v4_load(ai + 4);
+            s0 = v4_madd(s0, xi, b0); s1 = v4_madd(s1, xi, b1);
+            t0 = v4_madd(t0, ui, b0); t1 = v4_madd(t1, ui, b1);
+        }
+        v4_store(y + j, s0); v4_store(y + j + 4, s1); v4_store(y2 + j, t0); v4_store(y2 + j + 4, t1);
+    }
+    if (j < n) {
+        rows_sum(n - j, k, lda, x, 1, a + j, y + j);
+        rows_sum(n - j, k, lda, x2, 1, a + j, y2 + j);
     }
 }
 
@@ -338,10 +361,11 @@ static void matvec(int m, int n, const double *restrict a, const double *restric
     }
 }
 
-static void vecmat(int m, int n, int lda, const double *restrict x, const double *restrict a, double *restrict y)
+static void vecmat_add(int m, int n, int lda, const double *restrict x, const double *restrict a,
+                       const double *restrict y0, double *restrict y)
 {   /* y = x a, a m x n (row stride lda), y (n,): y_j = 0 + ((x_0 a_0j + x_1 a_1j) + (x_2 a_2j + x_3 a_3j)) + ...
      * over groups of four rows, then + x_i a_ij for the last rows; eight (then one) columns of y at a
-     * time in registers */
+     * time in registers; y0 (not NULL): y_j = y0_j + that sum instead */
     int j = 0;
     for (; j + 8 <= n; j += 8) {
         const v4 z = v4_splat(0.0);
@@ -360,6 +384,7 @@ static void vecmat(int m, int n, int lda, const double *restrict x, const double
             const v4 xi = v4_splat(x[i]);
             s0 = v4_madd(s0, xi, v4_load(ai)); s1 = v4_madd(s1, xi, v4_load(ai + 4));
         }
+        if (y0) { s0 = v4_add(v4_load(y0 + j), s0); s1 = v4_add(v4_load(y0 + j + 4), s1); }
         v4_store(y + j, s0); v4_store(y + j + 4, s1);
     }
     for (; j < n; j++) {
@@ -371,8 +396,13 @@ static void vecmat(int m, int n, int lda, const double *restrict x, const double
             s0 += (x[i] * a0[0] + x[i + 1] * a0[lda]) + (x[i + 2] * a2[0] + x[i + 3] * a2[lda]);
         }
         for (; i < m; i++) s0 += x[i] * a[(size_t)i * lda + j];
-        y[j] = s0;
+        y[j] = y0 ? y0[j] + s0 : s0;
     }
+}
+
+static void vecmat(int m, int n, int lda, const double *restrict x, const double *restrict a, double *restrict y)
+{
+    vecmat_add(m, n, lda, x, a, NULL, y);
 }
 
 /* y_j -= f x_j for j0 <= j < n: each entry its own multiply and subtract (any grouping of the entries gives the
@@ -611,8 +641,7 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
     /* mkc = mkc0 + products @ T_mkc -> M, K_e, C_lin omega; symmetric: the upper triangles, mirrored */
     const double pr[10] = {c3, s3, c3 * c3, c3 * s3, s3 * s3, c4, s4, c4 * c4, c4 * s4, s4 * s4};
     double *mkc = scratch;
-    vecmat(10, 3 * np, 3 * np, pr, m->T_mkc, mkc);
-    for (int t = 0; t < 3 * np; t++) mkc[t] = m->mkc0[t] + mkc[t];
+    vecmat_add(10, 3 * np, 3 * np, pr, m->T_mkc, m->mkc0, mkc);     /* mkc0 + the products' sum */
     const double omega = s[20] = omega_at(m, theta);
     const double inv_omega = 1.0 / omega;
     for (int t = 0; t < np; t++) {
@@ -641,10 +670,13 @@ static void angle_fill(const ldk_model *m, double theta, const kin_t *k, double 
         for (int e = 0; e < 2 * N; e++)       /* the others' G_e is their 00 row (geometry reads it there) */
             if (m->g_turns[e]) vecmat(9, np, np, a + (e < N ? 0 : 9), m->TG + (size_t)e * 9 * np, Ge + (size_t)e * np);
     }
-    /* S = a_r @ SP */
-    for (int i = 0; i < ns * r; i++)
-        S[i] = m->SP[i] + c4 * m->SP[(size_t)ns * r + i] + s4 * m->SP[(size_t)2 * ns * r + i];
-    transpose(ns, r, S, S + (size_t)ns * r);
+    /* S = a_r @ SP, and S^T of SP^T's blocks (the same numbers) */
+    const size_t nsr = (size_t)ns * r;
+    for (size_t i = 0; i < nsr; i++) S[i] = m->SP[i] + c4 * m->SP[nsr + i] + s4 * m->SP[2 * nsr + i];
+    if (m->SPt) {
+        double *St = S + nsr;
+        for (size_t i = 0; i < nsr; i++) St[i] = m->SPt[i] + c4 * m->SPt[nsr + i] + s4 * m->SPt[2 * nsr + i];
+    } else transpose(ns, r, S, S + nsr);
 }
 
 /* the slot of theta (computed into the least recently used one if absent) */
@@ -856,8 +888,10 @@ static int damping_diagonal(const ldk_model *m, const geo_t *g, const double *q,
     const int r = m->r, N = m->n_el, ng = m->ng, ns = N * (1 + ng);
     double *v = x + ns, *d = v + ns;
     const double *wa = m->cw, *wb = m->cw + ng;
-    rows_sum(ns, r, ns, q, 1, g->St, x);        /* S q */
-    if (m->reading == 0) { rows_sum(ns, r, ns, qd, 1, g->St, v); for (int i = 0; i < ns; i++) v[i] /= g->omega; }
+    if (m->reading == 0) {                      /* S q, S q' / omega */
+        rows_sum2(ns, r, ns, q, qd, g->St, x, v);
+        for (int i = 0; i < ns; i++) v[i] /= g->omega;
+    } else rows_sum(ns, r, ns, q, 1, g->St, x);     /* S q */
     for (int e = 0; e < N; e++) {
         double de = 0.0;
         /* the amplitudes sqrt(x^2 + v^2) (as reduced.py: hypot's value to an ulp, without its scaling, which
@@ -941,7 +975,8 @@ typedef struct {
     double *acc;                        /* (r,) row sums */
     double *u;                          /* (2 r,) gamma_apply's products */
     double *K2, *p2, *axial2;           /* a second crank state's K, p, axial forces (ldk_advance: the step's end) */
-    /* the exponential's reuse (kept_exponential): the F_k that PhiF, Fbl and Fbr were computed from and [valid,
+    /* the exponential's reuse (kept_exponential; PhiF and Fbr transposed: gamma_kept's products by rows_sum): the
+     * F_k that PhiF, Fbl and Fbr were computed from and [valid,
      * dt, n2]; e^(F_k dt) (n2 x n2); the LU factors of F_k's bottom-left block (r x r), its bottom-right block;
      * F - F_k's bottom rows (r x n2), the pass's 2 (y_est - y0) (n2) and the defect's products (r), and a
      * vector (n2) for gamma_kept */
@@ -1028,8 +1063,9 @@ static void state_matrix(ws_t *w, int r, const double *Mlu, const int *piv, cons
 }
 
 /* the Pade approximant of the balanced, scaled F dt (F: n2 x n2, not changed): D = LU of (E - O), P,
- * Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails) */
-static int exponential_of(const ldk_model *m, ws_t *w, int r, const double *F, double dt, expo_t *ex)
+ * Phi_0 .. Phi_L by squarings, L = phi_levels(j) (j > 16 fails); apply: also P^T and Phi_L^T (w->Pt, w->Phit), which
+ * gamma_apply takes (a kept exponential's kept_factors and gamma_kept do not) */
+static int exponential_of(const ldk_model *m, ws_t *w, int r, const double *F, double dt, int apply, expo_t *ex)
 {
     const int n2 = 2 * r, kc = m->kc;
     const size_t nn = (size_t)n2 * n2;
@@ -1086,8 +1122,10 @@ static int exponential_of(const ldk_model *m, ws_t *w, int r, const double *F, d
     for (int k = 1; k <= L; k++) matmul(n2, Phi + (k - 1) * nn, Phi + (k - 1) * nn, Phi + k * nn);
     const size_t kept = (size_t)(L + 1) * nn;
     for (size_t i = 0; i < kept; i++) if (!isfinite(Phi[i])) return 0;
-    transpose(n2, n2, P, w->Pt);
-    transpose(n2, n2, Phi + (size_t)L * nn, w->Phit);
+    if (apply) {        /* gamma_apply's P^T and Phi_L^T (a kept exponential is applied by gamma_kept) */
+        transpose(n2, n2, P, w->Pt);
+        transpose(n2, n2, Phi + (size_t)L * nn, w->Phit);
+    }
     return 1;
 }
 
@@ -1096,13 +1134,13 @@ static int exponential(const ldk_model *m, ws_t *w, int r, const double *Mlu, co
                        const double *C, double dt, expo_t *ex)
 {
     state_matrix(w, r, Mlu, piv, K, C);
-    return exponential_of(m, w, r, w->F, dt, ex);
+    return exponential_of(m, w, r, w->F, dt, 1, ex);
 }
 
 /* What a kept exponential is applied with (m->reuse_tol > 0), from exponential_of's factors of F (n2 x n2,
- * n2 = 2 r): PhiF = e^(F dt) = D Phi_j D^-1 (the level L = phi_levels(j) squared j - L times more, as
+ * n2 = 2 r): PhiF = (e^(F dt))^T, e^(F dt) = D Phi_j D^-1 (the level L = phi_levels(j) squared j - L times more, as
  * ReducedIntegrator._gamma squares it), the LU factors of F's bottom-left block F_bl = -M^-1 K and its
- * bottom-right block F_br (F = [[0, I], [F_bl, F_br]]: F^-1 [a; b] = [F_bl^-1 (b - F_br a); a]); 0: F_bl singular
+ * bottom-right block F_br, kept as F_br^T (F = [[0, I], [F_bl, F_br]]: F^-1 [a; b] = [F_bl^-1 (b - F_br a); a]); 0: F_bl singular
  * or PhiF not finite */
 static int kept_factors(const ldk_model *m, ws_t *w, int r, const double *F, const expo_t *ex)
 {
@@ -1117,12 +1155,12 @@ static int kept_factors(const ldk_model *m, ws_t *w, int r, const double *F, con
         double *swap = P; P = T; T = swap;
     }
     for (int i = 0; i < n2; i++)
-        for (int j = 0; j < n2; j++) w->PhiF[(size_t)i * n2 + j] = P[(size_t)i * n2 + j] / (s[j] / s[i]);
+        for (int j = 0; j < n2; j++) w->PhiF[(size_t)j * n2 + i] = P[(size_t)i * n2 + j] / (s[j] / s[i]);
     for (size_t i = 0; i < nn; i++) if (!isfinite(w->PhiF[i])) return 0;
     for (int i = 0; i < r; i++)
         for (int j = 0; j < r; j++) {
             w->Fbl[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + j];
-            w->Fbr[(size_t)i * r + j] = F[(size_t)(r + i) * n2 + r + j];
+            w->Fbr[(size_t)j * r + i] = F[(size_t)(r + i) * n2 + r + j];
         }
     return lu(r, w->Fbl, w->piv_b);
 }
@@ -1132,9 +1170,9 @@ static void gamma_kept(ws_t *w, int r, const double *v, double *y)
 {
     const int n2 = 2 * r;
     double *t = w->gv;
-    matvec(n2, n2, w->PhiF, v, t);
+    rows_sum(n2, n2, n2, v, 1, w->PhiF, t);      /* e^(F dt) v (PhiF holds its transpose: matvec's sums) */
     for (int i = 0; i < n2; i++) t[i] = t[i] - v[i];
-    matvec(r, r, w->Fbr, t, y);                   /* F_br a, a = t_top */
+    rows_sum(r, r, r, t, 1, w->Fbr, y);            /* F_br a, a = t_top (Fbr holds F_br^T) */
     for (int i = 0; i < r; i++) { y[i] = t[r + i] - y[i]; y[r + i] = t[i]; }
     lu_solve(r, w->Fbl, w->piv_b, y, 1);
 }
@@ -1180,7 +1218,7 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
                       && memcmp(w->ex_F, Fk, sizeof(double) * nn) == 0)) {
                     /* a restored key, or one whose factors were overwritten: computed again (of dt_k) */
                     meta[0] = 0.0;
-                    if (!exponential_of(m, w, r, Fk, dtk, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
+                    if (!exponential_of(m, w, r, Fk, dtk, 0, ex) || !kept_factors(m, w, r, Fk, ex)) return -1;
                     memcpy(w->ex_F, Fk, sizeof(double) * nn);
                     meta[0] = 1.0; meta[1] = dtk; meta[2] = n2;
                 }
@@ -1190,7 +1228,7 @@ static int kept_exponential(const ldk_model *m, ws_t *w, int r, double dt)
         }
     }
     meta[0] = 0.0;
-    if (!exponential_of(m, w, r, F, dt, ex) || !kept_factors(m, w, r, F, ex)) return -1;
+    if (!exponential_of(m, w, r, F, dt, 0, ex) || !kept_factors(m, w, r, F, ex)) return -1;
     memcpy(w->ex_F, F, sizeof(double) * nn);
     meta[0] = 1.0; meta[1] = dt; meta[2] = n2;
     const int other = cur == 0 ? 1 : 0;

@@ -75,7 +75,7 @@ class _Model(ctypes.Structure):
                 + [(name, ctypes.c_void_p) for name in ("tri", "T_mkc", "Tp", "TG", "axial_f", "SP", "cw",
                                                         "out_c", "out_r", "omega_nodes", "coef", "scale", "work", "keep",
                                                         "g_turns", "mkc0", "z_cols", "z_out")]
-                + [("reuse_tol", ctypes.c_double), ("expo_keys", ctypes.c_void_p)])
+                + [("reuse_tol", ctypes.c_double), ("expo_keys", ctypes.c_void_p), ("SPt", ctypes.c_void_p)])
 
 
 # the compiler's options: ISO C99 (no contraction into fused multiply-adds: the same bits as the separate
@@ -315,6 +315,9 @@ class ReducedKernel:
         arr("Tp", model._Tp)
         arr("cw", model._damping_weights)
         arr("SP", model._SP)
+        # SP's three blocks (ns x r each) transposed (r x ns): S^T = SP^T_0 + c4 SP^T_1 + s4 SP^T_2 directly
+        SP = np.asarray(model._SP, dtype=float)
+        arr("SPt", SP.reshape(3, -1, r).transpose(0, 2, 1))
         arr("out_c", model._out[0])
         arr("out_r", model._out[1])
         # the outputs' sums over the feature columns whose coefficients are not all 0 (the rest add exact
