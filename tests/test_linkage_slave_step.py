@@ -330,37 +330,96 @@ def test_the_binary_is_offered_direct_access_only_where_the_slaves_call_does_no_
     assert own.fmi_plain_names("get_real", (strain,)) == ("coupler_mid_strain",)
 
 
+def _lean_check(v, dt, limit):
+    """The lean step's check of its results v (ReducedKernel.advancer's lean_step, ldk_advance_block) as
+    ElasticLinkage.do_step made it in Python: the outputs computed, the six strains within ±limit (NaN not),
+    sum(the 13 floats of extra, the mean torque's work / dt or 0.0) finite."""
+    strains = v[6:12]
+    start = (0.0 + dt * v[5]) / dt if v[3] else 0.0
+    return bool(v[4]) and all(-limit <= x <= limit for x in strains) and math.isfinite(sum(v[6:19], start))
+
+
 class _Compiled:
-    """A slave's compiled step (its ReducedIntegrator's advance) wrapped for the general path and for the lean
-    path alike: mode "pass" (as it is), "diverged" (coupler_mid_strain 0.5, beyond its range), "nan" (a NaN
-    coupler_mid_strain_bending), "inf" (an infinite crank_torque), "not_converged" (the kernel's status of an
-    iteration that did not converge), "raise" (a RuntimeError); the calls counted per path."""
+    """A slave's compiled step (its ReducedIntegrator's advance, and the lean path's lean_step) wrapped: mode
+    "pass" (as it is; the lean step's check then asserted equal to _lean_check's), "diverged" (coupler_mid_strain
+    0.5, beyond its range), "nan" (a NaN coupler_mid_strain_bending), "inf" (an infinite crank_torque),
+    "not_converged" (the kernel's status of an iteration that did not converge), "raise" (a RuntimeError); the
+    lean step's check of a changed result is _lean_check's; the calls counted per path."""
 
     def __init__(self, slave):
         run = slave.model
-        original = run.integrator._advance
+        original, lean_step = run.integrator._advance, slave._lean.step
         assert original is not None and slave._lean is not None and slave._lean.advance is original
+        assert lean_step is original.lean_step
         self.mode, self.calls = "pass", {"lean": 0, "general": 0}
 
-        def wrapped(path):
-            def advance(z0, t0, dt, motion, t_out, mean=True):
-                self.calls[path] += 1
-                if self.mode == "raise":
-                    raise RuntimeError("the compiled step failed")
-                status, z, passes, change, exps, mean, extra = original(z0, t0, dt, motion, t_out, mean)
-                if self.mode == "not_converged":
-                    status = 1
-                elif self.mode == "diverged" and extra is not None:
-                    extra = [0.5] + extra[1:]
-                elif self.mode == "nan" and extra is not None:   # a strain (not the first) not a number
-                    extra = extra[:3] + [math.nan] + extra[4:]
-                elif self.mode == "inf" and extra is not None:   # crank_torque, an output without a range
-                    extra = extra[:10] + [math.inf] + extra[11:]
-                return status, z, passes, change, exps, mean, extra
-            return advance
+        def changed(extra):
+            if self.mode == "diverged":
+                return [0.5] + extra[1:]
+            if self.mode == "nan":   # a strain (not the first) not a number
+                return extra[:3] + [math.nan] + extra[4:]
+            if self.mode == "inf":   # crank_torque, an output without a range
+                return extra[:10] + [math.inf] + extra[11:]
+            return extra
 
-        run.integrator._advance = wrapped("general")
-        slave._lean.advance = wrapped("lean")
+        def advance(z0, t0, dt, motion, t_out, mean=True):
+            self.calls["general"] += 1
+            if self.mode == "raise":
+                raise RuntimeError("the compiled step failed")
+            status, z, passes, change, exps, mean, extra = original(z0, t0, dt, motion, t_out, mean)
+            if self.mode == "not_converged":
+                status = 1
+            elif extra is not None:
+                extra = changed(extra)
+            return status, z, passes, change, exps, mean, extra
+
+        def step(z0, t0, dt, m_t0, theta0, omega0, alpha, t_out, mean, limit):
+            self.calls["lean"] += 1
+            if self.mode == "raise":
+                raise RuntimeError("the compiled step failed")
+            z, v = lean_step(z0, t0, dt, m_t0, theta0, omega0, alpha, t_out, mean, limit)
+            assert (z is not None) == bool(v[19]) == _lean_check(v, dt, limit)
+            if self.mode == "not_converged":
+                return None, v[:19] + [0.0]
+            if self.mode != "pass":
+                v = v[:6] + changed(v[6:19]) + [v[19]]
+                if not _lean_check(v, dt, limit):
+                    return None, v[:19] + [0.0]
+            return z, v
+
+        run.integrator._advance = advance
+        slave._lean.advance, slave._lean.step = advance, step
+
+
+def test_the_lean_steps_compiled_check_is_the_check_it_replaces_at_its_bounds():
+    """The lean step's check in the compiled call (ldk_advance_block) accepts the step exactly where
+    do_step's check in Python did (_lean_check): at a strain limit equal to the largest of the six strains'
+    magnitudes, and not at the next float below; with and without the mean torque; and the step it accepts
+    is advance's, bit for bit."""
+    module = _module()
+    slave = _slave(module, crank_speed=0.0)
+    for k in range(60):
+        slave.crank_speed = 30.0 * min(1.0, k / 40.0)
+        assert slave.do_step(k * 1e-3, 1e-3)
+    lean, run = slave._lean, slave.model
+    t, theta, speed = slave._time, run.theta, 31.0
+    alpha = (speed - run.history[-1][1]) / (t - run.history[-1][0])
+    motion = module.CrankMotion(t, theta, speed, alpha)
+    status, z_ref, _, _, _, mean_ref, extra = lean.advance(run.z, t, 1e-3, motion, t + 1e-3)
+    assert status == 0 and extra is not None
+    top = max(abs(x) for x in extra[:6])
+    for mean in (True, False):
+        for limit, accepted in ((top, True), (math.nextafter(top, 0.0), False), (1.0, True)):
+            z0 = run.z.copy()   # not the buffer's: copied in
+            z, v = lean.step(z0, t, 1e-3, t, theta, speed, alpha, t + 1e-3, mean, limit)
+            assert (z is not None) == accepted == bool(v[19]) == _lean_check(v, 1e-3, limit), (mean, limit)
+            assert v[6:19] == extra and (v[5] == mean_ref if mean else not v[3])
+            if accepted:
+                assert np.array_equal(z, z_ref)
+                # from the array it returned (its values in the buffer already, not copied): from z_ref's values
+                z, v = lean.step(z, t, 1e-3, t, theta, speed, alpha, t + 1e-3, mean, 1.0)
+                z_next = lean.advance(z_ref, t, 1e-3, motion, t + 1e-3)[1]
+                assert np.array_equal(z, z_next)
 
 
 def test_the_lean_step_leaves_every_other_step_to_the_general_path_with_the_same_result():

@@ -425,15 +425,13 @@ def _one_step_max(internal_step: float) -> float:
 
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
-    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer) and its mean_torque, the
-    CrankMotion it is handed (the lean path's own: its fields, motion_fields, its __dict__, are those of each
-    step; it is never handed out, run.motion is made from the fields when read), the strains' range
-    ±strain_limit [1], the input's range (lo, hi as _bounds gives them), the longest step of one internal step
-    (one_step [s], _one_step_max), the amplitude bound's margin and the top of Table 1's range, and each link's
-    elastic limit [1] (coupler, rocker)."""
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer), its mean_torque and its
+    lean_step (``step``), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
+    the longest step of one internal step (one_step [s], _one_step_max), the amplitude bound's margin and the top
+    of Table 1's range, and each link's elastic limit [1] (coupler, rocker)."""
 
-    __slots__ = ("run", "integrator", "advance", "mean_torque", "motion", "motion_fields", "strain_limit", "speed_lo",
-                 "speed_hi", "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
+    __slots__ = ("run", "integrator", "advance", "mean_torque", "step", "strain_limit", "speed_lo", "speed_hi",
+                 "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
 class ElasticLinkage(TableSlave):
@@ -618,38 +616,33 @@ class ElasticLinkage(TableSlave):
                 # history_slope when the newest sample is the base; CrankMotion's fields finite
                 alpha = (speed - wj) / (current_time - tj) if tj <= (current_time - step_size) + SNAP * step_size else _NAN
                 if _isfinite(alpha + theta):
-                    motion = lean.motion   # the lean path's own CrankMotion, its fields those of this step
-                    fields = lean.motion_fields
-                    fields["t0"], fields["theta0"], fields["omega0"], fields["alpha"] = current_time, theta, speed, alpha
+                    # the step, its outputs and their check in one compiled call (ReducedKernel.advancer's
+                    # lean_step: advance's with CrankMotion(current_time, theta, speed, alpha), the six strains
+                    # within ±strain_limit, NaN not, and every output finite: a sum that overflows sends a finite
+                    # step to the general path); its mean torque with them only if crank_torque_mean was read
+                    # since the last lean step (_mean_read), else computed when read (_pending_mean): the same
                     t_end, z0 = current_time + step_size, run.z
-                    # the step and its outputs; its mean torque with them only if crank_torque_mean was read since
-                    # the last lean step (_mean_read), else computed when read (_pending_mean): the same number
-                    status, z, _, _, exps, mean, extra = lean.advance(z0, current_time + 0.0, step_size, motion,
-                                                                      t_end, self._mean_read)
-                    if status == STATUS_OK and extra is not None:
-                        torque_mean = None if mean is None else (0.0 + step_size * mean) / step_size   # work / h
-                        # the outputs (OUTPUT_KEYS), the compiled amplitude estimate and |q| (step_warnings)
-                        cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
-                        # the six strains within ±strain_limit (NaN not), every output finite (a sum that
-                        # overflows sends a finite step to the general path)
-                        lim = lean.strain_limit
-                        ok = (-lim <= cs <= lim and -lim <= rs <= lim and -lim <= csa <= lim and -lim <= csb <= lim
-                              and -lim <= rsa <= lim and -lim <= rsb <= lim
-                              and _isfinite(sum(extra, 0.0 if torque_mean is None else torque_mean)))
+                    z, v = lean.step(z0, current_time + 0.0, step_size, current_time, theta, speed, alpha, t_end,
+                                     self._mean_read, lean.strain_limit)
+                    ok = z is not None
         except Exception:   # the general path takes the step again, and refuses it with its message
             ok = False
         if not ok:
             return self._general_step(current_time, step_size)
-        # commit (nothing below can fail)
+        # commit (nothing below can fail); v: info (5), the mean torque, the 11 outputs, amplitude, |q|, check
+        extra = v[6:19]
+        cs, rs, csa, csb, rsa, rsb, cd, rd, ca, ra, ct, amp, q_norm = extra
+        torque_mean = ((0.0 + step_size * v[5]) / step_size if v[3]    # fused_step's work / h
+                       else (lean.mean_torque, z0, z, current_time, step_size, theta, speed, alpha))   # pending
         run._motion, run._motion_args, run.z, run.t = None, (current_time, theta, speed, alpha), z, t_end
         run.theta = theta + speed * step_size + 0.5 * alpha * step_size * step_size
-        if torque_mean is None:   # crank_torque_mean pending (_pending_mean): the step's states, point, size, motion
-            torque_mean = (lean.mean_torque, z0, z, current_time, step_size, theta, speed, alpha)
         self._mean_read = False
         run._torque_mean, run.extra = torque_mean, extra
-        lean.integrator.exponentials += exps
-        if exps and lean.integrator.exponential_reuse:   # its new exponential is the kept one now
-            lean.integrator.keep_exponential()
+        if v[2]:
+            integrator = lean.integrator
+            integrator.exponentials += int(v[2])
+            if integrator.exponential_reuse:   # its new exponential is the kept one now
+                integrator.keep_exponential()
         if run.kept is None:
             run.kept = KeptHistory(history)
         run.kept.record(history, current_time, speed)
@@ -704,9 +697,7 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
-        lean.mean_torque = advance.mean_torque
-        lean.motion = CrankMotion(0.0, 0.0, 0.0, 0.0)
-        lean.motion_fields = vars(lean.motion)
+        lean.mean_torque, lean.step = advance.mean_torque, advance.lean_step
         (_, lean.speed_lo, lean.speed_hi), = inputs
         lean.one_step = _one_step_max(float(self.internal_step))
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]

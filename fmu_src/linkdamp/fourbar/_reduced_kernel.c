@@ -1648,12 +1648,32 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
 /* ldk_advance with its scalar arguments in one block (one foreign call with four pointers from Python:
  * kernel.py's ReducedKernel.advance): args = [t0, dt, outputs (0 or 1), t_out, the crank motion (t0, theta0,
  * omega0, alpha, jerk, jerk_rate, crackle, pop), mean torque (0: computed, 1: not, 2: the step-mean torque
- * alone, ldk_step_mean_torque of the step from z0 to z_out, into res[5])]; res = [info (5), out (14)] */
-int ldk_advance_block(const ldk_model *m, const double *args, const double *z0, double *z_out, double *res)
+ * alone, ldk_step_mean_torque of the step from z0 to z_out, into res[5]), lean (0: no; 1: the lean step of
+ * ElasticLinkage.do_step, 2: the same with z0 the last step's z, copied here from z_out), the strain limit of
+ * the lean step's check]; res = [info (5), out (14), the lean step's check].
+ *
+ * The lean step's check (res[19] = 1, else 0): the step converged (LDK_OK) with its outputs, the six strains
+ * out[1..6] within [-limit, limit] (NaN not) and, s = the mean torque's (0.0 + dt out[0]) / dt where computed,
+ * else 0.0, then s += out[1], ..., out[13] in that order finite (ElasticLinkage.do_step's check in Python:
+ * its sum(extra, start) of floats) */
+int ldk_advance_block(const ldk_model *m, const double *args, double *z0, double *z_out, double *res)
 {
     if (args[12] == 2.0)
         return ldk_step_mean_torque(m, args[0], args[1], z0, z_out, args[4], args[5], args[6], args[7], args[8],
                                     args[9], args[10], args[11], res + 5);
-    return ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9], args[10],
-                       args[11], args[2] != 0.0, args[12] == 0.0, args[3], z_out, res, res + 5);
+    if (args[13] == 2.0) memcpy(z0, z_out, sizeof(double) * 2 * m->r);
+    const int status = ldk_advance(m, z0, args[0], args[1], args[4], args[5], args[6], args[7], args[8], args[9],
+                                   args[10], args[11], args[2] != 0.0, args[12] == 0.0, args[3], z_out, res, res + 5);
+    if (args[13] != 0.0) {
+        const double lim = args[14], dt = args[1], *out = res + 5;
+        int ok = status == LDK_OK && res[4] != 0.0;
+        for (int i = 1; ok && i <= 6; i++) ok = -lim <= out[i] && out[i] <= lim;
+        if (ok) {
+            double s = res[3] != 0.0 ? (0.0 + dt * out[0]) / dt : 0.0;
+            for (int i = 1; i <= 13; i++) s += out[i];
+            ok = isfinite(s);
+        }
+        res[19] = ok ? 1.0 : 0.0;
+    }
+    return status;
 }

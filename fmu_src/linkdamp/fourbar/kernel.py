@@ -303,20 +303,34 @@ class ReducedKernel:
 
         advance.mean_torque(z0, z1, t0, dt, motion): the step-mean crank torque [N m] of the step from z0 to z1
         (ldk_step_mean_torque, through the same block; its geometries through the angle cache: the numbers
-        advance computes with the step), None where it failed (the caller computes it in Python)."""
+        advance computes with the step), None where it failed (the caller computes it in Python).
+
+        advance.lean_step(z0, t0, dt, m_t0, theta0, omega0, alpha, t_out, mean, limit): advance(z0, t0, dt,
+        CrankMotion(m_t0, theta0, omega0, alpha), t_out, mean) for ElasticLinkage.do_step's lean path, with its
+        check of the outputs in the same call (ldk_advance_block): (z, v), v = the results' list [info (5),
+        out (14), check], check 1.0 where the step converged with its outputs, its six strains within ±limit
+        and every output finite, z (a new array) only then, else None. z0 the array the last call of these
+        functions (of any integrator of the model: they share the state buffers) returned: not copied, its
+        values are in the buffer already."""
         z_in, z_out = self._z_in, self._z_out
-        args = (ctypes.c_double * 13)()
-        res = np.empty(5 + 3 + len(OUTPUT_KEYS))
+        args = (ctypes.c_double * 15)()
+        res = np.empty(5 + 3 + len(OUTPUT_KEYS) + 1)
         pointers = tuple(ctypes.c_void_p(a) for a in (ctypes.addressof(m), ctypes.addressof(args), _ptr(z_in),
                                                       _ptr(z_out), _ptr(res)))
         call, pack = prepared_call(self.lib.ldk_advance_block, pointers), struct.Struct("8d").pack_into
-        pack_jerks, linear = struct.Struct("4d").pack_into, CrankMotion
+        pack_jerks, linear, pack_lean = struct.Struct("4d").pack_into, CrankMotion, struct.Struct("15d").pack_into
         jerky = [False]    # args[8:12] hold a PolynomialCrankMotion's (jerk, jerk_rate, crackle, pop); else zeros
         means = [True]     # True: args[12] is 0.0 (the mean torque computed); False: 1.0; None: 2.0 (mean_torque)
+        leaning = [False]  # args[13] is not 0.0 (lean_step's)
+        # [the array whose values z_out holds (returned by the last call), or None], shared by the model's advancers
+        last = self.__dict__.setdefault("_z_last", [None])
 
         def advance(z0, t0, dt, motion, t_out, mean=True):
             z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
             #                       the slice assignment less than np.copyto's dispatch)
+            if leaning[0]:
+                args[13] = 0.0
+                leaning[0] = False
             if t_out is None:
                 pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             else:
@@ -331,13 +345,33 @@ class ReducedKernel:
                 args[12] = 0.0 if mean else 1.0
                 means[0] = mean
             status = call()
-            v = res.tolist()    # info (5), out (14)
-            extra = v[6:] if (t_out is not None and v[4]) else None
-            return status, z_out.copy(), int(v[0]), v[1], int(v[2]), (v[5] if v[3] else None), extra
+            v = res.tolist()    # info (5), out (14), check
+            extra = v[6:19] if (t_out is not None and v[4]) else None
+            z = last[0] = z_out.copy()
+            return status, z, int(v[0]), v[1], int(v[2]), (v[5] if v[3] else None), extra
+
+        def lean_step(z0, t0, dt, m_t0, theta0, omega0, alpha, t_out, mean, limit):
+            if z0 is last[0]:
+                chained = 2.0
+            else:
+                z_in[:] = z0
+                chained = 1.0
+            # the whole block at once (a CrankMotion: no jerks)
+            pack_lean(args, 0, t0, dt, 1.0, t_out, m_t0, theta0, omega0, alpha, 0.0, 0.0, 0.0, 0.0,
+                      0.0 if mean else 1.0, chained, limit)
+            jerky[0], means[0], leaning[0] = False, bool(mean), True
+            call()
+            v = res.tolist()
+            if v[19]:
+                z = last[0] = z_out.copy()
+                return z, v
+            last[0] = None
+            return None, v
 
         def mean_torque(z0, z1, t0, dt, motion):
             z_in[:] = z0
             z_out[:] = z1
+            last[0] = z1      # its values (never changed in place)
             pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             if type(motion) is not linear:
                 pack_jerks(args, 64, motion.jerk, motion.jerk_rate, motion.crackle, motion.pop)
@@ -349,7 +383,7 @@ class ReducedKernel:
             means[0] = None
             return float(res[5]) if call() == STATUS_OK else None
 
-        advance.mean_torque = mean_torque
+        advance.mean_torque, advance.lean_step = mean_torque, lean_step
         return advance
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
