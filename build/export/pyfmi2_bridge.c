@@ -385,7 +385,19 @@ static PyObject *call_pointers(PyObject *self, PyObject *const *args, Py_ssize_t
     return PyLong_FromLong(result);
 }
 
+static unsigned long lean_taken; /* ElasticLinkage lean steps taken in C (linkage_lean_step) */
+
+/* lean_steps() -> int: how many steps linkage_lean_step took (the tests' check that it is taken) */
+static PyObject *lean_steps(PyObject *self, PyObject *unused)
+{
+    (void)self;
+    (void)unused;
+    return PyLong_FromUnsignedLong(lean_taken);
+}
+
 static PyMethodDef IMPORT_MODULE_FUNCTIONS[] = {
+    {"lean_steps", lean_steps, METH_NOARGS, "lean_steps() -> int: the ElasticLinkage steps taken by the bridge's "
+     "lean step in C"},
     {"call_pointers", (PyCFunction)(void (*)(void))call_pointers, METH_FASTCALL,
      "call_pointers(function, *pointers) -> int: the C function at address `function` (int) called with 1 to 6 "
      "pointers (ints)"},
@@ -1345,6 +1357,318 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     return leave(b, gil, status);
 }
 
+/* ------------------------------------------------------------------------ */
+/* ElasticLinkage's lean step in C (GIL held)                               */
+/* ------------------------------------------------------------------------ */
+
+/* ElasticLinkage.do_step's lean path (fmu_src/slaves/ElasticLinkage.py) written out against the same Python
+   objects, for a slave whose _lean (its _Lean) carries c_step = (ldk_advance_block's address, the addresses of
+   its view m, args, z_in, z_out and res (ReducedKernel.advancer's lean_step), the list `last`, the array
+   z_out, the advancer's flag lists jerky, means, leaning): the same conditions, the same compiled call and
+   check (ldk_advance_block's lean mode), the same commit, the same arithmetic (ISO C, no contraction: the
+   bits of Python's floats), a step whose check fails taken by slave._general_step as do_step takes it.
+   Returns 1 with *ok the step's result, 0 where it does not apply as written here (do_step then takes the
+   step: its own lean path or the general one; nothing was changed), -1 with a Python exception. */
+enum {
+    N_LEAN, N_MODEL, N_INPUT_DERIVATIVES, N_MODE, N_LEAN_STEP, N_FAST_PATH, N_CRANK_SPEED, N_TIME, N_MEAN_READ,
+    N_WARNED, N_CTM, N_STEPS, N_LOG_WARNINGS, N_GENERAL_STEP,
+    N_RUN, N_C_STEP, N_SPEED_LO, N_SPEED_HI, N_ONE_STEP, N_STRAIN_LIMIT, N_MARGIN, N_TABLE1_HI, N_ELASTIC_C,
+    N_ELASTIC_R, N_MEAN_TORQUE, N_INTEGRATOR,
+    N_SPEED_DERIVATIVES, N_HISTORY, N_THETA, N_Z, N_KEPT, N_MOTION, N_MOTION_ARGS, N_T, N_TORQUE_MEAN, N_EXTRA,
+    N_EXPONENTIALS, N_EXPONENTIAL_REUSE, N_KEEP_EXPONENTIAL, N_RECORD, N_COPY, N_STEP_STR, N_TABLE1,
+    N_OUT0, /* the 11 outputs in the compiled step's order (_LEAN_OUTPUTS) */
+    N_NAMES = N_OUT0 + 11
+};
+static const char *const LEAN_NAMES[N_NAMES] = {
+    "_lean", "_model", "_input_derivatives", "_mode", "lean_step", "fast_path", "crank_speed", "_time", "_mean_read",
+    "_warned", "_crank_torque_mean", "_steps", "log_step_warnings", "_general_step",
+    "run", "c_step", "speed_lo", "speed_hi", "one_step", "strain_limit", "margin", "table1_hi", "elastic_c",
+    "elastic_r", "mean_torque", "integrator",
+    "speed_derivatives", "history", "theta", "z", "kept", "_motion", "_motion_args", "t", "_torque_mean", "extra",
+    "exponentials", "exponential_reuse", "keep_exponential", "record", "copy", "step", "table1",
+    "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
+    "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection", "rocker_mid_deflection",
+    "crank_angle", "rocker_angle", "crank_torque",
+};
+static PyObject *lean_names[N_NAMES]; /* interned, made once (never freed: rule 1) */
+
+static int lean_names_ready(void)
+{
+    int i;
+    if (lean_names[N_NAMES - 1] != NULL) return 1;
+    for (i = 0; i < N_NAMES; i++)
+        if (lean_names[i] == NULL && (lean_names[i] = PyUnicode_InternFromString(LEAN_NAMES[i])) == NULL) return 0;
+    return 1;
+}
+
+/* getattr(o, name) (new reference) or NULL (exception set) */
+#define GET(o, n) PyObject_GetAttr((o), lean_names[n])
+
+/* a float's value into *d (its type exactly float, as do_step's type(x) is float), else 0 */
+static int exact_float(PyObject *o, double *d)
+{
+    if (o == NULL || !PyFloat_CheckExact(o)) return 0;
+    *d = PyFloat_AsDouble(o);
+    return 1;
+}
+
+/* math.isclose(a, b, rel_tol=rel, abs_tol=abs_tol) (CPython's math_isclose_impl) */
+static int is_close(double a, double b, double rel, double abs_tol)
+{
+    double diff;
+    if (a == b) return 1;
+    if (isinf(a) || isinf(b)) return 0;
+    diff = fabs(b - a);
+    return diff <= fabs(rel * b) || diff <= fabs(rel * a) || diff <= abs_tol;
+}
+
+static int set_float(PyObject *o, int name, double v)
+{
+    PyObject *f = PyFloat_FromDouble(v);
+    int r = f != NULL ? PyObject_SetAttr(o, lean_names[name], f) : -1;
+    Py_XDECREF(f);
+    return r;
+}
+
+static int set_item_bool(PyObject *list, int value)
+{
+    PyObject *v = value ? Py_True : Py_False;
+    Py_INCREF(v);
+    return PyList_SetItem(list, 0, v); /* steals v */
+}
+
+static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
+{
+    PyObject *slave = b->slave;
+    PyObject *lean = NULL, *run = NULL, *o = NULL, *spec = NULL, *history = NULL, *kept = NULL, *speed_obj = NULL;
+    PyObject *z0 = NULL, *last = NULL, *z = NULL, *extra = NULL, *torque_mean = NULL, *tuple = NULL;
+    PyObject *integrator = NULL, *t_obj = NULL, *h_obj = NULL, *warned = NULL, *mean_torque = NULL;
+    double speed, end, lo, hi, one_step, lim, theta, tj, wj, alpha, margin, table1_hi, elastic_c, elastic_r;
+    double *args, *res;
+    void *addr[6];
+    int result = 0, truth, mean, i, status, warn;
+    Py_ssize_t n;
+
+    if (!lean_names_ready()) goto not_applicable;
+    /* do_step's conditions: a _Lean of this run with c_step, no input derivative of any order, step mode, the
+       lean path on; type(step_size) is float always here */
+    lean = GET(slave, N_LEAN);
+    if (lean == NULL || lean == Py_None) goto not_applicable;
+    spec = PyObject_GetAttr(lean, lean_names[N_C_STEP]);
+    run = GET(slave, N_MODEL);
+    o = run != NULL ? GET(lean, N_RUN) : NULL;
+    if (spec == NULL || !PyTuple_Check(spec) || PyTuple_Size(spec) != 11 || o == NULL || o != run) goto not_applicable;
+    Py_CLEAR(o);
+    o = GET(slave, N_INPUT_DERIVATIVES);
+    if (o == NULL || (truth = PyObject_IsTrue(o)) != 0) goto not_applicable;
+    Py_CLEAR(o);
+    o = GET(run, N_SPEED_DERIVATIVES);
+    if (o != Py_None) goto not_applicable;
+    Py_CLEAR(o);
+    o = GET(slave, N_MODE);
+    if (o == NULL || !PyUnicode_Check(o) || PyUnicode_Compare(o, lean_names[N_STEP_STR]) != 0) goto not_applicable;
+    Py_CLEAR(o);
+    o = GET(slave, N_LEAN_STEP);
+    if (o == NULL || (truth = PyObject_IsTrue(o)) != 1) goto not_applicable;
+    Py_CLEAR(o);
+    o = GET(slave, N_FAST_PATH);
+    if (o == NULL || (truth = PyObject_IsTrue(o)) != 1) goto not_applicable;
+    Py_CLEAR(o);
+    /* a float input in range; one internal step, > 0; t the end of the last step as TableSlave.do_step accepts
+       it; the newest history sample the base; the motion's fields finite */
+    speed_obj = GET(slave, N_CRANK_SPEED);
+    if (!exact_float(speed_obj, &speed)) goto not_applicable;
+    o = GET(slave, N_TIME);
+    if (!exact_float(o, &end)) goto not_applicable;
+    Py_CLEAR(o);
+/* a float (or a float subclass: numpy's) of the _Lean */
+#define LEAN_FLOAT(name, var) \
+    do { \
+        o = GET(lean, name); \
+        if (o == NULL || !PyFloat_Check(o)) goto not_applicable; \
+        var = PyFloat_AsDouble(o); \
+        Py_CLEAR(o); \
+    } while (0)
+    LEAN_FLOAT(N_SPEED_LO, lo);
+    LEAN_FLOAT(N_SPEED_HI, hi);
+    LEAN_FLOAT(N_ONE_STEP, one_step);
+    if (!(lo <= speed && speed <= hi && 0.0 < h && h <= one_step
+          && (t == end || fabs(t - end) <= 1e-9 * h || is_close(t, end, 1e-9, 1e-9 * h))))
+        goto not_applicable;
+    history = GET(run, N_HISTORY);
+    if (history == NULL || !PyList_CheckExact(history) || (n = PyList_Size(history)) < 1) goto not_applicable;
+    o = PyList_GetItem(history, n - 1); /* borrowed */
+    if (o == NULL || !PyList_CheckExact(o) || PyList_Size(o) != 2 || !exact_float(PyList_GetItem(o, 0), &tj)
+        || !exact_float(PyList_GetItem(o, 1), &wj))
+        goto not_applicable_borrowed;
+    o = GET(run, N_THETA);
+    if (!exact_float(o, &theta)) goto not_applicable;
+    Py_CLEAR(o);
+    if (!(tj <= (t - h) + 1e-9 * h) || t - tj == 0.0) goto not_applicable;   /* SNAP = 1e-9 */
+    alpha = (speed - wj) / (t - tj);
+    if (!isfinite(alpha + theta)) goto not_applicable;
+    kept = GET(run, N_KEPT);   /* made by the Python lean path (KeptHistory) */
+    if (kept == NULL || kept == Py_None) goto not_applicable;
+    /* the compiled call: z0 must be the array whose values z_out holds (the last lean step's) */
+    z0 = GET(run, N_Z);
+    last = PyTuple_GetItem(spec, 6);  /* borrowed */
+    if (z0 == NULL || last == NULL || !PyList_CheckExact(last) || PyList_Size(last) != 1
+        || PyList_GetItem(last, 0) != z0)
+        goto not_applicable;
+    for (i = 0; i < 6; i++) {
+        addr[i] = PyLong_AsVoidPtr(PyTuple_GetItem(spec, i));
+        if (addr[i] == NULL) goto not_applicable;
+    }
+    LEAN_FLOAT(N_STRAIN_LIMIT, lim);
+    LEAN_FLOAT(N_MARGIN, margin);
+    LEAN_FLOAT(N_TABLE1_HI, table1_hi);
+    LEAN_FLOAT(N_ELASTIC_C, elastic_c);
+    LEAN_FLOAT(N_ELASTIC_R, elastic_r);
+    warned = GET(slave, N_WARNED);
+    integrator = GET(lean, N_INTEGRATOR);
+    mean_torque = GET(lean, N_MEAN_TORQUE);
+    t_obj = PyFloat_FromDouble(t);
+    h_obj = PyFloat_FromDouble(h);
+    if (warned == NULL || integrator == NULL || mean_torque == NULL || t_obj == NULL || h_obj == NULL)
+        goto not_applicable;
+    o = GET(slave, N_MEAN_READ);
+    if (o == NULL || (mean = PyObject_IsTrue(o)) < 0) goto not_applicable;
+    Py_CLEAR(o);
+    /* the block (ReducedKernel.advancer's lean_step) */
+    args = (double *)addr[2];
+    res = (double *)addr[5];
+    args[0] = t + 0.0; args[1] = h; args[2] = 1.0; args[3] = t + h;
+    args[4] = t; args[5] = theta; args[6] = speed; args[7] = alpha;
+    args[8] = 0.0; args[9] = 0.0; args[10] = 0.0; args[11] = 0.0;
+    args[12] = mean ? 0.0 : 1.0; args[13] = 2.0; args[14] = lim;
+    if (set_item_bool(PyTuple_GetItem(spec, 8), 0) != 0 || set_item_bool(PyTuple_GetItem(spec, 9), mean) != 0
+        || set_item_bool(PyTuple_GetItem(spec, 10), 1) != 0)
+        goto error;
+    {
+        int (*f)(void *, void *, void *, void *, void *);
+        void *fn = addr[0];
+        memcpy(&f, &fn, sizeof f);
+        Py_BEGIN_ALLOW_THREADS
+        status = f(addr[1], addr[2], addr[3], addr[4], addr[5]);
+        Py_END_ALLOW_THREADS
+    }
+    (void)status;
+    if (res[19] == 0.0) {   /* not the lean step: the general path takes it, as do_step */
+        Py_INCREF(Py_None);
+        if (PyList_SetItem(last, 0, Py_None) != 0) goto error;
+        o = PyObject_CallMethodObjArgs(slave, lean_names[N_GENERAL_STEP], t_obj, h_obj, NULL);
+        if (o == NULL || (truth = PyObject_IsTrue(o)) < 0) goto error;
+        *ok = truth;
+        result = 1;
+        goto done;
+    }
+    /* the commit (ElasticLinkage.do_step's) */
+    z = PyObject_CallMethodObjArgs(PyTuple_GetItem(spec, 7), lean_names[N_COPY], NULL);
+    if (z == NULL) goto error;
+    Py_INCREF(z);
+    if (PyList_SetItem(last, 0, z) != 0) goto error;
+    extra = PyList_New(13);
+    if (extra == NULL) goto error;
+    for (i = 0; i < 13; i++) {
+        PyObject *f = PyFloat_FromDouble(res[6 + i]);
+        if (f == NULL) goto error;
+        PyList_SetItem(extra, i, f); /* steals f */
+    }
+    if (res[3] != 0.0)
+        torque_mean = PyFloat_FromDouble((0.0 + h * res[5]) / h);
+    else   /* pending (_pending_mean) */
+        torque_mean = Py_BuildValue("(OOOOOddd)", mean_torque, z0, z, t_obj, h_obj, theta, speed, alpha);
+    if (torque_mean == NULL) goto error;
+    tuple = Py_BuildValue("(Oddd)", t_obj, theta, speed, alpha);
+    if (tuple == NULL || PyObject_SetAttr(run, lean_names[N_MOTION], Py_None) != 0
+        || PyObject_SetAttr(run, lean_names[N_MOTION_ARGS], tuple) != 0 || PyObject_SetAttr(run, lean_names[N_Z], z) != 0
+        || set_float(run, N_T, t + h) != 0 || set_float(run, N_THETA, theta + speed * h + 0.5 * alpha * h * h) != 0
+        || PyObject_SetAttr(slave, lean_names[N_MEAN_READ], Py_False) != 0
+        || PyObject_SetAttr(run, lean_names[N_TORQUE_MEAN], torque_mean) != 0
+        || PyObject_SetAttr(run, lean_names[N_EXTRA], extra) != 0)
+        goto error;
+    if (res[2] != 0.0) {   /* its new exponentials; the new one the kept one with exponential_reuse */
+        PyObject *count, *sum;
+        count = PyLong_FromLong((long)res[2]);
+        o = count != NULL ? GET(integrator, N_EXPONENTIALS) : NULL;
+        sum = o != NULL ? PyNumber_Add(o, count) : NULL;
+        Py_XDECREF(count);
+        Py_CLEAR(o);
+        if (sum == NULL || PyObject_SetAttr(integrator, lean_names[N_EXPONENTIALS], sum) != 0) {
+            Py_XDECREF(sum);
+            goto error;
+        }
+        Py_DECREF(sum);
+        o = GET(integrator, N_EXPONENTIAL_REUSE);
+        if (o == NULL || (truth = PyObject_IsTrue(o)) < 0) goto error;
+        Py_CLEAR(o);
+        if (truth) {
+            o = PyObject_CallMethodObjArgs(integrator, lean_names[N_KEEP_EXPONENTIAL], NULL);
+            if (o == NULL) goto error;
+            Py_CLEAR(o);
+        }
+    }
+    o = PyObject_CallMethodObjArgs(kept, lean_names[N_RECORD], history, t_obj, speed_obj, NULL);
+    if (o == NULL) goto error;
+    Py_CLEAR(o);
+    for (i = 0; i < 11; i++)
+        if (PyObject_SetAttr(slave, lean_names[N_OUT0 + i], PyList_GetItem(extra, i)) != 0) goto error;
+    if (PyObject_SetAttr(slave, lean_names[N_CTM], torque_mean) != 0 || set_float(slave, N_TIME, t + h) != 0)
+        goto error;
+    {
+        PyObject *steps = GET(slave, N_STEPS), *one = PyLong_FromLong(1), *sum;
+        sum = steps != NULL && one != NULL ? PyNumber_Add(steps, one) : NULL;
+        Py_XDECREF(steps);
+        Py_XDECREF(one);
+        if (sum == NULL || PyObject_SetAttr(slave, lean_names[N_STEPS], sum) != 0) {
+            Py_XDECREF(sum);
+            goto error;
+        }
+        Py_DECREF(sum);
+    }
+    /* step_warnings decides where a warning may be due (the bound cannot tell, or a strain is beyond) */
+    if ((truth = PySequence_Contains(warned, lean_names[N_TABLE1])) < 0) goto error;
+    warn = (!truth && !(res[17] + margin * res[18] <= table1_hi)) || fabs(res[6]) > elastic_c
+           || fabs(res[7]) > elastic_r;
+    if (warn) {
+        o = PyObject_CallMethodObjArgs(slave, lean_names[N_LOG_WARNINGS], NULL);
+        if (o == NULL) goto error;
+        Py_CLEAR(o);
+    }
+    lean_taken++;
+    *ok = 1;
+    result = 1;
+    goto done;
+not_applicable_borrowed:
+    o = NULL;
+not_applicable:
+    if (PyErr_Occurred()) PyErr_Clear();
+    result = 0;
+    goto done;
+error:
+    result = -1;
+done:
+#undef LEAN_FLOAT
+    Py_XDECREF(o);
+    Py_XDECREF(lean);
+    Py_XDECREF(run);
+    Py_XDECREF(spec);
+    Py_XDECREF(history);
+    Py_XDECREF(kept);
+    Py_XDECREF(speed_obj);
+    Py_XDECREF(z0);
+    Py_XDECREF(z);
+    Py_XDECREF(extra);
+    Py_XDECREF(torque_mean);
+    Py_XDECREF(tuple);
+    Py_XDECREF(integrator);
+    Py_XDECREF(t_obj);
+    Py_XDECREF(h_obj);
+    Py_XDECREF(mean_torque);
+    Py_XDECREF(warned);
+    return result;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
@@ -1356,7 +1680,17 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enter(b, "fmi2DoStep", &gil)) return fmi2Error;
     res = NULL;
-    {
+    switch (linkage_lean_step(b, currentCommunicationPoint, communicationStepSize, &ok)) {
+        case 1:
+            res = ok ? Py_True : Py_False;
+            Py_INCREF(res);
+            break;
+        case -1:
+            b->last_successful_time = currentCommunicationPoint;
+            return leave(b, gil, python_error(b, "fmi2DoStep"));
+        default: break;
+    }
+    if (res == NULL) {
         PyObject *do_step = slave_method(b, METHOD_DO_STEP);
         PyObject *t = do_step != NULL ? PyFloat_FromDouble(currentCommunicationPoint) : NULL;
         PyObject *h = t != NULL ? PyFloat_FromDouble(communicationStepSize) : NULL;

@@ -425,12 +425,13 @@ def _one_step_max(internal_step: float) -> float:
 
 class _Lean:
     """What ElasticLinkage.do_step's lean path needs of a _Run, gathered once (not state; remade for another
-    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer), its mean_torque and its
-    lean_step (``step``), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
+    _Run): the run, its integrator, the compiled step's advance (ReducedKernel.advancer), its mean_torque, its
+    lean_step (``step``) and lean_step's parts for the FMU's binary (``c_step``: the binary takes the lean step
+    itself, the same as do_step's, build/export/pyfmi2_bridge.c's linkage_lean_step), the strains' range ±strain_limit [1], the input's range (lo, hi as _bounds gives them),
     the longest step of one internal step (one_step [s], _one_step_max), the amplitude bound's margin and the top
     of Table 1's range, and each link's elastic limit [1] (coupler, rocker)."""
 
-    __slots__ = ("run", "integrator", "advance", "mean_torque", "step", "strain_limit", "speed_lo", "speed_hi",
+    __slots__ = ("run", "integrator", "advance", "mean_torque", "step", "c_step", "strain_limit", "speed_lo", "speed_hi",
                  "one_step", "margin", "table1_hi", "elastic_c", "elastic_r")
 
 
@@ -697,7 +698,7 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
-        lean.mean_torque, lean.step = advance.mean_torque, advance.lean_step
+        lean.mean_torque, lean.step, lean.c_step = advance.mean_torque, advance.lean_step, advance.c_step
         (_, lean.speed_lo, lean.speed_hi), = inputs
         lean.one_step = _one_step_max(float(self.internal_step))
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
