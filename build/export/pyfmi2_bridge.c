@@ -96,6 +96,8 @@ typedef struct {
     PyObject *methods[METHOD_COUNT];
     VrTuple vr_tuples[2]; /* 0: the last set, 1: the last get */
     PyObject *mode_name;  /* the str "_mode" (slave_stepping; NULL: not made yet) */
+    int no_lean;          /* the slave has no _lean (not an ElasticLinkage): linkage_lean_step never applies */
+    unsigned long *lean_counter; /* the import module's count of linkage_lean_step's steps (NULL: none) */
     double last_successful_time;
     int terminated;
 } Bridge;
@@ -385,7 +387,9 @@ static PyObject *call_pointers(PyObject *self, PyObject *const *args, Py_ssize_t
     return PyLong_FromLong(result);
 }
 
-static unsigned long lean_taken; /* ElasticLinkage lean steps taken in C (linkage_lean_step) */
+/* ElasticLinkage lean steps taken in C (linkage_lean_step) by the bridges of every FMU in the process: the
+   count of the bridge that made the import module (its _lean_counter, a capsule every bridge finds there) */
+static unsigned long lean_taken;
 
 /* lean_steps() -> int: how many steps linkage_lean_step took (the tests' check that it is taken) */
 static PyObject *lean_steps(PyObject *self, PyObject *unused)
@@ -417,7 +421,8 @@ static PyObject *fmu_import(void)
     }
     m = PyModule_New(IMPORT_MODULE);
     if (m == NULL) return NULL;
-    if (PyModule_AddFunctions(m, IMPORT_MODULE_FUNCTIONS) != 0) {
+    if (PyModule_AddFunctions(m, IMPORT_MODULE_FUNCTIONS) != 0
+        || PyModule_AddObject(m, "_lean_counter", PyCapsule_New(&lean_taken, "linkdamp.lean_taken", NULL)) != 0) {
         Py_DECREF(m);
         return NULL;
     }
@@ -461,6 +466,10 @@ static int load_slave_class(Bridge *b)
     }
     importer = fmu_import();
     if (importer != NULL) {
+        PyObject *counter = PyObject_GetAttrString(importer, "_lean_counter");
+        b->lean_counter = counter != NULL ? (unsigned long *)PyCapsule_GetPointer(counter, "linkdamp.lean_taken") : NULL;
+        Py_XDECREF(counter);
+        if (PyErr_Occurred()) PyErr_Clear();
         b->slave_class = PyObject_CallMethod(importer, "load", "(sss)", b->resource_dir, module_name, b->guid);
         Py_DECREF(importer);
     }
@@ -474,6 +483,7 @@ static void clear_call_cache(Bridge *b)
     size_t i;
     for (i = 0; i < METHOD_COUNT; i++) Py_CLEAR(b->methods[i]);
     Py_CLEAR(b->mode_name);
+    b->no_lean = 0;
     for (i = 0; i < 2; i++) {
         Py_CLEAR(b->vr_tuples[i].plain);
         Py_CLEAR(b->vr_tuples[i].tuple);
@@ -1449,10 +1459,11 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
     int result = 0, truth, mean, i, status, warn;
     Py_ssize_t n;
 
-    if (!lean_names_ready()) goto not_applicable;
+    if (b->no_lean || !lean_names_ready()) goto not_applicable;
     /* do_step's conditions: a _Lean of this run with c_step, no input derivative of any order, step mode, the
        lean path on; type(step_size) is float always here */
     lean = GET(slave, N_LEAN);
+    if (lean == NULL) b->no_lean = 1;   /* another model's slave: not asked again */
     if (lean == NULL || lean == Py_None) goto not_applicable;
     spec = PyObject_GetAttr(lean, lean_names[N_C_STEP]);
     run = GET(slave, N_MODEL);
@@ -1635,7 +1646,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         if (o == NULL) goto error;
         Py_CLEAR(o);
     }
-    lean_taken++;
+    if (b->lean_counter != NULL) ++*b->lean_counter;
     *ok = 1;
     result = 1;
     goto done;
