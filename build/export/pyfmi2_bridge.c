@@ -1411,9 +1411,6 @@ static int lean_names_ready(void)
     return 1;
 }
 
-/* getattr(o, name) (new reference) or NULL (exception set) */
-#define GET(o, n) PyObject_GetAttr((o), lean_names[n])
-
 /* a float's value into *d (its type exactly float, as do_step's type(x) is float), else 0 */
 static int exact_float(PyObject *o, double *d)
 {
@@ -1432,14 +1429,6 @@ static int is_close(double a, double b, double rel, double abs_tol)
     return diff <= fabs(rel * b) || diff <= fabs(rel * a) || diff <= abs_tol;
 }
 
-static int set_float(PyObject *o, int name, double v)
-{
-    PyObject *f = PyFloat_FromDouble(v);
-    int r = f != NULL ? PyObject_SetAttr(o, lean_names[name], f) : -1;
-    Py_XDECREF(f);
-    return r;
-}
-
 static int set_item_bool(PyObject *list, int value)
 {
     PyObject *v = value ? Py_True : Py_False;
@@ -1447,82 +1436,147 @@ static int set_item_bool(PyObject *list, int value)
     return PyList_SetItem(list, 0, v); /* steals v */
 }
 
+/* o.<name> (new reference; NULL: none): from o's instance dict d where it is there (the slave's and the run's
+   attributes the lean path reads are plain instance attributes or class attributes, no descriptors), else
+   getattr */
+static PyObject *attr_of(PyObject *d, PyObject *o, int name)
+{
+    PyObject *v = PyDict_GetItem(d, lean_names[name]); /* borrowed; no exception */
+    if (v != NULL) {
+        Py_INCREF(v);
+        return v;
+    }
+    return PyObject_GetAttr(o, lean_names[name]);
+}
+
+/* d[name] = a new float v (o's instance dict: a plain attribute, as the Python lean path's stores) */
+static int store_float(PyObject *d, int name, double v)
+{
+    PyObject *f = PyFloat_FromDouble(v);
+    int r = f != NULL ? PyDict_SetItem(d, lean_names[name], f) : -1;
+    Py_XDECREF(f);
+    return r;
+}
+
+/* c_step: (ldk_advance_block's address, m, args, z_in, z_out, res, last, z_out.copy, jerky, means, leaning)
+   of ReducedKernel.advancer, then of the _Lean: speed_lo, speed_hi, one_step, strain_limit, margin, table1_hi,
+   elastic_c, elastic_r, mean_torque, integrator, HISTORY_MAX, _NEWEST */
+enum { C_FN, C_M, C_ARGS, C_Z_IN, C_Z_OUT, C_RES, C_LAST, C_COPY, C_JERKY, C_MEANS, C_LEANING, C_SPEED_LO, C_SPEED_HI,
+       C_ONE_STEP, C_LIMIT, C_MARGIN, C_TABLE1_HI, C_ELASTIC_C, C_ELASTIC_R, C_MEAN_TORQUE, C_INTEGRATOR,
+       C_HISTORY_MAX, C_NEWEST, C_SIZE };
+
+/* the float of c_step's item i (a float or a float subclass) into *v, else 0 */
+static int spec_float(PyObject *spec, int i, double *v)
+{
+    PyObject *o = PyTuple_GetItem(spec, i);
+    if (o == NULL || !PyFloat_Check(o)) return 0;
+    *v = PyFloat_AsDouble(o);
+    return 1;
+}
+
+/* time of history sample i (a list [t, w] of floats) into *v, else 0 */
+static int sample_time(PyObject *history, Py_ssize_t i, double *v)
+{
+    PyObject *s = PyList_GetItem(history, i);
+    return s != NULL && PyList_CheckExact(s) && PyList_Size(s) == 2 && exact_float(PyList_GetItem(s, 0), v);
+}
+
 static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
 {
     PyObject *slave = b->slave;
-    PyObject *lean = NULL, *run = NULL, *o = NULL, *spec = NULL, *history = NULL, *kept = NULL, *speed_obj = NULL;
-    PyObject *z0 = NULL, *last = NULL, *z = NULL, *extra = NULL, *torque_mean = NULL, *tuple = NULL;
-    PyObject *integrator = NULL, *t_obj = NULL, *h_obj = NULL, *warned = NULL, *mean_torque = NULL;
+    PyObject *sd = NULL, *rd = NULL, *lean = NULL, *run = NULL, *o = NULL, *spec = NULL, *history = NULL;
+    PyObject *kept = NULL, *speed_obj = NULL, *z0 = NULL, *z = NULL, *extra = NULL, *torque_mean = NULL;
+    PyObject *tuple = NULL, *t_obj = NULL, *h_obj = NULL, *warned = NULL, *sample = NULL, *last;
     double speed, end, lo, hi, one_step, lim, theta, tj, wj, alpha, margin, table1_hi, elastic_c, elastic_r;
+    double low = 0.0, kept_last = 0.0, t55, t57;
     double *args, *res;
     void *addr[6];
-    int result = 0, truth, mean, i, status, warn;
+    int result = 0, truth, mean, i, fast_record = 0;
+    long history_max, newest;
     Py_ssize_t n;
 
     if (b->no_lean || !lean_names_ready()) goto not_applicable;
+    sd = PyObject_GenericGetDict(slave, NULL);
+    if (sd == NULL || !PyDict_Check(sd)) goto not_applicable;
     /* do_step's conditions: a _Lean of this run with c_step, no input derivative of any order, step mode, the
        lean path on; type(step_size) is float always here */
-    lean = GET(slave, N_LEAN);
+    lean = attr_of(sd, slave, N_LEAN);
     if (lean == NULL) b->no_lean = 1;   /* another model's slave: not asked again */
     if (lean == NULL || lean == Py_None) goto not_applicable;
     spec = PyObject_GetAttr(lean, lean_names[N_C_STEP]);
-    run = GET(slave, N_MODEL);
-    o = run != NULL ? GET(lean, N_RUN) : NULL;
-    if (spec == NULL || !PyTuple_Check(spec) || PyTuple_Size(spec) != 11 || o == NULL || o != run) goto not_applicable;
+    run = attr_of(sd, slave, N_MODEL);
+    o = run != NULL ? PyObject_GetAttr(lean, lean_names[N_RUN]) : NULL;
+    if (spec == NULL || !PyTuple_Check(spec) || PyTuple_Size(spec) != C_SIZE || o == NULL || o != run)
+        goto not_applicable;
     Py_CLEAR(o);
-    o = GET(slave, N_INPUT_DERIVATIVES);
+    rd = PyObject_GenericGetDict(run, NULL);
+    if (rd == NULL || !PyDict_Check(rd)) goto not_applicable;
+    o = attr_of(sd, slave, N_INPUT_DERIVATIVES);
     if (o == NULL || (truth = PyObject_IsTrue(o)) != 0) goto not_applicable;
     Py_CLEAR(o);
-    o = GET(run, N_SPEED_DERIVATIVES);
+    o = attr_of(rd, run, N_SPEED_DERIVATIVES);
     if (o != Py_None) goto not_applicable;
     Py_CLEAR(o);
-    o = GET(slave, N_MODE);
+    o = attr_of(sd, slave, N_MODE);
     if (o == NULL || !PyUnicode_Check(o) || PyUnicode_Compare(o, lean_names[N_STEP_STR]) != 0) goto not_applicable;
     Py_CLEAR(o);
-    o = GET(slave, N_LEAN_STEP);
+    o = attr_of(sd, slave, N_LEAN_STEP);
     if (o == NULL || (truth = PyObject_IsTrue(o)) != 1) goto not_applicable;
     Py_CLEAR(o);
-    o = GET(slave, N_FAST_PATH);
+    o = attr_of(sd, slave, N_FAST_PATH);
     if (o == NULL || (truth = PyObject_IsTrue(o)) != 1) goto not_applicable;
     Py_CLEAR(o);
     /* a float input in range; one internal step, > 0; t the end of the last step as TableSlave.do_step accepts
        it; the newest history sample the base; the motion's fields finite */
-    speed_obj = GET(slave, N_CRANK_SPEED);
+    speed_obj = attr_of(sd, slave, N_CRANK_SPEED);
     if (!exact_float(speed_obj, &speed)) goto not_applicable;
-    o = GET(slave, N_TIME);
+    o = attr_of(sd, slave, N_TIME);
     if (!exact_float(o, &end)) goto not_applicable;
     Py_CLEAR(o);
-/* a float (or a float subclass: numpy's) of the _Lean */
-#define LEAN_FLOAT(name, var) \
-    do { \
-        o = GET(lean, name); \
-        if (o == NULL || !PyFloat_Check(o)) goto not_applicable; \
-        var = PyFloat_AsDouble(o); \
-        Py_CLEAR(o); \
-    } while (0)
-    LEAN_FLOAT(N_SPEED_LO, lo);
-    LEAN_FLOAT(N_SPEED_HI, hi);
-    LEAN_FLOAT(N_ONE_STEP, one_step);
+    if (!spec_float(spec, C_SPEED_LO, &lo) || !spec_float(spec, C_SPEED_HI, &hi)
+        || !spec_float(spec, C_ONE_STEP, &one_step) || !spec_float(spec, C_LIMIT, &lim)
+        || !spec_float(spec, C_MARGIN, &margin) || !spec_float(spec, C_TABLE1_HI, &table1_hi)
+        || !spec_float(spec, C_ELASTIC_C, &elastic_c) || !spec_float(spec, C_ELASTIC_R, &elastic_r))
+        goto not_applicable;
     if (!(lo <= speed && speed <= hi && 0.0 < h && h <= one_step
           && (t == end || fabs(t - end) <= 1e-9 * h || is_close(t, end, 1e-9, 1e-9 * h))))
         goto not_applicable;
-    history = GET(run, N_HISTORY);
+    history = attr_of(rd, run, N_HISTORY);
     if (history == NULL || !PyList_CheckExact(history) || (n = PyList_Size(history)) < 1) goto not_applicable;
-    o = PyList_GetItem(history, n - 1); /* borrowed */
-    if (o == NULL || !PyList_CheckExact(o) || PyList_Size(o) != 2 || !exact_float(PyList_GetItem(o, 0), &tj)
-        || !exact_float(PyList_GetItem(o, 1), &wj))
-        goto not_applicable_borrowed;
-    o = GET(run, N_THETA);
+    sample = PyList_GetItem(history, n - 1); /* borrowed */
+    if (sample == NULL || !PyList_CheckExact(sample) || PyList_Size(sample) != 2
+        || !exact_float(PyList_GetItem(sample, 0), &tj) || !exact_float(PyList_GetItem(sample, 1), &wj))
+        goto not_applicable;
+    o = attr_of(rd, run, N_THETA);
     if (!exact_float(o, &theta)) goto not_applicable;
     Py_CLEAR(o);
     if (!(tj <= (t - h) + 1e-9 * h) || t - tj == 0.0) goto not_applicable;   /* SNAP = 1e-9 */
     alpha = (speed - wj) / (t - tj);
     if (!isfinite(alpha + theta)) goto not_applicable;
-    kept = GET(run, N_KEPT);   /* made by the Python lean path (KeptHistory) */
+    kept = attr_of(rd, run, N_KEPT);   /* made by the Python lean path (KeptHistory) */
     if (kept == NULL || kept == Py_None) goto not_applicable;
+    /* KeptHistory.record's common case here (a full history, the newest candidate dropped), else its call */
+    history_max = PyLong_AsLong(PyTuple_GetItem(spec, C_HISTORY_MAX));
+    newest = PyLong_AsLong(PyTuple_GetItem(spec, C_NEWEST));
+    if (PyErr_Occurred()) goto not_applicable;
+    if (n == history_max && tj != t && newest >= 2 && newest + 1 < n) {
+        PyObject *l = PyObject_GetAttrString(kept, "low"), *k = PyObject_GetAttrString(kept, "last");
+        double t54;   /* sample _NEWEST - 2 (the new last's base once _NEWEST is dropped) a sample too */
+        fast_record = l != NULL && k != NULL && PyFloat_Check(l) && PyFloat_Check(k)
+                      && sample_time(history, newest + 1, &t57) && sample_time(history, newest - 1, &t55)
+                      && sample_time(history, newest - 2, &t54);
+        if (fast_record) {
+            low = PyFloat_AsDouble(l);
+            kept_last = PyFloat_AsDouble(k);
+            fast_record = (t57 - t55) < low && (t57 - t55) < kept_last;
+        }
+        Py_XDECREF(l);
+        Py_XDECREF(k);
+        if (PyErr_Occurred()) goto not_applicable;
+    }
     /* the compiled call: z0 must be the array whose values z_out holds (the last lean step's) */
-    z0 = GET(run, N_Z);
-    last = PyTuple_GetItem(spec, 6);  /* borrowed */
+    z0 = attr_of(rd, run, N_Z);
+    last = PyTuple_GetItem(spec, C_LAST);  /* borrowed */
     if (z0 == NULL || last == NULL || !PyList_CheckExact(last) || PyList_Size(last) != 1
         || PyList_GetItem(last, 0) != z0)
         goto not_applicable;
@@ -1530,19 +1584,11 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         addr[i] = PyLong_AsVoidPtr(PyTuple_GetItem(spec, i));
         if (addr[i] == NULL) goto not_applicable;
     }
-    LEAN_FLOAT(N_STRAIN_LIMIT, lim);
-    LEAN_FLOAT(N_MARGIN, margin);
-    LEAN_FLOAT(N_TABLE1_HI, table1_hi);
-    LEAN_FLOAT(N_ELASTIC_C, elastic_c);
-    LEAN_FLOAT(N_ELASTIC_R, elastic_r);
-    warned = GET(slave, N_WARNED);
-    integrator = GET(lean, N_INTEGRATOR);
-    mean_torque = GET(lean, N_MEAN_TORQUE);
+    warned = attr_of(sd, slave, N_WARNED);
     t_obj = PyFloat_FromDouble(t);
     h_obj = PyFloat_FromDouble(h);
-    if (warned == NULL || integrator == NULL || mean_torque == NULL || t_obj == NULL || h_obj == NULL)
-        goto not_applicable;
-    o = GET(slave, N_MEAN_READ);
+    if (warned == NULL || t_obj == NULL || h_obj == NULL) goto not_applicable;
+    o = attr_of(sd, slave, N_MEAN_READ);
     if (o == NULL || (mean = PyObject_IsTrue(o)) < 0) goto not_applicable;
     Py_CLEAR(o);
     /* the block (ReducedKernel.advancer's lean_step) */
@@ -1552,18 +1598,17 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
     args[4] = t; args[5] = theta; args[6] = speed; args[7] = alpha;
     args[8] = 0.0; args[9] = 0.0; args[10] = 0.0; args[11] = 0.0;
     args[12] = mean ? 0.0 : 1.0; args[13] = 2.0; args[14] = lim;
-    if (set_item_bool(PyTuple_GetItem(spec, 8), 0) != 0 || set_item_bool(PyTuple_GetItem(spec, 9), mean) != 0
-        || set_item_bool(PyTuple_GetItem(spec, 10), 1) != 0)
+    if (set_item_bool(PyTuple_GetItem(spec, C_JERKY), 0) != 0 || set_item_bool(PyTuple_GetItem(spec, C_MEANS), mean) != 0
+        || set_item_bool(PyTuple_GetItem(spec, C_LEANING), 1) != 0)
         goto error;
     {
         int (*f)(void *, void *, void *, void *, void *);
         void *fn = addr[0];
         memcpy(&f, &fn, sizeof f);
         Py_BEGIN_ALLOW_THREADS
-        status = f(addr[1], addr[2], addr[3], addr[4], addr[5]);
+        (void)f(addr[1], addr[2], addr[3], addr[4], addr[5]);
         Py_END_ALLOW_THREADS
     }
-    (void)status;
     if (res[19] == 0.0) {   /* not the lean step: the general path takes it, as do_step */
         Py_INCREF(Py_None);
         if (PyList_SetItem(last, 0, Py_None) != 0) goto error;
@@ -1574,7 +1619,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         goto done;
     }
     /* the commit (ElasticLinkage.do_step's) */
-    z = PyObject_CallMethodObjArgs(PyTuple_GetItem(spec, 7), lean_names[N_COPY], NULL);
+    z = PyObject_CallObject(PyTuple_GetItem(spec, C_COPY), NULL);
     if (z == NULL) goto error;
     Py_INCREF(z);
     if (PyList_SetItem(last, 0, z) != 0) goto error;
@@ -1585,23 +1630,40 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         if (f == NULL) goto error;
         PyList_SetItem(extra, i, f); /* steals f */
     }
-    if (res[3] != 0.0)
+    if (res[3] != 0.0) {
         torque_mean = PyFloat_FromDouble((0.0 + h * res[5]) / h);
-    else   /* pending (_pending_mean) */
-        torque_mean = Py_BuildValue("(OOOOOddd)", mean_torque, z0, z, t_obj, h_obj, theta, speed, alpha);
+    } else {   /* pending (_pending_mean): (mean_torque, z0, z, t, h, theta, speed, alpha) */
+        PyObject *items[8];
+        items[0] = PyTuple_GetItem(spec, C_MEAN_TORQUE);
+        items[1] = z0; items[2] = z; items[3] = t_obj; items[4] = h_obj;
+        items[5] = PyFloat_FromDouble(theta); items[6] = PyFloat_FromDouble(speed); items[7] = PyFloat_FromDouble(alpha);
+        torque_mean = PyTuple_New(8);
+        for (i = 0; i < 8; i++) {
+            if (i < 5) Py_XINCREF(items[i]);
+            if (torque_mean == NULL || items[i] == NULL) { if (i >= 5) Py_XDECREF(items[i]); continue; }
+            PyTuple_SetItem(torque_mean, i, items[i]); /* steals */
+        }
+        if (torque_mean != NULL && (items[5] == NULL || items[6] == NULL || items[7] == NULL)) Py_CLEAR(torque_mean);
+    }
     if (torque_mean == NULL) goto error;
-    tuple = Py_BuildValue("(Oddd)", t_obj, theta, speed, alpha);
-    if (tuple == NULL || PyObject_SetAttr(run, lean_names[N_MOTION], Py_None) != 0
-        || PyObject_SetAttr(run, lean_names[N_MOTION_ARGS], tuple) != 0 || PyObject_SetAttr(run, lean_names[N_Z], z) != 0
-        || set_float(run, N_T, t + h) != 0 || set_float(run, N_THETA, theta + speed * h + 0.5 * alpha * h * h) != 0
-        || PyObject_SetAttr(slave, lean_names[N_MEAN_READ], Py_False) != 0
-        || PyObject_SetAttr(run, lean_names[N_TORQUE_MEAN], torque_mean) != 0
-        || PyObject_SetAttr(run, lean_names[N_EXTRA], extra) != 0)
+    tuple = PyTuple_New(4);
+    if (tuple == NULL) goto error;
+    Py_INCREF(t_obj);
+    PyTuple_SetItem(tuple, 0, t_obj);
+    PyTuple_SetItem(tuple, 1, PyFloat_FromDouble(theta));
+    PyTuple_SetItem(tuple, 2, PyFloat_FromDouble(speed));
+    PyTuple_SetItem(tuple, 3, PyFloat_FromDouble(alpha));
+    if (PyErr_Occurred() || PyDict_SetItem(rd, lean_names[N_MOTION], Py_None) != 0
+        || PyDict_SetItem(rd, lean_names[N_MOTION_ARGS], tuple) != 0 || PyDict_SetItem(rd, lean_names[N_Z], z) != 0
+        || store_float(rd, N_T, t + h) != 0 || store_float(rd, N_THETA, theta + speed * h + 0.5 * alpha * h * h) != 0
+        || PyDict_SetItem(sd, lean_names[N_MEAN_READ], Py_False) != 0
+        || PyDict_SetItem(rd, lean_names[N_TORQUE_MEAN], torque_mean) != 0
+        || PyDict_SetItem(rd, lean_names[N_EXTRA], extra) != 0)
         goto error;
     if (res[2] != 0.0) {   /* its new exponentials; the new one the kept one with exponential_reuse */
-        PyObject *count, *sum;
+        PyObject *integrator = PyTuple_GetItem(spec, C_INTEGRATOR), *count, *sum;
         count = PyLong_FromLong((long)res[2]);
-        o = count != NULL ? GET(integrator, N_EXPONENTIALS) : NULL;
+        o = count != NULL ? PyObject_GetAttr(integrator, lean_names[N_EXPONENTIALS]) : NULL;
         sum = o != NULL ? PyNumber_Add(o, count) : NULL;
         Py_XDECREF(count);
         Py_CLEAR(o);
@@ -1610,7 +1672,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
             goto error;
         }
         Py_DECREF(sum);
-        o = GET(integrator, N_EXPONENTIAL_REUSE);
+        o = PyObject_GetAttr(integrator, lean_names[N_EXPONENTIAL_REUSE]);
         if (o == NULL || (truth = PyObject_IsTrue(o)) < 0) goto error;
         Py_CLEAR(o);
         if (truth) {
@@ -1619,19 +1681,37 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
             Py_CLEAR(o);
         }
     }
-    o = PyObject_CallMethodObjArgs(kept, lean_names[N_RECORD], history, t_obj, speed_obj, NULL);
-    if (o == NULL) goto error;
-    Py_CLEAR(o);
+    if (fast_record) {   /* append [t, speed], drop sample _NEWEST, last = t(_NEWEST) - t(_NEWEST - 2) */
+        PyObject *s = PyList_New(2), *gap;
+        double a, c;
+        if (s == NULL) goto error;
+        Py_INCREF(t_obj);
+        Py_INCREF(speed_obj);
+        PyList_SetItem(s, 0, t_obj);
+        PyList_SetItem(s, 1, speed_obj);
+        truth = PyList_Append(history, s);
+        Py_DECREF(s);
+        if (truth != 0 || PySequence_DelItem(history, newest) != 0 || !sample_time(history, newest, &a)
+            || !sample_time(history, newest - 2, &c))
+            goto error;
+        gap = PyFloat_FromDouble(a - c);
+        truth = gap != NULL ? PyObject_SetAttrString(kept, "last", gap) : -1;
+        Py_XDECREF(gap);
+        if (truth != 0) goto error;
+    } else {
+        o = PyObject_CallMethodObjArgs(kept, lean_names[N_RECORD], history, t_obj, speed_obj, NULL);
+        if (o == NULL) goto error;
+        Py_CLEAR(o);
+    }
     for (i = 0; i < 11; i++)
-        if (PyObject_SetAttr(slave, lean_names[N_OUT0 + i], PyList_GetItem(extra, i)) != 0) goto error;
-    if (PyObject_SetAttr(slave, lean_names[N_CTM], torque_mean) != 0 || set_float(slave, N_TIME, t + h) != 0)
-        goto error;
+        if (PyDict_SetItem(sd, lean_names[N_OUT0 + i], PyList_GetItem(extra, i)) != 0) goto error;
+    if (PyDict_SetItem(sd, lean_names[N_CTM], torque_mean) != 0 || store_float(sd, N_TIME, t + h) != 0) goto error;
     {
-        PyObject *steps = GET(slave, N_STEPS), *one = PyLong_FromLong(1), *sum;
+        PyObject *steps = attr_of(sd, slave, N_STEPS), *one = PyLong_FromLong(1), *sum;
         sum = steps != NULL && one != NULL ? PyNumber_Add(steps, one) : NULL;
         Py_XDECREF(steps);
         Py_XDECREF(one);
-        if (sum == NULL || PyObject_SetAttr(slave, lean_names[N_STEPS], sum) != 0) {
+        if (sum == NULL || PyDict_SetItem(sd, lean_names[N_STEPS], sum) != 0) {
             Py_XDECREF(sum);
             goto error;
         }
@@ -1639,9 +1719,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
     }
     /* step_warnings decides where a warning may be due (the bound cannot tell, or a strain is beyond) */
     if ((truth = PySequence_Contains(warned, lean_names[N_TABLE1])) < 0) goto error;
-    warn = (!truth && !(res[17] + margin * res[18] <= table1_hi)) || fabs(res[6]) > elastic_c
-           || fabs(res[7]) > elastic_r;
-    if (warn) {
+    if ((!truth && !(res[17] + margin * res[18] <= table1_hi)) || fabs(res[6]) > elastic_c || fabs(res[7]) > elastic_r) {
         o = PyObject_CallMethodObjArgs(slave, lean_names[N_LOG_WARNINGS], NULL);
         if (o == NULL) goto error;
         Py_CLEAR(o);
@@ -1650,8 +1728,6 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
     *ok = 1;
     result = 1;
     goto done;
-not_applicable_borrowed:
-    o = NULL;
 not_applicable:
     if (PyErr_Occurred()) PyErr_Clear();
     result = 0;
@@ -1659,8 +1735,9 @@ not_applicable:
 error:
     result = -1;
 done:
-#undef LEAN_FLOAT
     Py_XDECREF(o);
+    Py_XDECREF(sd);
+    Py_XDECREF(rd);
     Py_XDECREF(lean);
     Py_XDECREF(run);
     Py_XDECREF(spec);
@@ -1672,10 +1749,8 @@ done:
     Py_XDECREF(extra);
     Py_XDECREF(torque_mean);
     Py_XDECREF(tuple);
-    Py_XDECREF(integrator);
     Py_XDECREF(t_obj);
     Py_XDECREF(h_obj);
-    Py_XDECREF(mean_torque);
     Py_XDECREF(warned);
     return result;
 }

@@ -698,12 +698,16 @@ class ElasticLinkage(TableSlave):
             return None
         lean = _Lean()
         lean.run, lean.integrator, lean.advance, lean.strain_limit = run, integrator, advance, lim
-        lean.mean_torque, lean.step, lean.c_step = advance.mean_torque, advance.lean_step, advance.c_step
+        lean.mean_torque, lean.step = advance.mean_torque, advance.lean_step
         (_, lean.speed_lo, lean.speed_hi), = inputs
         lean.one_step = _one_step_max(float(self.internal_step))
         lean.margin, lean.table1_hi = run.bound.margin, TABLE1_STRAIN_RANGE[1]
         limits = {output: limit for _, output, limit in run.elastic}
         lean.elastic_c, lean.elastic_r = limits[OUTPUT_KEYS[0]], limits[OUTPUT_KEYS[1]]
+        # for the FMU's binary: the advancer's parts, then these values (as made here) and the history's sizes
+        lean.c_step = advance.c_step + (lean.speed_lo, lean.speed_hi, lean.one_step, lean.strain_limit, lean.margin,
+                                        lean.table1_hi, lean.elastic_c, lean.elastic_r, lean.mean_torque, integrator,
+                                        HISTORY_MAX, _NEWEST)
         return lean
 
     def fused_step(self, run, t: float, h: float, motion):

@@ -385,9 +385,9 @@ class ReducedKernel:
 
         advance.mean_torque, advance.lean_step = mean_torque, lean_step
         # lean_step's parts for the FMU's binary, which makes the same call itself (build/export/pyfmi2_bridge.c,
-        # linkage_lean_step): ldk_advance_block's address and its pointers, last, z_out and the flags of the block
+        # linkage_lean_step): ldk_advance_block's address and its pointers, last, z_out's copy and the block's flags
         advance.c_step = (ctypes.cast(self.lib.ldk_advance_block, ctypes.c_void_p).value,
-                          *(p.value for p in pointers), last, z_out, jerky, means, leaning)
+                          *(p.value for p in pointers), last, z_out.copy, jerky, means, leaning)
         return advance
 
     def step(self, m: _Model, z0: np.ndarray, t0: float, dt: float, motion):
