@@ -114,6 +114,8 @@ def test_the_binarys_lean_step_is_the_general_paths_and_is_taken_only_where_the_
                 assert doc["model_state"]["t"] == ref["t"] and doc["model_state"]["theta"] == ref["theta"], k
                 assert np.array_equal(np.array(doc["model_state"]["z"]["__ndarray__"]), general.model.z), k
                 assert doc["values"]["crank_torque_mean"] == general.crank_torque_mean, k
+                assert doc["model_state"]["history"] == general.model.history, k   # KeptHistory's samples
+                assert len(general.model.history) == 64 or k < 64, k
             if k == 400:
                 saved = (inst.get_state(), general._get_fmu_state(), lean._get_fmu_state(), t)
             if k == 450:   # back to k = 400
