@@ -1385,7 +1385,7 @@ enum {
     N_RUN, N_C_STEP, N_SPEED_LO, N_SPEED_HI, N_ONE_STEP, N_STRAIN_LIMIT, N_MARGIN, N_TABLE1_HI, N_ELASTIC_C,
     N_ELASTIC_R, N_MEAN_TORQUE, N_INTEGRATOR,
     N_SPEED_DERIVATIVES, N_HISTORY, N_THETA, N_Z, N_KEPT, N_MOTION, N_MOTION_ARGS, N_T, N_TORQUE_MEAN, N_EXTRA,
-    N_EXPONENTIALS, N_EXPONENTIAL_REUSE, N_KEEP_EXPONENTIAL, N_RECORD, N_COPY, N_STEP_STR, N_TABLE1,
+    N_EXPONENTIALS, N_EXPONENTIAL_REUSE, N_KEEP_EXPONENTIAL, N_RECORD, N_COPY, N_STEP_STR, N_TABLE1, N_LOW, N_LAST,
     N_OUT0, /* the 11 outputs in the compiled step's order (_LEAN_OUTPUTS) */
     N_NAMES = N_OUT0 + 11
 };
@@ -1395,7 +1395,7 @@ static const char *const LEAN_NAMES[N_NAMES] = {
     "run", "c_step", "speed_lo", "speed_hi", "one_step", "strain_limit", "margin", "table1_hi", "elastic_c",
     "elastic_r", "mean_torque", "integrator",
     "speed_derivatives", "history", "theta", "z", "kept", "_motion", "_motion_args", "t", "_torque_mean", "extra",
-    "exponentials", "exponential_reuse", "keep_exponential", "record", "copy", "step", "table1",
+    "exponentials", "exponential_reuse", "keep_exponential", "record", "copy", "step", "table1", "low", "last",
     "coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
     "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection", "rocker_mid_deflection",
     "crank_angle", "rocker_angle", "crank_torque",
@@ -1441,12 +1441,12 @@ static int set_item_bool(PyObject *list, int value)
    getattr */
 static PyObject *attr_of(PyObject *d, PyObject *o, int name)
 {
-    PyObject *v = PyDict_GetItem(d, lean_names[name]); /* borrowed; no exception */
+    PyObject *v = PyDict_GetItemWithError(d, lean_names[name]); /* borrowed */
     if (v != NULL) {
         Py_INCREF(v);
         return v;
     }
-    return PyObject_GetAttr(o, lean_names[name]);
+    return PyErr_Occurred() ? NULL : PyObject_GetAttr(o, lean_names[name]);
 }
 
 /* d[name] = a new float v (o's instance dict: a plain attribute, as the Python lean path's stores) */
@@ -1560,7 +1560,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
     newest = PyLong_AsLong(PyTuple_GetItem(spec, C_NEWEST));
     if (PyErr_Occurred()) goto not_applicable;
     if (n == history_max && tj != t && newest >= 2 && newest + 1 < n) {
-        PyObject *l = PyObject_GetAttrString(kept, "low"), *k = PyObject_GetAttrString(kept, "last");
+        PyObject *l = PyObject_GetAttr(kept, lean_names[N_LOW]), *k = PyObject_GetAttr(kept, lean_names[N_LAST]);
         double t54;   /* sample _NEWEST - 2 (the new last's base once _NEWEST is dropped) a sample too */
         fast_record = l != NULL && k != NULL && PyFloat_Check(l) && PyFloat_Check(k)
                       && sample_time(history, newest + 1, &t57) && sample_time(history, newest - 1, &t55)
@@ -1695,7 +1695,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
             || !sample_time(history, newest - 2, &c))
             goto error;
         gap = PyFloat_FromDouble(a - c);
-        truth = gap != NULL ? PyObject_SetAttrString(kept, "last", gap) : -1;
+        truth = gap != NULL ? PyObject_SetAttr(kept, lean_names[N_LAST], gap) : -1;
         Py_XDECREF(gap);
         if (truth != 0) goto error;
     } else {
