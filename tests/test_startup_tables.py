@@ -141,3 +141,15 @@ def test_fmu_carries_its_default_models_tables(fmu_paths, tables_file):
     # the other FMUs carry the package without tables (their reference runs build no four-bar)
     assert not any(n.endswith(startup.TABLES_NAME) for n in zipfile.ZipFile(fmu_paths["DcMotor"]).namelist())
     assert f"resources/linkdamp/fourbar/{startup.TABLES_NAME}" in names
+
+
+def test_nested_recordings(tables_file):
+    """Nested recordings each keep what was computed inside them and close in any state (even when equal)."""
+    with startup.record() as outer:
+        with startup.record() as empty:
+            pass
+        with startup.record() as inner:
+            ReducedFourBarModel(condense_above=DEFAULT_CONDENSATION)
+        ReducedFourBarModel(r=DEFAULT_BASIS_SIZE - 2, condense_above=DEFAULT_CONDENSATION)
+    assert empty == {} and len(inner) == 6 and len(outer) == 10 and set(inner) < set(outer)
+    assert startup._recorded == []

@@ -165,15 +165,15 @@ def _avx2_object(cc: str, work: Path) -> str:
 
 class KernelLibrary(ctypes.CDLL):
     """The kernel's library (ctypes.CDLL): each function its AVX2 variant (the name with AVX2_SUFFIX) where the
-    library has one and ``avx2`` is true (default: where the processor has AVX2 and LINKDAMP_KERNEL is not
-    "sse2")."""
+    library has one, the processor has AVX2 and ``avx2`` is true (default: unless LINKDAMP_KERNEL is "sse2");
+    avx2=True on a processor without AVX2 takes the first (its instructions would fault there)."""
 
     def __init__(self, path, avx2: bool | None = None):
         super().__init__(str(path))
-        has = self._has("ldk_cpu_avx2") and self._has("ldk_advance" + AVX2_SUFFIX)
+        has = (self._has("ldk_cpu_avx2") and self._has("ldk_advance" + AVX2_SUFFIX)
+               and bool(ctypes.CDLL.__getitem__(self, "ldk_cpu_avx2")()))
         if avx2 is None:
-            avx2 = os.environ.get(ENV_VAR, "").strip().lower() != "sse2" and \
-                has and bool(ctypes.CDLL.__getitem__(self, "ldk_cpu_avx2")())
+            avx2 = os.environ.get(ENV_VAR, "").strip().lower() != "sse2"
         self.avx2 = bool(avx2 and has)
 
     def _has(self, name: str) -> bool:

@@ -97,7 +97,10 @@ class record:
         return self.tables
 
     def __exit__(self, *exc):
-        _recorded.remove(self.tables)
+        for i, tables in enumerate(_recorded):   # this recording's own dict (by identity: nested ones may be equal)
+            if tables is self.tables:
+                del _recorded[i]
+                break
         return False
 
 
