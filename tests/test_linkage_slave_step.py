@@ -563,3 +563,30 @@ def test_the_lean_steps_longest_step_is_the_last_of_one_internal_step():
         h = module._one_step_max(internal)
         assert count(h, internal) == 1 and count(math.nextafter(h, math.inf), internal) == 2, internal
         assert internal <= h < internal * (1.0 + 2e-12), internal
+
+
+def test_a_subclass_overriding_do_step_takes_no_lean_path():
+    """A subclass whose do_step wraps ElasticLinkage's gets no lean path (the FMU's bridge, which takes the lean
+    step in C, would pass its override by): every step through the general path, the same numbers."""
+    module = slave_module("_elastic_linkage_do_step_override")
+
+    class Wrapped(module.ElasticLinkage):
+        calls = 0
+
+        def do_step(self, current_time, step_size):
+            Wrapped.calls += 1
+            return super().do_step(current_time, step_size)
+
+    plain = initialized_slave(module, "plain", crank_speed=0.0)
+    wrapped = Wrapped(instance_name="wrapped", resources=".", visible=False, logger=None)
+    wrapped.setup_experiment(0.0)
+    wrapped.enter_initialization_mode()
+    wrapped.crank_speed = 0.0
+    wrapped.exit_initialization_mode()
+    for k in range(20):
+        for s in (plain, wrapped):
+            s.crank_speed = 10.0 * k * 1e-3 * 50.0
+            assert s.do_step(k * 1e-3, 1e-3)
+        assert wrapped.coupler_mid_strain == plain.coupler_mid_strain
+        assert wrapped.crank_torque_mean == plain.crank_torque_mean
+    assert Wrapped.calls == 20 and wrapped._lean is None and plain._lean is not None

@@ -123,7 +123,8 @@ _isclose, _isfinite, _NAN = math.isclose, math.isfinite, math.nan
 #: as this module defines them, _LEAN_OWN: on the class, not replaced on it or set on the instance, when
 #: its _Lean is made)
 _LEAN_STANDS_IN = ("advance", "crank_acceleration", "fused_step", "internal_steps", "update_outputs", "step_warnings",
-                   "substep_count", "rollback_state", "set_model_state", "log_step_warnings", "_check_outputs")
+                   "substep_count", "rollback_state", "set_model_state", "log_step_warnings", "_check_outputs",
+                   "do_step")   # the last: the bridge's C lean step stands in for it too
 #: the outputs the lean path of ElasticLinkage.do_step writes, in its order (that of the compiled step)
 _LEAN_OUTPUTS = ("coupler_mid_strain", "rocker_mid_strain", "coupler_mid_strain_axial", "coupler_mid_strain_bending",
                  "rocker_mid_strain_axial", "rocker_mid_strain_bending", "coupler_mid_deflection",

@@ -1759,7 +1759,8 @@ int ldk_advance(const ldk_model *m, const double *z0, double t0, double dt,
  * ElasticLinkage.do_step, 2: the same with z0 the last step's z, copied here from z_out), the strain limit of
  * the lean step's check]; res = [info (5), out (14), the lean step's check].
  *
- * The lean step's check (res[19] = 1, else 0): the step converged (LDK_OK) with its outputs, the six strains
+ * The lean step's check (res[19] = 1, else 0): the step converged (LDK_OK) with its outputs and, where asked
+ * for, its mean torque, the six strains
  * out[1..6] within [-limit, limit] (NaN not) and, s = the mean torque's (0.0 + dt out[0]) / dt where computed,
  * else 0.0, then s += out[1], ..., out[13] in that order finite (ElasticLinkage.do_step's check in Python:
  * its sum(extra, start) of floats) */
@@ -1773,7 +1774,9 @@ int ldk_advance_block(const ldk_model *m, const double *args, double *z0, double
                                    args[10], args[11], args[2] != 0.0, args[12] == 0.0, args[3], z_out, res, res + 5);
     if (args[13] != 0.0) {
         const double lim = args[14], dt = args[1], *out = res + 5;
-        int ok = status == LDK_OK && res[4] != 0.0;
+        /* a mean torque asked for (args[12] 0) that the kernel could not compute sends the step to the general
+         * path, which computes it in Python and refuses the step where it is not finite */
+        int ok = status == LDK_OK && res[4] != 0.0 && (args[12] != 0.0 || res[3] != 0.0);
         for (int i = 1; ok && i <= 6; i++) ok = -lim <= out[i] && out[i] <= lim;
         if (ok) {
             double s = res[3] != 0.0 ? (0.0 + dt * out[0]) / dt : 0.0;
