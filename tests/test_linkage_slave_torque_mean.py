@@ -30,6 +30,20 @@ def _speed(t):
     return 40.0 * min(1.0, t / 0.3) ** 2 + 1.5 * math.sin(60.0 * t)
 
 
+class _Steps:
+    """steps(n): n steps of 1 ms of the slaves together along _speed, from steps.t (0 at first)."""
+
+    def __init__(self, *slaves):
+        self.slaves, self.t = slaves, 0.0
+
+    def __call__(self, n: int) -> None:
+        for _ in range(n):
+            for s in self.slaves:
+                s.crank_speed = _speed(self.t)
+                assert s.do_step(self.t, 1e-3)
+            self.t += 1e-3
+
+
 def _pending(slave) -> bool:
     return type(slave._crank_torque_mean) is tuple
 
@@ -91,19 +105,10 @@ def test_the_pending_mean_survives_get_and_set_state_and_serialization():
     on as the twin's, bit for bit."""
     module = _module()
     lazy, eager = _pair(module)
-    t = 0.0
-
-    def steps(n):
-        nonlocal t
-        for _ in range(n):
-            for s in (lazy, eager):
-                s.crank_speed = _speed(t)
-                assert s.do_step(t, 1e-3)
-            t += 1e-3
-
+    steps = _Steps(lazy, eager)
     steps(120)
     assert _pending(lazy)
-    state, twin_state, t_state = lazy._get_fmu_state(), eager._get_fmu_state(), t
+    state, twin_state, t_state = lazy._get_fmu_state(), eager._get_fmu_state(), steps.t
     assert state["values"]["crank_torque_mean"] == eager.crank_torque_mean
     assert state["model_state"]["torque_mean"] == eager.model.torque_mean
     assert json.dumps(state) == json.dumps(twin_state)   # the same document
@@ -112,7 +117,7 @@ def test_the_pending_mean_survives_get_and_set_state_and_serialization():
     for restored in (state, json.loads(json.dumps(state))):
         lazy._set_fmu_state(restored)
         eager._set_fmu_state(twin_state)
-        t = t_state
+        steps.t = t_state
         assert lazy.crank_torque_mean == eager.crank_torque_mean
         _same_state(lazy, eager)
         steps(40)   # unread: left pending, then read
@@ -189,16 +194,7 @@ def test_a_mean_that_is_not_finite_is_refused_when_read_naming_it():
     the next steps are taken and read as usual."""
     module = _module()
     lazy, eager = _pair(module)
-    t = 0.0
-
-    def steps(n):
-        nonlocal t
-        for k in range(n):
-            for s in (lazy, eager):
-                s.crank_speed = _speed(t)
-                assert s.do_step(t, 1e-3)
-            t += 1e-3
-
+    steps = _Steps(lazy, eager)
     steps(30)
     vr = next(vr for vr, v in lazy._by_vr.items() if v.name == "crank_torque_mean")
     compiled, python = lazy._lean.mean_torque, module.step_mean_crank_torque
