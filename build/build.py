@@ -26,7 +26,7 @@ DampedCantilever, DcMotor):
    package stays identical in all of them): the FMU needs no compiler at run time.
    Where the model's reference run (step 2) computed start-up tables of its default
    model (linkdamp.fourbar.startup: omega's grid, the axial forces' interpolant, the
-   Ritz basis), they go beside that module as
+   Ritz basis, the outputs' tensors), they go beside that module as
    resources/linkdamp/fourbar/startup_tables.npz: an instance with the default
    parameters takes them instead of computing them again (the same bits).
 4. Validation: fmpy.validation.validate_fmu must report nothing and

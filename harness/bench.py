@@ -690,26 +690,17 @@ def condensation_accuracy(heights=(0.0015, 0.002, 0.0025), steps=(1e-3, 2e-3), r
     return lines
 
 
-def fmu_start_value(fmu, name: str) -> float:
-    """The start value of the FMU's variable `name` in its modelDescription.xml."""
-    import fmpy
-
-    for v in fmpy.read_model_description(str(fmu)).modelVariables:
-        if v.name == name:
-            return float(v.start)
-    raise KeyError(f"{fmu}: no variable {name!r}")
-
-
 def linkage_fmu_speed(repeat: int = 3, fmu_dir=None, exudyn=(10, 4e-3)) -> list[str]:
     """Section 1's linkage FMU speed rows (FMU_MODES), the model alone at the FMU's defaults (1 and 2 ms) and
     at its coarsest step, the FMI floor and Exudyn at `exudyn` (elements per link, dt [s]) in one run; times
     only (the peaks are printed, the errors are section 1's)."""
     from . import bench_exudyn
-    from .fmi import fmu_path
+    from .fmi import Archive, fmu_path
 
     fmu = fmu_path("ElasticLinkage", fmu_dir)
     n = round(SCENARIO_END / 1e-3)
-    reuse = fmu_start_value(fmu, "exponential_reuse_tolerance")   # the model rows step as the FMU does
+    # the model rows step as the FMU does (its start value; the loop rows extract the FMU once anyway)
+    reuse = Archive.load(fmu).start_values()["exponential_reuse_tolerance"]
     runs = [(f"ElasticLinkage.fmu, {how}", f"{label}, 1 ms", fn)
             for how, call in (("FMU2Slave loop", linkage_fmu), ("fmpy.simulate_fmu", linkage_simulate_fmu))
             for label, params in FMU_MODES for fn in [lambda call=call, params=params: call(fmu, **params)]]

@@ -295,23 +295,18 @@ class ReducedFourBarModel:
         # omega of Eq. (9): the full model's grid values
         self._omega_nodes = None
         if p.omega is None:
-            key = _startup.key("omega_nodes", full.params, grid=OMEGA_GRID, axial_force=axial_force)
-            nodes = _startup.lookup(key) if use else None
-            if nodes is None or nodes.shape != (OMEGA_GRID,):
-                nodes = np.array([full._omega_node(i) for i in range(OMEGA_GRID)])
-                _startup.computed(key, nodes)
-            else:   # the full model's grid values are these too (FourBarModel._omega_node: each once)
-                full._omega_nodes.update((i, float(w)) for i, w in enumerate(nodes))
-            self._omega_nodes = nodes
+            self._omega_nodes = _startup.table(
+                _startup.key("omega_nodes", full.params, grid=OMEGA_GRID, axial_force=axial_force),
+                lambda: np.array([full._omega_node(i) for i in range(OMEGA_GRID)]),
+                lambda a: a.shape == (OMEGA_GRID,), use)
+            # the full model's grid values are these (FourBarModel._omega_node: each once; computed, the same)
+            full._omega_nodes.update((i, float(w)) for i, w in enumerate(self._omega_nodes))
         self._harmonics = np.arange(1, AXIAL_SAMPLES // 2, dtype=float)
         self._axial_fourier = None
         if self._stiffening and not self._elastic_axial:
-            key = _startup.key("axial_fourier", full.params, samples=AXIAL_SAMPLES, axial_force=axial_force)
-            coef = _startup.lookup(key) if use else None
-            if coef is None or coef.shape != (AXIAL_SAMPLES - 1, 4 * self.n_el):
-                coef = self._axial_interpolant()
-                _startup.computed(key, coef)
-            self._axial_fourier = coef
+            self._axial_fourier = _startup.table(
+                _startup.key("axial_fourier", full.params, samples=AXIAL_SAMPLES, axial_force=axial_force),
+                self._axial_interpolant, lambda a: a.shape == (AXIAL_SAMPLES - 1, 4 * self.n_el), use)
         # one product per crank state: [aa_c, aa_r] @ [TM | TK | TC] -> M_r, K_e,r, omega C_lin, with the
         # equal products of aa (a_i a_j = a_j a_i) summed and the constant ones (a_0 a_0 = 1) of both links
         # and the lumped mass in _mkc0: _mkc0 + _products(a) @ _T_mkc (_FOLD: the rows of aa summed)
@@ -325,14 +320,10 @@ class ReducedFourBarModel:
         self._rr = rr
         # the kinetostatic K_G of the interpolated axial forces (else state dependent or none)
         self._kinetostatic = self._axial_fourier is not None
-        self._out = []
-        for name, Pl, lk_ in zip(("output_tensor_coupler", "output_tensor_rocker"), P, links):
-            key = _startup.key(name, full.params, **basis_inputs)   # of the basis and the parameters
-            out = _startup.lookup(key) if use else None
-            if out is None or out.ndim != 2 or out.shape[1] != (3 * (3 + lk_.n_el) * r_ + 4):
-                out = self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler))
-                _startup.computed(key, out)
-            self._out.append(out)
+        self._out = [_startup.table(_startup.key(name, full.params, **basis_inputs),   # of the basis and parameters
+                                    lambda Pl=Pl, lk_=lk_: self._output_tensor(Pl, lk_, torque=(lk_ is self.coupler)),
+                                    lambda a, lk_=lk_: a.ndim == 2 and a.shape[1] == 3 * (3 + lk_.n_el) * r_ + 4, use)
+                     for name, Pl, lk_ in zip(("output_tensor_coupler", "output_tensor_rocker"), P, links)]
         self._key = None
         self._geo = None
         if kernel not in (None, True, False):

@@ -11,8 +11,9 @@ tables for the FMU's default parameters with the code it bundles and writes them
 from there when its key matches and computes it otherwise (``startup_tables=False`` always computes).
 
 The key of a table is its name and every input it is computed from: each field of FourBarParameters (numbers
-by their exact float value, float.hex), the axial-force source and, for the basis, its size, angles, modes per
-angle, tolerance and condensation frequency, and FORMAT. Any other parameter set (one value changed in its
+by their exact float value, float.hex), the axial-force source and, for the basis and the output tensors, its
+size, angles, modes per angle, tolerance and whether it is rotated to its mean modes (condensed; the
+condensation's frequency only splits the rotated basis), and FORMAT. Any other parameter set (one value changed in its
 last bit) finds no table and computes its own; a missing or unreadable file is no table at all. Where no
 file was written (the source tree, an installed package) every model computes its tables.
 """
@@ -70,6 +71,16 @@ def lookup(table_key: str) -> np.ndarray | None:
     """A copy of the table of `table_key` (key()), or None where there is none."""
     hit = _load().get(table_key)
     return None if hit is None else hit.copy()
+
+
+def table(table_key: str, compute, fits, use: bool = True) -> np.ndarray:
+    """The table of `table_key`: the start-up table where there is one (use true) and fits(array) holds of it,
+    else compute() (recorded: computed())."""
+    hit = lookup(table_key) if use else None
+    if hit is None or not fits(hit):
+        hit = compute()
+        computed(table_key, hit)
+    return hit
 
 
 def reset() -> None:
