@@ -288,6 +288,24 @@ def test_every_fmu_ships_the_compiled_kernel_of_its_source(fmu_paths):
             assert source == K.SOURCE.read_bytes()
 
 
+def _same_bits_along_ramp(model, ia, ib, n: int, dt: float = 1e-3):
+    """n steps of the ramp at dt from the model's quasi-static start, each taken by both integrators from the
+    same state (the FMU's crank motion: the speed sampled, its slope the last step's): their states, passes,
+    step-mean torques and outputs the same bits at every step; the last step_with_torque result of ia."""
+    z = model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
+    theta, prev = 0.0, None
+    for k in range(n):
+        t = k * dt
+        w = ramp(t)
+        al = 0.0 if prev is None else (w - prev) / dt
+        motion = CrankMotion(t, theta, w, al)
+        a, b = (i.step_with_torque(z, t, dt, motion, t + dt) for i in (ia, ib))
+        assert np.array_equal(a[0].z, b[0].z) and a[0].passes == b[0].passes
+        assert a[1] == b[1] and a[2] == b[2]
+        z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
+    return a
+
+
 def test_the_build_without_vector_extensions_gives_the_same_bits(tmp_path):
     """The kernel's pairs of doubles (the GNU C vector extensions, one register for two lanes) and the
     portable pairs of scalars (LDK_SCALAR_PAIRS, the compilers without them) are each element's own
@@ -306,17 +324,7 @@ def test_the_build_without_vector_extensions_gives_the_same_bits(tmp_path):
         scalar_model._kernel = K.ReducedKernel(scalar_model, scalar)
         iv, isc = ReducedIntegrator(vector_model, iteration="forcing"), ReducedIntegrator(scalar_model,
                                                                                           iteration="forcing")
-        z = vector_model.quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
-        theta, prev, dt = 0.0, None, 1e-3
-        for k in range(150):
-            t = k * dt
-            w = ramp(t)
-            al = 0.0 if prev is None else (w - prev) / dt
-            motion = CrankMotion(t, theta, w, al)
-            a, b = (i.step_with_torque(z, t, dt, motion, t + dt) for i in (iv, isc))
-            assert np.array_equal(a[0].z, b[0].z) and a[0].passes == b[0].passes
-            assert a[1] == b[1] and a[2] == b[2]
-            z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
+        a = _same_bits_along_ramp(vector_model, iv, isc, 150)
         assert isc._compiled[0].lib is scalar and a[2] is not None
 
 
@@ -339,17 +347,7 @@ def test_the_avx2_variant_gives_the_sse2_bits():
         for model, variant in zip(models, (sse2, avx2)):
             model._kernel = K.ReducedKernel(model, variant)
         ia, ib = (ReducedIntegrator(model, iteration="forcing", exponential_reuse=reuse) for model in models)
-        z = models[0].quasi_static_state(0.0, CrankMotion(0.0, 0.0, 0.0, 0.0))
-        theta, prev, dt = 0.0, None, 1e-3
-        for k in range(200):
-            t = k * dt
-            w = ramp(t)
-            al = 0.0 if prev is None else (w - prev) / dt
-            motion = CrankMotion(t, theta, w, al)
-            a, b = (i.step_with_torque(z, t, dt, motion, t + dt) for i in (ia, ib))
-            assert np.array_equal(a[0].z, b[0].z) and a[0].passes == b[0].passes
-            assert a[1] == b[1] and a[2] == b[2]
-            z, theta, prev = a[0].z, theta + w * dt + 0.5 * al * dt * dt, w
+        a = _same_bits_along_ramp(models[0], ia, ib, 200)
         assert ib._compiled[0].lib is avx2 and ia._compiled[0].lib is sse2 and a[2] is not None
 
 

@@ -1449,6 +1449,17 @@ static PyObject *attr_of(PyObject *d, PyObject *o, int name)
     return PyErr_Occurred() ? NULL : PyObject_GetAttr(o, lean_names[name]);
 }
 
+/* v + n (a new reference; v's reference is released; NULL with the exception set where v is NULL or the sum
+   fails): the lean path's counters, v += n */
+static PyObject *plus_long(PyObject *v, long n)
+{
+    PyObject *count = v != NULL ? PyLong_FromLong(n) : NULL;
+    PyObject *sum = count != NULL ? PyNumber_Add(v, count) : NULL;
+    Py_XDECREF(count);
+    Py_XDECREF(v);
+    return sum;
+}
+
 /* d[name] = a new float v (o's instance dict: a plain attribute, as the Python lean path's stores) */
 static int store_float(PyObject *d, int name, double v)
 {
@@ -1661,12 +1672,8 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         || PyDict_SetItem(rd, lean_names[N_EXTRA], extra) != 0)
         goto error;
     if (res[2] != 0.0) {   /* its new exponentials; the new one the kept one with exponential_reuse */
-        PyObject *integrator = PyTuple_GetItem(spec, C_INTEGRATOR), *count, *sum;
-        count = PyLong_FromLong((long)res[2]);
-        o = count != NULL ? PyObject_GetAttr(integrator, lean_names[N_EXPONENTIALS]) : NULL;
-        sum = o != NULL ? PyNumber_Add(o, count) : NULL;
-        Py_XDECREF(count);
-        Py_CLEAR(o);
+        PyObject *integrator = PyTuple_GetItem(spec, C_INTEGRATOR), *sum;
+        sum = plus_long(PyObject_GetAttr(integrator, lean_names[N_EXPONENTIALS]), (long)res[2]);
         if (sum == NULL || PyObject_SetAttr(integrator, lean_names[N_EXPONENTIALS], sum) != 0) {
             Py_XDECREF(sum);
             goto error;
@@ -1707,10 +1714,7 @@ static int linkage_lean_step(Bridge *b, double t, double h, int *ok)
         if (PyDict_SetItem(sd, lean_names[N_OUT0 + i], PyList_GetItem(extra, i)) != 0) goto error;
     if (PyDict_SetItem(sd, lean_names[N_CTM], torque_mean) != 0 || store_float(sd, N_TIME, t + h) != 0) goto error;
     {
-        PyObject *steps = attr_of(sd, slave, N_STEPS), *one = PyLong_FromLong(1), *sum;
-        sum = steps != NULL && one != NULL ? PyNumber_Add(steps, one) : NULL;
-        Py_XDECREF(steps);
-        Py_XDECREF(one);
+        PyObject *sum = plus_long(attr_of(sd, slave, N_STEPS), 1);
         if (sum == NULL || PyDict_SetItem(sd, lean_names[N_STEPS], sum) != 0) {
             Py_XDECREF(sum);
             goto error;

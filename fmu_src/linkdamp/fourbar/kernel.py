@@ -404,12 +404,8 @@ class ReducedKernel:
         # [the array whose values z_out holds (returned by the last call), or None], shared by the model's advancers
         last = self.__dict__.setdefault("_z_last", [None])
 
-        def advance(z0, t0, dt, motion, t_out, mean=True):
-            z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
-            #                       the slice assignment less than np.copyto's dispatch)
-            if leaning[0]:
-                args[13] = 0.0
-                leaning[0] = False
+        def pack_motion(t0, dt, motion, t_out):
+            """args[0:12]: the step, the outputs' time (t_out None: no outputs) and the crank motion."""
             if t_out is None:
                 pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
             else:
@@ -420,6 +416,14 @@ class ReducedKernel:
             elif jerky[0]:   # a CrankMotion after a polynomial one: its jerks are 0
                 pack_jerks(args, 64, 0.0, 0.0, 0.0, 0.0)
                 jerky[0] = False
+
+        def advance(z0, t0, dt, motion, t_out, mean=True):
+            z_in[:] = z0          # into buffers of known addresses (an ndarray's .ctypes costs more than the copy;
+            #                       the slice assignment less than np.copyto's dispatch)
+            if leaning[0]:
+                args[13] = 0.0
+                leaning[0] = False
+            pack_motion(t0, dt, motion, t_out)
             if mean is not means[0]:
                 args[12] = 0.0 if mean else 1.0
                 means[0] = mean
@@ -451,13 +455,7 @@ class ReducedKernel:
             z_in[:] = z0
             z_out[:] = z1
             last[0] = z1      # its values (never changed in place)
-            pack(args, 0, t0, dt, 0.0, 0.0, motion.t0, motion.theta0, motion.omega0, motion.alpha)
-            if type(motion) is not linear:
-                pack_jerks(args, 64, motion.jerk, motion.jerk_rate, motion.crackle, motion.pop)
-                jerky[0] = True
-            elif jerky[0]:
-                pack_jerks(args, 64, 0.0, 0.0, 0.0, 0.0)
-                jerky[0] = False
+            pack_motion(t0, dt, motion, None)
             args[12] = 2.0
             means[0] = None
             return float(res[5]) if call() == STATUS_OK else None
